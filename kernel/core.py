@@ -1,0 +1,249 @@
+"""Steep repulsive core that keeps the hard inclusions apart at contact.
+
+The paper's inclusions are hard spheres of diameter sigma; the springs and the dipoles alone do not
+stop two particles from passing through each other (dipolar clamping, Appendix A, pulls head-to-tail
+pairs together). This term is a shifted-force power law in the surface gap ``h = r - sigma`` that
+acts only inside a thin skin ``h < w = skin * sigma``:
+
+    U(h) = eps_c [ (w/h)^n - 1 - n (1 - h/w) ],      eps_c = F_c w / n,
+    f(h) = -dU/dr = F_c [ (w/h)^(n+1) - 1 ]          (repulsive, along r_ij),
+
+so energy and force vanish continuously at the skin (no impulse when a pair enters), and the energy
+diverges at contact (h -> 0): a pair can never cross r = sigma under any finite force. A pair
+pressed together by a force f sits at the gap
+
+    h(f) = w (1 + f / F_c)^(-1/(n+1)),
+
+e.g. with n = 12 and f = 10 F_c, h = 0.83 w. ``F_c`` is chosen by the force field from the largest
+forces that occur (head-to-tail dipolar contact force, spring forces), so every pair stays at
+``r >= sigma (1 + skin (1 + f/F_c)^(-1/13))`` with margin (``kernel.forcefield`` documents the
+choice). The curvature at gap h is ``k(h) = F_c (n+1)/w (w/h)^(n+2)``: the stability check
+(``kernel.solvers``) uses it for the time step when pairs are in contact.
+
+Short ranged: with the paper's spacings (4-6 sigma) almost every step has no pair in range, so the
+search is a cell list with cells no smaller than the interaction range, capped at about 2N cells
+(the pair test is then a handful of distance checks per particle). Serial and deterministic.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from kernel.efv import EFV
+
+__all__ = ["CoreParams", "CoreInfo", "repulsion", "repulsion_with_info", "pair_force",
+           "pair_energy", "contact_stiffness", "gap_at_force"]
+
+
+@dataclass(frozen=True)
+class CoreParams:
+    """Parameters of the repulsive core.
+
+    sigma : inclusion diameter [m] (contact distance).
+    skin : range of the core beyond contact, as a fraction of sigma [1] (default 0.01).
+    force_scale : F_c [N]; the force at which the gap has shrunk to w 2^(-1/(n+1)).
+    exponent : n [1] of the power law (default 12).
+    """
+
+    sigma: float
+    force_scale: float
+    skin: float = 0.01
+    exponent: int = 12
+
+    @property
+    def r_cut(self) -> float:
+        """Range of the core [m]."""
+        return self.sigma * (1.0 + self.skin)
+
+
+@dataclass(frozen=True)
+class CoreInfo:
+    """What the core saw in one evaluation.
+
+    n_contacts : pairs inside the skin (r < sigma (1 + skin)).
+    n_overlaps : pairs at r <= sigma (never happens in a stable run; energy is then inf).
+    min_distance : the smallest pair distance among pairs in range [m] (inf if none).
+    """
+
+    n_contacts: int
+    n_overlaps: int
+    min_distance: float
+
+
+def pair_energy(r, *, params: CoreParams):
+    """U(r) [J] of one pair at distance r [m] (inf at or inside contact, 0 beyond the skin)."""
+    r = np.asarray(r, dtype=float)
+    w = params.skin * params.sigma
+    n = params.exponent
+    eps = params.force_scale * w / n
+    h = r - params.sigma
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = eps * ((w / h) ** n - 1.0 - n * (1.0 - h / w))
+    u = np.where(h >= w, 0.0, u)
+    return np.where(h <= 0.0, np.inf, u)
+
+
+def pair_force(r, *, params: CoreParams):
+    """f(r) = -dU/dr [N] (positive = repulsive) of one pair at distance r [m]."""
+    r = np.asarray(r, dtype=float)
+    w = params.skin * params.sigma
+    n = params.exponent
+    h = r - params.sigma
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = params.force_scale * ((w / h) ** (n + 1) - 1.0)
+    f = np.where(h >= w, 0.0, f)
+    return np.where(h <= 0.0, np.inf, f)
+
+
+def contact_stiffness(r, *, params: CoreParams):
+    """d^2U/dr^2 [N/m] of the core at distance r [m] (0 beyond the skin)."""
+    r = np.asarray(r, dtype=float)
+    w = params.skin * params.sigma
+    n = params.exponent
+    h = r - params.sigma
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = params.force_scale * (n + 1) / w * (w / h) ** (n + 2)
+    k = np.where(h >= w, 0.0, k)
+    return np.where(h <= 0.0, np.inf, k)
+
+
+def gap_at_force(f, *, params: CoreParams):
+    """Surface gap h [m] at which the core pushes back with force f [N] (f >= 0)."""
+    return params.skin * params.sigma * (1.0 + np.asarray(f, float) / params.force_scale) ** (
+        -1.0 / (params.exponent + 1))
+
+
+@njit(cache=True)
+def _core_kernel(pos, box, sigma, w, fc, n, n_side, forces, e_part, vir_part, stats):
+    """Cell-list loop. forces, e_part (N,), vir_part (N,9) are zeroed by the caller.
+
+    stats[0] = contacts, stats[1] = overlaps, stats[2] = min distance (init inf by caller).
+    Each pair is handled once (i < j); its energy and virial go to row i (serial: deterministic).
+    """
+    npart = pos.shape[0]
+    rc = sigma + w
+    rc2 = rc * rc
+    eps = fc * w / n
+    nx, ny, nz = n_side[0], n_side[1], n_side[2]
+    ncell = nx * ny * nz
+    head = -np.ones(ncell, dtype=np.int64)
+    nxt = -np.ones(npart, dtype=np.int64)
+    cidx = np.empty((npart, 3), dtype=np.int64)
+    for i in range(npart):
+        cx = int(math.floor(pos[i, 0] / box[0] * nx)) % nx
+        cy = int(math.floor(pos[i, 1] / box[1] * ny)) % ny
+        cz = int(math.floor(pos[i, 2] / box[2] * nz)) % nz
+        cidx[i, 0] = cx
+        cidx[i, 1] = cy
+        cidx[i, 2] = cz
+        c = (cx * ny + cy) * nz + cz
+        nxt[i] = head[c]
+        head[c] = i
+    # neighbour offsets: with fewer than 3 cells along an axis, visit each distinct cell once
+    for i in range(npart):
+        for ox in range(-1, 2):
+            if nx < 3 and ox != 0 and (nx == 1 or ox == 1):
+                continue
+            for oy in range(-1, 2):
+                if ny < 3 and oy != 0 and (ny == 1 or oy == 1):
+                    continue
+                for oz in range(-1, 2):
+                    if nz < 3 and oz != 0 and (nz == 1 or oz == 1):
+                        continue
+                    cx = (cidx[i, 0] + ox) % nx
+                    cy = (cidx[i, 1] + oy) % ny
+                    cz = (cidx[i, 2] + oz) % nz
+                    j = head[(cx * ny + cy) * nz + cz]
+                    while j >= 0:
+                        if j > i:
+                            dx = pos[i, 0] - pos[j, 0]
+                            dy = pos[i, 1] - pos[j, 1]
+                            dz = pos[i, 2] - pos[j, 2]
+                            dx -= box[0] * round(dx / box[0])
+                            dy -= box[1] * round(dy / box[1])
+                            dz -= box[2] * round(dz / box[2])
+                            r2 = dx * dx + dy * dy + dz * dz
+                            if r2 < rc2:
+                                r = math.sqrt(r2)
+                                stats[0] += 1.0
+                                if r < stats[2]:
+                                    stats[2] = r
+                                h = r - sigma
+                                if h <= 0.0:
+                                    stats[1] += 1.0
+                                    e_part[i] = np.inf
+                                else:
+                                    q = w / h
+                                    qn = q ** n
+                                    e_part[i] += eps * (qn - 1.0 - n * (1.0 - h / w))
+                                    f = fc * (qn * q - 1.0)
+                                    fr = f / r
+                                    fx = fr * dx
+                                    fy = fr * dy
+                                    fz = fr * dz
+                                    forces[i, 0] += fx
+                                    forces[i, 1] += fy
+                                    forces[i, 2] += fz
+                                    forces[j, 0] -= fx
+                                    forces[j, 1] -= fy
+                                    forces[j, 2] -= fz
+                                    vir_part[i, 0] += dx * fx
+                                    vir_part[i, 1] += dx * fy
+                                    vir_part[i, 2] += dx * fz
+                                    vir_part[i, 3] += dy * fx
+                                    vir_part[i, 4] += dy * fy
+                                    vir_part[i, 5] += dy * fz
+                                    vir_part[i, 6] += dz * fx
+                                    vir_part[i, 7] += dz * fy
+                                    vir_part[i, 8] += dz * fz
+                        j = nxt[j]
+
+
+def _n_side(box, r_cut, n):
+    # cells no smaller than the range; at most ~2N cells in total (clearing the cell heads
+    # costs O(cells); a larger cell only adds a few distance checks at these densities)
+    side = np.maximum(np.floor(box / r_cut).astype(np.int64), 1)
+    while side.prod() > max(2 * n, 27) and side.max() > 3:
+        side = np.maximum(side * 0.8, 1).astype(np.int64)
+        side = np.maximum(side, 1)
+    return side
+
+
+def repulsion_with_info(positions, box, *, params: CoreParams) -> tuple[EFV, CoreInfo]:
+    """Core energy [J], forces [N], virial [J] and a contact summary.
+
+    positions : (N, 3) [m]; box : (3,) [m] orthorhombic, periodic (minimum image; requires
+    r_cut = sigma (1 + skin) below half the shortest side).
+    """
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    box = np.ascontiguousarray(box, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3): got {pos.shape}")
+    if box.shape != (3,) or not np.all(box > 0):
+        raise ValueError(f"box must be three positive lengths [m]: got {box}")
+    if params.sigma <= 0 or params.skin <= 0 or params.force_scale <= 0 or params.exponent < 1:
+        raise ValueError(f"core parameters must be positive (exponent >= 1): got {params}")
+    if 2.0 * params.r_cut >= box.min():
+        raise ValueError(f"core range {params.r_cut:.3e} m must be below half the shortest box "
+                         f"side {box.min():.3e} m")
+    npart = pos.shape[0]
+    forces = np.zeros((npart, 3))
+    e_part = np.zeros(npart)
+    vir_part = np.zeros((npart, 9))
+    stats = np.array([0.0, 0.0, np.inf])
+    side = _n_side(box, params.r_cut, npart)
+    _core_kernel(pos, box, float(params.sigma), float(params.skin * params.sigma),
+                 float(params.force_scale), int(params.exponent), side, forces, e_part,
+                 vir_part, stats)
+    energy = float(np.sum(e_part))
+    virial = np.sum(vir_part, axis=0).reshape(3, 3)
+    info = CoreInfo(int(stats[0]), int(stats[1]), float(stats[2]))
+    return EFV(energy, forces, virial), info
+
+
+def repulsion(positions, box, *, params: CoreParams) -> EFV:
+    """Core term as an EFV (energy [J], forces (N,3) [N], virial (3,3) [J]); see module doc."""
+    return repulsion_with_info(positions, box, params=params)[0]
