@@ -1,0 +1,427 @@
+"""Starting structures: SC, BCC, FCC lattices and random hard-sphere insertion (paper Sections 3-5).
+
+Every structure holds N hard spheres of diameter ``sigma`` [m] at volume fraction ``eta`` in an
+orthorhombic periodic box [m]. Lattices have ``N = gamma n^3`` particles (gamma = 1, 2, 4 for SC,
+BCC, FCC) and lattice constant ``r_p = (gamma V_p / eta)^(1/3)`` (Section 4; the paper's
+SC 4 sigma, BCC 5 sigma, FCC 6.3 sigma at eta = 0.0083).
+
+Distortion (Section 5.3): ``ell = c/a`` at constant volume, ``a^2 c = r_p^3``, so
+``a = r_p ell^(-1/3)``, ``c = r_p ell^(2/3)`` and the box is ``(n a, n a, n c)``.
+
+Randomness (eqn 54, in units of sigma): each site moves by exactly ``delta * sigma`` in a uniformly
+random direction, redrawn when it would overlap an already-placed particle.
+
+All random numbers come from ``numpy.random.default_rng(seed)``; the Numba loops only accept or
+reject candidates drawn in Python, so a structure is reproducible from ``seed`` alone.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+LATTICES = ("sc", "bcc", "fcc", "random")
+GAMMA = {"sc": 1, "bcc": 2, "fcc": 4}
+
+# Basis of the conventional cubic cell in units of the lattice constant.
+BASIS = {
+    "sc": np.array([[0.0, 0.0, 0.0]]),
+    "bcc": np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.5]]),
+    "fcc": np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]]),
+}
+
+# Close packing of the undistorted lattices (touching nearest neighbours).
+CLOSE_PACKING = {"sc": math.pi / 6.0, "bcc": math.sqrt(3.0) * math.pi / 8.0,
+                 "fcc": math.pi / (3.0 * math.sqrt(2.0))}
+
+# Random sequential addition of hard spheres jams near eta = 0.38 (Widom; Talbot et al.); insertion
+# slows down sharply well before that, so we refuse clearly below it.
+RANDOM_ETA_MAX = 0.30
+
+# Nearest-neighbour distance of a uniform random (Poisson) distribution in units of (V_p/eta)^(1/3)
+# (paper Section 4, ref. 81: Gamma(4/3) (3/(4 pi))^(1/3) = 0.554).
+RANDOM_NN_FACTOR = 0.554
+
+_MAX_TRIES_PER_PARTICLE = 2000
+_DEFAULT_SIGMA = 200e-9
+
+
+def _check_kind(kind):
+    if kind not in LATTICES:
+        raise ValueError(f"unknown lattice {kind!r}: allowed are {', '.join(LATTICES)}")
+
+
+def _check_positive(name, value):
+    if not (isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
+            and value > 0):
+        raise ValueError(f"{name} must be a finite number greater than zero, got {value!r}")
+
+
+def particle_volume(sigma):
+    """Volume V_p = pi sigma^3 / 6 [m^3] of one sphere of diameter ``sigma`` [m]."""
+    _check_positive("sigma", sigma)
+    return math.pi * sigma ** 3 / 6.0
+
+
+def lattice_constant(kind, *, eta, sigma=_DEFAULT_SIGMA):
+    """Cubic lattice constant r_p = (gamma V_p / eta)^(1/3) [m] (paper Section 4).
+
+    Parameters
+    ----------
+    kind : one of ``LATTICES``; for ``"random"`` gamma = 1: the cube root of the volume per particle.
+    eta : volume fraction of the spheres [1], 0 < eta < 1.
+    sigma : sphere diameter [m].
+    """
+    _check_kind(kind)
+    _check_positive("eta", eta)
+    if eta >= 1.0:
+        raise ValueError(f"eta must be below 1 (a volume fraction), got {eta!r}")
+    gamma = GAMMA.get(kind, 1)
+    return (gamma * particle_volume(sigma) / eta) ** (1.0 / 3.0)
+
+
+def nearest_neighbour_distance(kind, *, eta, sigma=_DEFAULT_SIGMA):
+    """Nearest-neighbour distance [m] of the undistorted structure.
+
+    SC: r_p; BCC: (sqrt 3 / 2) r_p; FCC: r_p / sqrt 2; random: the paper's
+    0.554 (V_p / eta)^(1/3) (mean nearest-neighbour distance of a Poisson distribution, ref. 81).
+    """
+    r_p = lattice_constant(kind, eta=eta, sigma=sigma)
+    factor = {"sc": 1.0, "bcc": math.sqrt(3.0) / 2.0, "fcc": 1.0 / math.sqrt(2.0),
+              "random": RANDOM_NN_FACTOR}[kind]
+    return factor * r_p
+
+
+@dataclass(frozen=True, eq=False)
+class Structure:
+    """A starting structure (SI units).
+
+    Attributes
+    ----------
+    kind : "sc", "bcc", "fcc" or "random".
+    positions : (N, 3) [m] actual starting positions (displaced by delta), wrapped into [0, L).
+    box : (3,) [m] orthorhombic periodic box (Lx, Ly, Lz).
+    sites : (N, 3) [m] undisplaced positions in the *distorted* box (lattice sites scaled by
+        (ell^(-1/3), ell^(-1/3), ell^(2/3)); for random: the inserted positions, scaled the same way).
+    bonds : (M, 2) int64 or None. ``make_structure`` leaves it None; ``springs.bond_network``
+        builds the network (store it with ``dataclasses.replace`` if wanted).
+    sigma : sphere diameter [m]. eta : volume fraction [1]. ell : c/a distortion [1].
+    delta : randomness of eqn 54 [sigma]. seed : int. n_cells : cells per side (None for random).
+    """
+
+    kind: str
+    positions: np.ndarray
+    box: np.ndarray
+    sites: np.ndarray
+    bonds: np.ndarray | None
+    sigma: float
+    eta: float
+    ell: float
+    delta: float
+    seed: int
+    n_cells: int | None
+
+    @property
+    def n(self):
+        """Number of particles N."""
+        return int(self.positions.shape[0])
+
+    @property
+    def volume(self):
+        """Box volume [m^3]."""
+        return float(np.prod(self.box))
+
+    @property
+    def distortion_scale(self):
+        """(3,) factors that map undistorted coordinates to distorted ones: (l^-1/3, l^-1/3, l^2/3)."""
+        return distortion_scale(self.ell)
+
+    @property
+    def undistorted_sites(self):
+        """(N, 3) [m] sites in the undistorted cubic box (the topology the bonds come from)."""
+        return self.sites / self.distortion_scale
+
+    @property
+    def undistorted_box(self):
+        """(3,) [m] the cubic box before the ell distortion."""
+        return self.box / self.distortion_scale
+
+
+def distortion_scale(ell):
+    """Axis factors (ell^(-1/3), ell^(-1/3), ell^(2/3)) of the constant-volume distortion c/a = ell."""
+    return np.array([ell ** (-1.0 / 3.0), ell ** (-1.0 / 3.0), ell ** (2.0 / 3.0)])
+
+
+# ----------------------------------------------------------------------------------------------
+# Numba loops (no validation)
+
+@njit(cache=True)
+def _min_image(d, box):
+    return d - box * np.round(d / box)
+
+
+@njit(cache=True, parallel=True)
+def _min_distance_rows(positions, box, out):
+    n = positions.shape[0]
+    for i in prange(n):
+        best = np.inf
+        for j in range(n):
+            if j == i:
+                continue
+            r2 = 0.0
+            for a in range(3):
+                d = positions[i, a] - positions[j, a]
+                d -= box[a] * np.round(d / box[a])
+                r2 += d * d
+            if r2 < best:
+                best = r2
+        out[i] = best
+
+
+@njit(cache=True)
+def _overlaps(p, placed, n_placed, box, s2):
+    for j in range(n_placed):
+        r2 = 0.0
+        for a in range(3):
+            d = p[a] - placed[j, a]
+            d -= box[a] * np.round(d / box[a])
+            r2 += d * d
+        if r2 < s2:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _insert_random(candidates, placed, n_placed, fails, box, s2, max_fail):
+    """Accept candidates in order while they do not overlap.
+
+    ``fails`` counts consecutive rejections (carried across batches); returns
+    (n_placed, fails, failed).
+    """
+    n_target = placed.shape[0]
+    used = 0
+    while n_placed < n_target and used < candidates.shape[0]:
+        p = candidates[used]
+        used += 1
+        if _overlaps(p, placed, n_placed, box, s2):
+            fails += 1
+            if fails > max_fail:
+                return n_placed, fails, True
+        else:
+            placed[n_placed] = p
+            n_placed += 1
+            fails = 0
+    return n_placed, fails, False
+
+
+@njit(cache=True)
+def _displace(sites, directions, step, placed, n_placed, fails, box, s2, max_fail):
+    """Move sites[n_placed:] one by one by ``step`` along ``directions``, redrawing on overlap.
+
+    A candidate is checked against the particles already moved (indices < i): every pair is then
+    checked once, when its later member is placed, so the final configuration has no overlap.
+    ``fails`` counts consecutive redraws (carried across batches); returns (n_placed, fails, failed).
+    """
+    n = sites.shape[0]
+    used = 0
+    p = np.empty(3)
+    while n_placed < n and used < directions.shape[0]:
+        i = n_placed
+        for a in range(3):
+            p[a] = sites[i, a] + step * directions[used, a]
+        used += 1
+        if _overlaps(p, placed, n_placed, box, s2):
+            fails += 1
+            if fails > max_fail:
+                return n_placed, fails, True
+        else:
+            for a in range(3):
+                placed[i, a] = p[a]
+            n_placed += 1
+            fails = 0
+    return n_placed, fails, False
+
+
+# ----------------------------------------------------------------------------------------------
+# Public API
+
+def min_distance(positions, box):
+    """Minimum-image closest-pair distance [m] of ``positions`` (N, 3) [m] in ``box`` (3,) [m]."""
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    box = np.ascontiguousarray(box, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3 or positions.shape[0] < 2:
+        raise ValueError(f"positions must have shape (N, 3) with N >= 2, got {positions.shape}")
+    if box.shape != (3,) or not np.all(box > 0):
+        raise ValueError(f"box must be three positive lengths, got {box!r}")
+    out = np.empty(positions.shape[0])
+    _min_distance_rows(positions, box, out)
+    return float(math.sqrt(out.min()))
+
+
+def lattice_min_distance(kind, *, r_p, ell=1.0):
+    """Closest pair distance [m] of the infinite (distorted) lattice with constant ``r_p`` [m].
+
+    Computed from the basis and the 27 neighbouring conventional cells, so it is exact for any
+    number of cells (the box's images are lattice vectors).
+    """
+    basis = BASIS[kind]
+    scale = distortion_scale(ell) * r_p
+    shifts = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)],
+                      dtype=float)
+    others = (basis[None, :, :] + shifts[:, None, :]).reshape(-1, 3)
+    d = (others - basis[0]) * scale
+    r = np.sqrt((d ** 2).sum(axis=1))
+    return float(r[r > 1e-12 * r_p].min())
+
+
+def lattice_sites(kind, *, n_cells, r_p, ell=1.0):
+    """(sites (N, 3) [m], box (3,) [m]) of ``n_cells``^3 conventional cells, distorted by ``ell``.
+
+    Site order: cell index (ix, iy, iz) with iz fastest, then the basis atom.
+    """
+    basis = BASIS[kind]
+    idx = np.arange(n_cells, dtype=float)
+    cells = np.stack(np.meshgrid(idx, idx, idx, indexing="ij"), axis=-1).reshape(-1, 3)
+    frac = (cells[:, None, :] + basis[None, :, :]).reshape(-1, 3)
+    scale = distortion_scale(ell) * r_p
+    return frac * scale, n_cells * scale
+
+
+def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles=None, ell=1.0,
+                   delta=0.0, seed=0):
+    """Build a starting structure.
+
+    Parameters
+    ----------
+    kind : "sc", "bcc", "fcc" or "random".
+    eta : volume fraction of the spheres [1].
+    sigma : sphere diameter [m] (default 200 nm, the paper's).
+    n_cells : lattices: conventional cells per side, N = gamma n_cells^3 (n_particles may be given
+        too if it agrees). Not used for random.
+    n_particles : random: the number of spheres N. Lattices: alternative to n_cells if gamma n^3.
+    ell : c/a distortion at constant volume [1] (Section 5.3); for random the inserted cubic
+        configuration is distorted affinely the same way.
+    delta : randomness (eqn 54) [sigma]: every particle ends exactly delta*sigma from its site.
+    seed : int seed of ``numpy.random.default_rng``.
+
+    Raises
+    ------
+    ValueError for unknown kinds, non-positive sizes, eta beyond close packing (lattices) or beyond
+    what random insertion reaches (random), overlapping distorted lattices, or a delta whose
+    displacements cannot avoid overlaps.
+    """
+    _check_kind(kind)
+    _check_positive("eta", eta)
+    _check_positive("sigma", sigma)
+    _check_positive("ell", ell)
+    if not (isinstance(delta, (int, float, np.integer, np.floating)) and math.isfinite(delta)
+            and delta >= 0):
+        raise ValueError(f"delta must be a finite number >= 0 (units of sigma), got {delta!r}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    rng = np.random.default_rng(int(seed))
+    eta = float(eta)
+    sigma = float(sigma)
+    ell = float(ell)
+    delta = float(delta)
+
+    if kind == "random":
+        if n_cells is not None:
+            raise ValueError("random structures take n_particles, not n_cells")
+        if n_particles is None or not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
+            raise ValueError(f"random structures need an integer n_particles >= 2, got {n_particles!r}")
+        if eta > RANDOM_ETA_MAX:
+            raise ValueError(
+                f"eta = {eta} is too high for random insertion: random sequential addition of hard "
+                f"spheres jams near 0.38 and becomes impractically slow before; allowed is "
+                f"eta <= {RANDOM_ETA_MAX}")
+        n = int(n_particles)
+        side = (n * particle_volume(sigma) / eta) ** (1.0 / 3.0)
+        cube = np.full(3, side)
+        sites0 = _random_insertion(n, cube, sigma, rng)
+        scale = distortion_scale(ell)
+        sites = sites0 * scale
+        box = cube * scale
+        n_cells_out = None
+    else:
+        if eta >= CLOSE_PACKING[kind] * (1.0 + 1e-12):
+            raise ValueError(
+                f"eta = {eta} exceeds the close packing of {kind} ({CLOSE_PACKING[kind]:.6f}); "
+                f"allowed is 0 < eta <= {CLOSE_PACKING[kind]:.6f}")
+        gamma = GAMMA[kind]
+        if n_cells is None:
+            if n_particles is None:
+                raise ValueError(f"{kind} needs n_cells (N = {gamma} n_cells^3) or n_particles")
+            n_cells = round((n_particles / gamma) ** (1.0 / 3.0))
+            if gamma * n_cells ** 3 != n_particles:
+                raise ValueError(f"n_particles = {n_particles} is not {gamma} n^3 for {kind}; "
+                                 f"nearest allowed: {gamma * n_cells ** 3}")
+        if not isinstance(n_cells, (int, np.integer)) or isinstance(n_cells, bool) or n_cells < 1:
+            raise ValueError(f"n_cells must be an integer >= 1, got {n_cells!r}")
+        if n_particles is not None and n_particles != gamma * n_cells ** 3:
+            raise ValueError(f"n_particles = {n_particles} disagrees with n_cells = {n_cells} "
+                             f"({kind}: N = {gamma} n_cells^3 = {gamma * n_cells ** 3})")
+        r_p = lattice_constant(kind, eta=eta, sigma=sigma)
+        d_min = lattice_min_distance(kind, r_p=r_p, ell=ell)
+        if d_min < sigma * (1.0 - 1e-12):
+            raise ValueError(
+                f"{kind} at eta = {eta} with ell = {ell} puts spheres closer than sigma "
+                f"(closest pair {d_min / sigma:.4f} sigma); lower eta or bring ell closer to 1")
+        sites, box = lattice_sites(kind, n_cells=int(n_cells), r_p=r_p, ell=ell)
+        n_cells_out = int(n_cells)
+
+    if delta > 0.0:
+        positions = _displace_sites(sites, box, sigma, delta, rng)
+    else:
+        positions = sites.copy()
+    # np.mod can return exactly L for tiny negative inputs: fold that back to 0.
+    positions = np.mod(positions, box)
+    positions = np.where(positions >= box, positions - box, positions)
+    for arr in (positions, sites):
+        arr.flags.writeable = False
+    box.flags.writeable = False
+    return Structure(kind=kind, positions=positions, box=box, sites=sites, bonds=None,
+                     sigma=sigma, eta=eta, ell=ell, delta=delta, seed=int(seed),
+                     n_cells=n_cells_out)
+
+
+def _random_insertion(n, box, sigma, rng):
+    """Uniform random insertion of n non-overlapping spheres (minimum image) into ``box``."""
+    placed = np.empty((n, 3))
+    n_placed = 0
+    fails = 0
+    max_fail = _MAX_TRIES_PER_PARTICLE
+    while n_placed < n:
+        batch = rng.random((max(64, 2 * (n - n_placed)), 3)) * box
+        n_placed, fails, failed = _insert_random(batch, placed, n_placed, fails, box,
+                                                 sigma * sigma, max_fail)
+        if failed:
+            raise ValueError(
+                f"random insertion failed: {max_fail} consecutive overlapping attempts after "
+                f"{n_placed} of {n} spheres; lower eta or n_particles")
+    return placed
+
+
+def _random_directions(rng, m):
+    v = rng.normal(size=(m, 3))
+    return v / np.sqrt((v ** 2).sum(axis=1))[:, None]
+
+
+def _displace_sites(sites, box, sigma, delta, rng):
+    n = sites.shape[0]
+    step = delta * sigma
+    placed = np.empty_like(sites)
+    n_placed = 0
+    fails = 0
+    max_fail = _MAX_TRIES_PER_PARTICLE
+    while n_placed < n:
+        directions = _random_directions(rng, max(64, 2 * (n - n_placed)))
+        n_placed, fails, failed = _displace(sites, directions, step, placed, n_placed, fails,
+                                            box, sigma * sigma, max_fail)
+        if failed:
+            raise ValueError(
+                f"delta = {delta} cannot avoid overlaps: particle {n_placed} found no "
+                f"non-overlapping direction in {max_fail} draws; lower delta or eta")
+    return placed

@@ -1,0 +1,336 @@
+"""Harmonic spring network between the inclusions (paper Sections 3.1 and 4, eqns 37-38, 42, 44).
+
+Bonds (DESIGN.md section 3):
+
+- SC: 6 at r_p + 8 at sqrt(3) r_p (the paper prints "r_p sqrt 2" but counts 8: those are the body
+  diagonals; the 12 face diagonals would be at sqrt 2),
+- BCC: 8 at (sqrt 3 / 2) r_p + 6 at r_p,
+- FCC: 12 at r_p / sqrt 2,
+- random: each particle to its 14 nearest neighbours; the bond set is the union, so some
+  particles have more than 14.
+
+Topology comes from the undistorted, undisplaced structure; rest lengths are the minimum-image bond
+lengths in the actual starting structure, so every start (distorted or displaced) is stress-free at
+E = 0 (eqn 44 writes r_p as the rest length of every bond: that would pre-stress the network).
+
+Energy ``E = sum_b chi (r_b - r0_b)^2 / 2`` [J]; forces [N]; virial per ``kernel.efv``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from scipy.optimize import minimize
+from scipy.spatial import cKDTree
+
+from .efv import EFV
+from .lattice import GAMMA, LATTICES, lattice_constant
+
+N_NEAREST_RANDOM = 14
+
+# Shell vectors in units of r_p / 2 (all lattice coordinates are then integers).
+_SHELLS_HALF = {
+    "sc": [(2, 0, 0), (0, 2, 0), (0, 0, 2)] + [(2, sy, sz) for sy in (-2, 2) for sz in (-2, 2)],
+    "bcc": [(1, sy, sz) for sy in (-1, 1) for sz in (-1, 1)] + [(2, 0, 0), (0, 2, 0), (0, 0, 2)],
+    "fcc": [(1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1)],
+}
+# (Each list holds one vector of every +-v pair: the bond i-j is found once from each end anyway.)
+
+# A bond is unambiguous under the minimum image only if every component is below L/2; we ask for
+# a margin (components <= 0.45 L) so that displacements and relaxation cannot flip an image.
+_MAX_COMPONENT_FRACTION = 0.45
+
+
+# ----------------------------------------------------------------------------------------------
+# Bond network
+
+def bond_network(structure):
+    """Bonds and rest lengths of the spring network of ``structure``.
+
+    Returns
+    -------
+    bonds : (M, 2) int64, i < j, unique rows, sorted.
+    rest : (M,) [m] minimum-image bond lengths in ``structure.positions`` (stress-free start).
+
+    Raises
+    ------
+    ValueError when the box is too small for the bonds to have an unambiguous minimum image
+    (SC and BCC need n_cells >= 3, FCC n_cells >= 2; random needs enough particles), or the kind
+    is unknown.
+    """
+    kind = structure.kind
+    if kind not in LATTICES:
+        raise ValueError(f"unknown lattice {kind!r}: allowed are {', '.join(LATTICES)}")
+    scale = structure.distortion_scale
+    box0 = structure.undistorted_box
+    sites0 = structure.undistorted_sites
+    n = structure.n
+    if kind == "random":
+        if n < N_NEAREST_RANDOM + 1:
+            raise ValueError(f"random networks need more than {N_NEAREST_RANDOM} particles, got {n}")
+        wrapped = np.mod(sites0, box0)
+        wrapped = np.where(wrapped >= box0, wrapped - box0, wrapped)
+        tree = cKDTree(wrapped, boxsize=box0)
+        _, idx = tree.query(wrapped, k=N_NEAREST_RANDOM + 1)
+        i = np.repeat(np.arange(n), N_NEAREST_RANDOM)
+        j = idx[:, 1:].reshape(-1)
+        if np.any(j == i) or np.any(j >= n):
+            raise ValueError("random network: coincident particles or too few neighbours")
+    else:
+        n_cells = structure.n_cells
+        min_cells = 2 if kind == "fcc" else 3
+        if n_cells is None or n_cells < min_cells:
+            raise ValueError(
+                f"{kind} bond network needs n_cells >= {min_cells} so that every bond has a unique "
+                f"minimum image, got n_cells = {n_cells}")
+        r_p = lattice_constant(kind, eta=structure.eta, sigma=structure.sigma)
+        period = 2 * n_cells
+        q = np.rint(2.0 * sites0 / r_p).astype(np.int64)
+        if np.max(np.abs(q - 2.0 * sites0 / r_p)) > 1e-6:
+            raise ValueError("structure sites are not on the lattice of its kind, eta and sigma")
+        q %= period
+        lookup = np.full((period, period, period), -1, dtype=np.int64)
+        lookup[q[:, 0], q[:, 1], q[:, 2]] = np.arange(n)
+        ii, jj = [], []
+        for v in _SHELLS_HALF[kind]:
+            qn = (q + np.array(v)) % period
+            nb = lookup[qn[:, 0], qn[:, 1], qn[:, 2]]
+            if np.any(nb < 0):
+                raise ValueError("structure sites are not a complete lattice")
+            ii.append(np.arange(n))
+            jj.append(nb)
+        i = np.concatenate(ii)
+        j = np.concatenate(jj)
+
+    # Topological bond vectors: minimum image in the undistorted undisplaced structure, then the
+    # affine distortion, then the actual displacements (positions - sites, minimum image).
+    d0 = sites0[i] - sites0[j]
+    d0 -= box0 * np.round(d0 / box0)
+    disp = np.asarray(structure.positions) - np.asarray(structure.sites)
+    disp -= structure.box * np.round(disp / structure.box)
+    vec = d0 * scale + disp[i] - disp[j]
+    limit = _MAX_COMPONENT_FRACTION * structure.box
+    if np.any(np.abs(vec) > limit):
+        worst = np.max(np.abs(vec) / structure.box)
+        raise ValueError(
+            f"box too small for the {kind} bond network: a bond spans {worst:.3f} of a box side "
+            f"(allowed <= {_MAX_COMPONENT_FRACTION}); use more cells/particles or a smaller delta")
+    lo = np.minimum(i, j)
+    hi = np.maximum(i, j)
+    pairs, first = np.unique(np.stack([lo, hi], axis=1), axis=0, return_index=True)
+    vec = (vec * np.where(lo == i, 1.0, -1.0)[:, None])[first]   # r_lo - r_hi
+    rest = np.sqrt((vec ** 2).sum(axis=1))
+    # Self-consistency: the minimum image of the actual positions is this same vector.
+    pos = np.asarray(structure.positions)
+    dp = pos[pairs[:, 0]] - pos[pairs[:, 1]]
+    dp -= structure.box * np.round(dp / structure.box)
+    if not np.allclose(dp, vec, rtol=0, atol=1e-9 * float(np.max(structure.box))):
+        raise ValueError("bond vectors disagree with the minimum image of the positions")
+    return pairs.astype(np.int64), rest
+
+
+def bonds_per_particle(bonds, n):
+    """(n,) number of bonds at each particle."""
+    return np.bincount(np.asarray(bonds).reshape(-1), minlength=n)
+
+
+# ----------------------------------------------------------------------------------------------
+# Energy, forces, virial
+
+@njit(cache=True)
+def _springs_kernel(positions, box, bonds, rest, chi, forces, virial, e_bond):
+    # Serial on purpose: bonds scatter into two rows each; serial accumulation keeps the result
+    # bit-identical whatever the number of threads (SPEC rule), and the loop is cheap (M ~ 7 N).
+    for a in range(3):
+        for b in range(3):
+            virial[a, b] = 0.0
+    for p in range(positions.shape[0]):
+        for a in range(3):
+            forces[p, a] = 0.0
+    d = np.empty(3)
+    for m in range(bonds.shape[0]):
+        i = bonds[m, 0]
+        j = bonds[m, 1]
+        r2 = 0.0
+        for a in range(3):
+            x = positions[i, a] - positions[j, a]
+            x -= box[a] * np.round(x / box[a])
+            d[a] = x
+            r2 += x * x
+        r = math.sqrt(r2)
+        stretch = r - rest[m]
+        e_bond[m] = 0.5 * chi * stretch * stretch
+        # Force on i from j: -chi (r - r0) r_ij / r.
+        g = -chi * stretch / r
+        for a in range(3):
+            f = g * d[a]
+            forces[i, a] += f
+            forces[j, a] -= f
+            for b in range(3):
+                virial[a, b] += d[a] * g * d[b]
+    total = 0.0
+    for m in range(bonds.shape[0]):
+        total += e_bond[m]
+    return total
+
+
+def springs(positions, box, bonds, rest, *, chi):
+    """Harmonic bonds ``E = sum_b chi (r_b - r0_b)^2 / 2`` (paper eqn 44 with rest lengths r0_b).
+
+    Parameters
+    ----------
+    positions : (N, 3) [m]. box : (3,) [m]. bonds : (M, 2) int64. rest : (M,) [m].
+    chi : spring constant [N/m].
+
+    Returns
+    -------
+    EFV(energy [J], forces (N, 3) [N], virial (3, 3) [J]) with
+    ``virial[a, b] = sum_bonds r_ij[a] F_ij[b]`` (``kernel.efv`` convention).
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    box = np.ascontiguousarray(box, dtype=np.float64)
+    bonds = np.ascontiguousarray(bonds, dtype=np.int64)
+    rest = np.ascontiguousarray(rest, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3), got {positions.shape}")
+    if box.shape != (3,):
+        raise ValueError(f"box must have shape (3,), got {box.shape}")
+    if bonds.ndim != 2 or bonds.shape[1] != 2 or rest.shape != (bonds.shape[0],):
+        raise ValueError(f"bonds must be (M, 2) and rest (M,), got {bonds.shape} and {rest.shape}")
+    if bonds.size and (bonds.min() < 0 or bonds.max() >= positions.shape[0]):
+        raise ValueError(f"bond indices must lie in [0, {positions.shape[0]})")
+    forces = np.empty_like(positions)
+    virial = np.empty((3, 3))
+    e_bond = np.empty(bonds.shape[0])
+    energy = _springs_kernel(positions, box, bonds, rest, float(chi), forces, virial, e_bond)
+    return EFV(float(energy), forces, virial)
+
+
+# ----------------------------------------------------------------------------------------------
+# Spring constant and modulus
+
+def chi_guess(*, Y, r0):
+    """Eqn 42 first guess of the spring constant: chi = Y / (rho_p r0^2) = (4 pi / 3) Y r0 [N/m].
+
+    Y : Young's modulus [Pa]; r0 : nearest-neighbour distance r_ij^0 (or r_p for lattices) [m].
+    (The second form uses rho_p = 3 / (4 pi r0^3), the paper's r_ij^0 = (3 / (4 pi rho_p))^(1/3).)
+    """
+    if not (Y > 0 and r0 > 0):
+        raise ValueError(f"Y and r0 must be > 0, got Y = {Y!r}, r0 = {r0!r}")
+    return 4.0 * math.pi / 3.0 * Y * r0
+
+
+def uniaxial_box(box, strain):
+    """Box after the constant-volume uniaxial strain L_z -> (1+eps) L_z, L_x,y -> L / sqrt(1+eps)."""
+    lam = 1.0 + strain
+    return np.asarray(box, dtype=float) * np.array([lam ** -0.5, lam ** -0.5, lam])
+
+
+def affine_modulus(positions, box, bonds, rest, *, chi):
+    """Constant-volume uniaxial modulus [Pa] of the network under affine deformation.
+
+    Second derivative of the spring energy per volume under L_z -> (1+eps) L_z,
+    L_x,y -> L / sqrt(1+eps), at eps = 0 (eqns 36-38: energy per volume = Y eps^2 / 2):
+    with s_b = r_b^2, s' = 2 z^2 - x^2 - y^2, s'' = 2 (x^2 + y^2 + z^2),
+    ``Y = (chi / V) sum_b [ (r')^2 + (r - r0) r'' ]``, r' = s'/(2r), r'' = s''/(2r) - s'^2/(4 r^3).
+    For a stress-free network (r = r0) this is ``(chi / (4 V)) sum_b r_b^2 (3 n_z^2 - 1)^2``.
+    Exact for Bravais lattices (affine deformation is then the equilibrium path).
+    """
+    positions = np.asarray(positions, dtype=float)
+    box = np.asarray(box, dtype=float)
+    d = positions[bonds[:, 0]] - positions[bonds[:, 1]]
+    d -= box * np.round(d / box)
+    x2 = d[:, 0] ** 2 + d[:, 1] ** 2
+    z2 = d[:, 2] ** 2
+    r = np.sqrt(x2 + z2)
+    s1 = 2.0 * z2 - x2
+    s2 = 2.0 * (x2 + z2)
+    r1 = s1 / (2.0 * r)
+    r2 = s2 / (2.0 * r) - s1 ** 2 / (4.0 * r ** 3)
+    return float(chi * np.sum(r1 ** 2 + (r - rest) * r2) / np.prod(box))
+
+
+def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxiter=20000):
+    """Spring energy [J] minimised over positions at the uniaxially strained box.
+
+    The start is the affine image of ``positions``; L-BFGS (scipy) with the analytic gradient in
+    scaled units (lengths / median rest length, energy / (chi l0^2)). Returns (energy, result).
+    """
+    positions = np.asarray(positions, dtype=float)
+    box = np.asarray(box, dtype=float)
+    new_box = uniaxial_box(box, strain)
+    l0 = float(np.median(rest))
+    x0 = (positions * (new_box / box) / l0).reshape(-1)
+    b = new_box / l0
+    r0 = np.asarray(rest, dtype=float) / l0
+    bonds = np.ascontiguousarray(bonds, dtype=np.int64)
+    n = positions.shape[0]
+    forces = np.empty((n, 3))
+    virial = np.empty((3, 3))
+    e_bond = np.empty(bonds.shape[0])
+
+    def fun(x):
+        e = _springs_kernel(x.reshape(n, 3), b, bonds, r0, 1.0, forces, virial, e_bond)
+        return e, -forces.reshape(-1).copy()
+
+    res = minimize(fun, x0, jac=True, method="L-BFGS-B",
+                   options={"maxiter": maxiter, "maxcor": 30, "ftol": 1e-16, "gtol": gtol})
+    return float(res.fun) * chi * l0 ** 2, res
+
+
+def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3):
+    """Constant-volume uniaxial modulus [Pa] with internal relaxation (small-strain limit).
+
+    Second difference of the relaxed energy: ``Y = (E(+eps) + E(-eps) - 2 E(0)) / (V eps^2)``
+    (energy per volume Y eps^2 / 2, eqns 36-38). The O(eps^2) error of the second difference is
+    checked in the tests by comparing two strain sizes.
+    """
+    if not (0 < strain < 0.1):
+        raise ValueError(f"strain must be in (0, 0.1), got {strain!r}")
+    e = {}
+    for s in (-strain, 0.0, strain):
+        energy, res = relaxed_energy(positions, box, bonds, rest, chi=chi, strain=s)
+        if not res.success and "ABNORMAL" not in str(res.message):
+            raise RuntimeError(f"relaxation at strain {s} did not converge: {res.message}")
+        e[s] = energy
+    return (e[strain] + e[-strain] - 2.0 * e[0.0]) / (float(np.prod(box)) * strain ** 2)
+
+
+def network_modulus(positions, box, bonds, rest, *, chi, relax, strain=1e-3):
+    """Constant-volume uniaxial modulus Y_MD [Pa] of the spring network (eqns 37-38, eps -> 0).
+
+    ``relax=False``: closed form for affine deformation (exact for SC/BCC/FCC, also distorted);
+    ``relax=True``: positions relaxed at +-strain (needed for random and delta-displaced networks,
+    which are not Bravais lattices). chi [N/m].
+    """
+    if relax:
+        return relaxed_modulus(positions, box, bonds, rest, chi=chi, strain=strain)
+    return affine_modulus(positions, box, bonds, rest, chi=chi)
+
+
+def needs_relaxation(structure):
+    """True unless the structure is an undisplaced (possibly distorted) Bravais lattice."""
+    return structure.kind == "random" or structure.delta > 0.0
+
+
+def calibrate_chi(structure, bonds, rest, *, Y_target=None, Y=None, strain=1e-3):
+    """Spring constant chi [N/m] for which the network modulus Y_MD equals ``Y_target`` [Pa].
+
+    Y_MD is linear in chi, so one measurement at chi = 1 N/m suffices. Default target (``Y_target``
+    None): the composite modulus Y~ of eqn 31 for the host modulus ``Y`` [Pa] and structure.eta.
+    Returns (chi [N/m], Y_MD [Pa] at that chi).
+    """
+    if Y_target is None:
+        if Y is None:
+            raise ValueError("calibrate_chi needs Y_target [Pa] or the host modulus Y [Pa]")
+        from .theory import composite_modulus
+        Y_target = composite_modulus(Y=Y, eta=structure.eta)
+    if not Y_target > 0:
+        raise ValueError(f"Y_target must be > 0 Pa, got {Y_target!r}")
+    y1 = network_modulus(structure.positions, structure.box, bonds, rest, chi=1.0,
+                         relax=needs_relaxation(structure), strain=strain)
+    if not y1 > 0:
+        raise RuntimeError(f"network has no uniaxial stiffness (Y_MD per unit chi = {y1})")
+    chi = Y_target / y1
+    return chi, chi * y1
