@@ -1,0 +1,542 @@
+"""Ewald sums for z-aligned point dipoles in an orthorhombic periodic box.
+
+Gaussian form times ``prefactor`` (SI: prefactor = 1/(4 pi EPS0 eps_m) [m/F], so energies are in J
+when mu is in C m and lengths in m).  M2 = sum_i mu_i^2, M_z = sum_i mu_i, V = Lx Ly Lz.
+
+    U = U_real + U_recip + U_self + U_surface
+
+- real space (pair u_ij = mu_i mu_j [B(r) - z^2 C(r)], r = r_i - r_j minimum image, r < r_cut):
+  B = [erfc(a r) + (2 a r/sqrt(pi)) e^{-a^2 r^2}] / r^3,
+  C = [3 erfc(a r) + (2 a r/sqrt(pi)) (3 + 2 a^2 r^2) e^{-a^2 r^2}] / r^5,
+  D = [15 erfc(a r) + (2 a r/sqrt(pi)) (15 + 10 a^2 r^2 + 4 a^4 r^4) e^{-a^2 r^2}] / r^7,
+  F_i = mu_i mu_j [C r + 2 z C z_hat - z^2 D r]   (dB/dr = -r C, dC/dr = -r D).
+- reciprocal: U = (2 pi / V) sum_{k != 0} e^{-k^2/4a^2} (k_z^2 / k^2) |S(k)|^2,
+  S(k) = sum_j mu_j e^{i k.r_j}; the k_z = 0 plane contributes nothing and k, -k are equal, so
+  we sum k_z > 0 and double.  k = 2 pi (n_x/L_x, n_y/L_y, n_z/L_z) inside the ellipsoid
+  sum_a (n_a / k_max_a)^2 <= 1.
+- self: -(2 a^3 / (3 sqrt(pi))) M2.
+- surface: (2 pi / V) D_z M_z^2 with D_z from ``boundary`` (see ``BOUNDARIES``).
+
+Virial convention of ``kernel.efv`` (W_ab = sum_pairs r_a F_b = -dU/d eps_ba for r -> (1+eps) r with
+the dipoles fixed in the lab frame).  Reciprocal virial (derived here by differentiating U with
+k -> (1 - eps^T) k; it is Aguado & Madden's eq. 46 with M_a = delta_az S):
+  W_ab = (2 pi / V) sum_k |S|^2 [ f (delta_ab - 2 k_a k_b (1/k^2 + 1/4a^2)) + 2 g k_b k_z delta_az ],
+  g = e^{-k^2/4a^2}/k^2, f = g k_z^2.  Surface: W_aa = (2 pi M_z^2 / V) (D - L_a dD/dL_a).
+All checked against finite differences of the energy in tests/test_ewald.py.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from . import demag
+from .efv import EFV, total
+
+BOUNDARIES = ("tinfoil", "vacuum-box", "vacuum-box-center", "vacuum-sphere", "slab")
+"""Boundary conventions: tin-foil (no surface term), box-shaped vacuum sample (volume-averaged
+Aharoni factor), box-shaped sample seen at its centre (centre depolarising factor), sphere
+(D = 1/3) and slab normal to z (D = 1, Yeh & Berkowitz)."""
+
+_SQRT_PI = math.sqrt(math.pi)
+
+
+@dataclass(frozen=True)
+class EwaldParams:
+    """Ewald parameters and their error estimates.
+
+    alpha : splitting parameter [1/m]; r_cut : real-space cutoff [m] (below half the shortest side);
+    k_max : integer reciprocal cutoffs (n_x, n_y, n_z) of the ellipsoidal cut;
+    est_force_error : estimated absolute RMS force error [N] (|dF| per particle, rms over particles);
+    est_energy_error : estimated systematic energy error per particle [J] (mean-field cutoff tails);
+    est_real_force_error, est_recip_force_error : the two parts [N];
+    accuracy : the relative target the parameters were tuned for (None if set by hand).
+    mesh, order : optional PME parameters for ``reciprocal_method="pme"``.
+    """
+
+    alpha: float
+    r_cut: float
+    k_max: tuple
+    est_force_error: float = float("nan")
+    est_energy_error: float = float("nan")
+    est_real_force_error: float = float("nan")
+    est_recip_force_error: float = float("nan")
+    accuracy: float | None = None
+    mesh: tuple | None = None
+    order: int | None = None
+
+
+# --------------------------------------------------------------------------------------------
+# validation helpers
+def _as_box(box):
+    box = np.asarray(box, dtype=np.float64)
+    if box.shape != (3,) or not np.all(np.isfinite(box)) or np.any(box <= 0):
+        raise ValueError(f"box must be three finite positive lengths [Lx, Ly, Lz] in m, got {box!r}")
+    return box
+
+
+def _as_system(positions, mu, box):
+    box = _as_box(box)
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3), got {positions.shape}")
+    mu = np.asarray(mu, dtype=np.float64)
+    if mu.shape != (positions.shape[0],):
+        raise ValueError(f"mu must have shape (N,) = ({positions.shape[0]},), got {mu.shape}")
+    if not np.all(np.isfinite(positions)) or not np.all(np.isfinite(mu)):
+        raise ValueError("positions and mu must be finite (found NaN or inf)")
+    # Wrap into [0, L): the cell list needs it; the energy is periodic so this changes nothing.
+    positions = np.ascontiguousarray(positions - np.floor(positions / box) * box)
+    positions = np.where(positions >= box, positions - box, positions)
+    return positions, np.ascontiguousarray(mu), box
+
+
+def _check_alpha(alpha):
+    if not (np.isfinite(alpha) and alpha > 0):
+        raise ValueError(f"alpha must be a finite positive inverse length [1/m], got {alpha!r}")
+
+
+def _check_rcut(r_cut, box):
+    if not (np.isfinite(r_cut) and r_cut > 0):
+        raise ValueError(f"r_cut must be a finite positive length [m], got {r_cut!r}")
+    if r_cut >= 0.5 * box.min():
+        raise ValueError(
+            f"r_cut must be below half the shortest box side (minimum image): got {r_cut:.6g} m "
+            f"for shortest side {box.min():.6g} m (limit {0.5 * box.min():.6g} m); "
+            "raise alpha and k_max instead (ewald.tune does this)")
+
+
+def _check_kmax(k_max):
+    try:
+        km = tuple(int(v) for v in k_max)
+    except TypeError:
+        raise ValueError(f"k_max must be three non-negative integers (n_x, n_y, n_z), got {k_max!r}")
+    if len(km) != 3 or any(v < 0 for v in km) or any(int(v) != v for v in k_max):
+        raise ValueError(f"k_max must be three non-negative integers (n_x, n_y, n_z), got {k_max!r}")
+    return km
+
+
+# --------------------------------------------------------------------------------------------
+# real space
+@njit(cache=True)
+def _cell_list(pos, box, nc):
+    n = pos.shape[0]
+    ncell = nc[0] * nc[1] * nc[2]
+    cell_of = np.empty(n, np.int64)
+    counts = np.zeros(ncell + 1, np.int64)
+    for i in range(n):
+        cx = min(int(pos[i, 0] / box[0] * nc[0]), nc[0] - 1)
+        cy = min(int(pos[i, 1] / box[1] * nc[1]), nc[1] - 1)
+        cz = min(int(pos[i, 2] / box[2] * nc[2]), nc[2] - 1)
+        c = (cx * nc[1] + cy) * nc[2] + cz
+        cell_of[i] = c
+        counts[c + 1] += 1
+    start = np.cumsum(counts)
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        c = cell_of[i]
+        order[fill[c]] = i
+        fill[c] += 1
+    return cell_of, start, order
+
+
+@njit(cache=True, parallel=True)
+def _real_kernel(pos, mu, box, alpha, rc, nc, cell_of, start, order, e_i, f, w, field, bad):
+    """Full (i, all j) loop: each particle's rows are written by one thread only."""
+    n = pos.shape[0]
+    rc2 = rc * rc
+    a2 = alpha * alpha
+    c0 = 2.0 * alpha / math.sqrt(math.pi)
+    for i in prange(n):
+        c = cell_of[i]
+        cx = c // (nc[1] * nc[2])
+        cy = (c // nc[2]) % nc[1]
+        cz = c % nc[2]
+        nox = 3 if nc[0] >= 3 else nc[0]
+        noy = 3 if nc[1] >= 3 else nc[1]
+        noz = 3 if nc[2] >= 3 else nc[2]
+        ei = 0.0
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        phi = 0.0
+        wxx = 0.0
+        wxy = 0.0
+        wxz = 0.0
+        wyx = 0.0
+        wyy = 0.0
+        wyz = 0.0
+        wzx = 0.0
+        wzy = 0.0
+        wzz = 0.0
+        nbad = 0
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        zi = pos[i, 2]
+        for ox in range(nox):
+            ccx = (cx + ox - 1) % nc[0] if nc[0] >= 3 else ox
+            for oy in range(noy):
+                ccy = (cy + oy - 1) % nc[1] if nc[1] >= 3 else oy
+                for oz in range(noz):
+                    ccz = (cz + oz - 1) % nc[2] if nc[2] >= 3 else oz
+                    cc = (ccx * nc[1] + ccy) * nc[2] + ccz
+                    for jj in range(start[cc], start[cc + 1]):
+                        j = order[jj]
+                        if j == i:
+                            continue
+                        dx = xi - pos[j, 0]
+                        dy = yi - pos[j, 1]
+                        dz = zi - pos[j, 2]
+                        dx -= box[0] * round(dx / box[0])
+                        dy -= box[1] * round(dy / box[1])
+                        dz -= box[2] * round(dz / box[2])
+                        r2 = dx * dx + dy * dy + dz * dz
+                        if r2 >= rc2:
+                            continue
+                        if r2 == 0.0:
+                            nbad += 1
+                            continue
+                        r = math.sqrt(r2)
+                        ir2 = 1.0 / r2
+                        ar2 = a2 * r2
+                        ex = c0 * r * math.exp(-ar2)
+                        erc = math.erfc(alpha * r)
+                        B = (erc + ex) * ir2 / r
+                        C = (3.0 * erc + ex * (3.0 + 2.0 * ar2)) * ir2 * ir2 / r
+                        D = (15.0 * erc + ex * (15.0 + ar2 * (10.0 + 4.0 * ar2))) * ir2 * ir2 * ir2 / r
+                        mj = mu[j]
+                        pot = mj * (B - dz * dz * C)
+                        phi += pot
+                        s = mj * (C - dz * dz * D)
+                        gx = s * dx
+                        gy = s * dy
+                        gz = s * dz + 2.0 * mj * dz * C
+                        fx += gx
+                        fy += gy
+                        fz += gz
+                        wxx += dx * gx
+                        wxy += dx * gy
+                        wxz += dx * gz
+                        wyx += dy * gx
+                        wyy += dy * gy
+                        wyz += dy * gz
+                        wzx += dz * gx
+                        wzy += dz * gy
+                        wzz += dz * gz
+        mi = mu[i]
+        e_i[i] = 0.5 * mi * phi
+        field[i] = -phi
+        f[i, 0] = mi * fx
+        f[i, 1] = mi * fy
+        f[i, 2] = mi * fz
+        # each pair is visited from both ends: half of r_a F_b per visit
+        w[i, 0] = 0.5 * mi * wxx
+        w[i, 1] = 0.5 * mi * wxy
+        w[i, 2] = 0.5 * mi * wxz
+        w[i, 3] = 0.5 * mi * wyx
+        w[i, 4] = 0.5 * mi * wyy
+        w[i, 5] = 0.5 * mi * wyz
+        w[i, 6] = 0.5 * mi * wzx
+        w[i, 7] = 0.5 * mi * wzy
+        w[i, 8] = 0.5 * mi * wzz
+        bad[i] = nbad
+
+
+def _real_raw(positions, mu, box, alpha, r_cut):
+    """Gaussian-form real-space per-particle energy, forces, per-particle virial, field."""
+    n = positions.shape[0]
+    nc = np.maximum(1, np.floor(box / r_cut).astype(np.int64))
+    # cap the number of cells (a sparse system with a tiny cutoff would allocate too many)
+    while nc.prod() > max(27, 4 * n) and nc.max() > 3:
+        nc = np.where(nc == nc.max(), np.maximum(3, nc // 2), nc)
+    cell_of, start, order = _cell_list(positions, box, nc)
+    e_i = np.empty(n)
+    f = np.empty((n, 3))
+    w = np.empty((n, 9))
+    field = np.empty(n)
+    bad = np.empty(n, np.int64)
+    _real_kernel(positions, mu, box, float(alpha), float(r_cut), nc, cell_of, start, order,
+                 e_i, f, w, field, bad)
+    if bad.any():
+        i = int(np.argmax(bad > 0))
+        raise ValueError(f"positions overlap exactly: particle {i} coincides with another particle "
+                         "(or its periodic image); point dipoles need distinct positions")
+    return e_i, f, w, field
+
+
+def real_space(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
+    """Real-space Ewald term for z-dipoles.
+
+    positions (N, 3) [m]; mu (N,) z-moments [C m]; box (3,) [m]; alpha [1/m]; r_cut [m] (< half the
+    shortest side); prefactor [m/F] (1/(4 pi EPS0 eps_m)).  Returns EFV in J, N, J.
+    """
+    positions, mu, box = _as_system(positions, mu, box)
+    _check_alpha(alpha)
+    _check_rcut(r_cut, box)
+    e_i, f, w, _ = _real_raw(positions, mu, box, alpha, r_cut)
+    # serial reductions over per-particle arrays: identical for any thread count
+    return EFV(prefactor * float(np.sum(e_i)), prefactor * f,
+               prefactor * np.sum(w, axis=0).reshape(3, 3))
+
+
+# --------------------------------------------------------------------------------------------
+# reciprocal space
+def _kgroups(k_max):
+    """(n_x, n_y) columns of the half-space ellipsoid with their n_z extent (n_z = 1..nzmax)."""
+    kx, ky, kz = k_max
+    if kz == 0:
+        return np.zeros((0, 3), np.int64)
+    cols = []
+    for nx in range(-kx, kx + 1):
+        for ny in range(-ky, ky + 1):
+            q = (nx / kx) ** 2 if kx else (0.0 if nx == 0 else 2.0)
+            q += (ny / ky) ** 2 if ky else (0.0 if ny == 0 else 2.0)
+            if q > 1.0:
+                continue
+            nzmax = int(math.floor(kz * math.sqrt(max(0.0, 1.0 - q)) + 1e-12))
+            if nzmax >= 1:
+                cols.append((nx, ny, nzmax))
+    return np.array(cols, dtype=np.int64).reshape(-1, 3)
+
+
+@njit(cache=True)
+def _tables(pos, box, kx, ky, kz):
+    n = pos.shape[0]
+    ex = np.empty((n, 2 * kx + 1), np.complex128)
+    ey = np.empty((n, 2 * ky + 1), np.complex128)
+    ez = np.empty((n, kz + 1), np.complex128)
+    for i in range(n):
+        e1 = complex(math.cos(2 * math.pi * pos[i, 0] / box[0]), math.sin(2 * math.pi * pos[i, 0] / box[0]))
+        ex[i, kx] = 1.0
+        for m in range(1, kx + 1):
+            ex[i, kx + m] = ex[i, kx + m - 1] * e1
+            ex[i, kx - m] = ex[i, kx + m].conjugate()
+        e1 = complex(math.cos(2 * math.pi * pos[i, 1] / box[1]), math.sin(2 * math.pi * pos[i, 1] / box[1]))
+        ey[i, ky] = 1.0
+        for m in range(1, ky + 1):
+            ey[i, ky + m] = ey[i, ky + m - 1] * e1
+            ey[i, ky - m] = ey[i, ky + m].conjugate()
+        e1 = complex(math.cos(2 * math.pi * pos[i, 2] / box[2]), math.sin(2 * math.pi * pos[i, 2] / box[2]))
+        ez[i, 0] = 1.0
+        for m in range(1, kz + 1):
+            ez[i, m] = ez[i, m - 1] * e1
+    return ex, ey, ez
+
+
+@njit(cache=True, parallel=True)
+def _structure_factor(mu, ex, ey, ez, cols, offs, kx, ky, S):
+    """S[k] for the k-vectors of each column; columns in parallel (each writes its own S rows)."""
+    n = mu.shape[0]
+    for c in prange(cols.shape[0]):
+        nx = cols[c, 0] + kx
+        ny = cols[c, 1] + ky
+        nzmax = cols[c, 2]
+        o = offs[c]
+        for m in range(nzmax):
+            S[o + m] = 0.0
+        for j in range(n):
+            exy = mu[j] * ex[j, nx] * ey[j, ny]
+            for m in range(nzmax):
+                S[o + m] += exy * ez[j, m + 1]
+
+
+@njit(cache=True, parallel=True)
+def _recip_forces(mu, ex, ey, ez, cols, offs, kx, ky, S, coef, kvec, f, field):
+    """F_i = sum_k coef_k k mu_i Im(e^{ik.r_i} S_k*); field_i = -sum_k coef_k Re(e^{ik.r_i} S_k*)."""
+    n = mu.shape[0]
+    for i in prange(n):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        phi = 0.0
+        for c in range(cols.shape[0]):
+            nx = cols[c, 0] + kx
+            ny = cols[c, 1] + ky
+            nzmax = cols[c, 2]
+            o = offs[c]
+            exy = ex[i, nx] * ey[i, ny]
+            for m in range(nzmax):
+                e = exy * ez[i, m + 1]
+                s = S[o + m]
+                re = e.real * s.real + e.imag * s.imag
+                im = e.imag * s.real - e.real * s.imag
+                t = coef[o + m] * im
+                fx += t * kvec[o + m, 0]
+                fy += t * kvec[o + m, 1]
+                fz += t * kvec[o + m, 2]
+                phi += coef[o + m] * re
+        f[i, 0] = mu[i] * fx
+        f[i, 1] = mu[i] * fy
+        f[i, 2] = mu[i] * fz
+        field[i] = -phi
+
+
+def _recip_raw(positions, mu, box, alpha, k_max, need_forces=True):
+    """Gaussian-form reciprocal energy, forces, virial (3,3) and field."""
+    n = positions.shape[0]
+    V = float(np.prod(box))
+    cols = _kgroups(k_max)
+    if cols.shape[0] == 0:
+        return 0.0, np.zeros((n, 3)), np.zeros((3, 3)), np.zeros(n)
+    offs = np.concatenate(([0], np.cumsum(cols[:, 2])))
+    nk = int(offs[-1])
+    # k-vectors in the order the kernels walk them
+    nvec = np.empty((nk, 3))
+    for c, (nx, ny, nzmax) in enumerate(cols):
+        o = offs[c]
+        nvec[o:o + nzmax, 0] = nx
+        nvec[o:o + nzmax, 1] = ny
+        nvec[o:o + nzmax, 2] = np.arange(1, nzmax + 1)
+    kvec = 2.0 * np.pi * nvec / box
+    k2 = np.sum(kvec * kvec, axis=1)
+    g = np.exp(-k2 / (4.0 * alpha * alpha)) / k2
+    fw = g * kvec[:, 2] ** 2                      # e^{-k^2/4a^2} k_z^2 / k^2
+    ex, ey, ez = _tables(positions, box, int(k_max[0]), int(k_max[1]), int(k_max[2]))
+    S = np.empty(nk, np.complex128)
+    _structure_factor(mu, ex, ey, ez, cols, offs, int(k_max[0]), int(k_max[1]), S)
+    S2 = S.real ** 2 + S.imag ** 2
+    # half space (k_z > 0) doubled
+    energy = (4.0 * np.pi / V) * float(np.sum(fw * S2))
+    h = 1.0 / k2 + 1.0 / (4.0 * alpha * alpha)
+    wts = (4.0 * np.pi / V) * S2
+    vir = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            term = fw * ((1.0 if a == b else 0.0) - 2.0 * kvec[:, a] * kvec[:, b] * h)
+            if a == 2:
+                term = term + 2.0 * g * kvec[:, b] * kvec[:, 2]
+            vir[a, b] = float(np.sum(wts * term))
+    f = np.zeros((n, 3))
+    field = np.zeros(n)
+    if need_forces:
+        coef = (8.0 * np.pi / V) * fw
+        _recip_forces(mu, ex, ey, ez, cols, offs, int(k_max[0]), int(k_max[1]), S, coef,
+                      np.ascontiguousarray(kvec), f, field)
+    return energy, f, vir, field
+
+
+def reciprocal(positions, mu, box, *, alpha, k_max, prefactor) -> EFV:
+    """Reciprocal-space Ewald term for z-dipoles (structure-factor sum, k_z > 0 half space).
+
+    positions (N, 3) [m]; mu (N,) [C m]; box (3,) [m]; alpha [1/m]; k_max (n_x, n_y, n_z) integer
+    cutoffs of the ellipsoid sum_a (n_a/k_max_a)^2 <= 1; prefactor [m/F].  Returns EFV (J, N, J).
+    """
+    positions, mu, box = _as_system(positions, mu, box)
+    _check_alpha(alpha)
+    km = _check_kmax(k_max)
+    e, f, vir, _ = _recip_raw(positions, mu, box, alpha, km)
+    return EFV(prefactor * e, prefactor * f, prefactor * vir)
+
+
+# --------------------------------------------------------------------------------------------
+# self and surface
+def self_term(mu, box, *, alpha, prefactor) -> EFV:
+    """Self energy -(2 alpha^3 / (3 sqrt(pi))) sum mu_i^2 (times prefactor) [J]; no forces, no virial
+    (it does not depend on positions or box at fixed alpha)."""
+    _as_box(box)
+    _check_alpha(alpha)
+    mu = np.asarray(mu, dtype=np.float64)
+    e = -(2.0 * alpha ** 3 / (3.0 * _SQRT_PI)) * float(np.sum(mu * mu))
+    return EFV(prefactor * e, np.zeros((mu.shape[0], 3)), np.zeros((3, 3)))
+
+
+def depolarisation_factor(box, boundary) -> tuple[float, np.ndarray]:
+    """D_z [1] of a boundary convention and its gradient dD_z/dL_a [1/m] (zero for fixed shapes)."""
+    box = _as_box(box)
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(BOUNDARIES)}")
+    if boundary == "tinfoil":
+        return 0.0, np.zeros(3)
+    if boundary == "vacuum-sphere":
+        return 1.0 / 3.0, np.zeros(3)
+    if boundary == "slab":
+        return 1.0, np.zeros(3)
+    if boundary == "vacuum-box":
+        return demag.prism_demag_z(*box), demag.prism_demag_z_grad(*box)
+    return demag.prism_center_depol_z(*box), demag.prism_center_depol_z_grad(*box)
+
+
+def surface(positions, mu, box, *, boundary, prefactor) -> EFV:
+    """Surface (boundary) term (2 pi / V) D_z M_z^2 (times prefactor) [J], M_z = sum mu_i.
+
+    It depends on positions only through nothing at all (M_z is position independent for fixed
+    dipoles), so its forces are exactly zero.  Virial W_aa = (2 pi M_z^2 / V)(D - L_a dD/dL_a),
+    consistent with -dU/d(strain) for every diagonal box deformation (volume changes included);
+    fixed-shape terms (sphere, slab) are isotropic and add nothing to W_zz - (W_xx + W_yy)/2.
+    """
+    box = _as_box(box)
+    mu = np.asarray(mu, dtype=np.float64)
+    n = mu.shape[0]
+    D, dD = depolarisation_factor(box, boundary)
+    V = float(np.prod(box))
+    Mz = float(np.sum(mu))
+    c = 2.0 * np.pi * Mz * Mz / V
+    vir = np.diag(c * (D - box * dD))
+    return EFV(prefactor * c * D, np.zeros((n, 3)), prefactor * vir)
+
+
+# --------------------------------------------------------------------------------------------
+# sum, field
+def _params_tuple(params):
+    if not isinstance(params, EwaldParams):
+        raise ValueError(f"params must be an ewald.EwaldParams (see ewald.tune), got {type(params).__name__}")
+    return params.alpha, params.r_cut, params.k_max
+
+
+def dipolar(positions, mu, box, *, params, boundary, prefactor, reciprocal_method="ewald") -> EFV:
+    """Total dipolar energy [J], forces [N] and virial [J]: real + reciprocal + self + surface.
+
+    params : EwaldParams (``tune``); boundary : one of BOUNDARIES; prefactor [m/F];
+    reciprocal_method : "ewald" (structure factor, this module) or "pme" (kernel.pme.reciprocal,
+    needs params.mesh and params.order).
+    """
+    alpha, r_cut, k_max = _params_tuple(params)
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(BOUNDARIES)}")
+    positions, mu, box = _as_system(positions, mu, box)
+    terms = [real_space(positions, mu, box, alpha=alpha, r_cut=r_cut, prefactor=prefactor)]
+    if reciprocal_method == "ewald":
+        terms.append(reciprocal(positions, mu, box, alpha=alpha, k_max=k_max, prefactor=prefactor))
+    elif reciprocal_method == "pme":
+        from . import pme  # Engineer E's module; imported lazily so ewald works without it
+        if params.mesh is None or params.order is None:
+            raise ValueError("reciprocal_method='pme' needs params.mesh and params.order")
+        terms.append(pme.reciprocal(positions, mu, box, alpha=alpha, mesh=params.mesh,
+                                    order=params.order, prefactor=prefactor))
+    else:
+        raise ValueError(f"unknown reciprocal_method {reciprocal_method!r}; allowed: 'ewald', 'pme'")
+    terms.append(self_term(mu, box, alpha=alpha, prefactor=prefactor))
+    terms.append(surface(positions, mu, box, boundary=boundary, prefactor=prefactor))
+    return total(*terms)
+
+
+def field_z(positions, mu, box, *, params, boundary) -> np.ndarray:
+    """Gaussian-form z-field at each dipole from all the others and all periodic images [C/m^2].
+
+    E_i = -dU/dmu_i / prefactor (U the total Ewald energy with the given boundary); the SI field in
+    a matrix of permittivity eps_m is prefactor * E_i = E_i / (4 pi EPS0 eps_m) [V/m].  The self
+    term removes the dipole's own field; the images of i itself are included.
+    """
+    alpha, r_cut, k_max = _params_tuple(params)
+    positions, mu, box = _as_system(positions, mu, box)
+    _check_alpha(alpha)
+    _check_rcut(r_cut, box)
+    km = _check_kmax(k_max)
+    D, _ = depolarisation_factor(box, boundary)
+    _, _, _, fr = _real_raw(positions, mu, box, alpha, r_cut)
+    _, _, _, fk = _recip_raw(positions, mu, box, alpha, km)
+    V = float(np.prod(box))
+    return fr + fk + (4.0 * alpha ** 3 / (3.0 * _SQRT_PI)) * mu - (4.0 * np.pi / V) * D * np.sum(mu)
+
+
+# --------------------------------------------------------------------------------------------
+# error estimates and tuning
+def force_scale(box, n, mu_rms, *, prefactor) -> float:
+    """Reference force 3 prefactor mu_rms^2 / d^4 [N], d = (V/n)^(1/3) (head-to-tail at the mean
+    spacing): accuracies are RMS force errors relative to it."""
+    box = _as_box(box)
+    d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
+    return 3.0 * prefactor * mu_rms ** 2 / d ** 4
