@@ -1,0 +1,309 @@
+"""Figures from stored cubes: synthetic cubes with the store schema, analytic helper checks."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from numpy.testing import assert_allclose
+
+from pipeline import figures
+from pipeline.figures import locate_extrema, make_figure, seed_mean, zero_crossings
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+# ------------------------------------------------------------------------------ helpers
+def test_zero_crossings_sine():
+    # sin(pi x) on [0.05, 3.95] crosses at 1, 2, 3; linear interpolation error is O(h^2).
+    x = np.linspace(0.05, 3.95, 400)
+    assert_allclose(zero_crossings(x, np.sin(np.pi * x)), [1, 2, 3], atol=1e-3)
+
+
+def test_zero_crossings_linear_exact_and_touching():
+    x = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    assert_allclose(zero_crossings(x, 2 * x - 3), [1.5], atol=1e-12)  # exact for a line
+    # (x-2)^2 touches zero at a sample without a sign change: no crossing.
+    assert zero_crossings(x, (x - 2) ** 2).size == 0
+    # an exact zero sample between opposite signs counts once.
+    assert_allclose(zero_crossings(x, x - 2), [2.0])
+    # NaNs are skipped.
+    y = np.array([-1.0, np.nan, 1.0, 1.0, 1.0])
+    assert_allclose(zero_crossings(x, y), [1.0])
+
+
+def test_locate_extrema_cubic_product():
+    # U = (l-0.8)(l-1.6)(l-2): U' = 3l^2 - 8.8l + 6.08, stationary points (8.8 -+ sqrt(4.48))/6
+    ell = np.linspace(0.4, 2.5, 43)
+    U = (ell - 0.8) * (ell - 1.6) * (ell - 2.0)
+    mx, mn = locate_extrema(ell, U)
+    lmax, lmin = (8.8 - np.sqrt(4.48)) / 6, (8.8 + np.sqrt(4.48)) / 6
+    assert mx.shape == (1, 2) and mn.shape == (1, 2)
+    assert_allclose(mx[0, 0], lmax, atol=1e-3)
+    assert_allclose(mn[0, 0], lmin, atol=1e-3)
+    Uf = lambda l: (l - 0.8) * (l - 1.6) * (l - 2.0)  # noqa: E731
+    assert_allclose([mx[0, 1], mn[0, 1]], [Uf(lmax), Uf(lmin)], atol=1e-6)
+
+
+def test_locate_extrema_non_polynomial():
+    # U = -exp(-(l-0.7664)^2/0.05) + 0.5 exp(-(l-1.6565)^2/0.1) ... a smooth non-cubic curve
+    # with a minimum near 0.7664 and a maximum near 1.6565 (the paper's BCC values, swapped
+    # role); the stationary points are computed independently by bisection on U'.
+    def U(l):
+        return -np.exp(-((l - 0.7664) ** 2) / 0.05) + 0.5 * np.exp(-((l - 1.6565) ** 2) / 0.1)
+
+    def dU(l, h=1e-6):
+        return (U(l + h) - U(l - h)) / (2 * h)
+
+    def bisect(a, b):
+        for _ in range(80):
+            m = 0.5 * (a + b)
+            a, b = (m, b) if np.sign(dU(m)) == np.sign(dU(a)) else (a, m)
+        return 0.5 * (a + b)
+
+    ell = np.linspace(0.4, 2.5, 43)
+    mx, mn = locate_extrema(ell, U(ell))
+    assert_allclose(mn[:, 0], [bisect(0.6, 0.9)], atol=1e-3)
+    assert_allclose(mx[:, 0], [bisect(1.4, 1.9)], atol=1e-3)
+
+
+def test_locate_extrema_monotonic_has_none():
+    mx, mn = locate_extrema(np.linspace(0, 1, 11), np.linspace(0, 1, 11) ** 2)
+    assert mx.shape == (0, 2) and mn.shape == (0, 2)
+
+
+def test_seed_mean_standard_error():
+    da = xr.DataArray([[1.0, 3.0], [2.0, np.nan]], dims=("E", "seed"))
+    m, e = seed_mean(da)
+    assert_allclose(m.values, [2.0, 2.0])
+    # std(ddof=1) of (1, 3) is sqrt(2); over sqrt(2) gives 1. One seed: 0.
+    assert_allclose(e.values, [1.0, 0.0])
+    err = xr.DataArray([[0.3, 0.4], [0.1, 0.1]], dims=("E", "seed"))
+    m, e = seed_mean(da, err)
+    assert_allclose(e.values[0], np.sqrt(1.0 + (0.09 + 0.16) / 4))
+
+
+# ------------------------------------------------------------------------------ cubes
+def _ds(coords, data_vars, **attrs):
+    """Dataset from {dim: (values, units, long_name)} and {var: (dims, array, units)}."""
+    c = {d: xr.DataArray(np.asarray(v), dims=(d,), attrs={"units": u, "long_name": ln})
+         for d, (v, u, ln) in coords.items()}
+    dv = {k: xr.DataArray(a, dims=dims, attrs={"units": u}) for k, (dims, a, u) in
+          data_vars.items()}
+    base = dict(eps_m=2.0, eps_p=100.0, sigma=200e-9, Y=1e5, eta=0.0083)
+    base.update(attrs)
+    return xr.Dataset(dv, coords=c, attrs=base)
+
+
+LAT = (["sc", "bcc", "fcc", "random"], "", "lattice")
+BND = (["tinfoil", "vacuum-box"], "", "boundary")
+
+
+def _status(shape, bad_index=None):
+    s = np.full(shape, "converged", dtype=object)
+    if bad_index is not None:
+        s[bad_index] = "clamped"
+    return s
+
+
+def cube_fig6(name="fig6"):
+    E = np.array([0, 50e6, 100e6, 150e6, 200e6, 250e6])
+    seeds = np.arange(2)
+    sign = np.array([-1.0, 2.0, 1.0, -1.5])[:, None, None, None]
+    b = np.array([1.0, 0.5])[None, :, None, None]
+    strain = 1e-4 * sign * b * (E[None, None, :, None] / 250e6) ** 2 * (1 + 0.05 * seeds)
+    strain = np.broadcast_to(strain, (4, 2, 6, 2)).copy()
+    return _ds({"lattice": LAT, "boundary": BND, "E": (E, "V/m", "applied field"),
+                "seed": (seeds, "", "seed")},
+               {"strain": (("lattice", "boundary", "E", "seed"), strain, "1"),
+                "strain_err": (("lattice", "boundary", "E", "seed"), 1e-6 + 0 * strain, "1"),
+                "status": (("lattice", "boundary", "E", "seed"),
+                           _status(strain.shape, (0, 0, 5, 1)), ""),
+                "strain_maxwell": (("E",), -4.42e-17 * E**2, "1")}, name=name)
+
+
+def cube_fig7():
+    E = np.linspace(0, 250e6, 6)
+    eta = np.array([0.0083, 0.064])
+    s = 1e-4 * (eta[:, None] / 0.0083) * (E[None] / 250e6) ** 2
+    return _ds({"eta": (eta, "", "volume fraction"), "E": (E, "V/m", "field")},
+               {"strain": (("eta", "E"), s, "1"), "strain_err": (("eta", "E"), 0.1 * s, "1")},
+               lattice="bcc")
+
+
+def cube_fig8():
+    delta = np.linspace(0, 1.4, 8)
+    seeds = np.arange(3)
+    base = np.array([-1.0, 1.0, 0.5, -2.0])[:, None, None]
+    s = 1e-4 * (base * np.cos(delta)[None, :, None] + 0.01 * seeds[None, None, :])
+    return _ds({"lattice": LAT, "delta": (delta, "sigma", "randomness"),
+                "seed": (seeds, "", "seed")},
+               {"strain": (("lattice", "delta", "seed"), s, "1"),
+                "strain_err": (("lattice", "delta", "seed"), 1e-6 + 0 * s, "1")}, E=250e6)
+
+
+def cube_fig9():
+    ell = np.linspace(0.4, 2.5, 43)
+    seeds = np.arange(2)
+    shapes = np.stack([-(1 / ell**3) + 0.5 * np.sqrt(ell),
+                       (ell - 0.8) * (ell - 1.6) * (ell - 2.0),
+                       (ell - 0.6) * (ell - 1.2) * (ell - 2.2),
+                       -0.2 + 0.1 * ell])
+    U = 1e-22 * np.broadcast_to(shapes[:, None, :, None], (4, 3, 43, 2)).copy()
+    return _ds({"lattice": LAT, "boundary": (["tinfoil", "vacuum-box", "vacuum-box-center"], "",
+                                             "boundary"),
+                "ell": (ell, "", "c/a"), "seed": (seeds, "", "seed")},
+               {"U_el": (("lattice", "boundary", "ell", "seed"), U, "J")}, E=1e6)
+
+
+def cube_fig10(with_pd=True):
+    ell = np.linspace(0.4, 2.5, 22)
+    lat = (["sc", "bcc", "fcc"], "", "lattice")
+    U = np.stack([-(1 / ell**3) + 0.5 * np.sqrt(ell),
+                  (ell - 0.8) * (ell - 1.6) * (ell - 2.0),
+                  (ell - 0.6) * (ell - 1.2) * (ell - 2.2)])
+    pd = -np.gradient(U, ell, axis=1)
+    s = 1e-4 * pd[:, None, :] * np.ones((1, 2, 1))
+    dv = {"strain": (("lattice", "boundary", "ell"), s, "1"),
+          "strain_err": (("lattice", "boundary", "ell"), 1e-6 + 0 * s, "1")}
+    if with_pd:
+        dv["strain_pd"] = (("lattice", "boundary", "ell"), 1.1 * s, "1")
+    else:
+        dv["U_el"] = (("lattice", "boundary", "ell"), 1e-22 * U[:, None, :] * np.ones((1, 2, 1)),
+                      "J")
+    return _ds({"lattice": lat, "boundary": BND, "ell": (ell, "", "c/a")}, dv, E=250e6)
+
+
+def cube_fig11():
+    return _ds({"lattice": (["sc", "bcc", "fcc"], "", "lattice")},
+               {"E_c": (("lattice",), np.array([480e6, 520e6, 600e6]), "V/m")})
+
+
+def cube_fig5():
+    t = np.linspace(0, 1e-4, 200)
+    s = 0.12 * (1 - np.exp(-t / 2e-5))
+    return _ds({"time": (t, "s", "time")},
+               {"P_z": (("time",), 10 * np.exp(-t / 2e-5), "Pa"),
+                "P_xy": (("time",), -10 * np.exp(-t / 2e-5), "Pa"),
+                "strain_t": (("time",), s, "1"), "strain": ((), s[-1], "1")},
+               lattice="fcc", E=200e6)
+
+
+def cube_fig4():
+    # A small BCC block, final = start stretched by 1e-4 along z at constant volume.
+    n, rp = 3, 1e-6
+    g = np.arange(n) * rp
+    sc = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    p0 = np.concatenate([sc, sc + rp / 2]) + rp / 4
+    box0 = np.full(3, n * rp)
+    lam = 1 + 1e-4
+    f = np.array([lam ** -0.5, lam ** -0.5, lam])
+    p1 = p0 * f
+    return _ds({"atom": (np.arange(len(p0)), "", "particle"), "xyz": (["x", "y", "z"], "", "axis")},
+               {"positions_start": (("atom", "xyz"), p0, "m"),
+                "positions_final": (("atom", "xyz"), p1, "m"),
+                "box_start": (("xyz",), box0, "m"), "box_final": (("xyz",), box0 * f, "m"),
+                "mu": ((), 1e-25, "C m"), "strain": ((), 1e-4, "1")},
+               lattice="bcc", E=250e6)
+
+
+def cube_convergence():
+    acc = np.array([1e-3, 1e-4, 1e-5, 1e-6, 1e-7])
+    method = (["quasistatic", "md"], "", "solver")
+    t = np.array([1.0, 3.0])[:, None] * (1 + np.log10(1 / acc))[None]
+    err = np.array([1.0, 1.0])[:, None] * acc[None] * 1e-12
+    s = 1e-4 + np.array([1e-7, 1e-6])[:, None] * acc[None] / 1e-3
+    return _ds({"method": method, "accuracy": (acc, "1", "target relative accuracy")},
+               {"wall_time": (("method", "accuracy"), t, "s"),
+                "force_rms_error": (("method", "accuracy"), err, "N"),
+                "strain": (("method", "accuracy"), s, "1")})
+
+
+def cube_stability():
+    Y = np.array([1e5, 3e9])
+    E = np.array([250e6, 600e6])
+    st = np.array([["converged", "clamped"], ["converged", "not-converged"]], dtype=object)
+    msg = np.array([["", "dipoles touched at t=3 ns"], ["", "max iterations"]], dtype=object)
+    return _ds({"Y": (Y, "Pa", "modulus"), "E": (E, "V/m", "field")},
+               {"status": (("Y", "E"), st, ""), "message": (("Y", "E"), msg, ""),
+                "strain": (("Y", "E"), np.array([[1e-4, np.nan], [1e-8, 2e-8]]), "1")})
+
+
+CUBES = {
+    "fig4": cube_fig4, "fig5": cube_fig5, "fig6": cube_fig6, "fig7": cube_fig7,
+    "fig8": cube_fig8, "fig9": cube_fig9, "fig10": cube_fig10, "fig11": cube_fig11,
+    "paper-scale": lambda: cube_fig6("paper-scale"), "convergence": cube_convergence,
+    "stability": cube_stability,
+}
+
+
+def _check_outputs(paths, results, name):
+    assert {Path(p) for p in paths} == {results / "figures" / f"{name}.png",
+                                        results / "figures" / f"{name}.pdf"}
+    png = (results / "figures" / f"{name}.png").read_bytes()
+    pdf = (results / "figures" / f"{name}.pdf").read_bytes()
+    assert png.startswith(PNG_MAGIC) and len(png) > 5000
+    assert pdf.startswith(b"%PDF") and len(pdf) > 1000
+
+
+@pytest.mark.parametrize("name", sorted(CUBES))
+def test_make_figure_from_synthetic_cube(tmp_path, name):
+    CUBES[name]().to_netcdf(tmp_path / f"{name}.nc")
+    _check_outputs(make_figure(name, tmp_path), tmp_path, name)
+
+
+def test_fig10_from_stored_energy_when_no_strain_pd(tmp_path):
+    cube_fig10(with_pd=False).to_netcdf(tmp_path / "fig10.nc")
+    _check_outputs(make_figure("fig10", tmp_path), tmp_path, "fig10")
+
+
+def test_fig6_labels_and_legend():
+    fig = figures.fig6(cube_fig6())
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "E [MV/m]" and "[%]" in ax.get_ylabel()
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    for want in ("SC", "BCC", "FCC", "random"):
+        assert want in labels
+    assert any("Maxwell" in t for t in labels)
+    assert any("not converged" in t for t in labels)  # the clamped point is flagged
+
+
+def test_fig4_states_exaggeration():
+    fig = figures.fig4(cube_fig4())
+    assert any("exaggerated x" in ax.get_title() for ax in fig.axes)
+
+
+def test_missing_store_message(tmp_path):
+    with pytest.raises(FileNotFoundError) as info:
+        make_figure("fig10", tmp_path)
+    assert "no stored results for fig10: run `python -m pipeline campaign fig10.yaml` first" \
+        in str(info.value)
+
+
+def test_all_skips_missing(tmp_path, capsys):
+    cube_fig7().to_netcdf(tmp_path / "fig7.nc")
+    cube_fig11().to_netcdf(tmp_path / "fig11.nc")
+    paths = make_figure("all", tmp_path)
+    assert sorted(Path(p).name for p in paths) == ["fig11.pdf", "fig11.png", "fig7.pdf",
+                                                   "fig7.png"]
+    err = capsys.readouterr().err
+    assert "skipped" in err and "fig10" in err and "fig6" in err
+
+
+def test_unknown_cube_gets_generic_figure(tmp_path):
+    cube_fig7().to_netcdf(tmp_path / "quickstart.nc")
+    _check_outputs(make_figure("quickstart", tmp_path), tmp_path, "quickstart")
+
+
+CAMPAIGNS = sorted((Path(__file__).resolve().parents[1] / "campaigns").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", CAMPAIGNS, ids=[p.name for p in CAMPAIGNS])
+def test_campaign_files_validate(path):
+    campaign = pytest.importorskip("pipeline.campaign")
+    load = next((getattr(campaign, n) for n in ("load_campaign", "load", "parse_campaign",
+                                                "read_campaign", "validate")
+                 if hasattr(campaign, n)), None)
+    if load is None:
+        pytest.skip("pipeline.campaign has no loader yet")
+    load(path)
