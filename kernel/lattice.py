@@ -45,6 +45,7 @@ RANDOM_ETA_MAX = 0.30
 RANDOM_NN_FACTOR = 0.554
 
 _MAX_TRIES_PER_PARTICLE = 2000
+_RESTARTS = 5
 _DEFAULT_SIGMA = 200e-9
 
 
@@ -410,18 +411,22 @@ def _random_directions(rng, m):
 
 
 def _displace_sites(sites, box, sigma, delta, rng):
+    """Eqn 54 displacements; a particle that finds no free direction (its neighbours moved towards
+    it) restarts the whole pass with fresh draws, up to ``_RESTARTS`` times, then raises."""
     n = sites.shape[0]
     step = delta * sigma
-    placed = np.empty_like(sites)
-    n_placed = 0
-    fails = 0
     max_fail = _MAX_TRIES_PER_PARTICLE
-    while n_placed < n:
-        directions = _random_directions(rng, max(64, 2 * (n - n_placed)))
-        n_placed, fails, failed = _displace(sites, directions, step, placed, n_placed, fails,
-                                            box, sigma * sigma, max_fail)
-        if failed:
-            raise ValueError(
-                f"delta = {delta} cannot avoid overlaps: particle {n_placed} found no "
-                f"non-overlapping direction in {max_fail} draws; lower delta or eta")
-    return placed
+    for _ in range(_RESTARTS):
+        placed = np.empty_like(sites)
+        n_placed = 0
+        fails = 0
+        failed = False
+        while n_placed < n and not failed:
+            directions = _random_directions(rng, max(64, 2 * (n - n_placed)))
+            n_placed, fails, failed = _displace(sites, directions, step, placed, n_placed, fails,
+                                                box, sigma * sigma, max_fail)
+        if not failed:
+            return placed
+    raise ValueError(
+        f"delta = {delta} cannot avoid overlaps: in {_RESTARTS} passes a particle found no "
+        f"non-overlapping direction in {max_fail} draws; lower delta or eta")
