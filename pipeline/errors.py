@@ -1,0 +1,34 @@
+"""The pipeline's three exceptions (STYLE.md point 12).
+
+- :class:`CampaignError` (a ``ValueError``): bad user input, raised before anything runs or is
+  written. Its message names the file, the key and the reason, e.g.
+  ``campaigns/fig10.yaml: grid.ell[3]: expected a number greater than zero, got -0.5``.
+- :class:`TaskFailed`: one task's scene raised; carries the task key. The runner records the
+  failure (status ``failed`` plus the message) and goes on with the other tasks.
+- :class:`StoreCorrupted` (a ``RuntimeError``): records that cannot be trusted (unreadable, or
+  a stored key that does not match the stored parameters); carries the task keys.
+"""
+from __future__ import annotations
+
+
+class CampaignError(ValueError):
+    """A campaign file (or a campaign dict) that cannot be run; nothing has been written."""
+
+
+class TaskFailed(RuntimeError):
+    """A task whose scene raised. ``key`` is the task hash, ``reason`` the error text."""
+
+    def __init__(self, key: str, reason: str):
+        super().__init__(f"task {key[:12]}: {reason}")
+        self.key = key
+        self.reason = reason
+
+
+class StoreCorrupted(RuntimeError):
+    """Records that are unreadable or whose stored key does not match their parameters."""
+
+    def __init__(self, keys, reason: str = "unreadable or mismatched record"):
+        self.keys = tuple(keys)
+        shown = ", ".join(k[:12] for k in self.keys[:5])
+        more = f" and {len(self.keys) - 5} more" if len(self.keys) > 5 else ""
+        super().__init__(f"{reason}: {shown}{more}")

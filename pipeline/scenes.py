@@ -1,0 +1,185 @@
+"""Scenes: which kernel calls a task needs. A registry ``SCENES[name] -> Scene``.
+
+A scene's ``run(params) -> dict`` takes the FULL parameter set of one task (SI units, see
+:data:`pipeline.campaign.PARAMS`) and returns::
+
+    {"outputs": {variable: scalar or 1-D array},   # names/units in pipeline.store.VARIABLES
+     "coords": {dim: 1-D array},                   # extra dims, e.g. "time" for trajectories
+     "dims": {variable: (dim, ...)},               # extra dims of the array outputs
+     "status": "converged" | "not-converged" | "clamped" | "unstable" | "skipped",
+     "message": str}
+
+A scene computes only what its outputs need (DESIGN.md section 2): ``energy`` never builds
+springs or runs dynamics, ``theory`` never touches the particle kernel, an ``E = 0`` strain
+task skips electrostatics (strain 0, status converged). Exceptions are not caught here: the
+executor records them as status ``failed``.
+
+Scenes:
+
+- ``energy``: electrostatic energy per particle U_el [J] (and the electrostatic pressures) of a
+  frozen starting structure: ``lattice.make_structure`` -> ``dipoles.dipole_moment`` ->
+  ``ewald.tune`` -> ``ewald.dipolar``.
+- ``convergence``: the Ewald trade-off for one structure: RMS force error [N] and energy error
+  [J/particle] at the task's ``accuracy`` against a tight reference (``reference_accuracy``),
+  next to the measured time per force evaluation [s] and the estimated error. A campaign puts
+  ``accuracy`` on a grid axis to get the error-vs-time curve as a cube.
+- ``strain``, ``trajectory``: Engineer D's solvers (``kernel.forcefield``/``kernel.solvers``).
+- ``theory``: closed forms of ``kernel.theory`` only.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A registered scene: ``run(params) -> result dict``; ``outputs``: the scalar variables it
+    always returns (the cube has them even when every task is missing); ``tiny(params)``: a
+    cheap copy of a task that compiles the same Numba code (the parent's warm-up)."""
+
+    name: str
+    run: Callable[[dict], dict]
+    outputs: tuple
+    tiny: Callable[[dict], dict] | None = None
+    doc: str = ""
+
+
+SCENES: dict[str, Scene] = {}
+
+
+def register(name: str, *, outputs: tuple, tiny: Callable | None = None):
+    """Decorator adding a scene function to :data:`SCENES`."""
+    def deco(fn):
+        SCENES[name] = Scene(name=name, run=fn, outputs=tuple(outputs), tiny=tiny,
+                             doc=(fn.__doc__ or "").strip())
+        return fn
+    return deco
+
+
+def _tiny_size(params: dict) -> dict:
+    """The same task on the smallest system the kernel builds (compiles the same code)."""
+    p = dict(params)
+    if p["lattice"] == "random":
+        p["N"], p["n_cells"] = 16, None
+    else:
+        p["n_cells"] = 2
+        p["N"] = {"sc": 1, "bcc": 2, "fcc": 4}[p["lattice"]] * 8
+    p["delta"] = 0.0
+    return p
+
+
+# --- shared kernel steps ---------------------------------------------------------------------
+
+def structure(params: dict):
+    """The starting structure of a task (kernel.lattice.make_structure)."""
+    from kernel import lattice
+    kind = params["lattice"]
+    size = ({"n_particles": int(params["N"])} if kind == "random"
+            else {"n_cells": int(params["n_cells"])})
+    return lattice.make_structure(kind, eta=params["eta"], sigma=params["sigma"],
+                                  ell=params["ell"], delta=params["delta"],
+                                  seed=int(params["seed"]), **size)
+
+
+def dipoles_of(params: dict, n: int):
+    """(mu (n,) [C m], prefactor [m/F]): the induced z-dipoles of eqn 15 (slab host)."""
+    from kernel import dipoles
+    mu0 = dipoles.dipole_moment(params["E"], sigma=params["sigma"], eps_p=params["eps_p"],
+                                eps_m=params["eps_m"])
+    return np.full(n, float(mu0)), float(dipoles.prefactor(params["eps_m"]))
+
+
+def _tuned(box, n, mu, *, accuracy, prefactor):
+    from kernel import ewald
+    mu_rms = float(np.sqrt(np.mean(mu**2)))
+    return ewald.tune(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor)
+
+
+def _k_max(ep) -> float:
+    return float(max(ep.k_max))
+
+
+# --- energy ----------------------------------------------------------------------------------
+
+@register("energy", outputs=("U_el", "P_z", "P_xy", "mu", "force_rms_error", "n_force_evals",
+                             "alpha", "r_cut", "k_max"), tiny=_tiny_size)
+def energy(params: dict) -> dict:
+    """U_el per particle [J] and electrostatic pressures [Pa] of the frozen starting structure."""
+    from kernel import ewald
+    s = structure(params)
+    n = len(s.positions)
+    if params["E"] == 0:
+        zero = {"U_el": 0.0, "P_z": 0.0, "P_xy": 0.0, "mu": 0.0, "force_rms_error": 0.0,
+                "n_force_evals": 0.0}
+        return {"outputs": zero, "status": "converged", "message": "E = 0: no dipoles"}
+    mu, pref = dipoles_of(params, n)
+    message = ""
+    ep = _tuned(s.box, n, mu, accuracy=params["accuracy"], prefactor=pref)
+    if params["induction"]:
+        mu, message = _induce(params, s, mu, ep)
+    efv = ewald.dipolar(s.positions, mu, s.box, params=ep, boundary=params["boundary"],
+                        prefactor=pref)
+    volume = float(np.prod(s.box))
+    w = efv.virial
+    out = {"U_el": efv.energy / n, "P_z": w[2, 2] / volume,
+           "P_xy": (w[0, 0] + w[1, 1]) / (2 * volume), "mu": float(np.sqrt(np.mean(mu**2))),
+           "force_rms_error": ep.est_force_error, "n_force_evals": 1.0,
+           "alpha": ep.alpha, "r_cut": ep.r_cut, "k_max": _k_max(ep)}
+    return {"outputs": out, "status": "converged", "message": message}
+
+
+def _induce(params, s, mu0, ep):
+    """Self-consistent dipoles of eqn 14 (kernel.induction); returns (mu, message)."""
+    from kernel import dipoles, induction
+    alpha_p = dipoles.polarisability(sigma=params["sigma"], eps_p=params["eps_p"],
+                                     eps_m=params["eps_m"])
+    mu, info = induction.induce(s.positions, s.box, mu0=mu0, alpha_p=alpha_p,
+                                eps_m=params["eps_m"], params=ep, boundary=params["boundary"],
+                                tol=1e-10)
+    return mu, f"induction: {info}"
+
+
+# --- convergence (Ewald accuracy vs run time) ------------------------------------------------
+
+def _median_time(fn, repeats=3):
+    times = []
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, float(np.median(times))
+
+
+@register("convergence", outputs=("force_rms_error", "force_rms_error_est", "energy_error",
+                                  "time_per_eval", "alpha", "r_cut", "k_max", "U_el"),
+          tiny=_tiny_size)
+def convergence(params: dict) -> dict:
+    """Measured Ewald force/energy errors at ``accuracy`` against ``reference_accuracy``, and the
+    median wall time of one force evaluation (3 repeats) at ``accuracy``."""
+    from kernel import ewald
+    if params["E"] == 0:
+        raise ValueError("the convergence scene needs E > 0 (no dipoles at E = 0)")
+    s = structure(params)
+    n = len(s.positions)
+    mu, pref = dipoles_of(params, n)
+    ep = _tuned(s.box, n, mu, accuracy=params["accuracy"], prefactor=pref)
+    ref = _tuned(s.box, n, mu, accuracy=params["reference_accuracy"], prefactor=pref)
+
+    def run(p):
+        return ewald.dipolar(s.positions, mu, s.box, params=p, boundary=params["boundary"],
+                             prefactor=pref)
+    run(ep)  # first call outside the timing (allocation, any lazy compilation)
+    efv, t_eval = _median_time(lambda: run(ep))
+    efv_ref = run(ref)
+    df = efv.forces - efv_ref.forces
+    out = {"force_rms_error": float(np.sqrt(np.mean(np.sum(df**2, axis=1)))),
+           "force_rms_error_est": ep.est_force_error,
+           "energy_error": abs(efv.energy - efv_ref.energy) / n,
+           "time_per_eval": t_eval, "alpha": ep.alpha, "r_cut": ep.r_cut, "k_max": _k_max(ep),
+           "U_el": efv_ref.energy / n, "n_force_evals": 5.0}
+    return {"outputs": out, "status": "converged", "message": ""}

@@ -1,0 +1,174 @@
+"""Campaign parsing and validation: defaults, grid forms, and a table of refused files."""
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from pipeline import cli
+from pipeline.campaign import (ETA_MAX, PARAMS, load_campaign, nearest_neighbour_distance,
+                               parse_campaign, resolve_path)
+from pipeline.errors import CampaignError
+
+
+def test_defaults_are_the_papers():
+    c = parse_campaign("scene: energy\nname: d\n")
+    f = c.fixed
+    assert f["E"] == 250e6 and f["eta"] == 0.0083 and f["Y"] == 0.1e6
+    assert f["eps_p"] == 100.0 and f["eps_m"] == 2.0 and f["sigma"] == 200e-9
+    assert f["dt"] == 380e-12 and f["delta"] == 0.0 and f["ell"] == 1.0
+    assert f["boundary"] == "vacuum-box" and f["method"] == "quasistatic"
+    assert f["induction"] is False and f["accuracy"] == 1e-5 and f["seed"] == 0
+    assert c.axes == {} and c.shape == () and c.size == 1
+    for spec in PARAMS.values():  # every default passes its own validator
+        assert spec.check(spec.default) == spec.default
+        assert spec.units and spec.long_name and spec.source
+
+
+def test_grid_forms_and_order():
+    c = parse_campaign("""
+        scene: energy
+        name: g
+        grid:
+          lattice: [sc, fcc]
+          E: {start: 0, stop: 2.0e8, num: 3}
+          ell: {start: 0.5, stop: 1.0, step: 0.25}
+        params: {N: 128, boundary: tinfoil}
+        seeds: 2
+    """.replace("\n        ", "\n"))
+    assert c.dims == ("lattice", "E", "ell", "seed")
+    assert c.axes["E"] == [0.0, 1e8, 2e8]
+    assert c.axes["ell"] == [0.5, 0.75, 1.0]
+    assert c.axes["seed"] == [0, 1]
+    assert c.shape == (2, 3, 3, 2)
+    assert c.fixed["N"] == 128 and c.fixed["boundary"] == "tinfoil"
+    assert "E" not in c.fixed
+
+
+def test_step_range_includes_stop_without_float_drift():
+    c = parse_campaign("scene: energy\nname: s\ngrid:\n  eta: {start: 0.1, stop: 0.3, step: 0.1}\n")
+    assert c.axes["eta"] == [0.1, 0.2, 0.3]
+
+
+def test_numbers_written_like_1e_5_are_numbers():
+    # PyYAML reads 1e-5 (no dot) as a string; the schema accepts it as the number it means
+    c = parse_campaign("scene: energy\nname: s\nparams:\n  accuracy: 1e-4\n  E: 200000000\n")
+    assert c.fixed["accuracy"] == 1e-4 and isinstance(c.fixed["E"], float)
+
+
+def test_bare_names_resolve_in_campaigns_dir():
+    assert resolve_path("quickstart.yaml").resolve() == resolve_path("quickstart").resolve()
+    assert resolve_path("quickstart").parent.name == "campaigns"
+    assert load_campaign("quickstart").name == "quickstart"
+
+
+def test_vocabularies_match_the_kernel():
+    lattice = pytest.importorskip("kernel.lattice")
+    ewald = pytest.importorskip("kernel.ewald")
+    from pipeline import campaign
+    assert campaign.LATTICES == lattice.LATTICES and campaign.GAMMA == lattice.GAMMA
+    assert campaign.BOUNDARIES == ewald.BOUNDARIES
+    for kind, eta in lattice.CLOSE_PACKING.items():
+        assert ETA_MAX[kind] == pytest.approx(eta, rel=1e-12)
+
+
+@pytest.mark.parametrize("kind,expected", [
+    ("sc", 1.0), ("bcc", math.sqrt(3) / 2), ("fcc", 1 / math.sqrt(2))])
+def test_nearest_neighbour_distance_undistorted(kind, expected):
+    # r_p = (gamma V_p / eta)^(1/3); nn = r_p, sqrt(3)/2 r_p, r_p/sqrt(2)
+    sigma, eta = 200e-9, 0.0083
+    gamma = {"sc": 1, "bcc": 2, "fcc": 4}[kind]
+    r_p = (gamma * math.pi * sigma**3 / 6 / eta) ** (1 / 3)
+    np.testing.assert_allclose(nearest_neighbour_distance(kind, eta=eta, sigma=sigma, ell=1.0),
+                               expected * r_p, rtol=1e-12)
+
+
+def test_nearest_neighbour_distance_distorted_sc():
+    # SC at c/a = ell, a^2 c = r_p^3: nn = min(a, c) = r_p * min(ell^(-1/3), ell^(2/3))
+    r_p = (math.pi * 1.0 / 6 / 0.1) ** (1 / 3)
+    for ell in (0.4, 2.5):
+        np.testing.assert_allclose(nearest_neighbour_distance("sc", eta=0.1, sigma=1.0, ell=ell),
+                                   r_p * min(ell ** (-1 / 3), ell ** (2 / 3)), rtol=1e-12)
+
+
+BASE = "scene: energy\nname: bad\n"
+BAD = [
+    ("top-level typo", BASE + "grdi:\n  E: [1.0]\n",
+     r"grdi: unknown key \(did you mean 'grid'\?\); valid keys are: name, scene"),
+    ("params typo", BASE + "params:\n  Ee: 1.0\n",
+     r"params\.Ee: unknown key \(did you mean 'E'\?\); valid keys are: lattice, E, eta"),
+    ("grid typo", BASE + "grid:\n  latice: [sc]\n",
+     r"grid\.latice: unknown key \(did you mean 'lattice'\?\)"),
+    ("negative ell", BASE + "grid:\n  ell: [0.5, 1.0, 2.0, -0.5]\n",
+     r"grid\.ell\[3\]: expected a number greater than zero, got -0\.5$"),
+    ("wrong type", BASE + "params:\n  E: strong\n",
+     r"params\.E: expected a number zero or more, got 'strong'"),
+    ("negative field", BASE + "params:\n  E: -1.0\n", r"params\.E: expected a number zero or more"),
+    ("zero eta", BASE + "grid:\n  eta: [0.01, 0]\n",
+     r"grid\.eta\[1\]: expected a number greater than zero and less than 1, got 0"),
+    ("unknown lattice", BASE + "grid:\n  lattice: [sc, bbc]\n",
+     r"grid\.lattice\[1\]: expected one of sc, bcc, fcc, random, got 'bbc' \(did you mean 'bcc'\?\)"),
+    ("unknown boundary", BASE + "params:\n  boundary: tin-foil\n",
+     r"params\.boundary: expected one of tinfoil, vacuum-box, .*\(did you mean 'tinfoil'\?\)"),
+    ("unknown method", BASE + "params:\n  method: mdd\n",
+     r"params\.method: expected one of quasistatic, md, got 'mdd'"),
+    ("unknown scene", "scene: energie\nname: bad\n",
+     r"scene: expected one of energy, strain, .*got 'energie' \(did you mean 'energy'\?\)"),
+    ("missing scene", "name: bad\n", r"scene: missing; expected one of energy"),
+    ("bool as int", BASE + "params:\n  induction: 1\n",
+     r"params\.induction: expected true or false, got 1"),
+    ("float N", BASE + "params:\n  N: 100.5\n", r"params\.N: expected an integer of at least 2"),
+    ("eta above sc packing", BASE + "params:\n  lattice: sc\n  eta: 0.6\n",
+     r"params\.eta: eta = 0\.6 is more than a sc structure can hold \(eta must stay below pi/6"),
+    ("eta above random limit", BASE + "grid:\n  lattice: [sc, random]\n  eta: [0.1, 0.35]\n",
+     r"grid\.eta\[1\]: eta = 0\.35 is more than a random structure can hold"),
+    ("eta above bcc packing with default eta on grid lattice",
+     BASE + "grid:\n  eta: [0.01, 0.69]\n  lattice: [bcc]\n", r"grid\.eta\[1\]: .*bcc"),
+    ("delta too large", BASE + "params:\n  lattice: bcc\n  delta: 2.0\n",
+     r"params\.delta: delta = 2 sigma cannot avoid overlaps on bcc .*delta <= 1\.6"),
+    ("ell overlaps", BASE + "params:\n  lattice: sc\n  eta: 0.5\n  ell: 0.5\n",
+     r"params\.ell: ell = 0\.5 makes sc neighbours overlap"),
+    ("seeds zero", BASE + "seeds: 0\n", r"seeds: expected an integer of at least 1, got 0"),
+    ("seeds and seed", BASE + "seeds: 3\nparams:\n  seed: 2\n", r"seeds: contradicts params\.seed"),
+    ("grid and params", BASE + "grid:\n  E: [1.0]\nparams:\n  E: 2.0\n",
+     r"grid\.E: also fixed in params\.E"),
+    ("N and n_cells", BASE + "params:\n  N: 128\n  n_cells: 4\n",
+     r"params\.n_cells: contradicts params\.N"),
+    ("range without num", BASE + "grid:\n  E: {start: 0, stop: 1.0}\n",
+     r"grid\.E: a range needs exactly \{start, stop, num\} or \{start, stop, step\}"),
+    ("range typo", BASE + "grid:\n  E: {start: 0, stop: 1.0, nmu: 3}\n",
+     r"grid\.E: nmu: unknown key \(did you mean 'num'\?\)"),
+    ("range backwards", BASE + "grid:\n  E: {start: 1.0, stop: 0, step: 0.5}\n",
+     r"grid\.E: stop \(0\) is below start"),
+    ("empty axis", BASE + "grid:\n  E: []\n", r"grid\.E: expected a non-empty list"),
+    ("duplicate value", BASE + "grid:\n  E: [1.0, 2.0, 1.0]\n", r"grid\.E\[2\]: duplicate value"),
+    ("sweep under params", BASE + "params:\n  E: [1.0, 2.0]\n",
+     r"params\.E: expected a single value \(sweeps go under grid\)"),
+    ("bad name", "scene: energy\nname: a/b\n", r"name: expected a file-name-safe string"),
+    ("not a mapping", "- scene\n- energy\n", r"expected a mapping with keys name, scene"),
+    ("yaml syntax", "scene: [energy\n", r"not valid YAML"),
+    ("scene-only parameter", BASE + "params:\n  reference_accuracy: 1.0e-9\n",
+     r"params\.reference_accuracy: unknown key"),
+]
+
+
+@pytest.mark.parametrize("label,text,match", BAD, ids=[b[0] for b in BAD])
+def test_bad_campaigns_are_refused(label, text, match, write_campaign, results, capsys):
+    path = write_campaign(text, name="bad")
+    with pytest.raises(CampaignError, match="^" + re.escape(str(path)) + ": " + match):
+        load_campaign(path)
+    # the CLI refuses with the same one-line message, a non-zero status, and writes nothing
+    assert cli.main(["campaign", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert re.search(match, err) and err.count("\n") == 1
+    assert cli.main(["status", str(path)]) == 2
+    assert not results.exists()
+
+
+def test_missing_file_is_refused(results):
+    with pytest.raises(CampaignError, match="nope.yaml: no such campaign file"):
+        load_campaign("nope.yaml")
+    assert cli.main(["campaign", "nope.yaml"]) == 2
+    assert not results.exists()
