@@ -540,3 +540,193 @@ def force_scale(box, n, mu_rms, *, prefactor) -> float:
     box = _as_box(box)
     d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
     return 3.0 * prefactor * mu_rms ** 2 / d ** 4
+
+
+def real_force_error(box, n, mu_rms, *, alpha, r_cut, prefactor) -> float:
+    """Wang-Holm real-space RMS force error estimate [N] (x = alpha r_cut, M2 = n mu_rms^2):
+    dF_r = M2 / sqrt(V a^4 r_c^9 N) sqrt(13/6 C^2 + 2/15 D^2 - 13/15 C D) e^{-x^2},
+    C = 4x^4 + 6x^2 + 3, D = 8x^6 + 20x^4 + 30x^2 + 15 (times prefactor).  Vectorised in alpha, r_cut."""
+    V = float(np.prod(box))
+    M2 = n * mu_rms ** 2
+    x = np.asarray(alpha) * np.asarray(r_cut)
+    x2 = x * x
+    C = 4 * x2 * x2 + 6 * x2 + 3
+    D = 8 * x2 ** 3 + 20 * x2 * x2 + 30 * x2 + 15
+    q = np.sqrt(np.maximum(13.0 / 6.0 * C * C + 2.0 / 15.0 * D * D - 13.0 / 15.0 * C * D, 0.0))
+    return prefactor * M2 / np.sqrt(V * np.asarray(alpha) ** 4 * np.asarray(r_cut) ** 9 * n) * q * np.exp(-x2)
+
+
+def recip_force_error_axis(L, n, mu_rms, *, V, alpha, n_c, prefactor):
+    """Wang-Holm reciprocal RMS force error [N] of the integer cutoff n_c along an axis of length L:
+    (8 pi M2 a / V) sqrt(2 pi n_eff^3 / (15 N)) e^{-pi^2 n_c^2 / (a^2 L^2)} (times prefactor).
+
+    Wang-Holm's n_c^3 stands, in their cubic box, for the number of k-vectors per unit k^3 times
+    k_c^3, i.e. (k_c L/2 pi)^3 = k_c^3 V/(2 pi)^3; in an orthorhombic box we use that meaning,
+    n_eff^3 = n_c^3 V / L^3.  With the literal n_c^3 the estimate was measured 3 times pessimistic
+    for L_z/L_x = 4 and this form is within 1.4 (tests/test_ewald.py::test_error_estimates)."""
+    M2 = n * mu_rms ** 2
+    n_c = np.asarray(n_c, dtype=float)
+    alpha = np.asarray(alpha)
+    n_eff3 = n_c ** 3 * V / L ** 3
+    return (prefactor * 8 * np.pi * M2 * alpha / V * np.sqrt(2 * np.pi * n_eff3 / (15 * n))
+            * np.exp(-np.pi ** 2 * n_c ** 2 / (alpha ** 2 * L ** 2)))
+
+
+def recip_force_error(box, n, mu_rms, *, alpha, k_max, prefactor) -> float:
+    """Reciprocal RMS force error [N]: the three per-axis estimates added in quadrature."""
+    box = _as_box(box)
+    V = float(np.prod(box))
+    return float(np.sqrt(sum(recip_force_error_axis(box[a], n, mu_rms, V=V, alpha=alpha,
+                                                    n_c=k_max[a], prefactor=prefactor) ** 2
+                             for a in range(3))))
+
+
+def cutoff_bias(box, n, mu_rms, *, alpha, r_cut, k_max, prefactor) -> dict:
+    """Mean-field systematic errors of the truncated sums for uncorrelated positions.
+
+    Real space (sum over pairs beyond r_cut replaced by a uniform density rho = n/V; the sphere
+    average of the aligned-dipole pair function is B - r^2 C/3 = -(4 a^3/(3 sqrt pi)) e^{-a^2 r^2}):
+      dU_real/N = -(2 pi/3) rho mu^2 tau(x), tau = erfc(x) + (2x/sqrt pi) e^{-x^2} = r_c^3 B(r_c),
+      dW_ab = -(2 pi/15) N rho mu^2 r_c^5 C(r_c) (delta_ab + 2 delta_az delta_bz)
+    (from int_{r>r_c} r_a F_b d^3r by parts), so dP_z - dP_xy = -(4 pi/15) rho^2 mu^2 r_c^5 C(r_c).
+    Reciprocal (|S(k)|^2 -> N mu^2 beyond the spherical cut k_c = min_a 2 pi n_a/L_a):
+      dU_recip/N = -(mu^2/(3 pi)) int_{k_c}^inf k^2 e^{-k^2/4a^2} dk (the part left out, sign -),
+      d(P_z - P_xy) = -(rho mu^2/(2 pi^2)) int k^2 e^{-k^2/4a^2} [2/3 - (4/15)(1 + k^2/4a^2)] dk.
+    Returned as the error (truncated minus exact): energy per particle [J], pressure anisotropy
+    [Pa in SI] for real and reciprocal parts.  Lattices do not follow this (their tails fluctuate
+    with the shell structure); it is the bias of random configurations.
+    """
+    box = _as_box(box)
+    V = float(np.prod(box))
+    rho = n / V
+    m2 = mu_rms ** 2
+    x = alpha * r_cut
+    tau = math.erfc(x) + 2 * x / _SQRT_PI * math.exp(-x * x)
+    rc5C = 3 * math.erfc(x) + 2 * x / _SQRT_PI * (3 + 2 * x * x) * math.exp(-x * x)
+    # truncated - exact = - (tail) ; the tail of the energy is -(2pi/3) rho mu^2 tau
+    dU_real = (2 * np.pi / 3) * rho * m2 * tau
+    dP_real = (4 * np.pi / 15) * rho ** 2 * m2 * rc5C
+    kc = min(2 * np.pi * k_max[a] / box[a] for a in range(3))
+    uc = kc / (2 * alpha)
+    I2 = uc * math.exp(-uc * uc) / 2 + _SQRT_PI * math.erfc(uc) / 4      # int_uc^inf u^2 e^{-u^2}
+    I4 = 1.5 * I2 + uc ** 3 * math.exp(-uc * uc) / 2                     # int_uc^inf u^4 e^{-u^2}
+    dU_recip = -(m2 / (3 * np.pi)) * 8 * alpha ** 3 * I2
+    dP_recip = -(rho * m2 / (2 * np.pi ** 2)) * 8 * alpha ** 3 * ((2 / 3 - 4 / 15) * I2 - (4 / 15) * I4)
+    return {"energy_real": prefactor * dU_real, "energy_recip": prefactor * dU_recip,
+            "aniso_real": prefactor * dP_real, "aniso_recip": prefactor * dP_recip}
+
+
+def real_space_tail(mu, box, *, alpha, r_cut, prefactor) -> EFV:
+    """Optional mean-field tail correction of the real-space cutoff (see ``cutoff_bias``):
+    energy -(pi/3)(M_z^2/V) tau(x) and virial -(pi/15)(M_z^2/V) r_c^5 C(r_c)(delta_ab + 2 delta_az
+    delta_bz) [J]; no forces.  It removes the bias of uncorrelated (random) configurations only;
+    ``dipolar`` does not add it (lattices: measured not to help, see the module report)."""
+    box = _as_box(box)
+    mu = np.asarray(mu, dtype=np.float64)
+    V = float(np.prod(box))
+    Mz2 = float(np.sum(mu)) ** 2
+    x = alpha * r_cut
+    tau = math.erfc(x) + 2 * x / _SQRT_PI * math.exp(-x * x)
+    rc5C = 3 * math.erfc(x) + 2 * x / _SQRT_PI * (3 + 2 * x * x) * math.exp(-x * x)
+    e = -(2 * np.pi / 3) * Mz2 / V * tau
+    w = -(2 * np.pi / 15) * Mz2 / V * rc5C * np.diag([1.0, 1.0, 3.0])
+    return EFV(prefactor * e, np.zeros((mu.shape[0], 3)), prefactor * w)
+
+
+# cost model (seconds per unit; measured on the 2-core box, BCC N=1024, see report): a real-space
+# candidate pair from the 27 neighbour cells, an accepted pair, and one (particle, k-vector) pair
+# in the two reciprocal passes.
+_COST_CAND = 2.0e-9
+_COST_PAIR = 2.5e-8
+_COST_KP = 1.0e-8
+
+
+def _cost(n, box, r_cut, k_max):
+    V = float(np.prod(box))
+    rho = n / V
+    nc = np.maximum(1, np.floor(box / r_cut))
+    cell_vol = np.prod(np.where(nc >= 3, 3.0, nc) * box / nc)
+    real = n * rho * (cell_vol * _COST_CAND + 4.0 / 3.0 * np.pi * r_cut ** 3 * _COST_PAIR)
+    nk = (2.0 / 3.0) * np.pi * max(k_max[0], 0.5) * max(k_max[1], 0.5) * k_max[2]
+    return real + n * nk * _COST_KP
+
+
+def tune(box, n, mu_rms, *, accuracy, prefactor, energy_accuracy=None, pressure_accuracy=None,
+         n_alpha=160) -> EwaldParams:
+    """Cheapest (alpha, r_cut, k_max) meeting a relative RMS force target.
+
+    box (3,) [m]; n particles; mu_rms [C m]; accuracy: RMS force error / ``force_scale`` [1];
+    prefactor [m/F].  Optional controls of the systematic cutoff biases (``cutoff_bias``):
+    energy_accuracy relative to prefactor mu_rms^2/d^3 per particle, pressure_accuracy for
+    P_z - P_xy relative to prefactor mu_rms^2/d^6 (d = (V/n)^(1/3)).
+
+    Scan: alpha on a log grid; for each alpha and each split of the squared error budget between
+    real and reciprocal space, r_cut is the smallest cutoff meeting the Wang-Holm real-space
+    estimate and each n_a the smallest integer meeting a third of the reciprocal budget (the
+    per-axis estimate); the cheapest by the cost model wins.  r_cut is capped just below half the
+    shortest side (minimum image); the scan then moves to larger alpha (more k-vectors), which
+    always succeeds, so anisotropic boxes (L_z/L_x = 0.4 .. 2.5 and beyond) never fail.
+    """
+    box = _as_box(box)
+    if not (np.isfinite(accuracy) and 0 < accuracy < 1):
+        raise ValueError(f"accuracy must be a relative RMS force error in (0, 1), got {accuracy!r}")
+    if int(n) != n or n < 1:
+        raise ValueError(f"n must be a positive particle count, got {n!r}")
+    if not (np.isfinite(mu_rms) and mu_rms > 0):
+        raise ValueError(f"mu_rms must be a positive dipole moment [C m], got {mu_rms!r}")
+    V = float(np.prod(box))
+    d = (V / n) ** (1.0 / 3.0)
+    target = accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
+    rc_max = 0.5 * box.min() * (1.0 - 1e-9)
+    # grid: alpha (rows) x budget split s (columns), everything vectorised
+    al = np.geomspace(0.3 / d, 40.0 / d, n_alpha)[:, None]
+    s = np.array([0.2, 0.35, 0.5, 0.65, 0.8])[None, :]
+    t_r = target * np.sqrt(s) + 0 * al
+    t_k = target * np.sqrt((1.0 - s) / 3.0) + 0 * al
+    A = al + 0 * s
+    ok = real_force_error(box, n, mu_rms, alpha=A, r_cut=rc_max, prefactor=prefactor) <= t_r
+    # smallest r_cut by bisection in r on the decreasing branch x = alpha r >= 1
+    lo = np.minimum(1.0 / A, rc_max)
+    hi = np.full_like(A, rc_max)
+    lo_ok = real_force_error(box, n, mu_rms, alpha=A, r_cut=lo, prefactor=prefactor) <= t_r
+    hi = np.where(lo_ok, lo, hi)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        good = real_force_error(box, n, mu_rms, alpha=A, r_cut=mid, prefactor=prefactor) <= t_r
+        hi = np.where(good, mid, hi)
+        lo = np.where(good, lo, mid)
+    r_cut = hi
+    nn = np.arange(1, 600)
+    km = np.zeros(A.shape + (3,), dtype=np.int64)
+    for a in range(3):
+        err = recip_force_error_axis(box[a], n, mu_rms, V=V, alpha=al[:, :, None], n_c=nn[None, None, :],
+                                     prefactor=prefactor)          # (n_alpha, 1, nn)
+        good = (err <= t_k[:, :, None]) & (nn[None, None, :] >= A[:, :, None] * box[a] / np.pi)
+        has = good.any(axis=2)
+        ok &= has
+        km[..., a] = nn[np.argmax(good, axis=2)]
+    best = None
+    for i, j in zip(*np.nonzero(ok)):
+        alpha, rc, k3 = float(A[i, j]), float(r_cut[i, j]), tuple(int(v) for v in km[i, j])
+        if energy_accuracy is not None or pressure_accuracy is not None:
+            b = cutoff_bias(box, n, mu_rms, alpha=alpha, r_cut=rc, k_max=k3, prefactor=prefactor)
+            if energy_accuracy is not None and (abs(b["energy_real"]) + abs(b["energy_recip"])
+                                                > energy_accuracy * prefactor * mu_rms ** 2 / d ** 3):
+                continue
+            if pressure_accuracy is not None and (abs(b["aniso_real"]) + abs(b["aniso_recip"])
+                                                  > pressure_accuracy * prefactor * mu_rms ** 2 / d ** 6):
+                continue
+        cost = _cost(n, box, rc, k3)
+        if best is None or cost < best[0]:
+            best = (cost, alpha, rc, k3)
+    if best is None:
+        raise ValueError(f"no Ewald parameters meet accuracy {accuracy:g} for box {box} with "
+                         f"n = {n} (r_cut limited to {rc_max:.4g} m); widen the alpha grid")
+    _, alpha, r_cut, km = best
+    er = float(real_force_error(box, n, mu_rms, alpha=alpha, r_cut=r_cut, prefactor=prefactor))
+    ek = recip_force_error(box, n, mu_rms, alpha=alpha, k_max=km, prefactor=prefactor)
+    b = cutoff_bias(box, n, mu_rms, alpha=alpha, r_cut=r_cut, k_max=km, prefactor=prefactor)
+    return EwaldParams(alpha=float(alpha), r_cut=float(r_cut), k_max=km,
+                       est_force_error=math.hypot(er, ek),
+                       est_energy_error=abs(b["energy_real"]) + abs(b["energy_recip"]),
+                       est_real_force_error=er, est_recip_force_error=ek, accuracy=float(accuracy))
