@@ -147,6 +147,8 @@ def _cell_list(pos, box, nc):
 def _real_kernel(pos, mu, box, alpha, rc, nc, cell_of, start, order, e_i, f, w, field, bad):
     """Full (i, all j) loop: each particle's rows are written by one thread only."""
     n = pos.shape[0]
+    # coincident up to the rounding of wrapping into the box (x + L - L != x in floating point)
+    tiny2 = (1e-12 * min(box[0], min(box[1], box[2]))) ** 2
     rc2 = rc * rc
     a2 = alpha * alpha
     c0 = 2.0 * alpha / math.sqrt(math.pi)
@@ -196,7 +198,7 @@ def _real_kernel(pos, mu, box, alpha, rc, nc, cell_of, start, order, e_i, f, w, 
                         r2 = dx * dx + dy * dy + dz * dz
                         if r2 >= rc2:
                             continue
-                        if r2 == 0.0:
+                        if r2 <= tiny2:
                             nbad += 1
                             continue
                         r = math.sqrt(r2)
@@ -263,7 +265,8 @@ def _real_raw(positions, mu, box, alpha, r_cut):
     if bad.any():
         i = int(np.argmax(bad > 0))
         raise ValueError(f"positions overlap exactly: particle {i} coincides with another particle "
-                         "(or its periodic image); point dipoles need distinct positions")
+                         "(or its periodic image, to 1e-12 of the box); point dipoles need distinct "
+                         "positions")
     return e_i, f, w, field
 
 
@@ -543,7 +546,8 @@ def force_scale(box, n, mu_rms, *, prefactor) -> float:
 
 
 def real_force_error(box, n, mu_rms, *, alpha, r_cut, prefactor) -> float:
-    """Wang-Holm real-space RMS force error estimate [N] (x = alpha r_cut, M2 = n mu_rms^2):
+    """Wang-Holm real-space RMS force error estimate [N] (x = alpha r_cut, M2 = n mu_rms^2),
+    times _REAL_SAFETY = 1.3 (calibrated for aligned dipoles, see below):
     dF_r = M2 / sqrt(V a^4 r_c^9 N) sqrt(13/6 C^2 + 2/15 D^2 - 13/15 C D) e^{-x^2},
     C = 4x^4 + 6x^2 + 3, D = 8x^6 + 20x^4 + 30x^2 + 15 (times prefactor).  Vectorised in alpha, r_cut."""
     V = float(np.prod(box))
@@ -553,7 +557,15 @@ def real_force_error(box, n, mu_rms, *, alpha, r_cut, prefactor) -> float:
     C = 4 * x2 * x2 + 6 * x2 + 3
     D = 8 * x2 ** 3 + 20 * x2 * x2 + 30 * x2 + 15
     q = np.sqrt(np.maximum(13.0 / 6.0 * C * C + 2.0 / 15.0 * D * D - 13.0 / 15.0 * C * D, 0.0))
-    return prefactor * M2 / np.sqrt(V * np.asarray(alpha) ** 4 * np.asarray(r_cut) ** 9 * n) * q * np.exp(-x2)
+    return (_REAL_SAFETY * prefactor * M2 / np.sqrt(V * np.asarray(alpha) ** 4 * np.asarray(r_cut) ** 9 * n)
+            * q * np.exp(-x2))
+
+
+# Wang-Holm's real-space estimate is derived for randomly oriented dipoles; for z-aligned dipoles
+# at random positions it was measured 0.75-1.0 times the true RMS error (N = 128-200, cubic and
+# L_z/L_x = 0.4, 2.5 boxes), so it is multiplied by this factor to stay conservative
+# (tests/test_ewald.py::test_error_estimates).
+_REAL_SAFETY = 1.3
 
 
 def recip_force_error_axis(L, n, mu_rms, *, V, alpha, n_c, prefactor):
@@ -637,6 +649,7 @@ def real_space_tail(mu, box, *, alpha, r_cut, prefactor) -> EFV:
 # candidate pair from the 27 neighbour cells, an accepted pair, and one (particle, k-vector) pair
 # in the two reciprocal passes.
 _COST_CAND = 2.0e-9
+_TUNE_MARGIN = 0.7
 _COST_PAIR = 2.5e-8
 _COST_KP = 1.0e-8
 
@@ -676,7 +689,9 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, energy_accuracy=None, pressure_
         raise ValueError(f"mu_rms must be a positive dipole moment [C m], got {mu_rms!r}")
     V = float(np.prod(box))
     d = (V / n) ** (1.0 / 3.0)
-    target = accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
+    # aim the estimate at _TUNE_MARGIN x target: the estimates scatter by +-30 % around the measured
+    # error (perturbed lattices in L_z/L_x = 0.4 boxes came out 4 % above a target met exactly)
+    target = _TUNE_MARGIN * accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
     rc_max = 0.5 * box.min() * (1.0 - 1e-9)
     # grid: alpha (rows) x budget split s (columns), everything vectorised
     al = np.geomspace(0.3 / d, 40.0 / d, n_alpha)[:, None]
