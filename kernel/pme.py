@@ -1,0 +1,820 @@
+"""Smooth particle-mesh Ewald (SPME) for z-aligned point dipoles in an orthorhombic box.
+
+Reciprocal part (Essmann et al., J. Chem. Phys. 103, 8577 (1995)) specialised to dipoles that all
+point along z. In Gaussian form the plain-Ewald reciprocal energy is (REFERENCES.md)
+
+    E_k = (2 pi / V) sum_{k != 0} exp(-k^2 / 4 alpha^2) (k_z^2 / k^2) |S(k)|^2,
+    S(k) = sum_j mu_j exp(i k . r_j),
+
+so with all moments along z the dipolar problem is a *scalar* one: spread the scalar mu_j on the
+mesh with cardinal B-splines of order p (one spread per particle), FFT, multiply by the influence
+function ``C(k) = (2 pi / V) exp(-k^2/4 alpha^2) (k_z^2 / k^2) |b(k)|^2`` (|b|^2 the Euler
+exponential-spline correction, Essmann eqn 4.4), inverse FFT to get dE/dQ on the mesh, and
+differentiate the B-splines analytically for the forces. The factor k_z^2 in C(k) is the
+``mu_j d/dz`` of the dipole density applied in k-space, so no extra FFTs are needed: two real
+FFTs per evaluation. The k_z = 0 plane carries no weight.
+
+Virial: the SPME energy depends on the box only through C(k) (the mesh lives in fractional
+coordinates and the moments are fixed in the lab frame), so W_ab = -dE/d(strain_ab) follows from
+differentiating C(k) at fixed mesh charges; it is the Aguado-Madden dipolar formula of
+REFERENCES.md with |S|^2 -> |b|^2 |Q^|^2 (tested against finite differences of the box).
+
+Also here: ``real_space_cells``, a cell-list real-space term for z-aligned dipoles (the pair term
+of two scalars), ``tune`` (parameters of least estimated time at a requested accuracy),
+``dipolar_pme`` (real + PME reciprocal + self + surface) and ``choose_method``.
+
+Units: SI throughout. Positions [m], box [m], mu [C m], alpha [1/m], prefactor [m/F]
+(1/(4 pi eps0 eps_m)); energies [J], forces [N], virials [J]. Any consistent unit system works
+(the benchmarks use reduced units with prefactor 1).
+
+Thread independence: spreading is parallel over mesh x-planes (each thread writes its own planes,
+particles visited in a fixed order), gathering and the real-space loop are parallel over particles
+(each thread writes its own rows), and every energy/virial is reduced serially over per-row arrays,
+so results are bit-identical for any number of Numba threads (tests/test_pme.py).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import scipy.fft
+from numba import njit, prange
+
+from .efv import EFV
+
+__all__ = [
+    "PMEParams",
+    "reciprocal",
+    "real_space_cells",
+    "self_energy",
+    "dipolar_pme",
+    "tune",
+    "choose_method",
+    "estimate_real_error",
+    "estimate_reciprocal_error",
+    "bspline_moduli",
+]
+
+SQRT_PI = math.sqrt(math.pi)
+
+
+# --------------------------------------------------------------------------------------------
+# B-splines
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _bspline_row(w, p, theta, dtheta):
+    """Cardinal B-spline weights theta[j] = M_p(w + j) and derivatives, j = 0..p-1, 0 <= w < 1.
+
+    Recursion of Essmann et al. (1995) eqn 4.1: M_n(x) = x/(n-1) M_{n-1}(x) + (n-x)/(n-1) M_{n-1}(x-1).
+    theta[j] multiplies the mesh point floor(u) - j.
+    """
+    # order 2: M_2(w) = 1 - |w - 1| on [0, 2] -> M_2(w) = w, M_2(w + 1) = 1 - w
+    for j in range(p):
+        theta[j] = 0.0
+        dtheta[j] = 0.0
+    theta[0] = w
+    theta[1] = 1.0 - w
+    for n in range(3, p + 1):
+        if n == p:
+            # derivative of M_p(x) = M_{p-1}(x) - M_{p-1}(x - 1), from the order p-1 weights
+            dtheta[0] = theta[0]
+            for j in range(1, p):
+                dtheta[j] = theta[j] - theta[j - 1]
+        # theta_n[j] = M_n(w + j) from theta_{n-1}[j] = M_{n-1}(w + j)
+        inv = 1.0 / (n - 1)
+        for j in range(n - 1, 0, -1):
+            x = w + j
+            theta[j] = inv * (x * theta[j] + (n - x) * theta[j - 1])
+        theta[0] = inv * w * theta[0]
+    if p == 2:
+        dtheta[0] = 1.0
+        dtheta[1] = -1.0
+
+
+@njit(cache=True, inline="always")
+def _bspline_into(w, p, th, dth, a, i):
+    """_bspline_row writing into th[a, i, :], dth[a, i, :] (no temporaries in the hot loop)."""
+    for j in range(p):
+        th[a, i, j] = 0.0
+    th[a, i, 0] = w
+    th[a, i, 1] = 1.0 - w
+    for n in range(3, p + 1):
+        if n == p:
+            dth[a, i, 0] = th[a, i, 0]
+            for j in range(1, p):
+                dth[a, i, j] = th[a, i, j] - th[a, i, j - 1]
+        inv = 1.0 / (n - 1)
+        for j in range(n - 1, 0, -1):
+            x = w + j
+            th[a, i, j] = inv * (x * th[a, i, j] + (n - x) * th[a, i, j - 1])
+        th[a, i, 0] = inv * w * th[a, i, 0]
+
+
+@njit(cache=True, parallel=True)
+def _weights(pos, box, K, p, th, dth, base):
+    """B-spline weights of every particle along the three axes; positions wrapped here."""
+    n = pos.shape[0]
+    for i in prange(n):
+        for a in range(3):
+            s = pos[i, a] / box[a]
+            s -= math.floor(s)
+            u = s * K[a]
+            b = int(math.floor(u))
+            w = u - b
+            if b >= K[a]:  # s == 1 - tiny rounds up to K
+                b -= K[a]
+            base[a, i] = b
+            _bspline_into(w, p, th, dth, a, i)
+
+
+_MODULI_CACHE: dict = {}
+
+
+def bspline_moduli(K: int, p: int) -> np.ndarray:
+    """|b(m)|^2 of Essmann eqn 4.4 for m = 0..K-1 (dimensionless).
+
+    Where the denominator vanishes (odd p at the Nyquist index) the value is replaced by the mean of
+    its neighbours, as mature SPME codes do; exp(-k^2/4alpha^2) is small there in any sane setting.
+    """
+    key = (int(K), int(p))
+    if key in _MODULI_CACHE:
+        return _MODULI_CACHE[key]
+    # M_p at the integers 1..p-1
+    th = np.zeros(p)
+    dth = np.zeros(p)
+    _bspline_row(0.0, p, th, dth)  # th[j] = M_p(j)
+    m = np.arange(K)
+    k = np.arange(p)
+    den = np.abs(np.exp(2j * np.pi * np.outer(m, k) / K) @ th) ** 2
+    out = np.empty(K)
+    small = den < 1e-10
+    out[~small] = 1.0 / den[~small]
+    for i in np.nonzero(small)[0]:
+        out[i] = 0.5 * (out[(i - 1) % K] + out[(i + 1) % K]) if not small[(i - 1) % K] else 0.0
+    out.setflags(write=False)
+    _MODULI_CACHE[key] = out
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Spreading, k-space, gathering
+# --------------------------------------------------------------------------------------------
+@njit(cache=True, parallel=True, fastmath=True)
+def _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q):
+    """Q[m] = sum_j mu_j W(u_j - m), parallel over x-planes (each thread owns its planes).
+
+    order_x: particles sorted by their x base index, start_x: bucket offsets (K1 + 1). Within a
+    plane particles are added in that fixed order, so Q does not depend on the thread count.
+    """
+    p = th.shape[2]
+    for ix in prange(K1):
+        for a in range(K2):
+            for c in range(K3):
+                Q[ix, a, c] = 0.0
+        for jx in range(p):
+            b = (ix + jx) % K1
+            for s in range(start_x[b], start_x[b + 1]):
+                i = order_x[s]
+                wx = mu[i] * th[0, i, jx]
+                byi = base[1, i]
+                bzi = base[2, i]
+                z0 = bzi - p + 1
+                for jy in range(p):
+                    iy = byi - jy
+                    if iy < 0:
+                        iy += K2
+                    wxy = wx * th[1, i, jy]
+                    if z0 >= 0:
+                        for t in range(p):
+                            Q[ix, iy, z0 + t] += wxy * th[2, i, p - 1 - t]
+                    else:
+                        for jz in range(p):
+                            iz = bzi - jz
+                            if iz < 0:
+                                iz += K3
+                            Q[ix, iy, iz] += wxy * th[2, i, jz]
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _kspace(Qh, gx, gy, gz, kx, ky, kz, alpha, c0, scale, K3, acc):
+    """Multiply Qh by the influence function in place and accumulate energy and virial per x-plane.
+
+    C(k) = c0 gx gy gz kz^2/k^2 with g = exp(-k^2/4 alpha^2) |b|^2 per axis, c0 = 2 pi / V.
+    Energy E = sum_full C |Q^|^2; virial (Aguado-Madden, REFERENCES.md, |S|^2 -> |b|^2 |Q^|^2):
+    W_ab = sum_full C |Q^|^2 [delta_ab - 2 k_a k_b (1/k^2 + 1/4 alpha^2) + 2 delta_az k_b / k_z].
+    acc[ix, :] = (E, Wxx, Wyy, Wzz, Wxy, Wxz, Wyz, Wzx, Wzy) partial sums of plane ix.
+    Qh is overwritten by scale * C * Qh (scale = 2 K1 K2 K3 so that irfftn gives dE/dQ).
+    """
+    n1, n2, n3 = Qh.shape
+    inv4a2 = 0.25 / (alpha * alpha)
+    for i in prange(n1):
+        s = np.zeros(9)
+        for j in range(n2):
+            gxy = gx[i] * gy[j]
+            for l in range(1, n3):  # k_z = 0 plane has no weight (k_z^2 factor)
+                w = 2.0
+                if 2 * l == K3:
+                    w = 1.0
+                k2 = kx[i] * kx[i] + ky[j] * ky[j] + kz[l] * kz[l]
+                c = c0 * gxy * gz[l] * kz[l] * kz[l] / k2
+                q = Qh[i, j, l]
+                e = w * c * (q.real * q.real + q.imag * q.imag)
+                f = 2.0 * (1.0 / k2 + inv4a2)
+                s[0] += e
+                s[1] += e * (1.0 - f * kx[i] * kx[i])
+                s[2] += e * (1.0 - f * ky[j] * ky[j])
+                s[3] += e * (3.0 - f * kz[l] * kz[l])
+                s[4] += e * (-f * kx[i] * ky[j])
+                s[5] += e * (-f * kx[i] * kz[l])
+                s[6] += e * (-f * ky[j] * kz[l])
+                s[7] += e * (-f * kz[l] * kx[i] + 2.0 * kx[i] / kz[l])
+                s[8] += e * (-f * kz[l] * ky[j] + 2.0 * ky[j] / kz[l])
+                Qh[i, j, l] = q * (scale * c)
+            # l = 0 plane: zero weight
+            Qh[i, j, 0] = 0.0
+        for a in range(9):
+            acc[i, a] = s[a]
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _gather(mu, base, th, dth, phi, sx, sy, sz, F):
+    """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m), parallel over particles (own rows)."""
+    n = mu.shape[0]
+    p = th.shape[2]
+    K1, K2, K3 = phi.shape
+    for i in prange(n):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        bzi = base[2, i]
+        z0 = bzi - p + 1
+        for jx in range(p):
+            ix = base[0, i] - jx
+            if ix < 0:
+                ix += K1
+            tx = th[0, i, jx]
+            dtx = dth[0, i, jx]
+            for jy in range(p):
+                iy = base[1, i] - jy
+                if iy < 0:
+                    iy += K2
+                ty = th[1, i, jy]
+                dty = dth[1, i, jy]
+                ax = 0.0
+                az = 0.0
+                if z0 >= 0:
+                    for t in range(p):
+                        v = phi[ix, iy, z0 + t]
+                        ax += th[2, i, p - 1 - t] * v
+                        az += dth[2, i, p - 1 - t] * v
+                else:
+                    for jz in range(p):
+                        iz = bzi - jz
+                        if iz < 0:
+                            iz += K3
+                        v = phi[ix, iy, iz]
+                        ax += th[2, i, jz] * v
+                        az += dth[2, i, jz] * v
+                fx += dtx * ty * ax
+                fy += tx * dty * ax
+                fz += tx * ty * az
+        F[i, 0] = -mu[i] * sx * fx
+        F[i, 1] = -mu[i] * sy * fy
+        F[i, 2] = -mu[i] * sz * fz
+
+
+def _fft_sizes_ok(mesh):
+    return all(int(k) >= 4 for k in mesh)
+
+
+def _kvectors(K, L):
+    m = np.fft.fftfreq(K, d=1.0 / K)  # 0, 1, ..., -K/2 (Nyquist taken as negative), ..., -1
+    return 2.0 * np.pi * m / L
+
+
+def _validate(positions, mu, box):
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    mu = np.ascontiguousarray(mu, dtype=np.float64)
+    box = np.ascontiguousarray(box, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3), got {positions.shape}")
+    if mu.shape != (positions.shape[0],):
+        raise ValueError(f"mu must have shape (N,) = ({positions.shape[0]},), got {mu.shape}")
+    if box.shape != (3,) or not np.all(box > 0):
+        raise ValueError(f"box must be three positive side lengths [m], got {box}")
+    return positions, mu, box
+
+
+def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
+    """SPME reciprocal-space energy, forces and virial of z-aligned dipoles.
+
+    Parameters
+    ----------
+    positions : (N, 3) array [m], any real values (wrapped internally).
+    mu : (N,) array [C m], z-moments.
+    box : (3,) array [m], orthorhombic periodic box.
+    alpha : Ewald splitting parameter [1/m].
+    mesh : three ints, mesh points per axis (>= max(4, order)); FFT-friendly sizes are fastest.
+    order : B-spline order p (interpolation order; 3..12; p = 4..7 usual).
+    prefactor : 1/(4 pi eps0 eps_m) [m/F].
+
+    Returns
+    -------
+    EFV(energy [J], forces (N, 3) [N], virial (3, 3) [J]) of the reciprocal term
+    (2 pi / V) sum_k exp(-k^2/4 alpha^2) k_z^2/k^2 |S(k)|^2, SPME-approximated.
+    """
+    positions, mu, box = _validate(positions, mu, box)
+    mesh = tuple(int(k) for k in mesh)
+    order = int(order)
+    if len(mesh) != 3 or not _fft_sizes_ok(mesh):
+        raise ValueError(f"mesh must be three ints >= 4, got {mesh}")
+    if not 3 <= order <= 12:
+        raise ValueError(f"order must be an int in 3..12, got {order}")
+    if min(mesh) < order:
+        raise ValueError(f"mesh {mesh} must be at least the B-spline order {order} along every axis")
+    if not alpha > 0:
+        raise ValueError(f"alpha must be > 0 [1/m], got {alpha}")
+    n = positions.shape[0]
+    if n == 0:
+        return EFV(0.0, np.zeros((0, 3)), np.zeros((3, 3)))
+    K1, K2, K3 = mesh
+    p = order
+    th = np.empty((3, n, p))
+    dth = np.empty((3, n, p))
+    base = np.empty((3, n), dtype=np.int64)
+    _weights(positions, box, np.array(mesh, dtype=np.int64), p, th, dth, base)
+    order_x = np.argsort(base[0], kind="stable")
+    start_x = np.searchsorted(base[0][order_x], np.arange(K1 + 1)).astype(np.int64)
+    Q = np.empty((K1, K2, K3))
+    _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q)
+    workers = numba.get_num_threads()
+    Qh = scipy.fft.rfftn(Q, workers=workers, overwrite_x=True)
+    kx = _kvectors(K1, box[0])
+    ky = _kvectors(K2, box[1])
+    kz = 2.0 * np.pi * np.arange(K3 // 2 + 1) / box[2]
+    inv4a2 = 0.25 / alpha**2
+    gx = np.exp(-kx**2 * inv4a2) * bspline_moduli(K1, p)
+    gy = np.exp(-ky**2 * inv4a2) * bspline_moduli(K2, p)
+    gz = np.exp(-kz**2 * inv4a2) * bspline_moduli(K3, p)[: K3 // 2 + 1]
+    V = float(np.prod(box))
+    acc = np.empty((K1, 9))
+    _kspace(Qh, gx, gy, gz, kx, ky, kz, float(alpha), 2.0 * np.pi / V, 2.0 * K1 * K2 * K3, K3, acc)
+    phi = scipy.fft.irfftn(Qh, s=mesh, workers=workers, overwrite_x=True)
+    phi = np.ascontiguousarray(phi)
+    F = np.empty((n, 3))
+    _gather(mu, base, th, dth, phi, K1 / box[0], K2 / box[1], K3 / box[2], F)
+    tot = np.zeros(9)
+    for i in range(K1):  # serial, fixed-order reduction over planes
+        tot += acc[i]
+    W = np.array([[tot[1], tot[4], tot[5]],
+                  [tot[4], tot[2], tot[6]],
+                  [tot[7], tot[8], tot[3]]])
+    return EFV(float(prefactor * tot[0]), prefactor * F, prefactor * W)
+
+
+# --------------------------------------------------------------------------------------------
+# Real space with cell lists, z-aligned dipoles
+# --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _stencil(nc, csize, rc):
+    """Neighbour cells of every cell, each unordered cell pair listed once.
+
+    Cells are at least r_cut/2 wide, so offsets reach +-2; offsets whose gap to the home cell is
+    >= r_cut are dropped. With >= 5 cells along every axis the half shell (offsets
+    lexicographically >= 0) lists each pair once and balances the work between cells; with fewer
+    cells (offsets wrap onto the same cell) the full shell is deduplicated and a pair is kept by
+    the lower cell index. The home cell is always first. Returns (table padded with -1, counts).
+    """
+    n0, n1, n2 = nc[0], nc[1], nc[2]
+    ncell = n0 * n1 * n2
+    half = n0 >= 5 and n1 >= 5 and n2 >= 5
+    out = -np.ones((ncell, 125), dtype=np.int64)
+    cnt = np.zeros(ncell, dtype=np.int64)
+    rc2 = rc * rc
+    seen = np.zeros(ncell, dtype=np.int64) - 1
+    for c in range(ncell):
+        cx = c // (n1 * n2)
+        cy = (c // n2) % n1
+        cz = c % n2
+        out[c, 0] = c
+        cnt[c] = 1
+        seen[c] = c
+        for ox in range(-2, 3):
+            gx = max(abs(ox) - 1, 0) * csize[0]
+            for oy in range(-2, 3):
+                gy = max(abs(oy) - 1, 0) * csize[1]
+                for oz in range(-2, 3):
+                    gz = max(abs(oz) - 1, 0) * csize[2]
+                    if gx * gx + gy * gy + gz * gz >= rc2:
+                        continue
+                    if half and not (ox > 0 or (ox == 0 and (oy > 0 or (oy == 0 and oz > 0)))):
+                        continue
+                    cc = (((cx + ox) % n0) * n1 + (cy + oy) % n1) * n2 + (cz + oz) % n2
+                    if seen[cc] == c or (not half and cc < c):
+                        continue
+                    seen[cc] = c
+                    out[c, cnt[c]] = cc
+                    cnt[c] += 1
+    return out[:, : cnt.max()], cnt
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _real_pairs(xs, ys, zs, ms, cell_of, cstart, sten, scnt, L, alpha, rc, cap,
+                Fs, es, ws, nbr, pf, nnb):
+    """Half-list pass over the cell list; arrays sorted by cell (index order = cell order).
+
+    Pair term for z-moments (REFERENCES.md, mu = mu e_z): U = mu_i mu_j (B - z^2 C),
+    F_i = mu_i mu_j [(C - z^2 D) r + 2 C z e_z]. Each pair (i < j by cell, then index) is computed
+    once, by the thread that owns row i: energy, virial and F_i go to row i, and the reaction
+    -F_ij is stored in row i of the pair buffer (nbr, pf) for a serial scatter afterwards.
+    Returns the largest neighbour count seen (> cap means the buffer overflowed).
+    """
+    n = xs.shape[0]
+    rc2 = rc * rc
+    a2 = alpha * alpha
+    c2 = 2.0 * alpha / math.sqrt(math.pi)
+    Lx, Ly, Lz = L[0], L[1], L[2]
+    hx, hy, hz = 0.5 * Lx, 0.5 * Ly, 0.5 * Lz
+    for i in prange(n):
+        c = cell_of[i]
+        xi = xs[i]
+        yi = ys[i]
+        zi = zs[i]
+        mi = ms[i]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        e = 0.0
+        wxx = 0.0
+        wyy = 0.0
+        wzz = 0.0
+        wxy = 0.0
+        wxz = 0.0
+        wyz = 0.0
+        wzx = 0.0
+        wzy = 0.0
+        k = 0
+        for t in range(scnt[c]):
+            cc = sten[c, t]
+            j0 = cstart[cc]
+            if cc == c:
+                j0 = i + 1
+            for j in range(j0, cstart[cc + 1]):
+                dx = xi - xs[j]
+                dy = yi - ys[j]
+                dz = zi - zs[j]
+                if dx > hx:
+                    dx -= Lx
+                elif dx < -hx:
+                    dx += Lx
+                if dy > hy:
+                    dy -= Ly
+                elif dy < -hy:
+                    dy += Ly
+                if dz > hz:
+                    dz -= Lz
+                elif dz < -hz:
+                    dz += Lz
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 >= rc2:
+                    continue
+                r = math.sqrt(r2)
+                inv2 = 1.0 / r2
+                ar2 = a2 * r2
+                g = c2 * r * math.exp(-ar2)
+                ec = math.erfc(alpha * r)
+                ir3 = inv2 / r
+                B = (ec + g) * ir3
+                C = (3.0 * ec + g * (3.0 + 2.0 * ar2)) * ir3 * inv2
+                D = (15.0 * ec + g * (15.0 + ar2 * (10.0 + 4.0 * ar2))) * ir3 * inv2 * inv2
+                mm = mi * ms[j]
+                z2 = dz * dz
+                e += mm * (B - z2 * C)
+                tt = mm * (C - z2 * D)
+                gx_ = tt * dx
+                gy_ = tt * dy
+                gz_ = tt * dz + 2.0 * mm * C * dz
+                fx += gx_
+                fy += gy_
+                fz += gz_
+                wxx += dx * gx_
+                wyy += dy * gy_
+                wzz += dz * gz_
+                wxy += dx * gy_
+                wxz += dx * gz_
+                wyz += dy * gz_
+                wzx += dz * gx_
+                wzy += dz * gy_
+                if k < cap:
+                    nbr[i, k] = j
+                    pf[i, k, 0] = gx_
+                    pf[i, k, 1] = gy_
+                    pf[i, k, 2] = gz_
+                k += 1
+        nnb[i] = k
+        Fs[i, 0] = fx
+        Fs[i, 1] = fy
+        Fs[i, 2] = fz
+        es[i] = e
+        ws[i, 0] = wxx
+        ws[i, 1] = wyy
+        ws[i, 2] = wzz
+        ws[i, 3] = wxy
+        ws[i, 4] = wxz
+        ws[i, 5] = wyz
+        ws[i, 6] = wzx
+        ws[i, 7] = wzy
+
+
+@njit(cache=True)
+def _scatter_and_sum(Fs, es, ws, nbr, pf, nnb):
+    """Serial, fixed-order reactions F_j -= F_ij and energy/virial sums (thread-count independent)."""
+    n = Fs.shape[0]
+    for i in range(n):
+        for k in range(nnb[i]):
+            j = nbr[i, k]
+            Fs[j, 0] -= pf[i, k, 0]
+            Fs[j, 1] -= pf[i, k, 1]
+            Fs[j, 2] -= pf[i, k, 2]
+    e = 0.0
+    w = np.zeros(8)
+    for i in range(n):
+        e += es[i]
+        for a in range(8):
+            w[a] += ws[i, a]
+    return e, w
+
+
+_STENCIL_CACHE: dict = {}
+
+
+def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
+    """Real-space Ewald term of z-aligned dipoles with a cell list (minimum image).
+
+    U = sum_{i<j, r<r_cut} mu_i mu_j (B(r) - z^2 C(r)) with the B, C of REFERENCES.md.
+    positions [m], mu [C m], box [m], alpha [1/m], r_cut [m] (<= half the shortest side),
+    prefactor [m/F]. Returns EFV [J, N, J]. Same physics as ``ewald.real_space``, but each pair
+    is evaluated once (half list, reactions scattered serially), with cells of about r_cut/2.
+    """
+    positions, mu, box = _validate(positions, mu, box)
+    if not (r_cut > 0 and r_cut <= 0.5 * box.min() * (1 + 1e-12)):
+        raise ValueError(f"r_cut must be in (0, min(box)/2 = {0.5 * box.min():g}] [m], got {r_cut}")
+    if not alpha > 0:
+        raise ValueError(f"alpha must be > 0 [1/m], got {alpha}")
+    n = positions.shape[0]
+    nc = np.maximum(np.floor(2.0 * box / r_cut).astype(np.int64), 1)
+    # cap the number of cells for sparse systems (memory of the stencil table)
+    while nc.prod() > max(125, 2 * n) and nc.max() > 5:
+        nc = np.where(nc == nc.max(), np.maximum(5, nc // 2), nc)
+    csize = box / nc
+    key = (tuple(nc), tuple(np.round(csize, 12)), float(r_cut))
+    if key not in _STENCIL_CACHE:
+        if len(_STENCIL_CACHE) > 32:
+            _STENCIL_CACHE.clear()
+        _STENCIL_CACHE[key] = _stencil(nc, csize, float(r_cut))
+    sten, scnt = _STENCIL_CACHE[key]
+    s = positions / box
+    s -= np.floor(s)
+    cidx = np.minimum((s * nc).astype(np.int64), nc - 1)
+    cell = (cidx[:, 0] * nc[1] + cidx[:, 1]) * nc[2] + cidx[:, 2]
+    order = np.argsort(cell, kind="stable")
+    cell_sorted = cell[order]
+    cstart = np.searchsorted(cell_sorted, np.arange(int(np.prod(nc)) + 1)).astype(np.int64)
+    ps = s[order] * box
+    xs = np.ascontiguousarray(ps[:, 0])
+    ys = np.ascontiguousarray(ps[:, 1])
+    zs = np.ascontiguousarray(ps[:, 2])
+    ms = np.ascontiguousarray(mu[order])
+    rho = n / float(np.prod(box))
+    cap = int(0.75 * rho * 4.0 / 3.0 * math.pi * r_cut**3) + 24
+    while True:
+        Fs = np.empty((n, 3))
+        es = np.empty(n)
+        ws = np.empty((n, 8))
+        nbr = np.empty((n, cap), dtype=np.int64)
+        pf = np.empty((n, cap, 3))
+        nnb = np.empty(n, dtype=np.int64)
+        _real_pairs(xs, ys, zs, ms, cell_sorted, cstart, sten, scnt, box, float(alpha),
+                    float(r_cut), cap, Fs, es, ws, nbr, pf, nnb)
+        kmax = int(nnb.max()) if n else 0
+        if kmax <= cap:
+            break
+        cap = kmax + 8  # rare: a dense spot; redo with room for it
+    e, w = _scatter_and_sum(Fs, es, ws, nbr, pf, nnb)
+    F = np.empty((n, 3))
+    F[order] = Fs
+    W = np.array([[w[0], w[3], w[4]],
+                  [w[3], w[1], w[5]],
+                  [w[6], w[7], w[2]]])
+    return EFV(float(prefactor * e), prefactor * F, prefactor * W)
+
+
+def self_energy(mu, *, alpha, prefactor) -> float:
+    """Ewald self energy -(2 alpha^3 / (3 sqrt(pi))) sum mu^2 [J] (alpha [1/m], mu [C m])."""
+    return float(-prefactor * 2.0 * alpha**3 / (3.0 * SQRT_PI) * np.dot(mu, mu))
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters, error estimates, tuning
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PMEParams:
+    """Parameters of a dipolar SPME evaluation.
+
+    alpha [1/m], r_cut [m], mesh (3 ints), order (B-spline order), est_force_error [N] absolute
+    RMS force error estimate, est_time_ms [ms] cost-model estimate (1 thread, this machine),
+    accuracy [1] the relative target the parameters were tuned for.
+    """
+
+    alpha: float
+    r_cut: float
+    mesh: tuple
+    order: int
+    est_force_error: float = float("nan")
+    est_time_ms: float = float("nan")
+    accuracy: float = float("nan")
+
+
+def estimate_real_error(box, n, mu_rms, *, alpha, r_cut, prefactor) -> float:
+    """Wang-Holm (2001) real-space RMS force error [N] (REFERENCES.md), M^2 = n mu_rms^2."""
+    V = float(np.prod(box))
+    M2 = n * mu_rms**2
+    x = alpha * r_cut
+    C = 4 * x**4 + 6 * x**2 + 3
+    D = 8 * x**6 + 20 * x**4 + 30 * x**2 + 15
+    val = 13.0 / 6.0 * C**2 + 2.0 / 15.0 * D**2 - 13.0 / 15.0 * C * D
+    return float(prefactor * M2 / math.sqrt(V * alpha**4 * r_cut**9 * n) * math.sqrt(max(val, 0.0))
+                 * math.exp(-x * x))
+
+
+# Empirical SPME reciprocal force error, calibrated against the exact Ewald k-sum
+# (kernel.ewald.reciprocal) for N = 1024 uniformly random dipoles in a cube of side 8 (d = 0.79)
+# (pipeline/bench.py --calibrate repeats the measurement): orders 3..8, alpha L = 8, 12.8, 19.2,
+# alpha h <= 0.55, least-squares fit of
+#   dF_rms = prefactor mu_rms^2 sqrt(n/V) alpha^(5/2) (alpha d)^(1/2) A_p (alpha h)^(e_p),
+# d = (V/n)^(1/3), h = L/K; anisotropic meshes combine the axes as sqrt(mean_a(term_a^2)).
+# The alpha^(5/2) sqrt(n/V) form is Wang-Holm's reciprocal scaling; the extra (alpha d)^(1/2)
+# collapses the three alpha values to within a factor 1.8. Random positions are the worst case:
+# for perturbed BCC lattices (delta = 0.05 d) the measured error is 2-5x lower, so the
+# estimate is conservative there. (log10 A_p, e_p):
+_REC_FIT = {
+    3: (-0.13, 2.37),
+    4: (-0.22, 3.59),
+    5: (-0.15, 5.18),
+    6: (-0.18, 6.32),
+    7: (0.13, 8.04),
+    8: (0.17, 9.20),
+}
+
+
+def estimate_reciprocal_error(box, n, mu_rms, *, alpha, mesh, order, prefactor) -> float:
+    """Empirical SPME reciprocal RMS force error [N] (calibration described at _REC_FIT).
+
+    box [m], mu_rms [C m], alpha [1/m], mesh (3 ints), order in 3..8, prefactor [m/F].
+    """
+    la, e = _REC_FIT[int(order)]
+    box = np.asarray(box, dtype=float)
+    h = box / np.asarray(mesh, dtype=float)
+    V = float(np.prod(box))
+    d = (V / n) ** (1.0 / 3.0)
+    terms = (10.0**la * np.minimum(alpha * h, 1.0) ** e) ** 2
+    return float(prefactor * mu_rms**2 * math.sqrt(n / V) * alpha**2.5 * math.sqrt(alpha * d)
+                 * math.sqrt(terms.mean()))
+
+
+def force_scale(box, n, mu_rms, *, prefactor) -> float:
+    """3 prefactor mu_rms^2 / d^4 with d = (V/n)^(1/3) [N] (the project's relative-accuracy unit)."""
+    d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
+    return 3.0 * prefactor * mu_rms**2 / d**4
+
+
+def _fft_friendly(kmin: int) -> int:
+    k = max(int(kmin), 4)
+    while True:
+        m = k
+        for f in (2, 3, 5):
+            while m % f == 0:
+                m //= f
+        if m == 1:
+            return k
+        k += 1
+
+
+# Cost model [ms, 1 thread] fitted to timings of real_space_cells and reciprocal on this machine
+# (pipeline/bench.py --calibrate): per real-space pair visited, per spline point, per mesh point.
+_COST = {"pair": 2.0e-5, "candidate": 1.5e-6, "spline": 3.0e-6, "mesh": 6.0e-5, "fixed": 0.15}
+
+
+def _cost_ms(box, n, r_cut, mesh, order):
+    rho = n / float(np.prod(box))
+    nc = np.maximum(np.floor(box / r_cut), 1)
+    cand = n * 27 * n / np.prod(nc)
+    pairs = n * rho * 4.0 / 3.0 * math.pi * r_cut**3
+    ktot = float(np.prod(mesh))
+    return (_COST["pair"] * pairs + _COST["candidate"] * cand + _COST["spline"] * n * order**3 * 4
+            + _COST["mesh"] * ktot * max(math.log2(ktot), 1.0) / 10.0 + _COST["fixed"])
+
+
+def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8), r_cuts=None) -> PMEParams:
+    """Cheapest (alpha, r_cut, mesh, order) for a relative RMS force accuracy.
+
+    accuracy is the RMS force error divided by ``force_scale`` (3 prefactor mu_rms^2 / d^4).
+    Error model: Wang-Holm real-space estimate plus the empirical SPME reciprocal estimate,
+    combined in quadrature; cost model ``_cost_ms``. Both are documented in this module.
+    box [m], mu_rms [C m], prefactor [m/F].
+    """
+    box = np.asarray(box, dtype=float)
+    if not accuracy > 0:
+        raise ValueError(f"accuracy must be > 0 (relative RMS force error), got {accuracy}")
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    target = accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
+    d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
+    if r_cuts is None:
+        r_cuts = d * np.arange(1.5, 6.01, 0.125)
+    best = None
+    for rc in r_cuts:
+        if rc > 0.5 * box.min():
+            continue
+        for split in (0.5, 0.7, 0.85):
+            t_real = target * math.sqrt(split)
+            t_rec = target * math.sqrt(1.0 - split)
+            # alpha from the real-space estimate (monotone decreasing in alpha r_cut)
+            lo, hi = 0.1 / rc, 20.0 / rc
+            for _ in range(60):
+                mid = math.sqrt(lo * hi)
+                if estimate_real_error(box, n, mu_rms, alpha=mid, r_cut=rc, prefactor=prefactor) > t_real:
+                    lo = mid
+                else:
+                    hi = mid
+            alpha = hi
+            for p in orders:
+                # per-axis mesh from the reciprocal estimate: (alpha h)^e A <= allowed
+                la, e = _REC_FIT[p]
+                allowed = t_rec / (prefactor * mu_rms**2 * math.sqrt(n / float(np.prod(box)))
+                                   * alpha**2.5 * math.sqrt(alpha * d))
+                ah = (allowed / 10.0**la) ** (1.0 / e)
+                mesh = tuple(_fft_friendly(max(p, math.ceil(alpha * L / ah))) for L in box)
+                est = math.hypot(
+                    estimate_real_error(box, n, mu_rms, alpha=alpha, r_cut=rc, prefactor=prefactor),
+                    estimate_reciprocal_error(box, n, mu_rms, alpha=alpha, mesh=mesh, order=p,
+                                              prefactor=prefactor))
+                cost = _cost_ms(box, n, rc, mesh, p)
+                if best is None or cost < best[0]:
+                    best = (cost, PMEParams(float(alpha), float(rc), mesh, int(p), float(est),
+                                            float(cost), float(accuracy)))
+    if best is None:
+        raise ValueError(f"no r_cut fits the box {box}: need r_cut <= min(box)/2")
+    return best[1]
+
+
+# --------------------------------------------------------------------------------------------
+# Total and method choice
+# --------------------------------------------------------------------------------------------
+def dipolar_pme(positions, mu, box, *, params: PMEParams, boundary="tinfoil", prefactor,
+                real="cells") -> EFV:
+    """Total dipolar Ewald energy/forces/virial with the SPME reciprocal part.
+
+    real space: ``real="cells"`` uses ``real_space_cells`` here, ``real="ewald"`` uses
+    ``kernel.ewald.real_space``; self and surface terms come from ``kernel.ewald`` when available
+    (tin-foil needs none). Units as in ``reciprocal``; boundary one of ``ewald.BOUNDARIES``.
+    """
+    positions, mu, box = _validate(positions, mu, box)
+    try:
+        from . import ewald  # Engineer A's module
+    except ImportError:  # pragma: no cover - only before kernel/ewald.py lands
+        ewald = None
+    if real == "cells":
+        t_real = real_space_cells(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
+                                  prefactor=prefactor)
+    elif real == "ewald" and ewald is not None:
+        t_real = ewald.real_space(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
+                                  prefactor=prefactor)
+    else:
+        raise ValueError(f"real must be 'cells' or 'ewald' (needs kernel.ewald), got {real!r}")
+    t_rec = reciprocal(positions, mu, box, alpha=params.alpha, mesh=params.mesh, order=params.order,
+                       prefactor=prefactor)
+    n = positions.shape[0]
+    if ewald is not None and hasattr(ewald, "self_term"):
+        t_self = ewald.self_term(mu, box, alpha=params.alpha, prefactor=prefactor)
+    else:
+        t_self = EFV(self_energy(mu, alpha=params.alpha, prefactor=prefactor), np.zeros((n, 3)),
+                     np.zeros((3, 3)))
+    terms = [t_real, t_rec, t_self]
+    if boundary != "tinfoil":
+        if ewald is None:
+            raise ValueError(f"boundary {boundary!r} needs kernel.ewald.surface; only 'tinfoil' works without it")
+        terms.append(ewald.surface(positions, mu, box, boundary=boundary, prefactor=prefactor))
+    return EFV(sum(t.energy for t in terms), sum(t.forces for t in terms),
+               sum(t.virial for t in terms))
+
+
+def choose_method(n, box, accuracy) -> str:
+    """'pme' or 'ewald' for n particles in box at a relative accuracy (rule from pipeline/bench.py).
+
+    Measured crossover (see bench): SPME wins above a few hundred particles at every accuracy
+    tested; plain Ewald's O(N k^3) structure-factor sum only wins for very small systems.
+    """
+    return "pme" if n >= 256 else "ewald"
