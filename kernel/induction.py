@@ -1,0 +1,73 @@
+"""Mutual induction of the z-dipoles (paper eqn 14, z-components only).
+
+    mu_i = mu0_i + alpha_p eps_m E_loc,i,   E_loc,i = G_i(mu) / (4 pi EPS0 eps_m)
+
+where G_i(mu) is the Gaussian-form z-field at i from all other dipoles and images
+(``ewald.field_z``), so alpha_p eps_m E_loc,i = (alpha_p / (4 pi EPS0)) G_i(mu).  G is linear in mu,
+G = -A mu with A the (symmetric) Hessian of the Gaussian Ewald energy, so eqn 14 is the linear system
+(1 + c A) mu = mu0, c = alpha_p / (4 pi EPS0) [m^3].  Solved by fixed-point iteration (the paper's
+regime: c A is a small perturbation, ~ 1/(8 eps_m r*^3)); if it does not contract it falls back to
+GMRES on the same operator.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import ewald
+from .constants import EPS0
+
+
+def induce(positions, box, *, mu0, alpha_p, eps_m, params, boundary, tol=1e-10, max_iter=200):
+    """Self-consistent z-dipoles of paper eqn 14.
+
+    positions (N, 3) [m]; box (3,) [m]; mu0 (N,) bare moments alpha_p E [C m]; alpha_p
+    polarisability [C m^2 / V]; eps_m matrix relative permittivity [1] (enters only through the
+    definition of E_loc: eps_m E_loc = Gaussian field / (4 pi EPS0)); params ewald.EwaldParams;
+    boundary one of ewald.BOUNDARIES; tol relative change of mu between iterations (max norm).
+    Returns (mu (N,) [C m], info) with info = {"iterations", "max_rel_change" (max |mu-mu0|/|mu0|),
+    "converged", "method" ("fixed-point" or "gmres"), "residual" (max |mu - mu0 - c G(mu)| / max|mu0|)}.
+    """
+    mu0 = np.asarray(mu0, dtype=float)
+    if not (np.isfinite(alpha_p) and alpha_p >= 0):
+        raise ValueError(f"alpha_p must be a non-negative polarisability [C m^2/V], got {alpha_p!r}")
+    if not (np.isfinite(eps_m) and eps_m > 0):
+        raise ValueError(f"eps_m must be a positive relative permittivity, got {eps_m!r}")
+    if boundary not in ewald.BOUNDARIES:
+        raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(ewald.BOUNDARIES)}")
+    if int(max_iter) < 1:
+        raise ValueError(f"max_iter must be >= 1, got {max_iter!r}")
+    c = alpha_p / (4.0 * np.pi * EPS0)
+
+    def G(m):
+        return ewald.field_z(positions, m, box, params=params, boundary=boundary)
+
+    scale = float(np.max(np.abs(mu0))) or 1.0
+    mu = mu0.copy()
+    converged = False
+    method = "fixed-point"
+    it = 0
+    prev = np.inf
+    for it in range(1, int(max_iter) + 1):
+        new = mu0 + c * G(mu)
+        change = float(np.max(np.abs(new - mu))) / scale
+        mu = new
+        if change <= tol:
+            converged = True
+            break
+        if change > prev:          # not contracting: the spectral radius of c A is >= 1
+            break
+        prev = change
+    if not converged:
+        from scipy.sparse.linalg import LinearOperator, gmres
+        n = mu0.shape[0]
+        op = LinearOperator((n, n), matvec=lambda m: m - c * G(np.asarray(m).ravel()), dtype=float)
+        sol, flag = gmres(op, mu0, x0=mu, rtol=tol, atol=0.0, maxiter=int(max_iter))
+        mu = np.asarray(sol)
+        method = "gmres"
+        converged = flag == 0
+    resid = float(np.max(np.abs(mu - mu0 - c * G(mu)))) / scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.abs(mu - mu0) / np.abs(mu0)
+    info = {"iterations": it, "max_rel_change": float(np.nanmax(rel)) if rel.size else 0.0,
+            "converged": bool(converged), "method": method, "residual": resid}
+    return mu, info
