@@ -1,0 +1,284 @@
+"""The composite's force field: springs + dipolar Ewald + repulsive core (paper Sections 3-4).
+
+``build_model`` turns a ``lattice.Structure`` and the material parameters into a frozen ``Model``
+(bond network, calibrated spring constant, dipole moments, core, masses); ``evaluate`` returns
+the energies, forces and the separate virials of the three terms at any positions and box, from
+which the solvers build the pressure tensor (eqns 43-46).
+
+Ewald parameters depend on the box. Every solver changes the box (Appendix B stage 4; the
+quasistatic root search), and parameters tuned for another box are stale (espresso issues 2291,
+3920: accuracy silently lost after a deformation; r_cut may exceed half a shrunken side).
+``EwaldTuner`` retunes (``ewald.tune``, analytic Wang-Holm estimates, about 0.1 s) whenever the
+box has moved by more than ``retune_rtol`` (default 1 %) in any side since the last tune, or when
+r_cut no longer fits the box; in between, the estimated error changes by well under its own
+uncertainty, and keeping parameters fixed keeps P_z - P_xy a smooth function of the box for the
+root finder.
+
+Units: SI throughout. Dipoles are z-moments (N,) [C m]; energies [J]; forces [N]; virials [J]
+in the ``kernel.efv`` convention.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from kernel import core, dipoles, ewald, springs, theory
+from kernel.efv import EFV
+
+__all__ = ["Model", "Evaluation", "build_model", "evaluate", "EwaldTuner", "force_function",
+           "pressure_tensor", "wrap", "stretched_box", "DEFAULT_DENSITY", "DEFAULT_ACCURACY"]
+
+DEFAULT_DENSITY = 6020.0
+"""Particle mass density [kg/m^3] (BaTiO3, a typical high-permittivity filler)."""
+
+DEFAULT_ACCURACY = 1e-4
+"""Relative RMS Ewald force error (``ewald.force_scale`` units)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """Everything that defines the forces of one task (SI).
+
+    positions0 (N,3) [m], box0 (3,) [m]: the starting structure. bonds (M,2), rest (M,) [m].
+    chi [N/m] spring constant; Y_MD [Pa] the network's constant-volume uniaxial modulus at chi;
+    Y_target [Pa] the modulus chi was calibrated to (eqn 31 composite modulus by default).
+    E [V/m] applied field; mu (N,) [C m] bare dipoles (eqn 15); prefactor [m/F] 1/(4 pi eps0 eps_m);
+    boundary: one of ``ewald.BOUNDARIES``; accuracy: relative RMS Ewald force error.
+    sigma [m]; mass [kg] per particle; core: ``core.CoreParams``; induction: mutual induction
+    (eqn 14) on/off, with alpha_p [C m^2/V] and eps_m [1]. kind, eta, ell, delta: structure labels.
+    """
+
+    positions0: np.ndarray
+    box0: np.ndarray
+    bonds: np.ndarray
+    rest: np.ndarray
+    chi: float
+    Y_MD: float
+    Y_target: float
+    E: float
+    mu: np.ndarray
+    prefactor: float
+    boundary: str
+    accuracy: float
+    sigma: float
+    mass: float
+    core: core.CoreParams
+    induction: bool = False
+    alpha_p: float = 0.0
+    eps_m: float = 1.0
+    kind: str = ""
+    eta: float = float("nan")
+    ell: float = 1.0
+    delta: float = 0.0
+
+    @property
+    def n(self) -> int:
+        """Number of particles N."""
+        return int(self.positions0.shape[0])
+
+    @property
+    def electrostatics(self) -> bool:
+        """False when E = 0 (or all mu = 0): no Ewald call is ever made."""
+        return bool(np.any(self.mu != 0.0))
+
+    @property
+    def volume(self) -> float:
+        """Box volume [m^3] (constant in every solver)."""
+        return float(np.prod(self.box0))
+
+    @property
+    def mu_rms(self) -> float:
+        """RMS bare dipole [C m]."""
+        return float(np.sqrt(np.mean(self.mu ** 2)))
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """Energies [J], forces (N,3) [N] and virials (3,3) [J] of one configuration.
+
+    U_spring, U_el (total dipolar energy, plus the polarisation term with induction), U_core;
+    W_spring, W_el, W_core the virials; core_info (``core.CoreInfo``); mu (N,) [C m] the dipoles
+    used (induced ones with induction); params the EwaldParams used (None without electrostatics);
+    induction_info (dict or None).
+    """
+
+    forces: np.ndarray
+    U_spring: float
+    U_el: float
+    U_core: float
+    W_spring: np.ndarray
+    W_el: np.ndarray
+    W_core: np.ndarray
+    core_info: core.CoreInfo
+    mu: np.ndarray
+    params: object = None
+    induction_info: dict | None = None
+
+    @property
+    def energy(self) -> float:
+        """Total potential energy [J]."""
+        return self.U_spring + self.U_el + self.U_core
+
+    @property
+    def virial(self) -> np.ndarray:
+        """Total configurational virial [J]."""
+        return self.W_spring + self.W_el + self.W_core
+
+
+def wrap(positions, box):
+    """Positions (N,3) [m] wrapped into [0, L)."""
+    return np.mod(positions, box)
+
+
+def stretched_box(box0, lam):
+    """Constant-volume tetragonal box: L_z = lam L_z0, L_x,y = L_0 / sqrt(lam) [m]."""
+    return np.asarray(box0, float) * np.array([lam ** -0.5, lam ** -0.5, lam])
+
+
+def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACCURACY,
+                induction=False, density=DEFAULT_DENSITY, chi=None, core_skin=0.02,
+                host="slab") -> Model:
+    """Model of one task from a ``lattice.Structure``.
+
+    Parameters
+    ----------
+    structure : lattice.Structure (positions, box, sigma, eta, ...).
+    E : applied field along z [V/m]; E = 0 gives mu = 0 and no electrostatics at all.
+    Y : host modulus [Pa]; chi is calibrated (``springs.calibrate_chi``) so that the network's
+        constant-volume uniaxial modulus equals the composite modulus Y~ of eqn 31.
+    eps_p, eps_m : relative permittivities of particles and matrix [1].
+    boundary : one of ``ewald.BOUNDARIES``.
+    accuracy : relative RMS Ewald force error (default 1e-4).
+    induction : mutual induction of eqn 14 (``kernel.induction``), off by default.
+    density : particle mass density [kg/m^3] (default 6020, BaTiO3); mass = density pi sigma^3/6.
+    chi : spring constant [N/m] to use instead of the calibration (Y_MD is then measured).
+    core_skin : range of the repulsive core beyond contact, fraction of sigma (default 0.02).
+    host : dipole model of ``dipoles.dipole_moment`` ("slab", eqn 15, default).
+
+    The core's force scale F_c is twice the head-to-tail contact force 6 prefactor mu^2/sigma^4
+    (an infinite chain pulls with about 1.2 times the pair force) or the spring force chi sigma,
+    whichever is larger, so a pair pressed by up to 10 F_c keeps a gap above 0.83 of the skin
+    (``core.gap_at_force``).
+    """
+    if boundary not in ewald.BOUNDARIES:
+        raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(ewald.BOUNDARIES)}")
+    for name, v in (("E", E), ("Y", Y), ("density", density)):
+        if not (np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+    if not Y > 0 or not density > 0:
+        raise ValueError(f"Y and density must be > 0: got Y={Y!r} Pa, density={density!r} kg/m^3")
+    if not (0 < accuracy < 1):
+        raise ValueError(f"accuracy must be a relative force error in (0, 1), got {accuracy!r}")
+    bonds, rest = springs.bond_network(structure)
+    Y_target = theory.composite_modulus(Y=Y, eta=structure.eta)
+    if chi is None:
+        chi, Y_MD = springs.calibrate_chi(structure, bonds, rest, Y_target=Y_target)
+    else:
+        Y_MD = springs.network_modulus(structure.positions, structure.box, bonds, rest, chi=chi,
+                                       relax=springs.needs_relaxation(structure))
+    n = structure.n
+    sigma = float(structure.sigma)
+    mu0 = dipoles.dipole_moment(E, sigma=sigma, eps_p=eps_p, eps_m=eps_m, host=host)
+    alpha_p = dipoles.polarisability(sigma=sigma, eps_p=eps_p, eps_m=eps_m, host=host)
+    pref = dipoles.prefactor(float(eps_m))
+    f_dip = 6.0 * pref * mu0 ** 2 / sigma ** 4
+    f_c = max(2.0 * f_dip, chi * sigma)
+    return Model(positions0=np.array(structure.positions, float), box0=np.array(structure.box, float),
+                 bonds=bonds, rest=rest, chi=float(chi), Y_MD=float(Y_MD), Y_target=float(Y_target),
+                 E=float(E), mu=np.full(n, mu0), prefactor=pref, boundary=boundary,
+                 accuracy=float(accuracy), sigma=sigma, mass=density * math.pi * sigma ** 3 / 6.0,
+                 core=core.CoreParams(sigma=sigma, force_scale=f_c, skin=core_skin),
+                 induction=bool(induction), alpha_p=alpha_p, eps_m=float(eps_m),
+                 kind=structure.kind, eta=float(structure.eta), ell=float(structure.ell),
+                 delta=float(structure.delta))
+
+
+@dataclass
+class EwaldTuner:
+    """Ewald parameters for a model, retuned when the box has moved (see module docstring).
+
+    ``params(box)`` returns parameters valid for ``box``; ``n_tunes`` counts retunes.
+    retune_rtol : relative change of any side that triggers a retune (default 0.01).
+    """
+
+    model: Model
+    retune_rtol: float = 0.01
+    _box: np.ndarray | None = None
+    _params: object = None
+    n_tunes: int = 0
+
+    def params(self, box):
+        if not self.model.electrostatics:
+            return None
+        box = np.asarray(box, float)
+        if (self._params is None or np.max(np.abs(box / self._box - 1.0)) > self.retune_rtol
+                or self._params.r_cut >= 0.5 * box.min()):
+            self._params = ewald.tune(box, self.model.n, self.model.mu_rms,
+                                      accuracy=self.model.accuracy, prefactor=self.model.prefactor)
+            self._box = box.copy()
+            self.n_tunes += 1
+        return self._params
+
+
+def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
+    """Springs + dipolar Ewald + core at ``positions`` (N,3) [m] in ``box`` (3,) [m].
+
+    ewald_params : ``ewald.EwaldParams`` for this box (``EwaldTuner``); ignored (and may be None)
+    when the model has no electrostatics (E = 0): then no Ewald function is called.
+    """
+    positions = np.asarray(positions, float)
+    box = np.asarray(box, float)
+    sp = springs.springs(positions, box, model.bonds, model.rest, chi=model.chi)
+    co, info = core.repulsion_with_info(positions, box, params=model.core)
+    mu = model.mu
+    ind_info = None
+    if model.electrostatics:
+        if ewald_params is None:
+            raise ValueError("evaluate needs ewald_params for a model with E != 0 "
+                             "(use forcefield.EwaldTuner(model).params(box))")
+        u_pol = 0.0
+        if model.induction:
+            from kernel import induction
+            mu, ind_info = induction.induce(positions, box, mu0=model.mu, alpha_p=model.alpha_p,
+                                            eps_m=model.eps_m, params=ewald_params,
+                                            boundary=model.boundary)
+            # the energy whose gradient at fixed (self-consistent) mu gives the forces:
+            # U_dd(mu) + prefactor |mu - mu0|^2 / (2 c), c = alpha_p / (4 pi eps0) (see induction)
+            c = model.alpha_p * model.prefactor * model.eps_m
+            u_pol = model.prefactor * float(np.sum((mu - model.mu) ** 2)) / (2.0 * c)
+        el = ewald.dipolar(positions, mu, box, params=ewald_params, boundary=model.boundary,
+                           prefactor=model.prefactor)
+        el = EFV(el.energy + u_pol, el.forces, el.virial)
+    else:
+        el = EFV(0.0, np.zeros_like(positions), np.zeros((3, 3)))
+    return Evaluation(forces=sp.forces + el.forces + co.forces, U_spring=float(sp.energy),
+                      U_el=float(el.energy), U_core=float(co.energy), W_spring=sp.virial,
+                      W_el=el.virial, W_core=co.virial, core_info=info, mu=mu,
+                      params=ewald_params, induction_info=ind_info)
+
+
+def force_function(model: Model, box, ewald_params=None, counter=None):
+    """``force_fn(positions) -> (energy [J], forces [N], Evaluation)`` at a fixed box, for the
+    integrators. ``counter`` (a one-element list) is incremented at every call if given."""
+    box = np.asarray(box, float)
+
+    def force_fn(x):
+        if counter is not None:
+            counter[0] += 1
+        ev = evaluate(model, x, box, ewald_params)
+        return ev.energy, ev.forces, ev
+
+    return force_fn
+
+
+def pressure_tensor(evaluation: Evaluation, box, kinetic=None) -> np.ndarray:
+    """Pressure tensor [Pa] = (virial of springs + dipoles + core [+ kinetic tensor]) / V (eqn 43).
+
+    kinetic : sum_i m v_a v_b [J] (``integrators.kinetic_virial``) or None (temperature zero).
+    P_z = P[2, 2], P_xy = (P[0, 0] + P[1, 1]) / 2 (eqn 46).
+    """
+    w = evaluation.virial if kinetic is None else evaluation.virial + kinetic
+    return w / float(np.prod(box))
