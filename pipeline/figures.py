@@ -305,21 +305,36 @@ def _maxwell_overlay(ds):
             da = da.isel({d: 0 for d in da.dims if d not in keep})
             if "E" in da.dims:
                 return np.asarray(da["E"].values, float), np.asarray(da.values, float)
+    if "E" in ds.dims:
+        E = np.asarray(ds["E"].values, float)
+        E = np.linspace(E.min(), E.max(), 101)
+        m = _maxwell_closed_form(ds, E)
+        if m is not None:
+            return E, m
     return None
 
 
 def psi_eqn_a3(r_over_sigma, *, A, rp_over_sigma):
-    """Stability function of eqn A3: psi = A (r_p/sigma - r/sigma)^2 (r/sigma)^3 [1]."""
-    try:  # Engineer B's closed form, when it exists, is the reference.
+    """Stability function of eqn A3: psi = A (r_p/sigma - r/sigma)^2 (r/sigma)^3 [1]
+    (``kernel.theory.stability_psi``)."""
+    from kernel import theory
+
+    return np.asarray(theory.stability_psi(r_over_sigma, A=A, rp_reduced=rp_over_sigma), float)
+
+
+def _maxwell_closed_form(ds, E):
+    """Maxwell strain [1] (negative: contraction) of eqn 47 (eqn 26 with the mixing rules 30-31)
+    from the cube's fixed eps_p, eps_m, Y, eta; None when one of them is a grid axis."""
+    names = ("eps_p", "eps_m", "Y", "eta")
+    if any(n in ds.dims for n in names):
+        return None
+    try:
         from kernel import theory
 
-        fn = getattr(theory, "psi", None) or getattr(theory, "stability_psi", None)
-        if fn is not None:
-            return np.asarray(fn(r_over_sigma, A=A, rp_over_sigma=rp_over_sigma), float)
-    except Exception:  # noqa: BLE001 - fall back to the printed formula
-        pass
-    r = np.asarray(r_over_sigma, float)
-    return A * (rp_over_sigma - r) ** 2 * r**3
+        kw = {n: float(param(ds, n, _PAPER_DEFAULTS[n])) for n in names}
+        return -theory.maxwell_strain_coefficient(**kw) * np.asarray(E, float) ** 2
+    except Exception:  # noqa: BLE001 - an overlay must never break a figure
+        return None
 
 
 def energy_rescale(ds):
@@ -514,6 +529,8 @@ def fig9(ds):
             stored = _stored_extrema(ds, lat, b)
             if stored:
                 exts = stored
+            elif lat == "random":
+                exts = {}  # seed noise, not structure: no extrema for the random composite
             else:
                 mx, mn = locate_extrema(x, y)
                 exts = {}
@@ -548,21 +565,40 @@ def fig9(ds):
 
 
 def _pd_curve(ds, sel, notes):
-    """Polarisation-driven strain for fig10: stored ``strain_pd`` [1] (eqn 55 in strain
-    units), or -dU/dell from a stored energy (returned in J per particle, flagged)."""
+    """Polarisation-driven strain for fig10, in % of strain.
+
+    Stored ``strain_pd`` [1] when present; otherwise eqn 55 in linear-response strain units
+    (``kernel.theory.polarization_driven_strain``: -(3/2) ell rho dU/dell / Y) from a stored
+    energy per particle (``U_el_start``, else ``U_el``) differentiated along ell, with
+    rho = eta / V_p and Y = stored ``Y_MD`` (else the matrix Y). Returns (values %, source)."""
     if "strain_pd" in ds:
         da = _reduce_extra(ds["strain_pd"].sel(sel), {"ell"}, notes)
         m, _ = seed_mean(da)
-        return 100 * np.asarray(m.values, float), "strain"
+        return 100 * np.asarray(m.values, float), "strain_pd"
     for name in ("U_el_start", "U_el0", "U_el_initial", "U_el"):
-        if name in ds:
-            da = _reduce_extra(ds[name].sel(sel), {"ell"}, notes)
-            m, _ = seed_mean(da)
-            u = np.asarray(m.values, float)
-            if np.sum(np.isfinite(u)) < 3:
-                return None
-            x = np.asarray(ds["ell"].values, float)
-            return -np.gradient(u, x), name
+        if name not in ds:
+            continue
+        m, _ = seed_mean(_reduce_extra(ds[name].sel(sel), {"ell"}, notes))
+        u = np.asarray(m.values, float)
+        x = np.asarray(ds["ell"].values, float)
+        ok = np.isfinite(u)
+        if ok.sum() < 3:
+            return None
+        dudl = np.full_like(u, np.nan)
+        dudl[ok] = np.gradient(u[ok], x[ok])
+        if "Y_MD" in ds:
+            ym, _ = seed_mean(_reduce_extra(ds["Y_MD"].sel(sel), {"ell"}, None))
+            Y = np.asarray(ym.values, float)
+            Y = np.where(np.isfinite(Y) & (Y > 0), Y, float(param(ds, "Y", 1e5)))
+        else:
+            Y = float(param(ds, "Y", _PAPER_DEFAULTS["Y"]))
+        eta = float(sel.get("eta", param(ds, "eta", _PAPER_DEFAULTS["eta"])))
+        sigma = float(param(ds, "sigma", _PAPER_DEFAULTS["sigma"]))
+        rho = eta / (math.pi * sigma**3 / 6)
+        from kernel import theory
+
+        pd = theory.polarization_driven_strain(ell=x, dU_dell=dudl, rho=rho, Y=Y)
+        return 100 * np.asarray(pd, float), f"eqn 55 from stored {name}"
     return None
 
 
@@ -600,22 +636,15 @@ def fig10(ds):
                     ax.axvspan(lo, hi, color=st["color"], alpha=0.08, lw=0)
             for z in zc:
                 ax.axvline(z, color=st["color"], ls=":", lw=0.8)
-                ax.annotate(f"{z:.3f}", (z, 0), textcoords="offset points", xytext=(3, 4),
+                ax.annotate(f"{z:.3f}", (z, 0), textcoords="offset points", xytext=(4, -11),
                             fontsize=7, color=st["color"])
             if len(zc):
                 ax.plot(zc, np.zeros_like(zc), ls="none", marker="o", mfc="white",
                         mec=st["color"], ms=6, zorder=6, label="zero crossings")
             pd = _pd_curve(ds, sel, notes)
-            if pd is not None and pd[1] == "strain":
-                ax.plot(x, pd[0], color=st["color"], lw=2.0, alpha=0.6,
-                        label=r"$\Sigma_{PD}$ (eqn 55)")
-            elif pd is not None:
-                ax2 = ax.twinx()
-                ax2.plot(x, pd[0], color="0.35", lw=1.6)
-                ax2.axhline(0, color="0.35", lw=0.4, ls="--")
-                ax2.set_ylabel(rf"$-dU/d\ell$ [J] (from `{pd[1]}`)", color="0.35", fontsize=8)
-                _sci_y(ax2)
-                ax.plot([], [], color="0.35", lw=1.6, label=r"$-dU_{el}/d\ell$ (right)")
+            if pd is not None:
+                ax.plot(x, pd[0], color=st["color"], lw=2.0, alpha=0.55,
+                        label=r"$\Sigma_{PD}$ (" + pd[1] + ")")
             ax.axhline(0, color="0.6", lw=0.6)
             _add_bad_legend(ax, any_bad)
             ax.set_xlabel(r"$\ell = c/a$")
@@ -684,8 +713,23 @@ def fig11(ds):
         axb.set_ylabel(r"critical field $E_c$ [MV/m] (eqn A5)")
         axb.set_title(_param_note(ds, ("Y", "eta", "eps_p", "eps_m")), fontsize=8)
     else:
-        axb.text(0.5, 0.5, "E_c not stored in this cube", ha="center", va="center")
-        axb.set_axis_off()
+        # Not stored: eqn A5 (kernel.theory.critical_field, printed form) for each lattice's
+        # r_p = (gamma V_p / eta)^(1/3) from the cube's fixed parameters.
+        from kernel import theory
+
+        eta = float(param(ds, "eta", _PAPER_DEFAULTS["eta"]))
+        kw = {n: float(param(ds, n, _PAPER_DEFAULTS[n])) for n in ("eps_p", "eps_m", "Y")}
+        lats = ["sc", "bcc", "fcc"]
+        vals = [theory.critical_field(rp_reduced=(g * math.pi / 6 / eta) ** (1 / 3), **kw) / 1e6
+                for g in (1, 2, 4)]
+        bars = axb.bar([_style(l)["label"] for l in lats], vals,
+                       color=[_style(l)["color"] for l in lats], alpha=0.7)
+        for bar, v in zip(bars, vals):
+            axb.annotate(f"{v:.3g}", (bar.get_x() + bar.get_width() / 2, v),
+                         ha="center", va="bottom", fontsize=9)
+        axb.set_ylabel(r"critical field $E_c$ [MV/m] (eqn A5, printed)")
+        axb.set_title(_param_note(ds, ("Y", "eta", "eps_p", "eps_m")) + " (closed form)",
+                      fontsize=8)
     fig.suptitle("Fig. 11: clamping stability function and critical field", fontsize=11)
     return fig
 
@@ -848,82 +892,94 @@ def _first_var(ds, names):
     return next((n for n in names if n in ds), None)
 
 
+def _combos(ds, dims):
+    """Yield (selection, label) over the Cartesian product of ``dims``' coordinate values."""
+    import itertools
+
+    if not dims:
+        yield {}, ""
+        return
+    for combo in itertools.product(*[ds[d].values for d in dims]):
+        sel = dict(zip(dims, combo))
+        yield sel, ", ".join(f"{k}={_short(v)}" for k, v in sel.items())
+
+
 def fig_convergence(ds):
-    """Convergence campaign: error against run time (log-log). Left: the Ewald accuracy axis
-    (``force_rms_error`` [N], relative when a force scale is stored, vs ``wall_time``), one
-    series per remaining setting; right: the solver settings (|strain - most accurate strain|
-    vs ``wall_time``). Needs ``wall_time`` and an error variable."""
-    if "wall_time" not in ds:
-        raise ValueError("convergence figure needs `wall_time`")
-    acc_dim = "accuracy" if "accuracy" in ds.dims else None
-    fig = Figure(figsize=(12, 4.8), layout="constrained")
-    axl, axr = fig.subplots(1, 2)
-    err_name = _first_var(ds, ("force_rel_error", "force_rms_error_rel", "force_rms_error",
-                               "error", "energy_error"))
-    others = [d for d in ds["wall_time"].dims if d not in (acc_dim, "seed")]
+    """Convergence campaign: error against run time, log-log.
 
-    def series(dims):
-        if not dims:
-            yield {}, ""
-            return
-        stacked = ds[dims[0]].values if len(dims) == 1 else None
-        if stacked is not None:
-            for v in stacked:
-                yield {dims[0]: v}, f"{dims[0]}={v.item() if hasattr(v, 'item') else v}"
-        else:
-            idx = ds[dims].to_dataframe().index if False else None  # noqa: F841
-            import itertools
-
-            for combo in itertools.product(*[ds[d].values for d in dims]):
-                sel = dict(zip(dims, combo))
-                yield sel, ", ".join(f"{k}={v}" for k, v in sel.items())
-
+    Left: RMS force error [N] measured against the tight reference (``force_rms_error``, filled)
+    and the Wang-Holm estimate (``force_rms_error_est``, open) against the time per force
+    evaluation (``time_per_eval``, else ``wall_time``), along the ``accuracy`` axis (points
+    labelled with the target), one series per combination of the other axes. Middle: energy
+    error per particle [J] (``energy_error``). Right (only when the cube has ``strain``, i.e.
+    a solver-settings sweep): |strain - strain of the longest run| against ``wall_time``."""
+    tname = _first_var(ds, ("time_per_eval", "wall_time"))
+    if tname is None:
+        raise ValueError("convergence figure needs `time_per_eval` or `wall_time`")
+    acc = "accuracy" if "accuracy" in ds.dims else None
+    has_strain = "strain" in ds
+    fig = Figure(figsize=(6.0 * (3 if has_strain else 2), 4.8), layout="constrained")
+    axes = fig.subplots(1, 3 if has_strain else 2)
+    others = [d for d in ds[tname].dims if d not in (acc, "seed")]
     markers = "osd^v<>*pPX"
-    # Left panel: error vs time along the accuracy axis.
-    if err_name is not None:
-        for k, (sel, lab) in enumerate(series(others)):
-            t = ds["wall_time"].sel(sel)
-            e = ds[err_name].sel(sel)
-            t, e = (t.mean("seed") if "seed" in t.dims else t), (
-                e.mean("seed") if "seed" in e.dims else e)
-            tv, ev = np.ravel(t.values).astype(float), np.abs(np.ravel(e.values).astype(float))
-            ok = (tv > 0) & (ev > 0) & np.isfinite(tv) & np.isfinite(ev)
-            axl.loglog(tv[ok], ev[ok], marker=markers[k % len(markers)], label=lab or err_name)
-            if acc_dim and ok.any() and t.ndim == 1:
-                for a, tt, ee in zip(np.ravel(ds[acc_dim].values)[ok], tv[ok], ev[ok]):
-                    axl.annotate(f"{a:.0e}", (tt, ee), textcoords="offset points",
-                                 xytext=(4, 2), fontsize=7)
-        unit = "[1]" if "rel" in err_name else "[N]" if "force" in err_name else ""
-        axl.set_ylabel(f"{err_name} {unit}")
-        axl.legend(fontsize=7)
-    axl.set_xlabel("wall time [s]")
-    axl.set_title("Ewald accuracy axis (labels: target accuracy)", fontsize=10)
-    # Right panel: strain deviation from the most expensive point, per solver setting.
-    if "strain" in ds:
-        s = ds["strain"]
-        t = ds["wall_time"]
-        sv, tv = np.ravel(s.values).astype(float), np.ravel(t.broadcast_like(s).values).astype(
-            float)
-        ok = np.isfinite(sv) & np.isfinite(tv)
+    colours = [f"C{i}" for i in range(10)]
+    for ax, (meas, est, unit, what) in zip(
+            axes[:2], [("force_rms_error", "force_rms_error_est", "N", "RMS force error"),
+                       ("energy_error", None, "J", "energy error per particle")]):
+        if meas not in ds:
+            ax.text(0.5, 0.5, f"no `{meas}` stored", ha="center", va="center")
+            continue
+        for k, (sel, lab) in enumerate(_combos(ds, others)):
+            c, mk = colours[k % 10], markers[k % len(markers)]
+            t = ds[tname].sel(sel)
+            t = t.mean("seed") if "seed" in t.dims else t
+            tv = np.ravel(t.values).astype(float)
+            for name, filled in ((meas, True), (est, False)):
+                if name is None or name not in ds:
+                    continue
+                e = ds[name].sel(sel)
+                e = e.mean("seed") if "seed" in e.dims else e
+                ev = np.abs(np.ravel(e.values).astype(float))
+                ok = (tv > 0) & (ev > 0) & np.isfinite(tv) & np.isfinite(ev)
+                ax.loglog(tv[ok], ev[ok], marker=mk, color=c, ls="-" if filled else ":",
+                          mfc=c if filled else "white",
+                          label=(lab or "measured") if filled else None)
+                if filled and acc and t.ndim == 1 and k == 0:
+                    for a, tt, ee in zip(np.ravel(ds[acc].values)[ok], tv[ok], ev[ok]):
+                        ax.annotate(f"{a:.0e}", (tt, ee), textcoords="offset points",
+                                    xytext=(4, 2), fontsize=7)
+        ax.set_xlabel(f"{'time per force evaluation' if tname == 'time_per_eval' else 'wall time'}"
+                      " [s]")
+        ax.set_ylabel(f"{what} [{unit}]")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, title="filled: measured, open: estimate"
+                      if meas == "force_rms_error" else None, title_fontsize=7)
+        ax.set_title(f"{what} vs cost (labels: target accuracy)", fontsize=10)
+    if has_strain:
+        ax = axes[2]
+        s, t = ds["strain"], ds["wall_time"] if "wall_time" in ds else ds[tname]
+        sv = np.ravel(s.values).astype(float)
+        tv = np.ravel(t.broadcast_like(s).values).astype(float)
+        ok = np.isfinite(sv) & np.isfinite(tv) & (tv > 0)
         if ok.sum() >= 2:
             ref = sv[ok][np.argmax(tv[ok])]
             dev = np.abs(sv - ref)
-            lab_dims = [d for d in s.dims if s.sizes[d] > 1]
-            labels = [", ".join(f"{d}={s[d].values[i]}" for d, i in zip(lab_dims, ix)
-                                if d in s.coords)
-                      for ix in np.ndindex(*[s.sizes[d] for d in lab_dims])]
-            pos = ok & (dev > 0) & (tv > 0)
-            axr.loglog(tv[pos], dev[pos], ls="none", marker="o", color="tab:blue")
+            dims = [d for d in s.dims if s.sizes[d] > 1 and d in s.coords]
+            labels = [", ".join(f"{d}={_short(s[d].values[i])}" for d, i in zip(dims, ix))
+                      for ix in np.ndindex(*[s.sizes[d] for d in dims])] or [""]
+            pos = ok & (dev > 0)
+            ax.loglog(tv[pos], dev[pos], ls="none", marker="o", color="C0")
             for lab, tt, dd, pp in zip(labels, tv, dev, pos):
                 if pp:
-                    axr.annotate(lab, (tt, dd), textcoords="offset points", xytext=(4, 2),
-                                 fontsize=6)
-            axr.set_ylabel(r"|strain - strain$_{ref}$| [1]")
-            axr.set_title("solver settings (reference: the longest run)", fontsize=10)
-    else:
-        axr.text(0.5, 0.5, "no `strain` stored", ha="center", va="center")
-    axr.set_xlabel("wall time [s]")
-    fig.suptitle(f"Convergence: error against run time\n{_param_note(ds)}", fontsize=10)
+                    ax.annotate(lab, (tt, dd), textcoords="offset points", xytext=(4, 2),
+                                fontsize=6)
+        ax.set_xlabel("wall time [s]")
+        ax.set_ylabel(r"|strain - strain$_{ref}$| [1]")
+        ax.set_title("solver settings (reference: the longest run)", fontsize=10)
+    ref_acc = param(ds, "reference_accuracy")
+    fig.suptitle("Convergence: error against run time"
+                 + (f" (reference accuracy {float(ref_acc):.0e})" if ref_acc else "")
+                 + f"\n{_param_note(ds)}", fontsize=10)
     return fig
 
 
@@ -996,9 +1052,10 @@ def fig_generic(ds):
             for v in ds[line_dims[0]].values:
                 sub = _reduce_extra(da.sel({line_dims[0]: v}), {xdim})
                 m, e = seed_mean(sub)
-                ax.plot(x * xs, scale * np.asarray(m.values, float), marker="o",
-                        **({k: w for k, w in _style(v).items() if k != "markersize"}
-                           if line_dims[0] == "lattice" else {"label": str(v)}))
+                st = ({k: w for k, w in _style(v).items() if k != "markersize"}
+                      if line_dims[0] == "lattice" else {"label": f"{line_dims[0]}={_short(v)}"})
+                st.setdefault("marker", "o")
+                ax.plot(x * xs, scale * np.asarray(m.values, float), **st)
             ax.legend(fontsize=8)
         else:
             m, e = seed_mean(_reduce_extra(da, {xdim}))

@@ -208,14 +208,27 @@ def cube_fig4():
 
 
 def cube_convergence():
+    # The convergence scene's variables: error falls as the target accuracy, time grows as log.
     acc = np.array([1e-3, 1e-4, 1e-5, 1e-6, 1e-7])
+    lat = (["bcc", "random"], "", "lattice")
+    t = np.array([1.0, 3.0])[:, None] * 1e-3 * (1 + np.log10(1 / acc))[None]
+    err = np.array([1.0, 2.0])[:, None] * acc[None] * 1e-12
+    return _ds({"lattice": lat, "accuracy": (acc, "1", "target relative accuracy")},
+               {"time_per_eval": (("lattice", "accuracy"), t, "s"),
+                "wall_time": (("lattice", "accuracy"), 5 * t, "s"),
+                "force_rms_error": (("lattice", "accuracy"), err, "N"),
+                "force_rms_error_est": (("lattice", "accuracy"), 1.5 * err, "N"),
+                "energy_error": (("lattice", "accuracy"), 1e-3 * err, "J")},
+               reference_accuracy=1e-9)
+
+
+def cube_solver_convergence():
     method = (["quasistatic", "md"], "", "solver")
-    t = np.array([1.0, 3.0])[:, None] * (1 + np.log10(1 / acc))[None]
-    err = np.array([1.0, 1.0])[:, None] * acc[None] * 1e-12
-    s = 1e-4 + np.array([1e-7, 1e-6])[:, None] * acc[None] / 1e-3
-    return _ds({"method": method, "accuracy": (acc, "1", "target relative accuracy")},
+    acc = np.array([1e-3, 1e-5])
+    t = np.array([[1.0, 2.0], [10.0, 20.0]])
+    s = 1e-4 + np.array([[1e-7, 1e-9], [1e-6, 1e-8]])
+    return _ds({"method": method, "accuracy": (acc, "1", "accuracy")},
                {"wall_time": (("method", "accuracy"), t, "s"),
-                "force_rms_error": (("method", "accuracy"), err, "N"),
                 "strain": (("method", "accuracy"), s, "1")})
 
 
@@ -250,6 +263,11 @@ def _check_outputs(paths, results, name):
 def test_make_figure_from_synthetic_cube(tmp_path, name):
     CUBES[name]().to_netcdf(tmp_path / f"{name}.nc")
     _check_outputs(make_figure(name, tmp_path), tmp_path, name)
+
+
+def test_convergence_with_solver_settings(tmp_path):
+    cube_solver_convergence().to_netcdf(tmp_path / "convergence.nc")
+    _check_outputs(make_figure("convergence", tmp_path), tmp_path, "convergence")
 
 
 def test_fig10_from_stored_energy_when_no_strain_pd(tmp_path):
