@@ -134,9 +134,11 @@ def run_tasks(tasks, *, on_result, workers: int = 2, scheduler: str | None = Non
     if scheduler:
         client = Client(scheduler, timeout="30s")
     else:
+        # loopback only; the dashboard on a free port (None still binds :8787 in
+        # distributed 2026.11 and collides with other clusters on the machine)
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR,
-                               env=dict(WORKER_ENV))
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                               silence_logs=logging.ERROR, env=dict(WORKER_ENV))
         client = Client(cluster)
     timings["startup"] = time.perf_counter() - t0
     bar = Progress(len(tasks), label=label, enabled=progress)

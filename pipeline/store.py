@@ -276,8 +276,7 @@ class Store:
             ds = records[t.key]
             if ds is None:
                 state_path = self.record_path(t.key)
-                if state_path.exists():
-                    status[t.index] = "failed"
+                if state_path.exists():  # corrupt: not a result; the next run recomputes it
                     message[t.index] = "corrupt record (will be recomputed)"
                 continue
             status[t.index] = ds.attrs.get("status", "failed")
