@@ -144,27 +144,34 @@ def _cell_list(pos, box, nc):
 
 
 @njit(cache=True, parallel=True)
-def _real_kernel(pos, mu, box, alpha, rc, nc, cell_of, start, order, e_i, f, w, field, bad):
-    """Full (i, all j) loop: each particle's rows are written by one thread only."""
-    n = pos.shape[0]
-    # coincident up to the rounding of wrapping into the box (x + L - L != x in floating point)
-    tiny2 = (1e-12 * min(box[0], min(box[1], box[2]))) ** 2
+def _real_kernel(ps, ms, box, alpha, rc, nc, st, start, order, e_i, f, w, field, bad):
+    """Full (i, all j) loop over cells of side >= r_cut/st (stencil +-st cells), positions ``ps`` and
+    moments ``ms`` sorted by cell (contiguous inner loops).  Row order[p] of every output is written
+    by the one thread that handles sorted particle p: results do not depend on the thread count."""
+    n = ps.shape[0]
     rc2 = rc * rc
     a2 = alpha * alpha
     c0 = 2.0 * alpha / math.sqrt(math.pi)
-    for i in prange(n):
-        c = cell_of[i]
-        cx = c // (nc[1] * nc[2])
-        cy = (c // nc[2]) % nc[1]
-        cz = c % nc[2]
-        nox = 3 if nc[0] >= 3 else nc[0]
-        noy = 3 if nc[1] >= 3 else nc[1]
-        noz = 3 if nc[2] >= 3 else nc[2]
-        ei = 0.0
+    # coincident up to the rounding of wrapping into the box (x + L - L != x in floating point)
+    tiny2 = (1e-12 * min(box[0], min(box[1], box[2]))) ** 2
+    hx = 0.5 * box[0]
+    hy = 0.5 * box[1]
+    hz = 0.5 * box[2]
+    span = 2 * st + 1
+    for p in prange(n):
+        xi = ps[p, 0]
+        yi = ps[p, 1]
+        zi = ps[p, 2]
+        cx = min(int(xi / box[0] * nc[0]), nc[0] - 1)
+        cy = min(int(yi / box[1] * nc[1]), nc[1] - 1)
+        cz = min(int(zi / box[2] * nc[2]), nc[2] - 1)
+        nox = span if nc[0] >= span else nc[0]
+        noy = span if nc[1] >= span else nc[1]
+        noz = span if nc[2] >= span else nc[2]
+        phi = 0.0
         fx = 0.0
         fy = 0.0
         fz = 0.0
-        phi = 0.0
         wxx = 0.0
         wxy = 0.0
         wxz = 0.0
@@ -175,26 +182,60 @@ def _real_kernel(pos, mu, box, alpha, rc, nc, cell_of, start, order, e_i, f, w, 
         wzy = 0.0
         wzz = 0.0
         nbad = 0
-        xi = pos[i, 0]
-        yi = pos[i, 1]
-        zi = pos[i, 2]
+        # With a full stencil the image shift is fixed per neighbour cell (no branch per pair);
+        # an axis with fewer than 2 st + 1 cells visits each cell once with a per-pair minimum image.
+        mix = nc[0] < span
+        miy = nc[1] < span
+        miz = nc[2] < span
         for ox in range(nox):
-            ccx = (cx + ox - 1) % nc[0] if nc[0] >= 3 else ox
+            if mix:
+                ccx = ox
+                sx = 0.0
+            else:
+                raw = cx + ox - st
+                ccx = raw % nc[0]
+                sx = box[0] * ((raw - ccx) // nc[0])
             for oy in range(noy):
-                ccy = (cy + oy - 1) % nc[1] if nc[1] >= 3 else oy
+                if miy:
+                    ccy = oy
+                    sy = 0.0
+                else:
+                    raw = cy + oy - st
+                    ccy = raw % nc[1]
+                    sy = box[1] * ((raw - ccy) // nc[1])
                 for oz in range(noz):
-                    ccz = (cz + oz - 1) % nc[2] if nc[2] >= 3 else oz
+                    if miz:
+                        ccz = oz
+                        sz = 0.0
+                    else:
+                        raw = cz + oz - st
+                        ccz = raw % nc[2]
+                        sz = box[2] * ((raw - ccz) // nc[2])
                     cc = (ccx * nc[1] + ccy) * nc[2] + ccz
-                    for jj in range(start[cc], start[cc + 1]):
-                        j = order[jj]
-                        if j == i:
+                    x0 = xi - sx
+                    y0 = yi - sy
+                    z0 = zi - sz
+                    for q in range(start[cc], start[cc + 1]):
+                        if q == p:
                             continue
-                        dx = xi - pos[j, 0]
-                        dy = yi - pos[j, 1]
-                        dz = zi - pos[j, 2]
-                        dx -= box[0] * round(dx / box[0])
-                        dy -= box[1] * round(dy / box[1])
-                        dz -= box[2] * round(dz / box[2])
+                        dx = x0 - ps[q, 0]
+                        dy = y0 - ps[q, 1]
+                        dz = z0 - ps[q, 2]
+                        if mix:
+                            if dx > hx:
+                                dx -= box[0]
+                            elif dx < -hx:
+                                dx += box[0]
+                        if miy:
+                            if dy > hy:
+                                dy -= box[1]
+                            elif dy < -hy:
+                                dy += box[1]
+                        if miz:
+                            if dz > hz:
+                                dz -= box[2]
+                            elif dz < -hz:
+                                dz += box[2]
                         r2 = dx * dx + dy * dy + dz * dz
                         if r2 >= rc2:
                             continue
@@ -209,9 +250,8 @@ def _real_kernel(pos, mu, box, alpha, rc, nc, cell_of, start, order, e_i, f, w, 
                         B = (erc + ex) * ir2 / r
                         C = (3.0 * erc + ex * (3.0 + 2.0 * ar2)) * ir2 * ir2 / r
                         D = (15.0 * erc + ex * (15.0 + ar2 * (10.0 + 4.0 * ar2))) * ir2 * ir2 * ir2 / r
-                        mj = mu[j]
-                        pot = mj * (B - dz * dz * C)
-                        phi += pot
+                        mj = ms[q]
+                        phi += mj * (B - dz * dz * C)
                         s = mj * (C - dz * dz * D)
                         gx = s * dx
                         gy = s * dy
@@ -228,39 +268,53 @@ def _real_kernel(pos, mu, box, alpha, rc, nc, cell_of, start, order, e_i, f, w, 
                         wzx += dz * gx
                         wzy += dz * gy
                         wzz += dz * gz
-        mi = mu[i]
+        i = order[p]
+        mi = ms[p]
         e_i[i] = 0.5 * mi * phi
         field[i] = -phi
         f[i, 0] = mi * fx
         f[i, 1] = mi * fy
         f[i, 2] = mi * fz
         # each pair is visited from both ends: half of r_a F_b per visit
-        w[i, 0] = 0.5 * mi * wxx
-        w[i, 1] = 0.5 * mi * wxy
-        w[i, 2] = 0.5 * mi * wxz
-        w[i, 3] = 0.5 * mi * wyx
-        w[i, 4] = 0.5 * mi * wyy
-        w[i, 5] = 0.5 * mi * wyz
-        w[i, 6] = 0.5 * mi * wzx
-        w[i, 7] = 0.5 * mi * wzy
-        w[i, 8] = 0.5 * mi * wzz
+        h = 0.5 * mi
+        w[i, 0] = h * wxx
+        w[i, 1] = h * wxy
+        w[i, 2] = h * wxz
+        w[i, 3] = h * wyx
+        w[i, 4] = h * wyy
+        w[i, 5] = h * wyz
+        w[i, 6] = h * wzx
+        w[i, 7] = h * wzy
+        w[i, 8] = h * wzz
         bad[i] = nbad
+
+
+_STENCIL = 2
+"""Cells of side >= r_cut / 2 and a +-2 stencil: 125 (r_c/2)^3 = 15.6 r_c^3 of candidates per
+particle instead of 27 r_c^3 with side-r_cut cells (the candidate test costs a quarter of a pair)."""
+
+
+def _cells(box, r_cut, n):
+    nc = np.maximum(1, np.floor(_STENCIL * box / r_cut).astype(np.int64))
+    # cap the number of cells (a sparse system with a tiny cutoff would allocate too many)
+    while nc.prod() > max(125, 4 * n) and nc.max() > 2 * _STENCIL + 1:
+        nc = np.where(nc == nc.max(), np.maximum(2 * _STENCIL + 1, nc // 2), nc)
+    return nc
 
 
 def _real_raw(positions, mu, box, alpha, r_cut):
     """Gaussian-form real-space per-particle energy, forces, per-particle virial, field."""
     n = positions.shape[0]
-    nc = np.maximum(1, np.floor(box / r_cut).astype(np.int64))
-    # cap the number of cells (a sparse system with a tiny cutoff would allocate too many)
-    while nc.prod() > max(27, 4 * n) and nc.max() > 3:
-        nc = np.where(nc == nc.max(), np.maximum(3, nc // 2), nc)
-    cell_of, start, order = _cell_list(positions, box, nc)
+    nc = _cells(box, r_cut, n)
+    _, start, order = _cell_list(positions, box, nc)
+    ps = np.ascontiguousarray(positions[order])
+    ms = np.ascontiguousarray(mu[order])
     e_i = np.empty(n)
     f = np.empty((n, 3))
     w = np.empty((n, 9))
     field = np.empty(n)
     bad = np.empty(n, np.int64)
-    _real_kernel(positions, mu, box, float(alpha), float(r_cut), nc, cell_of, start, order,
+    _real_kernel(ps, ms, box, float(alpha), float(r_cut), nc, _STENCIL, start, order,
                  e_i, f, w, field, bad)
     if bad.any():
         i = int(np.argmax(bad > 0))
@@ -645,20 +699,23 @@ def real_space_tail(mu, box, *, alpha, r_cut, prefactor) -> EFV:
     return EFV(prefactor * e, np.zeros((mu.shape[0], 3)), prefactor * w)
 
 
-# cost model (seconds per unit; measured on the 2-core box, BCC N=1024, see report): a real-space
-# candidate pair from the 27 neighbour cells, an accepted pair, and one (particle, k-vector) pair
-# in the two reciprocal passes.
-_COST_CAND = 2.0e-9
+# cost model (CPU seconds per unit, 1 thread; measured with time.process_time on BCC N = 1024 on
+# the shared 2-core machine, which was heavily loaded: only the ratios matter for the choice):
+# a real-space candidate from the stencil cells, an accepted pair (erfc, exp, B, C, D, forces,
+# virial; each pair visited from both ends), and one (particle, k-vector) in the two
+# reciprocal passes.
+_COST_CAND = 5.0e-9
+_COST_PAIR = 1.0e-7
+_COST_KP = 8.0e-9
 _TUNE_MARGIN = 0.7
-_COST_PAIR = 2.5e-8
-_COST_KP = 1.0e-8
 
 
 def _cost(n, box, r_cut, k_max):
     V = float(np.prod(box))
     rho = n / V
-    nc = np.maximum(1, np.floor(box / r_cut))
-    cell_vol = np.prod(np.where(nc >= 3, 3.0, nc) * box / nc)
+    nc = _cells(box, r_cut, n)
+    span = 2 * _STENCIL + 1
+    cell_vol = np.prod(np.where(nc >= span, span, nc) * box / nc)
     real = n * rho * (cell_vol * _COST_CAND + 4.0 / 3.0 * np.pi * r_cut ** 3 * _COST_PAIR)
     nk = (2.0 / 3.0) * np.pi * max(k_max[0], 0.5) * max(k_max[1], 0.5) * k_max[2]
     return real + n * nk * _COST_KP

@@ -95,25 +95,23 @@ def test_surface_forces_exactly_zero(small):
         assert np.all(ewald.surface(pos, mu, box, boundary=b, prefactor=1.0).forces == 0.0)
 
 
-def _strained(pos, box, s):
-    return pos * s, box * s
+# the boundary enters only the surface term and the total
+VIRIAL_CASES = ([(t, "tinfoil") for t in ("real", "recip", "self")]
+                + [(t, b) for t in ("surface", "total") for b in ewald.BOUNDARIES])
 
 
-@pytest.mark.parametrize("boundary", ewald.BOUNDARIES)
-@pytest.mark.parametrize("name", ["real", "recip", "self", "surface", "total"])
+@pytest.mark.parametrize("name, boundary", VIRIAL_CASES)
 def test_virial_is_minus_strain_derivative(small, name, boundary):
     """W_aa = -dE/d eps_aa (affine scaling of box and positions, dipoles fixed) and the
     constant-volume stretch -dE/dlam = W_zz - (W_xx + W_yy)/2 at lam = 1."""
     pos, mu, box, p = small
-    if name in ("real", "recip", "self") and boundary != "tinfoil":
-        pytest.skip("boundary only enters the surface and total terms")
     w = term(name, pos, mu, box, p, boundary).virial
     h = 1e-6
     scale = np.abs(term("total", pos, mu, box, p, boundary).virial).max()
     for a in range(3):
         sp = np.ones(3); sp[a] += h
         sm = np.ones(3); sm[a] -= h
-        fd = -(term(name, *_strained(pos, box, sp)[:1], mu, box * sp, p, boundary).energy
+        fd = -(term(name, pos * sp, mu, box * sp, p, boundary).energy
                - term(name, pos * sm, mu, box * sm, p, boundary).energy) / (2 * h)
         assert_allclose(w[a, a], fd, rtol=1e-6, atol=1e-7 * scale)
     # constant-volume stretch L_z = lam L_z0, L_x,y = L / sqrt(lam)
@@ -264,7 +262,6 @@ def test_error_estimates(kind, shape):
         meas = np.sqrt(np.mean(np.sum((f - f_ref) ** 2, axis=1)))
         assert meas <= acc * fs, (acc, meas / fs)
         assert p.est_force_error <= acc * fs * (1 + 1e-9)
-        print(kind, shape, acc, "measured", meas / fs, "estimate", p.est_force_error / fs)
         assert meas / 2 <= p.est_force_error <= 10 * meas, (acc, meas / fs, p.est_force_error / fs)
 
 
