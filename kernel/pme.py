@@ -127,6 +127,15 @@ def _weights(pos, box, K, p, th, dth, base):
                 b -= K[a]
             base[a, i] = b
             _bspline_into(w, p, th, dth, a, i)
+            # store in mesh order: th[a, i, t] multiplies mesh point b - (p - 1) + t
+            for t in range(p // 2):
+                q = p - 1 - t
+                tmp = th[a, i, t]
+                th[a, i, t] = th[a, i, q]
+                th[a, i, q] = tmp
+                tmp = dth[a, i, t]
+                dth[a, i, t] = dth[a, i, q]
+                dth[a, i, q] = tmp
 
 
 _MODULI_CACHE: dict = {}
@@ -165,36 +174,49 @@ def bspline_moduli(K: int, p: int) -> np.ndarray:
 def _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q):
     """Q[m] = sum_j mu_j W(u_j - m), parallel over x-planes (each thread owns its planes).
 
-    order_x: particles sorted by their x base index, start_x: bucket offsets (K1 + 1). Within a
-    plane particles are added in that fixed order, so Q does not depend on the thread count.
+    th[a, i, t] multiplies mesh point base[a, i] - (p - 1) + t. order_x: particles sorted by their
+    x base index, start_x: bucket offsets (K1 + 1). Within a plane particles are added in that
+    fixed order, so Q does not depend on the thread count. Each plane is accumulated in a buffer
+    padded by p - 1 along z (no wrap in the innermost loop), then folded periodically into Q.
     """
     p = th.shape[2]
     for ix in prange(K1):
-        for a in range(K2):
-            for c in range(K3):
-                Q[ix, a, c] = 0.0
-        for jx in range(p):
-            b = (ix + jx) % K1
+        P = np.zeros((K2, K3 + p - 1))
+        for t in range(p):
+            # particles whose x support contains plane ix at position t: base = ix + p - 1 - t
+            b = (ix + p - 1 - t) % K1
             for s in range(start_x[b], start_x[b + 1]):
                 i = order_x[s]
-                wx = mu[i] * th[0, i, jx]
-                byi = base[1, i]
-                bzi = base[2, i]
-                z0 = bzi - p + 1
-                for jy in range(p):
-                    iy = byi - jy
+                wx = mu[i] * th[0, i, t]
+                y0 = base[1, i] - (p - 1)
+                z0 = base[2, i]  # padded column of mesh point base - (p - 1)
+                for ty in range(p):
+                    iy = y0 + ty
                     if iy < 0:
                         iy += K2
-                    wxy = wx * th[1, i, jy]
-                    if z0 >= 0:
-                        for t in range(p):
-                            Q[ix, iy, z0 + t] += wxy * th[2, i, p - 1 - t]
-                    else:
-                        for jz in range(p):
-                            iz = bzi - jz
-                            if iz < 0:
-                                iz += K3
-                            Q[ix, iy, iz] += wxy * th[2, i, jz]
+                    wxy = wx * th[1, i, ty]
+                    for tz in range(p):
+                        P[iy, z0 + tz] += wxy * th[2, i, tz]
+        for iy in range(K2):
+            for c in range(K3):
+                Q[ix, iy, c] = P[iy, c + p - 1]
+            for c in range(p - 1):
+                Q[ix, iy, (c - p + 1) % K3] += P[iy, c]
+
+
+@njit(cache=True, parallel=True)
+def _pad_z(phi, p, out):
+    """out[:, :, q] = phi[:, :, (q - p + 1) mod K3] for q in [0, K3 + p - 1)."""
+    K1, K2, K3 = phi.shape
+    for ix in prange(K1):
+        for iy in range(K2):
+            for q in range(K3 + p - 1):
+                c = q - p + 1
+                if c < 0:
+                    c += K3
+                elif c >= K3:
+                    c -= K3
+                out[ix, iy, q] = phi[ix, iy, c]
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -239,47 +261,42 @@ def _kspace(Qh, gx, gy, gz, kx, ky, kz, alpha, c0, scale, K3, acc):
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _gather(mu, base, th, dth, phi, sx, sy, sz, F):
-    """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m), parallel over particles (own rows)."""
+def _gather(mu, base, th, dth, phip, sx, sy, sz, F):
+    """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m), parallel over particles (own rows).
+
+    phip is phi padded along z by _pad_z, so the innermost loop is contiguous and wrap-free.
+    """
     n = mu.shape[0]
     p = th.shape[2]
-    K1, K2, K3 = phi.shape
+    K1 = phip.shape[0]
+    K2 = phip.shape[1]
     for i in prange(n):
         fx = 0.0
         fy = 0.0
         fz = 0.0
-        bzi = base[2, i]
-        z0 = bzi - p + 1
-        for jx in range(p):
-            ix = base[0, i] - jx
+        x0 = base[0, i] - (p - 1)
+        y0 = base[1, i] - (p - 1)
+        z0 = base[2, i]
+        for tx in range(p):
+            ix = x0 + tx
             if ix < 0:
                 ix += K1
-            tx = th[0, i, jx]
-            dtx = dth[0, i, jx]
-            for jy in range(p):
-                iy = base[1, i] - jy
+            wx = th[0, i, tx]
+            dwx = dth[0, i, tx]
+            for ty in range(p):
+                iy = y0 + ty
                 if iy < 0:
                     iy += K2
-                ty = th[1, i, jy]
-                dty = dth[1, i, jy]
                 ax = 0.0
                 az = 0.0
-                if z0 >= 0:
-                    for t in range(p):
-                        v = phi[ix, iy, z0 + t]
-                        ax += th[2, i, p - 1 - t] * v
-                        az += dth[2, i, p - 1 - t] * v
-                else:
-                    for jz in range(p):
-                        iz = bzi - jz
-                        if iz < 0:
-                            iz += K3
-                        v = phi[ix, iy, iz]
-                        ax += th[2, i, jz] * v
-                        az += dth[2, i, jz] * v
-                fx += dtx * ty * ax
-                fy += tx * dty * ax
-                fz += tx * ty * az
+                for tz in range(p):
+                    v = phip[ix, iy, z0 + tz]
+                    ax += th[2, i, tz] * v
+                    az += dth[2, i, tz] * v
+                wy = th[1, i, ty]
+                fx += dwx * wy * ax
+                fy += wx * dth[1, i, ty] * ax
+                fz += wx * wy * az
         F[i, 0] = -mu[i] * sx * fx
         F[i, 1] = -mu[i] * sy * fy
         F[i, 2] = -mu[i] * sz * fz
@@ -362,9 +379,10 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
     acc = np.empty((K1, 9))
     _kspace(Qh, gx, gy, gz, kx, ky, kz, float(alpha), 2.0 * np.pi / V, 2.0 * K1 * K2 * K3, K3, acc)
     phi = scipy.fft.irfftn(Qh, s=mesh, workers=workers, overwrite_x=True)
-    phi = np.ascontiguousarray(phi)
+    phip = np.empty((K1, K2, K3 + p - 1))
+    _pad_z(np.ascontiguousarray(phi), p, phip)
     F = np.empty((n, 3))
-    _gather(mu, base, th, dth, phi, K1 / box[0], K2 / box[1], K3 / box[2], F)
+    _gather(mu, base, th, dth, phip, K1 / box[0], K2 / box[1], K3 / box[2], F)
     tot = np.zeros(9)
     for i in range(K1):  # serial, fixed-order reduction over planes
         tot += acc[i]
@@ -372,6 +390,45 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
                   [tot[4], tot[2], tot[6]],
                   [tot[7], tot[8], tot[3]]])
     return EFV(float(prefactor * tot[0]), prefactor * F, prefactor * W)
+
+
+# --------------------------------------------------------------------------------------------
+# erfc(x) = exp(-x^2) erfcx(x): the real-space loop computes exp(-x^2) anyway, and erfcx is smooth,
+# so a cubic-Hermite table of erfcx (h = 1/256 on [0, 8]: interpolation error < 1e-11 relative,
+# checked in tests/test_pme.py against scipy.special.erfc) replaces the libm erfc call per pair.
+# Beyond x = 8 the term is below 1e-28 and math.erfc is used.
+_ERFCX_H = 1.0 / 256.0
+_ERFCX_XMAX = 8.0
+
+
+def _erfcx_table():
+    from scipy.special import erfcx
+
+    x = np.arange(0.0, _ERFCX_XMAX + 2 * _ERFCX_H, _ERFCX_H)
+    f = erfcx(x)
+    df = 2.0 * x * f - 2.0 / SQRT_PI
+    h = _ERFCX_H
+    f0, f1, d0, d1 = f[:-1], f[1:], df[:-1] * h, df[1:] * h
+    # p(t) = c0 + c1 t + c2 t^2 + c3 t^3 on t in [0, 1]
+    c0 = f0
+    c1 = d0
+    c2 = 3 * (f1 - f0) - 2 * d0 - d1
+    c3 = 2 * (f0 - f1) + d0 + d1
+    return np.ascontiguousarray(np.stack([c0, c1, c2, c3], axis=1))
+
+
+_ERFCX_TAB = _erfcx_table()
+
+
+@njit(cache=True, inline="always")
+def _erfc_from_exp(x, ex, tab):
+    """erfc(x) for x >= 0 given ex = exp(-x^2), via the erfcx table."""
+    u = x * 256.0
+    k = int(u)
+    if k >= tab.shape[0] - 1:
+        return math.erfc(x)
+    t = u - k
+    return ex * (tab[k, 0] + t * (tab[k, 1] + t * (tab[k, 2] + t * tab[k, 3])))
 
 
 # --------------------------------------------------------------------------------------------
@@ -422,7 +479,7 @@ def _stencil(nc, csize, rc):
 
 @njit(cache=True, parallel=True, fastmath=True)
 def _real_pairs(xs, ys, zs, ms, cell_of, cstart, sten, scnt, L, alpha, rc, cap,
-                Fs, es, ws, nbr, pf, nnb):
+                Fs, es, ws, nbr, pf, nnb, tab):
     """Half-list pass over the cell list; arrays sorted by cell (index order = cell order).
 
     Pair term for z-moments (REFERENCES.md, mu = mu e_z): U = mu_i mu_j (B - z^2 C),
@@ -481,11 +538,13 @@ def _real_pairs(xs, ys, zs, ms, cell_of, cstart, sten, scnt, L, alpha, rc, cap,
                 if r2 >= rc2:
                     continue
                 r = math.sqrt(r2)
-                inv2 = 1.0 / r2
+                ir = 1.0 / r
+                inv2 = ir * ir
                 ar2 = a2 * r2
-                g = c2 * r * math.exp(-ar2)
-                ec = math.erfc(alpha * r)
-                ir3 = inv2 / r
+                ex = math.exp(-ar2)
+                g = c2 * r * ex
+                ec = _erfc_from_exp(alpha * r, ex, tab)
+                ir3 = inv2 * ir
                 B = (ec + g) * ir3
                 C = (3.0 * ec + g * (3.0 + 2.0 * ar2)) * ir3 * inv2
                 D = (15.0 * ec + g * (15.0 + ar2 * (10.0 + 4.0 * ar2))) * ir3 * inv2 * inv2
@@ -597,7 +656,7 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
         pf = np.empty((n, cap, 3))
         nnb = np.empty(n, dtype=np.int64)
         _real_pairs(xs, ys, zs, ms, cell_sorted, cstart, sten, scnt, box, float(alpha),
-                    float(r_cut), cap, Fs, es, ws, nbr, pf, nnb)
+                    float(r_cut), cap, Fs, es, ws, nbr, pf, nnb, _ERFCX_TAB)
         kmax = int(nnb.max()) if n else 0
         if kmax <= cap:
             break
@@ -637,16 +696,24 @@ class PMEParams:
     accuracy: float = float("nan")
 
 
+# Wang-Holm's real-space estimate assumes random orientations and positions. Measured for z-aligned
+# dipoles: 0.75-1.0x the true error at random positions (Engineer A, tests/test_ewald.py), and
+# 0.5x on the perturbed BCC lattices of pipeline/bench.py (alpha r_c = 3.6-4.1; the truncated
+# lattice tail is systematic), so it is multiplied by this factor to stay conservative on both.
+REAL_SAFETY = 2.2
+
+
 def estimate_real_error(box, n, mu_rms, *, alpha, r_cut, prefactor) -> float:
-    """Wang-Holm (2001) real-space RMS force error [N] (REFERENCES.md), M^2 = n mu_rms^2."""
+    """Wang-Holm (2001) real-space RMS force error [N] (REFERENCES.md), M^2 = n mu_rms^2,
+    times REAL_SAFETY (measured for aligned dipoles, see above)."""
     V = float(np.prod(box))
     M2 = n * mu_rms**2
     x = alpha * r_cut
     C = 4 * x**4 + 6 * x**2 + 3
     D = 8 * x**6 + 20 * x**4 + 30 * x**2 + 15
     val = 13.0 / 6.0 * C**2 + 2.0 / 15.0 * D**2 - 13.0 / 15.0 * C * D
-    return float(prefactor * M2 / math.sqrt(V * alpha**4 * r_cut**9 * n) * math.sqrt(max(val, 0.0))
-                 * math.exp(-x * x))
+    return float(REAL_SAFETY * prefactor * M2 / math.sqrt(V * alpha**4 * r_cut**9 * n)
+                 * math.sqrt(max(val, 0.0)) * math.exp(-x * x))
 
 
 # Empirical SPME reciprocal force error, calibrated against the exact Ewald k-sum
@@ -702,32 +769,42 @@ def _fft_friendly(kmin: int) -> int:
         k += 1
 
 
-# Cost model [ms, 1 thread] fitted to timings of real_space_cells and reciprocal on this machine
-# (pipeline/bench.py --calibrate): per real-space pair visited, per spline point, per mesh point.
-_COST = {"pair": 2.0e-5, "candidate": 1.5e-6, "spline": 3.0e-6, "mesh": 6.0e-5, "fixed": 0.15}
+# Cost model [ms, 1 thread] of one dipolar_pme call: real-space pairs within r_cut and candidate
+# pairs of the half cell stencil (cells >= r_cut/2: about 15.6 r_cut^3 of volume per particle),
+# B-spline points (spread + gather) and mesh points (two real FFTs + influence loop). Constants
+# from least-squares fits to CPU-time measurements of real_space_cells and reciprocal (BCC
+# N = 1024, 8192; r_cut 1.6-3.2 d; orders 4-8, meshes 16^3-64^3) on this (shared, loaded) 2-core
+# machine. Pairs and stencil candidates both scale as r_cut^3, so the candidate cost is folded into
+# the per-pair constant; the per-mesh-point constant includes both FFTs and the influence loop.
+_COST = {"pair": 7.0e-5, "candidate": 0.0, "spline": 3.4e-6, "mesh_log": 0.0,
+         "mesh": 4.5e-5, "fixed": 0.9}
 
 
 def _cost_ms(box, n, r_cut, mesh, order):
     rho = n / float(np.prod(box))
-    nc = np.maximum(np.floor(box / r_cut), 1)
-    cand = n * 27 * n / np.prod(nc)
-    pairs = n * rho * 4.0 / 3.0 * math.pi * r_cut**3
+    cand = 0.5 * n * rho * 15.6 * r_cut**3
+    pairs = 0.5 * n * rho * 4.0 / 3.0 * math.pi * r_cut**3
     ktot = float(np.prod(mesh))
-    return (_COST["pair"] * pairs + _COST["candidate"] * cand + _COST["spline"] * n * order**3 * 4
-            + _COST["mesh"] * ktot * max(math.log2(ktot), 1.0) / 10.0 + _COST["fixed"])
+    return (_COST["pair"] * pairs + _COST["candidate"] * cand + _COST["spline"] * n * order**3
+            + ktot * (_COST["mesh_log"] * math.log2(max(ktot, 2.0)) + _COST["mesh"]) + _COST["fixed"])
 
 
-def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8), r_cuts=None) -> PMEParams:
+def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8), r_cuts=None,
+         rec_scale=1.0) -> PMEParams:
     """Cheapest (alpha, r_cut, mesh, order) for a relative RMS force accuracy.
 
     accuracy is the RMS force error divided by ``force_scale`` (3 prefactor mu_rms^2 / d^4).
-    Error model: Wang-Holm real-space estimate plus the empirical SPME reciprocal estimate,
-    combined in quadrature; cost model ``_cost_ms``. Both are documented in this module.
-    box [m], mu_rms [C m], prefactor [m/F].
+    Error model: Wang-Holm real-space estimate (times REAL_SAFETY) plus the empirical SPME
+    reciprocal estimate (random positions; times ``rec_scale``: 1 is safe everywhere, about 0.3
+    fits slightly perturbed lattices, where the aliasing error is 2-5x lower), combined in
+    quadrature; cost model ``_cost_ms``. All documented in this module.
+    box [m], mu_rms [C m], prefactor [m/F]. Raises ValueError for impossible requests.
     """
     box = np.asarray(box, dtype=float)
     if not accuracy > 0:
         raise ValueError(f"accuracy must be > 0 (relative RMS force error), got {accuracy}")
+    if not rec_scale > 0:
+        raise ValueError(f"rec_scale must be > 0, got {rec_scale}")
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     target = accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
@@ -753,14 +830,14 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8), r_cuts=
             for p in orders:
                 # per-axis mesh from the reciprocal estimate: (alpha h)^e A <= allowed
                 la, e = _REC_FIT[p]
-                allowed = t_rec / (prefactor * mu_rms**2 * math.sqrt(n / float(np.prod(box)))
+                allowed = t_rec / (rec_scale * prefactor * mu_rms**2 * math.sqrt(n / float(np.prod(box)))
                                    * alpha**2.5 * math.sqrt(alpha * d))
                 ah = (allowed / 10.0**la) ** (1.0 / e)
                 mesh = tuple(_fft_friendly(max(p, math.ceil(alpha * L / ah))) for L in box)
                 est = math.hypot(
                     estimate_real_error(box, n, mu_rms, alpha=alpha, r_cut=rc, prefactor=prefactor),
-                    estimate_reciprocal_error(box, n, mu_rms, alpha=alpha, mesh=mesh, order=p,
-                                              prefactor=prefactor))
+                    rec_scale * estimate_reciprocal_error(box, n, mu_rms, alpha=alpha, mesh=mesh,
+                                                          order=p, prefactor=prefactor))
                 cost = _cost_ms(box, n, rc, mesh, p)
                 if best is None or cost < best[0]:
                     best = (cost, PMEParams(float(alpha), float(rc), mesh, int(p), float(est),

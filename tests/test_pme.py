@@ -165,11 +165,18 @@ def test_real_space_cells_matches_brute_force(box):
     Fp[..., 2] += 2 * mm * C * z
     W = 0.5 * np.einsum("ija,ijb->ab", d, Fp)
     res = pme.real_space_cells(pos, mu, box, alpha=alpha, r_cut=rc, prefactor=2.0)
-    assert_allclose(res.energy, 2.0 * E, rtol=1e-12)
-    assert_allclose(res.forces, 2.0 * Fp.sum(axis=1), atol=1e-11 * np.abs(Fp.sum(axis=1)).max())
-    assert_allclose(res.virial, 2.0 * W, atol=1e-11 * np.abs(W).max())
+    # erfc comes from a cubic table of erfcx (relative error < 1e-11): tolerances 1e-9
+    assert_allclose(res.energy, 2.0 * E, rtol=1e-9)
+    assert_allclose(res.forces, 2.0 * Fp.sum(axis=1), atol=1e-9 * np.abs(Fp.sum(axis=1)).max())
+    assert_allclose(res.virial, 2.0 * W, atol=1e-9 * np.abs(W).max())
     ref = ewald.real_space(pos, mu, box, alpha=alpha, r_cut=rc, prefactor=2.0)
-    assert_allclose(res.forces, ref.forces, atol=1e-11 * np.abs(ref.forces).max())
+    assert_allclose(res.forces, ref.forces, atol=1e-9 * np.abs(ref.forces).max())
+
+
+def test_erfc_table_matches_scipy():
+    x = np.linspace(0.0, 9.0, 2001)
+    got = np.array([pme._erfc_from_exp(v, math.exp(-v * v), pme._ERFCX_TAB) for v in x])
+    assert_allclose(got, erfc(x), rtol=5e-11, atol=0)
 
 
 @pytest.mark.parametrize("boundary", ["tinfoil", "vacuum-box"])

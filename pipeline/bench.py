@@ -1,0 +1,441 @@
+"""Force-field benchmark: speed and accuracy of the dipolar energy + forces + virial.
+
+``python -m pipeline bench [--json PATH] [--quick] [--scaling] [--max-n N]`` (or
+``python -m pipeline.bench``). Parts:
+
+1. main table (the issue's systems): BCC N=1024, BCT N=1024 (c/a = 2 at the same volume), BCC
+   N=8192; lattice constant 1 (reduced units, prefactor 1, all mu = 1 along z), each site moved by
+   0.05 in a random direction, tin-foil. For RMS relative force errors 1e-4 and 1e-6 (RMS |dF| over
+   RMS |F|, against a converged plain-Ewald reference) on 1 and 2 Numba threads: median and
+   min-max wall ms of ``pme.dipolar_pme`` (energy, forces, virial), the measured error and the
+   parameters; A's plain Ewald (``ewald.dipolar``) on the N=1024 systems for scale; ratios
+   against the anchor table of the issue (kept below as data) and, when the ``lammps`` /
+   ``openmm`` Python modules import, against those engines timed in the same run.
+2. issue-2 bench: BCC (0.05 displacements) at N=1024 and N=9826, target 1e-5, 1 and 2 threads,
+   with the N-scaling exponent between them.
+3. scaling: time per evaluation and memory (tracemalloc peak of one evaluation, process max RSS)
+   vs N = 128 .. --max-n (BCC), fitted exponent; plain Ewald alongside for N <= 2662 (the data
+   behind ``pme.choose_method``).
+
+Parameters come from ``pme.tune`` (accuracy = target x RMS force / force_scale), refined against
+the reference: the cheapest pick of tune over accuracy factors 1/2..4 and reciprocal-estimate
+scales 1, 0.5, 0.3 whose measured error is <= 0.9 target (tune's reciprocal estimate is
+calibrated on random positions and 2-5x pessimistic for perturbed lattices); both the plain
+tune pick (with its error) and the chosen one are printed. The machine may be shared: medians, and ratios within one run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import sys
+import time
+import tracemalloc
+
+import numba
+import numpy as np
+
+from kernel import ewald, pme
+
+# --------------------------------------------------------------------------------------------
+# Anchors: the issue's table (reduced units, BCC a = 1, random displacements 0.05, dipoles
+# (0,0,1), tin-foil, RMS force error relative to the RMS force, 2-core machine).
+ANCHOR_PROVENANCE = (
+    "Timings quoted in the performance issue given to Engineer E (2026-12-13): LAMMPS "
+    "pppm/dipole (order 7) and ewald/disp, OpenMM AMOEBA PME, plain NumPy Ewald; measured by the "
+    "issue author on a 2-core machine, not re-measured here. ms per energy+force evaluation.")
+ANCHORS = [
+    # system, engine, target, ms 1 thread, ms 2 threads
+    ("bcc1024", "lammps pppm/dipole order 7", 1e-4, 9.98, 5.38),
+    ("bcc1024", "lammps pppm/dipole order 7", 1e-6, 24.3, 13.9),
+    ("bcc1024", "lammps ewald/disp", 1e-6, 26.5, 14.1),
+    ("bcc1024", "openmm amoeba pme", 1e-6, 496.0, 507.0),
+    ("bct1024", "lammps pppm/dipole order 7", 1e-4, 9.77, 5.42),
+    ("bct1024", "lammps pppm/dipole order 7", 1e-6, 20.6, 12.0),
+    ("bcc8192", "lammps pppm/dipole order 7", 1e-4, 81.6, 44.7),
+    ("bcc8192", "lammps pppm/dipole order 7", 1e-6, 207.5, 114.0),
+    ("bcc8192", "openmm amoeba pme", 1e-6, 2999.0, 2941.0),
+    ("bcc1024", "plain numpy ewald", 1e-6, 73.5, 80.7),
+]
+
+SYSTEMS = {  # name: (BCC cells per axis, c/a)
+    "bcc1024": (8, 1.0),
+    "bct1024": (8, 2.0),
+    "bcc8192": (16, 1.0),
+}
+
+
+def anchor_ms(system, target, threads):
+    """[(engine, ms)] of the issue's table for one system, target and thread count."""
+    col = 3 if threads == 1 else 4
+    return [(a[1], a[col]) for a in ANCHORS if a[0] == system and a[2] == target and threads in (1, 2)]
+
+
+# --------------------------------------------------------------------------------------------
+# Systems and reference
+def bcc_system(n_cells, *, c_over_a=1.0, displacement=0.05, seed=0):
+    """BCC (BCT for c/a != 1) with 2 n^3 sites, a^2 c = 1, each site moved by `displacement`
+    in a uniformly random direction; all mu = 1. Returns (positions, mu, box), reduced units."""
+    a = c_over_a ** (-1.0 / 3.0)
+    cell = np.array([a, a, a * c_over_a])
+    g = np.arange(n_cells)
+    X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
+    s = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1).astype(float)
+    sites = np.concatenate([s, s + 0.5]) * cell
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=sites.shape)
+    v /= np.linalg.norm(v, axis=1)[:, None]
+    box = n_cells * cell
+    pos = (sites + displacement * v) % box
+    return pos, np.ones(len(pos)), box
+
+
+def reference(pos, mu, box):
+    """Converged plain Ewald (kernel.ewald.dipolar): r_cut = L_min/2, alpha r_cut = 6,
+    k-space cut where exp(-k^2/4 alpha^2) = exp(-40). Returns (EFV, settings dict)."""
+    rc = 0.5 * float(np.min(box)) * (1 - 1e-9)
+    alpha = 6.0 / rc
+    kc = 2.0 * alpha * math.sqrt(40.0)
+    k_max = tuple(int(math.ceil(kc * L / (2 * math.pi))) for L in box)
+    prm = ewald.EwaldParams(alpha=alpha, r_cut=rc, k_max=k_max)
+    res = ewald.dipolar(pos, mu, box, params=prm, boundary="tinfoil", prefactor=1.0)
+    n = len(mu)
+    est = math.hypot(ewald.real_force_error(box, n, 1.0, alpha=alpha, r_cut=rc, prefactor=1.0),
+                     ewald.recip_force_error(box, n, 1.0, alpha=alpha, k_max=k_max, prefactor=1.0))
+    return res, {"alpha": alpha, "r_cut": rc, "k_max": list(k_max), "est_force_error": est}
+
+
+def rms(a):
+    return float(np.sqrt(np.mean(np.sum(a * a, axis=1))))
+
+
+def rel_error(res, ref):
+    return rms(res.forces - ref.forces) / rms(ref.forces)
+
+
+# --------------------------------------------------------------------------------------------
+# Timing
+def timeit(fn, *, repeats, warmup=2):
+    """Wall-clock ms of fn(): (median, min, max, median CPU ms of the process)."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        fn()
+        wall.append(1e3 * (time.perf_counter() - t0))
+        cpu.append(1e3 * (time.process_time() - c0))
+    return float(np.median(wall)), float(np.min(wall)), float(np.max(wall)), float(np.median(cpu))
+
+
+def pme_settings(p):
+    return {"alpha": round(p.alpha, 6), "r_cut": round(p.r_cut, 6), "mesh": list(p.mesh),
+            "order": p.order, "est_force_error": p.est_force_error, "tune_accuracy": p.accuracy}
+
+
+def tune_for_target(pos, mu, box, target, ref, *, refine=True):
+    """pme.tune at the target converted to the force_scale unit; then, if ``refine``, the cheapest
+    (by pme's cost model) of the grid accuracy x f (f = 1/2 .. 4) and rec_scale (1, 0.5, 0.3)
+    whose measured error is <= 0.9 target. Returns (params, error, (f, rec_scale), first, e_first)."""
+    n = len(mu)
+    mu_rms = float(np.sqrt(np.mean(mu**2)))
+    acc0 = target * rms(ref.forces) / pme.force_scale(box, n, mu_rms, prefactor=1.0)
+
+    def trial(f, rs):
+        p = pme.tune(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0, rec_scale=rs)
+        return p, rel_error(pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0), ref)
+
+    first, e_first = trial(1.0, 1.0)
+    if not refine:
+        return first, e_first, (1.0, 1.0), first, e_first
+    best = (first, e_first, (1.0, 1.0)) if e_first <= 0.9 * target else None
+    for rs in (1.0, 0.5, 0.3):
+        for f in (0.5, 1.0, 2.0, 4.0):
+            if (f, rs) == (1.0, 1.0):
+                continue
+            p, e = trial(f, rs)
+            if e <= 0.9 * target and (best is None or p.est_time_ms < best[0].est_time_ms):
+                best = (p, e, (f, rs))
+    if best is None:  # nothing met the target: tighten until it does
+        f = 0.5
+        while True:
+            f /= 2
+            p, e = trial(f, 1.0)
+            if e <= 0.9 * target or f < 1e-3:
+                best = (p, e, (f, 1.0))
+                break
+    return best[0], best[1], best[2], first, e_first
+
+
+# --------------------------------------------------------------------------------------------
+# Optional external engines (timed in the same run when importable)
+def external_engines():
+    out = {}
+    for mod in ("lammps", "openmm"):
+        try:
+            __import__(mod)
+            out[mod] = True
+        except Exception:  # noqa: BLE001 - any import failure means "not available"
+            out[mod] = False
+    return out
+
+
+def time_lammps(pos, mu, box, target, threads, repeats):
+    """LAMMPS pppm/dipole (order 7) energy+forces+virial of the same system; (median ms, settings)."""
+    from lammps import lammps  # noqa: PLC0415
+
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
+    cmds = [
+        "units lj", "atom_style hybrid sphere dipole", "boundary p p p",
+        f"region box block 0 {box[0]} 0 {box[1]} 0 {box[2]}", "create_box 1 box",
+        "pair_style lj/cut/dipole/long 3.0 3.0", "pair_coeff * * 0.0 1.0",
+        f"kspace_style pppm/dipole {target}", "kspace_modify order 7", "mass * 1.0",
+        "neighbor 0.3 bin", "thermo_style custom step pe press", "run 0 post no",
+    ]
+    for c in cmds[:5]:
+        lmp.command(c)
+    for i, (x, m) in enumerate(zip(pos, mu)):
+        lmp.command(f"create_atoms 1 single {x[0]} {x[1]} {x[2]} units box")
+    lmp.command("set group all dipole 0 0 1")
+    lmp.command("set group all diameter 1.0")
+    for c in cmds[5:-1]:
+        lmp.command(c)
+    times = []
+    for _ in range(repeats + 1):
+        t0 = time.perf_counter()
+        lmp.command("run 0 post no")
+        times.append(1e3 * (time.perf_counter() - t0))
+    lmp.close()
+    return float(np.median(times[1:])), {"kspace": "pppm/dipole", "order": 7, "accuracy": target,
+                                         "note": "includes LAMMPS setup of run 0"}
+
+
+# --------------------------------------------------------------------------------------------
+def _print(*a):
+    print(*a, flush=True)
+
+
+def run_main(args, records):
+    engines = external_engines()
+    _print("== main table (issue anchors): energy+forces+virial, tin-foil, reduced units ==")
+    _print(f"external engines importable: {engines}  "
+           + ("" if any(engines.values()) else "(neither LAMMPS nor OpenMM: ratios vs the issue's anchor table)"))
+    systems = ["bcc1024", "bct1024"] if args.quick else list(SYSTEMS)
+    rows = []
+    for name in systems:
+        nc, ca = SYSTEMS[name]
+        pos, mu, box = bcc_system(nc, c_over_a=ca, seed=args.seed)
+        t0 = time.perf_counter()
+        ref, ref_set = reference(pos, mu, box)
+        _print(f"\n{name}: N={len(mu)} box={np.round(box, 4).tolist()} RMS|F|={rms(ref.forces):.4g} "
+               f"reference plain Ewald {ref_set} ({time.perf_counter() - t0:.1f} s)")
+        for target in (1e-4, 1e-6):
+            prm, err, f, first, e_first = tune_for_target(pos, mu, box, target, ref)
+            _print(f"  target {target:g}: pme.tune pick {pme_settings(first)} -> error {e_first:.2e}; "
+                   f"chosen (tune accuracy x{f[0]:g}, rec_scale {f[1]:g}) {pme_settings(prm)} -> error {err:.2e}")
+            for threads in args.threads:
+                numba.set_num_threads(threads)
+                med, lo, hi, cpu = timeit(lambda: pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0),
+                                          repeats=args.repeats if len(mu) < 4000 else max(3, args.repeats // 2))
+                anchors = anchor_ms(name, target, threads)
+                best = min(anchors, key=lambda t: t[1]) if anchors else None
+                ratio = best[1] / med if best else float("nan")
+                _print(f"    pme  {threads} thr: median {med:8.2f} ms  [{lo:.2f}-{hi:.2f}] cpu {cpu:.2f} ms"
+                       f"  error {err:.2e}" + (f"  fastest anchor {best[0]} {best[1]} ms -> x{ratio:.2f}" if best else ""))
+                rec = dict(system=name, engine="pme", target=target, threads=threads, median_ms=med,
+                           min_ms=lo, max_ms=hi, error=err,
+                           settings={**pme_settings(prm), "tune_factor": f, "cpu_ms": cpu,
+                                     "reference": ref_set,
+                                     "anchor_fastest": best[0] if best else None,
+                                     "anchor_ms": best[1] if best else None,
+                                     "speedup_vs_anchor": ratio})
+                records.append(rec)
+                rows.append(rec)
+                if engines.get("lammps"):
+                    try:
+                        lm, lset = time_lammps(pos, mu, box, target, threads, 5)
+                        _print(f"    lammps {threads} thr: median {lm:.2f} ms -> pme speedup x{lm / med:.2f}")
+                        records.append(dict(system=name, engine="lammps pppm/dipole", target=target,
+                                            threads=threads, median_ms=lm, min_ms=lm, max_ms=lm,
+                                            error=float("nan"), settings=lset))
+                    except Exception as exc:  # noqa: BLE001 - report and go on
+                        _print(f"    lammps importable but the driver failed: {exc!r}")
+            if engines.get("openmm"):
+                _print("    openmm importable: AMOEBA multipole driver not implemented in this bench "
+                       "(anchor numbers used)")
+            if len(mu) <= 1024:
+                ep = ewald.tune(box, len(mu), 1.0,
+                                accuracy=target * rms(ref.forces) / pme.force_scale(box, len(mu), 1.0, prefactor=1.0),
+                                prefactor=1.0)
+                e_ew = rel_error(ewald.dipolar(pos, mu, box, params=ep, boundary="tinfoil", prefactor=1.0), ref)
+                for threads in args.threads:
+                    numba.set_num_threads(threads)
+                    med, lo, hi, cpu = timeit(lambda: ewald.dipolar(pos, mu, box, params=ep, boundary="tinfoil",
+                                                                    prefactor=1.0), repeats=max(3, args.repeats // 2))
+                    _print(f"    ewald {threads} thr: median {med:8.2f} ms  [{lo:.2f}-{hi:.2f}]  error {e_ew:.2e}"
+                           f"  alpha={ep.alpha:.4g} r_cut={ep.r_cut:.4g} k_max={ep.k_max}")
+                    records.append(dict(system=name, engine="ewald", target=target, threads=threads,
+                                        median_ms=med, min_ms=lo, max_ms=hi, error=e_ew,
+                                        settings={"alpha": ep.alpha, "r_cut": ep.r_cut,
+                                                  "k_max": list(ep.k_max), "cpu_ms": cpu}))
+    _print("\n  summary (pme vs fastest anchor on the same thread count; aim >= 2x):")
+    _print(f"  {'system':8s} {'target':>7s} {'thr':>3s} {'ms':>8s} {'error':>9s} {'anchor ms':>9s} {'speedup':>7s}")
+    for r in rows:
+        s = r["settings"]
+        _print(f"  {r['system']:8s} {r['target']:7.0e} {r['threads']:3d} {r['median_ms']:8.2f} "
+               f"{r['error']:9.2e} {s['anchor_ms'] if s['anchor_ms'] else float('nan'):9.2f} "
+               f"{s['speedup_vs_anchor']:7.2f}")
+    _print(f"  anchors: {ANCHOR_PROVENANCE}")
+
+
+def run_issue2(args, records):
+    _print("\n== issue-2 bench: BCC, 0.05 displacements, target 1e-5 ==")
+    cells = [8] if args.quick else [8, 17]
+    res = {}
+    for nc in cells:
+        pos, mu, box = bcc_system(nc, seed=args.seed)
+        ref, ref_set = reference(pos, mu, box)
+        prm, err, f, _, _ = tune_for_target(pos, mu, box, 1e-5, ref)
+        for threads in args.threads:
+            numba.set_num_threads(threads)
+            med, lo, hi, cpu = timeit(lambda: pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0),
+                                      repeats=args.repeats if len(mu) < 4000 else max(3, args.repeats // 2))
+            res[(len(mu), threads)] = med
+            _print(f"  N={len(mu):6d} {threads} thr: median {med:8.2f} ms [{lo:.2f}-{hi:.2f}] error {err:.2e} "
+                   f"{pme_settings(prm)} (tune x{f[0]:g}, rec_scale {f[1]:g})")
+            records.append(dict(system=f"issue2-bcc{len(mu)}", engine="pme", target=1e-5, threads=threads,
+                                median_ms=med, min_ms=lo, max_ms=hi, error=err,
+                                settings={**pme_settings(prm), "tune_factor": f, "cpu_ms": cpu,
+                                          "reference": ref_set}))
+    ns = sorted({k[0] for k in res})
+    if len(ns) == 2:
+        for threads in args.threads:
+            ex = math.log(res[(ns[1], threads)] / res[(ns[0], threads)]) / math.log(ns[1] / ns[0])
+            _print(f"  N-scaling exponent {ns[0]} -> {ns[1]}, {threads} thr: {ex:.3f}")
+            records.append(dict(system="issue2-scaling", engine="pme", target=1e-5, threads=threads,
+                                median_ms=float("nan"), min_ms=float("nan"), max_ms=float("nan"),
+                                error=float("nan"), settings={"exponent": ex, "n": ns}))
+
+
+def run_scaling(args, records):
+    _print(f"\n== scaling: BCC, pme.tune accuracy {args.scaling_accuracy:g} (relative to force_scale), "
+           f"{args.threads[0]} thread(s) ==")
+    numba.set_num_threads(args.threads[0])
+    out = []
+    for nc in (4, 6, 8, 11, 16, 22, 26, 32, 40):
+        n = 2 * nc**3
+        if n > args.max_n:
+            break
+        pos, mu, box = bcc_system(nc, seed=args.seed)
+        prm = pme.tune(box, n, 1.0, accuracy=args.scaling_accuracy, prefactor=1.0)
+        fn = lambda: pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0)  # noqa: E731
+        med, lo, hi, cpu = timeit(fn, repeats=max(3, args.repeats if n < 20000 else 3))
+        tracemalloc.start()
+        fn()
+        peak = tracemalloc.get_traced_memory()[1] / 2**20
+        tracemalloc.stop()
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        line = (f"  N={n:6d}  pme {med:9.2f} ms [{lo:.2f}-{hi:.2f}]  {1e3 * med / n:6.2f} us/particle  "
+                f"peak {peak:7.1f} MiB  maxRSS {rss:7.1f} MiB  {pme_settings(prm)}")
+        ew_ms = float("nan")
+        if n <= 2662:
+            ep = ewald.tune(box, n, 1.0, accuracy=args.scaling_accuracy, prefactor=1.0)
+            ew_ms = timeit(lambda: ewald.dipolar(pos, mu, box, params=ep, boundary="tinfoil", prefactor=1.0),
+                           repeats=3)[0]
+            line += f"  | ewald {ew_ms:.2f} ms (k_max {ep.k_max})"
+        _print(line)
+        out.append((n, med))
+        records.append(dict(system=f"scaling-bcc{n}", engine="pme", target=args.scaling_accuracy,
+                            threads=args.threads[0], median_ms=med, min_ms=lo, max_ms=hi, error=float("nan"),
+                            settings={**pme_settings(prm), "tracemalloc_peak_mib": peak, "max_rss_mib": rss,
+                                      "ewald_ms": ew_ms, "cpu_ms": cpu}))
+    if len(out) >= 2:
+        n_, t_ = np.log([o[0] for o in out]), np.log([o[1] for o in out])
+        ex_all = float(np.polyfit(n_, t_, 1)[0])
+        big = [o for o in out if o[0] >= 2000]
+        ex_big = float(np.polyfit(np.log([o[0] for o in big]), np.log([o[1] for o in big]), 1)[0]) \
+            if len(big) >= 2 else float("nan")
+        _print(f"  fitted exponent t ~ N^a: all N a = {ex_all:.3f}; N >= 2000 a = {ex_big:.3f}")
+        records.append(dict(system="scaling-fit", engine="pme", target=args.scaling_accuracy,
+                            threads=args.threads[0], median_ms=float("nan"), min_ms=float("nan"),
+                            max_ms=float("nan"), error=float("nan"),
+                            settings={"exponent_all": ex_all, "exponent_n_ge_2000": ex_big,
+                                      "n": [o[0] for o in out]}))
+
+
+def run_calibrate(args, records):
+    """Measured SPME reciprocal error vs (order, alpha h): the data behind pme._REC_FIT."""
+    _print("\n== calibration: SPME reciprocal RMS force error vs exact Ewald k-sum (N=1024 random) ==")
+    rng = np.random.default_rng(args.seed)
+    box = np.array([8.0, 8.0, 8.0])
+    pos = rng.random((1024, 3)) * box
+    mu = np.ones(1024)
+    for alpha in (1.0, 1.6):
+        km = tuple(int(math.ceil(2 * alpha * math.sqrt(36) * L / (2 * math.pi))) + 1 for L in box)
+        ref = ewald.reciprocal(pos, mu, box, alpha=alpha, k_max=km, prefactor=1.0)
+        for p in (4, 5, 6, 7, 8):
+            for K in (16, 24, 32, 48):
+                r = pme.reciprocal(pos, mu, box, alpha=alpha, mesh=(K, K, K), order=p, prefactor=1.0)
+                err = rms(r.forces - ref.forces)
+                est = pme.estimate_reciprocal_error(box, 1024, 1.0, alpha=alpha, mesh=(K,) * 3, order=p,
+                                                    prefactor=1.0)
+                _print(f"  alpha {alpha} order {p} K {K:3d} alpha h {alpha * 8 / K:.3f}: "
+                       f"measured {err:.3e} estimate {est:.3e} ratio {est / err:.2f}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pipeline bench", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", metavar="PATH", help="write every measurement as a JSON list of records")
+    ap.add_argument("--quick", action="store_true", help="N=1024 systems only, fewer repeats (about a minute)")
+    ap.add_argument("--scaling", action="store_true", help="scaling part up to --max-n (default 65536)")
+    ap.add_argument("--max-n", type=int, default=None, help="largest N of the scaling part")
+    ap.add_argument("--scaling-accuracy", type=float, default=1e-5,
+                    help="pme.tune accuracy (relative to force_scale) of the scaling part")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="Numba thread counts")
+    ap.add_argument("--repeats", type=int, default=None, help="timed evaluations per point")
+    ap.add_argument("--parts", nargs="+", default=None,
+                    choices=["main", "issue2", "scaling", "calibrate"], help="parts to run")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.repeats is None:
+        args.repeats = 5 if args.quick else 11
+    if args.max_n is None:
+        args.max_n = 65536 if args.scaling else (2662 if args.quick else 8192)
+    parts = args.parts or ["main", "issue2", "scaling"]
+    maxt = numba.config.NUMBA_NUM_THREADS
+    bad = [t for t in args.threads if not 1 <= t <= maxt]
+    if bad:
+        print(f"error: --threads {bad} outside 1..{maxt} (NUMBA_NUM_THREADS)", file=sys.stderr)
+        return 2
+    _print(f"bench: {platform.node()} {platform.processor() or platform.machine()} cpus={os.cpu_count()} "
+           f"numba {numba.__version__} numpy {np.__version__} threads {args.threads} "
+           f"load {os.getloadavg() if hasattr(os, 'getloadavg') else 'n/a'}")
+    records = []
+    t0 = time.perf_counter()
+    old = numba.get_num_threads()
+    try:
+        if "calibrate" in parts:
+            run_calibrate(args, records)
+        if "main" in parts:
+            run_main(args, records)
+        if "issue2" in parts:
+            run_issue2(args, records)
+        if "scaling" in parts:
+            run_scaling(args, records)
+    finally:
+        numba.set_num_threads(old)
+    _print(f"\nbench done in {time.perf_counter() - t0:.0f} s")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(records, fh, indent=1, default=float)
+        _print(f"wrote {len(records)} records to {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
