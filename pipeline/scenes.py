@@ -183,3 +183,151 @@ def convergence(params: dict) -> dict:
            "time_per_eval": t_eval, "alpha": ep.alpha, "r_cut": ep.r_cut, "k_max": _k_max(ep),
            "U_el": efv_ref.energy / n, "n_force_evals": 5.0}
     return {"outputs": out, "status": "converged", "message": ""}
+
+
+# --- strain (Engineer D's solvers) -----------------------------------------------------------
+
+_STRAIN_OUTPUTS = ("strain", "strain_err", "P_z", "P_xy", "U_el", "chi", "Y_MD", "mu",
+                   "force_rms_error", "n_force_evals", "strain_maxwell")
+
+
+def _solver_options(params: dict, *, record: bool) -> dict:
+    """The kernel.solvers options of a task (only those of its method)."""
+    if params["method"] == "md":
+        return {"dt": params["dt"], "temperature": params["temperature"],
+                "t_equil": params["t_equil"], "t_gather": params["t_gather"], "s": params["s"],
+                "max_cycles": int(params["max_cycles"]), "refine_s": bool(params["refine_s"]),
+                "seed": int(params["seed"]), "record": record}
+    return {"strain_tol": params["strain_tol"], "record": False}
+
+
+def _model(params: dict, s):
+    from kernel import forcefield
+    return forcefield.build_model(s, E=params["E"], Y=params["Y"], eps_p=params["eps_p"],
+                                  eps_m=params["eps_m"], boundary=params["boundary"],
+                                  accuracy=params["accuracy"], induction=params["induction"],
+                                  density=params["density"])
+
+
+def _maxwell_strain(params: dict) -> float:
+    """Eqn 26 with the composite eps~ and Y~ of eqns 30-31 (eqn 47): a contraction [1]."""
+    from kernel import theory
+    coef = theory.maxwell_strain_coefficient(eps_p=params["eps_p"], eps_m=params["eps_m"],
+                                             Y=params["Y"], eta=params["eta"])
+    return -float(coef) * params["E"] ** 2
+
+
+def _strain_outputs(res, params) -> dict:
+    out = {name: float(getattr(res, name)) for name in _STRAIN_OUTPUTS[:-1]}
+    out["strain_maxwell"] = _maxwell_strain(params)
+    out["wall_time"] = float(res.wall_time)
+    return out
+
+
+def _positions(s, res) -> tuple[dict, dict, dict]:
+    """positions_start/final (atom, xyz) [m] and box_start/final (xyz) [m] (paper Fig. 4)."""
+    n = len(s.positions)
+    outputs = {"positions_start": np.asarray(s.positions, float),
+               "positions_final": np.asarray(res.positions, float),
+               "box_start": np.asarray(s.box, float), "box_final": np.asarray(res.box, float)}
+    dims = {"positions_start": ("atom", "xyz"), "positions_final": ("atom", "xyz"),
+            "box_start": ("xyz",), "box_final": ("xyz",)}
+    coords = {"atom": np.arange(n), "xyz": np.array(["x", "y", "z"], dtype=object)}
+    return outputs, dims, coords
+
+
+def _tiny_strain(params: dict) -> dict:
+    p = _tiny_size(params)
+    if p["method"] == "md":
+        # the same compiled code on a very short run: 1 cycle of a few steps
+        p["t_equil"], p["t_gather"], p["max_cycles"] = 4 * p["dt"], 2 * p["dt"], 1
+    return p
+
+
+@register("strain", outputs=_STRAIN_OUTPUTS, tiny=_tiny_strain)
+def strain(params: dict) -> dict:
+    """Strain at the balance point P_z = P_xy (eqn 46) with the task's method, plus the
+    start and final configurations. E = 0 needs no electrostatics (strain 0: kernel.solvers)."""
+    from kernel import solvers
+    s = structure(params)
+    res = solvers.solve_strain(_model(params, s), method=params["method"],
+                               **_solver_options(params, record=False))
+    outputs = _strain_outputs(res, params)
+    pos, dims, coords = _positions(s, res)
+    outputs.update(pos)
+    return {"outputs": outputs, "dims": dims, "coords": coords, "status": res.status,
+            "message": res.message}
+
+
+# --- trajectory (the md time series of the Appendix B protocol) ------------------------------
+
+MAX_TIME_POINTS = 4000
+"""Per-step series longer than this are averaged in contiguous blocks (display resolution;
+the per-cycle series are kept whole)."""
+
+
+def _blocks(x: np.ndarray, m: int) -> np.ndarray:
+    n = len(x) // m * m
+    head = x[:n].reshape(-1, m).mean(axis=1)
+    return np.concatenate([head, [x[n:].mean()]]) if n < len(x) else head
+
+
+@register("trajectory", outputs=_STRAIN_OUTPUTS, tiny=_tiny_strain)
+def trajectory(params: dict) -> dict:
+    """The md protocol with its time series: P_z_t, P_xy_t, strain_t (dim ``time``, block
+    averages of at most MAX_TIME_POINTS points) and cycle_strain, cycle_dP (dim ``cycle``)."""
+    from kernel import solvers
+    if params["method"] != "md":
+        raise ValueError("the trajectory scene needs method: md (the quasistatic solver has "
+                         "no time)")
+    s = structure(params)
+    res = solvers.solve_strain(_model(params, s), method="md",
+                               **_solver_options(params, record=True))
+    outputs = _strain_outputs(res, params)
+    dims, coords = {}, {}
+    ser = res.series or {}
+    if len(ser.get("time", ())):
+        m = max(1, int(np.ceil(len(ser["time"]) / MAX_TIME_POINTS)))
+        coords["time"] = _blocks(np.asarray(ser["time"], float), m)
+        for name in ("P_z", "P_xy", "strain"):
+            outputs[f"{name}_t"] = _blocks(np.asarray(ser[name], float), m)
+            dims[f"{name}_t"] = ("time",)
+    if len(ser.get("cycle_strain", ())):
+        coords["cycle"] = np.arange(1, len(ser["cycle_strain"]) + 1)
+        outputs["cycle_time"] = np.asarray(ser["cycle_time"], float)
+        outputs["cycle_strain"] = np.asarray(ser["cycle_strain"], float)
+        outputs["cycle_dP"] = np.asarray(ser["cycle_dP"], float)
+        dims.update({"cycle_time": ("cycle",), "cycle_strain": ("cycle",),
+                     "cycle_dP": ("cycle",)})
+    return {"outputs": outputs, "dims": dims, "coords": coords, "status": res.status,
+            "message": res.message}
+
+
+# --- theory (closed forms of kernel.theory only) ---------------------------------------------
+
+@register("theory", outputs=("strain_maxwell", "eps_eff", "Y_eff", "r_p", "mu", "A", "E_c",
+                             "Gamma"))
+def theory_scene(params: dict) -> dict:
+    """Closed forms: Maxwell strain (eqn 47), eps~ (eqn 30), Y~ (eqn 31), lattice constant r_p,
+    dipole moment (eqn 15), stability coefficient A (eqn A4), critical field E_c (eqn A5) and
+    coupling Gamma (eqn 22). No particles, no Ewald."""
+    from kernel import dipoles, lattice, theory
+    kind = params["lattice"]
+    r_p = float(lattice.lattice_constant(kind, eta=params["eta"], sigma=params["sigma"]))
+    common = {"eps_p": params["eps_p"], "eps_m": params["eps_m"]}
+    mu = float(dipoles.dipole_moment(params["E"], sigma=params["sigma"], **common))
+    out = {
+        "strain_maxwell": _maxwell_strain(params),
+        "eps_eff": float(theory.effective_permittivity(eta=params["eta"], **common)),
+        "Y_eff": float(theory.composite_modulus(Y=params["Y"], eta=params["eta"])),
+        "r_p": r_p, "mu": mu,
+        "A": float(theory.stability_A(E=params["E"], sigma=params["sigma"], Y=params["Y"],
+                                      r_p=r_p, **common)),
+        "E_c": float(theory.critical_field(Y=params["Y"], rp_reduced=r_p / params["sigma"],
+                                           **common)),
+        "Gamma": (float(theory.coupling_lattice(mu=mu, eps_m=params["eps_m"], r_p=r_p,
+                                                temperature=params["temperature"]))
+                  if params["temperature"] > 0 and mu > 0 else float("nan")),
+        "n_force_evals": 0.0,
+    }
+    return {"outputs": out, "status": "converged", "message": ""}
