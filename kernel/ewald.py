@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
+from scipy import special
 
 from . import demag
 from .efv import EFV, total
@@ -657,7 +658,8 @@ def cutoff_bias(box, n, mu_rms, *, alpha, r_cut, k_max, prefactor) -> dict:
     (from int_{r>r_c} r_a F_b d^3r by parts), so dP_z - dP_xy = -(4 pi/15) rho^2 mu^2 r_c^5 C(r_c).
     Reciprocal (|S(k)|^2 -> N mu^2 beyond the spherical cut k_c = min_a 2 pi n_a/L_a):
       dU_recip/N = -(mu^2/(3 pi)) int_{k_c}^inf k^2 e^{-k^2/4a^2} dk (the part left out, sign -),
-      d(P_z - P_xy) = -(rho mu^2/(2 pi^2)) int k^2 e^{-k^2/4a^2} [2/3 - (4/15)(1 + k^2/4a^2)] dk.
+      d(P_z - P_xy) = -(rho mu^2/pi) int k^2 e^{-k^2/4a^2} [2/3 - (4/15)(1 + k^2/4a^2)] dk
+      (angular average of the k-space anisotropy weight f [2 - 2 k_z^2 h + (k_x^2 + k_y^2) h]).
     Returned as the error (truncated minus exact): energy per particle [J], pressure anisotropy
     [Pa in SI] for real and reciprocal parts.  Lattices do not follow this (their tails fluctuate
     with the shell structure); it is the bias of random configurations.
@@ -677,7 +679,7 @@ def cutoff_bias(box, n, mu_rms, *, alpha, r_cut, k_max, prefactor) -> dict:
     I2 = uc * math.exp(-uc * uc) / 2 + _SQRT_PI * math.erfc(uc) / 4      # int_uc^inf u^2 e^{-u^2}
     I4 = 1.5 * I2 + uc ** 3 * math.exp(-uc * uc) / 2                     # int_uc^inf u^4 e^{-u^2}
     dU_recip = -(m2 / (3 * np.pi)) * 8 * alpha ** 3 * I2
-    dP_recip = -(rho * m2 / (2 * np.pi ** 2)) * 8 * alpha ** 3 * ((2 / 3 - 4 / 15) * I2 - (4 / 15) * I4)
+    dP_recip = -(rho * m2 / np.pi) * 8 * alpha ** 3 * ((2 / 3 - 4 / 15) * I2 - (4 / 15) * I4)
     return {"energy_real": prefactor * dU_real, "energy_recip": prefactor * dU_recip,
             "aniso_real": prefactor * dP_real, "aniso_recip": prefactor * dP_recip}
 
@@ -777,17 +779,39 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, energy_accuracy=None, pressure_
         has = good.any(axis=2)
         ok &= has
         km[..., a] = nn[np.argmax(good, axis=2)]
+    if energy_accuracy is not None or pressure_accuracy is not None:
+        # tighten r_cut and k_max until the mean-field cutoff biases (cutoff_bias) are below the
+        # targets, half of each budget to real and half to reciprocal space
+        rho = n / V
+        m2 = mu_rms ** 2
+        x_need = np.zeros_like(A)
+        u_need = np.zeros_like(A)
+        xs = np.linspace(0.5, 12.0, 2300)
+        us = np.linspace(0.5, 12.0, 2300)
+        tau = special.erfc(xs) + 2 * xs / _SQRT_PI * np.exp(-xs * xs)
+        rc5C = 3 * special.erfc(xs) + 2 * xs / _SQRT_PI * (3 + 2 * xs * xs) * np.exp(-xs * xs)
+        I2 = us * np.exp(-us * us) / 2 + _SQRT_PI * special.erfc(us) / 4
+        I4 = 1.5 * I2 + us ** 3 * np.exp(-us * us) / 2
+        if energy_accuracy is not None:
+            te = 0.5 * energy_accuracy * prefactor * m2 / d ** 3
+            xr = xs[np.argmax((2 * np.pi / 3) * rho * m2 * prefactor * tau <= te)]
+            x_need = np.maximum(x_need, xr)
+            eu = (m2 / (3 * np.pi)) * 8 * prefactor * A[..., None] ** 3 * I2          # (.., us)
+            u_need = np.maximum(u_need, us[np.argmax(eu <= te, axis=-1)])
+        if pressure_accuracy is not None:
+            tp = 0.5 * pressure_accuracy * prefactor * m2 / d ** 6
+            xr = xs[np.argmax((4 * np.pi / 15) * rho ** 2 * m2 * prefactor * rc5C <= tp)]
+            x_need = np.maximum(x_need, xr)
+            pu = np.abs((rho * m2 / np.pi) * 8 * prefactor * A[..., None] ** 3
+                        * ((2 / 3 - 4 / 15) * I2 - (4 / 15) * I4))
+            u_need = np.maximum(u_need, us[np.argmax(pu <= tp, axis=-1)])
+        r_cut = np.maximum(r_cut, x_need / A)
+        ok &= r_cut <= rc_max
+        for a in range(3):
+            km[..., a] = np.maximum(km[..., a], np.ceil(A * u_need * box[a] / np.pi - 1e-9).astype(np.int64))
     best = None
     for i, j in zip(*np.nonzero(ok)):
         alpha, rc, k3 = float(A[i, j]), float(r_cut[i, j]), tuple(int(v) for v in km[i, j])
-        if energy_accuracy is not None or pressure_accuracy is not None:
-            b = cutoff_bias(box, n, mu_rms, alpha=alpha, r_cut=rc, k_max=k3, prefactor=prefactor)
-            if energy_accuracy is not None and (abs(b["energy_real"]) + abs(b["energy_recip"])
-                                                > energy_accuracy * prefactor * mu_rms ** 2 / d ** 3):
-                continue
-            if pressure_accuracy is not None and (abs(b["aniso_real"]) + abs(b["aniso_recip"])
-                                                  > pressure_accuracy * prefactor * mu_rms ** 2 / d ** 6):
-                continue
         cost = _cost(n, box, rc, k3)
         if best is None or cost < best[0]:
             best = (cost, alpha, rc, k3)

@@ -322,3 +322,62 @@ def test_validation_messages(small):
 def test_force_scale():
     box = np.array([2.0, 2.0, 2.0])
     assert_allclose(ewald.force_scale(box, 8, 3.0, prefactor=0.5), 3 * 0.5 * 9.0 / 1.0 ** 4)
+
+
+# ------------------------------------------------------------------------------ cutoff biases
+def _aniso(w, V):
+    return (w[2, 2] - 0.5 * (w[0, 0] + w[1, 1])) / V
+
+
+@pytest.fixture(scope="module")
+def random250():
+    rng = np.random.default_rng(0)
+    n = 250
+    box = np.full(3, n ** (1 / 3))
+    return random_config(n, box, rng), np.ones(n), box
+
+
+def test_cutoff_bias_predictions_random(random250):
+    """Mean-field tails (cutoff_bias) against the measured truncation errors of each sum."""
+    pos, mu, box = random250
+    n, V = len(mu), box.prod()
+    alpha = 1.6
+    ref = ewald.reciprocal(pos, mu, box, alpha=alpha, k_max=(22, 22, 22), prefactor=1.0)
+    r = ewald.reciprocal(pos, mu, box, alpha=alpha, k_max=(8, 8, 8), prefactor=1.0)
+    b = ewald.cutoff_bias(box, n, 1.0, alpha=alpha, r_cut=1.0, k_max=(8, 8, 8), prefactor=1.0)
+    assert_allclose((r.energy - ref.energy) / n, b["energy_recip"], rtol=0.3)
+    assert_allclose(_aniso(r.virial, V) - _aniso(ref.virial, V), b["aniso_recip"], rtol=0.3)
+    alpha = 1.2
+    ref = ewald.real_space(pos, mu, box, alpha=alpha, r_cut=0.499 * box.min(), prefactor=1.0)
+    r = ewald.real_space(pos, mu, box, alpha=alpha, r_cut=2.0, prefactor=1.0)
+    b = ewald.cutoff_bias(box, n, 1.0, alpha=alpha, r_cut=2.0, k_max=(8, 8, 8), prefactor=1.0)
+    assert_allclose((r.energy - ref.energy) / n, b["energy_real"], rtol=0.5)
+    assert_allclose(_aniso(r.virial, V) - _aniso(ref.virial, V), b["aniso_real"], rtol=0.5)
+    # the optional tail correction removes most of the real-space anisotropy bias here
+    t = ewald.real_space_tail(mu, box, alpha=alpha, r_cut=2.0, prefactor=1.0)
+    before = abs(_aniso(r.virial, V) - _aniso(ref.virial, V))
+    after = abs(_aniso(r.virial + t.virial, V) - _aniso(ref.virial, V))
+    assert after < 0.5 * before
+
+
+@pytest.mark.parametrize("kind", ["random", "bcc"])
+def test_pressure_and_energy_control(kind, random250):
+    """tune(pressure_accuracy=...) keeps |d(P_z - P_xy)| below target * mu^2/d^6 even at a loose force
+    target (where the real-space cutoff bias alone would be ~10x too large)."""
+    if kind == "random":
+        pos, mu, box = random250
+    else:
+        rng = np.random.default_rng(2)
+        pos, box = lattice_sites("bcc", 5)
+        pos = pos + 0.03 * rng.normal(size=pos.shape)
+        mu = np.ones(len(pos))
+    n, V = len(mu), box.prod()
+    d = (V / n) ** (1 / 3)
+    ref = ewald.dipolar(pos, mu, box, params=ewald.tune(box, n, 1.0, accuracy=1e-12, prefactor=1.0),
+                        boundary="tinfoil", prefactor=1.0)
+    for target in (1e-4, 1e-5):
+        p = ewald.tune(box, n, 1.0, accuracy=1e-3, prefactor=1.0, pressure_accuracy=target,
+                       energy_accuracy=target)
+        r = ewald.dipolar(pos, mu, box, params=p, boundary="tinfoil", prefactor=1.0)
+        assert abs(_aniso(r.virial, V) - _aniso(ref.virial, V)) < target / d ** 6
+        assert abs(r.energy - ref.energy) / n < target / d ** 3
