@@ -5,10 +5,12 @@ pressure components balance, P_z = P_xy (eqn 46), and report the strain Sigma_z 
 ``StrainResult``. The pressure is (kinetic +) spring + dipolar + core virial over V (eqns 43-45).
 
 - ``solve_md``: NVT velocity Verlet with a Nose-Hoover chain; equilibrate for t_equil, gather
-  P_z, P_xy over t_gather, change L_z by s L_z sign(P_z - P_xy) (positions follow affinely), repeat.
-  Converged when the box stops drifting: in the last ``n_window`` cycles the sign of
-  Delta P = P_z - P_xy changed at least n_window/2 times (a monotonic approach changes it never,
-  a box bouncing around the balance point every cycle or two). Strain = mean over those cycles;
+  P_z, P_xy over t_gather, change L_z by s L_z0 sign(P_z - P_xy) at constant volume (positions
+  follow affinely), repeat.
+  Converged when the box stops drifting: at least ``n_window`` cycles since the cycle before the
+  first sign change of Delta P = P_z - P_xy, and in the last n_window cycles the sign changed at
+  least n_window/2 times (a monotonic approach changes it never, a box bouncing around the
+  balance point every cycle or two). Strain = mean over those cycles;
   strain_err = half the range they span (the balance point lies inside the bounce) combined in
   quadrature with the statistical error of Delta P (block averages within each gather, then
   over the window) divided by the modulus Y_MD. ``refine_s=True`` halves s at each sign change
@@ -233,6 +235,7 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
     chain = None
     s_cur = float(s)
     cyc_strain, cyc_dP, cyc_sem, cyc_P, signs = [], [], [], [], []
+    first_change = None
     ser = {"time": [], "P_z": [], "P_xy": [], "strain": []} if record else None
     t_sim = 0.0
     ev = None
@@ -278,10 +281,6 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
                 st = step(st)
                 t_sim += dt
                 ev = st.aux
-                if not (math.isfinite(st.energy) and np.all(np.isfinite(st.velocities))):
-                    x = st.positions
-                    return finish("unstable", f"non-finite energy or velocities at t = {t_sim:.3e} s "
-                                  f"(cycle {cycle})", np.nan, np.nan, None)
                 if ev.core_info.n_contacts > 0:
                     x = st.positions
                     return finish("clamped", f"dipolar clamping: {ev.core_info.n_contacts} pair(s) "
@@ -289,6 +288,10 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
                                   f"{ev.core_info.min_distance / model.sigma:.4f} sigma) at t = "
                                   f"{t_sim:.3e} s, strain {lam - 1:.4e}", lam - 1.0, np.nan,
                                   pressure_tensor(ev, box))
+                if not (math.isfinite(st.energy) and np.all(np.isfinite(st.velocities))):
+                    x = st.positions
+                    return finish("unstable", f"non-finite energy or velocities at t = {t_sim:.3e} s "
+                                  f"(cycle {cycle})", np.nan, np.nan, None)
                 if k >= n_equil or record:
                     P = pressure_tensor(ev, box, integrators.kinetic_virial(st.velocities,
                                                                           model.mass))
@@ -308,6 +311,8 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
             cyc_P.append(G.mean(axis=0))
             sgn = 1.0 if cyc_dP[-1] > 0 else -1.0
             changed = bool(signs) and sgn != signs[-1]
+            if changed and first_change is None:
+                first_change = len(signs) - 1   # the bounce starts at the cycle before the flip
             signs.append(sgn)
             # convergence
             if refine_s:
@@ -316,10 +321,10 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
                 if s_cur < s_min:
                     strain_est = 0.5 * (cyc_strain[-1] + cyc_strain[-2])
                     stat = _window_stat(cyc_sem, n_window, model.Y_MD)
-                    err_est = math.hypot(2 * s_cur * lam, stat)
+                    err_est = math.hypot(0.5 * abs(cyc_strain[-1] - cyc_strain[-2]), stat)
                     return finish("converged", f"refined: s = {s_cur:.2e} after {cycle + 1} "
                                   f"cycles", strain_est, err_est, np.mean(cyc_P[-2:], axis=0))
-            elif len(signs) >= n_window:
+            elif first_change is not None and len(signs) - first_change >= n_window:
                 ws = signs[-n_window:]
                 n_changes = sum(1 for a, b in zip(ws[:-1], ws[1:]) if a != b)
                 if n_changes >= n_window // 2:
@@ -333,13 +338,23 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
                                   np.mean(cyc_P[-n_window:], axis=0))
             if max_force_evals is not None and counter[0] >= max_force_evals:
                 break
-            # Appendix B stage 4: L_z -> L_z (1 + s sign(dP)), L_x,y -> L_x,y / sqrt(1 + s sign)
-            new_lam = lam * (1.0 + s_cur * sgn)
+            # Appendix B stage 4: L_z -> L_z + delta, delta = s L_z0 sign(dP) ("a tiny fraction s
+            # of L_z^0"; additive, so the bounce does not drift by s^2 per cycle), L_x = L_y
+            # follow at constant volume
+            new_lam = lam + s_cur * sgn
             if abs(new_lam - 1.0) > strain_limit:
                 return finish("clamped", f"strain running away: |strain| would exceed "
                               f"{strain_limit} (P_z - P_xy keeps sign {sgn:+.0f})",
                               lam - 1.0, np.nan, cyc_P[-1])
-            x = wrap(x * _stretch(new_lam / lam), stretched_box(box0, new_lam))
+            new_box = stretched_box(box0, new_lam)
+            x_new = wrap(x * _stretch(new_lam / lam), new_box)
+            _, cinfo = core.repulsion_with_info(x_new, new_box, params=model.core)
+            if cinfo.n_contacts > 0:
+                return finish("clamped", f"the box step to strain {new_lam - 1:.4e} would bring "
+                              f"{cinfo.n_contacts} pair(s) into contact (r_min = "
+                              f"{cinfo.min_distance / model.sigma:.4f} sigma): P_z - P_xy keeps "
+                              f"pulling towards contact", lam - 1.0, np.nan, cyc_P[-1])
+            x = x_new
             lam = new_lam
     except Exception as exc:  # kernel errors become a status, never a crash of the campaign
         return finish("failed", f"{type(exc).__name__}: {exc}", np.nan, np.nan, None)
@@ -488,7 +503,8 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
             lim = hi_lam if nxt > 1.0 else lo_lam
             if (nxt - lim) * np.sign(b - a) >= 0:
                 nxt = 0.5 * (b + lim)
-                if abs(nxt - b) < strain_tol:
+                # within 0.1 % of the touching box (or the tolerance): no balance before contact
+                if abs(lim - b) < max(strain_tol, 1e-3 * abs(lim - lam_start)):
                     return finish("clamped", f"no balance of P_z and P_xy before the lattice "
                                   f"touches (lam -> {lim:.4f}): the dipolar attraction wins over "
                                   f"the springs (E beyond the clamping field)", b, np.nan)
