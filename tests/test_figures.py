@@ -319,9 +319,10 @@ CAMPAIGNS = sorted((Path(__file__).resolve().parents[1] / "campaigns").glob("*.y
 @pytest.mark.parametrize("path", CAMPAIGNS, ids=[p.name for p in CAMPAIGNS])
 def test_campaign_files_validate(path):
     campaign = pytest.importorskip("pipeline.campaign")
-    load = next((getattr(campaign, n) for n in ("load_campaign", "load", "parse_campaign",
-                                                "read_campaign", "validate")
-                 if hasattr(campaign, n)), None)
-    if load is None:
-        pytest.skip("pipeline.campaign has no loader yet")
-    load(path)
+    c = campaign.load_campaign(path)
+    assert c.name == path.stem  # the cube (and figure) name is the file's stem
+
+
+def test_every_figure_has_a_campaign():
+    stems = {p.stem for p in CAMPAIGNS}
+    assert set(figures.FIGURES) <= stems

@@ -1,0 +1,19 @@
+# Paper Fig. 5: the Appendix B protocol in time: P_z and P_xy (top) and the strain (bottom)
+# for the FCC composite at E = 200 MV/m. The only md campaign (trajectory scene, Nose-Hoover
+# NVT at h = 380 ps); N is kept small (FCC n_cells = 3) because the protocol takes ~1e5 steps.
+#   python -m pipeline campaign fig5.yaml && python -m pipeline figure fig5
+name: fig5
+scene: trajectory
+description: Pressures and strain vs time during the Appendix B protocol, FCC at 200 MV/m (paper Fig. 5)
+params:
+  lattice: fcc
+  n_cells: 3        # N = 108
+  E: 200.0e6        # V/m
+  eta: 0.0083
+  Y: 1.0e5          # Pa
+  eps_p: 100.0
+  eps_m: 2.0
+  boundary: vacuum-box
+  method: md
+  temperature: 300.0  # K
+  dt: 380.0e-12       # s (paper section 5)
