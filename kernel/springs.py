@@ -279,12 +279,76 @@ def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxi
     return float(res.fun) * chi * l0 ** 2, res
 
 
+def linear_response_modulus(positions, box, bonds, rest, *, chi):
+    """Relaxed constant-volume uniaxial modulus [Pa] in the strict small-strain limit.
+
+    Harmonic expansion of the spring energy around ``positions`` in the particle displacements u
+    and the strain eps (L_z -> (1+eps) L_z, L_x,y -> L / sqrt(1+eps)):
+    ``E = u.K.u / 2 + eps u.f + eps^2 (a + p) / 2`` with the stiffness matrix K (including the
+    tension term of pre-stressed bonds), the affine force coupling f and the affine modulus term
+    a + p; minimising over u gives ``Y = (a + p - f.K^+.f) / V`` (K^+ on the complement of the
+    translations). Much faster than the L-BFGS relaxation for large N,
+    and the same limit (tested against each other). Valid around a force-free configuration.
+    """
+    import scipy.sparse as sparse
+    from scipy.sparse.linalg import cg
+
+    positions = np.asarray(positions, dtype=float)
+    box = np.asarray(box, dtype=float)
+    bonds = np.asarray(bonds, dtype=np.int64)
+    n = positions.shape[0]
+    d = positions[bonds[:, 0]] - positions[bonds[:, 1]]
+    d -= box * np.round(d / box)
+    r = np.sqrt((d ** 2).sum(axis=1))
+    u = d / r[:, None]
+    # Affine displacement gradient G = diag(-1/2, -1/2, 1): d(bond vector)/d eps = G d.
+    gd = d * np.array([-0.5, -0.5, 1.0])
+    t = chi * (r - np.asarray(rest, dtype=float)) / r          # tension / length
+    # Per-bond 3x3 stiffness: chi u u^T + t (I - u u^T).
+    uu = u[:, :, None] * u[:, None, :]
+    kb = chi * uu + t[:, None, None] * (np.eye(3)[None] - uu)
+    # Coupling f (per bond, on the i end): kb . (G d).
+    fb = np.einsum("mab,mb->ma", kb, gd)
+    # Affine term: sum_b (G d).kb.(G d).
+    a = float(np.einsum("ma,mab,mb->", gd, kb, gd))
+    # Second derivative of the affine path itself (L_z(1+eps), L_x/sqrt(1+eps)): d2(d)/d eps^2
+    # = diag(3/4, 3/4, 0) d, which couples to the bond tension t d.
+    p = float(np.sum(t * (d * (d * np.array([0.75, 0.75, 0.0]))).sum(axis=1)))
+    f = np.zeros((n, 3))
+    np.add.at(f, bonds[:, 0], fb)
+    np.add.at(f, bonds[:, 1], -fb)
+    i3 = 3 * bonds[:, 0][:, None] + np.arange(3)[None, :]
+    j3 = 3 * bonds[:, 1][:, None] + np.arange(3)[None, :]
+    rows, cols, vals = [], [], []
+    for ri, ci, sgn in ((i3, i3, 1.0), (j3, j3, 1.0), (i3, j3, -1.0), (j3, i3, -1.0)):
+        rows.append(np.repeat(ri, 3, axis=1).reshape(-1))
+        cols.append(np.tile(ci, (1, 3)).reshape(-1))
+        vals.append(sgn * kb.reshape(-1))
+    K = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(3 * n, 3 * n))
+    # K is singular only by the three translations, to which f is orthogonal (sum of bond
+    # forces vanishes), so Jacobi-preconditioned CG converges on the full system; a sparse direct
+    # solve of the pinned system has heavy fill-in in 3D (30 s at N = 4000 against 0.1-5 s).
+    fv = f.reshape(-1)
+    diag = K.diagonal()
+    if np.any(diag <= 0):
+        raise ValueError("network has a particle without bonds: no stiffness")
+    # Absolute floor from the size of the individual bond couplings: on a Bravais lattice f
+    # vanishes by symmetry up to rounding and there is nothing to relax.
+    floor = 1e-13 * float(np.sqrt(np.sum(fb ** 2)))
+    sol, info = cg(K, fv, rtol=1e-12, atol=floor, M=sparse.diags(1.0 / diag), maxiter=100 * n)
+    if info != 0:
+        raise RuntimeError(f"linear-response solve did not converge (cg info = {info})")
+    return (a + p - float(fv @ sol)) / float(np.prod(box))
+
+
 def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3):
     """Constant-volume uniaxial modulus [Pa] with internal relaxation (small-strain limit).
 
     Second difference of the relaxed energy: ``Y = (E(+eps) + E(-eps) - 2 E(0)) / (V eps^2)``
-    (energy per volume Y eps^2 / 2, eqns 36-38). The O(eps^2) error of the second difference is
-    checked in the tests by comparing two strain sizes.
+    (energy per volume Y eps^2 / 2, eqns 36-38), each E minimised over positions with L-BFGS.
+    The O(eps^2) error of the second difference is checked in the tests by comparing two
+    strain sizes.
     """
     if not (0 < strain < 0.1):
         raise ValueError(f"strain must be in (0, 0.1), got {strain!r}")
@@ -297,15 +361,26 @@ def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3):
     return (e[strain] + e[-strain] - 2.0 * e[0.0]) / (float(np.prod(box)) * strain ** 2)
 
 
-def network_modulus(positions, box, bonds, rest, *, chi, relax, strain=1e-3):
+RELAX_METHODS = ("linear", "lbfgs")
+
+
+def network_modulus(positions, box, bonds, rest, *, chi, relax, strain=1e-3, method="linear"):
     """Constant-volume uniaxial modulus Y_MD [Pa] of the spring network (eqns 37-38, eps -> 0).
 
-    ``relax=False``: closed form for affine deformation (exact for SC/BCC/FCC, also distorted);
-    ``relax=True``: positions relaxed at +-strain (needed for random and delta-displaced networks,
-    which are not Bravais lattices). chi [N/m].
+    ``relax=False``: closed form for affine deformation (exact for SC/BCC/FCC, also distorted).
+    ``relax=True``: with internal relaxation (needed for random and delta-displaced networks,
+    which are not Bravais lattices): ``method="linear"`` (default) the exact small-strain limit by
+    a sparse linear solve (``linear_response_modulus``), ``method="lbfgs"`` positions minimised
+    at +-strain and the second difference of the energy (``relaxed_modulus``). chi [N/m].
     """
+    if method not in RELAX_METHODS:
+        raise ValueError(f"unknown method {method!r}: allowed are {', '.join(RELAX_METHODS)}")
+    if not (0 < strain < 0.1):
+        raise ValueError(f"strain must be in (0, 0.1), got {strain!r}")
     if relax:
-        return relaxed_modulus(positions, box, bonds, rest, chi=chi, strain=strain)
+        if method == "lbfgs":
+            return relaxed_modulus(positions, box, bonds, rest, chi=chi, strain=strain)
+        return linear_response_modulus(positions, box, bonds, rest, chi=chi)
     return affine_modulus(positions, box, bonds, rest, chi=chi)
 
 
@@ -314,12 +389,14 @@ def needs_relaxation(structure):
     return structure.kind == "random" or structure.delta > 0.0
 
 
-def calibrate_chi(structure, bonds, rest, *, Y_target=None, Y=None, strain=1e-3):
+def calibrate_chi(structure, bonds, rest, *, Y_target=None, Y=None, method="linear",
+                  strain=1e-3):
     """Spring constant chi [N/m] for which the network modulus Y_MD equals ``Y_target`` [Pa].
 
     Y_MD is linear in chi, so one measurement at chi = 1 N/m suffices. Default target (``Y_target``
     None): the composite modulus Y~ of eqn 31 for the host modulus ``Y`` [Pa] and structure.eta.
-    Returns (chi [N/m], Y_MD [Pa] at that chi).
+    Lattices without delta use the closed form, others the relaxed modulus (``method``, see
+    ``network_modulus``). Returns (chi [N/m], Y_MD [Pa] at that chi).
     """
     if Y_target is None:
         if Y is None:
@@ -329,7 +406,7 @@ def calibrate_chi(structure, bonds, rest, *, Y_target=None, Y=None, strain=1e-3)
     if not Y_target > 0:
         raise ValueError(f"Y_target must be > 0 Pa, got {Y_target!r}")
     y1 = network_modulus(structure.positions, structure.box, bonds, rest, chi=1.0,
-                         relax=needs_relaxation(structure), strain=strain)
+                         relax=needs_relaxation(structure), strain=strain, method=method)
     if not y1 > 0:
         raise RuntimeError(f"network has no uniaxial stiffness (Y_MD per unit chi = {y1})")
     chi = Y_target / y1

@@ -308,14 +308,17 @@ def test_random_network_modulus_relaxed():
     s = _structure("random", n_particles=300, seed=7)
     bonds, rest = springs.bond_network(s)
     y_small = springs.network_modulus(s.positions, s.box, bonds, rest, chi=1.0, relax=True,
-                                      strain=1e-3)
+                                      strain=1e-3, method="lbfgs")
     y_large = springs.network_modulus(s.positions, s.box, bonds, rest, chi=1.0, relax=True,
-                                      strain=4e-3)
+                                      strain=4e-3, method="lbfgs")
     # Two strain sizes agree (measured: 3e-5 apart, the O(eps^2) anharmonic term); the brief
     # asks 2 %, we hold 1e-3.
     assert_allclose(y_large, y_small, rtol=1e-3)
     y_lin = _linear_response_modulus(s.positions, s.box, bonds, rest, 1.0)
     assert_allclose(y_small, y_lin, rtol=1e-4)   # measured 2e-6
+    # The kernel's own linear-response (CG) solve, the default for relax=True.
+    y_cg = springs.network_modulus(s.positions, s.box, bonds, rest, chi=1.0, relax=True)
+    assert_allclose(y_cg, y_lin, rtol=1e-8)
     # Relaxation lowers the modulus below the affine bound.
     y_aff = springs.network_modulus(s.positions, s.box, bonds, rest, chi=1.0, relax=False)
     assert y_small < 0.95 * y_aff
@@ -338,6 +341,29 @@ def test_displaced_lattice_is_relaxed():
     assert y_aff > 1.1e5   # the displaced lattice is not Bravais: affine overestimates
 
 
+def test_prestressed_bravais_lattice_modulus():
+    # FCC with every rest length 2 % short: uniform tension, still force-free by symmetry. The
+    # energy's second derivative along the strain then includes the tension terms; affine is
+    # exact (Bravais), so closed form, linear response and L-BFGS second difference must agree.
+    s = _structure("fcc", n_cells=2, ell=1.2)
+    bonds, rest = springs.bond_network(s)
+    rest = 0.98 * rest
+    efv = springs.springs(s.positions, s.box, bonds, rest, chi=1.0)
+    assert_allclose(efv.forces, 0.0, atol=1e-12 * float(np.max(np.abs(rest))))
+    y_aff = springs.network_modulus(s.positions, s.box, bonds, rest, chi=1.0, relax=False)
+    y_lin = springs.network_modulus(s.positions, s.box, bonds, rest, chi=1.0, relax=True)
+    e = 1e-4
+    es = [springs.springs(s.positions * springs.uniaxial_box(s.box, x) / s.box,
+                          springs.uniaxial_box(s.box, x), bonds, rest, chi=1.0).energy
+          for x in (-e, 0.0, e)]
+    y_fd = (es[0] + es[2] - 2 * es[1]) / (np.prod(s.box) * e * e)
+    assert_allclose(y_aff, y_fd, rtol=1e-5)
+    assert_allclose(y_lin, y_aff, rtol=1e-8)
+    stress_free = springs.network_modulus(s.positions, s.box, bonds, rest / 0.98, chi=1.0,
+                                          relax=False)
+    assert abs(y_aff / stress_free - 1) > 1e-3     # the tension term is really there
+
+
 def test_modulus_bad_input():
     s = _structure("sc")
     bonds, rest = springs.bond_network(s)
@@ -345,5 +371,7 @@ def test_modulus_bad_input():
         springs.calibrate_chi(s, bonds, rest)
     with pytest.raises(ValueError, match="strain must be in"):
         springs.network_modulus(s.positions, s.box, bonds, rest, chi=1.0, relax=True, strain=0.5)
+    with pytest.raises(ValueError, match="unknown method 'cg': allowed are linear, lbfgs"):
+        springs.network_modulus(s.positions, s.box, bonds, rest, chi=1.0, relax=True, method="cg")
     with pytest.raises(ValueError, match="Y and r0 must be > 0"):
         springs.chi_guess(Y=-1.0, r0=1e-6)
