@@ -51,6 +51,8 @@ __all__ = [
     "self_energy",
     "dipolar_pme",
     "tune",
+    "calibrate_cost",
+    "force_scale",
     "choose_method",
     "estimate_real_error",
     "estimate_reciprocal_error",
@@ -607,6 +609,7 @@ def _scatter_and_sum(Fs, es, ws, nbr, pf, nnb):
 
 
 _STENCIL_CACHE: dict = {}
+_CAP_HINT: dict = {}
 
 
 def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
@@ -647,7 +650,8 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     zs = np.ascontiguousarray(ps[:, 2])
     ms = np.ascontiguousarray(mu[order])
     rho = n / float(np.prod(box))
-    cap = int(0.75 * rho * 4.0 / 3.0 * math.pi * r_cut**3) + 24
+    # half-list rows hold about half the neighbours; random positions fluctuate well above that
+    cap = max(int(0.8 * rho * 4.0 / 3.0 * math.pi * r_cut**3) + 40, _CAP_HINT.get((n, float(r_cut)), 0))
     while True:
         Fs = np.empty((n, 3))
         es = np.empty(n)
@@ -660,7 +664,10 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
         kmax = int(nnb.max()) if n else 0
         if kmax <= cap:
             break
-        cap = kmax + 8  # rare: a dense spot; redo with room for it
+        cap = kmax + 8  # rare: a dense spot; redo with room for it (remembered below)
+        if len(_CAP_HINT) > 64:
+            _CAP_HINT.clear()
+        _CAP_HINT[(n, float(r_cut))] = cap
     e, w = _scatter_and_sum(Fs, es, ws, nbr, pf, nnb)
     F = np.empty((n, 3))
     F[order] = Fs
@@ -774,10 +781,11 @@ def _fft_friendly(kmin: int) -> int:
 # B-spline points (spread + gather) and mesh points (two real FFTs + influence loop). Constants
 # from least-squares fits to CPU-time measurements of real_space_cells and reciprocal (BCC
 # N = 1024, 8192; r_cut 1.6-3.2 d; orders 4-8, meshes 16^3-64^3) on this (shared, loaded) 2-core
-# machine. Pairs and stencil candidates both scale as r_cut^3, so the candidate cost is folded into
+# machine, then re-measured by ``calibrate_cost`` (pipeline/bench.py runs it first; these defaults
+# are its output at 04:15 UTC on 2026-12-13). Pairs and stencil candidates both scale as r_cut^3, so the candidate cost is folded into
 # the per-pair constant; the per-mesh-point constant includes both FFTs and the influence loop.
-_COST = {"pair": 7.0e-5, "candidate": 0.0, "spline": 3.4e-6, "mesh_log": 0.0,
-         "mesh": 4.5e-5, "fixed": 0.9}
+_COST = {"pair": 7.6e-5, "candidate": 0.0, "spline": 3.2e-6, "mesh_log": 0.0,
+         "mesh": 2.65e-5, "fixed": 1.0}
 
 
 def _cost_ms(box, n, r_cut, mesh, order):
@@ -787,6 +795,46 @@ def _cost_ms(box, n, r_cut, mesh, order):
     ktot = float(np.prod(mesh))
     return (_COST["pair"] * pairs + _COST["candidate"] * cand + _COST["spline"] * n * order**3
             + ktot * (_COST["mesh_log"] * math.log2(max(ktot, 2.0)) + _COST["mesh"]) + _COST["fixed"])
+
+
+def calibrate_cost(repeats=7) -> dict:
+    """Measure the cost-model constants of ``_cost_ms`` on this machine (CPU time, current thread
+    count) and install them; returns the new constants [ms per pair / spline point / mesh point].
+
+    About two seconds: real_space_cells and reciprocal on 1024 random dipoles (box 8, r_cut 2.5;
+    mesh 16^3 order 8 and mesh 48^3 order 4), so the tuning follows the machine it runs on.
+    """
+    import time
+
+    rng = np.random.default_rng(0)
+    box = np.array([8.0, 8.0, 8.0])
+    n = 1024
+    pos = rng.random((n, 3)) * box
+    mu = np.ones(n)
+
+    def cpu_ms(fn):
+        fn()
+        ts = []
+        for _ in range(repeats):
+            t0 = time.process_time()
+            fn()
+            ts.append(1e3 * (time.process_time() - t0))
+        return float(np.min(ts))  # min: least disturbed by other load on a shared machine
+
+    rho = n / 512.0
+    t_r1 = cpu_ms(lambda: real_space_cells(pos, mu, box, alpha=1.2, r_cut=2.5, prefactor=1.0))
+    t_r0 = cpu_ms(lambda: real_space_cells(pos, mu, box, alpha=1.2, r_cut=1.0, prefactor=1.0))
+    pairs = lambda rc: 0.5 * n * rho * 4.0 / 3.0 * math.pi * rc**3  # noqa: E731
+    c_pair = max((t_r1 - t_r0) / (pairs(2.5) - pairs(1.0)), 1e-7)
+    t_a = cpu_ms(lambda: reciprocal(pos, mu, box, alpha=1.5, mesh=(16, 16, 16), order=8, prefactor=1.0))
+    t_b = cpu_ms(lambda: reciprocal(pos, mu, box, alpha=1.5, mesh=(48, 48, 48), order=4, prefactor=1.0))
+    t_c = cpu_ms(lambda: reciprocal(pos, mu, box, alpha=1.5, mesh=(16, 16, 16), order=4, prefactor=1.0))
+    c_spline = max((t_a - t_c) / (n * (8**3 - 4**3)), 1e-8)
+    c_mesh = max((t_b - t_c) / (48**3 - 16**3), 1e-8)
+    fixed = max(t_c - c_spline * n * 64 - c_mesh * 16**3, 0.0) + max(t_r0 - c_pair * pairs(1.0), 0.0)
+    _COST.update({"pair": c_pair, "candidate": 0.0, "spline": c_spline, "mesh_log": 0.0,
+                  "mesh": c_mesh, "fixed": fixed})
+    return dict(_COST)
 
 
 def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8), r_cuts=None,
@@ -810,7 +858,7 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8), r_cuts=
     target = accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
     d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
     if r_cuts is None:
-        r_cuts = d * np.arange(1.5, 6.01, 0.125)
+        r_cuts = np.append(d * np.arange(1.0, 6.01, 0.125), 0.5 * box.min() * (1 - 1e-9))
     best = None
     for rc in r_cuts:
         if rc > 0.5 * box.min():
@@ -889,9 +937,13 @@ def dipolar_pme(positions, mu, box, *, params: PMEParams, boundary="tinfoil", pr
 
 
 def choose_method(n, box, accuracy) -> str:
-    """'pme' or 'ewald' for n particles in box at a relative accuracy (rule from pipeline/bench.py).
+    """'pme' or 'ewald' (plain structure-factor Ewald) for n particles in box at a relative accuracy.
 
-    Measured crossover (see bench): SPME wins above a few hundred particles at every accuracy
-    tested; plain Ewald's O(N k^3) structure-factor sum only wins for very small systems.
+    Rule from pipeline/bench.py (scaling part, BCC N = 16 .. 2662, accuracy 1e-5, both methods
+    tuned by their own ``tune``): SPME was faster from N = 128 on; plain Ewald's O(N k^3) sum only
+    competes for a few dozen particles, where both take about a millisecond. box [m] and accuracy
+    are accepted so the rule can grow an accuracy/shape dependence without changing callers.
     """
-    return "pme" if n >= 256 else "ewald"
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    return "pme" if n >= 100 else "ewald"

@@ -18,8 +18,8 @@
    behind ``pme.choose_method``).
 
 Parameters come from ``pme.tune`` (accuracy = target x RMS force / force_scale), refined against
-the reference: the cheapest pick of tune over accuracy factors 1/2..4 and reciprocal-estimate
-scales 1, 0.5, 0.3 whose measured error is <= 0.9 target (tune's reciprocal estimate is
+the reference: the fastest (measured) pick of tune over accuracy factors 1/2..4 and
+reciprocal-estimate scales 1, 0.5, 0.3 whose measured error is <= 0.9 target (tune's reciprocal estimate is
 calibrated on random positions and 2-5x pessimistic for perturbed lattices); both the plain
 tune pick (with its error) and the chosen one are printed. The machine may be shared: medians, and ratios within one run.
 """
@@ -138,9 +138,10 @@ def pme_settings(p):
 
 
 def tune_for_target(pos, mu, box, target, ref, *, refine=True):
-    """pme.tune at the target converted to the force_scale unit; then, if ``refine``, the cheapest
-    (by pme's cost model) of the grid accuracy x f (f = 1/2 .. 4) and rec_scale (1, 0.5, 0.3)
-    whose measured error is <= 0.9 target. Returns (params, error, (f, rec_scale), first, e_first)."""
+    """pme.tune at the target converted to the force_scale unit; then, if ``refine``, the fastest
+    by measured time (min of 3, current thread count) of the candidates accuracy x f
+    (f = 1/2 .. 4) and rec_scale (1, 0.5, 0.3) whose measured error is <= 0.9 target.
+    Returns (params, error, (f, rec_scale), first pick, its error)."""
     n = len(mu)
     mu_rms = float(np.sqrt(np.mean(mu**2)))
     acc0 = target * rms(ref.forces) / pme.force_scale(box, n, mu_rms, prefactor=1.0)
@@ -149,25 +150,32 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True):
         p = pme.tune(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0, rec_scale=rs)
         return p, rel_error(pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0), ref)
 
+    def speed(p):
+        return timeit(lambda: pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0), repeats=3, warmup=0)[1]
+
     first, e_first = trial(1.0, 1.0)
     if not refine:
         return first, e_first, (1.0, 1.0), first, e_first
-    best = (first, e_first, (1.0, 1.0)) if e_first <= 0.9 * target else None
+    cands = [(first, e_first, (1.0, 1.0))] if e_first <= 0.9 * target else []
+    seen = {(first.alpha, first.r_cut, first.mesh, first.order)}
     for rs in (1.0, 0.5, 0.3):
         for f in (0.5, 1.0, 2.0, 4.0):
-            if (f, rs) == (1.0, 1.0):
-                continue
             p, e = trial(f, rs)
-            if e <= 0.9 * target and (best is None or p.est_time_ms < best[0].est_time_ms):
-                best = (p, e, (f, rs))
-    if best is None:  # nothing met the target: tighten until it does
+            key = (p.alpha, p.r_cut, p.mesh, p.order)
+            if e <= 0.9 * target and key not in seen:
+                cands.append((p, e, (f, rs)))
+            seen.add(key)
+    if not cands:  # nothing met the target: tighten until it does
         f = 0.5
         while True:
             f /= 2
             p, e = trial(f, 1.0)
             if e <= 0.9 * target or f < 1e-3:
-                best = (p, e, (f, 1.0))
-                break
+                return p, e, (f, 1.0), first, e_first
+    # cheapest few by the cost model, then measured
+    cands.sort(key=lambda c: c[0].est_time_ms)
+    timed = [(speed(c[0]), c) for c in cands[:5]]
+    best = min(timed, key=lambda t: t[0])[1]
     return best[0], best[1], best[2], first, e_first
 
 
@@ -327,7 +335,7 @@ def run_scaling(args, records):
            f"{args.threads[0]} thread(s) ==")
     numba.set_num_threads(args.threads[0])
     out = []
-    for nc in (4, 6, 8, 11, 16, 22, 26, 32, 40):
+    for nc in (2, 3, 4, 6, 8, 11, 16, 22, 26, 32, 40):
         n = 2 * nc**3
         if n > args.max_n:
             break
@@ -417,6 +425,10 @@ def main(argv=None) -> int:
            f"load {os.getloadavg() if hasattr(os, 'getloadavg') else 'n/a'}")
     records = []
     t0 = time.perf_counter()
+    numba.set_num_threads(args.threads[0])
+    cost = pme.calibrate_cost()
+    _print(f"pme cost model measured on this machine ({args.threads[0]} thread, CPU ms): "
+           + ", ".join(f"{k}={v:.3g}" for k, v in cost.items()))
     old = numba.get_num_threads()
     try:
         if "calibrate" in parts:
