@@ -740,14 +740,19 @@ _REC_FIT = {
     6: (-0.18, 6.32),
     7: (0.13, 8.04),
     8: (0.17, 9.20),
+    # orders 9, 10: same system, alpha L = 8, 12.8, 19.2, 0.15 <= alpha h <= 0.6 (max residual 0.27)
+    9: (0.88, 11.55),
+    10: (0.89, 12.55),
 }
 
 
 def estimate_reciprocal_error(box, n, mu_rms, *, alpha, mesh, order, prefactor) -> float:
     """Empirical SPME reciprocal RMS force error [N] (calibration described at _REC_FIT).
 
-    box [m], mu_rms [C m], alpha [1/m], mesh (3 ints), order in 3..8, prefactor [m/F].
+    box [m], mu_rms [C m], alpha [1/m], mesh (3 ints), order in 3..10, prefactor [m/F].
     """
+    if int(order) not in _REC_FIT:
+        raise ValueError(f"no error calibration for order {order}; calibrated orders: {sorted(_REC_FIT)}")
     la, e = _REC_FIT[int(order)]
     box = np.asarray(box, dtype=float)
     h = box / np.asarray(mesh, dtype=float)
@@ -837,7 +842,7 @@ def calibrate_cost(repeats=7) -> dict:
     return dict(_COST)
 
 
-def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8), r_cuts=None,
+def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), r_cuts=None,
          rec_scale=1.0) -> PMEParams:
     """Cheapest (alpha, r_cut, mesh, order) for a relative RMS force accuracy.
 

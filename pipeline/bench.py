@@ -13,7 +13,7 @@
    ``openmm`` Python modules import, against those engines timed in the same run.
 2. issue-2 bench: BCC (0.05 displacements) at N=1024 and N=9826, target 1e-5, 1 and 2 threads,
    with the N-scaling exponent between them.
-3. scaling: time per evaluation and memory (tracemalloc peak of one evaluation, process max RSS)
+3. scaling: time per evaluation and memory (tracemalloc peak of one evaluation, current RSS)
    vs N = 128 .. --max-n (BCC), fitted exponent; plain Ewald alongside for N <= 2662 (the data
    behind ``pme.choose_method``).
 
@@ -330,6 +330,15 @@ def run_issue2(args, records):
                                 error=float("nan"), settings={"exponent": ex, "n": ns}))
 
 
+def current_rss_mib():
+    """Resident set size now [MiB] (Linux /proc; the process maximum elsewhere)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def run_scaling(args, records):
     _print(f"\n== scaling: BCC, pme.tune accuracy {args.scaling_accuracy:g} (relative to force_scale), "
            f"{args.threads[0]} thread(s) ==")
@@ -347,9 +356,9 @@ def run_scaling(args, records):
         fn()
         peak = tracemalloc.get_traced_memory()[1] / 2**20
         tracemalloc.stop()
-        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        rss = current_rss_mib()
         line = (f"  N={n:6d}  pme {med:9.2f} ms [{lo:.2f}-{hi:.2f}]  {1e3 * med / n:6.2f} us/particle  "
-                f"peak {peak:7.1f} MiB  maxRSS {rss:7.1f} MiB  {pme_settings(prm)}")
+                f"tracemalloc peak {peak:7.1f} MiB  RSS {rss:7.1f} MiB  {pme_settings(prm)}")
         ew_ms = float("nan")
         if n <= 2662:
             ep = ewald.tune(box, n, 1.0, accuracy=args.scaling_accuracy, prefactor=1.0)
@@ -360,7 +369,7 @@ def run_scaling(args, records):
         out.append((n, med))
         records.append(dict(system=f"scaling-bcc{n}", engine="pme", target=args.scaling_accuracy,
                             threads=args.threads[0], median_ms=med, min_ms=lo, max_ms=hi, error=float("nan"),
-                            settings={**pme_settings(prm), "tracemalloc_peak_mib": peak, "max_rss_mib": rss,
+                            settings={**pme_settings(prm), "tracemalloc_peak_mib": peak, "rss_mib": rss,
                                       "ewald_ms": ew_ms, "cpu_ms": cpu}))
     if len(out) >= 2:
         n_, t_ = np.log([o[0] for o in out]), np.log([o[1] for o in out])
