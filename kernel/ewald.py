@@ -26,6 +26,7 @@ All checked against finite differences of the energy in tests/test_ewald.py.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -194,24 +195,48 @@ def _real_kernel(ps, ms, box, alpha, rc, nc, st, start, order, e_i, f, w, field,
                 sx = 0.0
             else:
                 raw = cx + ox - st
-                ccx = raw % nc[0]
-                sx = box[0] * ((raw - ccx) // nc[0])
+                # wrap without integer division (raw is within one box length of [0, nc))
+                if raw < 0:
+                    ccx = raw + nc[0]
+                    sx = -box[0]
+                elif raw >= nc[0]:
+                    ccx = raw - nc[0]
+                    sx = box[0]
+                else:
+                    ccx = raw
+                    sx = 0.0
             for oy in range(noy):
                 if miy:
                     ccy = oy
                     sy = 0.0
                 else:
                     raw = cy + oy - st
-                    ccy = raw % nc[1]
-                    sy = box[1] * ((raw - ccy) // nc[1])
+                    # wrap without integer division (raw is within one box length of [0, nc))
+                    if raw < 0:
+                        ccy = raw + nc[1]
+                        sy = -box[1]
+                    elif raw >= nc[1]:
+                        ccy = raw - nc[1]
+                        sy = box[1]
+                    else:
+                        ccy = raw
+                        sy = 0.0
                 for oz in range(noz):
                     if miz:
                         ccz = oz
                         sz = 0.0
                     else:
                         raw = cz + oz - st
-                        ccz = raw % nc[2]
-                        sz = box[2] * ((raw - ccz) // nc[2])
+                        # wrap without integer division (raw is within one box length of [0, nc))
+                        if raw < 0:
+                            ccz = raw + nc[2]
+                            sz = -box[2]
+                        elif raw >= nc[2]:
+                            ccz = raw - nc[2]
+                            sz = box[2]
+                        else:
+                            ccz = raw
+                            sz = 0.0
                     cc = (ccx * nc[1] + ccy) * nc[2] + ccz
                     x0 = xi - sx
                     y0 = yi - sy
@@ -290,9 +315,258 @@ def _real_kernel(ps, ms, box, alpha, rc, nc, st, start, order, e_i, f, w, field,
         bad[i] = nbad
 
 
-_STENCIL = 2
-"""Cells of side >= r_cut / 2 and a +-2 stencil: 125 (r_c/2)^3 = 15.6 r_c^3 of candidates per
-particle instead of 27 r_c^3 with side-r_cut cells (the candidate test costs a quarter of a pair)."""
+@njit(cache=True, parallel=True)
+def _half_pairs(ps, box, rc, nc, st, start, counts, qs, dxyz, nfound, fill):
+    """Half neighbour list: for sorted particle p, the q > p within r_cut and their separation
+    vectors (minimum image).  fill=False: nfound[p] = capacity (candidate count, no distance
+    tests); fill=True: rows counts[p] .. counts[p] + nfound[p] (counts = capacity prefix sums).
+    Each p is handled by one thread."""
+    n = ps.shape[0]
+    rc2 = rc * rc
+    hx = 0.5 * box[0]
+    hy = 0.5 * box[1]
+    hz = 0.5 * box[2]
+    span = 2 * st + 1
+    for p in prange(n):
+        xi = ps[p, 0]
+        yi = ps[p, 1]
+        zi = ps[p, 2]
+        cx = min(int(xi / box[0] * nc[0]), nc[0] - 1)
+        cy = min(int(yi / box[1] * nc[1]), nc[1] - 1)
+        cz = min(int(zi / box[2] * nc[2]), nc[2] - 1)
+        mix = nc[0] < span
+        miy = nc[1] < span
+        miz = nc[2] < span
+        nox = nc[0] if mix else span
+        noy = nc[1] if miy else span
+        noz = nc[2] if miz else span
+        k = counts[p] if fill else 0
+        for ox in range(nox):
+            if mix:
+                ccx = ox
+                sx = 0.0
+            else:
+                raw = cx + ox - st
+                # wrap without integer division (raw is within one box length of [0, nc))
+                if raw < 0:
+                    ccx = raw + nc[0]
+                    sx = -box[0]
+                elif raw >= nc[0]:
+                    ccx = raw - nc[0]
+                    sx = box[0]
+                else:
+                    ccx = raw
+                    sx = 0.0
+            for oy in range(noy):
+                if miy:
+                    ccy = oy
+                    sy = 0.0
+                else:
+                    raw = cy + oy - st
+                    # wrap without integer division (raw is within one box length of [0, nc))
+                    if raw < 0:
+                        ccy = raw + nc[1]
+                        sy = -box[1]
+                    elif raw >= nc[1]:
+                        ccy = raw - nc[1]
+                        sy = box[1]
+                    else:
+                        ccy = raw
+                        sy = 0.0
+                for oz in range(noz):
+                    if miz:
+                        ccz = oz
+                        sz = 0.0
+                    else:
+                        raw = cz + oz - st
+                        # wrap without integer division (raw is within one box length of [0, nc))
+                        if raw < 0:
+                            ccz = raw + nc[2]
+                            sz = -box[2]
+                        elif raw >= nc[2]:
+                            ccz = raw - nc[2]
+                            sz = box[2]
+                        else:
+                            ccz = raw
+                            sz = 0.0
+                    cc = (ccx * nc[1] + ccy) * nc[2] + ccz
+                    x0 = xi - sx
+                    y0 = yi - sy
+                    z0 = zi - sz
+                    if not fill:
+                        # capacity pass: an upper bound (all candidates), no distance tests
+                        k += max(0, start[cc + 1] - max(start[cc], p + 1))
+                        continue
+                    for q in range(max(start[cc], p + 1), start[cc + 1]):
+                        dx = x0 - ps[q, 0]
+                        dy = y0 - ps[q, 1]
+                        dz = z0 - ps[q, 2]
+                        if mix:
+                            if dx > hx:
+                                dx -= box[0]
+                            elif dx < -hx:
+                                dx += box[0]
+                        if miy:
+                            if dy > hy:
+                                dy -= box[1]
+                            elif dy < -hy:
+                                dy += box[1]
+                        if miz:
+                            if dz > hz:
+                                dz -= box[2]
+                            elif dz < -hz:
+                                dz += box[2]
+                        if dx * dx + dy * dy + dz * dz < rc2:
+                            qs[k] = q
+                            dxyz[k, 0] = dx
+                            dxyz[k, 1] = dy
+                            dxyz[k, 2] = dz
+                            k += 1
+        if fill:
+            nfound[p] = k - counts[p]
+        else:
+            nfound[p] = k
+
+
+@njit(cache=True, parallel=True)
+def _half_math(ps, ms, alpha, offs, nfound, qs, dxyz, tiny2, pg, f_p, w_p, phi_p, bad):
+    """Pair math once per pair (list from _half_pairs): stores g = -grad_r(B - z^2 C) and B - z^2 C
+    per pair for the partner's gather, and accumulates the first member's own sums."""
+    n = ps.shape[0]
+    a2 = alpha * alpha
+    c0 = 2.0 * alpha / math.sqrt(math.pi)
+    for p in prange(n):
+        phi = 0.0
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        wxx = 0.0
+        wxy = 0.0
+        wxz = 0.0
+        wyx = 0.0
+        wyy = 0.0
+        wyz = 0.0
+        wzx = 0.0
+        wzy = 0.0
+        wzz = 0.0
+        nb = 0
+        for k in range(offs[p], offs[p] + nfound[p]):
+            dx = dxyz[k, 0]
+            dy = dxyz[k, 1]
+            dz = dxyz[k, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 <= tiny2:
+                nb += 1
+                pg[k, 0] = 0.0
+                pg[k, 1] = 0.0
+                pg[k, 2] = 0.0
+                pg[k, 3] = 0.0
+                continue
+            r = math.sqrt(r2)
+            ir2 = 1.0 / r2
+            ar2 = a2 * r2
+            ex = c0 * r * math.exp(-ar2)
+            erc = math.erfc(alpha * r)
+            B = (erc + ex) * ir2 / r
+            C = (3.0 * erc + ex * (3.0 + 2.0 * ar2)) * ir2 * ir2 / r
+            D = (15.0 * erc + ex * (15.0 + ar2 * (10.0 + 4.0 * ar2))) * ir2 * ir2 * ir2 / r
+            pot = B - dz * dz * C
+            s = C - dz * dz * D
+            gx = s * dx
+            gy = s * dy
+            gz = s * dz + 2.0 * dz * C
+            pg[k, 0] = gx
+            pg[k, 1] = gy
+            pg[k, 2] = gz
+            pg[k, 3] = pot
+            mq = ms[qs[k]]
+            phi += mq * pot
+            fx += mq * gx
+            fy += mq * gy
+            fz += mq * gz
+            # the whole pair's r_a F_b is booked on its first member
+            wxx += mq * dx * gx
+            wxy += mq * dx * gy
+            wxz += mq * dx * gz
+            wyx += mq * dy * gx
+            wyy += mq * dy * gy
+            wyz += mq * dy * gz
+            wzx += mq * dz * gx
+            wzy += mq * dz * gy
+            wzz += mq * dz * gz
+        mp = ms[p]
+        phi_p[p] = phi
+        f_p[p, 0] = mp * fx
+        f_p[p, 1] = mp * fy
+        f_p[p, 2] = mp * fz
+        w_p[p, 0] = mp * wxx
+        w_p[p, 1] = mp * wxy
+        w_p[p, 2] = mp * wxz
+        w_p[p, 3] = mp * wyx
+        w_p[p, 4] = mp * wyy
+        w_p[p, 5] = mp * wyz
+        w_p[p, 6] = mp * wzx
+        w_p[p, 7] = mp * wzy
+        w_p[p, 8] = mp * wzz
+        bad[p] = nb
+
+
+@njit(cache=True)
+def _transpose(n, offs, nfound, qs):
+    """For each q, the pair indices k with qs[k] = q, in increasing k (deterministic)."""
+    cnt = np.zeros(n + 1, np.int64)
+    for p in range(n):
+        for k in range(offs[p], offs[p] + nfound[p]):
+            cnt[qs[k] + 1] += 1
+    toff = np.cumsum(cnt)
+    fillp = toff[:-1].copy()
+    tk = np.empty(toff[-1], np.int64)
+    tp = np.empty(toff[-1], np.int64)
+    for p in range(n):
+        for k in range(offs[p], offs[p] + nfound[p]):
+            q = qs[k]
+            tk[fillp[q]] = k
+            tp[fillp[q]] = p
+            fillp[q] += 1
+    return toff, tk, tp
+
+
+@njit(cache=True, parallel=True)
+def _half_gather(ms, order, toff, tk, tp, pg, phi_p, f_p, w_p, e_i, f, w, field):
+    """Second members: F_q -= mu_q mu_p g, phi_q += mu_p pot; then write rows in original order."""
+    n = ms.shape[0]
+    for q in prange(n):
+        phi = phi_p[q]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for t in range(toff[q], toff[q + 1]):
+            k = tk[t]
+            mp = ms[tp[t]]
+            phi += mp * pg[k, 3]
+            fx += mp * pg[k, 0]
+            fy += mp * pg[k, 1]
+            fz += mp * pg[k, 2]
+        mq = ms[q]
+        i = order[q]
+        e_i[i] = 0.5 * mq * phi
+        field[i] = -phi
+        f[i, 0] = f_p[q, 0] - mq * fx
+        f[i, 1] = f_p[q, 1] - mq * fy
+        f[i, 2] = f_p[q, 2] - mq * fz
+        for c in range(9):
+            w[i, c] = w_p[q, c]
+
+
+_HALF_LIST = True
+"""Real space by a half neighbour list (pair math once per pair, then a gather per particle;
+every row written by one thread, all sums in a fixed order) instead of the full double loop
+(_real_kernel, kept as the reference it is tested against)."""
+
+_STENCIL = 1
+"""Cells of side >= r_cut and a +-1 stencil (27 cells).  A +-2 stencil of r_cut/2 cells has fewer
+candidates (15.6 r_c^3 instead of 27 r_c^3) but was measured slower at BCC N = 1024: with ~2
+particles per cell the per-cell overhead dominates."""
 
 
 def _cells(box, r_cut, n):
@@ -315,8 +589,28 @@ def _real_raw(positions, mu, box, alpha, r_cut):
     w = np.empty((n, 9))
     field = np.empty(n)
     bad = np.empty(n, np.int64)
-    _real_kernel(ps, ms, box, float(alpha), float(r_cut), nc, _STENCIL, start, order,
-                 e_i, f, w, field, bad)
+    if _HALF_LIST:
+        nfound = np.zeros(n, np.int64)
+        dq = np.empty(0, np.int64)
+        dd = np.empty((0, 3))
+        _half_pairs(ps, box, float(r_cut), nc, _STENCIL, start, nfound, dq, dd, nfound, False)
+        offs = np.zeros(n + 1, np.int64)
+        np.cumsum(nfound, out=offs[1:])
+        cap = int(offs[-1])
+        qs = np.empty(cap, np.int64)
+        dxyz = np.empty((cap, 3))
+        _half_pairs(ps, box, float(r_cut), nc, _STENCIL, start, offs, qs, dxyz, nfound, True)
+        pg = np.empty((cap, 4))
+        phi_p = np.empty(n)
+        f_p = np.empty((n, 3))
+        w_p = np.empty((n, 9))
+        tiny2 = (1e-12 * box.min()) ** 2
+        _half_math(ps, ms, float(alpha), offs, nfound, qs, dxyz, tiny2, pg, f_p, w_p, phi_p, bad)
+        toff, tk, tp = _transpose(n, offs, nfound, qs)
+        _half_gather(ms, order, toff, tk, tp, pg, phi_p, f_p, w_p, e_i, f, w, field)
+    else:
+        _real_kernel(ps, ms, box, float(alpha), float(r_cut), nc, _STENCIL, start, order,
+                     e_i, f, w, field, bad)
     if bad.any():
         i = int(np.argmax(bad > 0))
         raise ValueError(f"positions overlap exactly: particle {i} coincides with another particle "
@@ -344,6 +638,28 @@ def real_space(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
 # reciprocal space
 def _kgroups(k_max):
     """(n_x, n_y) columns of the half-space ellipsoid with their n_z extent (n_z = 1..nzmax)."""
+    return _kgroups_cached(tuple(int(v) for v in k_max))[0]
+
+
+@functools.lru_cache(maxsize=64)
+def _kgroups_cached(k_max):
+    """Columns, their offsets and the integer k-vectors in kernel order (cached: the Python loops
+    cost ~ms, as much as a small reciprocal sum)."""
+    cols = _kgroups_build(k_max)
+    offs = np.concatenate(([0], np.cumsum(cols[:, 2]))).astype(np.int64)
+    nk = int(offs[-1])
+    nvec = np.empty((nk, 3))
+    for c, (nx, ny, nzmax) in enumerate(cols):
+        o = offs[c]
+        nvec[o:o + nzmax, 0] = nx
+        nvec[o:o + nzmax, 1] = ny
+        nvec[o:o + nzmax, 2] = np.arange(1, nzmax + 1)
+    for a in (cols, offs, nvec):
+        a.setflags(write=False)
+    return cols, offs, nvec
+
+
+def _kgroups_build(k_max):
     kx, ky, kz = k_max
     if kz == 0:
         return np.zeros((0, 3), np.int64)
@@ -384,7 +700,7 @@ def _tables(pos, box, kx, ky, kz):
     return ex, ey, ez
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=True)
 def _structure_factor(mu, ex, ey, ez, cols, offs, kx, ky, S):
     """S[k] for the k-vectors of each column; columns in parallel (each writes its own S rows)."""
     n = mu.shape[0]
@@ -401,9 +717,14 @@ def _structure_factor(mu, ex, ey, ez, cols, offs, kx, ky, S):
                 S[o + m] += exy * ez[j, m + 1]
 
 
-@njit(cache=True, parallel=True)
-def _recip_forces(mu, ex, ey, ez, cols, offs, kx, ky, S, coef, kvec, f, field):
-    """F_i = sum_k coef_k k mu_i Im(e^{ik.r_i} S_k*); field_i = -sum_k coef_k Re(e^{ik.r_i} S_k*)."""
+# fastmath lets LLVM vectorise the per-column reductions; the order is still fixed per particle,
+# so results stay identical for any thread count.
+@njit(cache=True, parallel=True, fastmath=True)
+def _recip_forces(mu, ex, ey, ez, cols, offs, kx, ky, cS, kxy, dkz, f, field):
+    """F_i = mu_i sum_k k Im(e^{ik.r_i} cS_k), field_i = -sum_k Re(e^{ik.r_i} cS_k), cS = coef S*.
+
+    Within a column (n_x, n_y fixed) k_x, k_y are constant and k_z = m dkz, so the force sums are
+    accumulated per column and multiplied by k once (fewer flops per (particle, k-vector))."""
     n = mu.shape[0]
     for i in prange(n):
         fx = 0.0
@@ -416,16 +737,23 @@ def _recip_forces(mu, ex, ey, ez, cols, offs, kx, ky, S, coef, kvec, f, field):
             nzmax = cols[c, 2]
             o = offs[c]
             exy = ex[i, nx] * ey[i, ny]
+            er = exy.real
+            ei = exy.imag
+            t0 = 0.0
+            t1 = 0.0
             for m in range(nzmax):
-                e = exy * ez[i, m + 1]
-                s = S[o + m]
-                re = e.real * s.real + e.imag * s.imag
-                im = e.imag * s.real - e.real * s.imag
-                t = coef[o + m] * im
-                fx += t * kvec[o + m, 0]
-                fy += t * kvec[o + m, 1]
-                fz += t * kvec[o + m, 2]
-                phi += coef[o + m] * re
+                z = ez[i, m + 1]
+                # e = exy * z
+                pr = er * z.real - ei * z.imag
+                pi_ = er * z.imag + ei * z.real
+                s = cS[o + m]
+                im = pr * s.imag + pi_ * s.real
+                phi += pr * s.real - pi_ * s.imag
+                t0 += im
+                t1 += im * (m + 1)
+            fx += kxy[c, 0] * t0
+            fy += kxy[c, 1] * t0
+            fz += dkz * t1
         f[i, 0] = mu[i] * fx
         f[i, 1] = mu[i] * fy
         f[i, 2] = mu[i] * fz
@@ -436,18 +764,11 @@ def _recip_raw(positions, mu, box, alpha, k_max, need_forces=True):
     """Gaussian-form reciprocal energy, forces, virial (3,3) and field."""
     n = positions.shape[0]
     V = float(np.prod(box))
-    cols = _kgroups(k_max)
+    # columns and k-vectors in the order the kernels walk them
+    cols, offs, nvec = _kgroups_cached(tuple(int(v) for v in k_max))
     if cols.shape[0] == 0:
         return 0.0, np.zeros((n, 3)), np.zeros((3, 3)), np.zeros(n)
-    offs = np.concatenate(([0], np.cumsum(cols[:, 2])))
     nk = int(offs[-1])
-    # k-vectors in the order the kernels walk them
-    nvec = np.empty((nk, 3))
-    for c, (nx, ny, nzmax) in enumerate(cols):
-        o = offs[c]
-        nvec[o:o + nzmax, 0] = nx
-        nvec[o:o + nzmax, 1] = ny
-        nvec[o:o + nzmax, 2] = np.arange(1, nzmax + 1)
     kvec = 2.0 * np.pi * nvec / box
     k2 = np.sum(kvec * kvec, axis=1)
     g = np.exp(-k2 / (4.0 * alpha * alpha)) / k2
@@ -470,9 +791,10 @@ def _recip_raw(positions, mu, box, alpha, k_max, need_forces=True):
     f = np.zeros((n, 3))
     field = np.zeros(n)
     if need_forces:
-        coef = (8.0 * np.pi / V) * fw
-        _recip_forces(mu, ex, ey, ez, cols, offs, int(k_max[0]), int(k_max[1]), S, coef,
-                      np.ascontiguousarray(kvec), f, field)
+        cS = (8.0 * np.pi / V) * fw * np.conj(S)
+        kxy = np.ascontiguousarray(2.0 * np.pi * cols[:, :2] / box[:2])
+        _recip_forces(mu, ex, ey, ez, cols, offs, int(k_max[0]), int(k_max[1]), cS, kxy,
+                      2.0 * np.pi / box[2], f, field)
     return energy, f, vir, field
 
 
@@ -703,12 +1025,12 @@ def real_space_tail(mu, box, *, alpha, r_cut, prefactor) -> EFV:
 
 # cost model (CPU seconds per unit, 1 thread; measured with time.process_time on BCC N = 1024 on
 # the shared 2-core machine, which was heavily loaded: only the ratios matter for the choice):
-# a real-space candidate from the stencil cells, an accepted pair (erfc, exp, B, C, D, forces,
-# virial; each pair visited from both ends), and one (particle, k-vector) in the two
-# reciprocal passes.
-_COST_CAND = 5.0e-9
-_COST_PAIR = 1.0e-7
-_COST_KP = 8.0e-9
+# a real-space candidate pair (once per unordered pair, half list), an accepted unordered pair
+# (erfc, exp, B, C, D, forces, virial, list, transpose and gather), and one (particle, k-vector)
+# in the two reciprocal passes.
+_COST_CAND = 6.0e-9
+_COST_PAIR = 9.0e-8
+_COST_KP = 5.0e-9
 _TUNE_MARGIN = 0.7
 
 
@@ -718,7 +1040,7 @@ def _cost(n, box, r_cut, k_max):
     nc = _cells(box, r_cut, n)
     span = 2 * _STENCIL + 1
     cell_vol = np.prod(np.where(nc >= span, span, nc) * box / nc)
-    real = n * rho * (cell_vol * _COST_CAND + 4.0 / 3.0 * np.pi * r_cut ** 3 * _COST_PAIR)
+    real = 0.5 * n * rho * (cell_vol * _COST_CAND + 4.0 / 3.0 * np.pi * r_cut ** 3 * _COST_PAIR)
     nk = (2.0 / 3.0) * np.pi * max(k_max[0], 0.5) * max(k_max[1], 0.5) * k_max[2]
     return real + n * nk * _COST_KP
 

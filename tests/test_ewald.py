@@ -381,3 +381,20 @@ def test_pressure_and_energy_control(kind, random250):
         r = ewald.dipolar(pos, mu, box, params=p, boundary="tinfoil", prefactor=1.0)
         assert abs(_aniso(r.virial, V) - _aniso(ref.virial, V)) < target / d ** 6
         assert abs(r.energy - ref.energy) / n < target / d ** 3
+
+
+@pytest.mark.parametrize("box", [np.array([5.0, 6.0, 7.0]), np.array([3.0, 3.0, 12.0])])
+def test_half_list_matches_full_double_loop(box, monkeypatch):
+    """The production half neighbour list against the plain full (i, j) loop kernel."""
+    rng = np.random.default_rng(9)
+    n = 120
+    pos = random_config(n, box, rng)
+    mu = rng.normal(1.0, 0.3, n)
+    for rc in (1.3, 0.49 * box.min()):
+        a = ewald.real_space(pos, mu, box, alpha=1.5, r_cut=rc, prefactor=1.0)
+        monkeypatch.setattr(ewald, "_HALF_LIST", False)
+        b = ewald.real_space(pos, mu, box, alpha=1.5, r_cut=rc, prefactor=1.0)
+        monkeypatch.setattr(ewald, "_HALF_LIST", True)
+        assert_allclose(a.energy, b.energy, rtol=1e-13)
+        assert_allclose(a.forces, b.forces, rtol=1e-12, atol=1e-13 * np.abs(b.forces).max())
+        assert_allclose(a.virial, b.virial, rtol=1e-12, atol=1e-13 * np.abs(b.virial).max())
