@@ -1,6 +1,9 @@
 # Paper Fig. 5: the Appendix B protocol in time: P_z and P_xy (top) and the strain (bottom)
 # for the FCC composite at E = 200 MV/m. The only md campaign (trajectory scene, Nose-Hoover
-# NVT at h = 380 ps); N is kept small (FCC n_cells = 3) because the protocol takes ~1e5 steps.
+# NVT at h = 380 ps, the paper's 380 ns equilibration + 38 ns statistics per cycle); N is kept
+# small (FCC n_cells = 3, the smallest the bond network allows). At Y = 0.1 MPa the SI strain
+# is ~1e-4, so the box increment s is 5e-6 (the default 1e-3 would overshoot in one cycle):
+# the strain climbs over ~15 cycles, then bounces by +-s around the balance point.
 #   python -m pipeline campaign fig5.yaml && python -m pipeline figure fig5
 name: fig5
 scene: trajectory
@@ -17,3 +20,5 @@ params:
   method: md
   temperature: 300.0  # K
   dt: 380.0e-12       # s (paper section 5)
+  s: 5.0e-6           # relative box increment per cycle
+  max_cycles: 60

@@ -207,6 +207,17 @@ def _param_note(ds, names=("Y", "eta", "eps_p", "eps_m", "E", "N")):
             except (TypeError, ValueError):
                 pass
             continue
+        if n == "N":
+            # The cube's N attr is the campaign's request; with n_cells given the lattice size
+            # is gamma n_cells^3, so say n_cells (or the count of stored positions).
+            nc = param(ds, "n_cells")
+            try:
+                parts.append(f"n_cells = {int(nc)}")
+                continue
+            except (TypeError, ValueError):  # null / None / NaN: N is what was built
+                pass
+            parts.append(f"N = {int(float(v))}")
+            continue
         parts.append(f"{n} = {_fmt_si(v, units.get(n, ''))}")
     return ", ".join(parts)
 
@@ -707,11 +718,22 @@ def fig11(ds):
             lats, vals = [str(param(ds, "lattice", "?"))], [float(ec.values.ravel()[0]) / 1e6]
         cols = [_style(l)["color"] for l in lats]
         bars = axb.bar([_style(l)["label"] for l in lats], vals, color=cols, alpha=0.7)
-        for bar, v in zip(bars, vals):
+        extra = {}
+        for key, fmt in (("r_p", lambda v: rf"$r_p$={v / float(param(ds, 'sigma', 2e-7)):.3g}$\sigma$"),
+                         ("A", lambda v: f"A={v:.3g}")):
+            if key in ds and "lattice" in ds[key].dims:
+                extra[key] = [fmt(float(_reduce_extra(ds[key].sel(lattice=l), set()).values))
+                              for l in lats]
+        for i, (bar, v) in enumerate(zip(bars, vals)):
             axb.annotate(f"{v:.3g}", (bar.get_x() + bar.get_width() / 2, v),
                          ha="center", va="bottom", fontsize=9)
+            txt = "\n".join(e[i] for e in extra.values())
+            if txt:
+                axb.annotate(txt, (bar.get_x() + bar.get_width() / 2, 0.5 * v), ha="center",
+                             va="center", fontsize=8, color="white")
         axb.set_ylabel(r"critical field $E_c$ [MV/m] (eqn A5)")
-        axb.set_title(_param_note(ds, ("Y", "eta", "eps_p", "eps_m")), fontsize=8)
+        axb.set_title(_param_note(ds, ("Y", "eta", "eps_p", "eps_m", "E"))
+                      + ("\nA (eqn A4) at this E" if "A" in extra else ""), fontsize=8)
     else:
         # Not stored: eqn A5 (kernel.theory.critical_field, printed form) for each lattice's
         # r_p = (gamma V_p / eta)^(1/3) from the cube's fixed parameters.
@@ -875,6 +897,8 @@ def fig4(ds, *, max_beads=1200):
             length = 0.4 * spacing * scale * m[sel] / mref
             ax.quiver(q[sel, 0], q[sel, 1], q[sel, 2], 0 * length, 0 * length, length,
                       color="#ff3fa4", linewidth=0.6, arrow_length_ratio=0.3)
+        bx = box0 if k == 0 else box0 + factor * (box1 - box0)
+        ax.set_box_aspect(tuple(bx / bx.max()), zoom=0.8)  # true proportions, room for labels
         ax.set_xlabel("x [µm]")
         ax.set_ylabel("y [µm]")
         ax.set_zlabel("z [µm]")
