@@ -481,7 +481,7 @@ def _stencil(nc, csize, rc):
 
 @njit(cache=True, parallel=True, fastmath=True)
 def _real_pairs(xs, ys, zs, ms, cell_of, cstart, sten, scnt, L, alpha, rc, cap,
-                Fs, es, ws, nbr, pf, nnb, tab):
+                Fs, es, ws, nbr, pf, nnb, tab, bad):
     """Half-list pass over the cell list; arrays sorted by cell (index order = cell order).
 
     Pair term for z-moments (REFERENCES.md, mu = mu e_z): U = mu_i mu_j (B - z^2 C),
@@ -515,6 +515,7 @@ def _real_pairs(xs, ys, zs, ms, cell_of, cstart, sten, scnt, L, alpha, rc, cap,
         wzx = 0.0
         wzy = 0.0
         k = 0
+        nb = 0
         for t in range(scnt[c]):
             cc = sten[c, t]
             j0 = cstart[cc]
@@ -538,6 +539,9 @@ def _real_pairs(xs, ys, zs, ms, cell_of, cstart, sten, scnt, L, alpha, rc, cap,
                     dz += Lz
                 r2 = dx * dx + dy * dy + dz * dz
                 if r2 >= rc2:
+                    continue
+                if r2 == 0.0:  # coincident dipoles: reported by the wrapper
+                    nb += 1
                     continue
                 r = math.sqrt(r2)
                 ir = 1.0 / r
@@ -575,6 +579,7 @@ def _real_pairs(xs, ys, zs, ms, cell_of, cstart, sten, scnt, L, alpha, rc, cap,
                     pf[i, k, 2] = gz_
                 k += 1
         nnb[i] = k
+        bad[i] = nb
         Fs[i, 0] = fx
         Fs[i, 1] = fy
         Fs[i, 2] = fz
@@ -659,8 +664,13 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
         nbr = np.empty((n, cap), dtype=np.int64)
         pf = np.empty((n, cap, 3))
         nnb = np.empty(n, dtype=np.int64)
+        bad = np.empty(n, dtype=np.int64)
         _real_pairs(xs, ys, zs, ms, cell_sorted, cstart, sten, scnt, box, float(alpha),
-                    float(r_cut), cap, Fs, es, ws, nbr, pf, nnb, _ERFCX_TAB)
+                    float(r_cut), cap, Fs, es, ws, nbr, pf, nnb, _ERFCX_TAB, bad)
+        if bad.any():
+            i = int(order[int(np.argmax(bad > 0))])
+            raise ValueError(f"positions overlap exactly: particle {i} coincides with another particle "
+                             "(or its periodic image); point dipoles need distinct positions")
         kmax = int(nnb.max()) if n else 0
         if kmax <= cap:
             break

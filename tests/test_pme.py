@@ -246,6 +246,13 @@ def test_reciprocal_rejects_bad_input(kwargs, match):
         pme.reciprocal(pos, mu, box, **kw)
 
 
+def test_real_space_rejects_coincident_dipoles():
+    pos, mu, box = _system(5, (4.0, 4.0, 4.0), seed=14)
+    pos[3] = pos[1] + box  # the same point, one period away
+    with pytest.raises(ValueError, match="positions overlap exactly"):
+        pme.real_space_cells(pos, mu, box, alpha=1.0, r_cut=1.9, prefactor=1.0)
+
+
 def test_real_space_rejects_long_cutoff():
     pos, mu, box = _system(5, (4.0, 4.0, 4.0), seed=13)
     with pytest.raises(ValueError, match="r_cut must be in"):
