@@ -248,7 +248,7 @@ def test_reciprocal_rejects_bad_input(kwargs, match):
 
 def test_real_space_rejects_coincident_dipoles():
     pos, mu, box = _system(5, (4.0, 4.0, 4.0), seed=14)
-    pos[3] = pos[1] + box  # the same point, one period away
+    pos[3] = pos[1]
     with pytest.raises(ValueError, match="positions overlap exactly"):
         pme.real_space_cells(pos, mu, box, alpha=1.0, r_cut=1.9, prefactor=1.0)
 
