@@ -31,6 +31,9 @@ def _min_image(d, box):
 # Expected shells (count per particle, length / r_p). The paper (Section 4) prints the SC second
 # shell as "r_p sqrt 2" but counts 8 neighbours: 8 is the number of body diagonals, at sqrt(3) r_p
 # (the 12 face diagonals would be at sqrt 2), so the SC network is 6 at r_p + 8 at sqrt(3) r_p.
+# Likewise the paper prints the BCC first shell at "r_p sqrt(3/2)" and the FCC shell at
+# "r_p sqrt 2"; the 8 BCC nearest neighbours are at (sqrt 3 / 2) r_p and the 12 FCC ones at
+# r_p / sqrt 2 (with r_p the cubic lattice constant), which is what is built and checked here.
 SHELLS = {
     "sc": {1.0: 6, math.sqrt(3): 8},
     "bcc": {math.sqrt(3) / 2: 8, 1.0: 6},
