@@ -19,6 +19,7 @@ import time
 import xarray as xr
 
 from .campaign import Campaign, load_campaign
+from .errors import TaskFailed
 from .expand import Task, expand
 from .scenes import SCENES
 from .store import Store, code_revision, package_versions, utc_now
@@ -42,13 +43,15 @@ def plan(campaign: Campaign, store: Store, *, force: bool = False):
 
 
 def run_campaign(path, *, workers: int = 2, scheduler: str | None = None, force: bool = False,
-                 results: str | os.PathLike | None = None, progress: bool = True) -> xr.Dataset:
+                 results: str | os.PathLike | None = None, progress: bool = True,
+                 strict: bool = False) -> xr.Dataset:
     """Run a campaign file (missing tasks only unless ``force``) and return its cube.
 
     path : a campaign file (bare names resolve in ``campaigns/``) or a Campaign.
     workers : LocalCluster worker processes (ignored with ``scheduler``).
     scheduler : address of an existing dask scheduler, e.g. ``"tcp://127.0.0.1:8786"``.
     results : results directory (default: see :func:`pipeline.store.results_dir`).
+    strict : raise TaskFailed (after the cube is written) if any task failed.
     Raises CampaignError before anything is written if the campaign is invalid.
     """
     campaign = _campaign(path)
@@ -84,6 +87,10 @@ def run_campaign(path, *, workers: int = 2, scheduler: str | None = None, force:
                       "failed": failed, "n_computed": len(computed), "n_failed": len(failed),
                       "cube": str(path_cube), "wall_time": time.perf_counter() - t_start,
                       **{f"time_{k}": v for k, v in timings.items()}})
+    if strict and failed:
+        ds = store.read_record(failed[0])
+        raise TaskFailed(failed[0], f"{ds.attrs.get('message', '')} ({len(failed)} of "
+                                    f"{len(computed)} tasks failed; cube written)")
     return cube
 
 
@@ -106,6 +113,13 @@ def load(name: str, *, results: str | os.PathLike | None = None) -> xr.Dataset:
         if name.endswith(suffix):
             name = name[: -len(suffix)]
     return Store(results).load_cube(name)
+
+
+def report(name: str, *, results: str | os.PathLike | None = None,
+           max_rows: int | None = None) -> str:
+    """The stored cube ``name`` as a text table (pipeline.report.table)."""
+    from .report import table
+    return table(load(name, results=results), max_rows=max_rows)
 
 
 def figure(name: str, *, results: str | os.PathLike | None = None):

@@ -259,6 +259,20 @@ PARAMS: dict[str, ParamSpec] = _specs(
 SCENE_NAMES = ("energy", "strain", "trajectory", "theory", "convergence")
 
 
+def schema_table() -> str:
+    """Every parameter with its default, units, scenes and the default's source (for --help)."""
+    lines = []
+    for s in PARAMS.values():
+        scenes = "" if s.scenes is None else f" [{', '.join(s.scenes)} only]"
+        default = "null" if s.default is None else (str(s.default).lower()
+                                                      if isinstance(s.default, bool)
+                                                      else f"{s.default!r}")
+        units = "" if s.units == "1" else f" {s.units}"
+        lines.append(f"  {s.name:<18} {default}{units}: {s.long_name}{scenes}\n"
+                     f"  {'':<18} ({s.source})")
+    return "\n".join(lines)
+
+
 def scene_params(scene: str) -> dict[str, ParamSpec]:
     """The parameters a scene accepts (all the common ones plus its own)."""
     return {n: s for n, s in PARAMS.items() if s.scenes is None or scene in s.scenes}
@@ -501,6 +515,7 @@ def validate(doc, *, source: str = "<string>", text: str | None = None,
                         fixed=fixed, source=source, text=text if text is not None
                         else yaml.safe_dump(doc, sort_keys=False), seeds=seeds, where=where)
     _check_contradictions(campaign)
+    _check_size(campaign)
     return campaign
 
 
@@ -528,6 +543,34 @@ def nearest_neighbour_distance(kind: str, *, eta: float, sigma: float, ell: floa
                     d = math.sqrt(((bx + i) * a) ** 2 + ((by + j) * a) ** 2 + ((bz + k) * c) ** 2)
                     best = min(best, d)
     return best
+
+
+SPRING_SCENES = ("strain", "trajectory")
+MIN_CELLS_SPRINGS = 3   # kernel.springs: every bond needs a unique minimum image
+MIN_N_RANDOM_SPRINGS = 32  # 14 nearest neighbours each, with room to spare
+
+
+def _check_size(c: Campaign) -> None:
+    """Spring scenes need n_cells >= 3 on lattices (kernel.springs refuses smaller boxes)."""
+    if c.scene not in SPRING_SCENES:
+        return
+    import itertools
+    names = ("lattice", "N", "n_cells")
+    values = [c.axes.get(p, [c.fixed.get(p)]) for p in names]
+    for idx in itertools.product(*[range(len(v)) for v in values]):
+        kind, n, cells = (values[k][i] for k, i in enumerate(idx))
+        loc = {name: (f"{c.where[name]}[{i}]" if name in c.axes else c.where[name])
+               for name, i in zip(names, idx)}
+        if kind in GAMMA:
+            resolved = cells if cells is not None else max(1, round((n / GAMMA[kind]) ** (1 / 3)))
+            if resolved < MIN_CELLS_SPRINGS:
+                where = loc["n_cells"] if cells is not None else loc["N"]
+                _fail(c.source, where, f"the {c.scene} scene needs at least "
+                      f"{MIN_CELLS_SPRINGS} cells per edge on {kind} (N >= "
+                      f"{GAMMA[kind] * MIN_CELLS_SPRINGS**3}), got {resolved}")
+        elif n < MIN_N_RANDOM_SPRINGS:
+            _fail(c.source, loc["N"], f"the {c.scene} scene needs N >= "
+                  f"{MIN_N_RANDOM_SPRINGS} for a random network (14 bonds each), got {n}")
 
 
 def _check_contradictions(c: Campaign) -> None:

@@ -31,10 +31,16 @@ def build_parser() -> argparse.ArgumentParser:
         description="Electrostriction campaigns: run sweeps, inspect the store, make figures.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
+    from .campaign import SCENE_NAMES, schema_table
     p = sub.add_parser("campaign", help="run a campaign file (only the missing tasks)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
                        description="Validate a campaign file, run its missing tasks on dask and "
                                    "assemble results/<name>.nc. Bare names resolve in "
-                                   "campaigns/.")
+                                   "campaigns/.",
+                       epilog="campaign file keys: name, scene (" + ", ".join(SCENE_NAMES)
+                              + "), description, grid (lists or {start, stop, num} or "
+                                "{start, stop, step}), params, seeds\n\nparameters "
+                                "(default, SI units):\n" + schema_table())
     p.add_argument("file", help="campaign YAML file, e.g. quickstart.yaml")
     p.add_argument("--workers", type=int, default=2, metavar="N",
                    help="local worker processes, one thread each (default 2)")
@@ -118,8 +124,8 @@ def main(argv=None) -> int:
             return 0
         if args.command == "figure":
             out = api.figure(args.name, results=args.results)
-            if out is not None:
-                print(out)
+            for path in (out if isinstance(out, (list, tuple)) else [out] if out else []):
+                print(path)
             return 0
         if args.command == "bench":
             return _bench(args.bench_args)

@@ -30,6 +30,10 @@ def table(cube: xr.Dataset, *, max_rows: int | None = None) -> str:
             shown.append(v)
             if err and err in cube:
                 shown.append(err)
+    if not shown:  # e.g. the theory scene: every scalar result
+        skip = {"status", "message", "task_key", "wall_time", "n_force_evals"}
+        shown = [v for v in cube.data_vars if v not in skip and cube[v].dims == tuple(dims)
+                 and cube[v].dtype.kind == "f"]
     shown += [v for v in ("wall_time", "n_force_evals") if v in cube]
     columns += shown + ["message"]
     rows = []

@@ -63,11 +63,12 @@ def register(name: str, *, outputs: tuple, tiny: Callable | None = None):
 def _tiny_size(params: dict) -> dict:
     """The same task on the smallest system the kernel builds (compiles the same code)."""
     p = dict(params)
+    # n_cells = 3: the smallest lattice with a unique minimum image for every bond (springs)
     if p["lattice"] == "random":
-        p["N"], p["n_cells"] = 16, None
+        p["N"], p["n_cells"] = 64, None
     else:
-        p["n_cells"] = 2
-        p["N"] = {"sc": 1, "bcc": 2, "fcc": 4}[p["lattice"]] * 8
+        p["n_cells"] = 3
+        p["N"] = {"sc": 1, "bcc": 2, "fcc": 4}[p["lattice"]] * 27
     p["delta"] = 0.0
     return p
 

@@ -149,6 +149,9 @@ BAD = [
     ("bad name", "scene: energy\nname: a/b\n", r"name: expected a file-name-safe string"),
     ("not a mapping", "- scene\n- energy\n", r"expected a mapping with keys name, scene"),
     ("yaml syntax", "scene: [energy\n", r"not valid YAML"),
+    ("strain needs 3 cells", "scene: strain\nname: bad\ngrid:\n  lattice: [sc, fcc]\n"
+     "params:\n  N: 27\n",
+     r"params\.N: the strain scene needs at least 3 cells per edge on fcc \(N >= 108\), got 2"),
     ("scene-only parameter", BASE + "params:\n  reference_accuracy: 1.0e-9\n",
      r"params\.reference_accuracy: unknown key"),
 ]

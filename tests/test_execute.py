@@ -185,3 +185,27 @@ def test_campaign_on_an_existing_cluster(write_campaign, results, tmp_path):
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
+
+
+def test_theory_scene_gives_the_papers_maxwell_coefficient():
+    # paper eqn 47: Sigma_M = 4.42e-17 (m/V)^2 E^2 for the paper's parameters (printed to 3
+    # digits; eps~ = 2.06 and Y~ = 0.103 MPa rounded), a contraction
+    (t,) = expand(load_campaign_text("scene: theory\nname: th\nparams:\n  E: 1.0e8\n"))
+    out = run_task(t.scene, t.params, t.key)
+    assert out["status"] == "converged", out["message"]
+    np.testing.assert_allclose(-out["outputs"]["strain_maxwell"] / 1e8**2, 4.42e-17, rtol=0.01)
+    np.testing.assert_allclose(out["outputs"]["Y_eff"], 0.103e6, rtol=0.01)
+
+
+def test_strain_scene_at_zero_field_is_zero_and_converged():
+    (t,) = expand(load_campaign_text("scene: strain\nname: z\nparams:\n  E: 0\n  lattice: sc\n"
+                                     "  n_cells: 3\n"))
+    out = run_task(t.scene, t.params, t.key)
+    assert out["status"] == "converged", out["message"]
+    assert out["outputs"]["strain"] == 0.0 and out["outputs"]["U_el"] == 0.0
+    assert out["outputs"]["positions_final"].shape == (27, 3)
+
+
+def load_campaign_text(text):
+    from pipeline.campaign import parse_campaign
+    return parse_campaign(text)
