@@ -983,8 +983,10 @@ def cutoff_bias(box, n, mu_rms, *, alpha, r_cut, k_max, prefactor) -> dict:
       d(P_z - P_xy) = -(rho mu^2/pi) int k^2 e^{-k^2/4a^2} [2/3 - (4/15)(1 + k^2/4a^2)] dk
       (angular average of the k-space anisotropy weight f [2 - 2 k_z^2 h + (k_x^2 + k_y^2) h]).
     Returned as the error (truncated minus exact): energy per particle [J], pressure anisotropy
-    [Pa in SI] for real and reciprocal parts.  Lattices do not follow this (their tails fluctuate
-    with the shell structure); it is the bias of random configurations.
+    [Pa in SI] for real and reciprocal parts.  Measured at force-tuned parameters, the sum
+    predicts d(P_z - P_xy) within ~30 % for random configurations and perturbed SC/BCC/FCC
+    (ell = 1 and 2.5): a systematic +3.5 x accuracy x prefactor mu^2/d^6, i.e. 6e-4 relative for
+    BCC at accuracy 1e-4.  Energies of lattices scatter around it in sign and size.
     """
     box = _as_box(box)
     V = float(np.prod(box))
@@ -1009,8 +1011,14 @@ def cutoff_bias(box, n, mu_rms, *, alpha, r_cut, k_max, prefactor) -> dict:
 def real_space_tail(mu, box, *, alpha, r_cut, prefactor) -> EFV:
     """Optional mean-field tail correction of the real-space cutoff (see ``cutoff_bias``):
     energy -(pi/3)(M_z^2/V) tau(x) and virial -(pi/15)(M_z^2/V) r_c^5 C(r_c)(delta_ab + 2 delta_az
-    delta_bz) [J]; no forces.  It removes the bias of uncorrelated (random) configurations only;
-    ``dipolar`` does not add it (lattices: measured not to help, see the module report)."""
+    delta_bz) [J]; no forces.
+
+    Measured (force-tuned parameters, accuracy 1e-3 .. 1e-7): it removes 3-15x of the P_z - P_xy
+    bias for random configurations and perturbed cubic lattices, only ~2x in an L_z/L_x = 2.5
+    lattice, and it makes lattice energies no better (their tails follow the shell structure).
+    Its virial is not -d(energy)/d(strain) at fixed r_cut, so adding it would break the exact
+    consistency of forces, energy and virial: ``dipolar`` does not add it.  Control the bias with
+    ``tune(..., pressure_accuracy=...)`` instead."""
     box = _as_box(box)
     mu = np.asarray(mu, dtype=np.float64)
     V = float(np.prod(box))
