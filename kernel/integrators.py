@@ -336,7 +336,9 @@ def fire(force_fn: Callable, *, dt0: float, masses=1.0, dt_max: float | None = N
     n_min = 5 downhill steps before dt grows by f_inc = 1.1 and alpha decays by f_alpha = 0.99;
     on an uphill step (F.v <= 0) dt shrinks by f_dec = 0.5 (not during the first n_min steps
     when initial_delay), alpha resets to alpha0 = 0.1, positions go back half a step and
-    velocities are zeroed. masses (N,) or scalar [kg].
+    velocities are zeroed. masses (N,) or scalar [kg]. A step that lands on an infinite
+    energy (an overlap of hard cores) is rejected: positions stay, velocities are zeroed and dt
+    shrinks by f_dec (the force call is still counted as a step).
 
     Returns init(positions) -> FireState and step(state) -> FireState (one force call per step).
     """
@@ -373,21 +375,30 @@ def fire(force_fn: Callable, *, dt0: float, masses=1.0, dt_max: float | None = N
         if fn > 0.0:
             vn = math.sqrt(float(np.sum(v ** 2)))
             v = (1.0 - alpha) * v + alpha * vn * s.forces / fn
-        x = shift_fn(x + dt * v)
-        energy, forces, aux = force_fn(x)
-        return FireState(x, v, forces, float(energy), aux, s.masses, dt, alpha, n_pos, n_neg,
+        x_new = shift_fn(x + dt * v)
+        energy, forces, aux = force_fn(x_new)
+        if not math.isfinite(energy) and math.isfinite(s.energy) and dt * f_dec >= dt_min:
+            # a step into an infinite energy (a hard core: an overlap, whose force is undefined)
+            # is rejected: back to the previous positions at rest with a shorter step
+            return dataclasses.replace(s, velocities=np.zeros_like(v), dt=dt * f_dec,
+                                       alpha=alpha0, n_pos=0, n_neg=n_neg + 1,
+                                       n_steps=s.n_steps + 1)
+        return FireState(x_new, v, forces, float(energy), aux, s.masses, dt, alpha, n_pos, n_neg,
                          s.n_steps + 1)
 
     return init, step
 
 
 def fire_minimize(force_fn: Callable, x0, *, dt0: float, f_tol: float, max_steps: int = 10000,
-                  masses=1.0, shift_fn: Callable = _identity, **fire_options) -> FireResult:
+                  masses=1.0, shift_fn: Callable = _identity, stop_fn: Callable | None = None,
+                  **fire_options) -> FireResult:
     """Minimise the energy of ``force_fn`` from x0 (N,3) [m] with FIRE 2.0 until max |F_i| < f_tol [N].
 
     dt0 [s] is the initial FIRE step (a fraction of the shortest vibration period works well:
     the solvers pass 0.1 / omega_max); other options as ``fire``. A non-finite energy or force
-    stops the descent with converged=False and a message.
+    stops the descent with converged=False and a message. ``stop_fn(state) -> str | None``
+    ends the descent early (converged=False) with the returned message (e.g. pairs reached a
+    hard core).
     """
     init, step = fire(force_fn, dt0=dt0, masses=masses, shift_fn=shift_fn, **fire_options)
     s = init(x0)
@@ -407,3 +418,8 @@ def fire_minimize(force_fn: Callable, x0, *, dt0: float, f_tol: float, max_steps
         s = step(s)
         evals += 1
         fmax = float(np.sqrt(np.max(np.sum(s.forces ** 2, axis=1))))
+        if stop_fn is not None:
+            why = stop_fn(s)
+            if why:
+                return FireResult(s.positions, s.energy, s.forces, s.aux, fmax, s.n_steps, evals,
+                                  False, why)

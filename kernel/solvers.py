@@ -229,6 +229,8 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
     tuner = EwaldTuner(model)
     counter = [0]
     box0 = model.box0
+    # a run whose kinetic energy exceeds 50 times its thermal value is blowing up
+    ke_alarm = 50.0 * 1.5 * model.n * kT
     lam = lam_start
     x = x_start
     v = None
@@ -276,6 +278,7 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
                 ffn, dt=dt, kT=kT, masses=model.mass, tau=tau, chain_length=chain_length,
                 shift_fn=lambda p, b=box: wrap(p, b))
             st = init(x, velocities=v, seed=seed, chain=chain)
+            u_el_cycle = st.aux.U_el
             gathered = []
             for k in range(n_equil + n_gather):
                 st = step(st)
@@ -288,10 +291,25 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
                                   f"{ev.core_info.min_distance / model.sigma:.4f} sigma) at t = "
                                   f"{t_sim:.3e} s, strain {lam - 1:.4e}", lam - 1.0, np.nan,
                                   pressure_tensor(ev, box))
-                if not (math.isfinite(st.energy) and np.all(np.isfinite(st.velocities))):
+                ke = st.kinetic
+                if not (math.isfinite(st.energy) and math.isfinite(ke)) or ke > ke_alarm:
+                    # a blow-up: pairs collapsing faster than dt resolves (the dipolar curvature
+                    # grows as r^-5 on the way to contact), or a genuinely unstable step
                     x = st.positions
-                    return finish("unstable", f"non-finite energy or velocities at t = {t_sim:.3e} s "
-                                  f"(cycle {cycle})", np.nan, np.nan, None)
+                    ok = np.all(np.isfinite(x))
+                    r_min = lattice.min_distance(wrap(x, box), box) if ok else float("nan")
+                    what = (f"kinetic energy {ke / (1.5 * model.n * kT):.3g} times 3N kT/2"
+                            if math.isfinite(ke) else "non-finite energy or velocities")
+                    released = u_el_cycle - ev.U_el     # dipolar energy given up [J]
+                    if ok and (r_min < 2.0 * model.sigma or (math.isfinite(ke)
+                                                             and released > 0.5 * ke)):
+                        return finish("clamped", f"dipolar clamping: the structure collapses "
+                                      f"(dipolar energy released {released:.3e} J, r_min = "
+                                      f"{r_min / model.sigma:.3f} sigma, {what}) at t = "
+                                      f"{t_sim:.3e} s, strain {lam - 1:.4e}", lam - 1.0, np.nan,
+                                      None)
+                    return finish("unstable", f"{what} at t = {t_sim:.3e} s (cycle {cycle}); "
+                                  f"r_min = {r_min / model.sigma:.3f} sigma", np.nan, np.nan, None)
                 if k >= n_equil or record:
                     P = pressure_tensor(ev, box, integrators.kinetic_virial(st.velocities,
                                                                           model.mass))
@@ -382,25 +400,44 @@ def _window_stat(cyc_sem, n_window, Y):
 # ----------------------------------------------------------------------------------------------
 # quasistatic
 
-class _Clamped(Exception):
-    pass
+def _contact_stop(state):
+    ci = state.aux.core_info
+    if ci.n_contacts > 0:
+        return f"{ci.n_contacts} pair(s) reached the core"
+    return None
+
+
+class _RelaxClamped(Exception):
+    """Relaxation at a box pulled pairs into the core: dipolar clamping."""
+
+
+class _Contact(Exception):
+    """The affinely stretched configuration overlaps: a box beyond contact."""
 
 
 def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_steps=20000,
                       max_evals=2000, max_expansions=40, record=False,
-                      start=None) -> StrainResult:
+                      start=None, stability_check="auto") -> StrainResult:
     """Temperature-zero balance point of P_z and P_xy (see module docstring).
 
     Parameters
     ----------
     model : forcefield.Model.
-    strain_tol : absolute tolerance of the strain [1] (Brent's xtol on lam; default 1e-6).
+    strain_tol : absolute tolerance of the strain [1] (Brent's xtol on lam; default 1e-6);
+        tightened to 1e-3 of the linear first guess when the strain is smaller than that.
     f_tol : FIRE force tolerance [N]; default strain_tol * chi * median rest length (the
         remaining displacement error is then about strain_tol / n_b of a bond).
     max_fire_steps : per relaxation. max_evals : force calls before giving up (not-converged).
     max_expansions : bracket expansions before giving up.
     record : keep the (lam, P_z - P_xy) pairs of every box visited in ``series``.
     start : (positions, box) on the tetragonal path to start from (see ``solve_md``).
+    stability_check : True, False or "auto" (default: when no relaxation was needed, i.e. a
+        perfect lattice, which is balanced by symmetry even where it is a saddle). Lowest
+        curvature of the energy at the balance point from about 20-60 force calls (Lanczos on
+        finite-difference Hessian-vector products, translations projected out); if negative,
+        the lattice is displaced along that mode and relaxed with FIRE: pairs reaching the core
+        give status ``clamped`` (dipolar clamping, Appendix A), another structure gives
+        ``unstable``. Either way the message says what was found.
     """
     t0 = time.perf_counter()
     if not model.electrostatics and start is None:
@@ -432,15 +469,21 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
         ffn = force_function(model, box, params, counter)
         e, f, ev = ffn(x0)
         fmax = float(np.sqrt(np.max(np.sum(f * f, axis=1))))
+        if ev.core_info.n_overlaps > 0:
+            raise _Contact(lam)     # the affine map of the nearest relaxed state overlaps
         if not (math.isfinite(e) and math.isfinite(fmax)):
             raise FloatingPointError(f"non-finite energy or force at lam = {lam!r}")
         x = x0
         if fmax >= f_tol:   # a perfect lattice is balanced by symmetry: no relaxation needed
             res = integrators.fire_minimize(ffn, x0, dt0=0.1 / omega, f_tol=f_tol,
                                             max_steps=max_fire_steps, masses=model.mass,
-                                            shift_fn=lambda p: wrap(p, box))
+                                            shift_fn=lambda p: wrap(p, box), stop_fn=_contact_stop)
             counter[0] -= 1  # fire_minimize re-evaluates x0 (counted twice otherwise)
             n_fire[0] += res.n_steps
+            if res.aux.core_info.n_contacts > 0:
+                relaxed[lam] = (res.positions, res.aux, _dP(pressure_tensor(res.aux, box)), params)
+                visited.append((lam, relaxed[lam][2], res.aux.core_info.n_contacts))
+                raise _RelaxClamped(lam, res.aux.core_info)
             if not res.converged and not math.isfinite(res.max_force):
                 raise FloatingPointError(f"relaxation at lam = {lam!r}: {res.message}")
             x, ev = res.positions, res.aux
@@ -482,11 +525,35 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
         step = g0 / model.Y_MD
         lo_lam, hi_lam = _contact_limits(model)
         step = float(np.clip(step, 0.5 * (lo_lam - lam_start), 0.5 * (hi_lam - lam_start)))
+        # strains below the absolute tolerance are still resolved to 0.1 % of themselves
+        # (Y = 3 GPa gives strains of 1e-9): the working tolerance is relative there
+        strain_tol = min(strain_tol, max(1e-3 * abs(step), 1e-14))
         if abs(step) < strain_tol:
             step = math.copysign(strain_tol, step)
         a, ga = lam_start, g0
-        b = lam_start + step
-        gb = g(b)
+        limits = {"lo": lo_lam, "hi": hi_lam}
+
+        def probe(frm, cand):
+            """g at cand; a box whose affine start overlaps moves the contact limit there and
+            the probe halves back towards frm. Returns (cand, g) or None at the limit."""
+            while True:
+                try:
+                    return cand, g(cand)
+                except _Contact:
+                    limits["hi" if cand > frm else "lo"] = cand
+                    cand = 0.5 * (frm + cand)
+                    if abs(cand - frm) < max(strain_tol, 1e-3 * abs(cand - lam_start)):
+                        return None
+
+        def touching(b, lim):
+            return finish("clamped", f"no balance of P_z and P_xy before the structure "
+                          f"touches (lam -> {lim:.4f}): the dipolar attraction wins over the "
+                          f"springs (E beyond the clamping field)", b, np.nan)
+
+        pr = probe(a, lam_start + step)
+        if pr is None:
+            return touching(a, lam_start + step)
+        b, gb = pr
         n_exp = 0
         while np.sign(gb) == np.sign(ga):
             # secant extrapolation, at least doubling the step, never past contact
@@ -500,17 +567,17 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
                 nxt = b + math.copysign(max(2.0 * abs(est - b), strain_tol), d)
             else:            # secant points back (non-linear, or softening): double the step
                 nxt = b + 2.0 * d
-            lim = hi_lam if nxt > 1.0 else lo_lam
-            if (nxt - lim) * np.sign(b - a) >= 0:
+            lim = limits["hi"] if d > 0 else limits["lo"]
+            if (nxt - lim) * np.sign(d) >= 0:
                 nxt = 0.5 * (b + lim)
                 # within 0.1 % of the touching box (or the tolerance): no balance before contact
                 if abs(lim - b) < max(strain_tol, 1e-3 * abs(lim - lam_start)):
-                    return finish("clamped", f"no balance of P_z and P_xy before the lattice "
-                                  f"touches (lam -> {lim:.4f}): the dipolar attraction wins over "
-                                  f"the springs (E beyond the clamping field)", b, np.nan)
+                    return touching(b, lim)
+            pr = probe(b, nxt)
+            if pr is None:
+                return touching(b, limits["hi"] if d > 0 else limits["lo"])
             a, ga = b, gb
-            b = nxt
-            gb = g(b)
+            b, gb = pr
         lo, hi = (a, b) if a < b else (b, a)
         root = brentq(g, lo, hi, xtol=strain_tol, rtol=4 * np.finfo(float).eps, maxiter=200)
         # report the visited box closest to the root (its relaxed state is the one returned)
@@ -520,7 +587,40 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
                f"residual {dp:.3e} Pa; {n_fire[0]} FIRE steps")
         if "fire" in last and not last["fire"].converged:
             return finish("not-converged", msg + f"; relaxation: {last['fire'].message}", root, err)
+        if stability_check is True or (stability_check == "auto" and n_fire[0] == 0
+                                        and model.electrostatics):
+            box = stretched_box(box0, root)
+            params = tuner.params(box)
+            ffn = force_function(model, box, params, counter)
+            kmin, vec = _lowest_curvature(ffn, x, ev.forces, model)
+            msg += f"; lowest curvature {kmin:.3e} N/m"
+            if kmin < -1e-6 * model.chi:
+                amp = 0.05 * model.sigma * math.sqrt(model.n)     # 0.05 sigma per particle (RMS)
+                res = integrators.fire_minimize(
+                    ffn, wrap(x + amp * vec.reshape(-1, 3), box), dt0=0.1 / omega, f_tol=f_tol,
+                    max_steps=max_fire_steps, masses=model.mass, shift_fn=lambda p: wrap(p, box),
+                    stop_fn=_contact_stop)
+                n_fire[0] += res.n_steps
+                ci = res.aux.core_info
+                dmax = float(np.max(np.abs(ff_min_image(res.positions - x, box))))
+                relaxed[root] = (res.positions, res.aux,
+                                 _dP(pressure_tensor(res.aux, box)), params)
+                if ci.n_contacts > 0:
+                    return finish("clamped", msg + f": the lattice is a saddle; displaced along "
+                                  f"the soft mode it collapses into contact ({ci.n_contacts} "
+                                  f"pair(s), r_min = {ci.min_distance / model.sigma:.4f} sigma): "
+                                  f"dipolar clamping", root, np.nan)
+                return finish("unstable", msg + f": the lattice is a saddle; displaced along the "
+                              f"soft mode it relaxes to another structure (max displacement "
+                              f"{dmax / model.sigma:.3f} sigma) at this box; strain not "
+                              f"re-balanced", root, np.nan)
         return finish("converged", msg, root, err)
+    except _RelaxClamped as exc:
+        lam, ci = exc.args
+        return finish("clamped", f"dipolar clamping: relaxing at strain {lam - 1:.4e} pulled "
+                      f"{ci.n_contacts} pair(s) into the core (r_min = "
+                      f"{ci.min_distance / model.sigma:.4f} sigma); the strain is that of the box "
+                      f"where it happened", lam, np.nan)
     except Exception as exc:
         if not relaxed:
             return _result(model, strain=np.nan, strain_err=np.nan, P=None, ev=None,
@@ -529,6 +629,38 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
                            positions=model.positions0, method="quasistatic")
         lam = visited[-1][0]
         return finish("failed", f"{type(exc).__name__}: {exc}", lam, np.nan)
+
+
+def ff_min_image(d, box):
+    """Minimum-image displacement vectors [m]."""
+    return d - box * np.round(d / box)
+
+
+def _lowest_curvature(ffn, x, f0, model, tol=1e-3):
+    """Lowest eigenvalue [N/m] (and unit eigenvector, (3N,)) of the energy Hessian at x,
+    translations projected out; Lanczos (scipy eigsh) on forward-difference products
+    H v = -(F(x + h v) - F(x)) / h with h = 1e-4 sigma."""
+    from scipy.sparse.linalg import LinearOperator, eigsh
+    n3 = x.size
+    h = 1e-4 * model.sigma
+
+    def proj(v):
+        v = v.reshape(-1, 3)
+        return (v - v.mean(axis=0)).reshape(-1)
+
+    def mv(v):
+        v = proj(np.asarray(v, float).reshape(-1))
+        nv = float(np.linalg.norm(v))
+        if nv == 0.0:
+            return np.zeros(n3)
+        _, f1, _ = ffn(x + (h / nv) * v.reshape(-1, 3))
+        return proj(-(f1 - f0).reshape(-1) * (nv / h))
+
+    op = LinearOperator((n3, n3), matvec=mv, dtype=float)
+    v0 = proj(np.random.default_rng(0).normal(size=n3))
+    vals, vecs = eigsh(op, k=1, which="SA", tol=tol, v0=v0, maxiter=max(300, n3), ncv=min(n3, 20))
+    v = vecs[:, 0]
+    return float(vals[0]), v / np.linalg.norm(v)
 
 
 def _start(model, start):

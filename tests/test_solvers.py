@@ -198,6 +198,19 @@ def test_field_far_beyond_clamping_is_reported():
     assert r.status == "clamped", r.message
 
 
+def test_lattice_saddle_beyond_clamping_collapses_into_contact():
+    # BCC at 8 times the printed E_c (eqn A5) with Y = 0.1 MPa: the affine balance point exists
+    # but the perfect lattice is a saddle there (balanced by symmetry only); the stability check
+    # finds the negative curvature, follows it, and the pairs clamp
+    from kernel import theory
+    rp = lattice.lattice_constant("bcc", eta=ETA, sigma=SIGMA) / SIGMA
+    ec = theory.critical_field(eps_p=100.0, eps_m=2.0, Y=1e5, rp_reduced=rp)
+    r = solvers.solve_quasistatic(_model("bcc", E=8 * ec, boundary="vacuum-box", accuracy=1e-4))
+    assert r.status == "clamped" and "saddle" in r.message, r.message
+    r = solvers.solve_quasistatic(_model("bcc", E=ec, boundary="vacuum-box", accuracy=1e-4))
+    assert r.status == "converged" and "lowest curvature" in r.message
+
+
 def test_unknown_method_is_refused():
     with pytest.raises(ValueError, match="unknown method 'mc'"):
         solvers.solve_strain(_model(E=0.0), method="mc")
