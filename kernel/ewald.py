@@ -1154,5 +1154,5 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, energy_accuracy=None, pressure_
     b = cutoff_bias(box, n, mu_rms, alpha=alpha, r_cut=r_cut, k_max=km, prefactor=prefactor)
     return EwaldParams(alpha=float(alpha), r_cut=float(r_cut), k_max=km,
                        est_force_error=math.hypot(er, ek),
-                       est_energy_error=abs(b["energy_real"]) + abs(b["energy_recip"]),
+                       est_energy_error=float(abs(b["energy_real"]) + abs(b["energy_recip"])),
                        est_real_force_error=er, est_recip_force_error=ek, accuracy=float(accuracy))
