@@ -106,6 +106,20 @@ def status(path, *, results: str | os.PathLike | None = None) -> dict:
     return counts
 
 
+def last_run(path, *, results: str | os.PathLike | None = None) -> dict | None:
+    """The run log's last run of this campaign: {'run_id', 'started', 'state'} with state
+    'finished' or 'unfinished' (still running, or killed: signac's "aborted"), or None."""
+    campaign = _campaign(path)
+    runs = [r for r in Store(results).runs() if r.get("campaign") == campaign.name]
+    starts = [r for r in runs if r.get("event") == "start"]
+    if not starts:
+        return None
+    last = starts[-1]
+    ended = any(r.get("event") == "end" and r.get("run_id") == last["run_id"] for r in runs)
+    return {"run_id": last["run_id"], "started": last.get("time"),
+            "state": "finished" if ended else "unfinished"}
+
+
 def load(name: str, *, results: str | os.PathLike | None = None) -> xr.Dataset:
     """The stored cube ``results/<name>.nc`` (a name, or a campaign file's stem)."""
     name = os.path.basename(str(name))

@@ -117,6 +117,11 @@ def main(argv=None) -> int:
         if args.command == "status":
             counts = api.status(args.file, results=args.results)
             print(" ".join(f"{k} {v}" for k, v in counts.items()))
+            last = api.last_run(args.file, results=args.results)
+            if last is not None:
+                note = ("" if last["state"] == "finished"
+                        else " (still running, or killed: rerun to compute what is missing)")
+                print(f"last run {last['run_id']}: {last['state']}{note}", file=sys.stderr)
             return 0
         if args.command == "report":
             from .report import table

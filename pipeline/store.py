@@ -184,18 +184,20 @@ class Store:
         text = _keys.canonical_json(scene, params)
         if hashlib.sha256(text.encode("ascii")).hexdigest() != key:
             raise ValueError(f"record key {key[:12]} does not match its parameters")
-        ds = xr.Dataset()
-        coords = result.get("coords") or {}
-        for dim, values in coords.items():
+        # built in one go (Dataset.__setitem__ merges one variable at a time: slower)
+        coords = {}
+        for dim, values in (result.get("coords") or {}).items():
             units, long_name = describe_variable(dim) if dim != "time" else ("s", "time")
-            ds.coords[dim] = xr.Variable((dim,), np.asarray(values),
-                                         {"units": units, "long_name": long_name})
+            coords[dim] = xr.Variable((dim,), np.asarray(values),
+                                      {"units": units, "long_name": long_name})
         dims = result.get("dims") or {}
+        data_vars = {}
         for var, value in (result.get("outputs") or {}).items():
             units, long_name = describe_variable(var)
-            arr = np.asarray(value, dtype=np.float64)
-            ds[var] = xr.Variable(tuple(dims.get(var, ())), arr,
-                                  {"units": units, "long_name": long_name})
+            data_vars[var] = xr.Variable(tuple(dims.get(var, ())),
+                                         np.asarray(value, dtype=np.float64),
+                                         {"units": units, "long_name": long_name})
+        ds = xr.Dataset(data_vars, coords=coords)
         ds.attrs.update({
             "key": key, "scene": scene, "task_json": text,
             "status": str(result.get("status", "failed")),

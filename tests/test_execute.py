@@ -119,6 +119,7 @@ def test_sigkill_mid_run_then_resume(write_campaign, results, tmp_path):
     done = {t.key for t in tasks if store.state(t.key) == "done"}
     assert 2 <= len(done) < len(tasks)
     assert not any(r.get("event") == "end" for r in store.runs())  # the run never finished
+    assert api.last_run(path)["state"] == "unfinished"
 
     # damage: a garbage file, a truncated record, and a valid record under the wrong key
     missing = [t.key for t in tasks if t.key not in done]
@@ -132,7 +133,7 @@ def test_sigkill_mid_run_then_resume(write_campaign, results, tmp_path):
 
     cube = api.run_campaign(path, workers=2, progress=False)
     end = store.runs()[-1]
-    assert end["event"] == "end"
+    assert end["event"] == "end" and api.last_run(path)["state"] == "finished"
     assert set(end["computed"]) == {t.key for t in tasks} - done  # exactly the missing ones
     assert (cube["status"] == "converged").all()
 
