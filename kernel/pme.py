@@ -192,13 +192,15 @@ def _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q):
                 wx = mu[i] * th[0, i, t]
                 y0 = base[1, i] - (p - 1)
                 z0 = base[2, i]  # padded column of mesh point base - (p - 1)
+                thz = th[2, i]
                 for ty in range(p):
                     iy = y0 + ty
                     if iy < 0:
                         iy += K2
                     wxy = wx * th[1, i, ty]
+                    row = P[iy, z0:z0 + p]
                     for tz in range(p):
-                        P[iy, z0 + tz] += wxy * th[2, i, tz]
+                        row[tz] += wxy * thz[tz]
         for iy in range(K2):
             for c in range(K3):
                 Q[ix, iy, c] = P[iy, c + p - 1]
@@ -279,6 +281,8 @@ def _gather(mu, base, th, dth, phip, sx, sy, sz, F):
         x0 = base[0, i] - (p - 1)
         y0 = base[1, i] - (p - 1)
         z0 = base[2, i]
+        thz = th[2, i]
+        dthz = dth[2, i]
         for tx in range(p):
             ix = x0 + tx
             if ix < 0:
@@ -289,12 +293,13 @@ def _gather(mu, base, th, dth, phip, sx, sy, sz, F):
                 iy = y0 + ty
                 if iy < 0:
                     iy += K2
+                row = phip[ix, iy, z0:z0 + p]  # contiguous: the padded z range of particle i
                 ax = 0.0
                 az = 0.0
                 for tz in range(p):
-                    v = phip[ix, iy, z0 + tz]
-                    ax += th[2, i, tz] * v
-                    az += dth[2, i, tz] * v
+                    v = row[tz]
+                    ax += thz[tz] * v
+                    az += dthz[tz] * v
                 wy = th[1, i, ty]
                 fx += dwx * wy * ax
                 fy += wx * dth[1, i, ty] * ax
