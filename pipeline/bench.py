@@ -405,6 +405,19 @@ def run_calibrate(args, records):
                        f"measured {err:.3e} estimate {est:.3e} ratio {est / err:.2f}")
 
 
+def _json_clean(x):
+    """Strict JSON: NaN -> null, tuples -> lists, NumPy scalars -> Python."""
+    if isinstance(x, dict):
+        return {k: _json_clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_clean(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", metavar="PATH", help="write every measurement as a JSON list of records")
@@ -453,7 +466,7 @@ def main(argv=None) -> int:
     _print(f"\nbench done in {time.perf_counter() - t0:.0f} s")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(records, fh, indent=1, default=float)
+            json.dump(_json_clean(records), fh, indent=1)
         _print(f"wrote {len(records)} records to {args.json}")
     return 0
 

@@ -257,3 +257,22 @@ def test_real_space_rejects_long_cutoff():
     pos, mu, box = _system(5, (4.0, 4.0, 4.0), seed=13)
     with pytest.raises(ValueError, match="r_cut must be in"):
         pme.real_space_cells(pos, mu, box, alpha=1.0, r_cut=2.5, prefactor=1.0)
+
+
+def test_bench_systems_have_the_issue_geometry():
+    """pipeline.bench systems: BCC with a^2 c = 1 (volume 1/2 per site), each site moved by 0.05."""
+    from pipeline import bench
+
+    for ca in (1.0, 2.0):
+        pos, mu, box = bench.bcc_system(3, c_over_a=ca, seed=1)
+        assert pos.shape == (54, 3) and np.all(mu == 1.0)
+        assert_allclose(np.prod(box), 54 / 2, rtol=1e-12)
+        assert_allclose(box[2] / box[0], ca, rtol=1e-12)
+        a = ca ** (-1.0 / 3.0)
+        g = np.arange(3)
+        s = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3).astype(float)
+        sites = np.concatenate([s, s + 0.5]) * np.array([a, a, a * ca])
+        d = pos - sites
+        d -= box * np.rint(d / box)
+        assert_allclose(np.linalg.norm(d, axis=1), 0.05, rtol=1e-9)
+    assert bench.anchor_ms("bcc1024", 1e-4, 1) == [("lammps pppm/dipole order 7", 9.98)]
