@@ -959,11 +959,13 @@ def dipolar_pme(positions, mu, box, *, params: PMEParams, boundary="tinfoil", pr
 def choose_method(n, box, accuracy) -> str:
     """'pme' or 'ewald' (plain structure-factor Ewald) for n particles in box at a relative accuracy.
 
-    Rule from pipeline/bench.py (scaling part, BCC N = 16 .. 2662, accuracy 1e-5, both methods
-    tuned by their own ``tune``): SPME was faster from N = 128 on; plain Ewald's O(N k^3) sum only
+    Rule from pipeline/bench.py (scaling part: BCC N = 16 .. 2662, accuracy 1e-5, 1 thread, both
+    methods tuned by their own ``tune``; 2026-12-13, shared machine): plain Ewald 1.4 ms vs SPME
+    1.6 ms at N = 16, SPME faster from N = 54 (2.0 vs 1.6 ms) and 2x, 4.5x, 3x faster at N = 128,
+    432, 1024 (main table: 5-9x at N = 1024 for 1e-4 .. 1e-6). Plain Ewald's O(N k^3) sum only
     competes for a few dozen particles, where both take about a millisecond. box [m] and accuracy
     are accepted so the rule can grow an accuracy/shape dependence without changing callers.
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
-    return "pme" if n >= 100 else "ewald"
+    return "pme" if n >= 50 else "ewald"
