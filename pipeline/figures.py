@@ -312,8 +312,9 @@ def _maxwell_overlay(ds):
     for name in ("strain_maxwell", "maxwell_strain", "Sigma_M"):
         if name in ds:
             da = ds[name]
-            keep = {"E"}
-            da = da.isel({d: 0 for d in da.dims if d not in keep})
+            # Same for every lattice/boundary/seed: average them, so a failed task (NaN)
+            # does not punch a hole in the line.
+            da = da.mean([d for d in da.dims if d != "E"], skipna=True)
             if "E" in da.dims:
                 return np.asarray(da["E"].values, float), np.asarray(da.values, float)
     if "E" in ds.dims:
@@ -648,7 +649,8 @@ def fig10(ds):
             for z in zc:
                 ax.axvline(z, color=st["color"], ls=":", lw=0.8)
                 ax.annotate(f"{z:.3f}", (z, 0), textcoords="offset points", xytext=(4, -11),
-                            fontsize=7, color=st["color"])
+                            fontsize=7, color=st["color"],
+                            bbox=dict(fc="white", ec="none", alpha=0.8, pad=0.5))
             if len(zc):
                 ax.plot(zc, np.zeros_like(zc), ls="none", marker="o", mfc="white",
                         mec=st["color"], ms=6, zorder=6, label="zero crossings")
@@ -861,9 +863,11 @@ def fig4(ds, *, max_beads=1200):
     spacing = (np.prod(box0) / len(p0)) ** (1 / 3)
     dmax = float(np.max(np.linalg.norm(d, axis=1))) if len(d) else 0.0
     factor = 1.0
-    if 0 < dmax < 0.05 * spacing:
-        # Scale so the largest displacement is ~0.3 of the mean spacing, to a 1-2-5 number.
-        raw = 0.3 * spacing / dmax
+    lbox = float(np.max(box0))
+    if 0 < dmax < 0.05 * lbox:
+        # The displacement is mostly the affine strain (dmax ~ |strain| L): scale it so the
+        # box visibly deforms (~20 %), to a 1-2-5 number.
+        raw = 0.2 * lbox / dmax
         exp = 10 ** math.floor(math.log10(raw))
         factor = max(m * exp for m in (1, 2, 5) if m * exp <= raw)
     p1s = p0 + factor * d

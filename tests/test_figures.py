@@ -11,6 +11,7 @@ from pipeline import figures
 from pipeline.figures import locate_extrema, make_figure, seed_mean, zero_crossings
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+DPI = 50  # small PNGs keep the suite fast; the layout is the same at any dpi
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -255,24 +256,24 @@ def _check_outputs(paths, results, name):
                                         results / "figures" / f"{name}.pdf"}
     png = (results / "figures" / f"{name}.png").read_bytes()
     pdf = (results / "figures" / f"{name}.pdf").read_bytes()
-    assert png.startswith(PNG_MAGIC) and len(png) > 5000
+    assert png.startswith(PNG_MAGIC) and len(png) > 2000
     assert pdf.startswith(b"%PDF") and len(pdf) > 1000
 
 
 @pytest.mark.parametrize("name", sorted(CUBES))
 def test_make_figure_from_synthetic_cube(tmp_path, name):
     CUBES[name]().to_netcdf(tmp_path / f"{name}.nc")
-    _check_outputs(make_figure(name, tmp_path), tmp_path, name)
+    _check_outputs(make_figure(name, tmp_path, dpi=DPI), tmp_path, name)
 
 
 def test_convergence_with_solver_settings(tmp_path):
     cube_solver_convergence().to_netcdf(tmp_path / "convergence.nc")
-    _check_outputs(make_figure("convergence", tmp_path), tmp_path, "convergence")
+    _check_outputs(make_figure("convergence", tmp_path, dpi=DPI), tmp_path, "convergence")
 
 
 def test_fig10_from_stored_energy_when_no_strain_pd(tmp_path):
     cube_fig10(with_pd=False).to_netcdf(tmp_path / "fig10.nc")
-    _check_outputs(make_figure("fig10", tmp_path), tmp_path, "fig10")
+    _check_outputs(make_figure("fig10", tmp_path, dpi=DPI), tmp_path, "fig10")
 
 
 def test_fig6_labels_and_legend():
@@ -301,7 +302,7 @@ def test_missing_store_message(tmp_path):
 def test_all_skips_missing(tmp_path, capsys):
     cube_fig7().to_netcdf(tmp_path / "fig7.nc")
     cube_fig11().to_netcdf(tmp_path / "fig11.nc")
-    paths = make_figure("all", tmp_path)
+    paths = make_figure("all", tmp_path, dpi=DPI)
     assert sorted(Path(p).name for p in paths) == ["fig11.pdf", "fig11.png", "fig7.pdf",
                                                    "fig7.png"]
     err = capsys.readouterr().err
@@ -310,7 +311,7 @@ def test_all_skips_missing(tmp_path, capsys):
 
 def test_unknown_cube_gets_generic_figure(tmp_path):
     cube_fig7().to_netcdf(tmp_path / "quickstart.nc")
-    _check_outputs(make_figure("quickstart", tmp_path), tmp_path, "quickstart")
+    _check_outputs(make_figure("quickstart", tmp_path, dpi=DPI), tmp_path, "quickstart")
 
 
 CAMPAIGNS = sorted((Path(__file__).resolve().parents[1] / "campaigns").glob("*.yaml"))
