@@ -42,6 +42,13 @@ def plan(campaign: Campaign, store: Store, *, force: bool = False):
     return tasks, todo, states
 
 
+def stale_keys(campaign: Campaign, store: Store) -> list[str]:
+    """Keys of the campaign's valid records computed by other kernel code (see
+    pipeline.store.kernel_hash); ``force=True`` recomputes them."""
+    keys = {t.key for t in expand(campaign)}
+    return sorted(k for k in keys if store.inspect(k)[1])
+
+
 def run_campaign(path, *, workers: int = 2, scheduler: str | None = None, force: bool = False,
                  results: str | os.PathLike | None = None, progress: bool = True,
                  strict: bool = False) -> xr.Dataset:
@@ -95,7 +102,8 @@ def run_campaign(path, *, workers: int = 2, scheduler: str | None = None, force:
 
 
 def status(path, *, results: str | os.PathLike | None = None) -> dict:
-    """Counts of the campaign's unique tasks by state: done, failed, missing, corrupt, total."""
+    """Counts of the campaign's unique tasks by state: done, failed, missing, corrupt, total,
+    and stale (done or failed records computed by other kernel code than the current one)."""
     campaign = _campaign(path)
     store = Store(results)
     _, _, states = plan(campaign, store)
@@ -103,6 +111,7 @@ def status(path, *, results: str | os.PathLike | None = None) -> dict:
     for s in states.values():
         counts[s] += 1
     counts["total"] = len(states)
+    counts["stale"] = len(stale_keys(campaign, store))
     return counts
 
 

@@ -113,6 +113,10 @@ def main(argv=None) -> int:
             print(f"{cube.attrs['campaign']}: {len(status)} tasks, "
                   f"{len(status) - n_failed} with results, {n_failed} failed/missing -> "
                   f"{Store(args.results).cube_path(cube.attrs['campaign'])}")
+            n_stale = int(cube.attrs.get("n_stale_records", 0))
+            if n_stale:
+                _err(f"warning: {n_stale} record(s) were computed by other kernel code than the "
+                     "current one (see `status`); --force recomputes them")
             return 1 if n_failed else 0
         if args.command == "status":
             counts = api.status(args.file, results=args.results)

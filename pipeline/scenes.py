@@ -120,8 +120,11 @@ def energy(params: dict) -> dict:
     mu, pref = dipoles_of(params, n)
     message = ""
     ep = _tuned(s.box, n, mu, accuracy=params["accuracy"], prefactor=pref)
+    status = "converged"
     if params["induction"]:
         mu, message = _induce(params, s, mu, ep)
+        if "NOT converged" in message:
+            status = "not-converged"
     efv = ewald.dipolar(s.positions, mu, s.box, params=ep, boundary=params["boundary"],
                         prefactor=pref)
     volume = float(np.prod(s.box))
@@ -130,7 +133,7 @@ def energy(params: dict) -> dict:
            "P_xy": (w[0, 0] + w[1, 1]) / (2 * volume), "mu": float(np.sqrt(np.mean(mu**2))),
            "force_rms_error": ep.est_force_error, "n_force_evals": 1.0,
            "alpha": ep.alpha, "r_cut": ep.r_cut, "k_max": _k_max(ep)}
-    return {"outputs": out, "status": "converged", "message": message}
+    return {"outputs": out, "status": status, "message": message}
 
 
 def _induce(params, s, mu0, ep):
@@ -141,7 +144,11 @@ def _induce(params, s, mu0, ep):
     mu, info = induction.induce(s.positions, s.box, mu0=mu0, alpha_p=alpha_p,
                                 eps_m=params["eps_m"], params=ep, boundary=params["boundary"],
                                 tol=1e-10)
-    return mu, f"induction: {info}"
+    # DESIGN.md section 3: when induction is on, its size is reported
+    msg = (f"induction ({info.get('method', '?')}): {info.get('iterations', '?')} iterations, "
+           f"max |mu - mu0|/mu0 = {info.get('max_rel_change', float('nan')):.3e}"
+           + ("" if info.get("converged", True) else ", NOT converged"))
+    return mu, msg
 
 
 # --- convergence (Ewald accuracy vs run time) ------------------------------------------------

@@ -127,6 +127,19 @@ def code_revision() -> dict:
 
 
 @functools.lru_cache(maxsize=1)
+def kernel_hash() -> str:
+    """SHA-256 (first 16 hex digits) of the kernel's source files: stored in every record so a
+    record computed by other kernel code is reported as stale, never silently reused unnoticed
+    (the task key deliberately excludes code: see pipeline.keys)."""
+    import kernel
+    h = hashlib.sha256()
+    for path in sorted(Path(kernel.__file__).resolve().parent.glob("*.py")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
 def package_versions() -> dict:
     """Versions of Python and the packages the results depend on."""
     from importlib import metadata
@@ -210,6 +223,7 @@ class Store:
             "code_revision": code_revision()["revision"],
             "code_commit": code_revision()["commit"],
             "code_dirty": int(code_revision()["dirty"]),
+            "kernel_hash": kernel_hash(),
             "package_versions": json.dumps(package_versions(), sort_keys=True),
         })
         self.tasks_dir.mkdir(parents=True, exist_ok=True)
@@ -247,13 +261,18 @@ class Store:
 
     def state(self, key: str) -> str:
         """'done' (valid record, not failed), 'failed', 'corrupt' or 'missing'."""
+        return self.inspect(key)[0]
+
+    def inspect(self, key: str) -> tuple[str, bool]:
+        """(state, stale): stale when a valid record was computed by other kernel code."""
         try:
             ds = self.read_record(key)
         except StoreCorrupted:
-            return "corrupt"
+            return "corrupt", False
         if ds is None:
-            return "missing"
-        return "failed" if ds.attrs.get("status") == "failed" else "done"
+            return "missing", False
+        stale = ds.attrs.get("kernel_hash") != kernel_hash()
+        return ("failed" if ds.attrs.get("status") == "failed" else "done"), stale
 
     # cube
     def assemble(self, campaign: Campaign, tasks, *, scene_outputs=()) -> xr.Dataset:
@@ -286,6 +305,8 @@ class Store:
             else:
                 union[d] = np.unique(np.concatenate(arrays))
         n = len(tasks)
+        n_stale = sum(1 for ds in records.values()
+                      if ds is not None and ds.attrs.get("kernel_hash") != kernel_hash())
         status = np.full(shape, "missing", dtype=object)
         message = np.full(shape, "", dtype=object)
         keys = np.full(shape, "", dtype=object)
@@ -339,6 +360,7 @@ class Store:
             "campaign": campaign.name, "scene": campaign.scene,
             "campaign_source": str(campaign.source), "campaign_text": campaign.text,
             "n_tasks": n, "status_counts": json.dumps(counts, sort_keys=True),
+            "kernel_hash": kernel_hash(), "n_stale_records": n_stale,
             "code_revision": rev["revision"], "code_commit": rev["commit"],
             "code_dirty": int(rev["dirty"]),
             "package_versions": json.dumps(package_versions(), sort_keys=True),

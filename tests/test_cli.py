@@ -54,7 +54,7 @@ def test_campaign_status_report_end_to_end(write_campaign, results, capsys):
     path = write_campaign(TINY, name="tiny")
     assert cli.main(["status", str(path)]) == 0
     assert capsys.readouterr().out.split() == ["done", "0", "failed", "0", "missing", "4",
-                                               "corrupt", "0", "total", "4"]
+                                               "corrupt", "0", "total", "4", "stale", "0"]
     env = dict(os.environ, ELECTROSTRICTION_RESULTS=str(results),
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     run = subprocess.run([sys.executable, "-m", "pipeline", "campaign", str(path),

@@ -156,3 +156,12 @@ def test_run_log_is_append_only(results):
     with open(store.run_log, "a") as fh:
         fh.write('{"event": "trunc')  # a line cut by a kill is skipped, not fatal
     assert [r["n"] for r in store.runs()] == [1, 2]
+
+
+def test_records_of_other_kernel_code_are_reported_stale(filled, monkeypatch):
+    store, c, tasks = filled
+    assert store.inspect(tasks[0].key) == ("done", False)
+    monkeypatch.setattr("pipeline.store.kernel_hash", lambda: "another-kernel")
+    assert store.inspect(tasks[0].key) == ("done", True)  # still usable, but flagged
+    cube = store.assemble(c, tasks)
+    assert cube.attrs["n_stale_records"] == 3
