@@ -187,8 +187,11 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
     dt : time step [s] (default the paper's 380 ps) or "auto" (min(380 ps, safe step)).
     temperature : [K] (default 300); t_equil (Delta tau, default 380 ns) and t_gather (Delta t,
         default 38 ns) [s] as in Section 5.
-    s : relative box increment (default 1e-3, see DEFAULT_S); refine_s halves it at every sign
-        change of Delta P and stops when it drops below s_min (default 1e-6).
+    s : box increment as a fraction of L_z0 (default 1e-3, see DEFAULT_S): each cycle the strain
+        moves by +-s; refine_s halves s at every sign change of Delta P and stops when it drops
+        below s_min (default 1e-6). The time step is checked against the stiffest mode of the
+        start; later stiffening on the way to clamping shows up as a blow-up (kinetic energy
+        above 50 times thermal), classified as clamped when dipolar energy was released.
     max_cycles : cycles before giving up (status not-converged; default 400).
     n_window : cycles of the convergence test and of the final average (default 8).
     seed : Maxwell-Boltzmann velocities. record : keep the time series (paper Fig. 5).
