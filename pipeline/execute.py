@@ -126,8 +126,14 @@ def run_tasks(tasks, *, on_result, workers: int = 2, scheduler: str | None = Non
         raise ValueError(f"workers must be at least 1, got {workers}")
     from distributed import Client, LocalCluster, as_completed
 
-    # compile once here, before any worker exists (numba issue 4807)
-    timings["warmup"] = warm_up(tasks[0].scene, tasks[0].params)
+    # compile once here, before any worker exists (numba issue 4807): one tiny task per
+    # distinct code path (random insertion, md vs quasistatic, induction)
+    paths = {}
+    for t in tasks:
+        p = t.params
+        paths.setdefault((t.scene, p.get("lattice") == "random", p.get("method"),
+                          p.get("induction")), t)
+    timings["warmup"] = sum(warm_up(t.scene, t.params) for t in paths.values())
 
     t0 = time.perf_counter()
     cluster = None
