@@ -2,8 +2,10 @@
 # for the FCC composite at E = 200 MV/m. The only md campaign (trajectory scene, Nose-Hoover
 # NVT at h = 380 ps, the paper's 380 ns equilibration + 38 ns statistics per cycle); N is kept
 # small (FCC n_cells = 3, the smallest the bond network allows). At Y = 0.1 MPa the SI strain
-# is ~1e-4, so the box increment s is 5e-6 (the default 1e-3 would overshoot in one cycle):
-# the strain climbs over ~15 cycles, then bounces by +-s around the balance point.
+# is ~1e-4, so the box increment s is 1e-5 (the default 1e-3 would overshoot in one cycle):
+# the strain climbs over ~11 cycles, then bounces by +-s around the balance point until the
+# bounce test stops it. Measured with s = 5e-6: 30 cycles (33,000 steps), 6.5 min, strain
+# 1.125e-4 (converged).
 #   python -m pipeline campaign fig5.yaml && python -m pipeline figure fig5
 name: fig5
 scene: trajectory
@@ -20,5 +22,5 @@ params:
   method: md
   temperature: 300.0  # K
   dt: 380.0e-12       # s (paper section 5)
-  s: 5.0e-6           # relative box increment per cycle
-  max_cycles: 60
+  s: 1.0e-5           # relative box increment per cycle
+  max_cycles: 40

@@ -4,7 +4,7 @@
 # SI strains are ~1e-4..1e-3 here (far below the paper's 10-50 %): see paper-scale.yaml.
 # E = 0 tasks are free (strain 0). Random: 2 seeds (mean and standard error in the figure);
 # the perfect lattices do not depend on the seed or on N (every particle equivalent), so N is
-# sized for the random composite. 216 tasks: 180 with a field; a perfect-lattice quasistatic
+# sized for the random composite. 144 tasks: 120 with a field; a perfect-lattice quasistatic
 # task takes ~1.7 s (measured, N <= 250), the random ones dominate.
 #   python -m pipeline campaign fig6.yaml && python -m pipeline figure fig6
 name: fig6

@@ -298,6 +298,15 @@ def _title_note(notes):
     return ("  [first of: " + ", ".join(notes) + "]") if notes else ""
 
 
+def _suptitle(fig, text, **kw):
+    """Figure title with each line wrapped to the figure's width (about 14 characters/inch)."""
+    import textwrap
+
+    width = max(40, int(fig.get_figwidth() * 14))
+    lines = [w for line in str(text).split("\n") for w in (textwrap.wrap(line, width) or [""])]
+    return fig.suptitle("\n".join(lines), **kw)
+
+
 def _add_bad_legend(ax, any_bad):
     if any_bad:
         ax.plot([], [], ls="none", marker="x", color="grey", ms=9, mew=1.5,
@@ -367,6 +376,7 @@ def _strain_vs_field(ds, title):
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     maxwell = _maxwell_overlay(ds)
     notes = []
+    twins = []
     for ax, b in zip(axes, panels):
         any_bad = False
         bsel = {"boundary": b} if b is not None else {}
@@ -386,6 +396,7 @@ def _strain_vs_field(ds, title):
                 # a twin axis keeps both readable.
                 ax2 = ax.twinx()
                 ax2.plot(xm, ym, **MAXWELL_STYLE)
+                twins.append((ax, ax2, ym))
                 ax2.set_ylabel(r"Maxwell strain $\Sigma_M$ [%] (eqn 47)", color="green")
                 ax2.tick_params(axis="y", colors="green")
                 ax.plot([], [], label=r"Maxwell $\Sigma_M$ (right axis)", **MAXWELL_STYLE)
@@ -398,7 +409,14 @@ def _strain_vs_field(ds, title):
         _sci_y(ax)
         ax.set_title(f"boundary: {b if b is not None else param(ds, 'boundary', '?')}")
         ax.legend(fontsize=8)
-    fig.suptitle(f"{title}\n{_param_note(ds)}{_title_note(notes)}", fontsize=10)
+    for ax, ax2, ym in twins:
+        # Align the zero of the Maxwell axis with the strain axis' zero.
+        lo, hi = ax.get_ylim()
+        m = float(np.nanmin(ym))
+        if lo < 0 < hi and m < 0:
+            r = m / lo
+            ax2.set_ylim(lo * r, hi * r)
+    _suptitle(fig, f"{title}\n{_param_note(ds)}{_title_note(notes)}", fontsize=10)
     return fig
 
 
@@ -442,7 +460,7 @@ def fig7(ds):
     ax.set_ylabel(r"strain $\Sigma_z$ [%]")
     _sci_y(ax)
     ax.legend(fontsize=9)
-    fig.suptitle("Fig. 7: BCC strain vs field at two volume fractions\n"
+    _suptitle(fig, "Fig. 7: BCC strain vs field at two volume fractions\n"
                  f"{_param_note(ds, ('Y', 'eps_p', 'eps_m', 'N'))}"
                  f"{_title_note(notes)}", fontsize=10)
     return fig
@@ -492,7 +510,7 @@ def fig8(ds):
     _sci_y(ax)
     ax.legend(fontsize=9)
     nseed = ds.sizes.get("seed", 1)
-    fig.suptitle(f"Fig. 8: strain vs randomness (mean of {nseed} seed(s), standard error)\n"
+    _suptitle(fig, f"Fig. 8: strain vs randomness (mean of {nseed} seed(s), standard error)\n"
                  f"{_param_note(ds)}{_title_note(notes)}", fontsize=10)
     return fig
 
@@ -571,7 +589,7 @@ def fig9(ds):
         ax.set_title(f"boundary: {b if b is not None else param(ds, 'boundary', '?')}")
         ax.legend(fontsize=8, title=r"open $\triangledown$: $\ell_{max}$, "
                   r"open $\triangle$: $\ell_{min}$", title_fontsize=8)
-    fig.suptitle("Fig. 9: electrostatic energy per particle vs initial distortion\n"
+    _suptitle(fig, "Fig. 9: electrostatic energy per particle vs initial distortion\n"
                  f"{_param_note(ds)}{_title_note(notes)}", fontsize=10)
     return fig
 
@@ -666,7 +684,7 @@ def fig10(ds):
             lbl = f"({letters[c]}) {_style(lat)['label']}"
             ax.set_title(lbl + (f", boundary: {b}" if b is not None else ""), fontsize=10)
             ax.legend(fontsize=7)
-    fig.suptitle("Fig. 10: strain vs initial distortion, elongation windows shaded\n"
+    _suptitle(fig, "Fig. 10: strain vs initial distortion, elongation windows shaded\n"
                  f"{_param_note(ds)}{_title_note(notes)}", fontsize=10)
     return fig
 
@@ -754,7 +772,7 @@ def fig11(ds):
         axb.set_ylabel(r"critical field $E_c$ [MV/m] (eqn A5, printed)")
         axb.set_title(_param_note(ds, ("Y", "eta", "eps_p", "eps_m")) + " (closed form)",
                       fontsize=8)
-    fig.suptitle("Fig. 11: clamping stability function and critical field", fontsize=11)
+    _suptitle(fig, "Fig. 11: clamping stability function and critical field", fontsize=11)
     return fig
 
 
@@ -795,7 +813,7 @@ def fig5(ds):
     bot.set_ylabel(r"strain $\Sigma_z$ [%]")
     _sci_y(bot)
     bot.set_xlabel(f"time [{unit}]")
-    fig.suptitle("Fig. 5: pressures and strain during the Appendix B protocol\n"
+    _suptitle(fig, "Fig. 5: pressures and strain during the Appendix B protocol\n"
                  f"lattice {param(ds, 'lattice', '?')}, "
                  f"{_param_note(ds)}{_title_note(notes)}", fontsize=10)
     return fig
@@ -910,7 +928,7 @@ def fig4(ds, *, max_beads=1200):
         if k == 1:
             fig.colorbar(sc, ax=ax, shrink=0.6, label="height z [µm]")
     strain = float(np.ravel(ds["strain"].values)[0]) if "strain" in ds else float("nan")
-    fig.suptitle(f"Fig. 4: {lat.upper()} bead-spring model, N = {len(p0)}, "
+    _suptitle(fig, f"Fig. 4: {lat.upper()} bead-spring model, N = {len(p0)}, "
                  f"{_param_note(ds, ('E', 'Y', 'eta'))}; strain = {100 * strain:.3g} %"
                  "\nbeads coloured by height, springs green, dipoles pink", fontsize=10)
     return fig
@@ -1005,7 +1023,7 @@ def fig_convergence(ds):
         ax.set_ylabel(r"|strain - strain$_{ref}$| [1]")
         ax.set_title("solver settings (reference: the longest run)", fontsize=10)
     ref_acc = param(ds, "reference_accuracy")
-    fig.suptitle("Convergence: error against run time"
+    _suptitle(fig, "Convergence: error against run time"
                  + (f" (reference accuracy {float(ref_acc):.0e})" if ref_acc else "")
                  + f"\n{_param_note(ds)}", fontsize=10)
     return fig
@@ -1042,7 +1060,7 @@ def fig_stability(ds):
     counts = {}
     for row in rows:
         counts[row[1]] = counts.get(row[1], 0) + 1
-    fig.suptitle("Stability campaign: outcome per case  ("
+    _suptitle(fig, "Stability campaign: outcome per case  ("
                  + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) + ")",
                  fontsize=10)
     return fig
@@ -1091,7 +1109,7 @@ def fig_generic(ds):
         ax.set_xlabel(f"{xdim} [{xunit}]" if xunit else xdim)
     ax.set_ylabel(f"{var} [{unit}]" if unit else var)
     _sci_y(ax)
-    fig.suptitle(f"{ds.attrs.get('name', '')} {ds.attrs.get('description', '')}".strip()
+    _suptitle(fig, f"{ds.attrs.get('name', '')} {ds.attrs.get('description', '')}".strip()
                  or var, fontsize=10)
     return fig
 
