@@ -25,10 +25,18 @@ tune pick (with its error) and the chosen one are printed. The machine may be sh
 """
 from __future__ import annotations
 
+import os
+
+# Numba's OpenMP layer spins idle threads by default; on a machine shared with other processes
+# (the normal case for sweeps) a spinning thread holds a core while the thread it waits for is
+# descheduled, and 2 threads ran 5-10x slower than 1 (measured 2026-12-13: 96 ms vs 16 ms median,
+# BCC N=1024); with passive waiting 2 threads were faster than 1. Must be set before the first
+# parallel region runs; an explicit user setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import argparse
 import json
 import math
-import os
 import platform
 import resource
 import sys
@@ -444,6 +452,7 @@ def main(argv=None) -> int:
         return 2
     _print(f"bench: {platform.node()} {platform.processor() or platform.machine()} cpus={os.cpu_count()} "
            f"numba {numba.__version__} numpy {np.__version__} threads {args.threads} "
+           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')} "
            f"load {os.getloadavg() if hasattr(os, 'getloadavg') else 'n/a'}")
     records = []
     t0 = time.perf_counter()
