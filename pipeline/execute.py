@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+import threading
 import time
 import traceback
 
@@ -83,6 +84,9 @@ def warm_up(scene: str, params: dict) -> float:
 class Progress:
     """Plain-text progress on stderr: done/total, failures, elapsed and estimated time left."""
 
+    HEARTBEAT = 30.0
+    """Seconds between lines while no task finishes (long tasks: the run is still alive)."""
+
     def __init__(self, total: int, *, label: str = "", stream=None, enabled: bool = True):
         self.total, self.label = total, label
         self.stream = stream or sys.stderr
@@ -91,23 +95,40 @@ class Progress:
         self.t0 = time.perf_counter()
         self._last = 0.0
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        if self.enabled:
+            threading.Thread(target=self._heartbeat, daemon=True).start()
+
+    def _heartbeat(self):
+        while not self._stop.wait(1.0 if self.tty else 5.0):
+            with self._lock:
+                now = time.perf_counter()
+                if now - self._last >= (1.0 if self.tty else self.HEARTBEAT):
+                    self._last = now
+                    self._print(now)
+
+    def close(self):
+        self._stop.set()
 
     def update(self, *, failed: bool) -> None:
-        self.done += 1
-        self.failed += int(failed)
-        now = time.perf_counter()
-        if self.enabled and (self.tty or now - self._last > 2.0 or self.done == self.total):
-            self._last = now
-            self._print(now)
+        with self._lock:
+            self.done += 1
+            self.failed += int(failed)
+            now = time.perf_counter()
+            if self.enabled and (self.tty or now - self._last > 2.0 or self.done == self.total):
+                self._last = now
+                self._print(now)
 
     def _print(self, now):
         elapsed = now - self.t0
-        left = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
+        left = elapsed / self.done * (self.total - self.done) if self.done else None
         width = 24
         fill = int(width * self.done / self.total)
         bar = "#" * fill + "." * (width - fill)
+        eta = f"~{left:.0f} s left" if left is not None else "time left unknown"
         text = (f"{self.label} [{bar}] {self.done}/{self.total} done, {self.failed} failed, "
-                f"{elapsed:.0f} s elapsed, ~{left:.0f} s left")
+                f"{elapsed:.0f} s elapsed, {eta}")
         end = "" if self.tty and self.done < self.total else "\n"
         self.stream.write(("\r" if self.tty else "") + text + end)
         self.stream.flush()
@@ -133,7 +154,14 @@ def run_tasks(tasks, *, on_result, workers: int = 2, scheduler: str | None = Non
         p = t.params
         paths.setdefault((t.scene, p.get("lattice") == "random", p.get("method"),
                           p.get("induction")), t)
+    def say(text):
+        if progress:
+            print(f"{label}: {text}", file=sys.stderr, flush=True)
+    say(f"{len(tasks)} task(s) to run; compiling/loading Numba code here first "
+        f"({len(paths)} tiny task(s))")
     timings["warmup"] = sum(warm_up(t.scene, t.params) for t in paths.values())
+    say(f"warm-up {timings['warmup']:.1f} s; starting "
+        + (f"on {scheduler}" if scheduler else f"{workers} local worker process(es)"))
 
     t0 = time.perf_counter()
     cluster = None
@@ -166,6 +194,7 @@ def run_tasks(tasks, *, on_result, workers: int = 2, scheduler: str | None = Non
             bar.update(failed=result.get("status") == "failed")
             fut.release()
     finally:
+        bar.close()
         timings["run"] = time.perf_counter() - t1
         client.close()
         if cluster is not None:
