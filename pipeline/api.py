@@ -6,9 +6,15 @@
     api.status("quickstart.yaml")                            # {'done': .., 'missing': .., ...}
     api.figure("fig10")                                      # Engineer F's figures
 
+In a script (not a notebook) call these under ``if __name__ == "__main__":``: the local dask
+workers are spawned processes that re-import the main module.
+
 The runner is ``expand -> drop done -> dask map -> write atomically -> assemble``
 (STYLE.md point 10): a task is done when its record exists, re-checks and is not failed.
 Failed and corrupt records are recomputed by the next run; ``force=True`` recomputes all.
+Records computed by other kernel code are reused but counted as ``stale`` (status, cube attrs).
+Two campaigns running at once on one store may both compute a shared missing task; both writes
+are atomic and identical, so the store stays consistent.
 """
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ A campaign file::
       ell: {start: 0.4, stop: 2.5, num: 22}    # or {start, stop, step}, or an explicit list
     params:                       # scalars, SI units; any grid axis may instead be fixed here
       E: 250.0e6
-    seeds: 3                      # replicas: a `seed` axis 0..2 (the last dim)
+    seeds: 3                      # replicas: a `seed` axis 0..2 (the last dim); 1: no axis
 
 Everything is checked before any task runs; the first problem is raised as one
 :class:`~pipeline.errors.CampaignError` naming the file, the key and the reason
@@ -20,8 +20,17 @@ nothing is written. Checks are small named validators (``_number``, ``_integer``
 (STYLE.md point 8).
 
 Defaults (``PARAMS[name].default``) are the paper's wherever the paper states a value; the
-``source`` field of each spec says where the value comes from. Bare file names resolve in the
-project's ``campaigns/`` directory (:func:`resolve_path`).
+``source`` field of each spec says where the value comes from; ``python -m pipeline campaign
+--help`` prints the table (:func:`schema_table`). Bare file names resolve in the project's
+``campaigns/`` directory (:func:`resolve_path`).
+
+System size: ``N`` (default 1024, the paper's Fig. 4) is resolved per lattice to
+``n_cells = round((N/gamma)^(1/3))`` cells per edge (N = gamma n_cells^3 particles); random
+structures use N itself; ``n_cells`` may be given instead of N. Contradictions refused up front:
+eta at or above what the structure holds (SC pi/6, BCC sqrt(3) pi/8, FCC pi/(3 sqrt 2), random
+0.3), lattice distortions ell that make neighbours overlap, displacements with
+2 delta sigma + sigma > nearest-neighbour distance, spring scenes on lattices with fewer than
+3 cells per edge.
 """
 from __future__ import annotations
 
