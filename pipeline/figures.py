@@ -1046,9 +1046,12 @@ def fig_stability(ds):
         strain = (f"{100 * float(ds['strain'].isel(sel).values):.3g}"
                   if "strain" in ds and ds["strain"].isel(sel).ndim == 0 else "")
         msg = str(ds["message"].isel(sel).values) if "message" in ds else ""
-        rows.append([case or "(single case)", status, strain, msg[:70]])
+        if len(msg) > 75:
+            # converged: the start says how; otherwise the end says what went wrong.
+            msg = msg[:72] + "..." if status == "converged" else "..." + msg[-72:]
+        rows.append([case or "(single case)", status, strain, msg])
     n = len(rows)
-    fig = Figure(figsize=(13, 1.2 + 0.32 * (n + 1)), layout="constrained")
+    fig = Figure(figsize=(13, 0.8 + 0.2 * (n + 1)), layout="constrained")
     ax = fig.subplots()
     ax.set_axis_off()
     table = ax.table(cellText=rows, colLabels=["case", "status", "strain [%]", "message"],
