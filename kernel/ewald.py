@@ -1053,6 +1053,10 @@ def _cost(n, box, r_cut, k_max):
     return real + n * nk * _COST_KP
 
 
+R_CUT_MARGIN = 0.97
+"""Largest r_cut as a fraction of half the shortest side (see ``tune``)."""
+
+
 def tune(box, n, mu_rms, *, accuracy, prefactor, energy_accuracy=None, pressure_accuracy=None,
          n_alpha=160) -> EwaldParams:
     """Cheapest (alpha, r_cut, k_max) meeting a relative RMS force target.
@@ -1081,7 +1085,9 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, energy_accuracy=None, pressure_
     # aim the estimate at _TUNE_MARGIN x target: the estimates scatter by +-30 % around the measured
     # error (perturbed lattices in L_z/L_x = 0.4 boxes came out 4 % above a target met exactly)
     target = _TUNE_MARGIN * accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
-    rc_max = 0.5 * box.min() * (1.0 - 1e-9)
+    # 3 % below the minimum-image limit: the solvers keep parameters until a side moves by 1 %
+    # (forcefield.EwaldTuner), so the box may shrink a little under fixed parameters.
+    rc_max = 0.5 * box.min() * R_CUT_MARGIN
     # grid: alpha (rows) x budget split s (columns), everything vectorised
     al = np.geomspace(0.3 / d, 40.0 / d, n_alpha)[:, None]
     s = np.array([0.2, 0.35, 0.5, 0.65, 0.8])[None, :]

@@ -8,7 +8,7 @@ which the solvers build the pressure tensor (eqns 43-46).
 Ewald parameters depend on the box. Every solver changes the box (Appendix B stage 4; the
 quasistatic root search), and parameters tuned for another box are stale (espresso issues 2291,
 3920: accuracy silently lost after a deformation; r_cut may exceed half a shrunken side).
-``EwaldTuner`` retunes (``ewald.tune``, analytic Wang-Holm estimates, about 0.1 s) whenever the
+``EwaldTuner`` retunes (``ewald.tune`` or ``pme.tune``, analytic error estimates, about 0.1-0.2 s) whenever the
 box has moved by more than ``retune_rtol`` (default 1 %) in any side since the last tune, or when
 r_cut no longer fits the box; in between, the estimated error changes by well under its own
 uncertainty, and keeping parameters fixed keeps P_z - P_xy a smooth function of the box for the
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kernel import core, dipoles, ewald, springs, theory
+from kernel import core, dipoles, ewald, pme, springs, theory
 from kernel.efv import EFV
 
 __all__ = ["Model", "Evaluation", "build_model", "evaluate", "EwaldTuner", "force_function",
@@ -47,6 +47,7 @@ class Model:
     Y_target [Pa] the modulus chi was calibrated to (eqn 31 composite modulus by default).
     E [V/m] applied field; mu (N,) [C m] bare dipoles (eqn 15); prefactor [m/F] 1/(4 pi eps0 eps_m);
     boundary: one of ``ewald.BOUNDARIES``; accuracy: relative RMS Ewald force error.
+    el_method: "ewald" (plain structure-factor Ewald) or "pme" (smooth PME, ``kernel.pme``).
     sigma [m]; mass [kg] per particle; core: ``core.CoreParams``; induction: mutual induction
     (eqn 14) on/off, with alpha_p [C m^2/V] and eps_m [1]. kind, eta, ell, delta: structure labels.
     """
@@ -73,6 +74,7 @@ class Model:
     eta: float = float("nan")
     ell: float = 1.0
     delta: float = 0.0
+    el_method: str = "ewald"
 
     @property
     def n(self) -> int:
@@ -140,7 +142,7 @@ def stretched_box(box0, lam):
 
 def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACCURACY,
                 induction=False, density=DEFAULT_DENSITY, chi=None, core_skin=0.02,
-                host="slab") -> Model:
+                host="slab", el_method="auto") -> Model:
     """Model of one task from a ``lattice.Structure``.
 
     Parameters
@@ -157,6 +159,9 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     chi : spring constant [N/m] to use instead of the calibration (Y_MD is then measured).
     core_skin : range of the repulsive core beyond contact, fraction of sigma (default 0.02).
     host : dipole model of ``dipoles.dipole_moment`` ("slab", eqn 15, default).
+    el_method : "auto" (default), "ewald" or "pme". "auto" takes ``pme.choose_method`` (SPME from
+        N = 50 on, measured faster there by pipeline/bench.py), except with mutual induction,
+        whose self-consistent field (``ewald.field_z``) exists for plain Ewald only.
 
     The core's force scale F_c is twice the head-to-tail contact force 6 prefactor mu^2/sigma^4
     (an infinite chain pulls with about 1.2 times the pair force) or the spring force chi sigma,
@@ -172,6 +177,13 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
         raise ValueError(f"Y and density must be > 0: got Y={Y!r} Pa, density={density!r} kg/m^3")
     if not (0 < accuracy < 1):
         raise ValueError(f"accuracy must be a relative force error in (0, 1), got {accuracy!r}")
+    if el_method not in ("auto", "ewald", "pme"):
+        raise ValueError(f"unknown el_method {el_method!r}; allowed: 'auto', 'ewald', 'pme'")
+    if el_method == "pme" and induction:
+        raise ValueError("el_method='pme' cannot do mutual induction (needs ewald.field_z); "
+                         "use el_method='ewald' or 'auto'")
+    if el_method == "auto":
+        el_method = "ewald" if induction else pme.choose_method(structure.n, structure.box, accuracy)
     bonds, rest = springs.bond_network(structure)
     Y_target = theory.composite_modulus(Y=Y, eta=structure.eta)
     if chi is None:
@@ -193,7 +205,7 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
                  core=core.CoreParams(sigma=sigma, force_scale=f_c, skin=core_skin),
                  induction=bool(induction), alpha_p=alpha_p, eps_m=float(eps_m),
                  kind=structure.kind, eta=float(structure.eta), ell=float(structure.ell),
-                 delta=float(structure.delta))
+                 delta=float(structure.delta), el_method=el_method)
 
 
 @dataclass
@@ -216,8 +228,9 @@ class EwaldTuner:
         box = np.asarray(box, float)
         if (self._params is None or np.max(np.abs(box / self._box - 1.0)) > self.retune_rtol
                 or self._params.r_cut >= 0.5 * box.min()):
-            self._params = ewald.tune(box, self.model.n, self.model.mu_rms,
-                                      accuracy=self.model.accuracy, prefactor=self.model.prefactor)
+            tune = pme.tune if self.model.el_method == "pme" else ewald.tune
+            self._params = tune(box, self.model.n, self.model.mu_rms,
+                                accuracy=self.model.accuracy, prefactor=self.model.prefactor)
             self._box = box.copy()
             self.n_tunes += 1
         return self._params
@@ -249,8 +262,8 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
             # U_dd(mu) + prefactor |mu - mu0|^2 / (2 c), c = alpha_p / (4 pi eps0) (see induction)
             c = model.alpha_p * model.prefactor * model.eps_m
             u_pol = model.prefactor * float(np.sum((mu - model.mu) ** 2)) / (2.0 * c)
-        el = ewald.dipolar(positions, mu, box, params=ewald_params, boundary=model.boundary,
-                           prefactor=model.prefactor)
+        el = dipolar(positions, mu, box, params=ewald_params, boundary=model.boundary,
+                     prefactor=model.prefactor)
         el = EFV(el.energy + u_pol, el.forces, el.virial)
     else:
         el = EFV(0.0, np.zeros_like(positions), np.zeros((3, 3)))
@@ -258,6 +271,15 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
                       U_el=float(el.energy), U_core=float(co.energy), W_spring=sp.virial,
                       W_el=el.virial, W_core=co.virial, core_info=info, mu=mu,
                       params=ewald_params, induction_info=ind_info)
+
+
+def dipolar(positions, mu, box, *, params, boundary, prefactor) -> EFV:
+    """Dipolar energy/forces/virial with the method the parameters were tuned for:
+    ``pme.PMEParams`` -> smooth PME (``pme.dipolar_pme``), ``ewald.EwaldParams`` -> plain Ewald."""
+    if isinstance(params, pme.PMEParams):
+        return pme.dipolar_pme(positions, mu, box, params=params, boundary=boundary,
+                               prefactor=prefactor)
+    return ewald.dipolar(positions, mu, box, params=params, boundary=boundary, prefactor=prefactor)
 
 
 def force_function(model: Model, box, ewald_params=None, counter=None):

@@ -857,6 +857,12 @@ def calibrate_cost(repeats=7) -> dict:
     return dict(_COST)
 
 
+def _ewald_margin() -> float:
+    """The r_cut margin below half the shortest side shared with ``ewald.tune``."""
+    from .ewald import R_CUT_MARGIN
+    return R_CUT_MARGIN
+
+
 def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), r_cuts=None,
          rec_scale=1.0) -> PMEParams:
     """Cheapest (alpha, r_cut, mesh, order) for a relative RMS force accuracy.
@@ -878,7 +884,7 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), 
     target = accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
     d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
     if r_cuts is None:
-        r_cuts = np.append(d * np.arange(1.0, 6.01, 0.125), 0.5 * box.min() * (1 - 1e-9))
+        r_cuts = np.append(d * np.arange(1.0, 6.01, 0.125), 0.5 * box.min() * _ewald_margin())
     best = None
     for rc in r_cuts:
         if rc > 0.5 * box.min():

@@ -145,3 +145,27 @@ def test_induction_forces_are_gradient_of_polarisation_energy():
         xm[i, a] -= h
         fd = -(ff.evaluate(m, xp, m.box0, p).energy - ff.evaluate(m, xm, m.box0, p).energy) / (2 * h)
         assert_allclose(ev.forces[i, a], fd, rtol=1e-4, atol=1e-5 * np.abs(ev.forces).max())
+
+
+def test_auto_electrostatics_picks_pme_and_agrees_with_plain_ewald():
+    """The automatic choice (SPME from N = 50) must not change the physics: forces, U_el and the
+    pressure anisotropy that sets the strain agree with plain Ewald within the requested accuracy."""
+    from kernel import lattice, pme
+    from kernel.forcefield import EwaldTuner, build_model, evaluate
+    st = lattice.make_structure("bcc", eta=0.0083, sigma=200e-9, n_cells=4, delta=0.2, seed=3)
+    kw = dict(E=250e6, Y=0.1e6, eps_p=100.0, eps_m=2.0, boundary="vacuum-box", accuracy=1e-5)
+    m_auto = build_model(st, **kw)
+    m_ew = build_model(st, el_method="ewald", **kw)
+    assert m_auto.el_method == "pme" and m_ew.el_method == "ewald"
+    assert build_model(st, induction=True, **kw).el_method == "ewald"
+    p_auto = EwaldTuner(m_auto).params(st.box)
+    assert isinstance(p_auto, pme.PMEParams)
+    a = evaluate(m_auto, st.positions, st.box, p_auto)
+    b = evaluate(m_ew, st.positions, st.box, EwaldTuner(m_ew).params(st.box))
+    fs = 3 * m_ew.prefactor * m_ew.mu_rms ** 2 / (st.volume / st.n) ** (4 / 3)
+    rms = np.sqrt(np.mean(np.sum((a.forces - b.forces) ** 2, axis=1)))
+    assert rms < 2e-5 * fs
+    u_scale = m_ew.prefactor * m_ew.mu_rms ** 2 / (st.volume / st.n)
+    assert abs(a.U_el - b.U_el) / st.n < 1e-5 * u_scale
+    an = lambda W: W[2, 2] - 0.5 * (W[0, 0] + W[1, 1])
+    np.testing.assert_allclose(an(a.W_el), an(b.W_el), rtol=1e-3)
