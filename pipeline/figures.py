@@ -243,19 +243,28 @@ def _coord_values(ds, dim):
 
 
 def _strain_pct(ds, sel, keep, notes):
-    """(mean strain %, error %, bad-status mask) at selection ``sel``, seed-averaged."""
+    """(mean strain %, error %, bad) at selection ``sel``, seed-averaged over the converged
+    tasks only: a clamped/unstable/not-converged/failed task's strain is not a balance point
+    (a clamped solve may report 0), so it must not enter the mean. ``bad`` is None or
+    (mask of points with any such task, strain % of those tasks) for the grey markers."""
     s = _reduce_extra(ds["strain"].sel(sel), keep, notes)
     e = ds["strain_err"].sel(sel) if "strain_err" in ds else None
     if e is not None:
         e = _reduce_extra(e, keep, None)
-    m, err = seed_mean(s, e)
     bad = None
     if "status" in ds:
         st = _reduce_extra(ds["status"].sel(sel), keep, None)
-        badarr = np.isin(np.asarray(st.values).astype(str), BAD_STATUS)
-        if "seed" in st.dims:
-            badarr = badarr.any(axis=st.dims.index("seed"))
-        bad = badarr
+        badarr = xr.DataArray(np.isin(np.asarray(st.values).astype(str), BAD_STATUS),
+                              dims=st.dims)
+        raw = s.where(badarr)
+        s = s.where(~badarr)
+        if e is not None:
+            e = e.where(~badarr)
+        if "seed" in badarr.dims:
+            raw = raw.mean("seed", skipna=True)
+            badarr = badarr.any("seed")
+        bad = (np.asarray(badarr.values, bool), 100 * np.asarray(raw.values, float))
+    m, err = seed_mean(s, e)
     err_v = None if err is None else 100 * np.asarray(err.values, float)
     return 100 * np.asarray(m.values, float), err_v, bad
 
@@ -279,11 +288,36 @@ def _plot_series(ax, x, y, err, bad, style, ls="-"):
     st = dict(style)
     ms = st.pop("markersize", 6)
     ax.errorbar(x, y, yerr=err, ls=ls, ms=ms, capsize=3, lw=1.2, **st)
-    if bad is not None and np.any(bad):
-        ax.plot(np.asarray(x)[bad], np.asarray(y)[bad], ls="none", marker="x", color="grey",
+    if bad is not None and np.any(bad[0]):
+        mask, yb = bad
+        ax.plot(np.asarray(x)[mask], yb[mask], ls="none", marker="x", color="grey",
                 ms=ms + 4, mew=1.5, zorder=5)
         return True
     return False
+
+
+def _limit_to_values(ax, ys, errs):
+    """Set the y range from the central values (10 % margin, 0 included), not from the error
+    bars, so one huge stored error bar cannot flatten every curve; return True when some error
+    bar is clipped (the caller says so in the title)."""
+    ys = np.concatenate([np.ravel(y) for y in ys]) if ys else np.array([])
+    ys = ys[np.isfinite(ys)]
+    if ys.size == 0:
+        return False
+    lo, hi = min(ys.min(), 0.0), max(ys.max(), 0.0)
+    pad = 0.1 * (hi - lo) or 1e-12
+    lo, hi = lo - pad, hi + pad
+    clipped = False
+    for y, e in errs:
+        if e is None:
+            continue
+        y, e = np.ravel(y), np.ravel(e)
+        ok = np.isfinite(y) & np.isfinite(e)
+        if np.any((y[ok] - e[ok] < lo) | (y[ok] + e[ok] > hi)):
+            clipped = True
+    if clipped:
+        ax.set_ylim(lo, hi)
+    return clipped
 
 
 def _sci_y(ax):
@@ -310,7 +344,7 @@ def _suptitle(fig, text, **kw):
 def _add_bad_legend(ax, any_bad):
     if any_bad:
         ax.plot([], [], ls="none", marker="x", color="grey", ms=9, mew=1.5,
-                label="status not converged")
+                label="clamped/unstable/not converged\n(excluded from the mean)")
 
 
 # --------------------------------------------------------------------------------------------
@@ -381,11 +415,13 @@ def _strain_vs_field(ds, title):
         any_bad = False
         bsel = {"boundary": b} if b is not None else {}
         ymax = 0.0
+        drawn = []
         for lat in _lattices(ds):
             sel = {**bsel, **_lat_sel(ds, lat)}
             y, err, bad = _strain_pct(ds, sel, {"E"}, notes)
             x = np.asarray(ds["E"].values, float) / 1e6
             any_bad |= _plot_series(ax, x, y, err, bad, _style(lat))
+            drawn.append((y, err))
             if np.any(np.isfinite(y)):
                 ymax = max(ymax, np.nanmax(np.abs(y)))
         if maxwell is not None:
@@ -404,10 +440,12 @@ def _strain_vs_field(ds, title):
                 ax.plot(xm, ym, label=r"Maxwell $\Sigma_M$ (eqn 47)", **MAXWELL_STYLE)
         ax.axhline(0, color="0.6", lw=0.6)
         _add_bad_legend(ax, any_bad)
+        clipped = _limit_to_values(ax, [y for y, _ in drawn], drawn)
         ax.set_xlabel("E [MV/m]")
         ax.set_ylabel(r"strain $\Sigma_z$ [%]")
         _sci_y(ax)
-        ax.set_title(f"boundary: {b if b is not None else param(ds, 'boundary', '?')}")
+        ax.set_title(f"boundary: {b if b is not None else param(ds, 'boundary', '?')}"
+                     + (" (error bars clipped)" if clipped else ""))
         ax.legend(fontsize=8)
     for ax, ax2, ym in twins:
         # Align the zero of the Maxwell axis with the strain axis' zero.
@@ -487,6 +525,9 @@ def fig8(ds):
     ref = None
     if "random" in lattices:
         r = ds["strain"].sel(lattice="random")
+        if "status" in ds:  # converged tasks only, as in _strain_pct
+            st = np.asarray(ds["status"].sel(lattice="random").values).astype(str)
+            r = r.where(~xr.DataArray(np.isin(st, BAD_STATUS), dims=r.dims))
         r = _reduce_extra(r, {"delta"}, notes)
         vals = np.asarray(r.values, float)
         vals = vals[np.isfinite(vals)]
