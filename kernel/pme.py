@@ -618,6 +618,279 @@ def _scatter_and_sum(Fs, es, ws, nbr, pf, nnb):
     return e, w
 
 
+
+# --------------------------------------------------------------------------------------------
+# Real space, fast path (every axis has >= 5 cells): z-rows of cells, branch-free images,
+# tabulated radial functions, deterministic parallel reactions.
+#
+# The pair functions of REFERENCES.md are B = b(x)/r^3, C = c(x)/r^5, D = d(x)/r^7 with x = alpha r
+# and b = erfc + g, c = 3 erfc + g (3 + 2x^2), d = 15 erfc + g (15 + 10x^2 + 4x^4),
+# g = (2/sqrt(pi)) x exp(-x^2): smooth bounded functions of x, tabulated with cubic Hermite
+# interpolation (h = 1/256 on [0, 8]; absolute error < 1e-11 of their value at 0, checked in
+# tests/test_pme.py against scipy), so a pair costs one sqrt and one division instead of exp + erfc.
+def _bcd_table():
+    from scipy.special import erfc
+
+    h = _ERFCX_H
+    x = np.arange(0.0, _ERFCX_XMAX + 2 * h, h)
+    ex = np.exp(-x * x)
+    g = 2.0 / SQRT_PI * x * ex
+    e = erfc(x)
+    de = -2.0 / SQRT_PI * ex
+    dg = 2.0 / SQRT_PI * ex * (1.0 - 2.0 * x * x)
+    f = [e + g, 3 * e + g * (3 + 2 * x * x), 15 * e + g * (15 + x * x * (10 + 4 * x * x))]
+    df = [de + dg, 3 * de + dg * (3 + 2 * x * x) + g * 4 * x,
+          15 * de + dg * (15 + x * x * (10 + 4 * x * x)) + g * (20 * x + 16 * x**3)]
+    cols = []
+    for fi, dfi in zip(f, df):
+        f0, f1, d0, d1 = fi[:-1], fi[1:], dfi[:-1] * h, dfi[1:] * h
+        cols += [f0, d0, 3 * (f1 - f0) - 2 * d0 - d1, 2 * (f0 - f1) + d0 + d1]
+    return np.ascontiguousarray(np.stack(cols, axis=1))
+
+
+_BCD_TAB = _bcd_table()
+
+# Reactions of the half list go to a per-chunk force buffer; chunks are fixed row ranges (not
+# threads) and are summed in chunk order, so forces do not depend on the thread count.
+_REAL_CHUNKS = 8
+
+
+@njit(cache=True, inline="always")
+def _bcd_exact(x):
+    ex = math.exp(-x * x)
+    g = 2.0 / math.sqrt(math.pi) * x * ex
+    e = math.erfc(x)
+    x2 = x * x
+    return e + g, 3.0 * e + g * (3.0 + 2.0 * x2), 15.0 * e + g * (15.0 + x2 * (10.0 + 4.0 * x2))
+
+
+@njit(cache=True)
+def _row_stencil(nc, csize, rc):
+    """Half shell as z-rows of cells: (ox, oy, oz_lo, oz_hi) with offsets -2..2, the home row first
+    (oz from 0: the home cell, then j > i). Rows/ends whose gap to the home cell is >= r_cut are
+    dropped. Needs >= 5 cells along every axis (all 125 offsets distinct cells)."""
+    out = np.zeros((13, 4), dtype=np.int64)
+    nr = 0
+    rc2 = rc * rc
+    for ox in range(0, 3):
+        gx = max(abs(ox) - 1, 0) * csize[0]
+        for oy in range(-2, 3):
+            if ox == 0 and oy < 0:
+                continue
+            gy = max(abs(oy) - 1, 0) * csize[1]
+            lo = 3
+            hi = -3
+            for oz in range(-2, 3):
+                if ox == 0 and oy == 0 and oz < 0:
+                    continue
+                gz = max(abs(oz) - 1, 0) * csize[2]
+                if gx * gx + gy * gy + gz * gz < rc2:
+                    lo = min(lo, oz)
+                    hi = max(hi, oz)
+            if hi >= lo:
+                out[nr, 0] = ox
+                out[nr, 1] = oy
+                out[nr, 2] = lo
+                out[nr, 3] = hi
+                nr += 1
+    return out[:nr]
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, rows, L, alpha, rc, tab, R, es, ws, bad):
+    """Half-list real space over z-rows of cells; arrays sorted by cell (z fastest).
+
+    Row i collects the pairs with j in its half shell (each pair once): pass 1 tests the contiguous
+    particle range of each z-row with the periodic shift of the row known (no minimum-image
+    branches) and compacts the pairs inside r_cut; pass 2 evaluates them from the table.
+    F_i and the reactions -F_ij go to R[chunk], energy/virial to row i of es/ws.
+    """
+    n = xs.shape[0]
+    nch = R.shape[0]
+    n0, n1, n2 = nc[0], nc[1], nc[2]
+    Lx, Ly, Lz = L[0], L[1], L[2]
+    rc2 = rc * rc
+    ntab = tab.shape[0] - 1
+    for ch in prange(nch):
+        i0 = (ch * n) // nch
+        i1 = ((ch + 1) * n) // nch
+        Rc = R[ch]
+        for i in range(n):
+            Rc[i, 0] = 0.0
+            Rc[i, 1] = 0.0
+            Rc[i, 2] = 0.0
+        bj = np.empty(n + 1, dtype=np.int64)
+        bx = np.empty(n + 1)
+        by = np.empty(n + 1)
+        bz = np.empty(n + 1)
+        for i in range(i0, i1):
+            xi = xs[i]
+            yi = ys[i]
+            zi = zs[i]
+            cx = cxyz[i, 0]
+            cy = cxyz[i, 1]
+            cz = cxyz[i, 2]
+            m = 0
+            for r in range(rows.shape[0]):
+                ax = cx + rows[r, 0]
+                sx = 0.0
+                if ax >= n0:
+                    ax -= n0
+                    sx = Lx
+                ay = cy + rows[r, 1]
+                sy = 0.0
+                if ay >= n1:
+                    ay -= n1
+                    sy = Ly
+                elif ay < 0:
+                    ay += n1
+                    sy = -Ly
+                rowbase = (ax * n1 + ay) * n2
+                z_lo = cz + rows[r, 2]
+                z_hi = cz + rows[r, 3]  # inclusive
+                # up to three z pieces: below 0 (shift -Lz), inside, above n2 - 1 (shift +Lz)
+                for piece in range(3):
+                    if piece == 0:
+                        if z_lo >= 0:
+                            continue
+                        a = z_lo + n2
+                        b = min(z_hi, -1) + n2
+                        sz = -Lz
+                    elif piece == 1:
+                        a = max(z_lo, 0)
+                        b = min(z_hi, n2 - 1)
+                        sz = 0.0
+                        if a > b:
+                            continue
+                    else:
+                        if z_hi < n2:
+                            continue
+                        a = max(z_lo, n2) - n2
+                        b = z_hi - n2
+                        sz = Lz
+                    j0 = cstart[rowbase + a]
+                    j1 = cstart[rowbase + b + 1]
+                    if r == 0 and piece == 1 and a == cz:
+                        j0 = i + 1  # home cell: j > i only
+                    xo = xi - sx
+                    yo = yi - sy
+                    zo = zi - sz
+                    for j in range(j0, j1):
+                        dx = xo - xs[j]
+                        dy = yo - ys[j]
+                        dz = zo - zs[j]
+                        r2 = dx * dx + dy * dy + dz * dz
+                        bj[m] = j
+                        bx[m] = dx
+                        by[m] = dy
+                        bz[m] = dz
+                        if r2 < rc2:
+                            m += 1
+            mi = ms[i]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            e = 0.0
+            wxx = 0.0
+            wyy = 0.0
+            wzz = 0.0
+            wxy = 0.0
+            wxz = 0.0
+            wyz = 0.0
+            wzx = 0.0
+            wzy = 0.0
+            nb = 0
+            for q in range(m):
+                j = bj[q]
+                dx = bx[q]
+                dy = by[q]
+                dz = bz[q]
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 == 0.0:  # coincident dipoles: reported by the wrapper
+                    nb += 1
+                    continue
+                ir = 1.0 / math.sqrt(r2)
+                inv2 = ir * ir
+                ir3 = inv2 * ir
+                u = alpha * r2 * ir * 256.0
+                k = int(u)
+                if k < ntab:
+                    t = u - k
+                    fb = tab[k, 0] + t * (tab[k, 1] + t * (tab[k, 2] + t * tab[k, 3]))
+                    fc = tab[k, 4] + t * (tab[k, 5] + t * (tab[k, 6] + t * tab[k, 7]))
+                    fd = tab[k, 8] + t * (tab[k, 9] + t * (tab[k, 10] + t * tab[k, 11]))
+                else:
+                    fb, fc, fd = _bcd_exact(alpha * r2 * ir)
+                B = fb * ir3
+                C = fc * ir3 * inv2
+                D = fd * ir3 * inv2 * inv2
+                mm = mi * ms[j]
+                z2 = dz * dz
+                e += mm * (B - z2 * C)
+                tt = mm * (C - z2 * D)
+                gx_ = tt * dx
+                gy_ = tt * dy
+                gz_ = tt * dz + 2.0 * mm * C * dz
+                fx += gx_
+                fy += gy_
+                fz += gz_
+                wxx += dx * gx_
+                wyy += dy * gy_
+                wzz += dz * gz_
+                wxy += dx * gy_
+                wxz += dx * gz_
+                wyz += dy * gz_
+                wzx += dz * gx_
+                wzy += dz * gy_
+                Rc[j, 0] -= gx_
+                Rc[j, 1] -= gy_
+                Rc[j, 2] -= gz_
+            bad[i] = nb
+            Rc[i, 0] += fx
+            Rc[i, 1] += fy
+            Rc[i, 2] += fz
+            es[i] = e
+            ws[i, 0] = wxx
+            ws[i, 1] = wyy
+            ws[i, 2] = wzz
+            ws[i, 3] = wxy
+            ws[i, 4] = wxz
+            ws[i, 5] = wyz
+            ws[i, 6] = wzx
+            ws[i, 7] = wzy
+
+
+@njit(cache=True, parallel=True)
+def _reduce_chunks(R, order, F):
+    """F[order[i]] = sum_c R[c, i] in chunk order (parallel over particles, own rows)."""
+    nch = R.shape[0]
+    n = R.shape[1]
+    for i in prange(n):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for c in range(nch):
+            fx += R[c, i, 0]
+            fy += R[c, i, 1]
+            fz += R[c, i, 2]
+        o = order[i]
+        F[o, 0] = fx
+        F[o, 1] = fy
+        F[o, 2] = fz
+
+
+@njit(cache=True)
+def _sum_rows(es, ws):
+    """Serial fixed-order energy/virial sums over rows."""
+    e = 0.0
+    w = np.zeros(8)
+    for i in range(es.shape[0]):
+        e += es[i]
+        for a in range(8):
+            w[a] += ws[i, a]
+    return e, w
+
+
 _STENCIL_CACHE: dict = {}
 _CAP_HINT: dict = {}
 
@@ -641,12 +914,13 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     while nc.prod() > max(125, 2 * n) and nc.max() > 5:
         nc = np.where(nc == nc.max(), np.maximum(5, nc // 2), nc)
     csize = box / nc
-    key = (tuple(nc), tuple(np.round(csize, 12)), float(r_cut))
+    fast = bool(nc.min() >= 5)
+    key = (fast, tuple(nc), tuple(np.round(csize, 12)), float(r_cut))
     if key not in _STENCIL_CACHE:
         if len(_STENCIL_CACHE) > 32:
             _STENCIL_CACHE.clear()
-        _STENCIL_CACHE[key] = _stencil(nc, csize, float(r_cut))
-    sten, scnt = _STENCIL_CACHE[key]
+        _STENCIL_CACHE[key] = (_row_stencil(nc, csize, float(r_cut)) if fast
+                               else _stencil(nc, csize, float(r_cut)))
     s = positions / box
     s -= np.floor(s)
     cidx = np.minimum((s * nc).astype(np.int64), nc - 1)
@@ -659,6 +933,26 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     ys = np.ascontiguousarray(ps[:, 1])
     zs = np.ascontiguousarray(ps[:, 2])
     ms = np.ascontiguousarray(mu[order])
+    if fast:
+        rows = _STENCIL_CACHE[key]
+        R = np.empty((_REAL_CHUNKS, n, 3))
+        es = np.empty(n)
+        ws = np.empty((n, 8))
+        bad = np.empty(n, dtype=np.int64)
+        _real_rows(xs, ys, zs, ms, np.ascontiguousarray(cidx[order]), cstart, nc, rows, box,
+                   float(alpha), float(r_cut), _BCD_TAB, R, es, ws, bad)
+        if bad.any():
+            i = int(order[int(np.argmax(bad > 0))])
+            raise ValueError(f"positions overlap exactly: particle {i} coincides with another particle "
+                             "(or its periodic image); point dipoles need distinct positions")
+        F = np.empty((n, 3))
+        _reduce_chunks(R, order, F)
+        e, w = _sum_rows(es, ws)
+        W = np.array([[w[0], w[3], w[4]],
+                      [w[3], w[1], w[5]],
+                      [w[6], w[7], w[2]]])
+        return EFV(float(prefactor * e), prefactor * F, prefactor * W)
+    sten, scnt = _STENCIL_CACHE[key]
     rho = n / float(np.prod(box))
     # half-list rows hold about half the neighbours; random positions fluctuate well above that
     cap = max(int(0.8 * rho * 4.0 / 3.0 * math.pi * r_cut**3) + 40, _CAP_HINT.get((n, float(r_cut)), 0))

@@ -142,11 +142,15 @@ def test_results_identical_for_one_and_two_threads():
     assert_array_equal(out[0].virial, out[1].virial)
 
 
-@pytest.mark.parametrize("box", [(6.0, 6.0, 6.0), (4.0, 4.0, 9.0), (13.0, 13.0, 2.2)])
-def test_real_space_cells_matches_brute_force(box):
-    """Cell-list real space = NumPy minimum-image pair sum (few cells per axis in the last box)."""
+@pytest.mark.parametrize("box, rc", [((6.0, 6.0, 6.0), None), ((4.0, 4.0, 9.0), None),
+                                     ((13.0, 13.0, 2.2), None),
+                                     # >= 5 cells on every axis: the z-row fast path (tabulated b, c, d)
+                                     ((7.0, 7.0, 8.5), 2.2), ((6.0, 7.5, 6.0), 1.1)])
+def test_real_space_cells_matches_brute_force(box, rc):
+    """Cell-list real space = NumPy minimum-image pair sum (few cells per axis in the third box,
+    the fast path with its periodic row shifts in the last two)."""
     pos, mu, box = _system(150, box, seed=8)
-    alpha, rc = 1.3, 0.5 * min(box) * 0.98
+    alpha, rc = 1.3, (0.5 * min(box) * 0.98 if rc is None else rc)
     d = pos[:, None, :] - pos[None, :, :]
     d -= box * np.rint(d / box)
     r = np.linalg.norm(d, axis=2)
@@ -177,6 +181,22 @@ def test_erfc_table_matches_scipy():
     x = np.linspace(0.0, 9.0, 2001)
     got = np.array([pme._erfc_from_exp(v, math.exp(-v * v), pme._ERFCX_TAB) for v in x])
     assert_allclose(got, erfc(x), rtol=5e-11, atol=0)
+
+
+def test_bcd_table_matches_scipy():
+    """Tabulated b, c, d of the fast real-space path against the closed forms with scipy's erfc."""
+    x = np.linspace(0.0, 7.99, 3001)
+    tab = pme._BCD_TAB
+    k = (x * 256.0).astype(int)
+    t = x * 256.0 - k
+    g = 2 / np.sqrt(np.pi) * x * np.exp(-x * x)
+    ref = [erfc(x) + g, 3 * erfc(x) + g * (3 + 2 * x * x), 15 * erfc(x) + g * (15 + 10 * x * x + 4 * x**4)]
+    for a, f in enumerate(ref):
+        c = tab[k, 4 * a: 4 * a + 4]
+        got = c[:, 0] + t * (c[:, 1] + t * (c[:, 2] + t * c[:, 3]))
+        assert_allclose(got, f, rtol=1e-7, atol=1e-11 * f[0])
+        for i in (0, 1200, 2999):  # the closed form used beyond the table
+            assert_allclose(pme._bcd_exact(x[i])[a], f[i], rtol=1e-13)
 
 
 @pytest.mark.parametrize("boundary", ["tinfoil", "vacuum-box"])
