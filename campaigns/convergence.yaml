@@ -7,6 +7,7 @@
 # at ell = 0.4: make_structure finds no overlap-free displacement.) 30 tasks, ~70 s on 2
 # shared cores (measured).
 #   python -m pipeline campaign convergence.yaml && python -m pipeline figure convergence
+# Measured: 30 task(s) in 36 s wall (fresh store, 2 local workers, 2026-12-13).
 name: convergence
 scene: convergence
 description: Ewald error against run time along the accuracy axis (cubic and anisotropic boxes)

@@ -4,8 +4,12 @@
 # windows shaded and zero crossings marked. A boundary axis, as fig6 and fig9.
 # Perfect (distorted) Bravais lattices: every particle equivalent, strain independent of N,
 # so n_cells = 3 (SC 27, BCC 54, FCC 108 particles; the bond network needs >= 3) is exact
-# and cheap: ~1.7 s per task measured, 198 tasks, about 3 min on 2 cores.
+# and cheap (10 min when the machine was loaded by other runs).
 #   python -m pipeline campaign fig10.yaml && python -m pipeline figure fig10
+# Zero crossings measured (vacuum-box-center): BCC 0.780 and 1.672, FCC 0.564 and 1.247 (the
+# paper's Fig. 9 extrema: 0.7664, 1.6565 and 0.5637, 1.241); tinfoil gives a much narrower
+# BCC window (1.07-1.29).
+# Measured: 198 task(s) in 73 s wall (fresh store, 2 local workers, 2026-12-13).
 name: fig10
 scene: strain
 description: Strain vs initial distortion ratio ell for BCC/FCC/SC (paper Fig. 10)

@@ -3,6 +3,7 @@
 # field E_c of eqn A5 per lattice (r_p = 4, 5, 6.3 sigma at eta = 0.0083). A theory scene:
 # closed forms only, no particle kernel.
 #   python -m pipeline campaign fig11.yaml && python -m pipeline figure fig11
+# Measured: 3 task(s) in 5.5 s wall (fresh store, 2 local workers, 2026-12-13).
 name: fig11
 scene: theory
 description: Clamping stability psi(r) and critical field E_c per lattice (paper Fig. 11, eqns A3-A5)

@@ -7,6 +7,7 @@
 # sized for the random composite. 144 tasks: 120 with a field; a perfect-lattice quasistatic
 # task takes ~1.7 s (measured, N <= 250), the random ones dominate.
 #   python -m pipeline campaign fig6.yaml && python -m pipeline figure fig6
+# Measured: 144 task(s) in 67 s wall (fresh store, 2 local workers, 2026-12-13).
 name: fig6
 scene: strain
 description: Strain vs applied field for SC/BCC/FCC/random composites (paper Fig. 6)

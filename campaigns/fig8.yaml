@@ -5,6 +5,7 @@
 # neighbours (3.98 sigma apart) from overlapping (validator: delta <= 1.49). 60 tasks; a
 # disordered N = 250 BCC task took ~10 s (189 force evaluations), N = 128 about half.
 #   python -m pipeline campaign fig8.yaml && python -m pipeline figure fig8
+# Measured: 60 task(s) in 100 s wall (fresh store, 2 local workers, 2026-12-13).
 name: fig8
 scene: strain
 description: Strain vs lattice randomness delta for SC/BCC/FCC (paper Fig. 8)

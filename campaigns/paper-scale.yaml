@@ -8,6 +8,7 @@
 # with status clamped. The figure marks such points (grey x); 25 MV/m is below E_c.
 # Note: the Maxwell overlay (eqn 47) scales as 1/Y too (hundreds of times larger still).
 #   python -m pipeline campaign paper-scale.yaml && python -m pipeline figure paper-scale
+# Measured: 56 task(s) in 43 s wall (fresh store, 2 local workers, 2026-12-13).
 name: paper-scale
 scene: strain
 description: Strain vs field at a soft matrix (Y = 300 Pa) where strains reach the paper's size
