@@ -258,6 +258,10 @@ PARAMS: dict[str, ParamSpec] = _specs(
               "kernel.solvers.solve_md default (faithful protocol)", scenes=("strain", "trajectory")),
     ParamSpec("strain_tol", 1e-6, _number(gt=0, lt=1), "1", "quasistatic: strain tolerance",
               "kernel.solvers.solve_quasistatic default", scenes=("strain", "trajectory")),
+    ParamSpec("keep_positions", False, _boolean, "1",
+              "store start and final positions and boxes (atom, xyz dims)",
+              "team choice: only Fig. 4 draws them; other sweeps leave them out",
+              scenes=("strain",)),
     # convergence scene only: the tight Ewald accuracy the errors are measured against.
     ParamSpec("reference_accuracy", 1e-9, _number(gt=0, lt=1), "1",
               "relative accuracy of the reference calculation",

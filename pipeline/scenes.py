@@ -255,14 +255,16 @@ def _tiny_strain(params: dict) -> dict:
 @register("strain", outputs=_STRAIN_OUTPUTS, tiny=_tiny_strain)
 def strain(params: dict) -> dict:
     """Strain at the balance point P_z = P_xy (eqn 46) with the task's method, plus the
-    start and final configurations. E = 0 needs no electrostatics (strain 0: kernel.solvers)."""
+    start and final configurations when ``keep_positions`` is set. E = 0 needs no electrostatics (strain 0: kernel.solvers)."""
     from kernel import solvers
     s = structure(params)
     res = solvers.solve_strain(_model(params, s), method=params["method"],
                                **_solver_options(params, record=False))
     outputs = _strain_outputs(res, params)
-    pos, dims, coords = _positions(s, res)
-    outputs.update(pos)
+    dims, coords = {}, {}
+    if params["keep_positions"]:  # only Fig. 4 draws them: N x 6 numbers per task otherwise
+        pos, dims, coords = _positions(s, res)
+        outputs.update(pos)
     return {"outputs": outputs, "dims": dims, "coords": coords, "status": res.status,
             "message": res.message}
 

@@ -201,11 +201,21 @@ def test_theory_scene_gives_the_papers_maxwell_coefficient():
 
 def test_strain_scene_at_zero_field_is_zero_and_converged():
     (t,) = expand(load_campaign_text("scene: strain\nname: z\nparams:\n  E: 0\n  lattice: sc\n"
-                                     "  n_cells: 3\n"))
+                                     "  n_cells: 3\n  keep_positions: true\n"))
     out = run_task(t.scene, t.params, t.key)
     assert out["status"] == "converged", out["message"]
     assert out["outputs"]["strain"] == 0.0 and out["outputs"]["U_el"] == 0.0
+    # zero field: the final configuration is the start, untouched
+    np.testing.assert_array_equal(out["outputs"]["positions_final"],
+                                  out["outputs"]["positions_start"])
     assert out["outputs"]["positions_final"].shape == (27, 3)
+
+
+def test_strain_scene_leaves_positions_out_unless_asked():
+    (t,) = expand(load_campaign_text("scene: strain\nname: z\nparams:\n  E: 0\n  lattice: sc\n"
+                                     "  n_cells: 3\n"))
+    out = run_task(t.scene, t.params, t.key)
+    assert not {"positions_start", "positions_final", "box_start", "box_final"} & set(out["outputs"])
 
 
 def load_campaign_text(text):
