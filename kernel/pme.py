@@ -309,6 +309,59 @@ def _gather(mu, base, th, dth, phip, sx, sy, sz, F):
         F[i, 2] = -mu[i] * sz * fz
 
 
+
+@njit(cache=True)
+def _bucket_x(base, K1):
+    """Counting sort of the particles by x base index (stable): (order, offsets (K1 + 1))."""
+    n = base.shape[1]
+    cnt = np.zeros(K1 + 1, dtype=np.int64)
+    for i in range(n):
+        cnt[base[0, i] + 1] += 1
+    for b in range(K1):
+        cnt[b + 1] += cnt[b]
+    start = cnt.copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        b = base[0, i]
+        order[cnt[b]] = i
+        cnt[b] += 1
+    return order, start
+
+
+@njit(cache=True)
+def _sum_planes(acc):
+    tot = np.zeros(acc.shape[1])
+    for i in range(acc.shape[0]):
+        for a in range(acc.shape[1]):
+            tot[a] += acc[i, a]
+    return tot
+
+
+_INFLUENCE_CACHE: dict = {}
+
+
+def _influence_axes(mesh, box, alpha, p):
+    """k vectors and per-axis factors exp(-k^2/4 alpha^2) |b(k)|^2 (cached: MD reuses them)."""
+    key = (mesh, float(box[0]), float(box[1]), float(box[2]), alpha, p)
+    out = _INFLUENCE_CACHE.get(key)
+    if out is None:
+        K1, K2, K3 = mesh
+        kx = _kvectors(K1, box[0])
+        ky = _kvectors(K2, box[1])
+        kz = 2.0 * np.pi * np.arange(K3 // 2 + 1) / box[2]
+        inv4a2 = 0.25 / alpha**2
+        gx = np.exp(-kx**2 * inv4a2) * bspline_moduli(K1, p)
+        gy = np.exp(-ky**2 * inv4a2) * bspline_moduli(K2, p)
+        gz = np.exp(-kz**2 * inv4a2) * bspline_moduli(K3, p)[: K3 // 2 + 1]
+        out = (kx, ky, kz, gx, gy, gz)
+        for a in out:
+            a.setflags(write=False)
+        if len(_INFLUENCE_CACHE) > 16:
+            _INFLUENCE_CACHE.clear()
+        _INFLUENCE_CACHE[key] = out
+    return out
+
+
 def _fft_sizes_ok(mesh):
     return all(int(k) >= 4 for k in mesh)
 
@@ -369,19 +422,12 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
     dth = np.empty((3, n, p))
     base = np.empty((3, n), dtype=np.int64)
     _weights(positions, box, np.array(mesh, dtype=np.int64), p, th, dth, base)
-    order_x = np.argsort(base[0], kind="stable")
-    start_x = np.searchsorted(base[0][order_x], np.arange(K1 + 1)).astype(np.int64)
+    order_x, start_x = _bucket_x(base, K1)
     Q = np.empty((K1, K2, K3))
     _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q)
     workers = numba.get_num_threads()
     Qh = scipy.fft.rfftn(Q, workers=workers, overwrite_x=True)
-    kx = _kvectors(K1, box[0])
-    ky = _kvectors(K2, box[1])
-    kz = 2.0 * np.pi * np.arange(K3 // 2 + 1) / box[2]
-    inv4a2 = 0.25 / alpha**2
-    gx = np.exp(-kx**2 * inv4a2) * bspline_moduli(K1, p)
-    gy = np.exp(-ky**2 * inv4a2) * bspline_moduli(K2, p)
-    gz = np.exp(-kz**2 * inv4a2) * bspline_moduli(K3, p)[: K3 // 2 + 1]
+    kx, ky, kz, gx, gy, gz = _influence_axes(mesh, box, float(alpha), p)
     V = float(np.prod(box))
     acc = np.empty((K1, 9))
     _kspace(Qh, gx, gy, gz, kx, ky, kz, float(alpha), 2.0 * np.pi / V, 2.0 * K1 * K2 * K3, K3, acc)
@@ -390,9 +436,7 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
     _pad_z(np.ascontiguousarray(phi), p, phip)
     F = np.empty((n, 3))
     _gather(mu, base, th, dth, phip, K1 / box[0], K2 / box[1], K3 / box[2], F)
-    tot = np.zeros(9)
-    for i in range(K1):  # serial, fixed-order reduction over planes
-        tot += acc[i]
+    tot = _sum_planes(acc)  # serial, fixed-order reduction over planes
     W = np.array([[tot[1], tot[4], tot[5]],
                   [tot[4], tot[2], tot[6]],
                   [tot[7], tot[8], tot[3]]])
@@ -653,6 +697,8 @@ _BCD_TAB = _bcd_table()
 # Reactions of the half list go to a per-chunk force buffer; chunks are fixed row ranges (not
 # threads) and are summed in chunk order, so forces do not depend on the thread count.
 _REAL_CHUNKS = 8
+_ROW_ZCELLS = 4  # fast path: cells >= r_cut/2 across, >= r_cut/_ROW_ZCELLS along the z-rows
+_ROW_MAX_CELLS_PER_PARTICLE = 2.0
 
 
 @njit(cache=True, inline="always")
@@ -665,22 +711,23 @@ def _bcd_exact(x):
 
 
 @njit(cache=True)
-def _row_stencil(nc, csize, rc):
-    """Half shell as z-rows of cells: (ox, oy, oz_lo, oz_hi) with offsets -2..2, the home row first
-    (oz from 0: the home cell, then j > i). Rows/ends whose gap to the home cell is >= r_cut are
-    dropped. Needs >= 5 cells along every axis (all 125 offsets distinct cells)."""
-    out = np.zeros((13, 4), dtype=np.int64)
+def _row_stencil(nc, csize, rc, q, qz):
+    """Half shell as z-rows of cells: (ox, oy, oz_lo, oz_hi), offsets -q..q in x, y (cells >= r_cut/q)
+    and -qz..qz in z (cells >= r_cut/qz), the home row first (oz from 0: the home cell, then j > i).
+    Rows/ends whose gap to the home cell is >= r_cut are dropped (fine z cells prune each row to
+    the cut sphere). Needs >= 2q + 1 (2qz + 1) cells along x, y (z): all offsets distinct cells."""
+    out = np.zeros(((q + 1) * (2 * q + 1), 4), dtype=np.int64)
     nr = 0
     rc2 = rc * rc
-    for ox in range(0, 3):
+    for ox in range(0, q + 1):
         gx = max(abs(ox) - 1, 0) * csize[0]
-        for oy in range(-2, 3):
+        for oy in range(-q, q + 1):
             if ox == 0 and oy < 0:
                 continue
             gy = max(abs(oy) - 1, 0) * csize[1]
-            lo = 3
-            hi = -3
-            for oz in range(-2, 3):
+            lo = qz + 1
+            hi = -qz - 1
+            for oz in range(-qz, qz + 1):
                 if ox == 0 and oy == 0 and oz < 0:
                     continue
                 gz = max(abs(oz) - 1, 0) * csize[2]
@@ -891,6 +938,58 @@ def _sum_rows(es, ws):
     return e, w
 
 
+
+@njit(cache=True)
+def _cell_sort(positions, mu, box, nc):
+    """Wrap positions into the box and counting-sort them by cell (z fastest); serial, O(N).
+
+    Returns xs, ys, zs, ms (sorted, wrapped [m]), cell index triples (N, 3), cell offsets
+    cstart (n_cells + 1) and order (sorted -> original index); ties keep the input order.
+    """
+    n = positions.shape[0]
+    n0, n1, n2 = nc[0], nc[1], nc[2]
+    ncell = n0 * n1 * n2
+    cell = np.empty(n, dtype=np.int64)
+    cidx = np.empty((n, 3), dtype=np.int64)
+    wp = np.empty((n, 3))
+    cnt = np.zeros(ncell + 1, dtype=np.int64)
+    for i in range(n):
+        for a in range(3):
+            s = positions[i, a] / box[a]
+            s -= math.floor(s)
+            c = int(s * nc[a])
+            if c >= nc[a]:
+                c = nc[a] - 1
+            cidx[i, a] = c
+            wp[i, a] = s * box[a]
+        c = (cidx[i, 0] * n1 + cidx[i, 1]) * n2 + cidx[i, 2]
+        cell[i] = c
+        cnt[c + 1] += 1
+    for c in range(ncell):
+        cnt[c + 1] += cnt[c]
+    cstart = cnt.copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = cell[i]
+        order[cnt[c]] = i
+        cnt[c] += 1
+    xs = np.empty(n)
+    ys = np.empty(n)
+    zs = np.empty(n)
+    ms = np.empty(n)
+    cs = np.empty((n, 3), dtype=np.int64)
+    for k in range(n):
+        i = order[k]
+        xs[k] = wp[i, 0]
+        ys[k] = wp[i, 1]
+        zs[k] = wp[i, 2]
+        ms[k] = mu[i]
+        cs[k, 0] = cidx[i, 0]
+        cs[k, 1] = cidx[i, 1]
+        cs[k, 2] = cidx[i, 2]
+    return xs, ys, zs, ms, cs, cstart, order
+
+
 _STENCIL_CACHE: dict = {}
 _CAP_HINT: dict = {}
 
@@ -901,7 +1000,8 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     U = sum_{i<j, r<r_cut} mu_i mu_j (B(r) - z^2 C(r)) with the B, C of REFERENCES.md.
     positions [m], mu [C m], box [m], alpha [1/m], r_cut [m] (<= half the shortest side),
     prefactor [m/F]. Returns EFV [J, N, J]. Same physics as ``ewald.real_space``, but each pair
-    is evaluated once (half list, reactions scattered serially), with cells of about r_cut/2.
+    is evaluated once (half list). Fast path (>= 5 cells of r_cut/2 on every axis): ``_real_rows``,
+    reactions in fixed chunk buffers; otherwise a general stencil with a serial reaction scatter.
     """
     positions, mu, box = _validate(positions, mu, box)
     if not (r_cut > 0 and r_cut <= 0.5 * box.min() * (1 + 1e-12)):
@@ -909,37 +1009,38 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     if not alpha > 0:
         raise ValueError(f"alpha must be > 0 [1/m], got {alpha}")
     n = positions.shape[0]
-    nc = np.maximum(np.floor(2.0 * box / r_cut).astype(np.int64), 1)
-    # cap the number of cells for sparse systems (memory of the stencil table)
-    while nc.prod() > max(125, 2 * n) and nc.max() > 5:
-        nc = np.where(nc == nc.max(), np.maximum(5, nc // 2), nc)
+    # fast path (_real_rows): cells >= r_cut/2 across and >= r_cut/4 along z (the z-rows are then
+    # pruned closer to the cut sphere), when there are enough cells per axis for distinct offsets
+    # and not many more cells than particles; else r_cut/2 along z; the general stencil covers the rest
+    q = 2
+    for qz in (_ROW_ZCELLS, 2):
+        nc = np.floor(np.array([q, q, qz]) * box / r_cut).astype(np.int64)
+        if (nc[:2].min() >= 2 * q + 1 and nc[2] >= 2 * qz + 1
+                and nc.prod() <= max(_ROW_MAX_CELLS_PER_PARTICLE * n, 125 * qz / q)):
+            break
+    else:
+        q = 0
+    fast = q >= 2
+    if not fast:
+        nc = np.maximum(np.floor(2.0 * box / r_cut).astype(np.int64), 1)
+        # cap the number of cells for sparse systems (memory of the stencil table)
+        while nc.prod() > max(125, 2 * n) and nc.max() > 5:
+            nc = np.where(nc == nc.max(), np.maximum(5, nc // 2), nc)
     csize = box / nc
-    fast = bool(nc.min() >= 5)
-    key = (fast, tuple(nc), tuple(np.round(csize, 12)), float(r_cut))
+    key = (fast, q, qz, tuple(nc), tuple(np.round(csize, 12)), float(r_cut))
     if key not in _STENCIL_CACHE:
         if len(_STENCIL_CACHE) > 32:
             _STENCIL_CACHE.clear()
-        _STENCIL_CACHE[key] = (_row_stencil(nc, csize, float(r_cut)) if fast
+        _STENCIL_CACHE[key] = (_row_stencil(nc, csize, float(r_cut), q, qz) if fast
                                else _stencil(nc, csize, float(r_cut)))
-    s = positions / box
-    s -= np.floor(s)
-    cidx = np.minimum((s * nc).astype(np.int64), nc - 1)
-    cell = (cidx[:, 0] * nc[1] + cidx[:, 1]) * nc[2] + cidx[:, 2]
-    order = np.argsort(cell, kind="stable")
-    cell_sorted = cell[order]
-    cstart = np.searchsorted(cell_sorted, np.arange(int(np.prod(nc)) + 1)).astype(np.int64)
-    ps = s[order] * box
-    xs = np.ascontiguousarray(ps[:, 0])
-    ys = np.ascontiguousarray(ps[:, 1])
-    zs = np.ascontiguousarray(ps[:, 2])
-    ms = np.ascontiguousarray(mu[order])
     if fast:
+        xs, ys, zs, ms, cs, cstart, order = _cell_sort(positions, mu, box, nc)
         rows = _STENCIL_CACHE[key]
         R = np.empty((_REAL_CHUNKS, n, 3))
         es = np.empty(n)
         ws = np.empty((n, 8))
         bad = np.empty(n, dtype=np.int64)
-        _real_rows(xs, ys, zs, ms, np.ascontiguousarray(cidx[order]), cstart, nc, rows, box,
+        _real_rows(xs, ys, zs, ms, cs, cstart, nc, rows, box,
                    float(alpha), float(r_cut), _BCD_TAB, R, es, ws, bad)
         if bad.any():
             i = int(order[int(np.argmax(bad > 0))])
@@ -953,6 +1054,18 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
                       [w[6], w[7], w[2]]])
         return EFV(float(prefactor * e), prefactor * F, prefactor * W)
     sten, scnt = _STENCIL_CACHE[key]
+    s = positions / box
+    s -= np.floor(s)
+    cidx = np.minimum((s * nc).astype(np.int64), nc - 1)
+    cell = (cidx[:, 0] * nc[1] + cidx[:, 1]) * nc[2] + cidx[:, 2]
+    order = np.argsort(cell, kind="stable")
+    cell_sorted = cell[order]
+    cstart = np.searchsorted(cell_sorted, np.arange(int(np.prod(nc)) + 1)).astype(np.int64)
+    ps = s[order] * box
+    xs = np.ascontiguousarray(ps[:, 0])
+    ys = np.ascontiguousarray(ps[:, 1])
+    zs = np.ascontiguousarray(ps[:, 2])
+    ms = np.ascontiguousarray(mu[order])
     rho = n / float(np.prod(box))
     # half-list rows hold about half the neighbours; random positions fluctuate well above that
     cap = max(int(0.8 * rho * 4.0 / 3.0 * math.pi * r_cut**3) + 40, _CAP_HINT.get((n, float(r_cut)), 0))
@@ -1223,7 +1336,8 @@ def dipolar_pme(positions, mu, box, *, params: PMEParams, boundary="tinfoil", pr
     """Total dipolar Ewald energy/forces/virial with the SPME reciprocal part.
 
     real space: ``real="cells"`` uses ``real_space_cells`` here, ``real="ewald"`` uses
-    ``kernel.ewald.real_space``; self and surface terms come from ``kernel.ewald`` when available
+    ``kernel.ewald.real_space``; the self energy is ``self_energy`` (the formula of
+    ``ewald.self_term``: no forces, no virial), the surface term comes from ``kernel.ewald``
     (tin-foil needs none). Units as in ``reciprocal``; boundary one of ``ewald.BOUNDARIES``.
     """
     positions, mu, box = _validate(positions, mu, box)
@@ -1241,19 +1355,18 @@ def dipolar_pme(positions, mu, box, *, params: PMEParams, boundary="tinfoil", pr
         raise ValueError(f"real must be 'cells' or 'ewald' (needs kernel.ewald), got {real!r}")
     t_rec = reciprocal(positions, mu, box, alpha=params.alpha, mesh=params.mesh, order=params.order,
                        prefactor=prefactor)
-    n = positions.shape[0]
-    if ewald is not None and hasattr(ewald, "self_term"):
-        t_self = ewald.self_term(mu, box, alpha=params.alpha, prefactor=prefactor)
-    else:
-        t_self = EFV(self_energy(mu, alpha=params.alpha, prefactor=prefactor), np.zeros((n, 3)),
-                     np.zeros((3, 3)))
-    terms = [t_real, t_rec, t_self]
+    # self term: energy only (no forces, no virial at fixed alpha), the formula of ewald.self_term
+    energy = t_real.energy + t_rec.energy + self_energy(mu, alpha=params.alpha, prefactor=prefactor)
+    forces = t_real.forces + t_rec.forces
+    virial = t_real.virial + t_rec.virial
     if boundary != "tinfoil":
         if ewald is None:
             raise ValueError(f"boundary {boundary!r} needs kernel.ewald.surface; only 'tinfoil' works without it")
-        terms.append(ewald.surface(positions, mu, box, boundary=boundary, prefactor=prefactor))
-    return EFV(sum(t.energy for t in terms), sum(t.forces for t in terms),
-               sum(t.virial for t in terms))
+        t_s = ewald.surface(positions, mu, box, boundary=boundary, prefactor=prefactor)
+        energy += t_s.energy
+        forces += t_s.forces
+        virial = virial + t_s.virial
+    return EFV(energy, forces, virial)
 
 
 def choose_method(n, box, accuracy) -> str:
