@@ -333,10 +333,10 @@ def _title_note(notes):
 
 
 def _suptitle(fig, text, **kw):
-    """Figure title with each line wrapped to the figure's width (about 14 characters/inch)."""
+    """Figure title with each line wrapped to the figure's width (about 12 characters/inch)."""
     import textwrap
 
-    width = max(40, int(fig.get_figwidth() * 14))
+    width = max(40, int(fig.get_figwidth() * 12))
     lines = [w for line in str(text).split("\n") for w in (textwrap.wrap(line, width) or [""])]
     return fig.suptitle("\n".join(lines), **kw)
 
