@@ -114,10 +114,46 @@ def _bspline_into(w, p, th, dth, a, i):
         th[a, i, 0] = inv * w * th[a, i, 0]
 
 
-@njit(cache=True, parallel=True)
-def _weights(pos, box, K, p, th, dth, base):
-    """B-spline weights of every particle along the three axes; positions wrapped here."""
+_COEF_CACHE: dict = {}
+
+
+def _bspline_coeffs(p):
+    """Polynomial coefficients in w (0 <= w < 1) of the mesh-ordered weights: th[t] =
+    sum_k C[t, k] w^k = M_p(w + p - 1 - t) and dth[t] = sum_k D[t, k] w^k, from the recursion of
+    _bspline_row carried out on polynomials in w (so the coefficients are the Taylor coefficients
+    of M_p at the integers: modest sizes, no cancellation in Horner's rule for w in [0, 1))."""
+    if p in _COEF_CACHE:
+        return _COEF_CACHE[p]
+    P = np.polynomial.polynomial
+    th = [np.array([0.0, 1.0]), np.array([1.0, -1.0])]  # order 2: M_2(w) = w, M_2(w + 1) = 1 - w
+    dth = None
+    for n in range(3, p + 1):
+        if n == p:
+            dth = [th[0]] + [P.polysub(th[j], th[j - 1]) for j in range(1, p - 1)] + [-th[p - 2]]
+        new = []
+        for j in range(n):
+            a = P.polymul([j, 1.0], th[j]) if j < n - 1 else np.zeros(1)
+            b = P.polymul([n - j, -1.0], th[j - 1]) if j >= 1 else np.zeros(1)
+            new.append(P.polyadd(a, b) / (n - 1))
+        th = new
+    C = np.zeros((p, p))
+    D = np.zeros((p, p))
+    for j in range(p):
+        c = th[j]
+        C[p - 1 - j, : len(c)] = c
+        d = dth[j]
+        D[p - 1 - j, : len(d)] = d
+    _COEF_CACHE[p] = (C, D)
+    return C, D
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _weights(pos, box, K, C, D, th, dth, base):
+    """B-spline weights of every particle along the three axes (Horner's rule on the polynomial
+    pieces of _bspline_coeffs, vectorisable across the p weights); positions wrapped here.
+    th[a, i, t] multiplies mesh point base[a, i] - (p - 1) + t."""
     n = pos.shape[0]
+    p = C.shape[0]
     for i in prange(n):
         for a in range(3):
             s = pos[i, a] / box[a]
@@ -128,16 +164,17 @@ def _weights(pos, box, K, p, th, dth, base):
             if b >= K[a]:  # s == 1 - tiny rounds up to K
                 b -= K[a]
             base[a, i] = b
-            _bspline_into(w, p, th, dth, a, i)
-            # store in mesh order: th[a, i, t] multiplies mesh point b - (p - 1) + t
-            for t in range(p // 2):
-                q = p - 1 - t
-                tmp = th[a, i, t]
-                th[a, i, t] = th[a, i, q]
-                th[a, i, q] = tmp
-                tmp = dth[a, i, t]
-                dth[a, i, t] = dth[a, i, q]
-                dth[a, i, q] = tmp
+            row = th[a, i]
+            drow = dth[a, i]
+            for t in range(p):
+                row[t] = C[t, p - 1]
+                drow[t] = D[t, p - 2]
+            for k in range(p - 2, -1, -1):
+                for t in range(p):
+                    row[t] = row[t] * w + C[t, k]
+            for k in range(p - 3, -1, -1):
+                for t in range(p):
+                    drow[t] = drow[t] * w + D[t, k]
 
 
 _MODULI_CACHE: dict = {}
@@ -421,7 +458,8 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
     th = np.empty((3, n, p))
     dth = np.empty((3, n, p))
     base = np.empty((3, n), dtype=np.int64)
-    _weights(positions, box, np.array(mesh, dtype=np.int64), p, th, dth, base)
+    Cw, Dw = _bspline_coeffs(p)
+    _weights(positions, box, np.array(mesh, dtype=np.int64), Cw, Dw, th, dth, base)
     order_x, start_x = _bucket_x(base, K1)
     Q = np.empty((K1, K2, K3))
     _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q)
@@ -1228,7 +1266,7 @@ def calibrate_cost(repeats=7) -> dict:
     """Measure the cost-model constants of ``_cost_ms`` on this machine (CPU time, current thread
     count) and install them; returns the new constants [ms per pair / spline point / mesh point].
 
-    About two seconds: real_space_cells and reciprocal on 1024 random dipoles (box 8, r_cut 2.5;
+    About two seconds: real_space_cells and reciprocal on 1024 random dipoles (box 8, r_cut 1.6, 2.5;
     mesh 16^3 order 8 and mesh 48^3 order 4), so the tuning follows the machine it runs on.
     """
     import time
@@ -1249,16 +1287,17 @@ def calibrate_cost(repeats=7) -> dict:
         return float(np.min(ts))  # min: least disturbed by other load on a shared machine
 
     rho = n / 512.0
+    # both cut-offs on the fast z-row path of real_space_cells (r_cut 1.0 would take the general one)
     t_r1 = cpu_ms(lambda: real_space_cells(pos, mu, box, alpha=1.2, r_cut=2.5, prefactor=1.0))
-    t_r0 = cpu_ms(lambda: real_space_cells(pos, mu, box, alpha=1.2, r_cut=1.0, prefactor=1.0))
+    t_r0 = cpu_ms(lambda: real_space_cells(pos, mu, box, alpha=1.2, r_cut=1.6, prefactor=1.0))
     pairs = lambda rc: 0.5 * n * rho * 4.0 / 3.0 * math.pi * rc**3  # noqa: E731
-    c_pair = max((t_r1 - t_r0) / (pairs(2.5) - pairs(1.0)), 1e-7)
+    c_pair = max((t_r1 - t_r0) / (pairs(2.5) - pairs(1.6)), 1e-7)
     t_a = cpu_ms(lambda: reciprocal(pos, mu, box, alpha=1.5, mesh=(16, 16, 16), order=8, prefactor=1.0))
     t_b = cpu_ms(lambda: reciprocal(pos, mu, box, alpha=1.5, mesh=(48, 48, 48), order=4, prefactor=1.0))
     t_c = cpu_ms(lambda: reciprocal(pos, mu, box, alpha=1.5, mesh=(16, 16, 16), order=4, prefactor=1.0))
     c_spline = max((t_a - t_c) / (n * (8**3 - 4**3)), 1e-8)
     c_mesh = max((t_b - t_c) / (48**3 - 16**3), 1e-8)
-    fixed = max(t_c - c_spline * n * 64 - c_mesh * 16**3, 0.0) + max(t_r0 - c_pair * pairs(1.0), 0.0)
+    fixed = max(t_c - c_spline * n * 64 - c_mesh * 16**3, 0.0) + max(t_r0 - c_pair * pairs(1.6), 0.0)
     _COST.update({"pair": c_pair, "candidate": 0.0, "spline": c_spline, "mesh_log": 0.0,
                   "mesh": c_mesh, "fixed": fixed})
     return dict(_COST)
