@@ -9,7 +9,8 @@ Distortion (Section 5.3): ``ell = c/a`` at constant volume, ``a^2 c = r_p^3``, s
 ``a = r_p ell^(-1/3)``, ``c = r_p ell^(2/3)`` and the box is ``(n a, n a, n c)``.
 
 Randomness (eqn 54, in units of sigma): each site moves by exactly ``delta * sigma`` in a uniformly
-random direction, redrawn when it would overlap an already-placed particle.
+random direction, redrawn when it would come closer than ``CONTACT_GAP * sigma`` to an
+already-placed particle (random insertion keeps the same gap).
 
 All random numbers come from ``numpy.random.default_rng(seed)``; the Numba loops only accept or
 reject candidates drawn in Python, so a structure is reproducible from ``seed`` alone.
@@ -58,6 +59,13 @@ def _check_positive(name, value):
     if not (isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
             and value > 0):
         raise ValueError(f"{name} must be a finite number greater than zero, got {value!r}")
+
+
+CONTACT_GAP = 1.05
+"""Random insertion and delta displacements keep every pair at r >= CONTACT_GAP sigma: the
+repulsive core (``kernel.core``, range 1.02 sigma in ``forcefield.build_model``) then exerts no
+force on any starting structure, which stays stress-free at E = 0. (Found when a random N = 128
+start with a pair at 1.013 sigma carried a 4.9 kPa core stress at E = 0.)"""
 
 
 def particle_volume(sigma):
@@ -397,7 +405,7 @@ def _random_insertion(n, box, sigma, rng):
     while n_placed < n:
         batch = rng.random((max(64, 2 * (n - n_placed)), 3)) * box
         n_placed, fails, failed = _insert_random(batch, placed, n_placed, fails, box,
-                                                 sigma * sigma, max_fail)
+                                                 (CONTACT_GAP * sigma) ** 2, max_fail)
         if failed:
             raise ValueError(
                 f"random insertion failed: {max_fail} consecutive overlapping attempts after "
@@ -424,7 +432,7 @@ def _displace_sites(sites, box, sigma, delta, rng):
         while n_placed < n and not failed:
             directions = _random_directions(rng, max(64, 2 * (n - n_placed)))
             n_placed, fails, failed = _displace(sites, directions, step, placed, n_placed, fails,
-                                                box, sigma * sigma, max_fail)
+                                                box, (CONTACT_GAP * sigma) ** 2, max_fail)
         if not failed:
             return placed
     raise ValueError(

@@ -169,3 +169,16 @@ def test_auto_electrostatics_picks_pme_and_agrees_with_plain_ewald():
     assert abs(a.U_el - b.U_el) / st.n < 1e-5 * u_scale
     an = lambda W: W[2, 2] - 0.5 * (W[0, 0] + W[1, 1])
     np.testing.assert_allclose(an(a.W_el), an(b.W_el), rtol=1e-3)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_start_is_stress_free_at_zero_field(seed):
+    """Springs at rest and no pair inside the core: zero forces and zero virial at E = 0."""
+    from kernel import lattice
+    from kernel.forcefield import build_model, evaluate
+    st = lattice.make_structure("random", eta=0.0083, sigma=200e-9, n_particles=128, seed=seed)
+    m = build_model(st, E=0.0, Y=0.1e6, eps_p=100.0, eps_m=2.0, boundary="vacuum-box")
+    ev = evaluate(m, st.positions, st.box)
+    assert ev.core_info.n_contacts == 0
+    assert np.max(np.abs(ev.forces)) == 0.0 or np.max(np.abs(ev.forces)) < 1e-12 * m.chi * m.sigma
+    assert np.max(np.abs(ev.W_core)) == 0.0

@@ -200,3 +200,17 @@ def test_structure_is_frozen():
         s.eta = 0.1
     with pytest.raises(ValueError):
         s.positions[0, 0] = 1.0
+
+
+from kernel.lattice import make_structure, min_distance  # noqa: E402
+
+
+@pytest.mark.parametrize("kind, kw", [("random", dict(n_particles=128, eta=0.0083)),
+                                      ("random", dict(n_particles=200, eta=0.1)),
+                                      ("sc", dict(n_cells=3, eta=0.2, delta=0.4))])
+def test_starting_structures_keep_the_contact_gap(kind, kw):
+    """No starting pair inside the repulsive core's range (1.02 sigma): the start is stress-free."""
+    from kernel.lattice import CONTACT_GAP
+    for seed in range(3):
+        st = make_structure(kind, sigma=200e-9, seed=seed, **kw)
+        assert min_distance(st.positions, st.box) >= CONTACT_GAP * 200e-9 * (1 - 1e-12)
