@@ -19,7 +19,7 @@
 
 Parameters come from ``pme.tune`` (accuracy = target x RMS force / force_scale), refined against
 the reference: the fastest (measured) pick of tune over accuracy factors 1/2..4 and
-reciprocal-estimate scales 1, 0.5, 0.3 whose measured error is <= 0.9 target (tune's reciprocal estimate is
+reciprocal-estimate scales 1 .. 0.2 whose measured error is <= 0.9 target (tune's reciprocal estimate is
 calibrated on random positions and 2-5x pessimistic for perturbed lattices); both the plain
 tune pick (with its error) and the chosen one are printed. The machine may be shared: medians, and ratios within one run.
 """
@@ -145,10 +145,18 @@ def pme_settings(p):
             "order": p.order, "est_force_error": p.est_force_error, "tune_accuracy": p.accuracy}
 
 
+# refinement grid of tune_for_target: tune accuracy factors, reciprocal-estimate scales, and how
+# many of the candidates (cheapest by the cost model first) are timed
+REFINE_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
+REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2)
+REFINE_TIMED = 8
+
+
 def tune_for_target(pos, mu, box, target, ref, *, refine=True):
     """pme.tune at the target converted to the force_scale unit; then, if ``refine``, the fastest
-    by measured time (min of 3, current thread count) of the candidates accuracy x f
-    (f = 1/2 .. 4) and rec_scale (1, 0.5, 0.3) whose measured error is <= 0.9 target.
+    by measured time (min of 3, current thread count) of the REFINE_TIMED candidates cheapest by
+    the cost model among accuracy x f (f in REFINE_FACTORS, 1/2 .. 4) and rec_scale (in
+    REFINE_REC_SCALES) whose measured error is <= 0.9 target.
     Returns (params, error, (f, rec_scale), first pick, its error)."""
     n = len(mu)
     mu_rms = float(np.sqrt(np.mean(mu**2)))
@@ -166,8 +174,8 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True):
         return first, e_first, (1.0, 1.0), first, e_first
     cands = [(first, e_first, (1.0, 1.0))] if e_first <= 0.9 * target else []
     seen = {(first.alpha, first.r_cut, first.mesh, first.order)}
-    for rs in (1.0, 0.5, 0.3):
-        for f in (0.5, 1.0, 2.0, 4.0):
+    for rs in REFINE_REC_SCALES:
+        for f in REFINE_FACTORS:
             p, e = trial(f, rs)
             key = (p.alpha, p.r_cut, p.mesh, p.order)
             if e <= 0.9 * target and key not in seen:
@@ -182,7 +190,7 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True):
                 return p, e, (f, 1.0), first, e_first
     # cheapest few by the cost model, then measured
     cands.sort(key=lambda c: c[0].est_time_ms)
-    timed = [(speed(c[0]), c) for c in cands[:5]]
+    timed = [(speed(c[0]), c) for c in cands[:REFINE_TIMED]]
     best = min(timed, key=lambda t: t[0])[1]
     return best[0], best[1], best[2], first, e_first
 
