@@ -69,6 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="figure name, or 'all'")
     _add_results(p)
 
+    p = sub.add_parser("compare", help="the comparison with the paper, from stored cubes",
+                       description="Derive the paper's quoted numbers from the stored fig6, "
+                                   "fig8, fig9, fig10, fig11 and paper-scale cubes; print the "
+                                   "table and write results/comparison.md and .json.")
+    _add_results(p)
+
     p = sub.add_parser("bench", help="force-field speed and accuracy benchmark",
                        description="Run pipeline.bench (Engineer E); options are passed on.",
                        add_help=False)
@@ -118,6 +124,9 @@ def main(argv=None) -> int:
                 _err(f"warning: {n_stale} record(s) were computed by other kernel code than the "
                      "current one (see `status`); --force recomputes them")
             return 1 if n_failed else 0
+        if args.command == "compare":
+            from . import compare
+            return compare.main([] if args.results is None else ["--results", str(args.results)])
         if args.command == "status":
             counts = api.status(args.file, results=args.results)
             print(" ".join(f"{k} {v}" for k, v in counts.items()))

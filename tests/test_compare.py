@@ -1,0 +1,47 @@
+"""pipeline.compare derives the paper's quoted numbers from stored cubes (synthetic ones here)."""
+import json
+
+import numpy as np
+import xarray as xr
+
+from pipeline import compare
+
+
+def _cube(dims, coords, **vars_):
+    shape = tuple(len(coords[d]) for d in dims)
+    ds = xr.Dataset(coords=coords)
+    for name, values in vars_.items():
+        ds[name] = (dims, np.broadcast_to(values, shape).copy())
+    ds["status"] = (dims, np.full(shape, "converged", dtype=object))
+    return ds
+
+
+def test_extrema_windows_and_signs_from_stored_cubes(tmp_path):
+    ell = np.round(np.linspace(0.4, 2.5, 43), 10)
+    # U(ell) with a maximum at 0.8 and a minimum at 1.6 (derivative (ell-0.8)(ell-1.6))
+    u = 1e-21 * (ell ** 3 / 3 - 1.2 * ell ** 2 + 1.28 * ell)
+    fig9 = _cube(("lattice", "boundary", "ell"),
+                 {"lattice": ["bcc", "fcc"], "boundary": ["tinfoil"], "ell": ell}, U_el=u)
+    fig9.to_netcdf(tmp_path / "fig9.nc")
+    ell10 = np.round(np.linspace(0.4, 2.5, 22), 10)
+    strain = -(ell10 - 0.75) * (ell10 - 1.65) * 1e-3  # positive between 0.75 and 1.65
+    fig10 = _cube(("lattice", "boundary", "ell"),
+                  {"lattice": ["bcc", "fcc", "sc"], "boundary": ["tinfoil"], "ell": ell10},
+                  strain=strain)
+    fig10.to_netcdf(tmp_path / "fig10.nc")
+    E = np.array([0.0, 250e6])
+    fig6 = _cube(("lattice", "boundary", "E"),
+                 {"lattice": ["sc", "bcc"], "boundary": ["vacuum-box"], "E": E},
+                 strain=np.array([[0.0, -1e-3], [0.0, 2e-4]])[:, None, :])
+    fig6.to_netcdf(tmp_path / "fig6.nc")
+
+    rc = compare.main(["--results", str(tmp_path)])
+    assert rc == 1  # fig8, fig11 and paper-scale are missing: an incomplete comparison
+    data = json.loads((tmp_path / "comparison.json").read_text())
+    ext = data["fig9"]["bcc/tinfoil"]
+    np.testing.assert_allclose(ext["ell_max"], [0.8], atol=1e-3)
+    np.testing.assert_allclose(ext["ell_min"], [1.6], atol=1e-3)
+    np.testing.assert_allclose(data["fig10"]["bcc/tinfoil"]["crossings"], [0.75, 1.65], atol=0.02)
+    assert data["signs"]["strain"]["sc/vacuum-box"] < 0 < data["signs"]["strain"]["bcc/vacuum-box"]
+    table = (tmp_path / "comparison.md").read_text()
+    assert "0.7664, 1.6565" in table and "0.8000" in table
