@@ -739,15 +739,6 @@ _ROW_ZCELLS = 4  # fast path: cells >= r_cut/2 across, >= r_cut/_ROW_ZCELLS alon
 _ROW_MAX_CELLS_PER_PARTICLE = 2.0
 
 
-@njit(cache=True, inline="always")
-def _bcd_exact(x):
-    ex = math.exp(-x * x)
-    g = 2.0 / math.sqrt(math.pi) * x * ex
-    e = math.erfc(x)
-    x2 = x * x
-    return e + g, 3.0 * e + g * (3.0 + 2.0 * x2), 15.0 * e + g * (15.0 + x2 * (10.0 + 4.0 * x2))
-
-
 @njit(cache=True)
 def _row_stencil(nc, csize, rc, q, qz):
     """Half shell as z-rows of cells: (ox, oy, oz_lo, oz_hi), offsets -q..q in x, y (cells >= r_cut/q)
@@ -795,7 +786,7 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, rows, L, alpha, rc, tab, R, es,
     n0, n1, n2 = nc[0], nc[1], nc[2]
     Lx, Ly, Lz = L[0], L[1], L[2]
     rc2 = rc * rc
-    ntab = tab.shape[0] - 1
+    a256 = alpha * 256.0
     for ch in prange(nch):
         i0 = (ch * n) // nch
         i1 = ((ch + 1) * n) // nch
@@ -808,6 +799,10 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, rows, L, alpha, rc, tab, R, es,
         bx = np.empty(n + 1)
         by = np.empty(n + 1)
         bz = np.empty(n + 1)
+        br = np.empty(n + 1)
+        bB = np.empty(n + 1)
+        bC = np.empty(n + 1)
+        bD = np.empty(n + 1)
         for i in range(i0, i1):
             xi = xs[i]
             yi = ys[i]
@@ -885,30 +880,33 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, rows, L, alpha, rc, tab, R, es,
             wzx = 0.0
             wzy = 0.0
             nb = 0
+            # stage A (no gathers, vectorisable): 1/r; short dependency chains in stage B
+            for q in range(m):
+                r2 = bx[q] * bx[q] + by[q] * by[q] + bz[q] * bz[q]
+                if r2 == 0.0:  # coincident dipoles: reported by the wrapper
+                    nb += 1
+                    r2 = rc2  # any finite value; the wrapper raises
+                br[q] = 1.0 / math.sqrt(r2)
+            # stage B: table look-up of b, c, d (x = alpha r < alpha r_cut, inside the table)
+            for q in range(m):
+                ir = br[q]
+                u = (bx[q] * bx[q] + by[q] * by[q] + bz[q] * bz[q]) * ir * a256
+                k = int(u)
+                t = u - k
+                inv2 = ir * ir
+                ir3 = inv2 * ir
+                bB[q] = (tab[k, 0] + t * (tab[k, 1] + t * (tab[k, 2] + t * tab[k, 3]))) * ir3
+                bC[q] = (tab[k, 4] + t * (tab[k, 5] + t * (tab[k, 6] + t * tab[k, 7]))) * ir3 * inv2
+                bD[q] = (tab[k, 8] + t * (tab[k, 9] + t * (tab[k, 10] + t * tab[k, 11]))) * ir3 * inv2 * inv2
+            # stage C: pair forces, energy, virial, reactions
             for q in range(m):
                 j = bj[q]
                 dx = bx[q]
                 dy = by[q]
                 dz = bz[q]
-                r2 = dx * dx + dy * dy + dz * dz
-                if r2 == 0.0:  # coincident dipoles: reported by the wrapper
-                    nb += 1
-                    continue
-                ir = 1.0 / math.sqrt(r2)
-                inv2 = ir * ir
-                ir3 = inv2 * ir
-                u = alpha * r2 * ir * 256.0
-                k = int(u)
-                if k < ntab:
-                    t = u - k
-                    fb = tab[k, 0] + t * (tab[k, 1] + t * (tab[k, 2] + t * tab[k, 3]))
-                    fc = tab[k, 4] + t * (tab[k, 5] + t * (tab[k, 6] + t * tab[k, 7]))
-                    fd = tab[k, 8] + t * (tab[k, 9] + t * (tab[k, 10] + t * tab[k, 11]))
-                else:
-                    fb, fc, fd = _bcd_exact(alpha * r2 * ir)
-                B = fb * ir3
-                C = fc * ir3 * inv2
-                D = fd * ir3 * inv2 * inv2
+                B = bB[q]
+                C = bC[q]
+                D = bD[q]
                 mm = mi * ms[j]
                 z2 = dz * dz
                 e += mm * (B - z2 * C)
@@ -1058,7 +1056,8 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
             break
     else:
         q = 0
-    fast = q >= 2
+    # the fast path reads b, c, d from the table only (x = alpha r < alpha r_cut < 8 - h)
+    fast = q >= 2 and alpha * r_cut * 256.0 < _BCD_TAB.shape[0] - 2
     if not fast:
         nc = np.maximum(np.floor(2.0 * box / r_cut).astype(np.int64), 1)
         # cap the number of cells for sparse systems (memory of the stencil table)

@@ -195,8 +195,6 @@ def test_bcd_table_matches_scipy():
         c = tab[k, 4 * a: 4 * a + 4]
         got = c[:, 0] + t * (c[:, 1] + t * (c[:, 2] + t * c[:, 3]))
         assert_allclose(got, f, rtol=1e-7, atol=1e-11 * f[0])
-        for i in (0, 1200, 2999):  # the closed form used beyond the table
-            assert_allclose(pme._bcd_exact(x[i])[a], f[i], rtol=1e-13)
 
 
 @pytest.mark.parametrize("boundary", ["tinfoil", "vacuum-box"])
