@@ -119,7 +119,7 @@ _COEF_CACHE: dict = {}
 
 def _bspline_coeffs(p):
     """Polynomial coefficients in w (0 <= w < 1) of the mesh-ordered weights: th[t] =
-    sum_k C[t, k] w^k = M_p(w + p - 1 - t) and dth[t] = sum_k D[t, k] w^k, from the recursion of
+    sum_k C[k, t] w^k = M_p(w + p - 1 - t) and dth[t] = sum_k D[k, t] w^k, from the recursion of
     _bspline_row carried out on polynomials in w (so the coefficients are the Taylor coefficients
     of M_p at the integers: modest sizes, no cancellation in Horner's rule for w in [0, 1))."""
     if p in _COEF_CACHE:
@@ -140,9 +140,9 @@ def _bspline_coeffs(p):
     D = np.zeros((p, p))
     for j in range(p):
         c = th[j]
-        C[p - 1 - j, : len(c)] = c
+        C[: len(c), p - 1 - j] = c
         d = dth[j]
-        D[p - 1 - j, : len(d)] = d
+        D[: len(d), p - 1 - j] = d
     _COEF_CACHE[p] = (C, D)
     return C, D
 
@@ -167,14 +167,16 @@ def _weights(pos, box, K, C, D, th, dth, base):
             row = th[a, i]
             drow = dth[a, i]
             for t in range(p):
-                row[t] = C[t, p - 1]
-                drow[t] = D[t, p - 2]
+                row[t] = C[p - 1, t]
+                drow[t] = D[p - 2, t]
             for k in range(p - 2, -1, -1):
+                ck = C[k]
                 for t in range(p):
-                    row[t] = row[t] * w + C[t, k]
+                    row[t] = row[t] * w + ck[t]
             for k in range(p - 3, -1, -1):
+                dk = D[k]
                 for t in range(p):
-                    drow[t] = drow[t] * w + D[t, k]
+                    drow[t] = drow[t] * w + dk[t]
 
 
 _MODULI_CACHE: dict = {}
@@ -458,7 +460,7 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
     th = np.empty((3, n, p))
     dth = np.empty((3, n, p))
     base = np.empty((3, n), dtype=np.int64)
-    Cw, Dw = _bspline_coeffs(p)
+    Cw, Dw = _bspline_coeffs(p)  # [k, t]: coefficient of w^k in weight t
     _weights(positions, box, np.array(mesh, dtype=np.int64), Cw, Dw, th, dth, base)
     order_x, start_x = _bucket_x(base, K1)
     Q = np.empty((K1, K2, K3))
@@ -773,7 +775,7 @@ def _row_stencil(nc, csize, rc, q, qz):
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, rows, L, alpha, rc, tab, R, es, ws, bad):
+def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab, R, es, ws, bad):
     """Half-list real space over z-rows of cells; arrays sorted by cell (z fastest).
 
     Row i collects the pairs with j in its half shell (each pair once): pass 1 tests the contiguous
@@ -787,6 +789,9 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, rows, L, alpha, rc, tab, R, es,
     Lx, Ly, Lz = L[0], L[1], L[2]
     rc2 = rc * rc
     a256 = alpha * 256.0
+    csx, csy = csize[0], csize[1]
+    icsz = 1.0 / csize[2]
+    zpad = 1e-9 * csize[2]  # rounding margin: a cell the window touches is never missed
     for ch in prange(nch):
         i0 = (ch * n) // nch
         i1 = ((ch + 1) * n) // nch
@@ -826,8 +831,29 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, rows, L, alpha, rc, tab, R, es,
                     ay += n1
                     sy = -Ly
                 rowbase = (ax * n1 + ay) * n2
-                z_lo = cz + rows[r, 2]
-                z_hi = cz + rows[r, 3]  # inclusive
+                # this particle's distance to the row's column across z -> its z window
+                ox = rows[r, 0]
+                oy = rows[r, 1]
+                gx = 0.0
+                if ox > 0:
+                    gx = max((cx + ox) * csx - xi, 0.0)
+                gy = 0.0
+                if oy > 0:
+                    gy = max((cy + oy) * csy - yi, 0.0)
+                elif oy < 0:
+                    gy = max(yi - (cy + oy + 1) * csy, 0.0)
+                h2 = rc2 - gx * gx - gy * gy
+                if h2 <= 0.0:
+                    continue
+                h = math.sqrt(h2) + zpad
+                z_hi = min(cz + rows[r, 3], int(math.floor((zi + h) * icsz)))  # inclusive
+                if r == 0:
+                    z_lo = cz  # home row: from the home cell (j > i there)
+                    z_hi = max(z_hi, cz)
+                else:
+                    z_lo = max(cz + rows[r, 2], int(math.floor((zi - h) * icsz)))
+                    if z_hi < z_lo:
+                        continue
                 # up to three z pieces: below 0 (shift -Lz), inside, above n2 - 1 (shift +Lz)
                 for piece in range(3):
                     if piece == 0:
@@ -1077,7 +1103,7 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
         es = np.empty(n)
         ws = np.empty((n, 8))
         bad = np.empty(n, dtype=np.int64)
-        _real_rows(xs, ys, zs, ms, cs, cstart, nc, rows, box,
+        _real_rows(xs, ys, zs, ms, cs, cstart, nc, csize, rows, box,
                    float(alpha), float(r_cut), _BCD_TAB, R, es, ws, bad)
         if bad.any():
             i = int(order[int(np.argmax(bad > 0))])
