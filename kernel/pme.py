@@ -28,9 +28,11 @@ Units: SI throughout. Positions [m], box [m], mu [C m], alpha [1/m], prefactor [
 (the benchmarks use reduced units with prefactor 1).
 
 Thread independence: spreading is parallel over mesh x-planes (each thread writes its own planes,
-particles visited in a fixed order), gathering and the real-space loop are parallel over particles
-(each thread writes its own rows), and every energy/virial is reduced serially over per-row arrays,
-so results are bit-identical for any number of Numba threads (tests/test_pme.py).
+particles visited in a fixed order), gathering is parallel over particles (each thread writes its
+own rows), the real-space half list is parallel over a fixed number of row chunks (not threads),
+each with its own force buffer for the reactions, summed in chunk order, and every energy/virial
+is reduced serially over per-row arrays, so results are bit-identical for any number of Numba
+threads (tests/test_pme.py).
 """
 from __future__ import annotations
 
@@ -247,21 +249,6 @@ def _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q):
                 Q[ix, iy, (c - p + 1) % K3] += P[iy, c]
 
 
-@njit(cache=True, parallel=True)
-def _pad_z(phi, p, out):
-    """out[:, :, q] = phi[:, :, (q - p + 1) mod K3] for q in [0, K3 + p - 1)."""
-    K1, K2, K3 = phi.shape
-    for ix in prange(K1):
-        for iy in range(K2):
-            for q in range(K3 + p - 1):
-                c = q - p + 1
-                if c < 0:
-                    c += K3
-                elif c >= K3:
-                    c -= K3
-                out[ix, iy, q] = phi[ix, iy, c]
-
-
 @njit(cache=True, parallel=True, fastmath=True)
 def _kspace(Qh, gx, gy, gz, kx, ky, kz, alpha, c0, scale, K3, acc):
     """Multiply Qh by the influence function in place and accumulate energy and virial per x-plane.
@@ -304,24 +291,25 @@ def _kspace(Qh, gx, gy, gz, kx, ky, kz, alpha, c0, scale, K3, acc):
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _gather(mu, base, th, dth, phip, sx, sy, sz, F):
+def _gather(mu, base, th, dth, phi, sx, sy, sz, F):
     """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m), parallel over particles (own rows).
 
-    phip is phi padded along z by _pad_z, so the innermost loop is contiguous and wrap-free.
+    The z support of a particle is a contiguous row slice of phi unless it wraps (base < p - 1,
+    a fraction (p - 1)/K3 of the particles), which takes the indexed loop.
     """
     n = mu.shape[0]
     p = th.shape[2]
-    K1 = phip.shape[0]
-    K2 = phip.shape[1]
+    K1, K2, K3 = phi.shape
     for i in prange(n):
         fx = 0.0
         fy = 0.0
         fz = 0.0
         x0 = base[0, i] - (p - 1)
         y0 = base[1, i] - (p - 1)
-        z0 = base[2, i]
+        z0 = base[2, i] - (p - 1)
         thz = th[2, i]
         dthz = dth[2, i]
+        wrap = z0 < 0
         for tx in range(p):
             ix = x0 + tx
             if ix < 0:
@@ -332,13 +320,22 @@ def _gather(mu, base, th, dth, phip, sx, sy, sz, F):
                 iy = y0 + ty
                 if iy < 0:
                     iy += K2
-                row = phip[ix, iy, z0:z0 + p]  # contiguous: the padded z range of particle i
                 ax = 0.0
                 az = 0.0
-                for tz in range(p):
-                    v = row[tz]
-                    ax += thz[tz] * v
-                    az += dthz[tz] * v
+                if not wrap:
+                    row = phi[ix, iy, z0:z0 + p]
+                    for tz in range(p):
+                        v = row[tz]
+                        ax += thz[tz] * v
+                        az += dthz[tz] * v
+                else:
+                    for tz in range(p):
+                        c = z0 + tz
+                        if c < 0:
+                            c += K3
+                        v = phi[ix, iy, c]
+                        ax += thz[tz] * v
+                        az += dthz[tz] * v
                 wy = th[1, i, ty]
                 fx += dwx * wy * ax
                 fy += wx * dth[1, i, ty] * ax
@@ -346,7 +343,6 @@ def _gather(mu, base, th, dth, phip, sx, sy, sz, F):
         F[i, 0] = -mu[i] * sx * fx
         F[i, 1] = -mu[i] * sy * fy
         F[i, 2] = -mu[i] * sz * fz
-
 
 
 @njit(cache=True)
@@ -472,10 +468,8 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
     acc = np.empty((K1, 9))
     _kspace(Qh, gx, gy, gz, kx, ky, kz, float(alpha), 2.0 * np.pi / V, 2.0 * K1 * K2 * K3, K3, acc)
     phi = scipy.fft.irfftn(Qh, s=mesh, workers=workers, overwrite_x=True)
-    phip = np.empty((K1, K2, K3 + p - 1))
-    _pad_z(np.ascontiguousarray(phi), p, phip)
     F = np.empty((n, 3))
-    _gather(mu, base, th, dth, phip, K1 / box[0], K2 / box[1], K3 / box[2], F)
+    _gather(mu, base, th, dth, np.ascontiguousarray(phi), K1 / box[0], K2 / box[1], K3 / box[2], F)
     tot = _sum_planes(acc)  # serial, fixed-order reduction over planes
     W = np.array([[tot[1], tot[4], tot[5]],
                   [tot[4], tot[2], tot[6]],
