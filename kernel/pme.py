@@ -67,7 +67,7 @@ SQRT_PI = math.sqrt(math.pi)
 # --------------------------------------------------------------------------------------------
 # B-splines
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bspline_row(w, p, theta, dtheta):
     """Cardinal B-spline weights theta[j] = M_p(w + j) and derivatives, j = 0..p-1, 0 <= w < 1.
 
@@ -149,7 +149,7 @@ def _bspline_coeffs(p):
     return C, D
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
 def _weights(pos, box, K, C, D, th, dth, base):
     """B-spline weights of every particle along the three axes (Horner's rule on the polynomial
     pieces of _bspline_coeffs, vectorisable across the p weights); positions wrapped here.
@@ -213,7 +213,7 @@ def bspline_moduli(K: int, p: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Spreading, k-space, gathering
 # --------------------------------------------------------------------------------------------
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
 def _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q):
     """Q[m] = sum_j mu_j W(u_j - m), parallel over x-planes (each thread owns its planes).
 
@@ -249,7 +249,7 @@ def _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q):
                 Q[ix, iy, (c - p + 1) % K3] += P[iy, c]
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
 def _kspace(Qh, gx, gy, gz, kx, ky, kz, alpha, c0, scale, K3, acc):
     """Multiply Qh by the influence function in place and accumulate energy and virial per x-plane.
 
@@ -290,7 +290,7 @@ def _kspace(Qh, gx, gy, gz, kx, ky, kz, alpha, c0, scale, K3, acc):
             acc[i, a] = s[a]
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
 def _gather(mu, base, th, dth, phi, sx, sy, sz, F):
     """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m), parallel over particles (own rows).
 
@@ -345,7 +345,7 @@ def _gather(mu, base, th, dth, phi, sx, sy, sz, F):
         F[i, 2] = -mu[i] * sz * fz
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bucket_x(base, K1):
     """Counting sort of the particles by x base index (stable): (order, offsets (K1 + 1))."""
     n = base.shape[1]
@@ -363,7 +363,7 @@ def _bucket_x(base, K1):
     return order, start
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sum_planes(acc):
     tot = np.zeros(acc.shape[1])
     for i in range(acc.shape[0]):
@@ -461,7 +461,7 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
     order_x, start_x = _bucket_x(base, K1)
     Q = np.empty((K1, K2, K3))
     _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q)
-    workers = numba.get_num_threads()
+    workers = numba.get_num_threads()  # scipy.fft threads follow the Numba thread count
     Qh = scipy.fft.rfftn(Q, workers=workers, overwrite_x=True)
     kx, ky, kz, gx, gy, gz = _influence_axes(mesh, box, float(alpha), p)
     V = float(np.prod(box))
@@ -519,7 +519,7 @@ def _erfc_from_exp(x, ex, tab):
 # --------------------------------------------------------------------------------------------
 # Real space with cell lists, z-aligned dipoles
 # --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _stencil(nc, csize, rc):
     """Neighbour cells of every cell, each unordered cell pair listed once.
 
@@ -562,7 +562,7 @@ def _stencil(nc, csize, rc):
     return out[:, : cnt.max()], cnt
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
 def _real_pairs(xs, ys, zs, ms, cell_of, cstart, sten, scnt, L, alpha, rc, cap,
                 Fs, es, ws, nbr, pf, nnb, tab, bad):
     """Half-list pass over the cell list; arrays sorted by cell (index order = cell order).
@@ -677,7 +677,7 @@ def _real_pairs(xs, ys, zs, ms, cell_of, cstart, sten, scnt, L, alpha, rc, cap,
         ws[i, 7] = wzy
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _scatter_and_sum(Fs, es, ws, nbr, pf, nnb):
     """Serial, fixed-order reactions F_j -= F_ij and energy/virial sums (thread-count independent)."""
     n = Fs.shape[0]
@@ -735,7 +735,7 @@ _ROW_ZCELLS = 4  # fast path: cells >= r_cut/2 across, >= r_cut/_ROW_ZCELLS alon
 _ROW_MAX_CELLS_PER_PARTICLE = 2.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _row_stencil(nc, csize, rc, q, qz):
     """Half shell as z-rows of cells: (ox, oy, oz_lo, oz_hi), offsets -q..q in x, y (cells >= r_cut/q)
     and -qz..qz in z (cells >= r_cut/qz), the home row first (oz from 0: the home cell, then j > i).
@@ -768,7 +768,7 @@ def _row_stencil(nc, csize, rc, q, qz):
     return out[:nr]
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
 def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab, R, es, ws, bad):
     """Half-list real space over z-rows of cells; arrays sorted by cell (z fastest).
 
@@ -963,7 +963,7 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab,
             ws[i, 7] = wzy
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _reduce_chunks(R, order, F):
     """F[order[i]] = sum_c R[c, i] in chunk order (parallel over particles, own rows)."""
     nch = R.shape[0]
@@ -982,7 +982,7 @@ def _reduce_chunks(R, order, F):
         F[o, 2] = fz
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sum_rows(es, ws):
     """Serial fixed-order energy/virial sums over rows."""
     e = 0.0
@@ -995,7 +995,7 @@ def _sum_rows(es, ws):
 
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cell_sort(positions, mu, box, nc):
     """Wrap positions into the box and counting-sort them by cell (z fastest); serial, O(N).
 
@@ -1389,6 +1389,37 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), 
 # --------------------------------------------------------------------------------------------
 # Total and method choice
 # --------------------------------------------------------------------------------------------
+# dipolar_pme on >= 2 Numba threads: up to this many particles the real-space and reciprocal
+# terms are computed concurrently (one thread each) instead of each stage in parallel; measured
+# on the 2-core machine (pipeline/bench.py), BCC N = 1024: see the commit log.
+TASK_SPLIT_MAX_N = 3000
+
+_POOL = None
+
+
+def _concurrent_terms(positions, mu, box, params, prefactor, rkw):
+    """(real_space_cells, reciprocal) with the real part on a helper thread, both on 1 Numba thread."""
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pme-real")
+
+    def real_job():
+        numba.set_num_threads(1)  # thread-local setting of the helper thread
+        return real_space_cells(positions, mu, box, **rkw)
+
+    fut = _POOL.submit(real_job)
+    old = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        t_rec = reciprocal(positions, mu, box, alpha=params.alpha, mesh=params.mesh,
+                           order=params.order, prefactor=prefactor)
+    finally:
+        numba.set_num_threads(old)
+        t_real = fut.result()  # waits; re-raises the helper's exception (e.g. overlapping dipoles)
+    return t_real, t_rec
+
+
 def dipolar_pme(positions, mu, box, *, params: PMEParams, boundary="tinfoil", prefactor,
                 real="cells") -> EFV:
     """Total dipolar Ewald energy/forces/virial with the SPME reciprocal part.
@@ -1403,16 +1434,23 @@ def dipolar_pme(positions, mu, box, *, params: PMEParams, boundary="tinfoil", pr
         from . import ewald  # Engineer A's module
     except ImportError:  # pragma: no cover - only before kernel/ewald.py lands
         ewald = None
-    if real == "cells":
-        t_real = real_space_cells(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
-                                  prefactor=prefactor)
-    elif real == "ewald" and ewald is not None:
-        t_real = ewald.real_space(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
-                                  prefactor=prefactor)
-    else:
+    if real not in ("cells", "ewald") or (real == "ewald" and ewald is None):
         raise ValueError(f"real must be 'cells' or 'ewald' (needs kernel.ewald), got {real!r}")
-    t_rec = reciprocal(positions, mu, box, alpha=params.alpha, mesh=params.mesh, order=params.order,
-                       prefactor=prefactor)
+    rkw = dict(alpha=params.alpha, r_cut=params.r_cut, prefactor=prefactor)
+    threads = numba.get_num_threads()
+    if real == "cells" and threads >= 2 and positions.shape[0] <= TASK_SPLIT_MAX_N:
+        # small systems on >= 2 threads: real space and reciprocal run concurrently, one Numba
+        # thread each (the kernels release the GIL). Per-stage data parallelism scales poorly here
+        # (short parallel regions, thread wake-ups, FFTs of a few 10^4 points); the kernels are
+        # thread-count independent, so the results are the same bits as on one thread.
+        t_real, t_rec = _concurrent_terms(positions, mu, box, params, prefactor, rkw)
+    else:
+        if real == "cells":
+            t_real = real_space_cells(positions, mu, box, **rkw)
+        else:
+            t_real = ewald.real_space(positions, mu, box, **rkw)
+        t_rec = reciprocal(positions, mu, box, alpha=params.alpha, mesh=params.mesh,
+                           order=params.order, prefactor=prefactor)
     # self term: energy only (no forces, no virial at fixed alpha), the formula of ewald.self_term
     energy = t_real.energy + t_rec.energy + self_energy(mu, alpha=params.alpha, prefactor=prefactor)
     forces = t_real.forces + t_rec.forces

@@ -142,6 +142,28 @@ def test_results_identical_for_one_and_two_threads():
     assert_array_equal(out[0].virial, out[1].virial)
 
 
+def test_concurrent_and_stagewise_two_thread_paths_identical(monkeypatch):
+    """dipolar_pme on 2 threads: real/reciprocal run concurrently (small N) or each stage in
+    parallel (large N); both give the bits of the 1-thread evaluation."""
+    pos, mu, box = _system(400, (7.5, 7.5, 9.0), seed=15)
+    params = pme.PMEParams(alpha=1.4, r_cut=2.4, mesh=(24, 24, 27), order=7)
+    old = numba.get_num_threads()
+    out = []
+    try:
+        numba.set_num_threads(1)
+        out.append(pme.dipolar_pme(pos, mu, box, params=params, prefactor=1.0))
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        for limit in (10**6, 0):
+            monkeypatch.setattr(pme, "TASK_SPLIT_MAX_N", limit)
+            out.append(pme.dipolar_pme(pos, mu, box, params=params, prefactor=1.0))
+    finally:
+        numba.set_num_threads(old)
+    for o in out[1:]:
+        assert o.energy == out[0].energy
+        assert_array_equal(o.forces, out[0].forces)
+        assert_array_equal(o.virial, out[0].virial)
+
+
 @pytest.mark.parametrize("box, rc", [((6.0, 6.0, 6.0), None), ((4.0, 4.0, 9.0), None),
                                      ((13.0, 13.0, 2.2), None),
                                      # >= 5 cells on every axis: the z-row fast path (tabulated b, c, d)
