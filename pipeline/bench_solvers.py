@@ -59,8 +59,10 @@ def paper_section(n_cells, full_md, md_cycles, temperature):
           f"{m.chi:.4g} N/m, Y_MD = {m.Y_MD:.4g} Pa, mu = {m.mu_rms:.4g} C m, boundary "
           f"{m.boundary}")
     t_eval, p = _eval_cost(m)
-    print(f"one force evaluation: {t_eval * 1e3:.1f} ms (median of 5); Ewald alpha "
-          f"{p.alpha:.3g} 1/m, r_cut {p.r_cut:.3g} m, k_max {p.k_max}, est. RMS force error "
+    k_space = (f"mesh {p.mesh}, order {p.order} (SPME)" if m.el_method == "pme"
+               else f"k_max {p.k_max} (plain Ewald)")
+    print(f"one force evaluation: {t_eval * 1e3:.1f} ms (median of 5); alpha "
+          f"{p.alpha:.3g} 1/m, r_cut {p.r_cut:.3g} m, {k_space}, est. RMS force error "
           f"{p.est_force_error:.3g} N")
     # --- quasistatic
     ref = solvers.solve_quasistatic(m, strain_tol=1e-7, stability_check=False)
