@@ -37,6 +37,7 @@ threads (tests/test_pme.py).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numba
@@ -397,6 +398,22 @@ def _influence_axes(mesh, box, alpha, p):
     return out
 
 
+_WORK = threading.local()
+
+
+def _work(name, shape, dtype=np.float64):
+    """A work array kept between calls, per Python thread (the concurrent real-space helper and
+    the caller each have their own); contents undefined. Only for arrays that do not escape."""
+    store = getattr(_WORK, "arrays", None)
+    if store is None:
+        store = _WORK.arrays = {}
+    a = store.get(name)
+    if a is None or a.shape != shape or a.dtype != dtype:
+        a = np.empty(shape, dtype=dtype)
+        store[name] = a
+    return a
+
+
 def _fft_sizes_ok(mesh):
     return all(int(k) >= 4 for k in mesh)
 
@@ -453,13 +470,15 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
         return EFV(0.0, np.zeros((0, 3)), np.zeros((3, 3)))
     K1, K2, K3 = mesh
     p = order
-    th = np.empty((3, n, p))
-    dth = np.empty((3, n, p))
-    base = np.empty((3, n), dtype=np.int64)
+    # work arrays, fully overwritten below, reused between calls (fresh MB-sized arrays page-fault:
+    # about 3000 faults per call at N = 8192, 72^3, a large part of the reciprocal time)
+    th = _work("th", (3, n, p))
+    dth = _work("dth", (3, n, p))
+    base = _work("base", (3, n), np.int64)
     Cw, Dw = _bspline_coeffs(p)  # [k, t]: coefficient of w^k in weight t
     _weights(positions, box, np.array(mesh, dtype=np.int64), Cw, Dw, th, dth, base)
     order_x, start_x = _bucket_x(base, K1)
-    Q = np.empty((K1, K2, K3))
+    Q = _work("Q", (K1, K2, K3))
     _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q)
     workers = numba.get_num_threads()  # scipy.fft threads follow the Numba thread count
     Qh = scipy.fft.rfftn(Q, workers=workers, overwrite_x=True)
@@ -468,7 +487,7 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
     acc = np.empty((K1, 9))
     _kspace(Qh, gx, gy, gz, kx, ky, kz, float(alpha), 2.0 * np.pi / V, 2.0 * K1 * K2 * K3, K3, acc)
     phi = scipy.fft.irfftn(Qh, s=mesh, workers=workers, overwrite_x=True)
-    F = np.empty((n, 3))
+    F = _work("F_rec", (n, 3))  # returned as prefactor * F (a new array)
     _gather(mu, base, th, dth, np.ascontiguousarray(phi), K1 / box[0], K2 / box[1], K3 / box[2], F)
     tot = _sum_planes(acc)  # serial, fixed-order reduction over planes
     W = np.array([[tot[1], tot[4], tot[5]],
@@ -1093,17 +1112,17 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     if fast:
         xs, ys, zs, ms, cs, cstart, order = _cell_sort(positions, mu, box, nc)
         rows = _STENCIL_CACHE[key]
-        R = np.empty((_REAL_CHUNKS, n, 3))
-        es = np.empty(n)
-        ws = np.empty((n, 8))
-        bad = np.empty(n, dtype=np.int64)
+        R = _work("R", (_REAL_CHUNKS, n, 3))  # zeroed by _real_rows
+        es = _work("es", (n,))
+        ws = _work("ws", (n, 8))
+        bad = _work("bad", (n,), np.int64)
         _real_rows(xs, ys, zs, ms, cs, cstart, nc, csize, rows, box,
                    float(alpha), float(r_cut), _BCD_TAB, R, es, ws, bad)
         if bad.any():
             i = int(order[int(np.argmax(bad > 0))])
             raise ValueError(f"positions overlap exactly: particle {i} coincides with another particle "
                              "(or its periodic image); point dipoles need distinct positions")
-        F = np.empty((n, 3))
+        F = _work("F_real", (n, 3))  # returned as prefactor * F (a new array)
         _reduce_chunks(R, order, F)
         e, w = _sum_rows(es, ws)
         W = np.array([[w[0], w[3], w[4]],
