@@ -1291,13 +1291,21 @@ _COST = {"pair": 8.3e-5, "candidate": 0.0, "spline": 1.9e-6, "mesh_log": 0.0,
          "mesh": 2.6e-5, "fixed": 1.0}
 
 
-def _cost_ms(box, n, r_cut, mesh, order):
+def _cost_ms(box, n, r_cut, mesh, order, threads=1):
+    """Estimated ms of one dipolar_pme call; on >= 2 threads with n <= TASK_SPLIT_MAX_N the real
+    and reciprocal parts run concurrently (the larger one counts), larger n: the 1-thread sum / 2."""
     rho = n / float(np.prod(box))
     cand = 0.5 * n * rho * 15.6 * r_cut**3
     pairs = 0.5 * n * rho * 4.0 / 3.0 * math.pi * r_cut**3
     ktot = float(np.prod(mesh))
-    return (_COST["pair"] * pairs + _COST["candidate"] * cand + _COST["spline"] * n * order**3
-            + ktot * (_COST["mesh_log"] * math.log2(max(ktot, 2.0)) + _COST["mesh"]) + _COST["fixed"])
+    t_real = _COST["pair"] * pairs + _COST["candidate"] * cand
+    t_rec = (_COST["spline"] * n * order**3
+             + ktot * (_COST["mesh_log"] * math.log2(max(ktot, 2.0)) + _COST["mesh"]))
+    if threads >= 2 and n <= TASK_SPLIT_MAX_N:
+        return max(t_real, t_rec) + _COST["fixed"]
+    if threads >= 2:
+        return 0.5 * (t_real + t_rec) + _COST["fixed"]
+    return t_real + t_rec + _COST["fixed"]
 
 
 def calibrate_cost(repeats=7) -> dict:
@@ -1348,14 +1356,15 @@ def _ewald_margin() -> float:
 
 
 def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), r_cuts=None,
-         rec_scale=1.0) -> PMEParams:
+         rec_scale=1.0, threads=1) -> PMEParams:
     """Cheapest (alpha, r_cut, mesh, order) for a relative RMS force accuracy.
 
     accuracy is the RMS force error divided by ``force_scale`` (3 prefactor mu_rms^2 / d^4).
     Error model: Wang-Holm real-space estimate (times REAL_SAFETY) plus the empirical SPME
     reciprocal estimate (random positions; times ``rec_scale``: 1 is safe everywhere, about 0.3
     fits slightly perturbed lattices, where the aliasing error is 2-5x lower), combined in
-    quadrature; cost model ``_cost_ms``. All documented in this module.
+    quadrature; cost model ``_cost_ms`` for ``threads`` Numba threads (on 2 threads small systems
+    balance the concurrent real and reciprocal parts). All documented in this module.
     box [m], mu_rms [C m], prefactor [m/F]. Raises ValueError for impossible requests.
     """
     box = np.asarray(box, dtype=float)
@@ -1396,7 +1405,7 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), 
                     estimate_real_error(box, n, mu_rms, alpha=alpha, r_cut=rc, prefactor=prefactor),
                     rec_scale * estimate_reciprocal_error(box, n, mu_rms, alpha=alpha, mesh=mesh,
                                                           order=p, prefactor=prefactor))
-                cost = _cost_ms(box, n, rc, mesh, p)
+                cost = _cost_ms(box, n, rc, mesh, p, threads)
                 if best is None or cost < best[0]:
                     best = (cost, PMEParams(float(alpha), float(rc), mesh, int(p), float(est),
                                             float(cost), float(accuracy)))

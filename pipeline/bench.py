@@ -35,6 +35,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
+import ctypes
 import json
 import math
 import platform
@@ -47,6 +48,21 @@ import numba
 import numpy as np
 
 from kernel import ewald, pme
+
+def retain_heap() -> bool:
+    """Ask glibc to keep freed memory in the process (no heap trimming; mmap only above 32 MiB).
+
+    scipy.fft allocates its output (and pocketfft its scratch) on every call; with the default
+    dynamic thresholds the heap top is trimmed and the MB-sized arrays page-fault again on every
+    evaluation (N=8192, 72^3 mesh: ~2200 faults, 23.4 -> 19.5 ms reciprocal on 1 thread,
+    2026-12-13). A process setting like OMP_WAIT_POLICY above; True if glibc accepted it."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc malloc.h
+    return bool(libc.mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1 and libc.mallopt(M_MMAP_THRESHOLD, 32 << 20) == 1)
+
 
 # --------------------------------------------------------------------------------------------
 # Anchors: the issue's table (reduced units, BCC a = 1, random displacements 0.05, dipoles
@@ -163,7 +179,8 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True):
     acc0 = target * rms(ref.forces) / pme.force_scale(box, n, mu_rms, prefactor=1.0)
 
     def trial(f, rs):
-        p = pme.tune(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0, rec_scale=rs)
+        p = pme.tune(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0, rec_scale=rs,
+                     threads=numba.get_num_threads())
         return p, rel_error(pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0), ref)
 
     def speed(p):
@@ -259,11 +276,14 @@ def run_main(args, records):
         _print(f"\n{name}: N={len(mu)} box={np.round(box, 4).tolist()} RMS|F|={rms(ref.forces):.4g} "
                f"reference plain Ewald {ref_set} ({time.perf_counter() - t0:.1f} s)")
         for target in (1e-4, 1e-6):
-            prm, err, f, first, e_first = tune_for_target(pos, mu, box, target, ref)
-            _print(f"  target {target:g}: pme.tune pick {pme_settings(first)} -> error {e_first:.2e}; "
-                   f"chosen (tune accuracy x{f[0]:g}, rec_scale {f[1]:g}) {pme_settings(prm)} -> error {err:.2e}")
             for threads in args.threads:
+                # parameters chosen (and timed) on the thread count they are used with: on 2 threads
+                # small systems run real and reciprocal concurrently, which moves the best split
                 numba.set_num_threads(threads)
+                prm, err, f, first, e_first = tune_for_target(pos, mu, box, target, ref)
+                _print(f"  target {target:g}, {threads} thr: pme.tune pick {pme_settings(first)} -> error "
+                       f"{e_first:.2e}; chosen (tune accuracy x{f[0]:g}, rec_scale {f[1]:g}) "
+                       f"{pme_settings(prm)} -> error {err:.2e}")
                 med, lo, hi, cpu = timeit(lambda: pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0),
                                           repeats=args.repeats if len(mu) < 4000 else max(3, args.repeats // 2))
                 anchors = anchor_ms(name, target, threads)
@@ -324,9 +344,9 @@ def run_issue2(args, records):
     for nc in cells:
         pos, mu, box = bcc_system(nc, seed=args.seed)
         ref, ref_set = reference(pos, mu, box)
-        prm, err, f, _, _ = tune_for_target(pos, mu, box, 1e-5, ref)
         for threads in args.threads:
             numba.set_num_threads(threads)
+            prm, err, f, _, _ = tune_for_target(pos, mu, box, 1e-5, ref)
             med, lo, hi, cpu = timeit(lambda: pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0),
                                       repeats=args.repeats if len(mu) < 4000 else max(3, args.repeats // 2))
             res[(len(mu), threads)] = med
@@ -447,6 +467,8 @@ def main(argv=None) -> int:
     ap.add_argument("--parts", nargs="+", default=None,
                     choices=["main", "issue2", "scaling", "calibrate"], help="parts to run")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-retain-heap", action="store_true",
+                    help="leave glibc's default heap trimming (see retain_heap)")
     args = ap.parse_args(argv)
     if args.repeats is None:
         args.repeats = 5 if args.quick else 11
@@ -458,9 +480,10 @@ def main(argv=None) -> int:
     if bad:
         print(f"error: --threads {bad} outside 1..{maxt} (NUMBA_NUM_THREADS)", file=sys.stderr)
         return 2
+    heap = False if args.no_retain_heap else retain_heap()
     _print(f"bench: {platform.node()} {platform.processor() or platform.machine()} cpus={os.cpu_count()} "
            f"numba {numba.__version__} numpy {np.__version__} threads {args.threads} "
-           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')} "
+           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')} retain_heap={heap} "
            f"load {os.getloadavg() if hasattr(os, 'getloadavg') else 'n/a'}")
     records = []
     t0 = time.perf_counter()
