@@ -1285,10 +1285,12 @@ def _fft_friendly(kmin: int) -> int:
 # from least-squares fits to CPU-time measurements of real_space_cells and reciprocal (BCC
 # N = 1024, 8192; r_cut 1.6-3.2 d; orders 4-8, meshes 16^3-64^3) on this (shared, loaded) 2-core
 # machine, then re-measured by ``calibrate_cost`` (pipeline/bench.py runs it first; these defaults
-# are its output at 04:35 UTC on 2026-12-13, machine under heavy shared load). Pairs and stencil candidates both scale as r_cut^3, so the candidate cost is folded into
-# the per-pair constant; the per-mesh-point constant includes both FFTs and the influence loop.
-_COST = {"pair": 8.3e-5, "candidate": 0.0, "spline": 1.9e-6, "mesh_log": 0.0,
-         "mesh": 2.6e-5, "fixed": 1.0}
+# are the medians of 5 runs of it at 05:27 UTC on 2026-12-13, quiet machine, after the z-row real
+# space and the reciprocal work-array changes). Pairs and stencil candidates both scale as r_cut^3,
+# so the candidate cost is folded into the per-pair constant; the per-mesh-point constant includes
+# both FFTs and the influence loop.
+_COST = {"pair": 2.5e-5, "candidate": 0.0, "spline": 2.2e-6, "mesh_log": 0.0,
+         "mesh": 2.25e-5, "fixed": 1.06}
 
 
 def _cost_ms(box, n, r_cut, mesh, order, threads=1):

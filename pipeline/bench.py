@@ -165,10 +165,10 @@ def pme_settings(p):
 # many of the candidates (cheapest by the cost model first) are timed
 REFINE_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
 REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2)
-REFINE_TIMED = 8
+REFINE_TIMED = 10
 
 
-def tune_for_target(pos, mu, box, target, ref, *, refine=True):
+def tune_for_target(pos, mu, box, target, ref, *, refine=True, extra=()):
     """pme.tune at the target converted to the force_scale unit; then, if ``refine``, the fastest
     by measured time (min of 3, current thread count) of the REFINE_TIMED candidates cheapest by
     the cost model among accuracy x f (f in REFINE_FACTORS, 1/2 .. 4) and rec_scale (in
@@ -183,8 +183,8 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True):
                      threads=numba.get_num_threads())
         return p, rel_error(pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0), ref)
 
-    def speed(p):
-        return timeit(lambda: pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0), repeats=3, warmup=0)[1]
+    def speed(p):  # warm-up call: first use of a mesh/order fills caches (moduli, k-space factors)
+        return timeit(lambda: pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0), repeats=5, warmup=1)[1]
 
     first, e_first = trial(1.0, 1.0)
     if not refine:
@@ -207,7 +207,8 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True):
                 return p, e, (f, 1.0), first, e_first
     # cheapest few by the cost model, then measured
     cands.sort(key=lambda c: c[0].est_time_ms)
-    timed = [(speed(c[0]), c) for c in cands[:REFINE_TIMED]]
+    # plus ``extra`` (params, error, factors), e.g. the pick for another thread count
+    timed = [(speed(c[0]), c) for c in cands[:REFINE_TIMED] + [e for e in extra if e[1] <= 0.9 * target]]
     best = min(timed, key=lambda t: t[0])[1]
     return best[0], best[1], best[2], first, e_first
 
@@ -276,11 +277,14 @@ def run_main(args, records):
         _print(f"\n{name}: N={len(mu)} box={np.round(box, 4).tolist()} RMS|F|={rms(ref.forces):.4g} "
                f"reference plain Ewald {ref_set} ({time.perf_counter() - t0:.1f} s)")
         for target in (1e-4, 1e-6):
+            picks = []
             for threads in args.threads:
                 # parameters chosen (and timed) on the thread count they are used with: on 2 threads
                 # small systems run real and reciprocal concurrently, which moves the best split
+                # (the picks for the thread counts before are candidates too)
                 numba.set_num_threads(threads)
-                prm, err, f, first, e_first = tune_for_target(pos, mu, box, target, ref)
+                prm, err, f, first, e_first = tune_for_target(pos, mu, box, target, ref, extra=picks)
+                picks.append((prm, err, f))
                 _print(f"  target {target:g}, {threads} thr: pme.tune pick {pme_settings(first)} -> error "
                        f"{e_first:.2e}; chosen (tune accuracy x{f[0]:g}, rec_scale {f[1]:g}) "
                        f"{pme_settings(prm)} -> error {err:.2e}")
@@ -344,9 +348,11 @@ def run_issue2(args, records):
     for nc in cells:
         pos, mu, box = bcc_system(nc, seed=args.seed)
         ref, ref_set = reference(pos, mu, box)
+        picks = []
         for threads in args.threads:
             numba.set_num_threads(threads)
-            prm, err, f, _, _ = tune_for_target(pos, mu, box, 1e-5, ref)
+            prm, err, f, _, _ = tune_for_target(pos, mu, box, 1e-5, ref, extra=picks)
+            picks.append((prm, err, f))
             med, lo, hi, cpu = timeit(lambda: pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0),
                                       repeats=args.repeats if len(mu) < 4000 else max(3, args.repeats // 2))
             res[(len(mu), threads)] = med
