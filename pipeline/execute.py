@@ -33,7 +33,9 @@ WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS
 
 
 def _cap_threads() -> None:
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    # numba.set_num_threads only: changing NUMBA_NUM_THREADS in a process whose Numba threads
+    # are already running makes Numba's next config reload (at a compilation) raise. Local
+    # workers get the variable at spawn (WORKER_ENV); this caps external workers and the parent.
     try:
         import numba
         if numba.get_num_threads() != 1:
