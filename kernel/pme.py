@@ -759,7 +759,8 @@ def _row_stencil(nc, csize, rc, q, qz):
     """Half shell as z-rows of cells: (ox, oy, oz_lo, oz_hi), offsets -q..q in x, y (cells >= r_cut/q)
     and -qz..qz in z (cells >= r_cut/qz), the home row first (oz from 0: the home cell, then j > i).
     Rows/ends whose gap to the home cell is >= r_cut are dropped (fine z cells prune each row to
-    the cut sphere). Needs >= 2q + 1 (2qz + 1) cells along x, y (z): all offsets distinct cells."""
+    the cut sphere). Offsets are unwrapped (each image its own shift): needs >= q (qz) cells along
+    x, y (z) and r_cut <= L/2, so that one image per pair lies inside r_cut."""
     out = np.zeros(((q + 1) * (2 * q + 1), 4), dtype=np.int64)
     nr = 0
     rc2 = rc * rc
@@ -1075,7 +1076,8 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     U = sum_{i<j, r<r_cut} mu_i mu_j (B(r) - z^2 C(r)) with the B, C of REFERENCES.md.
     positions [m], mu [C m], box [m], alpha [1/m], r_cut [m] (<= half the shortest side),
     prefactor [m/F]. Returns EFV [J, N, J]. Same physics as ``ewald.real_space``, but each pair
-    is evaluated once (half list). Fast path (>= 5 cells of r_cut/2 on every axis): ``_real_rows``,
+    is evaluated once (half list). Fast path (cells of >= r_cut/2 across, r_cut/4 along z, not
+    many more cells than particles): ``_real_rows``,
     reactions in fixed chunk buffers; otherwise a general stencil with a serial reaction scatter.
     """
     positions, mu, box = _validate(positions, mu, box)
@@ -1090,7 +1092,10 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     q = 2
     for qz in (_ROW_ZCELLS, 2):
         nc = np.floor(np.array([q, q, qz]) * box / r_cut).astype(np.int64)
-        if (nc[:2].min() >= 2 * q + 1 and nc[2] >= 2 * qz + 1
+        # (offsets are unwrapped, each with its own periodic shift, and r_cut <= L/2 leaves one
+        # image per pair inside r_cut, so offsets reaching the same cell twice are fine; >= q (qz)
+        # cells keep every offset within one wrap)
+        if (nc[:2].min() >= q and nc[2] >= qz
                 and nc.prod() <= max(_ROW_MAX_CELLS_PER_PARTICLE * n, 125 * qz / q)):
             break
     else:
