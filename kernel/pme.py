@@ -263,32 +263,65 @@ def _kspace(Qh, gx, gy, gz, kx, ky, kz, alpha, c0, scale, K3, acc):
     n1, n2, n3 = Qh.shape
     inv4a2 = 0.25 / (alpha * alpha)
     for i in prange(n1):
-        s = np.zeros(9)
+        # plane sums in scalars (registers); the per-j parts that do not depend on l factored out
+        s0 = 0.0
+        sxx = 0.0
+        syy = 0.0
+        szz = 0.0
+        sfxx = 0.0
+        sfyy = 0.0
+        sfzz = 0.0
+        sfxy = 0.0
+        sfxz = 0.0
+        sfyz = 0.0
+        sizx = 0.0
+        sizy = 0.0
+        kxi = kx[i]
         for j in range(n2):
-            gxy = gx[i] * gy[j]
+            gxy = c0 * gx[i] * gy[j]
+            kyj = ky[j]
+            kxy2 = kxi * kxi + kyj * kyj
+            ej = 0.0
+            efz2 = 0.0
+            efz = 0.0
+            ef = 0.0
+            eiz = 0.0
             for l in range(1, n3):  # k_z = 0 plane has no weight (k_z^2 factor)
                 w = 2.0
                 if 2 * l == K3:
                     w = 1.0
-                k2 = kx[i] * kx[i] + ky[j] * ky[j] + kz[l] * kz[l]
-                c = c0 * gxy * gz[l] * kz[l] * kz[l] / k2
+                kzl = kz[l]
+                ik2 = 1.0 / (kxy2 + kzl * kzl)
+                c = gxy * gz[l] * kzl * kzl * ik2
                 q = Qh[i, j, l]
                 e = w * c * (q.real * q.real + q.imag * q.imag)
-                f = 2.0 * (1.0 / k2 + inv4a2)
-                s[0] += e
-                s[1] += e * (1.0 - f * kx[i] * kx[i])
-                s[2] += e * (1.0 - f * ky[j] * ky[j])
-                s[3] += e * (3.0 - f * kz[l] * kz[l])
-                s[4] += e * (-f * kx[i] * ky[j])
-                s[5] += e * (-f * kx[i] * kz[l])
-                s[6] += e * (-f * ky[j] * kz[l])
-                s[7] += e * (-f * kz[l] * kx[i] + 2.0 * kx[i] / kz[l])
-                s[8] += e * (-f * kz[l] * ky[j] + 2.0 * ky[j] / kz[l])
+                f = 2.0 * (ik2 + inv4a2)
+                ej += e
+                ef += e * f
+                efz += e * f * kzl
+                efz2 += e * f * kzl * kzl
+                eiz += e / kzl
                 Qh[i, j, l] = q * (scale * c)
             # l = 0 plane: zero weight
             Qh[i, j, 0] = 0.0
-        for a in range(9):
-            acc[i, a] = s[a]
+            s0 += ej
+            sfxx += ef * kxi * kxi
+            sfyy += ef * kyj * kyj
+            sfzz += efz2
+            sfxy += ef * kxi * kyj
+            sfxz += efz * kxi
+            sfyz += efz * kyj
+            sizx += eiz * kxi
+            sizy += eiz * kyj
+        acc[i, 0] = s0
+        acc[i, 1] = s0 - sfxx
+        acc[i, 2] = s0 - sfyy
+        acc[i, 3] = 3.0 * s0 - sfzz
+        acc[i, 4] = -sfxy
+        acc[i, 5] = -sfxz
+        acc[i, 6] = -sfyz
+        acc[i, 7] = -sfxz + 2.0 * sizx
+        acc[i, 8] = -sfyz + 2.0 * sizy
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=True)
