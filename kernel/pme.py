@@ -1468,15 +1468,16 @@ _POOL = None
 def _concurrent_terms(positions, mu, box, params, prefactor, rkw):
     """(real_space_cells, reciprocal) with the real part on a helper thread, both on 1 Numba thread."""
     global _POOL
-    if _POOL is None:
+    import os
+    if _POOL is None or _POOL[0] != os.getpid():  # a pool inherited through fork has no thread
         from concurrent.futures import ThreadPoolExecutor
-        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pme-real")
+        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="pme-real"))
 
     def real_job():
         numba.set_num_threads(1)  # thread-local setting of the helper thread
         return real_space_cells(positions, mu, box, **rkw)
 
-    fut = _POOL.submit(real_job)
+    fut = _POOL[1].submit(real_job)
     old = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
