@@ -153,11 +153,14 @@ def _bspline_coeffs(p):
 @njit(cache=True, nogil=True, parallel=True, fastmath=True)
 def _weights(pos, box, K, C, D, th, dth, base):
     """B-spline weights of every particle along the three axes (Horner's rule on the polynomial
-    pieces of _bspline_coeffs, vectorisable across the p weights); positions wrapped here.
-    th[a, i, t] multiplies mesh point base[a, i] - (p - 1) + t."""
+    pieces of _bspline_coeffs; the three axes advance together, 3p independent chains per step);
+    positions wrapped here. th[a, i, t] multiplies mesh point base[a, i] - (p - 1) + t."""
     n = pos.shape[0]
     p = C.shape[0]
     for i in prange(n):
+        w0 = 0.0
+        w1 = 0.0
+        w2 = 0.0
         for a in range(3):
             s = pos[i, a] / box[a]
             s -= math.floor(s)
@@ -167,19 +170,33 @@ def _weights(pos, box, K, C, D, th, dth, base):
             if b >= K[a]:  # s == 1 - tiny rounds up to K
                 b -= K[a]
             base[a, i] = b
-            row = th[a, i]
-            drow = dth[a, i]
+            if a == 0:
+                w0 = w
+            elif a == 1:
+                w1 = w
+            else:
+                w2 = w
+        for t in range(p):
+            c = C[p - 1, t]
+            th[0, i, t] = c
+            th[1, i, t] = c
+            th[2, i, t] = c
+            d = D[p - 2, t]
+            dth[0, i, t] = d
+            dth[1, i, t] = d
+            dth[2, i, t] = d
+        for k in range(p - 2, -1, -1):
             for t in range(p):
-                row[t] = C[p - 1, t]
-                drow[t] = D[p - 2, t]
-            for k in range(p - 2, -1, -1):
-                ck = C[k]
-                for t in range(p):
-                    row[t] = row[t] * w + ck[t]
-            for k in range(p - 3, -1, -1):
-                dk = D[k]
-                for t in range(p):
-                    drow[t] = drow[t] * w + dk[t]
+                c = C[k, t]
+                th[0, i, t] = th[0, i, t] * w0 + c
+                th[1, i, t] = th[1, i, t] * w1 + c
+                th[2, i, t] = th[2, i, t] * w2 + c
+        for k in range(p - 3, -1, -1):
+            for t in range(p):
+                d = D[k, t]
+                dth[0, i, t] = dth[0, i, t] * w0 + d
+                dth[1, i, t] = dth[1, i, t] * w1 + d
+                dth[2, i, t] = dth[2, i, t] * w2 + d
 
 
 _MODULI_CACHE: dict = {}
