@@ -21,7 +21,9 @@ Parameters come from ``pme.tune`` (accuracy = target x RMS force / force_scale),
 the reference: the fastest (measured) pick of tune over accuracy factors 1/2..4 and
 reciprocal-estimate scales 1 .. 0.2 whose measured error is <= 0.9 target (tune's reciprocal estimate is
 calibrated on random positions and 2-5x pessimistic for perturbed lattices); both the plain
-tune pick (with its error) and the chosen one are printed. The machine may be shared: medians, and ratios within one run.
+tune pick (with its error) and the chosen one are printed; the choice is made on each thread count
+(on 2 threads small systems run real space and reciprocal concurrently, which moves the best
+split). The machine may be shared: medians, and ratios within one run.
 """
 from __future__ import annotations
 
