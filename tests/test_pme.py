@@ -293,6 +293,21 @@ def test_real_space_rejects_coincident_dipoles():
         pme.real_space_cells(pos, mu, box, alpha=1.0, r_cut=1.9, prefactor=1.0)
 
 
+def test_dipolar_pme_concurrent_path_reports_overlap_and_restores_threads():
+    pos, mu, box = _system(200, (6.0, 6.0, 6.0), seed=16)
+    pos[5] = pos[7]
+    params = pme.PMEParams(alpha=1.3, r_cut=2.5, mesh=(20, 20, 20), order=6)
+    old = numba.get_num_threads()
+    t = min(2, numba.config.NUMBA_NUM_THREADS)
+    try:
+        numba.set_num_threads(t)
+        with pytest.raises(ValueError, match="positions overlap exactly"):
+            pme.dipolar_pme(pos, mu, box, params=params, prefactor=1.0)
+        assert numba.get_num_threads() == t
+    finally:
+        numba.set_num_threads(old)
+
+
 def test_real_space_rejects_long_cutoff():
     pos, mu, box = _system(5, (4.0, 4.0, 4.0), seed=13)
     with pytest.raises(ValueError, match="r_cut must be in"):
