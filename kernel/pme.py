@@ -1244,7 +1244,10 @@ class PMEParams:
 
     alpha [1/m], r_cut [m], mesh (3 ints), order (B-spline order), est_force_error [N] absolute
     RMS force error estimate, est_time_ms [ms] cost-model estimate (1 thread, this machine),
-    accuracy [1] the relative target the parameters were tuned for.
+    accuracy [1] the relative target the parameters were tuned for. concurrent: how ``dipolar_pme``
+    uses >= 2 Numba threads: True runs real space and reciprocal concurrently (one thread each),
+    False runs each stage data-parallel, None (default) decides by N (``TASK_SPLIT_MAX_N``). Both
+    give the bits of a 1-thread evaluation; ``tune(threads=2)`` picks the cheaper one.
     """
 
     alpha: float
@@ -1254,6 +1257,7 @@ class PMEParams:
     est_force_error: float = float("nan")
     est_time_ms: float = float("nan")
     accuracy: float = float("nan")
+    concurrent: bool | None = None
 
 
 # Wang-Holm's real-space estimate assumes random orientations and positions. Measured for z-aligned
@@ -1348,9 +1352,16 @@ _COST = {"pair": 2.5e-5, "candidate": 0.0, "spline": 2.2e-6, "mesh_log": 0.0,
          "mesh": 2.25e-5, "fixed": 1.06}
 
 
-def _cost_ms(box, n, r_cut, mesh, order, threads=1):
-    """Estimated ms of one dipolar_pme call; on >= 2 threads with n <= TASK_SPLIT_MAX_N the real
-    and reciprocal parts run concurrently (the larger one counts), larger n: the 1-thread sum / 2."""
+# 2-thread time of the stage-wise data-parallel path as a fraction of the 1-thread time: measured
+# 0.63-0.82 (dipolar_pme, BCC N = 1024 .. 65536, meshes 36^3 .. 130^3, min of 40, 2026-12-16);
+# short parallel regions and scipy.fft's poor 2-worker scaling keep it well above 1/2
+PARALLEL_2_FRACTION = 0.75
+
+
+def _cost_ms(box, n, r_cut, mesh, order, threads=1, concurrent=None):
+    """Estimated ms of one dipolar_pme call. On >= 2 threads: concurrent real and reciprocal parts
+    cost the larger of the two, the stage-wise parallel path PARALLEL_2_FRACTION of the 1-thread
+    sum; ``concurrent=None`` follows dipolar_pme's default rule (by n)."""
     rho = n / float(np.prod(box))
     cand = 0.5 * n * rho * 15.6 * r_cut**3
     pairs = 0.5 * n * rho * 4.0 / 3.0 * math.pi * r_cut**3
@@ -1358,10 +1369,12 @@ def _cost_ms(box, n, r_cut, mesh, order, threads=1):
     t_real = _COST["pair"] * pairs + _COST["candidate"] * cand
     t_rec = (_COST["spline"] * n * order**3
              + ktot * (_COST["mesh_log"] * math.log2(max(ktot, 2.0)) + _COST["mesh"]))
-    if threads >= 2 and n <= TASK_SPLIT_MAX_N:
-        return max(t_real, t_rec) + _COST["fixed"]
     if threads >= 2:
-        return 0.5 * (t_real + t_rec) + _COST["fixed"]
+        if concurrent is None:
+            concurrent = n <= TASK_SPLIT_MAX_N
+        if concurrent:
+            return max(t_real, t_rec) + _COST["fixed"]
+        return PARALLEL_2_FRACTION * (t_real + t_rec) + _COST["fixed"]
     return t_real + t_rec + _COST["fixed"]
 
 
@@ -1420,8 +1433,8 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), 
     Error model: Wang-Holm real-space estimate (times REAL_SAFETY) plus the empirical SPME
     reciprocal estimate (random positions; times ``rec_scale``: 1 is safe everywhere, about 0.3
     fits slightly perturbed lattices, where the aliasing error is 2-5x lower), combined in
-    quadrature; cost model ``_cost_ms`` for ``threads`` Numba threads (on 2 threads small systems
-    balance the concurrent real and reciprocal parts). All documented in this module.
+    quadrature; cost model ``_cost_ms`` for ``threads`` Numba threads (on >= 2 threads both ways of
+    using them are costed and the cheaper is stored in ``concurrent``). All documented in this module.
     box [m], mu_rms [C m], prefactor [m/F]. Raises ValueError for impossible requests.
     """
     box = np.asarray(box, dtype=float)
@@ -1462,10 +1475,11 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), 
                     estimate_real_error(box, n, mu_rms, alpha=alpha, r_cut=rc, prefactor=prefactor),
                     rec_scale * estimate_reciprocal_error(box, n, mu_rms, alpha=alpha, mesh=mesh,
                                                           order=p, prefactor=prefactor))
-                cost = _cost_ms(box, n, rc, mesh, p, threads)
-                if best is None or cost < best[0]:
-                    best = (cost, PMEParams(float(alpha), float(rc), mesh, int(p), float(est),
-                                            float(cost), float(accuracy)))
+                for conc in ((True, False) if threads >= 2 else (None,)):
+                    cost = _cost_ms(box, n, rc, mesh, p, threads, conc)
+                    if best is None or cost < best[0]:
+                        best = (cost, PMEParams(float(alpha), float(rc), mesh, int(p), float(est),
+                                                float(cost), float(accuracy), conc))
     if best is None:
         raise ValueError(f"no r_cut fits the box {box}: need r_cut <= min(box)/2")
     return best[1]
@@ -1474,9 +1488,11 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), 
 # --------------------------------------------------------------------------------------------
 # Total and method choice
 # --------------------------------------------------------------------------------------------
-# dipolar_pme on >= 2 Numba threads: up to this many particles the real-space and reciprocal
-# terms are computed concurrently (one thread each) instead of each stage in parallel; measured
-# on the 2-core machine (pipeline/bench.py), BCC N = 1024: see the commit log.
+# dipolar_pme on >= 2 Numba threads, params.concurrent None: up to this many particles the real-space
+# and reciprocal terms are computed concurrently (one thread each) instead of each stage in
+# parallel; measured on the 2-core machine (pipeline/bench.py), BCC N = 1024: see the commit log.
+# Above it the better way depends on the balance of the two parts (concurrent 19.2 vs stage-wise
+# 20.7 ms at N = 8192 mesh 75^3, but 36.5 vs 31.3 ms at mesh 90^3 order 10): tune decides.
 TASK_SPLIT_MAX_N = 3000
 
 _POOL = None
@@ -1524,7 +1540,10 @@ def dipolar_pme(positions, mu, box, *, params: PMEParams, boundary="tinfoil", pr
         raise ValueError(f"real must be 'cells' or 'ewald' (needs kernel.ewald), got {real!r}")
     rkw = dict(alpha=params.alpha, r_cut=params.r_cut, prefactor=prefactor)
     threads = numba.get_num_threads()
-    if real == "cells" and threads >= 2 and positions.shape[0] <= TASK_SPLIT_MAX_N:
+    concurrent = params.concurrent
+    if concurrent is None:
+        concurrent = positions.shape[0] <= TASK_SPLIT_MAX_N
+    if real == "cells" and threads >= 2 and concurrent:
         # small systems on >= 2 threads: real space and reciprocal run concurrently, one Numba
         # thread each (the kernels release the GIL). Per-stage data parallelism scales poorly here
         # (short parallel regions, thread wake-ups, FFTs of a few 10^4 points); the kernels are

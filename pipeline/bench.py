@@ -38,6 +38,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
 import ctypes
+import dataclasses
 import json
 import math
 import platform
@@ -160,7 +161,8 @@ def timeit(fn, *, repeats, warmup=2):
 
 def pme_settings(p):
     return {"alpha": round(p.alpha, 6), "r_cut": round(p.r_cut, 6), "mesh": list(p.mesh),
-            "order": p.order, "est_force_error": p.est_force_error, "tune_accuracy": p.accuracy}
+            "order": p.order, "est_force_error": p.est_force_error, "tune_accuracy": p.accuracy,
+            "concurrent": p.concurrent}
 
 
 # refinement grid of tune_for_target: tune accuracy factors, reciprocal-estimate scales, and how
@@ -174,7 +176,8 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True, extra=()):
     """pme.tune at the target converted to the force_scale unit; then, if ``refine``, the fastest
     by measured time (min of 3, current thread count) of the REFINE_TIMED candidates cheapest by
     the cost model among accuracy x f (f in REFINE_FACTORS, 1/2 .. 4) and rec_scale (in
-    REFINE_REC_SCALES) whose measured error is <= 0.9 target.
+    REFINE_REC_SCALES) whose measured error is <= 0.9 target; on >= 2 threads each is timed both
+    concurrent (real space and reciprocal one thread each) and stage-wise parallel.
     Returns (params, error, (f, rec_scale), first pick, its error)."""
     n = len(mu)
     mu_rms = float(np.sqrt(np.mean(mu**2)))
@@ -210,7 +213,10 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True, extra=()):
     # cheapest few by the cost model, then measured
     cands.sort(key=lambda c: c[0].est_time_ms)
     # plus ``extra`` (params, error, factors), e.g. the pick for another thread count
-    timed = [(speed(c[0]), c) for c in cands[:REFINE_TIMED] + [e for e in extra if e[1] <= 0.9 * target]]
+    chosen = cands[:REFINE_TIMED] + [e for e in extra if e[1] <= 0.9 * target]
+    if numba.get_num_threads() >= 2:  # both ways of using the threads (same bits, so same error)
+        chosen = [(dataclasses.replace(c[0], concurrent=m), c[1], c[2]) for c in chosen for m in (True, False)]
+    timed = [(speed(c[0]), c) for c in chosen]
     best = min(timed, key=lambda t: t[0])[1]
     return best[0], best[1], best[2], first, e_first
 

@@ -4,6 +4,7 @@ References: the exact Ewald structure-factor sum (kernel.ewald.reciprocal, and a
 k-sum written here), central finite differences of the energy in positions and box lengths,
 a brute-force NumPy pair sum for the real-space term, and the B-spline recursion written out.
 """
+import dataclasses
 import math
 
 import numba
@@ -156,6 +157,10 @@ def test_concurrent_and_stagewise_two_thread_paths_identical(monkeypatch):
         for limit in (10**6, 0):
             monkeypatch.setattr(pme, "TASK_SPLIT_MAX_N", limit)
             out.append(pme.dipolar_pme(pos, mu, box, params=params, prefactor=1.0))
+        for mode in (True, False):  # explicit choice, overriding the rule by N
+            monkeypatch.setattr(pme, "TASK_SPLIT_MAX_N", 0 if mode else 10**6)
+            p = dataclasses.replace(params, concurrent=mode)
+            out.append(pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0))
     finally:
         numba.set_num_threads(old)
     for o in out[1:]:
@@ -266,6 +271,19 @@ def test_tune_meets_accuracy_on_random_system():
     got = pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0)
     scale = pme.force_scale(box, len(mu), float(np.sqrt(np.mean(mu**2))), prefactor=1.0)
     assert _rms(got.forces - ref.forces) / scale < acc
+
+
+def test_tune_on_two_threads_chooses_the_cheaper_way_to_use_them():
+    """tune(threads=2) stores how the two threads are used (1 thread: no choice); the pick is the
+    cheaper mode by the cost model, and no 2-thread estimate exceeds the 1-thread one."""
+    for n, L in ((1024, 8.0), (8192, 16.0)):
+        box = np.full(3, L)
+        one = pme.tune(box, n, 1.0, accuracy=1e-4, prefactor=1.0, threads=1)
+        two = pme.tune(box, n, 1.0, accuracy=1e-4, prefactor=1.0, threads=2)
+        assert one.concurrent is None and isinstance(two.concurrent, bool)
+        other = pme._cost_ms(box, n, two.r_cut, two.mesh, two.order, 2, not two.concurrent)
+        assert two.est_time_ms <= other
+        assert two.est_time_ms < one.est_time_ms
 
 
 @pytest.mark.parametrize(
