@@ -839,8 +839,9 @@ def _row_stencil(nc, csize, rc, q, qz):
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab, R, es, ws, bad):
-    """Half-list real space over z-rows of cells; arrays sorted by cell (z fastest).
+def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab, R, es, ws, bad, c0, c1):
+    """Half-list real space over z-rows of cells, chunks c0 .. c1-1 of the rows; arrays sorted by
+    cell (z fastest). A chunk's results do not depend on which call or thread computes it.
 
     Row i collects the pairs with j in its half shell (each pair once): pass 1 tests the contiguous
     particle range of each z-row with the periodic shift of the row known (no minimum-image
@@ -856,7 +857,7 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab,
     csx, csy = csize[0], csize[1]
     icsz = 1.0 / csize[2]
     zpad = 1e-9 * csize[2]  # rounding margin: a cell the window touches is never missed
-    for ch in prange(nch):
+    for ch in prange(c0, c1):
         i0 = (ch * n) // nch
         i1 = ((ch + 1) * n) // nch
         Rc = R[ch]
@@ -1131,59 +1132,12 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     reactions in fixed chunk buffers; otherwise a general stencil with a serial reaction scatter.
     """
     positions, mu, box = _validate(positions, mu, box)
-    if not (r_cut > 0 and r_cut <= 0.5 * box.min() * (1 + 1e-12)):
-        raise ValueError(f"r_cut must be in (0, min(box)/2 = {0.5 * box.min():g}] [m], got {r_cut}")
-    if not alpha > 0:
-        raise ValueError(f"alpha must be > 0 [1/m], got {alpha}")
-    n = positions.shape[0]
-    # fast path (_real_rows): cells >= r_cut/2 across and >= r_cut/4 along z (the z-rows are then
-    # pruned closer to the cut sphere), when there are enough cells per axis for distinct offsets
-    # and not many more cells than particles; else r_cut/2 along z; the general stencil covers the rest
-    q = 2
-    for qz in (_ROW_ZCELLS, 2):
-        nc = np.floor(np.array([q, q, qz]) * box / r_cut).astype(np.int64)
-        # (offsets are unwrapped, each with its own periodic shift, and r_cut <= L/2 leaves one
-        # image per pair inside r_cut, so offsets reaching the same cell twice are fine; >= q (qz)
-        # cells keep every offset within one wrap)
-        if (nc[:2].min() >= q and nc[2] >= qz
-                and nc.prod() <= max(_ROW_MAX_CELLS_PER_PARTICLE * n, 125 * qz / q)):
-            break
-    else:
-        q = 0
-    # the fast path reads b, c, d from the table only (x = alpha r < alpha r_cut < 8 - h)
-    fast = q >= 2 and alpha * r_cut * 256.0 < _BCD_TAB.shape[0] - 2
-    if not fast:
-        nc = np.maximum(np.floor(2.0 * box / r_cut).astype(np.int64), 1)
-        # cap the number of cells for sparse systems (memory of the stencil table)
-        while nc.prod() > max(125, 2 * n) and nc.max() > 5:
-            nc = np.where(nc == nc.max(), np.maximum(5, nc // 2), nc)
-    csize = box / nc
-    key = (fast, q, qz, tuple(nc), tuple(np.round(csize, 12)), float(r_cut))
-    if key not in _STENCIL_CACHE:
-        if len(_STENCIL_CACHE) > 32:
-            _STENCIL_CACHE.clear()
-        _STENCIL_CACHE[key] = (_row_stencil(nc, csize, float(r_cut), q, qz) if fast
-                               else _stencil(nc, csize, float(r_cut)))
+    fast, q, qz, nc, csize, key = _real_layout(positions.shape[0], box, alpha, r_cut)
     if fast:
-        xs, ys, zs, ms, cs, cstart, order = _cell_sort(positions, mu, box, nc)
-        rows = _STENCIL_CACHE[key]
-        R = _work("R", (_REAL_CHUNKS, n, 3))  # zeroed by _real_rows
-        es = _work("es", (n,))
-        ws = _work("ws", (n, 8))
-        bad = _work("bad", (n,), np.int64)
-        _real_rows(xs, ys, zs, ms, cs, cstart, nc, csize, rows, box,
-                   float(alpha), float(r_cut), _BCD_TAB, R, es, ws, bad)
-        if bad.any():
-            i = int(order[int(np.argmax(bad > 0))])
-            raise ValueError(f"positions overlap exactly: particle {i} coincides with another particle "
-                             "(or its periodic image); point dipoles need distinct positions")
-        F = _work("F_real", (n, 3))  # returned as prefactor * F (a new array)
-        _reduce_chunks(R, order, F)
-        e, w = _sum_rows(es, ws)
-        W = np.array([[w[0], w[3], w[4]],
-                      [w[3], w[1], w[5]],
-                      [w[6], w[7], w[2]]])
-        return EFV(float(prefactor * e), prefactor * F, prefactor * W)
+        plan = _RowsPlan(positions, mu, box, nc, csize, _STENCIL_CACHE[key], float(alpha), float(r_cut))
+        plan.run(0, _REAL_CHUNKS)
+        return plan.finish(prefactor)
+    n = positions.shape[0]
     sten, scnt = _STENCIL_CACHE[key]
     s = positions / box
     s -= np.floor(s)
@@ -1228,6 +1182,77 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
                   [w[3], w[1], w[5]],
                   [w[6], w[7], w[2]]])
     return EFV(float(prefactor * e), prefactor * F, prefactor * W)
+
+
+def _real_layout(n, box, alpha, r_cut):
+    """Cell layout of real_space_cells: (fast, q, qz, nc, csize, stencil-cache key); fills the cache."""
+    if not (r_cut > 0 and r_cut <= 0.5 * box.min() * (1 + 1e-12)):
+        raise ValueError(f"r_cut must be in (0, min(box)/2 = {0.5 * box.min():g}] [m], got {r_cut}")
+    if not alpha > 0:
+        raise ValueError(f"alpha must be > 0 [1/m], got {alpha}")
+    # fast path (_real_rows): cells >= r_cut/2 across and >= r_cut/4 along z (the z-rows are then
+    # pruned closer to the cut sphere), when there are enough cells per axis for distinct offsets
+    # and not many more cells than particles; else r_cut/2 along z; the general stencil covers the rest
+    q = 2
+    for qz in (_ROW_ZCELLS, 2):
+        nc = np.floor(np.array([q, q, qz]) * box / r_cut).astype(np.int64)
+        # (offsets are unwrapped, each with its own periodic shift, and r_cut <= L/2 leaves one
+        # image per pair inside r_cut, so offsets reaching the same cell twice are fine; >= q (qz)
+        # cells keep every offset within one wrap)
+        if (nc[:2].min() >= q and nc[2] >= qz
+                and nc.prod() <= max(_ROW_MAX_CELLS_PER_PARTICLE * n, 125 * qz / q)):
+            break
+    else:
+        q = 0
+    # the fast path reads b, c, d from the table only (x = alpha r < alpha r_cut < 8 - h)
+    fast = q >= 2 and alpha * r_cut * 256.0 < _BCD_TAB.shape[0] - 2
+    if not fast:
+        nc = np.maximum(np.floor(2.0 * box / r_cut).astype(np.int64), 1)
+        # cap the number of cells for sparse systems (memory of the stencil table)
+        while nc.prod() > max(125, 2 * n) and nc.max() > 5:
+            nc = np.where(nc == nc.max(), np.maximum(5, nc // 2), nc)
+    csize = box / nc
+    key = (fast, q, qz, tuple(nc), tuple(np.round(csize, 12)), float(r_cut))
+    if key not in _STENCIL_CACHE:
+        if len(_STENCIL_CACHE) > 32:
+            _STENCIL_CACHE.clear()
+        _STENCIL_CACHE[key] = (_row_stencil(nc, csize, float(r_cut), q, qz) if fast
+                               else _stencil(nc, csize, float(r_cut)))
+    return fast, q, qz, nc, csize, key
+
+
+class _RowsPlan:
+    """One fast-path real-space evaluation: cell-sorted arrays and result buffers (the caller
+    thread's work arrays), computed chunk by chunk by ``run`` (from any threads, each chunk once)
+    and summed in a fixed order by ``finish``, so the bits never depend on who ran which chunk."""
+
+    def __init__(self, positions, mu, box, nc, csize, rows, alpha, r_cut):
+        n = positions.shape[0]
+        self.n, self.box = n, box
+        self.xs, self.ys, self.zs, self.ms, self.cs, self.cstart, self.order = _cell_sort(positions, mu, box, nc)
+        self.nc, self.csize, self.rows, self.alpha, self.r_cut = nc, csize, rows, alpha, r_cut
+        self.R = _work("R", (_REAL_CHUNKS, n, 3))  # each chunk zeroes its own buffer
+        self.es = _work("es", (n,))
+        self.ws = _work("ws", (n, 8))
+        self.bad = _work("bad", (n,), np.int64)
+
+    def run(self, c0, c1):
+        _real_rows(self.xs, self.ys, self.zs, self.ms, self.cs, self.cstart, self.nc, self.csize,
+                   self.rows, self.box, self.alpha, self.r_cut, _BCD_TAB, self.R, self.es, self.ws,
+                   self.bad, c0, c1)
+
+    def finish(self, prefactor) -> EFV:
+        if self.bad.any():
+            i = int(self.order[int(np.argmax(self.bad > 0))])
+            raise ValueError(f"positions overlap exactly: particle {i} coincides with another particle "
+                             "(or its periodic image); point dipoles need distinct positions")
+        F = _work("F_real", (self.n, 3))  # returned as prefactor * F (a new array)
+        _reduce_chunks(self.R, self.order, F)
+        e, w = _sum_rows(self.es, self.ws)
+        W = np.array([[w[0], w[3], w[4]],
+                      [w[3], w[1], w[5]],
+                      [w[6], w[7], w[2]]])
+        return EFV(float(prefactor * e), prefactor * F, prefactor * W)
 
 
 def self_energy(mu, *, alpha, prefactor) -> float:
@@ -1360,7 +1385,8 @@ PARALLEL_2_FRACTION = 0.75
 
 def _cost_ms(box, n, r_cut, mesh, order, threads=1, concurrent=None):
     """Estimated ms of one dipolar_pme call. On >= 2 threads: concurrent real and reciprocal parts
-    cost the larger of the two, the stage-wise parallel path PARALLEL_2_FRACTION of the 1-thread
+    cost the reciprocal part or half the sum, whichever is larger (the real-space chunks are shared
+    between the threads), the stage-wise parallel path PARALLEL_2_FRACTION of the 1-thread
     sum; ``concurrent=None`` follows dipolar_pme's default rule (by n)."""
     rho = n / float(np.prod(box))
     cand = 0.5 * n * rho * 15.6 * r_cut**3
@@ -1372,8 +1398,8 @@ def _cost_ms(box, n, r_cut, mesh, order, threads=1, concurrent=None):
     if threads >= 2:
         if concurrent is None:
             concurrent = n <= TASK_SPLIT_MAX_N
-        if concurrent:
-            return max(t_real, t_rec) + _COST["fixed"]
+        if concurrent:  # real-space chunks fill the reciprocal thread once its part is done
+            return max(t_rec, 0.5 * (t_real + t_rec)) + _COST["fixed"]
         return PARALLEL_2_FRACTION * (t_real + t_rec) + _COST["fixed"]
     return t_real + t_rec + _COST["fixed"]
 
@@ -1499,16 +1525,32 @@ _POOL = None
 
 
 def _concurrent_terms(positions, mu, box, params, prefactor, rkw):
-    """(real_space_cells, reciprocal) with the real part on a helper thread, both on 1 Numba thread."""
+    """(real_space_cells, reciprocal) on two threads, each on 1 Numba thread: a helper thread takes
+    real-space chunks while this thread computes the reciprocal part and then takes the chunks
+    left (fast path; the general real-space path runs whole on the helper)."""
     global _POOL
+    import itertools
     import os
     if _POOL is None or _POOL[0] != os.getpid():  # a pool inherited through fork has no thread
         from concurrent.futures import ThreadPoolExecutor
         _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="pme-real"))
+    fast, _, _, nc, csize, key = _real_layout(positions.shape[0], box, rkw["alpha"], rkw["r_cut"])
+    plan = (_RowsPlan(positions, mu, box, nc, csize, _STENCIL_CACHE[key], float(rkw["alpha"]),
+                      float(rkw["r_cut"])) if fast else None)
+    chunks = itertools.count()  # next() is atomic under the GIL: each chunk is taken once
+
+    def take_chunks():
+        for c in chunks:
+            if c >= _REAL_CHUNKS:
+                return
+            plan.run(c, c + 1)
 
     def real_job():
         numba.set_num_threads(1)  # thread-local setting of the helper thread
-        return real_space_cells(positions, mu, box, **rkw)
+        if plan is None:
+            return real_space_cells(positions, mu, box, **rkw)
+        take_chunks()
+        return None
 
     fut = _POOL[1].submit(real_job)
     old = numba.get_num_threads()
@@ -1516,9 +1558,13 @@ def _concurrent_terms(positions, mu, box, params, prefactor, rkw):
     try:
         t_rec = reciprocal(positions, mu, box, alpha=params.alpha, mesh=params.mesh,
                            order=params.order, prefactor=prefactor)
+        if plan is not None:
+            take_chunks()
     finally:
         numba.set_num_threads(old)
-        t_real = fut.result()  # waits; re-raises the helper's exception (e.g. overlapping dipoles)
+        t_real = fut.result()  # waits; re-raises the helper's exception
+    if plan is not None:
+        t_real = plan.finish(rkw["prefactor"])  # raises for overlapping dipoles
     return t_real, t_rec
 
 

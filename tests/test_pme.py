@@ -169,6 +169,42 @@ def test_concurrent_and_stagewise_two_thread_paths_identical(monkeypatch):
         assert_array_equal(o.virial, out[0].virial)
 
 
+def test_real_space_chunks_any_order_give_the_same_bits():
+    """The concurrent 2-thread path hands real-space chunks to whichever thread is free: chunks
+    computed one by one in reverse order give the bits of the one-call evaluation."""
+    pos, mu, box = _system(500, (8.0, 8.0, 9.5), seed=21)
+    alpha, rc = 1.3, 2.3
+    whole = pme.real_space_cells(pos, mu, box, alpha=alpha, r_cut=rc, prefactor=1.0)
+    fast, _, _, nc, csize, key = pme._real_layout(len(mu), box, alpha, rc)
+    assert fast
+    plan = pme._RowsPlan(pos, mu, box, nc, csize, pme._STENCIL_CACHE[key], alpha, rc)
+    for c in reversed(range(pme._REAL_CHUNKS)):
+        plan.run(c, c + 1)
+    part = plan.finish(1.0)
+    assert part.energy == whole.energy
+    assert_array_equal(part.forces, whole.forces)
+    assert_array_equal(part.virial, whole.virial)
+
+
+def test_concurrent_path_with_general_real_space_stencil():
+    """A box too thin for the z-row fast path: the concurrent path runs the general real space
+    whole on the helper thread; same bits as 1 thread."""
+    pos, mu, box = _system(150, (13.0, 13.0, 2.2), seed=22)
+    rc = 0.5 * 2.2 * 0.98
+    assert not pme._real_layout(len(mu), np.asarray(box, float), 1.9, rc)[0]
+    params = pme.PMEParams(alpha=1.9, r_cut=rc, mesh=(48, 48, 10), order=6, concurrent=True)
+    old = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = pme.dipolar_pme(pos, mu, box, params=params, prefactor=1.0)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = pme.dipolar_pme(pos, mu, box, params=params, prefactor=1.0)
+    finally:
+        numba.set_num_threads(old)
+    assert two.energy == one.energy
+    assert_array_equal(two.forces, one.forces)
+
+
 @pytest.mark.parametrize("box, rc", [((6.0, 6.0, 6.0), None), ((4.0, 4.0, 9.0), None),
                                      ((13.0, 13.0, 2.2), None),
                                      # >= 5 cells on every axis: the z-row fast path (tabulated b, c, d)
