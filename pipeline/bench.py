@@ -9,8 +9,11 @@
    RMS |F|, against a converged plain-Ewald reference) on 1 and 2 Numba threads: median and
    min-max wall ms of ``pme.dipolar_pme`` (energy, forces, virial), the measured error and the
    parameters; A's plain Ewald (``ewald.dipolar``) on the N=1024 systems for scale; ratios
-   against the anchor table of the issue (kept below as data) and, when the ``lammps`` /
-   ``openmm`` Python modules import, against those engines timed in the same run.
+   against the anchor table of the issue (kept below as data) and, when LAMMPS can be started
+   (``pip install -e ".[bench]"``), against LAMMPS pppm/dipole timed in the same run on the same
+   systems with 1 and 2 MPI ranks, its cut-off and accuracy scanned for the least time at a
+   measured error within the target (``pipeline/bench_lammps.py``). OpenMM is not driven (its
+   anchors are 50-70x slower than LAMMPS's, so it is never the fastest).
 2. issue-2 bench: BCC (0.05 displacements) at N=1024 and N=9826, target 1e-5, 1 and 2 threads,
    with the N-scaling exponent between them.
 3. scaling: time per evaluation and memory (tracemalloc peak of one evaluation, current RSS)
@@ -223,46 +226,81 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True, extra=()):
 
 # --------------------------------------------------------------------------------------------
 # Optional external engines (timed in the same run when importable)
+def _lammps_env():
+    """Environment for the MPI driver: the PyPI ``lammps[mpi]`` wheel needs the venv's lib folder
+    (libmpi) on LD_LIBRARY_PATH."""
+    env = dict(os.environ)
+    lib = os.path.join(sys.prefix, "lib")
+    env["LD_LIBRARY_PATH"] = lib + (os.pathsep + env["LD_LIBRARY_PATH"] if env.get("LD_LIBRARY_PATH") else "")
+    env["OMP_NUM_THREADS"] = "1"
+    return env
+
+
+def _mpiexec():
+    import shutil
+    return shutil.which("mpiexec", path=os.path.dirname(sys.executable)) or shutil.which("mpiexec")
+
+
 def external_engines():
-    out = {}
-    for mod in ("lammps", "openmm"):
+    """{'lammps': bool, 'openmm': bool}: LAMMPS counts when the MPI driver can start it."""
+    import importlib.util
+    import subprocess
+    out = {"lammps": False, "openmm": importlib.util.find_spec("openmm") is not None}
+    if importlib.util.find_spec("lammps") is not None and _mpiexec():
+        probe = ("from lammps import lammps; l = lammps(cmdargs=['-log', 'none', '-screen', 'none']); "
+                 "print(l.has_style('kspace', 'pppm/dipole')); l.close()")
         try:
-            __import__(mod)
-            out[mod] = True
-        except Exception:  # noqa: BLE001 - any import failure means "not available"
-            out[mod] = False
+            r = subprocess.run([sys.executable, "-c", probe], env=_lammps_env(), capture_output=True,
+                               text=True, timeout=120)
+            out["lammps"] = r.returncode == 0 and r.stdout.strip().endswith("True")
+        except (OSError, subprocess.SubprocessError):
+            pass
     return out
 
 
-def time_lammps(pos, mu, box, target, threads, repeats):
-    """LAMMPS pppm/dipole (order 7) energy+forces+virial of the same system; (median ms, settings)."""
-    from lammps import lammps  # noqa: PLC0415
+_LAMMPS_SCANS: dict = {}
 
-    os.environ["OMP_NUM_THREADS"] = str(threads)
-    lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
-    cmds = [
-        "units lj", "atom_style hybrid sphere dipole", "boundary p p p",
-        f"region box block 0 {box[0]} 0 {box[1]} 0 {box[2]}", "create_box 1 box",
-        "pair_style lj/cut/dipole/long 3.0 3.0", "pair_coeff * * 0.0 1.0",
-        f"kspace_style pppm/dipole {target}", "kspace_modify order 7", "mass * 1.0",
-        "neighbor 0.3 bin", "thermo_style custom step pe press", "run 0 post no",
-    ]
-    for c in cmds[:5]:
-        lmp.command(c)
-    for i, (x, m) in enumerate(zip(pos, mu)):
-        lmp.command(f"create_atoms 1 single {x[0]} {x[1]} {x[2]} units box")
-    lmp.command("set group all dipole 0 0 1")
-    lmp.command("set group all diameter 1.0")
-    for c in cmds[5:-1]:
-        lmp.command(c)
-    times = []
-    for _ in range(repeats + 1):
-        t0 = time.perf_counter()
-        lmp.command("run 0 post no")
-        times.append(1e3 * (time.perf_counter() - t0))
-    lmp.close()
-    return float(np.median(times[1:])), {"kspace": "pppm/dipole", "order": 7, "accuracy": target,
-                                         "note": "includes LAMMPS setup of run 0"}
+
+def _run_lammps_driver(pos, box, ref, target, ranks, repeats, candidates=None):
+    import subprocess
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        sysf, outf = os.path.join(tmp, "sys.npz"), os.path.join(tmp, "out.json")
+        np.savez(sysf, positions=pos, box=box, forces=ref.forces)
+        cmd = [_mpiexec(), "-n", str(ranks), sys.executable, "-m", "pipeline.bench_lammps",
+               "--system", sysf, "--target", str(target), "--out", outf, "--repeats", str(repeats)]
+        if candidates is not None:
+            candf = os.path.join(tmp, "candidates.json")
+            with open(candf, "w") as fh:
+                json.dump(candidates, fh)
+            cmd += ["--candidates", candf]
+        r = subprocess.run(cmd, env=_lammps_env(), capture_output=True, text=True, timeout=3600)
+        if r.returncode != 0 or not os.path.exists(outf):
+            raise RuntimeError(f"LAMMPS driver failed (exit {r.returncode}): {r.stderr.strip()[-400:]}")
+        with open(outf) as fh:
+            return json.load(fh)
+
+
+def time_lammps(pos, mu, box, ref, target, threads, repeats):
+    """LAMMPS pppm/dipole (order 7) on the same system with ``threads`` MPI ranks: cut-off and
+    accuracy scanned once on one rank for the least time at a measured error <= target, then the
+    four fastest passing settings re-timed on ``threads`` ranks (pipeline/bench_lammps.py).
+    Returns (median, min, max ms, measured error, settings)."""
+    if not np.all(mu == 1.0):
+        raise ValueError("the LAMMPS driver sets unit z-dipoles")
+    key = (hash(pos.tobytes()), tuple(np.round(box, 9)), target)
+    if key not in _LAMMPS_SCANS:
+        _LAMMPS_SCANS[key] = _run_lammps_driver(pos, box, ref, target, 1, repeats)
+    scan = _LAMMPS_SCANS[key]
+    if not scan.get("passing"):
+        raise RuntimeError(f"no scanned LAMMPS setting met the target {target:g}")
+    res = scan if threads == 1 else _run_lammps_driver(pos, box, ref, target, threads, repeats,
+                                                       candidates=scan["passing"])
+    best = res["best"]
+    settings = {"kspace": "pppm/dipole", "order": 7, "cutoff": best["cutoff"],
+                "lammps_accuracy": best["accuracy"], "ranks": res["ranks"],
+                "scanned": len(scan["tried"]), "passing": len(scan["passing"])}
+    return res["median_ms"], res["min_ms"], res["max_ms"], res["error"], settings
 
 
 # --------------------------------------------------------------------------------------------
@@ -314,11 +352,14 @@ def run_main(args, records):
                 rows.append(rec)
                 if engines.get("lammps"):
                     try:
-                        lm, lset = time_lammps(pos, mu, box, target, threads, 5)
-                        _print(f"    lammps {threads} thr: median {lm:.2f} ms -> pme speedup x{lm / med:.2f}")
+                        lm, llo, lhi, lerr, lset = time_lammps(pos, mu, box, ref, target, threads, 5)
+                        _print(f"    lammps {threads} rank(s): median {lm:8.2f} ms  [{llo:.2f}-{lhi:.2f}]  error "
+                               f"{lerr:.2e}  {lset}  -> pme speedup x{lm / med:.2f} (same run)")
                         records.append(dict(system=name, engine="lammps pppm/dipole", target=target,
-                                            threads=threads, median_ms=lm, min_ms=lm, max_ms=lm,
-                                            error=float("nan"), settings=lset))
+                                            threads=threads, median_ms=lm, min_ms=llo, max_ms=lhi,
+                                            error=lerr, settings=lset))
+                        rec["settings"]["lammps_same_run_ms"] = lm
+                        rec["settings"]["speedup_vs_lammps_same_run"] = lm / med
                     except Exception as exc:  # noqa: BLE001 - report and go on
                         _print(f"    lammps importable but the driver failed: {exc!r}")
             if engines.get("openmm"):
@@ -340,12 +381,14 @@ def run_main(args, records):
                                         settings={"alpha": ep.alpha, "r_cut": ep.r_cut,
                                                   "k_max": list(ep.k_max), "cpu_ms": cpu}))
     _print("\n  summary (pme vs fastest anchor on the same thread count; aim >= 2x):")
-    _print(f"  {'system':8s} {'target':>7s} {'thr':>3s} {'ms':>8s} {'error':>9s} {'anchor ms':>9s} {'speedup':>7s}")
+    _print(f"  {'system':8s} {'target':>7s} {'thr':>3s} {'ms':>8s} {'error':>9s} {'anchor ms':>9s} {'speedup':>7s}"
+           f" {'lammps ms':>9s} {'speedup':>7s}  (lammps: same run, same machine)")
     for r in rows:
         s = r["settings"]
         _print(f"  {r['system']:8s} {r['target']:7.0e} {r['threads']:3d} {r['median_ms']:8.2f} "
                f"{r['error']:9.2e} {s['anchor_ms'] if s['anchor_ms'] else float('nan'):9.2f} "
-               f"{s['speedup_vs_anchor']:7.2f}")
+               f"{s['speedup_vs_anchor']:7.2f} {s.get('lammps_same_run_ms', float('nan')):9.2f} "
+               f"{s.get('speedup_vs_lammps_same_run', float('nan')):7.2f}")
     _print(f"  anchors: {ANCHOR_PROVENANCE}")
 
 
