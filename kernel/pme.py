@@ -36,6 +36,7 @@ threads (tests/test_pme.py).
 """
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 from dataclasses import dataclass
@@ -1132,11 +1133,12 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
     reactions in fixed chunk buffers; otherwise a general stencil with a serial reaction scatter.
     """
     positions, mu, box = _validate(positions, mu, box)
-    fast, q, qz, nc, csize, key = _real_layout(positions.shape[0], box, alpha, r_cut)
-    if fast:
-        plan = _RowsPlan(positions, mu, box, nc, csize, _STENCIL_CACHE[key], float(alpha), float(r_cut))
+    layout = _real_layout(positions.shape[0], box, alpha, r_cut)
+    plan = _fast_plan(positions, mu, box, layout, alpha, r_cut)
+    if plan is not None:
         plan.run(0, _REAL_CHUNKS)
         return plan.finish(prefactor)
+    _, nc, _, key = layout
     n = positions.shape[0]
     sten, scnt = _STENCIL_CACHE[key]
     s = positions / box
@@ -1185,7 +1187,7 @@ def real_space_cells(positions, mu, box, *, alpha, r_cut, prefactor) -> EFV:
 
 
 def _real_layout(n, box, alpha, r_cut):
-    """Cell layout of real_space_cells: (fast, q, qz, nc, csize, stencil-cache key); fills the cache."""
+    """Cell layout of real_space_cells: (fast, nc, csize, stencil-cache key); fills the cache."""
     if not (r_cut > 0 and r_cut <= 0.5 * box.min() * (1 + 1e-12)):
         raise ValueError(f"r_cut must be in (0, min(box)/2 = {0.5 * box.min():g}] [m], got {r_cut}")
     if not alpha > 0:
@@ -1218,7 +1220,15 @@ def _real_layout(n, box, alpha, r_cut):
             _STENCIL_CACHE.clear()
         _STENCIL_CACHE[key] = (_row_stencil(nc, csize, float(r_cut), q, qz) if fast
                                else _stencil(nc, csize, float(r_cut)))
-    return fast, q, qz, nc, csize, key
+    return fast, nc, csize, key
+
+
+def _fast_plan(positions, mu, box, layout, alpha, r_cut):
+    """A _RowsPlan for a fast-path layout of ``_real_layout``, else None (general stencil)."""
+    fast, nc, csize, key = layout
+    if not fast:
+        return None
+    return _RowsPlan(positions, mu, box, nc, csize, _STENCIL_CACHE[key], float(alpha), float(r_cut))
 
 
 class _RowsPlan:
@@ -1396,9 +1406,8 @@ def _cost_ms(box, n, r_cut, mesh, order, threads=1, concurrent=None):
     t_rec = (_COST["spline"] * n * order**3
              + ktot * (_COST["mesh_log"] * math.log2(max(ktot, 2.0)) + _COST["mesh"]))
     if threads >= 2:
-        if concurrent is None:
-            concurrent = n <= TASK_SPLIT_MAX_N
-        if concurrent:  # real-space chunks fill the reciprocal thread once its part is done
+        # concurrent: the real-space chunks fill the reciprocal thread once its part is done
+        if _runs_concurrently(concurrent, n):
             return max(t_rec, 0.5 * (t_real + t_rec)) + _COST["fixed"]
         return PARALLEL_2_FRACTION * (t_real + t_rec) + _COST["fixed"]
     return t_real + t_rec + _COST["fixed"]
@@ -1521,6 +1530,11 @@ def tune(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), 
 # 20.7 ms at N = 8192 mesh 75^3, but 36.5 vs 31.3 ms at mesh 90^3 order 10): tune decides.
 TASK_SPLIT_MAX_N = 3000
 
+
+def _runs_concurrently(concurrent, n) -> bool:
+    """PMEParams.concurrent resolved: None means concurrent up to TASK_SPLIT_MAX_N particles."""
+    return (n <= TASK_SPLIT_MAX_N) if concurrent is None else bool(concurrent)
+
 _POOL = None
 
 
@@ -1529,14 +1543,12 @@ def _concurrent_terms(positions, mu, box, params, prefactor, rkw):
     real-space chunks while this thread computes the reciprocal part and then takes the chunks
     left (fast path; the general real-space path runs whole on the helper)."""
     global _POOL
-    import itertools
     import os
     if _POOL is None or _POOL[0] != os.getpid():  # a pool inherited through fork has no thread
         from concurrent.futures import ThreadPoolExecutor
         _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="pme-real"))
-    fast, _, _, nc, csize, key = _real_layout(positions.shape[0], box, rkw["alpha"], rkw["r_cut"])
-    plan = (_RowsPlan(positions, mu, box, nc, csize, _STENCIL_CACHE[key], float(rkw["alpha"]),
-                      float(rkw["r_cut"])) if fast else None)
+    layout = _real_layout(positions.shape[0], box, rkw["alpha"], rkw["r_cut"])
+    plan = _fast_plan(positions, mu, box, layout, rkw["alpha"], rkw["r_cut"])
     chunks = itertools.count()  # next() is atomic under the GIL: each chunk is taken once
 
     def take_chunks():
@@ -1586,10 +1598,7 @@ def dipolar_pme(positions, mu, box, *, params: PMEParams, boundary="tinfoil", pr
         raise ValueError(f"real must be 'cells' or 'ewald' (needs kernel.ewald), got {real!r}")
     rkw = dict(alpha=params.alpha, r_cut=params.r_cut, prefactor=prefactor)
     threads = numba.get_num_threads()
-    concurrent = params.concurrent
-    if concurrent is None:
-        concurrent = positions.shape[0] <= TASK_SPLIT_MAX_N
-    if real == "cells" and threads >= 2 and concurrent:
+    if real == "cells" and threads >= 2 and _runs_concurrently(params.concurrent, positions.shape[0]):
         # small systems on >= 2 threads: real space and reciprocal run concurrently, one Numba
         # thread each (the kernels release the GIL). Per-stage data parallelism scales poorly here
         # (short parallel regions, thread wake-ups, FFTs of a few 10^4 points); the kernels are

@@ -59,6 +59,31 @@ def ms_per_step(lmp, steps, repeats):
     return out
 
 
+def rms_error(lmp, ref):
+    n = len(ref)
+    scale = np.sqrt(np.mean(np.sum(ref**2, axis=1)))
+    return float(np.sqrt(np.mean(np.sum((forces(lmp, n) - ref) ** 2, axis=1))) / scale)
+
+
+def scan(lammps, pos, box, ref, target):
+    """Every (cut-off, accuracy) of the grid with its measured error; those within the target get a
+    short timing. One rank only: the pick from these timings must not differ between ranks."""
+    tried, passing = [], []
+    for rc in CUTOFFS:
+        for f in ACCURACY_FACTORS:
+            lmp = make(lammps, pos, box, rc, target * f)
+            if lmp.extract_setting("world_size") != 1:
+                raise SystemExit("bench_lammps: the scan runs on one rank; pass --candidates for more")
+            rec = {"cutoff": rc, "accuracy": target * f, "error": rms_error(lmp, ref)}
+            if rec["error"] <= target:
+                rec["ms_short"] = float(np.min(ms_per_step(lmp, 3, 2)))
+                passing.append(rec)
+            tried.append(rec)
+            lmp.close()
+    passing.sort(key=lambda r: r["ms_short"])
+    return tried, passing
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--system", required=True)
@@ -73,49 +98,30 @@ def main(argv=None) -> int:
 
     d = np.load(a.system)
     pos, box, ref = d["positions"], d["box"], d["forces"]
-    n = len(pos)
-    scale = float(np.sqrt(np.mean(np.sum(ref**2, axis=1))))
-    tried, passing = [], []
+    result = {"n": len(pos), "target": a.target}
     if a.candidates:
         with open(a.candidates) as fh:
-            grid = [(c["cutoff"], c["accuracy"], c["error"]) for c in json.load(fh)[:TIMED_CANDIDATES]]
+            cands = json.load(fh)[:TIMED_CANDIDATES]
     else:
-        grid = [(rc, a.target * f, None) for rc in CUTOFFS for f in ACCURACY_FACTORS]
-    rank = 0
-    result = {"n": n, "target": a.target}
-    if not a.candidates:
-        # scan (one rank: the pick below must not differ between ranks)
-        for rc, acc, _ in grid:
-            lmp = make(lammps, pos, box, rc, acc)
-            if lmp.extract_setting("world_size") != 1:
-                raise SystemExit("bench_lammps: the scan runs on one rank; pass --candidates for more")
-            err = float(np.sqrt(np.mean(np.sum((forces(lmp, n) - ref) ** 2, axis=1)))) / scale
-            rec = {"cutoff": rc, "accuracy": acc, "error": err}
-            if err <= a.target:
-                rec["ms_short"] = float(np.min(ms_per_step(lmp, 3, 2)))
-                passing.append(rec)
-            tried.append(rec)
-            lmp.close()
-        passing.sort(key=lambda r: r["ms_short"])
-        grid = [(r["cutoff"], r["accuracy"], r["error"]) for r in passing[:1]]
+        tried, passing = scan(lammps, pos, box, ref, a.target)
         result.update(tried=tried, passing=passing)
-    # full timing of each remaining candidate, the same sequence of runs on every rank
-    timed = []
-    for rc, acc, err in grid:
-        lmp = make(lammps, pos, box, rc, acc)
+        cands = passing[:1]
+    # full timing of each candidate, the same sequence of runs on every rank
+    timed, rank = [], 0
+    for c in cands:
+        lmp = make(lammps, pos, box, c["cutoff"], c["accuracy"])
         lmp.command(f"run {a.steps} pre no post no")  # warm-up
         ts = ms_per_step(lmp, a.steps, a.repeats)
-        timed.append({"cutoff": rc, "accuracy": acc, "error": err, "median_ms": float(np.median(ts)),
-                      "min_ms": float(np.min(ts)), "max_ms": float(np.max(ts))})
+        timed.append({"cutoff": c["cutoff"], "accuracy": c["accuracy"], "error": c["error"],
+                      "median_ms": float(np.median(ts)), "min_ms": float(np.min(ts)),
+                      "max_ms": float(np.max(ts))})
         rank = lmp.extract_setting("world_rank")
         result["ranks"] = int(lmp.extract_setting("world_size"))
         lmp.close()
     best = min(timed, key=lambda r: r["median_ms"]) if timed else None  # rank 0's times are reported
-    result["timed"] = timed
-    result["best"] = best
+    result.update(timed=timed, best=best)
     if best is not None:
-        result.update(median_ms=best["median_ms"], min_ms=best["min_ms"], max_ms=best["max_ms"],
-                      error=best["error"])
+        result.update({k: best[k] for k in ("median_ms", "min_ms", "max_ms", "error")})
     if rank == 0:
         with open(a.out, "w") as fh:
             json.dump(result, fh, indent=1)

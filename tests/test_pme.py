@@ -175,9 +175,8 @@ def test_real_space_chunks_any_order_give_the_same_bits():
     pos, mu, box = _system(500, (8.0, 8.0, 9.5), seed=21)
     alpha, rc = 1.3, 2.3
     whole = pme.real_space_cells(pos, mu, box, alpha=alpha, r_cut=rc, prefactor=1.0)
-    fast, _, _, nc, csize, key = pme._real_layout(len(mu), box, alpha, rc)
-    assert fast
-    plan = pme._RowsPlan(pos, mu, box, nc, csize, pme._STENCIL_CACHE[key], alpha, rc)
+    plan = pme._fast_plan(pos, mu, box, pme._real_layout(len(mu), box, alpha, rc), alpha, rc)
+    assert plan is not None
     for c in reversed(range(pme._REAL_CHUNKS)):
         plan.run(c, c + 1)
     part = plan.finish(1.0)
