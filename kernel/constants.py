@@ -1,7 +1,45 @@
-"""Physical constants (SI, CODATA 2018)."""
+"""Physical constants (SI, CODATA 2018) and the model's vocabularies.
+
+One owner for every fixed name the kernel and the pipeline share: the pipeline imports these
+instead of keeping copies (campaign validation, store flags, figures).
+"""
+import math
 
 EPS0 = 8.8541878128e-12
 """Vacuum permittivity [F/m]."""
 
 KB = 1.380649e-23
 """Boltzmann constant [J/K]."""
+
+E_CHARGE = 1.602176634e-19
+"""Elementary charge [C] (the paper's energy unit e^2 / (4 pi eps0 eps_m sigma) in Fig. 9)."""
+
+LATTICES = ("sc", "bcc", "fcc", "random")
+"""Particle arrangements (paper Section 3)."""
+
+GAMMA = {"sc": 1, "bcc": 2, "fcc": 4}
+"""Particles per conventional cubic cell; lattice constant r_p = (gamma V_p / eta)^(1/3)."""
+
+CLOSE_PACKING = {"sc": math.pi / 6.0, "bcc": math.sqrt(3.0) * math.pi / 8.0,
+                 "fcc": math.pi / (3.0 * math.sqrt(2.0))}
+"""Close packing of the undistorted lattices (touching nearest neighbours) [1]."""
+
+RANDOM_ETA_MAX = 0.30
+"""Largest random volume fraction accepted [1]: random sequential addition of hard spheres jams
+near eta = 0.38 (Widom; Talbot et al.) and insertion slows down sharply well before that."""
+
+BOUNDARIES = ("tinfoil", "vacuum-box", "vacuum-box-center", "vacuum-sphere", "slab")
+"""Boundary conventions of the conditionally convergent dipole sum (docs/physics.md)."""
+
+DEFAULT_BOUNDARY = "tinfoil"
+"""Conducting surroundings: the bulk limit, and the film between electrodes at fixed voltage."""
+
+SOLVER_STATUSES = ("converged", "contact", "not-converged", "clamped", "unstable", "failed")
+"""Outcomes of a strain solve: ``converged`` and ``contact`` (an equilibrium with pairs held
+at the core) carry an equilibrium strain; the others store NaN and say why."""
+
+TASK_STATUSES = SOLVER_STATUSES + ("skipped",)
+"""Outcomes of a task: a solver status, or ``skipped`` (nothing to compute)."""
+
+EQUILIBRIUM_STATUSES = ("converged", "contact")
+"""Statuses whose strain is an equilibrium strain."""

@@ -37,10 +37,10 @@ from scipy import special
 from . import demag
 from .efv import EFV, total
 
-BOUNDARIES = ("tinfoil", "vacuum-box", "vacuum-box-center", "vacuum-sphere", "slab")
-"""Boundary conventions: tin-foil (no surface term), box-shaped vacuum sample (volume-averaged
-Aharoni factor), box-shaped sample seen at its centre (centre depolarising factor), sphere
-(D = 1/3) and slab normal to z (D = 1, Yeh & Berkowitz)."""
+# Boundary conventions: tin-foil (no surface term), box-shaped vacuum sample (volume-averaged
+# Aharoni factor), box-shaped sample seen at its centre (centre depolarising factor), sphere
+# (D = 1/3) and slab normal to z (D = 1, Yeh & Berkowitz).
+from .constants import BOUNDARIES
 
 _SQRT_PI = math.sqrt(math.pi)
 

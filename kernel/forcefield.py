@@ -26,10 +26,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kernel import core, dipoles, ewald, pme, springs, theory
+from kernel.constants import BOUNDARIES
 from kernel.efv import EFV
+from kernel.space import stretched_box, wrap
 
 __all__ = ["Model", "Evaluation", "build_model", "evaluate", "EwaldTuner", "force_function",
-           "pressure_tensor", "wrap", "stretched_box", "DEFAULT_DENSITY", "DEFAULT_ACCURACY"]
+           "pressure_tensor", "DEFAULT_DENSITY", "DEFAULT_ACCURACY"]
 
 DEFAULT_DENSITY = 6020.0
 """Particle mass density [kg/m^3] (BaTiO3, a typical high-permittivity filler)."""
@@ -46,7 +48,7 @@ class Model:
     chi [N/m] spring constant; Y_MD [Pa] the network's constant-volume uniaxial modulus at chi;
     Y_target [Pa] the modulus chi was calibrated to (eqn 31 composite modulus by default).
     E [V/m] applied field; mu (N,) [C m] bare dipoles (eqn 15); prefactor [m/F] 1/(4 pi eps0 eps_m);
-    boundary: one of ``ewald.BOUNDARIES``; accuracy: relative RMS Ewald force error.
+    boundary: one of ``BOUNDARIES``; accuracy: relative RMS Ewald force error.
     el_method: "ewald" (plain structure-factor Ewald) or "pme" (smooth PME, ``kernel.pme``).
     sigma [m]; mass [kg] per particle; core: ``core.CoreParams``; induction: mutual induction
     (eqn 14) on/off, with alpha_p [C m^2/V] and eps_m [1]. kind, eta, ell, delta: structure labels.
@@ -130,16 +132,6 @@ class Evaluation:
         return self.W_spring + self.W_el + self.W_core
 
 
-def wrap(positions, box):
-    """Positions (N,3) [m] wrapped into [0, L)."""
-    return np.mod(positions, box)
-
-
-def stretched_box(box0, lam):
-    """Constant-volume tetragonal box: L_z = lam L_z0, L_x,y = L_0 / sqrt(lam) [m]."""
-    return np.asarray(box0, float) * np.array([lam ** -0.5, lam ** -0.5, lam])
-
-
 def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACCURACY,
                 induction=False, density=DEFAULT_DENSITY, chi=None, core_skin=0.02,
                 host="slab", el_method="auto") -> Model:
@@ -152,7 +144,7 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     Y : host modulus [Pa]; chi is calibrated (``springs.calibrate_chi``) so that the network's
         constant-volume uniaxial modulus equals the composite modulus Y~ of eqn 31.
     eps_p, eps_m : relative permittivities of particles and matrix [1].
-    boundary : one of ``ewald.BOUNDARIES``.
+    boundary : one of ``BOUNDARIES``.
     accuracy : relative RMS Ewald force error (default 1e-4).
     induction : mutual induction of eqn 14 (``kernel.induction``), off by default.
     density : particle mass density [kg/m^3] (default 6020, BaTiO3); mass = density pi sigma^3/6.
@@ -168,8 +160,8 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     whichever is larger, so a pair pressed by up to 10 F_c keeps a gap above 0.83 of the skin
     (``core.gap_at_force``).
     """
-    if boundary not in ewald.BOUNDARIES:
-        raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(ewald.BOUNDARIES)}")
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(BOUNDARIES)}")
     for name, v in (("E", E), ("Y", Y), ("density", density)):
         if not (np.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-LATTICES = ("sc", "bcc", "fcc", "random")
-GAMMA = {"sc": 1, "bcc": 2, "fcc": 4}
+from .constants import CLOSE_PACKING, GAMMA, LATTICES, RANDOM_ETA_MAX
+from .space import distortion_scale, wrap
 
 # Basis of the conventional cubic cell in units of the lattice constant.
 BASIS = {
@@ -32,14 +32,6 @@ BASIS = {
     "bcc": np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.5]]),
     "fcc": np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]]),
 }
-
-# Close packing of the undistorted lattices (touching nearest neighbours).
-CLOSE_PACKING = {"sc": math.pi / 6.0, "bcc": math.sqrt(3.0) * math.pi / 8.0,
-                 "fcc": math.pi / (3.0 * math.sqrt(2.0))}
-
-# Random sequential addition of hard spheres jams near eta = 0.38 (Widom; Talbot et al.); insertion
-# slows down sharply well before that, so we refuse clearly below it.
-RANDOM_ETA_MAX = 0.30
 
 # Nearest-neighbour distance of a uniform random (Poisson) distribution in units of (V_p/eta)^(1/3)
 # (paper Section 4, ref. 81: Gamma(4/3) (3/(4 pi))^(1/3) = 0.554).
@@ -158,18 +150,8 @@ class Structure:
         return self.box / self.distortion_scale
 
 
-def distortion_scale(ell):
-    """Axis factors (ell^(-1/3), ell^(-1/3), ell^(2/3)) of the constant-volume distortion c/a = ell."""
-    return np.array([ell ** (-1.0 / 3.0), ell ** (-1.0 / 3.0), ell ** (2.0 / 3.0)])
-
-
 # ----------------------------------------------------------------------------------------------
 # Numba loops (no validation)
-
-@njit(cache=True)
-def _min_image(d, box):
-    return d - box * np.round(d / box)
-
 
 @njit(cache=True, parallel=True)
 def _min_distance_rows(positions, box, out):
@@ -385,9 +367,7 @@ def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles
         positions = _displace_sites(sites, box, sigma, delta, rng)
     else:
         positions = sites.copy()
-    # np.mod can return exactly L for tiny negative inputs: fold that back to 0.
-    positions = np.mod(positions, box)
-    positions = np.where(positions >= box, positions - box, positions)
+    positions = wrap(positions, box)
     for arr in (positions, sites):
         arr.flags.writeable = False
     box.flags.writeable = False

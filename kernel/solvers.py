@@ -46,13 +46,12 @@ from scipy.optimize import brentq
 
 from kernel import core, integrators, lattice, springs
 from kernel.constants import KB
-from kernel.forcefield import (EwaldTuner, Model, evaluate, force_function, pressure_tensor,
-                               stretched_box, wrap)
+from kernel.constants import SOLVER_STATUSES as STATUSES
+from kernel.forcefield import EwaldTuner, Model, evaluate, force_function, pressure_tensor
+from kernel.space import minimum_image, stretched_box, wrap
 
 __all__ = ["StrainResult", "STATUSES", "solve_md", "solve_quasistatic", "solve_strain",
            "stiffest_frequency", "safe_time_step", "DEFAULT_DT", "DEFAULT_S", "SAFE_OMEGA_DT"]
-
-STATUSES = ("converged", "not-converged", "clamped", "unstable", "failed")
 
 DEFAULT_DT = 380e-12
 """The paper's time step h = 380 ps (Section 5)."""
@@ -605,7 +604,7 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
                     stop_fn=_contact_stop)
                 n_fire[0] += res.n_steps
                 ci = res.aux.core_info
-                dmax = float(np.max(np.abs(ff_min_image(res.positions - x, box))))
+                dmax = float(np.max(np.abs(minimum_image(res.positions - x, box))))
                 relaxed[root] = (res.positions, res.aux,
                                  _dP(pressure_tensor(res.aux, box)), params)
                 if ci.n_contacts > 0:
@@ -632,11 +631,6 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
                            positions=model.positions0, method="quasistatic")
         lam = visited[-1][0]
         return finish("failed", f"{type(exc).__name__}: {exc}", lam, np.nan)
-
-
-def ff_min_image(d, box):
-    """Minimum-image displacement vectors [m]."""
-    return d - box * np.round(d / box)
 
 
 def _lowest_curvature(ffn, x, f0, model, tol=1e-3):

@@ -25,7 +25,9 @@ from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
 from .efv import EFV
-from .lattice import GAMMA, LATTICES, lattice_constant
+from .constants import GAMMA, LATTICES
+from .lattice import lattice_constant
+from .space import wrap
 
 N_NEAREST_RANDOM = 14
 
@@ -69,7 +71,7 @@ def bond_network(structure):
     if kind == "random":
         if n < N_NEAREST_RANDOM + 1:
             raise ValueError(f"random networks need more than {N_NEAREST_RANDOM} particles, got {n}")
-        wrapped = np.mod(sites0, box0)
+        wrapped = wrap(sites0, box0)
         wrapped = np.where(wrapped >= box0, wrapped - box0, wrapped)
         tree = cKDTree(wrapped, boxsize=box0)
         _, idx = tree.query(wrapped, k=N_NEAREST_RANDOM + 1)

@@ -46,22 +46,14 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
+from kernel.constants import BOUNDARIES, CLOSE_PACKING, GAMMA, LATTICES, RANDOM_ETA_MAX
+
 from .errors import CampaignError
 
-# --- fixed vocabularies (SPEC: lattice.LATTICES, lattice.GAMMA, ewald.BOUNDARIES) -----------
-# Repeated here so that a campaign can be validated without importing Numba code; a test
-# checks they equal the kernel's tuples once those modules exist.
-LATTICES = ("sc", "bcc", "fcc", "random")
-GAMMA = {"sc": 1, "bcc": 2, "fcc": 4}
-BOUNDARIES = ("tinfoil", "vacuum-box", "vacuum-box-center", "vacuum-sphere", "slab")
 METHODS = ("quasistatic", "md")
 
-# Largest volume fraction each structure can hold. Lattices: touching spheres at the
-# nearest-neighbour distance (SC pi/6, BCC sqrt(3) pi/8, FCC pi/(3 sqrt 2)). Random: uniform
-# sequential insertion without overlap jams near 0.38 and becomes very slow well before; 0.3 is
-# the practical limit we accept.
-ETA_MAX = {"sc": math.pi / 6, "bcc": math.sqrt(3) * math.pi / 8,
-           "fcc": math.pi / (3 * math.sqrt(2)), "random": 0.3}
+# Largest volume fraction each structure can hold (the kernel's close packing and random limit).
+ETA_MAX = {**CLOSE_PACKING, "random": RANDOM_ETA_MAX}
 ETA_MAX_TEXT = {"sc": "pi/6 = 0.5236", "bcc": "sqrt(3) pi/8 = 0.6802",
                 "fcc": "pi/(3 sqrt 2) = 0.7405", "random": "0.3 (random insertion)"}
 
@@ -195,6 +187,9 @@ class ParamSpec:
     long_name: str
     source: str
     scenes: tuple | None = None   # None: every scene; else only these scenes accept it
+    # False for parameters added after tasks were first stored: at their default they are left
+    # out of the task key, so the records of every existing campaign keep their keys.
+    keyed_at_default: bool = True
 
 
 def _specs(*specs: ParamSpec) -> dict:
@@ -289,6 +284,13 @@ def schema_table() -> str:
 def scene_params(scene: str) -> dict[str, ParamSpec]:
     """The parameters a scene accepts (all the common ones plus its own)."""
     return {n: s for n, s in PARAMS.items() if s.scenes is None or scene in s.scenes}
+
+
+def key_params(params: dict) -> dict:
+    """The parameters that enter a task's key: ``params`` without those that are at their
+    default and marked ``keyed_at_default=False``."""
+    return {n: v for n, v in params.items()
+            if not (n in PARAMS and not PARAMS[n].keyed_at_default and v == PARAMS[n].default)}
 
 
 def defaults(scene: str = "strain") -> dict:

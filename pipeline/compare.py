@@ -17,10 +17,11 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from kernel.constants import E_CHARGE, EPS0
+
 from .figures import locate_extrema, seed_mean, zero_crossings
 from .store import results_dir
 
-E_CHARGE = 1.602176634e-19  # C, the paper's energy rescaling 4 pi eps0 eps_m sigma U / e^2
 LATTICE_ORDER = ("sc", "bcc", "fcc", "random")
 PAPER_SIGN = {"sc": "-", "bcc": "+", "fcc": "+", "random": "-"}
 PAPER_EXTREMA = {"bcc": (0.7664, 1.6565), "fcc": (0.5637, 1.241)}
@@ -70,7 +71,7 @@ def fig9_extrema(fig9) -> dict:
     """ell_max, ell_min of U_el(ell) per lattice and boundary, and U_el(ell = 1) rescaled."""
     sigma = float(fig9.attrs.get("sigma", 200e-9))
     eps_m = float(fig9.attrs.get("eps_m", 2.0))
-    scale = 4 * np.pi * 8.8541878128e-12 * eps_m * sigma / E_CHARGE ** 2
+    scale = 4 * np.pi * EPS0 * eps_m * sigma / E_CHARGE ** 2
     out = {}
     u = _mean_over_seeds(fig9["U_el"].where(fig9["status"] == "converged"))
     ell = fig9["ell"].values

@@ -2,15 +2,18 @@
 
 Each task carries the FULL parameter set (defaults included) with the system size resolved
 (lattices: ``n_cells = round((N/gamma)^(1/3))`` unless given, then ``N = gamma n_cells^3``;
-random: ``N`` as given and ``n_cells = None``), and its key (:func:`pipeline.keys.task_key`),
-so that two campaigns asking for the same physical task share one record.
+random: ``N`` as given and ``n_cells = None``), and its key (:func:`pipeline.keys.task_key` of
+:func:`pipeline.campaign.key_params`), so that two campaigns asking for the same physical task
+share one record.
 """
 from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
 
-from .campaign import GAMMA, Campaign
+from kernel.constants import GAMMA
+
+from .campaign import Campaign, key_params
 from .keys import task_key
 
 
@@ -56,5 +59,5 @@ def expand(campaign: Campaign) -> list[Task]:
             params[name] = campaign.axes[name][i]
         params = resolve_size(params)
         tasks.append(Task(scene=campaign.scene, params=params,
-                          key=task_key(campaign.scene, params), index=tuple(index)))
+                          key=task_key(campaign.scene, key_params(params)), index=tuple(index)))
     return tasks

@@ -30,9 +30,8 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from kernel.constants import EPS0
+from kernel.constants import E_CHARGE, EPS0
 
-E_CHARGE = 1.602176634e-19
 """Elementary charge [C] (the e of the paper's rescaled energy, Fig. 9 text)."""
 
 # Paper legends (Fig. 6 caption): BCC red squares, FCC blue circles, SC black triangles,

@@ -33,14 +33,14 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from kernel.constants import TASK_STATUSES as STATUSES
+
 from . import keys as _keys
-from .campaign import PARAMS, Campaign, project_root
+from .campaign import PARAMS, Campaign, key_params, project_root
 from .errors import StoreCorrupted
 
 ENV_RESULTS = "ELECTROSTRICTION_RESULTS"
 """Environment variable naming the results directory (used by tests; --results overrides)."""
-
-STATUSES = ("converged", "not-converged", "clamped", "unstable", "failed", "skipped")
 
 # netCDF metadata of every data variable a scene may produce (SPEC "Results store schema").
 VARIABLES = {
@@ -194,7 +194,7 @@ class Store:
         "dims": {var: (dim,)}, "status": str, "message": str, "wall_time": float,
         "started": iso time}``.
         """
-        text = _keys.canonical_json(scene, params)
+        text = _keys.canonical_json(scene, key_params(params))
         if hashlib.sha256(text.encode("ascii")).hexdigest() != key:
             raise ValueError(f"record key {key[:12]} does not match its parameters")
         # built in one go (Dataset.__setitem__ merges one variable at a time: slower)

@@ -64,16 +64,6 @@ def test_bare_names_resolve_in_campaigns_dir():
     assert load_campaign("quickstart").name == "quickstart"
 
 
-def test_vocabularies_match_the_kernel():
-    lattice = pytest.importorskip("kernel.lattice")
-    ewald = pytest.importorskip("kernel.ewald")
-    from pipeline import campaign
-    assert campaign.LATTICES == lattice.LATTICES and campaign.GAMMA == lattice.GAMMA
-    assert campaign.BOUNDARIES == ewald.BOUNDARIES
-    for kind, eta in lattice.CLOSE_PACKING.items():
-        assert ETA_MAX[kind] == pytest.approx(eta, rel=1e-12)
-
-
 @pytest.mark.parametrize("kind,expected", [
     ("sc", 1.0), ("bcc", math.sqrt(3) / 2), ("fcc", 1 / math.sqrt(2))])
 def test_nearest_neighbour_distance_undistorted(kind, expected):

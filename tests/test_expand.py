@@ -63,3 +63,16 @@ def test_identical_tasks_in_different_campaigns_share_keys():
 def test_no_grid_is_one_task():
     (t,) = expand(parse_campaign("scene: energy\nname: one\n"))
     assert t.index == () and t.params["N"] == 1024  # bcc default: 2 * 8^3
+
+
+def test_a_new_parameter_at_its_default_keeps_every_existing_key(monkeypatch):
+    from pipeline import campaign
+    before = [t.key for t in expand(parse_campaign(TEXT))]
+    spec = campaign.ParamSpec("new_axis", "off", campaign._choice(("off", "on")), "1",
+                              "a parameter added later", "test", keyed_at_default=False)
+    monkeypatch.setitem(campaign.PARAMS, "new_axis", spec)
+    tasks = expand(parse_campaign(TEXT))
+    assert all(t.params["new_axis"] == "off" for t in tasks)
+    assert [t.key for t in tasks] == before
+    changed = expand(parse_campaign(TEXT.replace("  N: 128\n", "  N: 128\n  new_axis: 'on'\n")))
+    assert not set(t.key for t in changed) & set(before)
