@@ -25,6 +25,7 @@ from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
 from .efv import EFV
+from .harmonic import network_response
 from .constants import GAMMA, LATTICES
 from .lattice import lattice_constant
 from .space import wrap
@@ -291,57 +292,9 @@ def linear_response_modulus(positions, box, bonds, rest, *, chi):
     a + p; minimising over u gives ``Y = (a + p - f.K^+.f) / V`` (K^+ on the complement of the
     translations). Much faster than the L-BFGS relaxation for large N,
     and the same limit (tested against each other). Valid around a force-free configuration.
+    The solve is ``harmonic.network_response``'s (shared with ``kernel.linear``).
     """
-    import scipy.sparse as sparse
-    from scipy.sparse.linalg import cg
-
-    positions = np.asarray(positions, dtype=float)
-    box = np.asarray(box, dtype=float)
-    bonds = np.asarray(bonds, dtype=np.int64)
-    n = positions.shape[0]
-    d = positions[bonds[:, 0]] - positions[bonds[:, 1]]
-    d -= box * np.round(d / box)
-    r = np.sqrt((d ** 2).sum(axis=1))
-    u = d / r[:, None]
-    # Affine displacement gradient G = diag(-1/2, -1/2, 1): d(bond vector)/d eps = G d.
-    gd = d * np.array([-0.5, -0.5, 1.0])
-    t = chi * (r - np.asarray(rest, dtype=float)) / r          # tension / length
-    # Per-bond 3x3 stiffness: chi u u^T + t (I - u u^T).
-    uu = u[:, :, None] * u[:, None, :]
-    kb = chi * uu + t[:, None, None] * (np.eye(3)[None] - uu)
-    # Coupling f (per bond, on the i end): kb . (G d).
-    fb = np.einsum("mab,mb->ma", kb, gd)
-    # Affine term: sum_b (G d).kb.(G d).
-    a = float(np.einsum("ma,mab,mb->", gd, kb, gd))
-    # Second derivative of the affine path itself (L_z(1+eps), L_x/sqrt(1+eps)): d2(d)/d eps^2
-    # = diag(3/4, 3/4, 0) d, which couples to the bond tension t d.
-    p = float(np.sum(t * (d * (d * np.array([0.75, 0.75, 0.0]))).sum(axis=1)))
-    f = np.zeros((n, 3))
-    np.add.at(f, bonds[:, 0], fb)
-    np.add.at(f, bonds[:, 1], -fb)
-    i3 = 3 * bonds[:, 0][:, None] + np.arange(3)[None, :]
-    j3 = 3 * bonds[:, 1][:, None] + np.arange(3)[None, :]
-    rows, cols, vals = [], [], []
-    for ri, ci, sgn in ((i3, i3, 1.0), (j3, j3, 1.0), (i3, j3, -1.0), (j3, i3, -1.0)):
-        rows.append(np.repeat(ri, 3, axis=1).reshape(-1))
-        cols.append(np.tile(ci, (1, 3)).reshape(-1))
-        vals.append(sgn * kb.reshape(-1))
-    K = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(3 * n, 3 * n))
-    # K is singular only by the three translations, to which f is orthogonal (sum of bond
-    # forces vanishes), so Jacobi-preconditioned CG converges on the full system; a sparse direct
-    # solve of the pinned system has heavy fill-in in 3D (30 s at N = 4000 against 0.1-5 s).
-    fv = f.reshape(-1)
-    diag = K.diagonal()
-    if np.any(diag <= 0):
-        raise ValueError("network has a particle without bonds: no stiffness")
-    # Absolute floor from the size of the individual bond couplings: on a Bravais lattice f
-    # vanishes by symmetry up to rounding and there is nothing to relax.
-    floor = 1e-13 * float(np.sqrt(np.sum(fb ** 2)))
-    sol, info = cg(K, fv, rtol=1e-12, atol=floor, M=sparse.diags(1.0 / diag), maxiter=100 * n)
-    if info != 0:
-        raise RuntimeError(f"linear-response solve did not converge (cg info = {info})")
-    return (a + p - float(fv @ sol)) / float(np.prod(box))
+    return chi * network_response(positions, box, bonds, rest).modulus_per_chi
 
 
 def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3):
@@ -413,3 +366,4 @@ def calibrate_chi(structure, bonds, rest, *, Y_target=None, Y=None, method="line
         raise RuntimeError(f"network has no uniaxial stiffness (Y_MD per unit chi = {y1})")
     chi = Y_target / y1
     return chi, chi * y1
+

@@ -1,0 +1,249 @@
+"""Exact small-field limit of the quasi-static strain (``method: linear``, DESIGN.md section 3).
+
+Expansion around the stress-free start (E = 0 equilibrium), to second order in the particle
+displacements u (N, 3) [m] and the constant-volume strain eps (L_z = (1 + eps) L_z0,
+L_x,y = L_0 / sqrt(1 + eps)), with the dipolar terms (proportional to E^2) to first order::
+
+    E_springs = u.K.u / 2 + eps u.f + eps^2 (a + p) / 2          (kernel.harmonic, K = chi K1)
+    E_dip     = E_dip,0 - F.u + eps W                            (F = dipolar forces at the start,
+                                                                  W = dE_dip/d eps along the path)
+
+Positions are ``stretched(x0) + u`` in the stretched box (u is measured from the affine image
+of the start). The dipolar terms of higher order (u^2 E^2, eps u E^2, ...) change the
+equilibrium only at order E^4, relative E^2. Stationarity:
+
+    d/du:   K u + eps f - F = 0           =>  u = K^+ (F - eps f)
+    d/deps: u.f + eps (a + p) + W = 0     =>  eps = -(W + f.K^+.F) / (V Y_relaxed),
+    V Y_relaxed = a + p - f.K^+.f         (the relaxed modulus of the chi calibration).
+
+W = -(W_el,zz - (W_el,xx + W_el,yy) / 2) = -V (P_z - P_xy)_dip in terms of the dipolar virial
+(``kernel.efv``: -dE/dlam = W_zz - (W_xx + W_yy) / 2 at lam = 1). A pressure excess along z
+(P_z > P_xy) gives W < 0 and elongation; the head-to-tail attraction (P_z < P_xy) contracts.
+f.K^+.F = x_f.F with x_f = K1^+ f1 the calibration's own solution (K1 symmetric), so the strain
+needs no solve beyond the calibration's; only the displacement field needs K^+ F.
+
+The split into two parts (both over the same relaxed modulus, so they add up to the strain):
+
+- ``strain_frozen = -W / (V Y_relaxed)``: the dipolar stress anisotropy of the frozen starting
+  structure, taken up by the network with its elastic (non-affine) relaxation: the strain if the
+  dipolar forces did not move the particles. It equals eqn 55 on a perfect lattice and the
+  quasi-static solver's first guess g(1) / Y_MD.
+- ``strain_relaxation = -x_f.F / (V Y_relaxed)``: what the dipolar forces add by moving the
+  particles within the network (u_F = K^+ F), through the network's coupling of displacements
+  to the strain. Zero by symmetry on a Bravais lattice (f = 0 there).
+
+Error estimate (``strain_err``): the Ewald errors and the CG error, propagated.
+- dipolar forces: an RMS force error dF per particle (the tuner's ``est_force_error``), taken
+  as independent between particles and components, changes x_f.F by dF |x_f| / sqrt(3);
+- the virial anisotropy: ``VIRIAL_ERROR_FACTOR`` x accuracy x prefactor mu_rms^2 / d^6 for
+  P_z - P_xy (d = (V/N)^(1/3); measured, see the constant);
+- CG: the squared energy-norm error of x_f (Hestenes-Stiefel tail) is the error of f.x_f
+  (modulus); |e_f.F| <= |e_f|_K |F|_K^+ (Cauchy-Schwarz) for the relaxation term, with
+  |F|^2_K^+ = F.K^+.F from the displacement solve (or bounded by F.M^-1.F over the lowest Ritz
+  value of the preconditioned K when that solve is skipped).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from kernel import demag, springs
+from kernel.constants import BOUNDARIES
+from kernel.forcefield import EwaldTuner, Model, evaluate
+from kernel.harmonic import network_response
+
+__all__ = ["LinearResult", "linear_strain", "linear_strain_boundaries", "VIRIAL_ERROR_FACTOR"]
+
+VIRIAL_ERROR_FACTOR = 10.0
+"""Estimated error of the dipolar (P_z - P_xy) in units of accuracy x prefactor mu_rms^2 / d^6
+(d = (V/N)^(1/3)). Measured against accuracy-1e-8 references for random structures, N = 128 to
+4096, SPME and plain Ewald at accuracy 1e-3 to 1e-5: |error| up to 3.6 of that unit (RMS over
+seeds 1.2); the factor keeps a margin (tests/test_linear.py::test_virial_error_estimate)."""
+
+
+@dataclass(frozen=True, eq=False)
+class LinearResult:
+    """Linear-response strain of one model and boundary (SI).
+
+    strain_coefficient Sigma/E^2 [m^2/V^2] and its error; strain [1] at the model's E, its parts
+    strain_frozen and strain_relaxation [1] (module docstring) with their errors and strain_err
+    [1] (all parts combined); dP_dip [Pa] the dipolar P_z - P_xy of the start; Y_relaxed and
+    Y_affine [Pa] the network's relaxed and affine constant-volume uniaxial moduli;
+    displacements (N, 3) [m] at the model's E and the strain (from the affine image of the start;
+    None when not asked for); force_rms_error [N] (Ewald estimate); n_force_evals (1, or 0 at
+    E = 0); cg_iterations (the relaxation solve shared with the chi calibration plus the
+    displacement solve); wall_time [s] of this call (the shared calibration solve is timed by
+    the model build); status ("converged"; a CG solve that does not converge raises RuntimeError) and message; details: the error budget and the CG data.
+    """
+
+    boundary: str
+    E: float
+    strain_coefficient: float
+    strain_coefficient_err: float
+    strain: float
+    strain_err: float
+    strain_frozen: float
+    strain_frozen_err: float
+    strain_relaxation: float
+    strain_relaxation_err: float
+    dP_dip: float
+    Y_relaxed: float
+    Y_affine: float
+    displacements: np.ndarray | None
+    force_rms_error: float
+    n_force_evals: int
+    cg_iterations: int
+    wall_time: float
+    status: str
+    message: str
+    details: dict = field(default_factory=dict)
+
+
+def linear_strain(model: Model, *, displacements=True) -> LinearResult:
+    """Linear-response strain of ``model`` (its E, boundary, dipoles): one dipolar evaluation and,
+    with ``displacements``, one CG solve for the displacement field (module docstring).
+
+    E = 0 gives exactly 0 with no dipolar call (the coefficient is then NaN: it needs a field).
+    Mutual induction is allowed: the forces and the virial at the self-consistent dipoles are the
+    first derivatives of the variational energy. Raises ValueError when the start is not a valid
+    expansion point (pairs inside the core's range).
+    """
+    return _linear(model, (model.boundary,), displacements)[model.boundary]
+
+
+def linear_strain_boundaries(model: Model, *, boundaries=BOUNDARIES,
+                             displacements=True) -> dict[str, LinearResult]:
+    """``linear_strain`` for several boundary conventions from ONE dipolar evaluation and one CG.
+
+    The surface term (2 pi / V) D_z M_z^2 (times the prefactor) does not depend on the positions
+    (M_z = sum of the fixed dipoles), so F is the same for every boundary and only
+    W changes, by (2 pi prefactor M_z^2 / V) dD_z/d eps (zero for the fixed shapes sphere and
+    slab); u = K^+ F - eps x_f needs the one solve for K^+ F. Returns {boundary: LinearResult}.
+    Mutual induction is refused (the induced dipoles depend on the boundary).
+    """
+    boundaries = tuple(boundaries)
+    unknown = [b for b in boundaries if b not in BOUNDARIES]
+    if unknown or not boundaries:
+        raise ValueError(f"unknown boundary {unknown or boundaries!r}; allowed: "
+                         f"{', '.join(BOUNDARIES)}")
+    if model.induction and model.electrostatics:
+        raise ValueError("mutual induction makes the dipoles, hence the forces, depend on the "
+                         "boundary: call linear_strain on a model per boundary instead")
+    return _linear(model, boundaries, displacements)
+
+
+# ----------------------------------------------------------------------------------------------
+
+def _surface_strain_derivative(box, boundary):
+    """dD_z/d eps [1] of a boundary's depolarising factor along the constant-volume path
+    (d box/d eps = (-L_x/2, -L_y/2, L_z)); 0 for tin-foil and the fixed shapes."""
+    path = np.asarray(box, float) * np.array([-0.5, -0.5, 1.0])
+    if boundary == "vacuum-box":
+        return float(demag.prism_demag_z_grad(*box) @ path)
+    if boundary == "vacuum-box-center":
+        return float(demag.prism_center_depol_z_grad(*box) @ path)
+    return 0.0
+
+
+def _aniso(w):
+    return float(w[2, 2] - 0.5 * (w[0, 0] + w[1, 1]))
+
+
+def _zero_field(model, boundaries, t0, displacements):
+    y_md = model.Y_MD
+    out = {}
+    for b in boundaries:
+        out[b] = LinearResult(
+            boundary=b, E=model.E, strain_coefficient=math.nan, strain_coefficient_err=math.nan,
+            strain=0.0, strain_err=0.0, strain_frozen=0.0, strain_frozen_err=0.0,
+            strain_relaxation=0.0, strain_relaxation_err=0.0, dP_dip=0.0, Y_relaxed=y_md,
+            Y_affine=math.nan, displacements=np.zeros_like(model.positions0) if displacements
+            else None, force_rms_error=0.0, n_force_evals=0, cg_iterations=0,
+            wall_time=time.perf_counter() - t0, status="converged",
+            message="E = 0: no dipoles, the start is the equilibrium (strain exactly 0); the "
+                    "coefficient Sigma/E^2 needs a field (NaN)")
+    return out
+
+
+def _linear(model, boundaries, displacements):
+    t0 = time.perf_counter()
+    if not model.electrostatics:
+        return _zero_field(model, boundaries, t0, displacements)
+    x0, box = model.positions0, model.box0
+    net = network_response(x0, box, model.bonds, model.rest)
+    chi = model.chi
+    vy = chi * (net.affine - float(np.sum(net.coupling * net.relaxation)))   # V Y_relaxed [J]
+    volume = model.volume
+    params = EwaldTuner(model).params(box)
+    ev = evaluate(model, x0, box, params)
+    if ev.core_info.n_contacts > 0:
+        raise ValueError(f"the start has {ev.core_info.n_contacts} pair(s) inside the core's "
+                         f"range: not a force-free expansion point for the linear response")
+    # dipolar forces alone: the spring forces of the stress-free start are rounding, and the core
+    # exerts none outside its range
+    sp = springs.springs(x0, box, model.bonds, model.rest, chi=chi)
+    f_dip = ev.forces - sp.forces
+    f_dip = f_dip - f_dip.mean(axis=0)        # a net force is an Ewald artefact
+    w_model = -_aniso(ev.W_el)                # dE_dip/d eps at the start [J]
+    m_z = float(np.sum(ev.mu))
+    surface = 2.0 * math.pi * model.prefactor * m_z ** 2 / volume
+    w_tinfoil = w_model - surface * _surface_strain_derivative(box, model.boundary)
+    xf = net.relaxation
+    coupling_term = float(np.sum(xf * f_dip))                  # f.K^+.F [J]
+
+    # error budget (module docstring)
+    n = model.n
+    d = (volume / n) ** (1.0 / 3.0)
+    dF = float(getattr(params, "est_force_error", math.nan))
+    err_relax_ewald = dF / math.sqrt(3.0) * float(np.linalg.norm(xf))
+    err_w_ewald = (VIRIAL_ERROR_FACTOR * model.accuracy * model.prefactor * model.mu_rms ** 2
+                   / d ** 6 * volume)
+    err_modulus = chi * net.cg_error2                          # error of V Y_relaxed [J]
+    u_f = None
+    if displacements:
+        u_f, it_f, _ = net.solve(f_dip)                        # K1^+ F [m N]
+        f_norm2 = float(np.sum(u_f * f_dip))
+    else:
+        # |F|^2 in K1^+ bounded by F.M^-1.F / (lowest Ritz value of M^-1 K1)
+        mf = np.einsum("iab,ib->ia", net.dinv, f_dip)
+        f_norm2 = float(np.sum(mf * f_dip)) / net.ritz_min if net.ritz_min > 0 else 0.0
+        it_f = 0
+    err_relax_cg = math.sqrt(max(net.cg_error2, 0.0) * f_norm2)
+
+    out = {}
+    for b in boundaries:
+        w = w_tinfoil + surface * _surface_strain_derivative(box, b)
+        strain_frozen = -w / vy
+        strain_relax = -coupling_term / vy
+        strain = strain_frozen + strain_relax
+        e_frozen = math.hypot(err_w_ewald / vy, abs(strain_frozen) * err_modulus / vy)
+        e_relax = math.hypot(math.hypot(err_relax_ewald, err_relax_cg) / vy,
+                             abs(strain_relax) * err_modulus / vy)
+        e_strain = math.hypot(e_frozen, e_relax)
+        u = None
+        if u_f is not None:
+            u = u_f / chi - strain * xf
+        details = {"W_dip": w, "f_K_F": coupling_term, "V_Y_relaxed": vy,
+                   "err_virial_ewald": err_w_ewald / vy, "err_relax_ewald": err_relax_ewald / vy,
+                   "err_relax_cg": err_relax_cg / vy, "err_modulus_rel": err_modulus / vy,
+                   "cg_iterations_relaxation": net.cg_iterations,
+                   "cg_iterations_displacements": it_f, "ritz_min": net.ritz_min,
+                   "ewald_params": params}
+        e2 = model.E ** 2
+        out[b] = LinearResult(
+            boundary=b, E=model.E, strain_coefficient=strain / e2,
+            strain_coefficient_err=e_strain / e2, strain=strain, strain_err=e_strain,
+            strain_frozen=strain_frozen, strain_frozen_err=e_frozen,
+            strain_relaxation=strain_relax, strain_relaxation_err=e_relax,
+            dP_dip=-w / volume, Y_relaxed=vy / volume,
+            Y_affine=chi * net.affine_modulus_per_chi, displacements=u, force_rms_error=dF,
+            n_force_evals=1, cg_iterations=net.cg_iterations + it_f, wall_time=time.perf_counter() - t0,
+            status="converged",
+            message=(f"linear response: strain {strain:.4e} +- {e_strain:.1e} (frozen "
+                     f"{strain_frozen:.4e}, relaxation {strain_relax:.4e}); "
+                     f"{net.cg_iterations} + {it_f} CG iterations"),
+            details=details)
+    return out
