@@ -35,7 +35,9 @@ __all__ = ["NetworkResponse", "network_response", "CG_RTOL"]
 
 CG_RTOL = 1e-8
 """Relative energy-norm error at which the CG solves stop, ||x - x*||_K <= CG_RTOL ||x*||_K: the
-relaxed modulus (a quadratic form, error ||x - x*||_K^2) is then exact to CG_RTOL^2."""
+relaxed modulus (a quadratic form, error ||x - x*||_K^2) is then exact to CG_RTOL^2. The error
+estimate behind it (``_pcg``) was measured at 0.14-2.3 times the true squared error (random
+networks, N = 120-600, against a dense pseudo-inverse: tests/test_harmonic.py)."""
 
 _CG_WINDOW = 8   # iterations per block of the geometric tail estimate of the CG error
 
@@ -226,12 +228,14 @@ class NetworkResponse:
         _stiffness_apply(self.bonds, self.unit, self.tension, np.ascontiguousarray(x, float), out)
         return out
 
-    def solve(self, rhs, *, rtol=CG_RTOL):
+    def solve(self, rhs, *, rtol=CG_RTOL, atol=0.0):
         """K1^+ rhs for a force field rhs (N, 3) (its translation part removed first).
 
+        rtol: relative energy-norm error; atol: residual norm (rhs units) below which the solve
+        stops (a rhs that vanishes by symmetry up to rounding has nothing to solve).
         Returns (x (N, 3) with zero mean, iterations, estimated squared K1-norm error of x).
         Raises RuntimeError when CG does not converge."""
-        x, it, err2, _, _ = self._solve(rhs, rtol=rtol, atol=0.0)
+        x, it, err2, _, _ = self._solve(rhs, rtol=rtol, atol=atol)
         return x, it, err2
 
     def _solve(self, rhs, *, rtol, atol):

@@ -33,10 +33,13 @@ The split into two parts (both over the same relaxed modulus, so they add up to 
   to the strain. Zero by symmetry on a Bravais lattice (f = 0 there).
 
 Error estimate (``strain_err``): the Ewald errors and the CG error, propagated.
-- dipolar forces: an RMS force error dF per particle (the tuner's ``est_force_error``), taken
-  as independent between particles and components, changes x_f.F by dF |x_f| / sqrt(3);
-- the virial anisotropy: ``VIRIAL_ERROR_FACTOR`` x accuracy x prefactor mu_rms^2 / d^6 for
-  P_z - P_xy (d = (V/N)^(1/3); measured, see the constant);
+- Ewald: the truncated sums bias both dipolar terms by an intensive stress, measured against
+  accuracy-1e-7/1e-8 references: W / V by up to 6.4 and x_f.F / V by up to 0.14 units of
+  accuracy x prefactor mu_rms^2 / d^6 (d = (V/N)^(1/3); random N = 128 .. 32768 and SC/BCC/FCC
+  at ell 0.7 .. 1.6, delta 0 and 0.5, accuracy 1e-3 .. 1e-5, SPME and plain Ewald). The errors
+  are systematic, not independent per particle: an independent-error model (dF |x_f| / sqrt 3)
+  fell short by 11x at N = 32768. The estimates are ``VIRIAL_ERROR_FACTOR`` and
+  ``RELAXATION_ERROR_FACTOR`` times that unit (tests/test_linear.py checks them).
 - CG: the squared energy-norm error of x_f (Hestenes-Stiefel tail) is the error of f.x_f
   (modulus); |e_f.F| <= |e_f|_K |F|_K^+ (Cauchy-Schwarz) for the relaxation term, with
   |F|^2_K^+ = F.K^+.F from the displacement solve (or bounded by F.M^-1.F over the lowest Ritz
@@ -55,13 +58,16 @@ from kernel.constants import BOUNDARIES
 from kernel.forcefield import EwaldTuner, Model, evaluate
 from kernel.harmonic import network_response
 
-__all__ = ["LinearResult", "linear_strain", "linear_strain_boundaries", "VIRIAL_ERROR_FACTOR"]
+__all__ = ["LinearResult", "linear_strain", "linear_strain_boundaries", "VIRIAL_ERROR_FACTOR",
+           "RELAXATION_ERROR_FACTOR"]
 
-VIRIAL_ERROR_FACTOR = 10.0
-"""Estimated error of the dipolar (P_z - P_xy) in units of accuracy x prefactor mu_rms^2 / d^6
-(d = (V/N)^(1/3)). Measured against accuracy-1e-8 references for random structures, N = 128 to
-4096, SPME and plain Ewald at accuracy 1e-3 to 1e-5: |error| up to 3.6 of that unit (RMS over
-seeds 1.2); the factor keeps a margin (tests/test_linear.py::test_virial_error_estimate)."""
+VIRIAL_ERROR_FACTOR = 15.0
+"""Estimated error of the dipolar W / V = -(P_z - P_xy)_dip in units of accuracy x prefactor
+mu_rms^2 / d^6 (module docstring: measured up to 6.4)."""
+
+RELAXATION_ERROR_FACTOR = 0.5
+"""Estimated error of the dipolar relaxation term x_f.F / V in the same unit (measured up to
+0.14)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,13 +204,16 @@ def _linear(model, boundaries, displacements):
     n = model.n
     d = (volume / n) ** (1.0 / 3.0)
     dF = float(getattr(params, "est_force_error", math.nan))
-    err_relax_ewald = dF / math.sqrt(3.0) * float(np.linalg.norm(xf))
-    err_w_ewald = (VIRIAL_ERROR_FACTOR * model.accuracy * model.prefactor * model.mu_rms ** 2
-                   / d ** 6 * volume)
+    stress_unit = model.accuracy * model.prefactor * model.mu_rms ** 2 / d ** 6     # [Pa]
+    err_w_ewald = VIRIAL_ERROR_FACTOR * stress_unit * volume
+    err_relax_ewald = RELAXATION_ERROR_FACTOR * stress_unit * volume
     err_modulus = chi * net.cg_error2                          # error of V Y_relaxed [J]
     u_f = None
     if displacements:
-        u_f, it_f, _ = net.solve(f_dip)                        # K1^+ F [m N]
+        # floor: 1e-13 of the head-to-tail force at the mean spacing per particle (a perfect
+        # lattice has F = 0 by symmetry up to rounding)
+        floor = 1e-13 * math.sqrt(n) * 6.0 * model.prefactor * model.mu_rms ** 2 / d ** 4
+        u_f, it_f, _ = net.solve(f_dip, atol=floor)            # K1^+ F [m N]
         f_norm2 = float(np.sum(u_f * f_dip))
     else:
         # |F|^2 in K1^+ bounded by F.M^-1.F / (lowest Ritz value of M^-1 K1)
@@ -215,7 +224,8 @@ def _linear(model, boundaries, displacements):
 
     out = {}
     for b in boundaries:
-        w = w_tinfoil + surface * _surface_strain_derivative(box, b)
+        w = (w_model if b == model.boundary
+             else w_tinfoil + surface * _surface_strain_derivative(box, b))
         strain_frozen = -w / vy
         strain_relax = -coupling_term / vy
         strain = strain_frozen + strain_relax
