@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-__all__ = ["NetworkResponse", "network_response", "CG_RTOL"]
+__all__ = ["NetworkResponse", "network_response", "clear_cache", "CG_RTOL"]
 
 
 CG_RTOL = 1e-8
@@ -268,6 +268,12 @@ def _lowest_ritz(alphas, betas):
 
 _RESPONSE_CACHE: dict = {}
 _CACHE_LOCK = threading.Lock()
+
+
+def clear_cache():
+    """Forget the kept response (benchmarks time the solve from scratch)."""
+    with _CACHE_LOCK:
+        _RESPONSE_CACHE.clear()
 
 
 def _geometry_key(*arrays):

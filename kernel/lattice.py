@@ -172,20 +172,61 @@ def _min_distance_rows(positions, box, out):
 
 
 @njit(cache=True)
-def _overlaps(p, placed, n_placed, box, s2):
-    for j in range(n_placed):
-        r2 = 0.0
-        for a in range(3):
-            d = p[a] - placed[j, a]
-            d -= box[a] * np.round(d / box[a])
-            r2 += d * d
-        if r2 < s2:
-            return True
+def _cell_of(p, box, nc):
+    c = 0
+    for a in range(3):
+        k = int(math.floor(p[a] / box[a] * nc[a])) % nc[a]     # p may lie outside the box
+        c = c * nc[a] + k
+    return c
+
+
+@njit(cache=True)
+def _overlaps(p, placed, head, nxt, nc, box, s2):
+    """True if p is closer than sqrt(s2) (minimum image) to a particle in the cell grid.
+
+    Cells are at least sqrt(s2) wide, so the 27 cells around p's hold every particle that can
+    overlap it (with fewer than 3 cells along an axis some are visited twice: the answer is the
+    same). The answer is that of checking every particle, so structures do not depend on it."""
+    c0 = np.empty(3, np.int64)
+    for a in range(3):
+        c0[a] = int(math.floor(p[a] / box[a] * nc[a])) % nc[a]
+    for dx in range(-1, 2):
+        cx = (c0[0] + dx) % nc[0]
+        for dy in range(-1, 2):
+            cy = (c0[1] + dy) % nc[1]
+            for dz in range(-1, 2):
+                cz = (c0[2] + dz) % nc[2]
+                j = head[(cx * nc[1] + cy) * nc[2] + cz]
+                while j >= 0:
+                    r2 = 0.0
+                    for a in range(3):
+                        d = p[a] - placed[j, a]
+                        d -= box[a] * np.round(d / box[a])
+                        r2 += d * d
+                    if r2 < s2:
+                        return True
+                    j = nxt[j]
     return False
 
 
 @njit(cache=True)
-def _insert_random(candidates, placed, n_placed, fails, box, s2, max_fail):
+def _add_to_grid(i, p, head, nxt, nc, box):
+    c = _cell_of(p, box, nc)
+    nxt[i] = head[c]
+    head[c] = i
+
+
+def _grid(n, box, s2):
+    """Empty cell grid (head (cells,), next (n,), cells per axis (3,)) for overlap checks at
+    distance sqrt(s2): cells at least that wide and about one particle per cell."""
+    box = np.asarray(box, dtype=np.float64)
+    width = max(math.sqrt(s2), (float(np.prod(box)) / max(n, 1)) ** (1.0 / 3.0))
+    nc = np.maximum(1, np.floor(box / width)).astype(np.int64)
+    return np.full(int(np.prod(nc)), -1, np.int64), np.full(n, -1, np.int64), nc
+
+
+@njit(cache=True)
+def _insert_random(candidates, placed, n_placed, fails, box, s2, max_fail, head, nxt, nc):
     """Accept candidates in order while they do not overlap.
 
     ``fails`` counts consecutive rejections (carried across batches); returns
@@ -196,19 +237,20 @@ def _insert_random(candidates, placed, n_placed, fails, box, s2, max_fail):
     while n_placed < n_target and used < candidates.shape[0]:
         p = candidates[used]
         used += 1
-        if _overlaps(p, placed, n_placed, box, s2):
+        if _overlaps(p, placed, head, nxt, nc, box, s2):
             fails += 1
             if fails > max_fail:
                 return n_placed, fails, True
         else:
             placed[n_placed] = p
+            _add_to_grid(n_placed, p, head, nxt, nc, box)
             n_placed += 1
             fails = 0
     return n_placed, fails, False
 
 
 @njit(cache=True)
-def _displace(sites, directions, step, placed, n_placed, fails, box, s2, max_fail):
+def _displace(sites, directions, step, placed, n_placed, fails, box, s2, max_fail, head, nxt, nc):
     """Move sites[n_placed:] one by one by ``step`` along ``directions``, redrawing on overlap.
 
     A candidate is checked against the particles already moved (indices < i): every pair is then
@@ -223,13 +265,14 @@ def _displace(sites, directions, step, placed, n_placed, fails, box, s2, max_fai
         for a in range(3):
             p[a] = sites[i, a] + step * directions[used, a]
         used += 1
-        if _overlaps(p, placed, n_placed, box, s2):
+        if _overlaps(p, placed, head, nxt, nc, box, s2):
             fails += 1
             if fails > max_fail:
                 return n_placed, fails, True
         else:
             for a in range(3):
                 placed[i, a] = p[a]
+            _add_to_grid(i, p, head, nxt, nc, box)
             n_placed += 1
             fails = 0
     return n_placed, fails, False
@@ -382,10 +425,12 @@ def _random_insertion(n, box, sigma, rng):
     n_placed = 0
     fails = 0
     max_fail = _MAX_TRIES_PER_PARTICLE
+    s2 = (CONTACT_GAP * sigma) ** 2
+    head, nxt, nc = _grid(n, box, s2)
     while n_placed < n:
         batch = rng.random((max(64, 2 * (n - n_placed)), 3)) * box
-        n_placed, fails, failed = _insert_random(batch, placed, n_placed, fails, box,
-                                                 (CONTACT_GAP * sigma) ** 2, max_fail)
+        n_placed, fails, failed = _insert_random(batch, placed, n_placed, fails, box, s2,
+                                                 max_fail, head, nxt, nc)
         if failed:
             raise ValueError(
                 f"random insertion failed: {max_fail} consecutive overlapping attempts after "
@@ -404,15 +449,17 @@ def _displace_sites(sites, box, sigma, delta, rng):
     n = sites.shape[0]
     step = delta * sigma
     max_fail = _MAX_TRIES_PER_PARTICLE
+    s2 = (CONTACT_GAP * sigma) ** 2
     for _ in range(_RESTARTS):
         placed = np.empty_like(sites)
         n_placed = 0
         fails = 0
         failed = False
+        head, nxt, nc = _grid(n, box, s2)
         while n_placed < n and not failed:
             directions = _random_directions(rng, max(64, 2 * (n - n_placed)))
             n_placed, fails, failed = _displace(sites, directions, step, placed, n_placed, fails,
-                                                box, (CONTACT_GAP * sigma) ** 2, max_fail)
+                                                box, s2, max_fail, head, nxt, nc)
         if not failed:
             return placed
     raise ValueError(

@@ -214,3 +214,25 @@ def test_starting_structures_keep_the_contact_gap(kind, kw):
     for seed in range(3):
         st = make_structure(kind, sigma=200e-9, seed=seed, **kw)
         assert min_distance(st.positions, st.box) >= CONTACT_GAP * 200e-9 * (1 - 1e-12)
+
+
+@pytest.mark.parametrize("n, eta, seed", [(300, 0.0083, 4), (300, 0.25, 1), (50, 0.2, 0)])
+def test_random_insertion_equals_the_all_pairs_check(n, eta, seed):
+    """The cell-grid overlap check accepts exactly the candidates a check against every placed
+    particle accepts: replaying the same random draws with an all-pairs check gives the same bits."""
+    from kernel.lattice import CONTACT_GAP, particle_volume
+    rng = np.random.default_rng(seed)
+    box = np.full(3, (n * particle_volume(SIGMA) / eta) ** (1.0 / 3.0))
+    placed = []
+    while len(placed) < n:
+        for p in rng.random((max(64, 2 * (n - len(placed))), 3)) * box:
+            if len(placed) == n:
+                break
+            if placed:
+                d = p - np.array(placed)
+                d -= box * np.round(d / box)
+                if np.min((d ** 2).sum(axis=1)) < (CONTACT_GAP * SIGMA) ** 2:
+                    continue
+            placed.append(p)
+    st = make_structure("random", eta=eta, sigma=SIGMA, n_particles=n, seed=seed)
+    assert np.array_equal(st.positions, lattice.wrap(np.array(placed), box))
