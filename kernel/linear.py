@@ -217,8 +217,7 @@ def _linear(model, boundaries, displacements):
         f_norm2 = float(np.sum(u_f * f_dip))
     else:
         # |F|^2 in K1^+ bounded by F.M^-1.F / (lowest Ritz value of M^-1 K1)
-        mf = np.einsum("iab,ib->ia", net.dinv, f_dip)
-        f_norm2 = float(np.sum(mf * f_dip)) / net.ritz_min if net.ritz_min > 0 else 0.0
+        f_norm2 = net.jacobi_norm2(f_dip) / net.ritz_min if net.ritz_min > 0 else 0.0
         it_f = 0
     err_relax_cg = math.sqrt(max(net.cg_error2, 0.0) * f_norm2)
 

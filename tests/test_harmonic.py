@@ -89,10 +89,16 @@ def test_lowest_ritz_value_bounds_the_spectrum():
     resp = harmonic.network_response(pos, box, bonds, rest)
     n = pos.shape[0]
     m = np.zeros_like(K)
-    for i in range(n):
-        m[3 * i:3 * i + 3, 3 * i:3 * i + 3] = resp.dinv[i]
+    for k, i in enumerate(resp.order):
+        m[3 * i:3 * i + 3, 3 * i:3 * i + 3] = resp.dinv[k]
     lam = np.sort(np.linalg.eigvals(m @ K).real)[3:]          # three translations are zero
     assert lam[0] * (1 - 1e-8) <= resp.ritz_min < 2.0 * lam[0]
+    # the bound kernel.linear uses without a displacement solve: b.K^+.b <= b.M^-1.b / lambda_min
+    b = np.random.default_rng(3).normal(size=pos.shape)
+    b -= b.mean(axis=0)
+    assert_allclose(resp.jacobi_norm2(b), b.reshape(-1) @ m @ b.reshape(-1), rtol=1e-12)
+    kplus = b.reshape(-1) @ np.linalg.pinv(K, rcond=1e-10, hermitian=True) @ b.reshape(-1)
+    assert kplus <= resp.jacobi_norm2(b) / lam[0] * (1 + 1e-9)
 
 
 def test_cache_and_bravais_lattice():
