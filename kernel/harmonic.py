@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .space import min_image_1d
+
 __all__ = ["NetworkResponse", "network_response", "clear_cache", "CG_RTOL"]
 
 
@@ -57,13 +59,9 @@ def _network_terms(positions, box, bonds, rest, unit, tension, coupling, blocks)
     for m in range(bonds.shape[0]):
         i = bonds[m, 0]
         j = bonds[m, 1]
-        r2 = 0.0
         for a in range(3):
-            x = positions[i, a] - positions[j, a]
-            x -= box[a] * np.round(x / box[a])
-            d[a] = x
-            r2 += x * x
-        r = math.sqrt(r2)
+            d[a] = min_image_1d(positions[i, a] - positions[j, a], box[a])
+        r = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         tau = (r - rest[m]) / r
         tension[m] = tau
         ud = 0.0
