@@ -249,8 +249,8 @@ def _linear(model, boundaries, displacements):
             strain_relaxation=strain_relax, strain_relaxation_err=e_relax,
             dP_dip=-w / volume, Y_relaxed=vy / volume,
             Y_affine=chi * net.affine_modulus_per_chi, displacements=u, force_rms_error=dF,
-            n_force_evals=1, cg_iterations=net.cg_iterations + it_f, wall_time=time.perf_counter() - t0,
-            status="converged",
+            n_force_evals=1, cg_iterations=net.cg_iterations + it_f,
+            wall_time=time.perf_counter() - t0, status="converged",
             message=(f"linear response: strain {strain:.4e} +- {e_strain:.1e} (frozen "
                      f"{strain_frozen:.4e}, relaxation {strain_relax:.4e}); "
                      f"{net.cg_iterations} + {it_f} CG iterations"),
