@@ -1,13 +1,21 @@
-"""Slow, obviously correct NumPy reference sums for z-dipoles in vacuum (tests only).
+"""Slow, obviously correct NumPy reference sums for z-dipoles (tests and benchmarks only).
 
-Pair energy (Gaussian form, times ``prefactor``): phi_ij = mu_i mu_j (1 - 3 z^2/r^2) / r^3 with
-r = r_i - r_j; force on i: F = mu_i mu_j [3 r / r^5 (1 - 5 z^2/r^2) + 6 z z_hat / r^5].
-A block is the (2K+1)^3 image cells n in [-K, K]^3 of the periodic box, surrounded by vacuum.
-Units: positions [m], mu [C m], box [m], prefactor [m/F] -> energies [J], forces [N].
+- Image blocks in vacuum: pair energy (Gaussian form, times ``prefactor``)
+  phi_ij = mu_i mu_j (1 - 3 z^2/r^2) / r^3 with r = r_i - r_j; force on i:
+  F = mu_i mu_j [3 r / r^5 (1 - 5 z^2/r^2) + 6 z z_hat / r^5]. A block is the (2K+1)^3 image
+  cells n in [-K, K]^3 of the periodic box, surrounded by vacuum.
+- The two Ewald sums term by term, all pairs and all k-vectors written out: ``ewald_real_pairs``
+  (minimum image, r < r_cut) and ``ewald_kspace`` (every k in a box of integer cutoffs), the
+  references of ``kernel.dipolar``'s real-space engine and reciprocal sums.
+Units: positions [m], mu [C m], box [m], prefactor [m/F] -> energies [J], forces [N], virials [J],
+fields in Gaussian form [C/m^2].
 """
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import erfc
+
+from .efv import EFV
 
 
 def _check(positions, mu, box, K):
@@ -16,8 +24,10 @@ def _check(positions, mu, box, K):
     box = np.asarray(box, dtype=float)
     if positions.ndim != 2 or positions.shape[1] != 3 or mu.shape != (positions.shape[0],):
         raise ValueError("positions must be (N, 3) and mu (N,)")
-    if box.shape != (3,) or np.any(box <= 0):
-        raise ValueError(f"box must be three positive lengths, got {box!r}")
+    if box.shape != (3,) or not np.all(np.isfinite(box)) or np.any(box <= 0):
+        raise ValueError(f"box must be three finite positive lengths, got {box!r}")
+    if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(mu))):
+        raise ValueError("positions and mu must be finite (found NaN or inf)")
     if int(K) != K or K < 0:
         raise ValueError(f"K must be a non-negative integer, got {K!r}")
     return positions, mu, box, int(K)
@@ -88,3 +98,48 @@ def central_cell_forces(positions, mu, box, *, K, prefactor=1.0) -> np.ndarray:
         fij[..., 2] += 6.0 * z * inv5
         f += np.sum(mm[..., None] * fij, axis=1)
     return prefactor * f
+
+
+def ewald_real_pairs(positions, mu, box, *, alpha, r_cut, prefactor=1.0):
+    """Real-space Ewald term of z-dipoles over all minimum-image pairs with r < r_cut:
+    (EFV, Gaussian field (N,)). U = 1/2 sum_{i != j} mu_i mu_j (B - z^2 C) with B, C, D of
+    ``kernel.dipolar.pair`` (written here with scipy's erfc); W_ab = 1/2 sum r_a F_b."""
+    positions, mu, box, _ = _check(positions, mu, box, 0)
+    d = positions[:, None, :] - positions[None, :, :]
+    d -= box * np.rint(d / box)
+    r = np.linalg.norm(d, axis=2)
+    np.fill_diagonal(r, np.inf)
+    m = r < r_cut
+    rr = np.where(m, r, 1.0)
+    x = alpha * rr
+    g = 2 * x / np.sqrt(np.pi) * np.exp(-x * x)
+    B = (erfc(x) + g) / rr**3
+    C = (3 * erfc(x) + g * (3 + 2 * x * x)) / rr**5
+    D = (15 * erfc(x) + g * (15 + 10 * x * x + 4 * x**4)) / rr**7
+    z = d[..., 2]
+    pot = np.where(m, B - z * z * C, 0.0)
+    mm = mu[:, None] * mu[None, :]
+    fp = np.where(m, mm * (C - z * z * D), 0.0)[..., None] * d
+    fp[..., 2] += np.where(m, 2 * mm * C * z, 0.0)
+    energy = 0.5 * np.sum(mm * pot)
+    virial = 0.5 * np.einsum("ija,ijb->ab", d, fp)
+    return EFV(prefactor * energy, prefactor * fp.sum(axis=1), prefactor * virial), -pot @ mu
+
+
+def ewald_kspace(positions, mu, box, *, alpha, k_max, prefactor=1.0):
+    """Reciprocal Ewald term (2 pi/V) sum_{k != 0} e^{-k^2/4 alpha^2} k_z^2/k^2 |S(k)|^2 over every
+    k = 2 pi n / L with |n_a| <= k_max_a (a box, not the ellipsoid): (energy [J], forces [N],
+    Gaussian field (N,))."""
+    positions, mu, box, _ = _check(positions, mu, box, 0)
+    V = np.prod(box)
+    grids = np.meshgrid(*[np.arange(-k, k + 1) for k in k_max], indexing="ij")
+    K = np.stack([2 * np.pi * g.ravel() / L for g, L in zip(grids, box)], axis=1)
+    K = K[K[:, 2] != 0]
+    k2 = np.sum(K * K, axis=1)
+    w = 2 * np.pi / V * np.exp(-k2 / (4 * alpha**2)) * K[:, 2] ** 2 / k2
+    ph = np.exp(1j * positions @ K.T)
+    S = (mu[:, None] * ph).sum(axis=0)
+    energy = float(np.sum(w * np.abs(S) ** 2))
+    forces = -2.0 * (np.real(np.conj(S)[None, :] * 1j * mu[:, None] * ph) * w[None, :]) @ K
+    field = -2.0 * np.real(ph * np.conj(S)[None, :]) @ w
+    return prefactor * energy, prefactor * forces, field

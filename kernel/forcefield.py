@@ -8,7 +8,7 @@ which the solvers build the pressure tensor (eqns 43-46).
 Ewald parameters depend on the box. Every solver changes the box (Appendix B stage 4; the
 quasistatic root search), and parameters tuned for another box are stale (espresso issues 2291,
 3920: accuracy silently lost after a deformation; r_cut may exceed half a shrunken side).
-``EwaldTuner`` retunes (``ewald.tune`` or ``pme.tune``, analytic error estimates, about 0.1-0.2 s) whenever the
+``EwaldTuner`` retunes (``dipolar.tune``, analytic error estimates, about 0.1-0.2 s) whenever the
 box has moved by more than ``retune_rtol`` (default 1 %) in any side since the last tune, or when
 r_cut no longer fits the box; in between, the estimated error changes by well under its own
 uncertainty, and keeping parameters fixed keeps P_z - P_xy a smooth function of the box for the
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kernel import core, dipoles, ewald, pme, springs, theory
+from kernel import core, dipolar, dipoles, induction, springs, theory
 from kernel.constants import BOUNDARIES
 from kernel.efv import EFV
 from kernel.space import stretched_box, wrap
@@ -37,7 +37,7 @@ DEFAULT_DENSITY = 6020.0
 """Particle mass density [kg/m^3] (BaTiO3, a typical high-permittivity filler)."""
 
 DEFAULT_ACCURACY = 1e-4
-"""Relative RMS Ewald force error (``ewald.force_scale`` units)."""
+"""Relative RMS Ewald force error (``dipolar.force_scale`` units)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,7 +49,8 @@ class Model:
     Y_target [Pa] the modulus chi was calibrated to (eqn 31 composite modulus by default).
     E [V/m] applied field; mu (N,) [C m] bare dipoles (eqn 15); prefactor [m/F] 1/(4 pi eps0 eps_m);
     boundary: one of ``BOUNDARIES``; accuracy: relative RMS Ewald force error.
-    el_method: "ewald" (plain structure-factor Ewald) or "pme" (smooth PME, ``kernel.pme``).
+    el_method: "ewald" (plain structure-factor Ewald) or "pme" (smooth PME), ``dipolar.tune``'s
+    method.
     sigma [m]; mass [kg] per particle; core: ``core.CoreParams``; induction: mutual induction
     (eqn 14) on/off, with alpha_p [C m^2/V] and eps_m [1]. kind, eta, ell, delta: structure labels.
     """
@@ -105,8 +106,8 @@ class Evaluation:
 
     U_spring, U_el (total dipolar energy, plus the polarisation term with induction), U_core;
     W_spring, W_el, W_core the virials; core_info (``core.CoreInfo``); mu (N,) [C m] the dipoles
-    used (induced ones with induction); params the EwaldParams used (None without electrostatics);
-    induction_info (dict or None).
+    used (induced ones with induction); params the dipolar parameters used (None without
+    electrostatics); induction_info (dict or None).
     """
 
     forces: np.ndarray
@@ -151,9 +152,9 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     chi : spring constant [N/m] to use instead of the calibration (Y_MD is then measured).
     core_skin : range of the repulsive core beyond contact, fraction of sigma (default 0.02).
     host : dipole model of ``dipoles.dipole_moment`` ("slab", eqn 15, default).
-    el_method : "auto" (default), "ewald" or "pme". "auto" takes ``pme.choose_method`` (SPME from
-        N = 50 on, measured faster there by pipeline/bench.py), except with mutual induction,
-        whose self-consistent field (``ewald.field_z``) exists for plain Ewald only.
+    el_method : "auto" (default), "ewald" or "pme". "auto" takes ``dipolar.choose_method`` (SPME
+        from N = 50 on, measured faster there by the force-field benchmark), with or without
+        mutual induction (both methods give the field, ``dipolar.field_z``).
 
     The core's force scale F_c is twice the head-to-tail contact force 6 prefactor mu^2/sigma^4
     (an infinite chain pulls with about 1.2 times the pair force) or the spring force chi sigma,
@@ -171,11 +172,8 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
         raise ValueError(f"accuracy must be a relative force error in (0, 1), got {accuracy!r}")
     if el_method not in ("auto", "ewald", "pme"):
         raise ValueError(f"unknown el_method {el_method!r}; allowed: 'auto', 'ewald', 'pme'")
-    if el_method == "pme" and induction:
-        raise ValueError("el_method='pme' cannot do mutual induction (needs ewald.field_z); "
-                         "use el_method='ewald' or 'auto'")
     if el_method == "auto":
-        el_method = "ewald" if induction else pme.choose_method(structure.n, structure.box, accuracy)
+        el_method = dipolar.choose_method(structure.n)
     bonds, rest = springs.bond_network(structure)
     Y_target = theory.composite_modulus(Y=Y, eta=structure.eta)
     if chi is None:
@@ -220,9 +218,10 @@ class EwaldTuner:
         box = np.asarray(box, float)
         if (self._params is None or np.max(np.abs(box / self._box - 1.0)) > self.retune_rtol
                 or self._params.r_cut >= 0.5 * box.min()):
-            tune = pme.tune if self.model.el_method == "pme" else ewald.tune
-            self._params = tune(box, self.model.n, self.model.mu_rms,
-                                accuracy=self.model.accuracy, prefactor=self.model.prefactor)
+            self._params = dipolar.tune(box, self.model.n, self.model.mu_rms,
+                                        accuracy=self.model.accuracy,
+                                        prefactor=self.model.prefactor,
+                                        method=self.model.el_method)
             self._box = box.copy()
             self.n_tunes += 1
         return self._params
@@ -231,8 +230,9 @@ class EwaldTuner:
 def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
     """Springs + dipolar Ewald + core at ``positions`` (N,3) [m] in ``box`` (3,) [m].
 
-    ewald_params : ``ewald.EwaldParams`` for this box (``EwaldTuner``); ignored (and may be None)
-    when the model has no electrostatics (E = 0): then no Ewald function is called.
+    ewald_params : ``dipolar.EwaldParams`` or ``dipolar.PMEParams`` for this box (``EwaldTuner``);
+    ignored (and may be None) when the model has no electrostatics (E = 0): then no dipolar
+    function is called.
     """
     positions = np.asarray(positions, float)
     box = np.asarray(box, float)
@@ -246,7 +246,6 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
                              "(use forcefield.EwaldTuner(model).params(box))")
         u_pol = 0.0
         if model.induction:
-            from kernel import induction
             mu, ind_info = induction.induce(positions, box, mu0=model.mu, alpha_p=model.alpha_p,
                                             eps_m=model.eps_m, params=ewald_params,
                                             boundary=model.boundary)
@@ -254,8 +253,8 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
             # U_dd(mu) + prefactor |mu - mu0|^2 / (2 c), c = alpha_p / (4 pi eps0) (see induction)
             c = model.alpha_p * model.prefactor * model.eps_m
             u_pol = model.prefactor * float(np.sum((mu - model.mu) ** 2)) / (2.0 * c)
-        el = dipolar(positions, mu, box, params=ewald_params, boundary=model.boundary,
-                     prefactor=model.prefactor)
+        el = dipolar.dipolar(positions, mu, box, params=ewald_params, boundary=model.boundary,
+                             prefactor=model.prefactor)
         el = EFV(el.energy + u_pol, el.forces, el.virial)
     else:
         el = EFV(0.0, np.zeros_like(positions), np.zeros((3, 3)))
@@ -263,15 +262,6 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
                       U_el=float(el.energy), U_core=float(co.energy), W_spring=sp.virial,
                       W_el=el.virial, W_core=co.virial, core_info=info, mu=mu,
                       params=ewald_params, induction_info=ind_info)
-
-
-def dipolar(positions, mu, box, *, params, boundary, prefactor) -> EFV:
-    """Dipolar energy/forces/virial with the method the parameters were tuned for:
-    ``pme.PMEParams`` -> smooth PME (``pme.dipolar_pme``), ``ewald.EwaldParams`` -> plain Ewald."""
-    if isinstance(params, pme.PMEParams):
-        return pme.dipolar_pme(positions, mu, box, params=params, boundary=boundary,
-                               prefactor=prefactor)
-    return ewald.dipolar(positions, mu, box, params=params, boundary=boundary, prefactor=prefactor)
 
 
 def force_function(model: Model, box, ewald_params=None, counter=None):

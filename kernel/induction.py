@@ -3,9 +3,10 @@
     mu_i = mu0_i + alpha_p eps_m E_loc,i,   E_loc,i = G_i(mu) / (4 pi EPS0 eps_m)
 
 where G_i(mu) is the Gaussian-form z-field at i from all other dipoles and images
-(``ewald.field_z``), so alpha_p eps_m E_loc,i = (alpha_p / (4 pi EPS0)) G_i(mu).  G is linear in mu,
-G = -A mu with A the (symmetric) Hessian of the Gaussian Ewald energy, so eqn 14 is the linear system
-(1 + c A) mu = mu0, c = alpha_p / (4 pi EPS0) [m^3].  Solved by fixed-point iteration (the paper's
+(``dipolar.field_z``, plain Ewald or SPME), so alpha_p eps_m E_loc,i = (alpha_p / (4 pi EPS0))
+G_i(mu). G is linear in mu, G = -A mu with A the (symmetric) Hessian of the Gaussian Ewald energy
+(SPME's too: its field interpolates the mesh potential with the spreading weights), so eqn 14 is
+the linear system (1 + c A) mu = mu0, c = alpha_p / (4 pi EPS0) [m^3]. Solved by fixed-point iteration (the paper's
 regime: c A is a small perturbation, ~ 1/(8 eps_m r*^3)); if it does not contract it falls back to
 GMRES on the same operator.
 """
@@ -13,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import ewald
-from .constants import EPS0
+from . import dipolar
+from .constants import BOUNDARIES, EPS0
 
 
 def induce(positions, box, *, mu0, alpha_p, eps_m, params, boundary, tol=1e-10, max_iter=200):
@@ -22,8 +23,9 @@ def induce(positions, box, *, mu0, alpha_p, eps_m, params, boundary, tol=1e-10, 
 
     positions (N, 3) [m]; box (3,) [m]; mu0 (N,) bare moments alpha_p E [C m]; alpha_p
     polarisability [C m^2 / V]; eps_m matrix relative permittivity [1] (enters only through the
-    definition of E_loc: eps_m E_loc = Gaussian field / (4 pi EPS0)); params ewald.EwaldParams;
-    boundary one of ewald.BOUNDARIES; tol relative change of mu between iterations (max norm).
+    definition of E_loc: eps_m E_loc = Gaussian field / (4 pi EPS0)); params dipolar.EwaldParams or
+    dipolar.PMEParams (``dipolar.tune``); boundary one of BOUNDARIES; tol relative change of mu
+    between iterations (max norm).
     Returns (mu (N,) [C m], info) with info = {"iterations", "max_rel_change" (max |mu-mu0|/|mu0|),
     "converged", "method" ("fixed-point" or "gmres"), "residual" (max |mu - mu0 - c G(mu)| / max|mu0|)}.
     """
@@ -32,14 +34,14 @@ def induce(positions, box, *, mu0, alpha_p, eps_m, params, boundary, tol=1e-10, 
         raise ValueError(f"alpha_p must be a non-negative polarisability [C m^2/V], got {alpha_p!r}")
     if not (np.isfinite(eps_m) and eps_m > 0):
         raise ValueError(f"eps_m must be a positive relative permittivity, got {eps_m!r}")
-    if boundary not in ewald.BOUNDARIES:
-        raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(ewald.BOUNDARIES)}")
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(BOUNDARIES)}")
     if int(max_iter) < 1:
         raise ValueError(f"max_iter must be >= 1, got {max_iter!r}")
     c = alpha_p / (4.0 * np.pi * EPS0)
 
     def G(m):
-        return ewald.field_z(positions, m, box, params=params, boundary=boundary)
+        return dipolar.field_z(positions, m, box, params=params, boundary=boundary)
 
     scale = float(np.max(np.abs(mu0))) or 1.0
     mu = mu0.copy()

@@ -76,10 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_results(p)
 
     p = sub.add_parser("bench", help="force-field speed and accuracy benchmark",
-                       description="Run pipeline.bench (Engineer E); options are passed on.",
+                       description="Run benchmarks/bench_forcefield.py; options are passed on.",
                        add_help=False)
     p.add_argument("bench_args", nargs="*",
-                   help="arguments of pipeline.bench, e.g. --json PATH (try bench --help)")
+                   help="arguments of the benchmark, e.g. --json PATH (try bench --help)")
     return parser
 
 
@@ -87,20 +87,29 @@ def _err(msg: str) -> None:
     print(f"error: {msg}", file=sys.stderr)
 
 
+def bench_script():
+    """The force-field benchmark, benchmarks/bench_forcefield.py: a script of the repository
+    (not part of the installed package), found next to the package in a clone or an editable
+    install."""
+    from pathlib import Path
+    return Path(__file__).resolve().parent.parent / "benchmarks" / "bench_forcefield.py"
+
+
 def _bench(argv) -> int:
-    try:
-        from . import bench
-    except ImportError as exc:
-        _err(f"the benchmark is not available yet: pipeline/bench.py (Engineer E) "
-             f"could not be imported ({exc})")
+    import runpy
+    script = bench_script()
+    if not script.is_file():
+        _err(f"the benchmark script {script} is not there: it ships with a clone of the "
+             "repository (pip install -e .), not with an installed package")
         return 1
-    return int(bench.main(list(argv)) or 0)
+    bench = runpy.run_path(str(script))  # defines main(); nothing runs at import
+    return int(bench["main"](list(argv)) or 0)
 
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "bench":
-        # everything after `bench` belongs to pipeline.bench (its own argparse and --help)
+        # everything after `bench` belongs to the benchmark (its own argparse and --help)
         return _bench(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)

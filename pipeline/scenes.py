@@ -18,16 +18,19 @@ Scenes:
 
 - ``energy``: electrostatic energy per particle U_el [J] (and the electrostatic pressures) of a
   frozen starting structure: ``lattice.make_structure`` -> ``dipoles.dipole_moment`` ->
-  ``ewald.tune`` -> ``ewald.dipolar``.
-- ``convergence``: the Ewald trade-off for one structure: RMS force error [N] and energy error
-  [J/particle] at the task's ``accuracy`` against a tight reference (``reference_accuracy``),
-  next to the measured time per force evaluation [s] and the estimated error. A campaign puts
-  ``accuracy`` on a grid axis to get the error-vs-time curve as a cube.
-- ``strain``, ``trajectory``: Engineer D's solvers (``kernel.forcefield``/``kernel.solvers``).
+  ``dipolar.tune`` -> ``dipolar.dipolar``, with the method production uses for that size
+  (``dipolar.choose_method``: SPME from N = 50 on).
+- ``convergence``: the Ewald trade-off for one structure, with the production method: RMS force
+  error [N] and energy error [J/particle] at the task's ``accuracy`` against a tight reference
+  (plain Ewald with exact erfc at ``reference_accuracy``), next to the measured time per force
+  evaluation [s] and the estimated error. A campaign puts ``accuracy`` on a grid axis to get the
+  error-vs-time curve as a cube.
+- ``strain``, ``trajectory``: the strain solvers (``kernel.forcefield``/``kernel.solvers``).
 - ``theory``: closed forms of ``kernel.theory`` only.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -94,23 +97,34 @@ def dipoles_of(params: dict, n: int):
     return np.full(n, float(mu0)), float(dipoles.prefactor(params["eps_m"]))
 
 
-def _tuned(box, n, mu, *, accuracy, prefactor):
-    from kernel import ewald
+def _tuned(box, n, mu, *, accuracy, prefactor, method="auto"):
+    """Dipolar parameters at ``accuracy`` (``dipolar.tune``; "auto": the production method)."""
+    from kernel import dipolar
     mu_rms = float(np.sqrt(np.mean(mu**2)))
-    return ewald.tune(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor)
+    return dipolar.tune(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor, method=method)
 
 
-def _k_max(ep) -> float:
-    return float(max(ep.k_max))
+def _parameter_outputs(ep) -> dict:
+    """alpha, r_cut and the reciprocal cutoff: k_max (plain Ewald) or mesh and order (SPME), NaN
+    for the method not used."""
+    from kernel import dipolar
+    spme = isinstance(ep, dipolar.PMEParams)
+    nan = float("nan")
+    return {"alpha": ep.alpha, "r_cut": ep.r_cut,
+            "k_max": nan if spme else float(max(ep.k_max)),
+            "mesh": float(max(ep.mesh)) if spme else nan, "order": float(ep.order) if spme else nan}
+
+
+_PARAMETER_OUTPUTS = ("alpha", "r_cut", "k_max", "mesh", "order")
 
 
 # --- energy ----------------------------------------------------------------------------------
 
-@register("energy", outputs=("U_el", "P_z", "P_xy", "mu", "force_rms_error", "n_force_evals",
-                             "alpha", "r_cut", "k_max"), tiny=_tiny_size)
+@register("energy", outputs=("U_el", "P_z", "P_xy", "mu", "force_rms_error", "n_force_evals")
+          + _PARAMETER_OUTPUTS, tiny=_tiny_size)
 def energy(params: dict) -> dict:
     """U_el per particle [J] and electrostatic pressures [Pa] of the frozen starting structure."""
-    from kernel import ewald
+    from kernel import dipolar
     s = structure(params)
     n = len(s.positions)
     if params["E"] == 0:
@@ -125,14 +139,13 @@ def energy(params: dict) -> dict:
         mu, message = _induce(params, s, mu, ep)
         if "NOT converged" in message:
             status = "not-converged"
-    efv = ewald.dipolar(s.positions, mu, s.box, params=ep, boundary=params["boundary"],
-                        prefactor=pref)
+    efv = dipolar.dipolar(s.positions, mu, s.box, params=ep, boundary=params["boundary"],
+                          prefactor=pref)
     volume = float(np.prod(s.box))
     w = efv.virial
     out = {"U_el": efv.energy / n, "P_z": w[2, 2] / volume,
            "P_xy": (w[0, 0] + w[1, 1]) / (2 * volume), "mu": float(np.sqrt(np.mean(mu**2))),
-           "force_rms_error": ep.est_force_error, "n_force_evals": 1.0,
-           "alpha": ep.alpha, "r_cut": ep.r_cut, "k_max": _k_max(ep)}
+           "force_rms_error": ep.est_force_error, "n_force_evals": 1.0, **_parameter_outputs(ep)}
     return {"outputs": out, "status": status, "message": message}
 
 
@@ -151,7 +164,7 @@ def _induce(params, s, mu0, ep):
     return mu, msg
 
 
-# --- convergence (Ewald accuracy vs run time) ------------------------------------------------
+# --- convergence (accuracy of the production method vs run time) ----------------------------
 
 def _median_time(fn, repeats=3):
     times = []
@@ -164,23 +177,25 @@ def _median_time(fn, repeats=3):
 
 
 @register("convergence", outputs=("force_rms_error", "force_rms_error_est", "energy_error",
-                                  "time_per_eval", "alpha", "r_cut", "k_max", "U_el"),
+                                  "time_per_eval", "U_el") + _PARAMETER_OUTPUTS,
           tiny=_tiny_size)
 def convergence(params: dict) -> dict:
-    """Measured Ewald force/energy errors at ``accuracy`` against ``reference_accuracy``, and the
-    median wall time of one force evaluation (3 repeats) at ``accuracy``."""
-    from kernel import ewald
+    """Measured force/energy errors of the production method at ``accuracy`` against plain Ewald
+    with exact erfc at ``reference_accuracy``, and the median wall time of one force evaluation
+    (3 repeats) at ``accuracy``."""
+    from kernel import dipolar
     if params["E"] == 0:
         raise ValueError("the convergence scene needs E > 0 (no dipoles at E = 0)")
     s = structure(params)
     n = len(s.positions)
     mu, pref = dipoles_of(params, n)
     ep = _tuned(s.box, n, mu, accuracy=params["accuracy"], prefactor=pref)
-    ref = _tuned(s.box, n, mu, accuracy=params["reference_accuracy"], prefactor=pref)
+    ref = dataclasses.replace(_tuned(s.box, n, mu, accuracy=params["reference_accuracy"],
+                                     prefactor=pref, method="ewald"), exact=True)
 
     def run(p):
-        return ewald.dipolar(s.positions, mu, s.box, params=p, boundary=params["boundary"],
-                             prefactor=pref)
+        return dipolar.dipolar(s.positions, mu, s.box, params=p, boundary=params["boundary"],
+                               prefactor=pref)
     run(ep)  # first call outside the timing (allocation, any lazy compilation)
     efv, t_eval = _median_time(lambda: run(ep))
     efv_ref = run(ref)
@@ -188,12 +203,12 @@ def convergence(params: dict) -> dict:
     out = {"force_rms_error": float(np.sqrt(np.mean(np.sum(df**2, axis=1)))),
            "force_rms_error_est": ep.est_force_error,
            "energy_error": abs(efv.energy - efv_ref.energy) / n,
-           "time_per_eval": t_eval, "alpha": ep.alpha, "r_cut": ep.r_cut, "k_max": _k_max(ep),
-           "U_el": efv_ref.energy / n, "n_force_evals": 5.0}
+           "time_per_eval": t_eval, "U_el": efv_ref.energy / n, "n_force_evals": 5.0,
+           **_parameter_outputs(ep)}
     return {"outputs": out, "status": "converged", "message": ""}
 
 
-# --- strain (Engineer D's solvers) -----------------------------------------------------------
+# --- strain (the solvers of kernel.solvers) -------------------------------------------------
 
 _STRAIN_OUTPUTS = ("strain", "strain_err", "P_z", "P_xy", "U_el", "chi", "Y_MD", "mu",
                    "force_rms_error", "n_force_evals", "strain_maxwell")

@@ -61,6 +61,8 @@ VARIABLES = {
     "alpha": ("m-1", "Ewald splitting parameter"),
     "r_cut": ("m", "Ewald real-space cutoff"),
     "k_max": ("1", "largest reciprocal-space index (max over axes)"),
+    "mesh": ("1", "SPME mesh points per axis (max over axes)"),
+    "order": ("1", "SPME B-spline interpolation order"),
     "strain_maxwell": ("1", "Maxwell strain of the composite (eqn 26 with eqns 30-31)"),
     "strain_theory": ("1", "closed-form electrostriction strain"),
     "N_actual": ("1", "number of particles simulated"),

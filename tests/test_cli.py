@@ -93,8 +93,13 @@ def test_campaign_with_a_failed_task_exits_1(write_campaign, results):
 
 
 def test_bench_is_passed_through(capsys):
-    bench = pytest.importorskip("pipeline.bench")
+    """`python -m pipeline bench ARGS` runs benchmarks/bench_forcefield.py with ARGS (its own
+    argparse answers --help, and refuses a bad thread count with exit 2 before any work)."""
+    assert cli.bench_script().is_file()
     with pytest.raises(SystemExit) as exc:
         cli.main(["bench", "--help"])
     assert exc.value.code == 0
-    assert "--json" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "--json" in out and "--parts" in out
+    assert cli.main(["bench", "--threads", "0"]) == 2
+    assert "--threads [0] outside" in capsys.readouterr().err

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from kernel import direct, ewald
+from kernel import dipolar, direct
 
 
 def _config(box, n, seed):
@@ -29,13 +29,13 @@ BOXES = [np.array([1.0, 1.0, 1.0]), np.array([1.0, 1.3, 0.7])]
 def system(request):
     box = BOXES[request.param]
     pos, mu = _config(box, 5, 7 + request.param)
-    p = ewald.tune(box, 5, 1.0, accuracy=1e-10, prefactor=1.0)
+    p = dipolar.tune(box, 5, 1.0, accuracy=1e-10, prefactor=1.0, method="ewald")
     return pos, mu, box, p
 
 
 def test_central_cell_converges_to_vacuum_box_center(system):
     pos, mu, box, p = system
-    ref = ewald.dipolar(pos, mu, box, params=p, boundary="vacuum-box-center", prefactor=1.0).energy
+    ref = dipolar.dipolar(pos, mu, box, params=p, boundary="vacuum-box-center", prefactor=1.0).energy
     Ks = np.array([4, 6, 8, 10])
     e = np.array([direct.central_cell_energy(pos, mu, box, K=int(K)) for K in Ks])
     err = np.abs(e - ref)
@@ -48,16 +48,16 @@ def test_central_cell_converges_to_vacuum_box_center(system):
     assert abs(e_inf - ref) < 0.05 * err[-1]              # extrapolation gains >20x
     # and it is not the other conventions
     for b in ("tinfoil", "vacuum-box", "slab"):
-        if np.isclose(ewald.depolarisation_factor(box, b)[0], ewald.depolarisation_factor(box, "vacuum-box-center")[0]):
+        if np.isclose(dipolar.depolarisation_factor(box, b)[0], dipolar.depolarisation_factor(box, "vacuum-box-center")[0]):
             continue                                       # a cube: box and centre factors are both 1/3
-        other = ewald.dipolar(pos, mu, box, params=p, boundary=b, prefactor=1.0).energy
+        other = dipolar.dipolar(pos, mu, box, params=p, boundary=b, prefactor=1.0).energy
         assert abs(e_inf - other) > 100 * abs(e_inf - ref)
 
 
 def test_block_energy_converges_to_vacuum_box(system):
     pos, mu, box, p = system
     n = len(mu)
-    ref = ewald.dipolar(pos, mu, box, params=p, boundary="vacuum-box", prefactor=1.0).energy / n
+    ref = dipolar.dipolar(pos, mu, box, params=p, boundary="vacuum-box", prefactor=1.0).energy / n
     Ks = np.array([2, 3, 4, 5])
     e = np.array([direct.block_energy_per_particle(pos, mu, box, K=int(K)) for K in Ks])
     # finite block of side (2K+1) L: surface corrections in 1/(2K+1) and 1/(2K+1)^2, ...
@@ -68,15 +68,15 @@ def test_block_energy_converges_to_vacuum_box(system):
     assert abs(e_inf - ref) < 2e-3 * scale, (e_inf, ref, e)
     assert abs(e_inf - ref) < 0.05 * abs(e[-1] - ref)
     for b in ("tinfoil", "vacuum-box-center", "slab"):
-        if np.isclose(ewald.depolarisation_factor(box, b)[0], ewald.depolarisation_factor(box, "vacuum-box")[0]):
+        if np.isclose(dipolar.depolarisation_factor(box, b)[0], dipolar.depolarisation_factor(box, "vacuum-box")[0]):
             continue                                       # a cube: box and centre factors are both 1/3
-        other = ewald.dipolar(pos, mu, box, params=p, boundary=b, prefactor=1.0).energy / n
+        other = dipolar.dipolar(pos, mu, box, params=p, boundary=b, prefactor=1.0).energy / n
         assert abs(e_inf - other) > 20 * abs(e_inf - ref)
 
 
 def test_central_cell_forces_converge_to_ewald(system):
     pos, mu, box, p = system
-    f_ref = ewald.dipolar(pos, mu, box, params=p, boundary="tinfoil", prefactor=1.0).forces
+    f_ref = dipolar.dipolar(pos, mu, box, params=p, boundary="tinfoil", prefactor=1.0).forces
     errs = []
     for K in (4, 8):
         f = direct.central_cell_forces(pos, mu, box, K=K)

@@ -1,13 +1,14 @@
 """Force field = springs + dipolar Ewald + core: forces = -grad E, virials = -dE/d(strain) and
 the constant-volume stretch force by finite differences of the total energy, E = 0 makes no
-Ewald call, calibration and masses, Ewald retuning when the box moves, mutual induction."""
+dipolar call (and E != 0 does: the guard can fire), calibration and masses, Ewald retuning when
+the box moves, mutual induction with both methods."""
 import math
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from kernel import dipoles, ewald, forcefield as ff, lattice, theory
+from kernel import dipolar, dipoles, forcefield as ff, lattice, theory
 
 SIGMA = 200e-9
 
@@ -101,20 +102,43 @@ def test_stretch_force_is_volume_times_pressure_anisotropy():
     assert_allclose(m.volume * (P[2, 2] - 0.5 * (P[0, 0] + P[1, 1])) / lam, fd, rtol=1e-5)
 
 
-def test_zero_field_makes_no_ewald_call_and_starts_stress_free(monkeypatch):
-    def boom(*a, **k):
-        raise AssertionError("Ewald called at E = 0")
+class _DipolarCalled(AssertionError):
+    pass
 
-    monkeypatch.setattr(ewald, "dipolar", boom)
-    monkeypatch.setattr(ewald, "tune", boom)
+
+def _forbid_dipolar(monkeypatch):
+    """Make every entry point of kernel.dipolar (the dispatch all electrostatics goes through)
+    raise."""
+    def boom(*a, **k):
+        raise _DipolarCalled("dipolar electrostatics called")
+
+    for name in ("dipolar", "field_z", "tune"):
+        monkeypatch.setattr(dipolar, name, boom)
+
+
+def test_zero_field_makes_no_dipolar_call_and_starts_stress_free(monkeypatch):
+    _forbid_dipolar(monkeypatch)
     m = _model(E=0.0, delta=0.5)
-    assert not m.electrostatics
+    assert not m.electrostatics and m.el_method == "pme"   # N = 54: would take SPME
     tuner = ff.EwaldTuner(m)
     ev = ff.evaluate(m, m.positions0, m.box0, tuner.params(m.box0))
     assert ev.U_el == 0.0 and not ev.W_el.any()
     # rest lengths from the start: no force, no stress
     assert_allclose(ev.forces, 0.0, atol=1e-12 * m.chi * SIGMA)
     assert_allclose(ff.pressure_tensor(ev, m.box0), 0.0, atol=1e-12 * m.Y_MD)
+
+
+@pytest.mark.parametrize("induction", [False, True])
+def test_the_zero_field_guard_fires_at_nonzero_field(monkeypatch, induction):
+    """The patched dispatch above is the one the force field uses: with E != 0 both the tuner and
+    the evaluation (with and without induction) hit it."""
+    m = _model(E=250e6, induction=induction)
+    p = ff.EwaldTuner(m).params(m.box0)
+    _forbid_dipolar(monkeypatch)
+    with pytest.raises(_DipolarCalled):
+        ff.EwaldTuner(m).params(m.box0)
+    with pytest.raises(_DipolarCalled):
+        ff.evaluate(m, m.positions0, m.box0, p)
 
 
 def test_ewald_retuned_when_the_box_moves():
@@ -150,16 +174,15 @@ def test_induction_forces_are_gradient_of_polarisation_energy():
 def test_auto_electrostatics_picks_pme_and_agrees_with_plain_ewald():
     """The automatic choice (SPME from N = 50) must not change the physics: forces, U_el and the
     pressure anisotropy that sets the strain agree with plain Ewald within the requested accuracy."""
-    from kernel import lattice, pme
     from kernel.forcefield import EwaldTuner, build_model, evaluate
     st = lattice.make_structure("bcc", eta=0.0083, sigma=200e-9, n_cells=4, delta=0.2, seed=3)
     kw = dict(E=250e6, Y=0.1e6, eps_p=100.0, eps_m=2.0, boundary="vacuum-box", accuracy=1e-5)
     m_auto = build_model(st, **kw)
     m_ew = build_model(st, el_method="ewald", **kw)
     assert m_auto.el_method == "pme" and m_ew.el_method == "ewald"
-    assert build_model(st, induction=True, **kw).el_method == "ewald"
+    assert build_model(st, induction=True, **kw).el_method == "pme"   # by speed, as without
     p_auto = EwaldTuner(m_auto).params(st.box)
-    assert isinstance(p_auto, pme.PMEParams)
+    assert isinstance(p_auto, dipolar.PMEParams)
     a = evaluate(m_auto, st.positions, st.box, p_auto)
     b = evaluate(m_ew, st.positions, st.box, EwaldTuner(m_ew).params(st.box))
     fs = 3 * m_ew.prefactor * m_ew.mu_rms ** 2 / (st.volume / st.n) ** (4 / 3)
@@ -169,6 +192,28 @@ def test_auto_electrostatics_picks_pme_and_agrees_with_plain_ewald():
     assert abs(a.U_el - b.U_el) / st.n < 1e-5 * u_scale
     an = lambda W: W[2, 2] - 0.5 * (W[0, 0] + W[1, 1])
     np.testing.assert_allclose(an(a.W_el), an(b.W_el), rtol=1e-3)
+
+
+def test_induction_with_spme_agrees_with_plain_ewald():
+    """Mutual induction through the SPME field: the self-consistent dipoles, forces, U_el (with
+    the polarisation term) and the pressure anisotropy agree with plain-Ewald induction within
+    the requested accuracy (a perturbed BCC at a strong coupling, 2 % induced change)."""
+    st = lattice.make_structure("bcc", eta=0.05, sigma=SIGMA, n_cells=4, delta=0.2, seed=3)
+    kw = dict(E=250e6, Y=0.1e6, eps_p=100.0, eps_m=2.0, boundary="vacuum-box", accuracy=1e-6,
+              induction=True)
+    m_pme, m_ew = ff.build_model(st, **kw), ff.build_model(st, el_method="ewald", **kw)
+    assert m_pme.el_method == "pme"
+    a = ff.evaluate(m_pme, st.positions, st.box, ff.EwaldTuner(m_pme).params(st.box))
+    b = ff.evaluate(m_ew, st.positions, st.box, ff.EwaldTuner(m_ew).params(st.box))
+    assert a.induction_info["converged"] and b.induction_info["converged"]
+    assert b.induction_info["max_rel_change"] > 0.01
+    assert_allclose(a.mu, b.mu, rtol=1e-6)
+    fs = 3 * m_ew.prefactor * m_ew.mu_rms ** 2 / (st.volume / st.n) ** (4 / 3)
+    assert np.sqrt(np.mean(np.sum((a.forces - b.forces) ** 2, axis=1))) < 2e-6 * fs
+    u_scale = m_ew.prefactor * m_ew.mu_rms ** 2 / (st.volume / st.n)
+    assert abs(a.U_el - b.U_el) / st.n < 1e-6 * u_scale
+    an = lambda W: W[2, 2] - 0.5 * (W[0, 0] + W[1, 1])  # noqa: E731
+    assert_allclose(an(a.W_el), an(b.W_el), rtol=1e-4)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

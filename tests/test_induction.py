@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from kernel import ewald, induction
+from kernel import dipolar, induction
 from kernel.constants import EPS0
 
 SIGMA = 200e-9
@@ -28,7 +28,7 @@ def test_two_dipoles_in_a_huge_box_against_2x2_solve():
     # (1 - c g J) mu = mu0 with J the exchange matrix
     A = np.array([[1.0, -c * g], [-c * g, 1.0]])
     expected = np.linalg.solve(A, mu0)
-    p = ewald.tune(box, 2, 1e-24, accuracy=1e-9, prefactor=1.0)
+    p = dipolar.tune(box, 2, 1e-24, accuracy=1e-9, prefactor=1.0, method="ewald")
     mu, info = induction.induce(pos, box, mu0=mu0, alpha_p=_alpha_p_for(c), eps_m=2.0, params=p,
                                 boundary="vacuum-box-center", tol=1e-13)
     assert info["converged"]
@@ -49,14 +49,14 @@ def periodic():
         if (np.sqrt((dd ** 2).sum(-1)) + 9 * np.eye(n)).min() > SIGMA:
             break
     mu0 = rng.normal(1.0, 0.2, n) * 1e-24
-    p = ewald.tune(box, n, 1e-24, accuracy=1e-10, prefactor=1.0)
+    p = dipolar.tune(box, n, 1e-24, accuracy=1e-10, prefactor=1.0, method="ewald")
     return pos, box, mu0, p
 
 
 def _dense(pos, box, p, boundary):
     """A_ij = -dG_i/dmu_j, one column per unit dipole (G is linear in mu)."""
     n = len(pos)
-    return -np.column_stack([ewald.field_z(pos, np.eye(n)[j], box, params=p, boundary=boundary)
+    return -np.column_stack([dipolar.field_z(pos, np.eye(n)[j], box, params=p, boundary=boundary)
                              for j in range(n)])
 
 
@@ -103,7 +103,7 @@ def test_sc_lattice_closed_form_and_paper_size():
     alpha_p = 4 * np.pi * EPS0 * R ** 3 * beta          # eqn 15
     E = 250e6
     mu0 = np.full(len(pos), alpha_p * E)
-    p = ewald.tune(box, len(pos), mu0[0], accuracy=1e-10, prefactor=1.0)
+    p = dipolar.tune(box, len(pos), mu0[0], accuracy=1e-10, prefactor=1.0, method="ewald")
     mu, info = induction.induce(pos, box, mu0=mu0, alpha_p=alpha_p, eps_m=2.0, params=p,
                                 boundary="tinfoil")
     assert_allclose(mu, mu0 / (1 - beta * eta), rtol=1e-9)

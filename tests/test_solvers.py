@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from kernel import ewald, forcefield as ff, integrators, lattice, solvers
-from kernel.constants import KB
+from kernel import dipolar, forcefield as ff, integrators, lattice, solvers
+from kernel.constants import BOUNDARIES, KB
 
 SIGMA = 200e-9
 ETA = 0.0083
@@ -40,8 +40,8 @@ def test_zero_field_gives_exactly_zero_strain_without_electrostatics(method, mon
     def boom(*a, **k):
         raise AssertionError("Ewald called at E = 0")
 
-    monkeypatch.setattr(ewald, "dipolar", boom)
-    monkeypatch.setattr(ewald, "tune", boom)
+    for name in ("dipolar", "field_z", "tune"):    # the dispatch all electrostatics goes through
+        monkeypatch.setattr(dipolar, name, boom)
     r = solvers.solve_strain(_model("bcc", E=0.0, delta=0.3), method=method)
     assert r.strain == 0.0 and r.status == "converged" and r.U_el == 0.0
     assert r.n_force_evals == 1 and r.force_rms_error == 0.0
@@ -71,7 +71,7 @@ def test_strain_proportional_to_E_squared_at_small_fields():
     assert abs(r1.strain) > 100 * r1.strain_err
 
 
-@pytest.mark.parametrize("boundary", ewald.BOUNDARIES)
+@pytest.mark.parametrize("boundary", BOUNDARIES)
 def test_sc_contracts_under_every_boundary(boundary):
     r = solvers.solve_quasistatic(_model("sc", E=250e6, boundary=boundary), strain_tol=1e-8)
     assert r.status == "converged", r.message
@@ -84,9 +84,10 @@ def _dU_dell(kind, ell, boundary, E, h=1e-3):
     u = []
     for e in (ell + h, ell - h):
         s = lattice.make_structure(kind, eta=ETA, sigma=SIGMA, n_cells=3, ell=e)
-        p = ewald.tune(s.box, s.n, m.mu_rms, accuracy=1e-7, prefactor=m.prefactor)
-        u.append(ewald.dipolar(s.positions, m.mu, s.box, params=p, boundary=boundary,
-                               prefactor=m.prefactor).energy / s.n)
+        p = dipolar.tune(s.box, s.n, m.mu_rms, accuracy=1e-7, prefactor=m.prefactor,
+                         method="ewald")
+        u.append(dipolar.dipolar(s.positions, m.mu, s.box, params=p, boundary=boundary,
+                                 prefactor=m.prefactor).energy / s.n)
     return (u[0] - u[1]) / (2 * h), m
 
 

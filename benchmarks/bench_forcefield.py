@@ -1,26 +1,30 @@
 """Force-field benchmark: speed and accuracy of the dipolar energy + forces + virial.
 
 ``python -m pipeline bench [--json PATH] [--quick] [--scaling] [--max-n N]`` (or
-``python -m pipeline.bench``). Parts:
+``python benchmarks/bench_forcefield.py ...`` from a clone). Parts:
 
 1. main table (the issue's systems): BCC N=1024, BCT N=1024 (c/a = 2 at the same volume), BCC
    N=8192; lattice constant 1 (reduced units, prefactor 1, all mu = 1 along z), each site moved by
    0.05 in a random direction, tin-foil. For RMS relative force errors 1e-4 and 1e-6 (RMS |dF| over
    RMS |F|, against a converged plain-Ewald reference) on 1 and 2 Numba threads: median and
-   min-max wall ms of ``pme.dipolar_pme`` (energy, forces, virial), the measured error and the
-   parameters; A's plain Ewald (``ewald.dipolar``) on the N=1024 systems for scale; ratios
+   min-max wall ms of SPME (``dipolar.dipolar`` with ``PMEParams``: energy, forces, virial),
+   the measured error and the parameters; plain Ewald on the N=1024 systems for scale; ratios
    against the anchor table of the issue (kept below as data) and, when LAMMPS can be started
    (``pip install -e ".[bench]"``), against LAMMPS pppm/dipole timed in the same run on the same
    systems with 1 and 2 MPI ranks, its cut-off and accuracy scanned for the least time at a
-   measured error within the target (``pipeline/bench_lammps.py``). OpenMM is not driven (its
+   measured error within the target (``benchmarks/bench_lammps.py``). OpenMM is not driven (its
    anchors are 50-70x slower than LAMMPS's, so it is never the fastest).
 2. issue-2 bench: BCC (0.05 displacements) at N=1024 and N=9826, target 1e-5, 1 and 2 threads,
    with the N-scaling exponent between them.
 3. scaling: time per evaluation and memory (tracemalloc peak of one evaluation, current RSS)
    vs N = 128 .. --max-n (BCC), fitted exponent; plain Ewald alongside for N <= 2662 (the data
-   behind ``pme.choose_method``).
+   behind ``dipolar.choose_method``).
+4. calibrate (``--parts calibrate``): measured SPME reciprocal error against the exact k-sum (the
+   data behind ``estimates._REC_FIT``).
+5. safety (``--parts safety``): measured real-space error against the Wang-Holm estimate on
+   random and perturbed lattices (the data behind ``estimates.REAL_SAFETY``).
 
-Parameters come from ``pme.tune`` (accuracy = target x RMS force / force_scale), refined against
+Parameters come from ``tuning.tune_spme`` (accuracy = target x RMS force / force_scale), refined against
 the reference: the fastest (measured) pick of tune over accuracy factors 1/2..4 and
 reciprocal-estimate scales 1 .. 0.2 whose measured error is <= 0.9 target (tune's reciprocal estimate is
 calibrated on random positions and 2-5x pessimistic for perturbed lattices); both the plain
@@ -30,38 +34,44 @@ split). The machine may be shared: medians, and ratios within one run.
 """
 from __future__ import annotations
 
-import os
-
-# Numba's OpenMP layer spins idle threads by default; on a machine shared with other processes
-# (the normal case for sweeps) a spinning thread holds a core while the thread it waits for is
-# descheduled, and 2 threads ran 5-10x slower than 1 (measured 2026-12-13: 96 ms vs 16 ms median,
-# BCC N=1024); with passive waiting 2 threads were faster than 1. Must be set before the first
-# parallel region runs; an explicit user setting wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import argparse
 import ctypes
 import dataclasses
 import json
 import math
+import os
 import platform
 import resource
 import sys
 import time
 import tracemalloc
+from pathlib import Path
 
 import numba
 import numpy as np
 
-from kernel import ewald, pme
+from kernel import dipolar
+from kernel.dipolar import estimates, kspace, real, spme, tuning
+
+LAMMPS_DRIVER = Path(__file__).resolve().with_name("bench_lammps.py")
+
+
+def passive_threads():
+    """Numba's OpenMP layer spins idle threads by default; on a machine shared with other
+    processes (the normal case for sweeps) a spinning thread holds a core while the thread it
+    waits for is descheduled, and 2 threads ran 5-10x slower than 1 (96 ms vs 16 ms median, BCC
+    N=1024); with passive waiting 2 threads were faster than 1. Set before the first parallel
+    region runs; an explicit user setting wins."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 
 def retain_heap() -> bool:
     """Ask glibc to keep freed memory in the process (no heap trimming; mmap only above 32 MiB).
 
     scipy.fft allocates its output (and pocketfft its scratch) on every call; with the default
     dynamic thresholds the heap top is trimmed and the MB-sized arrays page-fault again on every
-    evaluation (N=8192, 72^3 mesh: ~2200 faults, 23.4 -> 19.5 ms reciprocal on 1 thread,
-    2026-12-13). A process setting like OMP_WAIT_POLICY above; True if glibc accepted it."""
+    evaluation (N=8192, 72^3 mesh: ~2200 faults, 23.4 -> 19.5 ms reciprocal on 1 thread). A
+    process setting like OMP_WAIT_POLICY (``passive_threads``); True if glibc accepted it."""
     try:
         libc = ctypes.CDLL("libc.so.6")
     except OSError:
@@ -74,7 +84,7 @@ def retain_heap() -> bool:
 # Anchors: the issue's table (reduced units, BCC a = 1, random displacements 0.05, dipoles
 # (0,0,1), tin-foil, RMS force error relative to the RMS force, 2-core machine).
 ANCHOR_PROVENANCE = (
-    "Timings quoted in the performance issue given to Engineer E (2026-12-13): LAMMPS "
+    "Timings quoted in the performance issue (2026-12-13): LAMMPS "
     "pppm/dipole (order 7) and ewald/disp, OpenMM AMOEBA PME, plain NumPy Ewald; measured by the "
     "issue author on a 2-core machine, not re-measured here. ms per energy+force evaluation.")
 ANCHORS = [
@@ -124,17 +134,17 @@ def bcc_system(n_cells, *, c_over_a=1.0, displacement=0.05, seed=0):
 
 
 def reference(pos, mu, box):
-    """Converged plain Ewald (kernel.ewald.dipolar): r_cut = L_min/2, alpha r_cut = 6,
-    k-space cut where exp(-k^2/4 alpha^2) = exp(-40). Returns (EFV, settings dict)."""
+    """Converged plain Ewald with exact erfc: r_cut = L_min/2, alpha r_cut = 6, k-space cut where
+    exp(-k^2/4 alpha^2) = exp(-40). Returns (EFV, settings dict)."""
     rc = 0.5 * float(np.min(box)) * (1 - 1e-9)
     alpha = 6.0 / rc
     kc = 2.0 * alpha * math.sqrt(40.0)
     k_max = tuple(int(math.ceil(kc * L / (2 * math.pi))) for L in box)
-    prm = ewald.EwaldParams(alpha=alpha, r_cut=rc, k_max=k_max)
-    res = ewald.dipolar(pos, mu, box, params=prm, boundary="tinfoil", prefactor=1.0)
+    prm = dipolar.EwaldParams(alpha=alpha, r_cut=rc, k_max=k_max, exact=True)
+    res = dipolar.dipolar(pos, mu, box, params=prm, boundary="tinfoil", prefactor=1.0)
     n = len(mu)
-    est = math.hypot(ewald.real_force_error(box, n, 1.0, alpha=alpha, r_cut=rc, prefactor=1.0),
-                     ewald.recip_force_error(box, n, 1.0, alpha=alpha, k_max=k_max, prefactor=1.0))
+    est = math.hypot(estimates.real_force_error(box, n, 1.0, alpha=alpha, r_cut=rc, prefactor=1.0),
+                     estimates.kspace_force_error(box, n, 1.0, alpha=alpha, k_max=k_max, prefactor=1.0))
     return res, {"alpha": alpha, "r_cut": rc, "k_max": list(k_max), "est_force_error": est}
 
 
@@ -175,8 +185,13 @@ REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2)
 REFINE_TIMED = 10
 
 
+def dipolar_sum(pos, mu, box, params):
+    """Energy, forces and virial with the method of ``params`` (tin-foil, prefactor 1)."""
+    return dipolar.dipolar(pos, mu, box, params=params, boundary="tinfoil", prefactor=1.0)
+
+
 def tune_for_target(pos, mu, box, target, ref, *, refine=True, extra=()):
-    """pme.tune at the target converted to the force_scale unit; then, if ``refine``, the fastest
+    """tuning.tune_spme at the target converted to the force_scale unit; then, if ``refine``, the fastest
     by measured time (min of 3, current thread count) of the REFINE_TIMED candidates cheapest by
     the cost model among accuracy x f (f in REFINE_FACTORS, 1/2 .. 4) and rec_scale (in
     REFINE_REC_SCALES) whose measured error is <= 0.9 target; on >= 2 threads each is timed both
@@ -184,15 +199,15 @@ def tune_for_target(pos, mu, box, target, ref, *, refine=True, extra=()):
     Returns (params, error, (f, rec_scale), first pick, its error)."""
     n = len(mu)
     mu_rms = float(np.sqrt(np.mean(mu**2)))
-    acc0 = target * rms(ref.forces) / pme.force_scale(box, n, mu_rms, prefactor=1.0)
+    acc0 = target * rms(ref.forces) / estimates.force_scale(box, n, mu_rms, prefactor=1.0)
 
     def trial(f, rs):
-        p = pme.tune(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0, rec_scale=rs,
-                     threads=numba.get_num_threads())
-        return p, rel_error(pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0), ref)
+        p = tuning.tune_spme(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0, rec_scale=rs,
+                             threads=numba.get_num_threads())
+        return p, rel_error(dipolar_sum(pos, mu, box, p), ref)
 
     def speed(p):  # warm-up call: first use of a mesh/order fills caches (moduli, k-space factors)
-        return timeit(lambda: pme.dipolar_pme(pos, mu, box, params=p, prefactor=1.0), repeats=5, warmup=1)[1]
+        return timeit(lambda: dipolar_sum(pos, mu, box, p), repeats=5, warmup=1)[1]
 
     first, e_first = trial(1.0, 1.0)
     if not refine:
@@ -267,7 +282,7 @@ def _run_lammps_driver(pos, box, ref, target, ranks, repeats, candidates=None):
     with tempfile.TemporaryDirectory() as tmp:
         sysf, outf = os.path.join(tmp, "sys.npz"), os.path.join(tmp, "out.json")
         np.savez(sysf, positions=pos, box=box, forces=ref.forces)
-        cmd = [_mpiexec(), "-n", str(ranks), sys.executable, "-m", "pipeline.bench_lammps",
+        cmd = [_mpiexec(), "-n", str(ranks), sys.executable, str(LAMMPS_DRIVER),
                "--system", sysf, "--target", str(target), "--out", outf, "--repeats", str(repeats)]
         if candidates is not None:
             candf = os.path.join(tmp, "candidates.json")
@@ -284,7 +299,7 @@ def _run_lammps_driver(pos, box, ref, target, ranks, repeats, candidates=None):
 def time_lammps(pos, mu, box, ref, target, threads, repeats):
     """LAMMPS pppm/dipole (order 7) on the same system with ``threads`` MPI ranks: cut-off and
     accuracy scanned once on one rank for the least time at a measured error <= target, then the
-    four fastest passing settings re-timed on ``threads`` ranks (pipeline/bench_lammps.py).
+    four fastest passing settings re-timed on ``threads`` ranks (``bench_lammps.py``).
     Returns (median, min, max ms, measured error, settings)."""
     if not np.all(mu == 1.0):
         raise ValueError("the LAMMPS driver sets unit z-dipoles")
@@ -331,10 +346,10 @@ def run_main(args, records):
                 numba.set_num_threads(threads)
                 prm, err, f, first, e_first = tune_for_target(pos, mu, box, target, ref, extra=picks)
                 picks.append((prm, err, f))
-                _print(f"  target {target:g}, {threads} thr: pme.tune pick {pme_settings(first)} -> error "
+                _print(f"  target {target:g}, {threads} thr: tune_spme pick {pme_settings(first)} -> error "
                        f"{e_first:.2e}; chosen (tune accuracy x{f[0]:g}, rec_scale {f[1]:g}) "
                        f"{pme_settings(prm)} -> error {err:.2e}")
-                med, lo, hi, cpu = timeit(lambda: pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0),
+                med, lo, hi, cpu = timeit(lambda: dipolar_sum(pos, mu, box, prm),
                                           repeats=args.repeats if len(mu) < 4000 else max(3, args.repeats // 2))
                 anchors = anchor_ms(name, target, threads)
                 best = min(anchors, key=lambda t: t[1]) if anchors else None
@@ -366,14 +381,12 @@ def run_main(args, records):
                 _print("    openmm importable: AMOEBA multipole driver not implemented in this bench "
                        "(anchor numbers used)")
             if len(mu) <= 1024:
-                ep = ewald.tune(box, len(mu), 1.0,
-                                accuracy=target * rms(ref.forces) / pme.force_scale(box, len(mu), 1.0, prefactor=1.0),
-                                prefactor=1.0)
-                e_ew = rel_error(ewald.dipolar(pos, mu, box, params=ep, boundary="tinfoil", prefactor=1.0), ref)
+                fs = estimates.force_scale(box, len(mu), 1.0, prefactor=1.0)
+                ep = tuning.tune_ewald(box, len(mu), 1.0, accuracy=target * rms(ref.forces) / fs, prefactor=1.0)
+                e_ew = rel_error(dipolar_sum(pos, mu, box, ep), ref)
                 for threads in args.threads:
                     numba.set_num_threads(threads)
-                    med, lo, hi, cpu = timeit(lambda: ewald.dipolar(pos, mu, box, params=ep, boundary="tinfoil",
-                                                                    prefactor=1.0), repeats=max(3, args.repeats // 2))
+                    med, lo, hi, cpu = timeit(lambda: dipolar_sum(pos, mu, box, ep), repeats=max(3, args.repeats // 2))
                     _print(f"    ewald {threads} thr: median {med:8.2f} ms  [{lo:.2f}-{hi:.2f}]  error {e_ew:.2e}"
                            f"  alpha={ep.alpha:.4g} r_cut={ep.r_cut:.4g} k_max={ep.k_max}")
                     records.append(dict(system=name, engine="ewald", target=target, threads=threads,
@@ -404,7 +417,7 @@ def run_issue2(args, records):
             numba.set_num_threads(threads)
             prm, err, f, _, _ = tune_for_target(pos, mu, box, 1e-5, ref, extra=picks)
             picks.append((prm, err, f))
-            med, lo, hi, cpu = timeit(lambda: pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0),
+            med, lo, hi, cpu = timeit(lambda: dipolar_sum(pos, mu, box, prm),
                                       repeats=args.repeats if len(mu) < 4000 else max(3, args.repeats // 2))
             res[(len(mu), threads)] = med
             _print(f"  N={len(mu):6d} {threads} thr: median {med:8.2f} ms [{lo:.2f}-{hi:.2f}] error {err:.2e} "
@@ -433,7 +446,7 @@ def current_rss_mib():
 
 
 def run_scaling(args, records):
-    _print(f"\n== scaling: BCC, pme.tune accuracy {args.scaling_accuracy:g} (relative to force_scale), "
+    _print(f"\n== scaling: BCC, tune_spme accuracy {args.scaling_accuracy:g} (relative to force_scale), "
            f"{args.threads[0]} thread(s) ==")
     numba.set_num_threads(args.threads[0])
     out = []
@@ -442,8 +455,8 @@ def run_scaling(args, records):
         if n > args.max_n:
             break
         pos, mu, box = bcc_system(nc, seed=args.seed)
-        prm = pme.tune(box, n, 1.0, accuracy=args.scaling_accuracy, prefactor=1.0)
-        fn = lambda: pme.dipolar_pme(pos, mu, box, params=prm, prefactor=1.0)  # noqa: E731
+        prm = tuning.tune_spme(box, n, 1.0, accuracy=args.scaling_accuracy, prefactor=1.0)
+        fn = lambda: dipolar_sum(pos, mu, box, prm)  # noqa: E731
         med, lo, hi, cpu = timeit(fn, repeats=max(3, args.repeats if n < 20000 else 3))
         tracemalloc.start()
         fn()
@@ -454,9 +467,8 @@ def run_scaling(args, records):
                 f"tracemalloc peak {peak:7.1f} MiB  RSS {rss:7.1f} MiB  {pme_settings(prm)}")
         ew_ms = float("nan")
         if n <= 2662:
-            ep = ewald.tune(box, n, 1.0, accuracy=args.scaling_accuracy, prefactor=1.0)
-            ew_ms = timeit(lambda: ewald.dipolar(pos, mu, box, params=ep, boundary="tinfoil", prefactor=1.0),
-                           repeats=3)[0]
+            ep = tuning.tune_ewald(box, n, 1.0, accuracy=args.scaling_accuracy, prefactor=1.0)
+            ew_ms = timeit(lambda: dipolar_sum(pos, mu, box, ep), repeats=3)[0]
             line += f"  | ewald {ew_ms:.2f} ms (k_max {ep.k_max})"
         _print(line)
         out.append((n, med))
@@ -479,7 +491,7 @@ def run_scaling(args, records):
 
 
 def run_calibrate(args, records):
-    """Measured SPME reciprocal error vs (order, alpha h): the data behind pme._REC_FIT."""
+    """Measured SPME reciprocal error vs (order, alpha h): the data behind estimates._REC_FIT."""
     _print("\n== calibration: SPME reciprocal RMS force error vs exact Ewald k-sum (N=1024 random) ==")
     rng = np.random.default_rng(args.seed)
     box = np.array([8.0, 8.0, 8.0])
@@ -487,15 +499,103 @@ def run_calibrate(args, records):
     mu = np.ones(1024)
     for alpha in (1.0, 1.6):
         km = tuple(int(math.ceil(2 * alpha * math.sqrt(36) * L / (2 * math.pi))) + 1 for L in box)
-        ref = ewald.reciprocal(pos, mu, box, alpha=alpha, k_max=km, prefactor=1.0)
+        ref = kspace.reciprocal(pos, mu, box, alpha=alpha, k_max=km, prefactor=1.0)
         for p in (4, 5, 6, 7, 8):
             for K in (16, 24, 32, 48):
-                r = pme.reciprocal(pos, mu, box, alpha=alpha, mesh=(K, K, K), order=p, prefactor=1.0)
+                r = spme.reciprocal(pos, mu, box, alpha=alpha, mesh=(K, K, K), order=p, prefactor=1.0)
                 err = rms(r.forces - ref.forces)
-                est = pme.estimate_reciprocal_error(box, 1024, 1.0, alpha=alpha, mesh=(K,) * 3, order=p,
-                                                    prefactor=1.0)
+                est = estimates.spme_force_error(box, 1024, 1.0, alpha=alpha, mesh=(K,) * 3, order=p,
+                                                 prefactor=1.0)
                 _print(f"  alpha {alpha} order {p} K {K:3d} alpha h {alpha * 8 / K:.3f}: "
                        f"measured {err:.3e} estimate {est:.3e} ratio {est / err:.2f}")
+
+
+# systems of the safety part: (name, lattice or "random", cells per axis, displacement / d)
+SAFETY_SYSTEMS = [("random", "random", 0, 0.0), ("bcc-0.01", "bcc", 5, 0.01),
+                  ("bcc-0.05", "bcc", 5, 0.05), ("bcc-0.2", "bcc", 5, 0.2),
+                  ("fcc-0.05", "fcc", 4, 0.05), ("sc-0.05", "sc", 6, 0.05)]
+SAFETY_SHAPES = (1.0, 0.4, 2.5)            # L_z / L_x at the same volume
+SAFETY_X = (3.0, 3.5, 4.0, 4.5)            # alpha r_cut
+SAFETY_RC = np.arange(1.0, 3.01, 0.125)    # r_cut / d, the tuners' grid
+
+
+def safety_system(kind, n_cells, shape, displacement, rng):
+    """Unit density (d = 1), L_z/L_x = shape: a lattice with every site moved by ``displacement``
+    in a random direction, or 250 random positions at least 0.5 apart. Returns (pos, box)."""
+    f = np.array([shape ** (-1 / 3), shape ** (-1 / 3), shape ** (2 / 3)])
+    if kind == "random":
+        box = np.full(3, 250 ** (1 / 3)) * f
+        pos = []
+        while len(pos) < 250:
+            p = rng.random(3) * box
+            dd = np.array(pos) - p if pos else np.ones((1, 3))
+            dd -= box * np.round(dd / box)
+            if np.min(np.sum(dd * dd, axis=1)) >= 0.25:
+                pos.append(p)
+        return np.array(pos), box
+    basis = {"sc": [[0, 0, 0]], "bcc": [[0, 0, 0], [.5, .5, .5]],
+             "fcc": [[0, 0, 0], [.5, .5, 0], [.5, 0, .5], [0, .5, .5]]}[kind]
+    g = np.arange(n_cells)
+    s = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3).astype(float)
+    sites = np.concatenate([s + b for b in np.array(basis, float)])
+    a = len(basis) ** (1 / 3)                      # cubic cell side at unit density
+    v = rng.normal(size=sites.shape)
+    v /= np.linalg.norm(v, axis=1)[:, None]
+    box = n_cells * a * f
+    return (sites * a * f + displacement * v) % box, box
+
+
+def real_space_error(pos, box, alpha, r_cut):
+    """Measured RMS real-space force error [reduced] of the cutoff r_cut (unit dipoles, exact erfc)
+    against the same alpha with r_cut half the shortest side of the system tiled m^3 times (an
+    exact periodic copy), m large enough that erfc(alpha r_ref) < 1e-9 erfc(alpha r_cut)."""
+    n = len(pos)
+    m = 1
+    while math.erfc(alpha * 0.5 * m * box.min()) > 1e-9 * math.erfc(alpha * r_cut):
+        m += 1
+    g = np.arange(m)
+    shifts = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) * box
+    tiled = (pos[None] + shifts[:, None]).reshape(-1, 3)
+    f = real.real_space(pos, np.ones(n), box, alpha=alpha, r_cut=r_cut, prefactor=1.0, exact=True)
+    ref = real.real_space(tiled, np.ones(len(tiled)), m * box, alpha=alpha,
+                          r_cut=0.4999 * m * box.min(), prefactor=1.0, exact=True)
+    return rms(f.forces - ref.forces[:n])
+
+
+def run_safety(args, records):
+    """Measured real-space RMS force error / Wang-Holm estimate (without REAL_SAFETY) over the
+    tuners' r_cut grid and at the parameters both tuners pick: the data behind REAL_SAFETY."""
+    _print("\n== safety: real-space error / Wang-Holm estimate (no safety factor), z-dipoles ==")
+    rng = np.random.default_rng(args.seed)
+    worst_grid, worst_tuned = 0.0, 0.0
+    for name, kind, n_cells, disp in SAFETY_SYSTEMS:
+        for shape in SAFETY_SHAPES:
+            pos, box = safety_system(kind, n_cells, shape, disp, rng)
+            n = len(pos)
+
+            def ratio(alpha, rc):
+                wh = estimates.real_force_error(box, n, 1.0, alpha=alpha, r_cut=rc, prefactor=1.0)
+                return real_space_error(pos, box, alpha, rc) / (wh / estimates.REAL_SAFETY)
+            grid = [(rc, x, ratio(x / rc, rc)) for rc in SAFETY_RC if rc <= 0.5 * box.min()
+                    for x in SAFETY_X]
+            tuned = []
+            for method in ("pme", "ewald"):
+                for acc in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7):
+                    p = dipolar.tune(box, n, 1.0, accuracy=acc, prefactor=1.0, method=method)
+                    tuned.append((method, acc, p.r_cut, p.alpha * p.r_cut, ratio(p.alpha, p.r_cut)))
+            g_max = max(grid, key=lambda t: t[2])
+            t_max = max(tuned, key=lambda t: t[4])
+            worst_grid, worst_tuned = max(worst_grid, g_max[2]), max(worst_tuned, t_max[4])
+            _print(f"  {name:9s} L_z/L_x {shape:3.1f} N={n}: grid ratio {min(t[2] for t in grid):.2f}-"
+                   f"{g_max[2]:.2f} (max at r_cut {g_max[0]:.3f} d, alpha r_cut {g_max[1]}); tuned "
+                   f"{min(t[4] for t in tuned):.2f}-{t_max[4]:.2f} (max: {t_max[0]} {t_max[1]:g}, "
+                   f"r_cut {t_max[2]:.3f} d)")
+            records.append(dict(system=f"safety-{name}-{shape}", engine="real", target=float("nan"),
+                                threads=numba.get_num_threads(), median_ms=float("nan"),
+                                min_ms=float("nan"), max_ms=float("nan"), error=float("nan"),
+                                settings={"grid": grid, "tuned": tuned}))
+    _print(f"  worst ratio: grid {worst_grid:.2f}, tuned parameters {worst_tuned:.2f} "
+           f"(REAL_SAFETY = {estimates.REAL_SAFETY})")
 
 
 def _json_clean(x):
@@ -518,11 +618,11 @@ def main(argv=None) -> int:
     ap.add_argument("--scaling", action="store_true", help="scaling part up to --max-n (default 65536)")
     ap.add_argument("--max-n", type=int, default=None, help="largest N of the scaling part")
     ap.add_argument("--scaling-accuracy", type=float, default=1e-5,
-                    help="pme.tune accuracy (relative to force_scale) of the scaling part")
+                    help="tune_spme accuracy (relative to force_scale) of the scaling part")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="Numba thread counts")
     ap.add_argument("--repeats", type=int, default=None, help="timed evaluations per point")
     ap.add_argument("--parts", nargs="+", default=None,
-                    choices=["main", "issue2", "scaling", "calibrate"], help="parts to run")
+                    choices=["main", "issue2", "scaling", "calibrate", "safety"], help="parts to run")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-retain-heap", action="store_true",
                     help="leave glibc's default heap trimming (see retain_heap)")
@@ -537,6 +637,7 @@ def main(argv=None) -> int:
     if bad:
         print(f"error: --threads {bad} outside 1..{maxt} (NUMBA_NUM_THREADS)", file=sys.stderr)
         return 2
+    passive_threads()
     heap = False if args.no_retain_heap else retain_heap()
     _print(f"bench: {platform.node()} {platform.processor() or platform.machine()} cpus={os.cpu_count()} "
            f"numba {numba.__version__} numpy {np.__version__} threads {args.threads} "
@@ -545,13 +646,15 @@ def main(argv=None) -> int:
     records = []
     t0 = time.perf_counter()
     numba.set_num_threads(args.threads[0])
-    cost = pme.calibrate_cost()
-    _print(f"pme cost model measured on this machine ({args.threads[0]} thread, CPU ms): "
+    cost = tuning.calibrate_cost()
+    _print(f"cost model measured on this machine ({args.threads[0]} thread, CPU ms): "
            + ", ".join(f"{k}={v:.3g}" for k, v in cost.items()))
     old = numba.get_num_threads()
     try:
         if "calibrate" in parts:
             run_calibrate(args, records)
+        if "safety" in parts:
+            run_safety(args, records)
         if "main" in parts:
             run_main(args, records)
         if "issue2" in parts:

@@ -1,6 +1,6 @@
-"""LAMMPS side of the force-field benchmark, run under MPI by ``pipeline.bench`` (not a library).
+"""LAMMPS side of the force-field benchmark, run under MPI by ``bench_forcefield.py`` (a script).
 
-    mpiexec -n RANKS python -m pipeline.bench_lammps --system SYS.npz --target 1e-4 --out OUT.json
+    mpiexec -n RANKS python benchmarks/bench_lammps.py --system SYS.npz --target 1e-4 --out OUT.json
 
 SYS.npz holds ``positions`` (N, 3), ``box`` (3,) and the converged reference ``forces`` (N, 3) of
 unit z-dipoles in reduced units (prefactor 1, LAMMPS ``units lj``, where the dipole-dipole energy

@@ -1,0 +1,120 @@
+"""Dipolar electrostatics of z-aligned point dipoles in an orthorhombic periodic box (Ewald sums).
+
+Gaussian form times ``prefactor`` (SI: prefactor = 1/(4 pi EPS0 eps_m) [m/F], so energies are in J
+when mu is in C m and lengths in m):
+
+    U = U_real + U_recip + U_self + U_surface
+
+The entry points, used by the force field, mutual induction and every scene:
+
+- ``dipolar(positions, mu, box, *, params, boundary, prefactor)``: total energy [J], forces [N]
+  and virial [J] (``kernel.efv`` convention);
+- ``field_z(positions, mu, box, *, params, boundary)``: the Gaussian z-field at each dipole,
+  -dU/dmu_i / prefactor;
+- ``tune(box, n, mu_rms, *, accuracy, prefactor, method="auto")``: parameters of least estimated
+  cost at a relative RMS force accuracy; ``choose_method(n)``: the faster method for n dipoles.
+
+The type of ``params`` selects the reciprocal part: ``EwaldParams`` the plain structure-factor
+sum (``kspace``), ``PMEParams`` smooth PME (``spme``). One module per part:
+
+- ``pair``: B, C, D of one pair (the real-space pair function, table or exact erfc);
+- ``real``: the real-space engine (cell-list half list over z-rows; energy, forces, virial and
+  the field; exact-erfc mode for tight references);
+- ``kspace``: the plain-Ewald reciprocal sum; ``spme``: smooth PME;
+- ``surface``: the self and surface terms with the depolarisation factors of the boundaries;
+- ``estimates``: error estimates (one real-space safety factor), cutoff biases;
+- ``tuning``: the tuners, the cost models, the method choice; ``schedule``: the 2-thread scheduler;
+- ``params``: the parameter types; ``common``: input checks and work arrays.
+
+The slow trusted references (image-block sums, all-pairs NumPy real space) are in ``kernel.direct``.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ..efv import EFV
+from . import kspace, spme, surface
+from .common import as_system, check_alpha, check_boundary, check_k_max, check_mesh_order, check_r_cut
+from .estimates import force_scale
+from .params import EwaldParams, PMEParams
+from .real import RowsPlan
+from .schedule import run_terms, runs_concurrently
+from .surface import depolarisation_factor, self_energy, self_field, surface_field
+from .tuning import choose_method, tune
+
+__all__ = ["dipolar", "field_z", "tune", "choose_method", "EwaldParams", "PMEParams",
+           "force_scale", "depolarisation_factor"]
+
+
+def _check_params(params, box):
+    if not isinstance(params, (EwaldParams, PMEParams)):
+        raise ValueError("params must be dipolar.EwaldParams or dipolar.PMEParams (see "
+                         f"dipolar.tune), got {type(params).__name__}")
+    check_alpha(params.alpha)
+    check_r_cut(params.r_cut, box)
+    if isinstance(params, EwaldParams):
+        check_k_max(params.k_max)
+    else:
+        check_mesh_order(params.mesh, params.order)
+
+
+def _terms(positions, mu, box, params, prefactor, field):
+    """(real EFV, real field, reciprocal EFV, reciprocal field) of checked input; fields None
+    unless ``field``. On >= 2 threads SPME may run its two parts concurrently (``schedule``)."""
+    plan = RowsPlan(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
+                    exact=params.exact, field=field)
+    kw = dict(alpha=params.alpha, prefactor=prefactor, field=field)
+    if isinstance(params, PMEParams):
+        def reciprocal():
+            return spme.reciprocal_terms(positions, mu, box, mesh=tuple(params.mesh),
+                                         order=int(params.order), **kw)
+        concurrent = (numba.get_num_threads() >= 2
+                      and runs_concurrently(params.concurrent, positions.shape[0]))
+    else:
+        def reciprocal():
+            return kspace.reciprocal_terms(positions, mu, box, k_max=check_k_max(params.k_max), **kw)
+        concurrent = False  # the k-sum kernels hold the GIL; stage-wise on every thread count
+    t_rec, g_rec = run_terms(plan, reciprocal, concurrent=concurrent)
+    t_real, g_real = plan.finish(prefactor)
+    return t_real, g_real, t_rec, g_rec
+
+
+def dipolar(positions, mu, box, *, params, boundary, prefactor) -> EFV:
+    """Total dipolar energy [J], forces (N, 3) [N] and virial (3, 3) [J]: real + reciprocal +
+    self + surface.
+
+    positions (N, 3) [m] (any real values); mu (N,) z-moments [C m]; box (3,) [m]; params:
+    ``EwaldParams`` or ``PMEParams`` (``tune``); boundary: one of ``kernel.constants.BOUNDARIES``;
+    prefactor [m/F].
+    """
+    positions, mu, box = as_system(positions, mu, box)
+    check_boundary(boundary)
+    _check_params(params, box)
+    t_real, _, t_rec, _ = _terms(positions, mu, box, params, prefactor, field=False)
+    # self term: energy only (no forces, no virial at fixed alpha)
+    energy = t_real.energy + t_rec.energy + self_energy(mu, alpha=params.alpha, prefactor=prefactor)
+    forces = t_real.forces + t_rec.forces
+    virial = t_real.virial + t_rec.virial
+    if boundary != "tinfoil":
+        t_s = surface.surface(positions, mu, box, boundary=boundary, prefactor=prefactor)
+        energy += t_s.energy
+        forces += t_s.forces
+        virial = virial + t_s.virial
+    return EFV(energy, forces, virial)
+
+
+def field_z(positions, mu, box, *, params, boundary) -> np.ndarray:
+    """Gaussian-form z-field at each dipole from all the others and all periodic images [C/m^2].
+
+    E_i = -dU/dmu_i / prefactor (U the total energy with the given boundary); the SI field in a
+    matrix of permittivity eps_m is prefactor * E_i = E_i / (4 pi EPS0 eps_m) [V/m]. The self
+    term removes the dipole's own field; the images of i itself are included. Arguments as
+    ``dipolar``.
+    """
+    positions, mu, box = as_system(positions, mu, box)
+    check_boundary(boundary)
+    _check_params(params, box)
+    _, g_real, _, g_rec = _terms(positions, mu, box, params, 1.0, field=True)
+    return (g_real + g_rec + self_field(mu, alpha=params.alpha)
+            + surface_field(mu, box, boundary=boundary))

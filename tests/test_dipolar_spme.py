@@ -1,0 +1,169 @@
+"""Smooth PME for z-dipoles (kernel.dipolar.spme) and the plain-Ewald k-sum (kernel.dipolar.kspace)
+against independent references.
+
+References: the k-sum written out in NumPy over every k-vector (kernel.direct.ewald_kspace),
+central finite differences of the energy in positions, moments and box lengths, and the B-spline
+recursion written out.
+"""
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from kernel import direct
+from kernel.dipolar import kspace, spme
+
+
+def _system(n, box, seed):
+    rng = np.random.default_rng(seed)
+    box = np.asarray(box, dtype=float)
+    return rng.random((n, 3)) * box, rng.normal(1.0, 0.3, n), box
+
+
+def _rms(a):
+    return float(np.sqrt(np.mean(np.sum(a * a, axis=1))))
+
+
+def _kmax(box, alpha, tol=1e-16):
+    # exp(-k^2/4a^2) < tol beyond k = 2 pi n / L
+    kc = 2.0 * alpha * math.sqrt(-math.log(tol))
+    return tuple(int(math.ceil(kc * L / (2 * math.pi))) + 1 for L in box)
+
+
+BOXES = {"cubic": (6.0, 6.0, 6.0), "c/a=2": (4.7622, 4.7622, 9.5244), "c/a=0.4": (8.1433, 8.1433, 3.2573)}
+
+
+@pytest.mark.parametrize("shape", list(BOXES))
+def test_reciprocal_matches_plain_ewald(shape):
+    pos, mu, box = _system(80, BOXES[shape], seed=1)
+    alpha = 1.1
+    ref = kspace.reciprocal(pos, mu, box, alpha=alpha, k_max=_kmax(box, alpha), prefactor=1.0)
+    mesh = tuple(int(4 * math.ceil(1.25 * alpha * L)) for L in box)  # alpha h ~ 0.2
+    got = spme.reciprocal(pos, mu, box, alpha=alpha, mesh=mesh, order=7, prefactor=1.0)
+    scale = _rms(ref.forces)
+    assert _rms(got.forces - ref.forces) / scale < 1e-5
+    assert_allclose(got.energy, ref.energy, rtol=1e-6, atol=1e-6 * abs(ref.energy))
+    assert_allclose(got.virial, ref.virial, atol=1e-5 * np.abs(ref.virial).max())
+    g_ref = kspace.reciprocal_field(pos, mu, box, alpha=alpha, k_max=_kmax(box, alpha))
+    g = spme.reciprocal_field(pos, mu, box, alpha=alpha, mesh=mesh, order=7)
+    assert_allclose(g, g_ref, atol=1e-5 * np.abs(g_ref).max())
+
+
+def test_numpy_kspace_reference_agrees_with_both_methods():
+    """The NumPy k-sum over a box of k-vectors and the ellipsoidal k-sum: two independent codes
+    of the same formula (energy, forces, field); SPME on a fine mesh agrees too."""
+    pos, mu, box = _system(30, (5.0, 5.0, 7.0), seed=2)
+    alpha = 1.0
+    km = _kmax(box, alpha, tol=1e-12)
+    E, F, G = direct.ewald_kspace(pos, mu, box, alpha=alpha, k_max=km)
+    big = (km[0] + 2, km[1] + 2, km[2] + 2)
+    ref = kspace.reciprocal(pos, mu, box, alpha=alpha, k_max=big, prefactor=1.0)
+    assert_allclose(ref.energy, E, rtol=1e-10)
+    assert_allclose(ref.forces, F, atol=1e-9 * np.abs(F).max())
+    assert_allclose(kspace.reciprocal_field(pos, mu, box, alpha=alpha, k_max=big), G,
+                    atol=1e-9 * np.abs(G).max())
+    got = spme.reciprocal(pos, mu, box, alpha=alpha, mesh=(32, 32, 40), order=8, prefactor=1.0)
+    assert_allclose(got.energy, E, rtol=1e-6)
+
+
+def test_error_decreases_with_mesh_and_order():
+    pos, mu, box = _system(60, (5.0, 5.0, 7.5), seed=3)
+    alpha = 1.2
+    ref = kspace.reciprocal(pos, mu, box, alpha=alpha, k_max=_kmax(box, alpha), prefactor=1.0)
+
+    def err(m, p):
+        mesh = (m, m, int(1.5 * m))
+        got = spme.reciprocal(pos, mu, box, alpha=alpha, mesh=mesh, order=p, prefactor=1.0)
+        return _rms(got.forces - ref.forces) / _rms(ref.forces)
+
+    by_mesh = [err(m, 5) for m in (12, 16, 24, 32)]
+    by_order = [err(20, p) for p in (3, 4, 5, 6, 7, 8)]
+    assert all(a > 1.5 * b for a, b in zip(by_mesh, by_mesh[1:])), by_mesh
+    assert all(a > 1.2 * b for a, b in zip(by_order, by_order[1:])), by_order
+
+
+def test_forces_and_field_are_minus_gradients():
+    pos, mu, box = _system(40, (5.0, 5.0, 8.0), seed=4)
+    kw = dict(alpha=1.0, mesh=(16, 16, 24), order=5)
+    res = spme.reciprocal(pos, mu, box, prefactor=1.0, **kw)
+    g = spme.reciprocal_field(pos, mu, box, **kw)
+    h = 1e-5
+    for i, a in [(0, 0), (3, 1), (7, 2), (11, 2)]:
+        p1, p2 = pos.copy(), pos.copy()
+        p1[i, a] += h
+        p2[i, a] -= h
+        fd = -(spme.reciprocal(p1, mu, box, prefactor=1.0, **kw).energy
+               - spme.reciprocal(p2, mu, box, prefactor=1.0, **kw).energy) / (2 * h)
+        assert_allclose(res.forces[i, a], fd, rtol=1e-6, atol=1e-7 * _rms(res.forces))
+        m1, m2 = mu.copy(), mu.copy()
+        m1[i] += h
+        m2[i] -= h
+        fd = -(spme.reciprocal(pos, m1, box, prefactor=1.0, **kw).energy
+               - spme.reciprocal(pos, m2, box, prefactor=1.0, **kw).energy) / (2 * h)
+        assert_allclose(g[i], fd, rtol=1e-6, atol=1e-8 * np.abs(g).max())
+    # quadratic in mu: E = -1/2 sum mu_i G_i
+    assert_allclose(res.energy, -0.5 * np.dot(mu, g), rtol=1e-12)
+
+
+@pytest.mark.parametrize("shape", ["cubic", "c/a=2", "c/a=0.4"])
+def test_virial_is_minus_strain_derivative(shape):
+    """W_aa = -dE/d eps_aa for L_a -> (1 + eps) L_a with positions scaled along (fixed mesh)."""
+    pos, mu, box = _system(40, BOXES[shape], seed=5)
+    kw = dict(alpha=1.0, mesh=(20, 20, 20), order=6, prefactor=1.0)
+    res = spme.reciprocal(pos, mu, box, **kw)
+    h = 1e-6
+    for a in range(3):
+        s = np.ones(3)
+        s[a] = 1 + h
+        ep = spme.reciprocal(pos * s, mu, box * s, **kw).energy
+        s[a] = 1 - h
+        em = spme.reciprocal(pos * s, mu, box * s, **kw).energy
+        assert_allclose(res.virial[a, a], -(ep - em) / (2 * h), rtol=1e-6, atol=1e-8 * abs(res.energy))
+
+
+def test_total_force_nearly_zero():
+    pos, mu, box = _system(100, (6.0, 6.0, 6.0), seed=6)
+    res = spme.reciprocal(pos, mu, box, alpha=1.2, mesh=(24, 24, 24), order=6, prefactor=1.0)
+    assert np.linalg.norm(res.forces.sum(axis=0)) / len(mu) < 1e-4 * _rms(res.forces)
+
+
+def test_parameters_change_the_result():
+    pos, mu, box = _system(30, (5.0, 5.0, 5.0), seed=10)
+    base = dict(alpha=1.0, mesh=(16, 16, 16), order=5, prefactor=1.0)
+    e0 = spme.reciprocal(pos, mu, box, **base).energy
+    for k, v in [("alpha", 1.3), ("mesh", (16, 16, 20)), ("order", 4), ("prefactor", 2.0)]:
+        assert spme.reciprocal(pos, mu, box, **{**base, k: v}).energy != e0, k
+
+
+def test_bspline_weights_match_recursion():
+    def M(n, x):
+        if n == 2:
+            return np.where((x >= 0) & (x <= 2), 1 - np.abs(x - 1), 0.0)
+        return x / (n - 1) * M(n - 1, x) + (n - x) / (n - 1) * M(n - 1, x - 1)
+
+    for p in (3, 4, 6, 8):
+        th, dth = np.zeros(p), np.zeros(p)
+        spme._bspline_row(0.37, p, th, dth)
+        x = 0.37 + np.arange(p)
+        assert_allclose(th, M(p, x), atol=1e-15)
+        assert_allclose(dth, (M(p, x + 1e-6) - M(p, x - 1e-6)) / 2e-6, atol=1e-8)
+        assert_allclose(th.sum(), 1.0, rtol=1e-14)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(mesh=(16, 16), order=5), "mesh must be three ints"),
+        (dict(mesh=(16, 16, 3), order=3), "mesh must be three ints >= 4"),
+        (dict(mesh=(16, 16, 6), order=7), "at least the B-spline order"),
+        (dict(mesh=(16, 16, 16), order=2), "order must be an int in 3..12"),
+        (dict(mesh=(16, 16, 16), order=5, alpha=-1.0), "alpha must be a finite positive"),
+    ],
+)
+def test_reciprocal_rejects_bad_input(kwargs, match):
+    pos, mu, box = _system(5, (4.0, 4.0, 4.0), seed=12)
+    kw = dict(alpha=1.0, prefactor=1.0)
+    kw.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        spme.reciprocal(pos, mu, box, **kw)
