@@ -1,6 +1,6 @@
 """Demagnetising (depolarising) factors of box-shaped and spheroidal samples.
 
-Used by the Ewald surface terms (``kernel.ewald.surface``): a macroscopic sample with the shape of
+Used by the Ewald surface terms (``kernel.dipolar.surface``): a macroscopic sample with the shape of
 the periodic box, in vacuum, adds (2 pi / V) D_z M_z^2 (Gaussian form) to the tin-foil energy.
 
 - ``prism_demag_z``: volume-averaged (magnetometric) factor of a rectangular prism, Aharoni,

@@ -19,18 +19,3 @@ class EFV(NamedTuple):
     energy: float
     forces: np.ndarray
     virial: np.ndarray
-
-
-def total(*terms: EFV) -> EFV:
-    """Sum of several terms acting on the same particles."""
-    if not terms:
-        raise ValueError("total() needs at least one term")
-    energy = float(sum(t.energy for t in terms))
-    forces = np.sum([t.forces for t in terms], axis=0)
-    virial = np.sum([t.virial for t in terms], axis=0)
-    return EFV(energy, forces, virial)
-
-
-def zero(n: int) -> EFV:
-    """The term of no interaction on n particles."""
-    return EFV(0.0, np.zeros((n, 3)), np.zeros((3, 3)))

@@ -99,11 +99,14 @@ def test_forces_are_minus_gradient(small, name):
 
 @pytest.mark.parametrize("name", TERMS)
 def test_total_force_zero(small, name):
+    """Newton's third law term by term (SPME's mesh breaks translation invariance slightly: its
+    net force is only small, below 1e-4 of the RMS force per particle)."""
     pos, mu, box, p = small
-    if name == "recip" and isinstance(p, dipolar.PMEParams):
-        pytest.skip("SPME's mesh breaks translation invariance slightly (test_dipolar_spme.py)")
     f = term(name, pos, mu, box, p, "slab").forces
-    assert_allclose(f.sum(axis=0), 0.0, atol=1e-10 * (np.abs(f).max() + 1))
+    if name == "recip" and isinstance(p, dipolar.PMEParams):
+        assert np.linalg.norm(f.sum(axis=0)) / len(mu) < 1e-4 * rms(f)
+    else:
+        assert_allclose(f.sum(axis=0), 0.0, atol=1e-10 * (np.abs(f).max() + 1))
 
 
 def test_surface_forces_exactly_zero(small):
@@ -454,10 +457,13 @@ _NAN_CALLS = {
 }
 
 
-@pytest.mark.parametrize("entry", list(_NAN_CALLS))
-@pytest.mark.parametrize("where, value", [("positions", np.nan), ("positions", np.inf),
-                                          ("mu", np.nan), ("mu", -np.inf),
-                                          ("box", np.nan), ("box", np.inf)])
+_BAD_VALUES = [("positions", np.nan), ("positions", np.inf), ("mu", np.nan), ("mu", -np.inf),
+               ("box", np.nan), ("box", np.inf)]
+
+
+@pytest.mark.parametrize("entry, where, value", [
+    (e, w, v) for e in _NAN_CALLS for w, v in _BAD_VALUES
+    if not (e == "self_term" and w == "positions")])      # the self term takes no positions
 def test_non_finite_input_is_refused(entry, where, value, small):
     """Every validating entry point refuses NaN/inf positions, moments and box, naming which."""
     pos, mu, box, p = small
@@ -468,8 +474,6 @@ def test_non_finite_input_is_refused(entry, where, value, small):
         mu[7] = value
     else:
         box[2] = value
-    if entry == "self_term" and where == "positions":
-        pytest.skip("the self term does not take positions")
     match = {"positions": "positions must be finite: particle 5",
              "mu": "mu must be finite", "box": "box must be three finite positive lengths"}[where]
     with pytest.raises(ValueError, match=match):

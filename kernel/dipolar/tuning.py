@@ -63,7 +63,9 @@ def choose_method(n) -> str:
     Measured (force-field benchmark, BCC N = 16 .. 2662, accuracy 1e-5, 1 thread, each method
     tuned by its own tuner): plain Ewald 1.4 ms vs SPME 1.6 ms at N = 16, SPME faster from N = 54
     (2.0 vs 1.6 ms) and 2x, 4.5x, 3x faster at N = 128, 432, 1024 (5-9x at N = 1024 for 1e-4 ..
-    1e-6). Plain Ewald's O(N k^3) sum only competes for a few dozen particles."""
+    1e-6). Plain Ewald's O(N k^3) sum only competes for a few dozen particles. The order held
+    after both methods came to share the real-space engine (scaling part, loaded machine: plain
+    Ewald / SPME time 0.67 at N = 16, 1.3 at N = 54, 1.9 at N = 128)."""
     if int(n) != n or n < 1:
         raise ValueError(f"n must be a positive particle count, got {n!r}")
     return "pme" if n >= 50 else "ewald"
