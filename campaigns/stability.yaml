@@ -7,7 +7,6 @@
 # eta = 0.064: overlaps) are in stability-disorder.yaml (delta = 1.45) and
 # stability-large.yaml (N ~ 1e4). Perfect lattices: n_cells = 3 is exact (N-independent).
 #   python -m pipeline campaign stability.yaml && python -m pipeline figure stability
-# Measured: 48 task(s) in 69 s wall (fresh store, 2 local workers, 2026-12-13).
 name: stability
 scene: strain
 description: Stiff and extreme cases (Y up to 3 GPa, E near/above E_c, eta = 0.064, ell = 0.4 and 2.5)

@@ -35,16 +35,51 @@ def _model(kind="sc", *, E=100e6, Y=1e5, boundary="tinfoil", ell=1.0, n_cells=3,
                           accuracy=accuracy)
 
 
+def _spy_on_electrostatics(monkeypatch):
+    """Record every entry into the force field's electrostatics: the Ewald/PME parameter
+    tuning (``EwaldTuner.params``) and the dipolar sum ``forcefield.evaluate`` calls. The spies
+    call through, so a solve with a field still works (and shows that they fire)."""
+    calls = []
+    tuner_params = ff.EwaldTuner.params
+    dipolar = ff.dipolar
+
+    def spy_params(self, box):
+        calls.append("EwaldTuner.params")
+        return tuner_params(self, box)
+
+    def spy_dipolar(*a, **k):
+        calls.append("dipolar")
+        return dipolar(*a, **k)
+
+    monkeypatch.setattr(ff.EwaldTuner, "params", spy_params)
+    monkeypatch.setattr(ff, "dipolar", spy_dipolar)
+    return calls
+
+
+MD_SHORT = dict(dt="auto", temperature=5.0, t_equil=4 * 380e-12, t_gather=2 * 380e-12,
+                max_cycles=1)
+
+
 @pytest.mark.parametrize("method", ["quasistatic", "md"])
 def test_zero_field_gives_exactly_zero_strain_without_electrostatics(method, monkeypatch):
-    def boom(*a, **k):
-        raise AssertionError("Ewald called at E = 0")
-
-    monkeypatch.setattr(ewald, "dipolar", boom)
-    monkeypatch.setattr(ewald, "tune", boom)
-    r = solvers.solve_strain(_model("bcc", E=0.0, delta=0.3), method=method)
+    calls = _spy_on_electrostatics(monkeypatch)
+    opts = MD_SHORT if method == "md" else {}
+    r = solvers.solve_strain(_model("bcc", E=0.0, delta=0.3), method=method, **opts)
     assert r.strain == 0.0 and r.status == "converged" and r.U_el == 0.0
     assert r.n_force_evals == 1 and r.force_rms_error == 0.0
+    assert calls == []
+
+
+@pytest.mark.parametrize("method", ["quasistatic", "md"])
+def test_the_electrostatics_spies_fire_with_a_field(method, monkeypatch):
+    # the same spies on the same (N = 54, SPME) model with a field: both are entered, so the
+    # E = 0 test above would fail if electrostatics were computed there
+    calls = _spy_on_electrostatics(monkeypatch)
+    opts = MD_SHORT if method == "md" else {}
+    r = solvers.solve_strain(_model("bcc", E=100e6, delta=0.3, accuracy=1e-4), method=method,
+                             **opts)
+    assert r.U_el != 0.0 and r.status != "failed", r.message
+    assert "EwaldTuner.params" in calls and "dipolar" in calls
 
 
 def test_field_switched_off_returns_to_the_start():

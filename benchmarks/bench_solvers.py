@@ -1,7 +1,9 @@
 """Benchmark of the strain solvers (prints figures; not a timed test).
 
-    python -m pipeline.bench_solvers [--section paper|extremes|all] [--n-cells 8] [--full-md]
-                                     [--md-cycles 2] [--temperature 300]
+Run from the repository root (nothing happens at import):
+
+    python benchmarks/bench_solvers.py [--section paper|extremes|all] [--n-cells 8] [--full-md]
+                                       [--md-cycles 2] [--temperature 300]
 
 paper: BCC at the paper's parameters (eta 0.0083, E 250 MV/m, Y 0.1 MPa, eps_p 100, eps_m 2,
 sigma 200 nm, N = 2 n^3 = 1024, boundary vacuum-box: the paper's Ewald "with a correction for the
@@ -172,7 +174,7 @@ def extremes_section(skip_large=False):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m pipeline.bench_solvers",
+    ap = argparse.ArgumentParser(prog="python benchmarks/bench_solvers.py",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--section", choices=("paper", "extremes", "all"), default="all")
     ap.add_argument("--n-cells", type=int, default=8, help="BCC cells per side (N = 2 n^3)")

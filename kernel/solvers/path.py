@@ -1,0 +1,62 @@
+"""The constant-volume tetragonal path both strain solvers move along.
+
+A box on the path is L_z = lam L_z0, L_x = L_y = L_0 / sqrt(lam) (``kernel.space.stretched_box``);
+positions follow a change of lam affinely (``stretch``). Another path (e.g. an orthorhombic
+relaxation with L_x, L_y, L_z free at constant volume) gets a module of its own.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from kernel import lattice
+from kernel.space import stretched_box, wrap
+
+from .result import StrainResult
+
+__all__ = ["stretch", "start_point", "contact_limits"]
+
+
+def stretch(lam):
+    """Axis factors (lam^-1/2, lam^-1/2, lam) [1] of the constant-volume stretch by lam."""
+    return np.array([lam ** -0.5, lam ** -0.5, lam])
+
+
+def start_point(model, start):
+    """(lam, positions) of a start given as (positions, box) or a ``StrainResult`` on the path;
+    None: the model's stress-free start (lam = 1)."""
+    if start is None:
+        return 1.0, model.positions0.copy()
+    positions, box = (start.positions, start.box) if isinstance(start, StrainResult) else start
+    box = np.asarray(box, float)
+    lam = float(box[2] / model.box0[2])
+    if not np.allclose(box, stretched_box(model.box0, lam), rtol=1e-9):
+        raise ValueError(f"start box {box} is not on the constant-volume tetragonal path of the "
+                         f"model's box {model.box0} (L_x = L_y = L_0 / sqrt(lam), L_z = lam L_z0)")
+    positions = np.asarray(positions, float)
+    if positions.shape != model.positions0.shape:
+        raise ValueError(f"start positions must have shape {model.positions0.shape}, got "
+                         f"{positions.shape}")
+    return lam, wrap(positions, box)
+
+
+def contact_limits(model):
+    """lam range in which the affinely stretched start keeps every pair outside the core skin."""
+    def ok(lam):
+        b = stretched_box(model.box0, lam)
+        return lattice.min_distance(wrap(model.positions0 * stretch(lam), b), b) > model.core.r_cut
+    lims = []
+    for far in (1e-3, 1e3):
+        near = 1.0
+        if ok(far):
+            lims.append(far)
+            continue
+        for _ in range(24):   # bisection in log(lam): 2^-24 relative in log is plenty
+            mid = math.sqrt(near * far)
+            if ok(mid):
+                near = mid
+            else:
+                far = mid
+        lims.append(near)
+    return lims[0], lims[1]

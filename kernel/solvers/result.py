@@ -1,0 +1,101 @@
+"""The outcome of a strain solve (``StrainResult``) and the recorder every solver builds it with."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from kernel.forcefield import Model, force_function, pressure_tensor
+
+__all__ = ["StrainResult", "Recorder", "pressure_difference", "zero_field_result"]
+
+
+@dataclass(frozen=True, eq=False)
+class StrainResult:
+    """Outcome of a strain solve (SI).
+
+    strain : Sigma_z = L_z / L_z0 - 1 [1]; strain_err [1] (md: bounce range and block-average
+    statistics; quasistatic: bracket tolerance and the pressure residual over Y_MD).
+    P_z, P_xy [Pa] at the result (md: window averages, kinetic part included).
+    U_el [J] electrostatic energy per particle; chi [N/m]; Y_MD [Pa]; mu [C m] (RMS dipole).
+    force_rms_error [N] (Ewald estimate; 0 without electrostatics); n_force_evals; wall_time [s].
+    status : one of STATUSES; message : what happened, in words.
+    box (3,) [m] and positions (N,3) [m] at the end; method ("md" or "quasistatic").
+    series : dict of arrays or None (md with record=True: per step "time" [s], "P_z", "P_xy" [Pa],
+    "strain"; per cycle "cycle_time", "cycle_strain", "cycle_dP"); details : extra diagnostics.
+    """
+
+    strain: float
+    strain_err: float
+    P_z: float
+    P_xy: float
+    U_el: float
+    chi: float
+    Y_MD: float
+    mu: float
+    force_rms_error: float
+    n_force_evals: int
+    wall_time: float
+    status: str
+    message: str
+    box: np.ndarray
+    positions: np.ndarray
+    method: str
+    series: dict | None = None
+    details: dict = field(default_factory=dict)
+
+
+def pressure_difference(P) -> float:
+    """P_z - P_xy [Pa] of a pressure tensor (eqn 46)."""
+    return float(P[2, 2] - 0.5 * (P[0, 0] + P[1, 1]))
+
+
+class Recorder:
+    """What every solve shares: the model, the method name, the start time and the force-call
+    counter (pass ``counter`` to ``forcefield.force_function``); ``result`` builds the
+    ``StrainResult`` from the quantities of the final state."""
+
+    def __init__(self, model: Model, method: str):
+        self.model = model
+        self.method = method
+        self.t0 = time.perf_counter()
+        self.counter = [0]
+
+    @property
+    def n_force_evals(self) -> int:
+        return self.counter[0]
+
+    def elapsed(self) -> float:
+        """Seconds since the solve started."""
+        return time.perf_counter() - self.t0
+
+    def result(self, *, status, message, strain, strain_err, box, positions, P=None, ev=None,
+               params=None, series=None, details=None) -> StrainResult:
+        """The result at a final state: pressure tensor P [Pa] (None: NaN), evaluation ``ev``
+        (U_el; None: 0), Ewald ``params`` (its force-error estimate)."""
+        model = self.model
+        P = np.full((3, 3), np.nan) if P is None else P
+        u_el = ev.U_el / model.n if ev is not None else 0.0
+        fre = 0.0
+        if model.electrostatics:
+            fre = float(getattr(params, "est_force_error", np.nan)) if params is not None else np.nan
+        return StrainResult(strain=float(strain), strain_err=float(strain_err), P_z=float(P[2, 2]),
+                            P_xy=float(0.5 * (P[0, 0] + P[1, 1])), U_el=float(u_el),
+                            chi=model.chi, Y_MD=model.Y_MD, mu=model.mu_rms, force_rms_error=fre,
+                            n_force_evals=int(self.counter[0]), wall_time=self.elapsed(),
+                            status=status, message=message, box=np.array(box, float),
+                            positions=np.array(positions, float), method=self.method,
+                            series=series, details=details or {})
+
+
+def zero_field_result(rec: Recorder) -> StrainResult:
+    """E = 0: the stress-free start is the balance point; one spring+core call confirms it."""
+    model = rec.model
+    _, _, ev = force_function(model, model.box0, None, rec.counter)(model.positions0)
+    P = pressure_tensor(ev, model.box0)
+    resid = abs(pressure_difference(P))
+    return rec.result(strain=0.0, strain_err=resid / model.Y_MD, P=P, ev=ev, status="converged",
+                      message=f"E = 0: no electrostatics; the stress-free start balances "
+                              f"(|P_z - P_xy| = {resid:.2e} Pa)", box=model.box0,
+                      positions=model.positions0)
