@@ -29,9 +29,10 @@ import numpy as np
 
 from kernel import core, integrators, lattice
 from kernel.constants import KB
-from kernel.forcefield import EwaldTuner, Model, force_function, pressure_tensor
+from kernel.forcefield import EwaldTuner, Model, pressure_tensor
 from kernel.space import stretched_box, wrap
 
+from .budget import (MIN_OMEGA_DT, Budget, BudgetExceeded, check_count, check_strain_step)
 from .path import start_point, stretch
 from .result import Recorder, StrainResult, zero_field_result
 from .stability import SAFE_OMEGA_DT, stiffest_frequency
@@ -74,13 +75,15 @@ class _Protocol:
 
 @dataclass
 class _Stop:
-    """How a run ends: status, message, strain [1], strain_err [1], pressure tensor [Pa] or None."""
+    """How a run ends: status, message, strain [1], strain_err [1], pressure tensor [Pa] or None
+    (strain NaN in the result unless converged), and extra details."""
 
     status: str
     message: str
     strain: float
     strain_err: float
     P: np.ndarray | None
+    details: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -153,8 +156,14 @@ def _time_step(dt, omega, parts):
         if dt != "auto":
             raise ValueError(f"dt must be a time step [s] or 'auto', got {dt!r}")
         return min(DEFAULT_DT, dt_safe), dt_safe, None
-    if not (dt > 0):
-        raise ValueError(f"dt must be positive [s], got {dt!r}")
+    if not (isinstance(dt, (int, float, np.integer, np.floating)) and math.isfinite(dt)
+            and dt > 0):
+        raise ValueError(f"dt must be a positive time step [s] or 'auto', got {dt!r}")
+    if omega * dt < MIN_OMEGA_DT:
+        raise ValueError(f"dt = {dt:g} s is below what double precision can use: omega_max dt = "
+                         f"{omega * dt:.1e} < {MIN_OMEGA_DT:g} (omega_max = {omega:.3e} rad/s), "
+                         f"where rounding over a period outgrows the Verlet error; use dt >= "
+                         f"{MIN_OMEGA_DT / omega:.3e} s (largest safe step {dt_safe:.3e} s)")
     if dt > dt_safe:
         return dt, dt_safe, (f"refused: dt = {dt:.3e} s exceeds the largest safe step "
                              f"{dt_safe:.3e} s (omega_max = {omega:.3e} rad/s: springs "
@@ -165,9 +174,19 @@ def _time_step(dt, omega, parts):
 
 def _protocol(model, *, dt, dt_safe, temperature, t_equil, t_gather, s, max_cycles, refine_s,
               s_min, n_window, seed, record, tau, chain_length, strain_limit) -> _Protocol:
-    if not temperature > 0:
+    if not (math.isfinite(temperature) and temperature > 0):
         raise ValueError(f"temperature must be > 0 K for md (use quasistatic at T = 0), "
                          f"got {temperature!r}")
+    for name, value in (("t_equil", t_equil), ("t_gather", t_gather)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite time > 0 [s], got {value!r}")
+    if not 0 < strain_limit < 1:
+        raise ValueError(f"strain_limit must be in (0, 1), got {strain_limit!r}")
+    s = check_strain_step("s", s)
+    if refine_s:
+        s_min = check_strain_step("s_min", s_min)
+    n_window = check_count("n_window", n_window, minimum=2)
+    max_cycles = check_count("max_cycles", max_cycles)
     kT = KB * temperature
     return _Protocol(dt=dt, dt_safe=dt_safe, n_equil=max(1, int(round(t_equil / dt))),
                      n_gather=max(1, int(round(t_gather / dt))), kT=kT,
@@ -197,12 +216,12 @@ def _classify_blowup(model, proto, st, box, u_el_cycle, state, cycle) -> _Stop:
                  f"{r_min / model.sigma:.3f} sigma", np.nan, np.nan, None)
 
 
-def _run_cycle(model, proto, state, tuner, counter, cycle):
+def _run_cycle(model, proto, state, tuner, rec, cycle):
     """One Appendix-B cycle at the current box; returns (gathered pressure tensors, None) or
     (None, _Stop) when pairs reach the core or the run blows up. Updates ``state``."""
     box = stretched_box(model.box0, state.lam)
     state.params = tuner.params(box)
-    ffn = force_function(model, box, state.params, counter)
+    ffn = rec.force_function(box, state.params)
     init, step = integrators.nvt_nose_hoover(
         ffn, dt=proto.dt, kT=proto.kT, masses=model.mass, tau=proto.tau,
         chain_length=proto.chain_length, shift_fn=lambda p, b=box: wrap(p, b))
@@ -287,15 +306,18 @@ def _box_step(model, proto, hist, state, sgn) -> _Stop | None:
     return None
 
 
-def _not_converged(model, proto, hist, rec, max_force_evals) -> _Stop:
+def _not_converged(model, proto, hist, state, why) -> _Stop:
+    """No balance: the strain is NaN (the box where it stopped is details["strain_at_stop"]);
+    the last window's mean strain and its spread go to details, its mean pressure to P_z,
+    P_xy."""
     w = min(proto.n_window, len(hist.strain))
+    if w == 0:
+        return _Stop("not-converged", why, state.lam - 1.0, np.nan, None)
     xs = np.array(hist.strain[-w:])
     stat = hist.window_stat(proto.n_window, model.Y_MD)
-    why = (f"stopped after {rec.n_force_evals} force evaluations (max_force_evals)"
-           if max_force_evals is not None and rec.n_force_evals >= max_force_evals
-           else f"no balance within {proto.max_cycles} cycles")
-    return _Stop("not-converged", why, float(xs.mean()),
-                 math.hypot(0.5 * float(np.ptp(xs)), stat), np.mean(hist.P[-w:], axis=0))
+    return _Stop("not-converged", why, state.lam - 1.0, np.nan, np.mean(hist.P[-w:], axis=0),
+                 {"strain_window_mean": float(xs.mean()),
+                  "strain_window_err": math.hypot(0.5 * float(np.ptp(xs)), stat)})
 
 
 def _record(rec, proto, hist, state, tuner, stop: _Stop) -> StrainResult:
@@ -311,7 +333,7 @@ def _record(rec, proto, hist, state, tuner, stop: _Stop) -> StrainResult:
     det = {"dt": proto.dt, "dt_safe": proto.dt_safe, "n_cycles": len(hist.strain),
            "s_final": state.s, "n_equil": proto.n_equil, "n_gather": proto.n_gather,
            "tau": proto.tau, "n_tunes": tuner.n_tunes, "cycle_strain": np.array(hist.strain),
-           "cycle_dP": np.array(hist.dP), "cycle_dP_sem": np.array(hist.sem)}
+           "cycle_dP": np.array(hist.dP), "cycle_dP_sem": np.array(hist.sem)} | stop.details
     # regression of Delta P on strain over the window: a sharper estimate of the root
     if len(hist.strain) >= 3:
         w = slice(-proto.n_window, None)
@@ -329,7 +351,7 @@ def _record(rec, proto, hist, state, tuner, stop: _Stop) -> StrainResult:
 def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, t_gather=38e-9,
              s=DEFAULT_S, max_cycles=400, refine_s=False, s_min=1e-6, n_window=8, seed=0,
              record=False, tau=None, chain_length=3, strain_limit=0.9,
-             max_force_evals=None, start=None) -> StrainResult:
+             max_force_evals=None, max_seconds=None, start=None) -> StrainResult:
     """The paper's Appendix B protocol (NVT MD with box updates), see the module docstring.
 
     Parameters
@@ -348,11 +370,12 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
     seed : Maxwell-Boltzmann velocities. record : keep the time series (paper Fig. 5).
     tau : thermostat time [s] (default 100 dt, jax-md's default). chain_length : default 3.
     strain_limit : |strain| beyond which the run is stopped as a runaway (status clamped).
-    max_force_evals : stop (not-converged) after this many force calls (None: no limit).
+    max_force_evals, max_seconds : the budget (``budget.Budget``; None: no limit): the run stops
+        with status not-converged (strain NaN) before a force call beyond either.
     start : (positions (N,3) [m], box (3,) [m]) on the tetragonal path to start from instead of
         the model's stress-free start (e.g. a previous result, to switch the field off again).
     """
-    rec = Recorder(model, "md")
+    rec = Recorder(model, "md", Budget(max_force_evals=max_force_evals, max_seconds=max_seconds))
     if not model.electrostatics and start is None:
         return zero_field_result(rec)
     lam_start, x_start = start_point(model, start)
@@ -371,21 +394,22 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
                    series={"time": [], "P_z": [], "P_xy": [], "strain": []} if record else None)
     hist = _History()
     try:
-        for cycle in range(max_cycles):
-            gathered, stop = _run_cycle(model, proto, state, tuner, rec.counter, cycle)
+        for cycle in range(proto.max_cycles):
+            gathered, stop = _run_cycle(model, proto, state, tuner, rec, cycle)
             if stop is not None:
                 return _record(rec, proto, hist, state, tuner, stop)
             sgn, changed = hist.add(state.lam, gathered)
             stop = _converged(model, proto, hist, state, changed, cycle)
             if stop is not None:
                 return _record(rec, proto, hist, state, tuner, stop)
-            if max_force_evals is not None and rec.n_force_evals >= max_force_evals:
-                break
             stop = _box_step(model, proto, hist, state, sgn)
             if stop is not None:
                 return _record(rec, proto, hist, state, tuner, stop)
+    except BudgetExceeded as exc:
+        return _record(rec, proto, hist, state, tuner,
+                       _not_converged(model, proto, hist, state, str(exc)))
     except Exception as exc:  # kernel errors become a status, never a crash of the campaign
         return _record(rec, proto, hist, state, tuner,
                        _Stop("failed", f"{type(exc).__name__}: {exc}", np.nan, np.nan, None))
-    return _record(rec, proto, hist, state, tuner, _not_converged(model, proto, hist, rec,
-                                                                  max_force_evals))
+    return _record(rec, proto, hist, state, tuner, _not_converged(
+        model, proto, hist, state, f"no balance within {proto.max_cycles} cycles"))

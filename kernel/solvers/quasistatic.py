@@ -23,9 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from kernel.forcefield import EwaldTuner, Model, force_function, pressure_tensor
+from kernel.forcefield import EwaldTuner, Model, pressure_tensor
 from kernel.space import minimum_image, wrap
 
+from .budget import Budget, BudgetExceeded, check_count, check_strain_step
 from .path import contact_limits, start_point
 from .relaxed import AffineOverlap, RelaxedIntoContact, RelaxedPath, RelaxedState
 from .result import Recorder, StrainResult, pressure_difference, zero_field_result
@@ -113,7 +114,7 @@ def _saddle_check(path, model, root, state: RelaxedState, msg) -> _Stop:
     and the _Stop says where it went."""
     box = path.box(root)
     params = path.tuner.params(box)
-    ffn = force_function(model, box, params, path.counter)
+    ffn = path.rec.force_function(box, params)
     kmin, vec = lowest_curvature(ffn, state.positions, state.ev.forces, model)
     msg += f"; lowest curvature {kmin:.3e} N/m"
     if not kmin < -1e-6 * model.chi:
@@ -190,19 +191,22 @@ def _solve(path, model, lam_start, strain_tol, max_expansions, stability_check) 
 
 
 def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_steps=20000,
-                      max_evals=2000, max_expansions=40, record=False,
-                      start=None, stability_check="auto") -> StrainResult:
+                      max_expansions=40, record=False, start=None, stability_check="auto",
+                      max_force_evals=2000, max_seconds=None) -> StrainResult:
     """Temperature-zero balance point of P_z and P_xy (see module docstring).
 
     Parameters
     ----------
     model : forcefield.Model.
-    strain_tol : absolute tolerance of the strain [1] (Brent's xtol on lam; default 1e-6);
-        tightened to 1e-3 of the linear first guess when the strain is smaller than that.
+    strain_tol : absolute tolerance of the strain [1] (Brent's xtol on lam; default 1e-6, at
+        least ``budget.MIN_STRAIN_TOL``); tightened to 1e-3 of the linear first guess when the
+        strain is smaller than that.
     f_tol : FIRE force tolerance [N]; default strain_tol * chi * median rest length (the
         remaining displacement error is then about strain_tol / n_b of a bond).
-    max_fire_steps : per relaxation. max_evals : force calls before giving up (not-converged).
-    max_expansions : bracket expansions before giving up.
+    max_fire_steps : per relaxation. max_expansions : bracket expansions before giving up.
+    max_force_evals (default 2000), max_seconds [s] (default None) : the budget
+        (``budget.Budget``; None: no limit): the solve stops with status not-converged (strain
+        NaN) before a force call beyond either.
     record : keep the (lam, P_z - P_xy) pairs of every box visited in ``series``.
     start : (positions, box) on the tetragonal path to start from (see ``solve_md``).
     stability_check : True, False or "auto" (default: when no relaxation was needed, i.e. a
@@ -213,17 +217,22 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
         give status ``clamped`` (dipolar clamping, Appendix A), another structure gives
         ``unstable``. Either way the message says what was found.
     """
-    rec = Recorder(model, "quasistatic")
+    rec = Recorder(model, "quasistatic",
+                   Budget(max_force_evals=max_force_evals, max_seconds=max_seconds))
+    strain_tol = check_strain_step("strain_tol", strain_tol)
+    if f_tol is not None and not (math.isfinite(f_tol) and f_tol > 0):
+        raise ValueError(f"f_tol must be a finite force > 0 [N] or None, got {f_tol!r}")
+    max_fire_steps = check_count("max_fire_steps", max_fire_steps)
+    max_expansions = check_count("max_expansions", max_expansions)
+    if stability_check not in (True, False, "auto"):
+        raise ValueError(f"stability_check must be True, False or 'auto', got {stability_check!r}")
     if not model.electrostatics and start is None:
         return zero_field_result(rec)
     lam_start, x_start = start_point(model, start)
-    if not strain_tol > 0:
-        raise ValueError(f"strain_tol must be > 0, got {strain_tol!r}")
     f_tol = strain_tol * model.chi * float(np.median(model.rest)) if f_tol is None else f_tol
     omega = stiffest_frequency(model, model.positions0, model.box0)[0]
     path = RelaxedPath(model, lam_start=lam_start, x_start=x_start, tuner=EwaldTuner(model),
-                       counter=rec.counter, f_tol=f_tol, max_fire_steps=max_fire_steps,
-                       dt0=0.1 / omega, max_evals=max_evals)
+                       rec=rec, f_tol=f_tol, max_fire_steps=max_fire_steps, dt0=0.1 / omega)
     try:
         stop = _solve(path, model, lam_start, strain_tol, max_expansions, stability_check)
     except RelaxedIntoContact as exc:
@@ -232,6 +241,11 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
                      f"{ci.n_contacts} pair(s) into the core (r_min = "
                      f"{ci.min_distance / model.sigma:.4f} sigma); the strain is that of the box "
                      f"where it happened", lam, np.nan)
+    except BudgetExceeded as exc:
+        if not path.states:
+            return rec.result(strain=np.nan, strain_err=np.nan, status="not-converged",
+                              message=str(exc), box=model.box0, positions=model.positions0)
+        stop = _Stop("not-converged", str(exc), path.visited[-1][0], np.nan)
     except Exception as exc:
         if not path.states:
             return rec.result(strain=np.nan, strain_err=np.nan, status="failed",

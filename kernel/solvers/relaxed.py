@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from kernel import integrators
-from kernel.forcefield import force_function, pressure_tensor
+from kernel.forcefield import pressure_tensor
 from kernel.space import stretched_box, wrap
 
 from .path import stretch
@@ -52,23 +52,21 @@ class RelaxedPath:
     """Relaxed states of ``model`` along the path (see module docstring).
 
     lam_start, x_start : the start (positions [m] at the box lam_start); tuner : EwaldTuner;
-    counter : force-call counter; f_tol [N], max_fire_steps : per relaxation; dt0 [s] : initial
-    FIRE step; max_evals : force calls before ``state`` raises RuntimeError.
+    rec : the solve's Recorder (counted, budget-checked force functions); f_tol [N],
+    max_fire_steps : per relaxation; dt0 [s] : initial FIRE step.
     ``states`` lam -> RelaxedState; ``visited`` (lam, dP, n_contacts) in the order computed;
     ``n_fire`` FIRE steps in all; ``last_fire`` the last FIRE result (None if none ran).
     """
 
-    def __init__(self, model, *, lam_start, x_start, tuner, counter, f_tol, max_fire_steps,
-                 dt0, max_evals):
+    def __init__(self, model, *, lam_start, x_start, tuner, rec, f_tol, max_fire_steps, dt0):
         self.model = model
         self.lam_start = lam_start
         self.x_start = x_start
         self.tuner = tuner
-        self.counter = counter
+        self.rec = rec
         self.f_tol = f_tol
         self.max_fire_steps = max_fire_steps
         self.dt0 = dt0
-        self.max_evals = max_evals
         self.states: dict[float, RelaxedState] = {}
         self.visited: list[tuple[float, float, int]] = []
         self.n_fire = 0
@@ -99,7 +97,7 @@ class RelaxedPath:
         box = self.box(lam)
         x0 = self._affine_start(lam, box)
         params = self.tuner.params(box)
-        ffn = force_function(self.model, box, params, self.counter)
+        ffn = self.rec.force_function(box, params)
         e, f, ev = ffn(x0)
         fmax = float(np.sqrt(np.max(np.sum(f * f, axis=1))))
         if ev.core_info.n_overlaps > 0:
@@ -109,7 +107,7 @@ class RelaxedPath:
         x = x0
         if fmax >= self.f_tol:   # a perfect lattice is balanced by symmetry: no relaxation
             res = self.relax(ffn, x0, box)
-            self.counter[0] -= 1  # fire_minimize re-evaluates x0 (counted twice otherwise)
+            self.rec.counter[0] -= 1  # fire_minimize re-evaluates x0 (counted twice otherwise)
             if res.aux.core_info.n_contacts > 0:
                 st = RelaxedState(res.positions, res.aux,
                                   pressure_difference(pressure_tensor(res.aux, box)), params)
@@ -123,8 +121,6 @@ class RelaxedPath:
         st = RelaxedState(x, ev, pressure_difference(pressure_tensor(ev, box)), params)
         self.states[lam] = st
         self.visited.append((lam, st.dP, ev.core_info.n_contacts))
-        if self.counter[0] > self.max_evals:
-            raise RuntimeError(f"more than {self.max_evals} force evaluations")
         return st
 
     def g(self, lam) -> float:

@@ -1,12 +1,17 @@
 """The outcome of a strain solve (``StrainResult``) and the recorder every solver builds it with."""
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from kernel.forcefield import Model, force_function, pressure_tensor
+from kernel import forcefield
+from kernel.constants import EQUILIBRIUM_STATUSES
+from kernel.forcefield import Model, pressure_tensor
+
+from .budget import Budget
 
 __all__ = ["StrainResult", "Recorder", "pressure_difference", "zero_field_result"]
 
@@ -15,8 +20,10 @@ __all__ = ["StrainResult", "Recorder", "pressure_difference", "zero_field_result
 class StrainResult:
     """Outcome of a strain solve (SI).
 
-    strain : Sigma_z = L_z / L_z0 - 1 [1]; strain_err [1] (md: bounce range and block-average
-    statistics; quasistatic: bracket tolerance and the pressure residual over Y_MD).
+    strain : Sigma_z = L_z / L_z0 - 1 [1] of an equilibrium (status in EQUILIBRIUM_STATUSES),
+    NaN for every other status (``details["strain_at_stop"]`` keeps the box where it stopped);
+    strain_err [1] (md: bounce range and block-average statistics; quasistatic: bracket
+    tolerance and the pressure residual over Y_MD).
     P_z, P_xy [Pa] at the result (md: window averages, kinetic part included).
     U_el [J] electrostatic energy per particle; chi [N/m]; Y_MD [Pa]; mu [C m] (RMS dipole).
     force_rms_error [N] (Ewald estimate; 0 without electrostatics); n_force_evals; wall_time [s].
@@ -52,15 +59,31 @@ def pressure_difference(P) -> float:
 
 
 class Recorder:
-    """What every solve shares: the model, the method name, the start time and the force-call
-    counter (pass ``counter`` to ``forcefield.force_function``); ``result`` builds the
-    ``StrainResult`` from the quantities of the final state."""
+    """What every solve shares: the model, the method name, the start time, the force-call
+    counter and the budget. ``force_function`` gives the counted, budget-checked force
+    functions; ``result`` builds the ``StrainResult`` from the quantities of the final state
+    (strain NaN unless the status is an equilibrium)."""
 
-    def __init__(self, model: Model, method: str):
+    def __init__(self, model: Model, method: str, budget: Budget | None = None):
         self.model = model
         self.method = method
         self.t0 = time.perf_counter()
         self.counter = [0]
+        self.budget = Budget() if budget is None else budget
+
+    def force_function(self, box, params):
+        """``forcefield.force_function`` at ``box`` with these Ewald parameters, counted; each
+        call first checks the budget (raises ``BudgetExceeded``)."""
+        ffn = forcefield.force_function(self.model, box, params, self.counter)
+        if self.budget.unlimited:
+            return ffn
+        budget, counter, elapsed = self.budget, self.counter, self.elapsed
+
+        def checked(x):
+            budget.check(counter[0], elapsed())
+            return ffn(x)
+
+        return checked
 
     @property
     def n_force_evals(self) -> int:
@@ -75,6 +98,11 @@ class Recorder:
         """The result at a final state: pressure tensor P [Pa] (None: NaN), evaluation ``ev``
         (U_el; None: 0), Ewald ``params`` (its force-error estimate)."""
         model = self.model
+        details = dict(details or {})
+        if status not in EQUILIBRIUM_STATUSES:
+            if math.isfinite(strain):
+                details.setdefault("strain_at_stop", float(strain))
+            strain, strain_err = np.nan, np.nan
         P = np.full((3, 3), np.nan) if P is None else P
         u_el = ev.U_el / model.n if ev is not None else 0.0
         fre = 0.0
@@ -86,13 +114,13 @@ class Recorder:
                             n_force_evals=int(self.counter[0]), wall_time=self.elapsed(),
                             status=status, message=message, box=np.array(box, float),
                             positions=np.array(positions, float), method=self.method,
-                            series=series, details=details or {})
+                            series=series, details=details)
 
 
 def zero_field_result(rec: Recorder) -> StrainResult:
     """E = 0: the stress-free start is the balance point; one spring+core call confirms it."""
     model = rec.model
-    _, _, ev = force_function(model, model.box0, None, rec.counter)(model.positions0)
+    _, _, ev = rec.force_function(model.box0, None)(model.positions0)
     P = pressure_tensor(ev, model.box0)
     resid = abs(pressure_difference(P))
     return rec.result(strain=0.0, strain_err=resid / model.Y_MD, P=P, ev=ev, status="converged",
