@@ -57,6 +57,9 @@ VARIABLES = {
     "energy_error": ("J", "error of the electrostatic energy per particle"),
     "wall_time": ("s", "wall-clock run time of the task"),
     "n_force_evals": ("1", "number of force evaluations"),
+    "n_contacts": ("1", "pairs held by the repulsive core at the equilibrium"),
+    "E_first_contact": ("V/m", "smallest field at which relaxation pulls a pair into the core "
+                               "(NaN without contact)"),
     "time_per_eval": ("s", "wall-clock time per force evaluation"),
     "alpha": ("m-1", "Ewald splitting parameter"),
     "r_cut": ("m", "Ewald real-space cutoff"),

@@ -135,7 +135,7 @@ def test_linear_response_matches_energy_derivative(kind, ell, boundary):
     predicted = -1.5 * ell * rho * dU / m.Y_MD
     r = solvers.solve_quasistatic(m, strain_tol=1e-4 * abs(predicted))
     assert r.status == "converged", r.message
-    assert r.details["n_fire_steps"] == 0          # perfect lattice: balanced by symmetry
+    assert r.details["n_relax_steps"] == 0         # perfect lattice: balanced by symmetry
     assert_allclose(r.strain, predicted, rtol=0.01)
 
 
@@ -226,7 +226,7 @@ def test_field_far_beyond_clamping_is_reported():
     # Y = 10 Pa at 250 MV/m: the linear strain estimate is about -10 (impossible): the dipolar
     # attraction wins; the quasistatic solver must say so instead of returning a number
     r = solvers.solve_quasistatic(_model("sc", E=250e6, Y=10.0, accuracy=1e-3))
-    assert r.status == "clamped", r.message
+    assert r.status == "clamped" and math.isnan(r.strain), r.message
     r = solvers.solve_md(_model("sc", E=250e6, Y=10.0, accuracy=1e-3), dt="auto",
                          temperature=5.0, t_equil=10 * 380e-12, t_gather=5 * 380e-12, s=0.1,
                          max_cycles=20)
@@ -242,6 +242,7 @@ def test_lattice_saddle_beyond_clamping_collapses_into_contact():
     ec = theory.critical_field(eps_p=100.0, eps_m=2.0, Y=1e5, rp_reduced=rp)
     r = solvers.solve_quasistatic(_model("bcc", E=8 * ec, boundary="vacuum-box", accuracy=1e-4))
     assert r.status == "clamped" and "saddle" in r.message, r.message
+    assert math.isnan(r.strain) and "runs away" in r.message
     r = solvers.solve_quasistatic(_model("bcc", E=ec, boundary="vacuum-box", accuracy=1e-4))
     assert r.status == "converged" and "lowest curvature" in r.message
 

@@ -28,11 +28,11 @@ MD_SHORT = dict(temperature=5.0, t_equil=10 * 380e-12, t_gather=5 * 380e-12, s=4
 def test_quasistatic_force_budget_stops_within_it_with_nan():
     m = _model()
     full = solvers.solve_quasistatic(m)
-    assert full.status == "converged" and full.n_force_evals > 40, full.message
-    r = solvers.solve_quasistatic(m, max_force_evals=40)
+    assert full.status == "converged" and full.n_force_evals > 4, full.message
+    r = solvers.solve_quasistatic(m, max_force_evals=4)
     assert r.status == "not-converged" and math.isnan(r.strain) and math.isnan(r.strain_err)
-    assert r.n_force_evals <= 40
-    assert "max_force_evals = 40" in r.message and "campaign parameter max_force_evals" in r.message
+    assert r.n_force_evals <= 4
+    assert "max_force_evals = 4 " in r.message and "campaign parameter max_force_evals" in r.message
 
 
 def test_md_force_budget_is_exact_and_the_strain_nan():
@@ -47,9 +47,13 @@ def test_md_force_budget_is_exact_and_the_strain_nan():
 
 @pytest.mark.parametrize("method", ["quasistatic", "md"])
 def test_time_budget_ends_a_long_solve(method):
-    m = _model("sc", Y=1e3)
-    opts = (dict(MD_SHORT, t_equil=1.0, dt="auto") if method == "md"
-            else dict(strain_tol=1e-13, max_force_evals=None))
+    if method == "md":
+        m, opts = _model("sc", Y=1e3), dict(MD_SHORT, t_equil=1.0, dt="auto")
+    else:   # a contact equilibrium of N = 2048 with its first-contact field: many seconds
+        s = lattice.make_structure("random", eta=ETA, sigma=SIGMA, n_particles=2048, seed=1)
+        m = ff.build_model(s, E=250e6, Y=1e5, eps_p=100.0, eps_m=2.0, boundary="tinfoil",
+                           accuracy=1e-4)
+        opts = dict(max_force_evals=None)
     r = solvers.solve_strain(m, method=method, max_seconds=0.5, **opts)
     assert r.status == "not-converged" and math.isnan(r.strain), r.message
     assert "max_seconds = 0.5 s" in r.message and "max_task_seconds" in r.message

@@ -5,15 +5,22 @@ lam is found by Brent's method on g(lam) = P_zz - P_xy of the relaxed state (``r
 
 1. ``_bracket``: from lam_1 = 1 + g(1)/Y_MD (the elastic part of g has slope -Y_MD at lam = 1)
    secant steps, at least doubling, never past the box where the affinely stretched start
-   touches (``path.contact_limits``), until g changes sign;
-2. Brent's root in the bracket;
+   touches (``path.contact_limits``), until g changes sign (g > 0 below the root and < 0 above
+   by construction: the root is a minimum of the relaxed energy along lam);
+2. Brent's root in the bracket, then ``_equilibrium_check``: forces below f_tol and the
+   residual P_z - P_xy within 10 strain_tol Y_MD (a jump of g across the root, e.g. a contact
+   that snaps at that box, is no balance);
 3. ``_saddle_check`` (perfect lattices by default, which are balanced by symmetry even where they
-   are a saddle): the lowest curvature of the energy at the balance point; if negative, the
-   lattice is displaced along that mode and relaxed.
+   are a saddle): the lowest curvature at fixed box (3 force calls on a Bravais lattice, Lanczos
+   otherwise); with the bracket orientation of step 1 this decides whether the balance point is
+   a minimum of the relaxed energy in positions and box together (Schur complement). A saddle is
+   displaced along its soft mode, relaxed, and the balance searched again from there.
 
-Outcomes: pairs pulled into the core by a relaxation, or no balance before the structure
-touches, give ``clamped``; the saddle gives ``clamped`` (collapse into contact) or ``unstable``
-(another structure); kernel errors give ``failed``.
+Outcomes: ``converged``; ``contact`` when pairs are held by the core at the balance (with
+n_contacts and E_first_contact, ``contact.first_contact_field``); ``clamped`` only where no
+equilibrium exists: no balance before the structure touches, or a pair pressed beyond what the
+core holds (``relaxed.CORE_FORCE_LIMIT``); ``not-converged`` (budget, tolerance, no sign change);
+``failed`` for kernel errors. Every status but converged and contact stores strain NaN.
 """
 from __future__ import annotations
 
@@ -27,10 +34,21 @@ from kernel.forcefield import EwaldTuner, Model, pressure_tensor
 from kernel.space import minimum_image, wrap
 
 from .budget import Budget, BudgetExceeded, check_count, check_strain_step
+from .contact import first_contact_field
 from .path import contact_limits, start_point
-from .relaxed import AffineOverlap, RelaxedIntoContact, RelaxedPath, RelaxedState
-from .result import Recorder, StrainResult, pressure_difference, zero_field_result
-from .stability import lowest_curvature, stiffest_frequency
+from .relaxed import (CORE_FORCE_LIMIT, AffineOverlap, RelaxedIntoContact, RelaxedPath,
+                      core_overloaded)
+from .result import Recorder, StrainResult, zero_field_result
+from .stability import lattice_lowest_curvature, lowest_curvature
+
+SADDLE_CURVATURE = -1e-4
+"""Lowest curvature (in units of chi) below which a balance point is a saddle. Above it a mode
+is marginal at the force field's accuracy: a BCC lattice's softest Bloch mode reads
+-9.1e-8 N/m = -2.7e-6 chi with SPME at accuracy 1e-4 but -1.6e-12 N/m at 1e-6 (the same
+h-independent value for h = 1e-4..1e-2 sigma), so the threshold sits 30 times above it."""
+
+RESIDUAL_FACTOR = 10.0
+"""A balance point's |P_z - P_xy| may be at most this many times Y_MD strain_tol."""
 
 __all__ = ["solve_quasistatic"]
 
@@ -108,59 +126,96 @@ def _bracket(path, lam_start, g0, step, limits, strain_tol, max_expansions):
     return _Bracket(*((a, b) if a < b else (b, a)))
 
 
-def _saddle_check(path, model, root, state: RelaxedState, msg) -> _Stop:
-    """Lowest curvature at the balance point: a _Stop "converged" for a minimum (msg with the
-    curvature appended); for a saddle the lattice is displaced along the soft mode, relaxed,
-    and the _Stop says where it went."""
+def _saddle_check(path, model, root, state, msg):
+    """Lowest curvature at the balance point: (_Stop "converged" with the curvature in the
+    message, None) for a minimum; for a saddle (None, (positions, message)): the lattice
+    displaced along the soft mode and relaxed at this box, the start of a new search."""
     box = path.box(root)
     params = path.tuner.params(box)
     ffn = path.rec.force_function(box, params)
-    kmin, vec = lowest_curvature(ffn, state.positions, state.ev.forces, model)
-    msg += f"; lowest curvature {kmin:.3e} N/m"
-    if not kmin < -1e-6 * model.chi:
-        return _Stop("converged", msg, root, np.nan)
+    n0 = path.rec.n_force_evals
+    found = lattice_lowest_curvature(ffn, state.positions, state.ev.forces, box,
+                                     sigma=model.sigma)
+    how = "Bloch blocks of the lattice"
+    if found is None:
+        found = lowest_curvature(ffn, state.positions, state.ev.forces, model)
+        how = "Lanczos"
+    kmin, vec = found
+    path.check_calls += path.rec.n_force_evals - n0
+    msg += (f"; lowest curvature {kmin:.3e} N/m ({how}, {path.rec.n_force_evals - n0} force "
+            f"calls)")
+    if not kmin < SADDLE_CURVATURE * model.chi:
+        return _Stop("converged", msg, root, np.nan), None
     amp = 0.05 * model.sigma * math.sqrt(model.n)     # 0.05 sigma per particle (RMS)
     x = state.positions
     res = path.relax(ffn, wrap(x + amp * vec.reshape(-1, 3), box), box)
     ci = res.aux.core_info
     dmax = float(np.max(np.abs(minimum_image(res.positions - x, box))))
-    path.states[root] = RelaxedState(res.positions, res.aux,
-                                     pressure_difference(pressure_tensor(res.aux, box)), params)
-    if ci.n_contacts > 0:
-        return _Stop("clamped", msg + f": the lattice is a saddle; displaced along the soft mode "
-                     f"it collapses into contact ({ci.n_contacts} pair(s), r_min = "
-                     f"{ci.min_distance / model.sigma:.4f} sigma): dipolar clamping", root, np.nan)
-    return _Stop("unstable", msg + f": the lattice is a saddle; displaced along the soft mode it "
-                 f"relaxes to another structure (max displacement {dmax / model.sigma:.3f} "
-                 f"sigma) at this box; strain not re-balanced", root, np.nan)
+    where = (f"collapses into contact ({ci.n_contacts} pair(s), r_min = "
+             f"{ci.min_distance / model.sigma:.4f} sigma)" if ci.n_contacts
+             else f"relaxes to another structure (max displacement {dmax / model.sigma:.3f} "
+                  f"sigma)")
+    return None, (res.positions, msg + f": the lattice is a saddle; displaced along the soft "
+                                       f"mode it {where}; balance searched again from there")
 
 
-def _record(rec, path, stop: _Stop, record) -> StrainResult:
-    """The StrainResult of the relaxed state at stop.lam."""
+def _record(rec, path, stop: _Stop, record, first_contact, extra=None) -> StrainResult:
+    """The StrainResult of the relaxed state at stop.lam (status contact for a balance with
+    pairs held by the core, with its first-contact field)."""
     model = rec.model
     x, ev, dp, params = path.state(stop.lam)
     box = path.box(stop.lam)
-    det = {"lam": stop.lam, "residual_dP": dp, "f_tol": path.f_tol, "n_fire_steps": path.n_fire,
-           "n_boxes": len(path.visited), "n_tunes": path.tuner.n_tunes}
+    det = {"lam": stop.lam, "residual_dP": dp, "f_tol": path.f_tol,
+           "n_relax_steps": path.n_relax, "n_boxes": len(path.visited),
+           "n_tunes": path.tuner.n_tunes, "n_stability_evals": path.check_calls} | (extra or {})
     series = None
     if record:
         arr = np.array([(a, b) for a, b, _ in path.visited])
         series = {"lam": arr[:, 0], "strain": arr[:, 0] - 1.0, "dP": arr[:, 1]}
     status, message = stop.status, stop.message
-    if ev.core_info.n_contacts > 0 and status == "converged":
-        status = "clamped"
-        message = (f"balance found with {ev.core_info.n_contacts} pair(s) held by the core "
-                   f"(r_min = {ev.core_info.min_distance / model.sigma:.4f} sigma): dipolar "
-                   f"clamping")
+    e_fc = np.nan
+    ci = ev.core_info
+    if ci.n_contacts > 0 and status == "converged":
+        status = "contact"
+        message += (f"; {ci.n_contacts} pair(s) held by the core (r_min = "
+                    f"{ci.min_distance / model.sigma:.4f} sigma)")
+        if first_contact:
+            try:
+                e_fc, det["first_contact_evals"] = first_contact_field(path)
+                message += f"; first contact at E = {e_fc:.4g} V/m"
+            except BudgetExceeded as exc:
+                message += f"; first-contact field not found: {exc}"
     return rec.result(status=status, message=message, strain=stop.lam - 1.0,
                       strain_err=stop.strain_err, P=pressure_tensor(ev, box), ev=ev, params=params,
-                      box=box, positions=x, series=series, details=det)
+                      box=box, positions=x, series=series, details=det, E_first_contact=e_fc)
 
 
-def _solve(path, model, lam_start, strain_tol, max_expansions, stability_check) -> _Stop:
+def _equilibrium_check(path, model, state, strain_tol) -> str | None:
+    """Why the state at the root is no equilibrium, or None: relaxed forces below f_tol and the
+    residual P_z - P_xy within RESIDUAL_FACTOR Y_MD strain_tol."""
+    f = state.ev.forces
+    fmax = float(np.sqrt(np.max(np.sum(f * f, axis=1))))
+    if not fmax < path.f_tol:
+        why = f"max force {fmax:.3e} N above f_tol {path.f_tol:.3e} N"
+        if path.last_relax is not None and not path.last_relax.converged:
+            why += f" (relaxation: {path.last_relax.message})"
+        fre = getattr(state.params, "est_force_error", None)
+        if fre is not None and path.f_tol < fre:
+            why += (f"; f_tol is below the force field's RMS force error {fre:.2e} N: raise "
+                    f"strain_tol or f_tol, or lower accuracy")
+        return why
+    if abs(state.dP) > RESIDUAL_FACTOR * model.Y_MD * strain_tol:
+        return (f"P_z - P_xy = {state.dP:.3e} Pa at the root exceeds {RESIDUAL_FACTOR:g} Y_MD "
+                f"strain_tol: it jumps across the bracket (a contact that forms at this box)")
+    return None
+
+
+def _solve(path, model, lam_start, strain_tol, max_expansions, stability_check):
+    """The balance point on ``path``: (_Stop, path of the reported state, saddle restart or
+    None)."""
     g0 = path.g(lam_start)
     if g0 == 0.0:
-        return _Stop("converged", "P_z = P_xy at the start", lam_start, 0.0)
+        return _Stop("converged", "P_z = P_xy at the start", lam_start, 0.0), None
     # first guess from the elastic slope -Y_MD (exact in the linear regime)
     step = g0 / model.Y_MD
     lo_lam, hi_lam = contact_limits(model)
@@ -171,28 +226,68 @@ def _solve(path, model, lam_start, strain_tol, max_expansions, stability_check) 
     br = _bracket(path, lam_start, g0, step, {"lo": lo_lam, "hi": hi_lam}, strain_tol,
                   max_expansions)
     if isinstance(br, _Stop):
-        return br
+        return br, None
     root = brentq(path.g, br.lo, br.hi, xtol=strain_tol, rtol=4 * np.finfo(float).eps,
                   maxiter=200)
     # report the visited box closest to the root (its relaxed state is the one returned)
     state = path.state(root)
     err = math.hypot(strain_tol, abs(state.dP) / model.Y_MD)
     msg = (f"Brent root of P_z - P_xy in [{br.lo - 1:.6e}, {br.hi - 1:.6e}] to {strain_tol:g}; "
-           f"residual {state.dP:.3e} Pa; {path.n_fire} FIRE steps")
-    if path.last_fire is not None and not path.last_fire.converged:
-        return _Stop("not-converged", msg + f"; relaxation: {path.last_fire.message}", root, err)
-    if stability_check is True or (stability_check == "auto" and path.n_fire == 0
+           f"residual {state.dP:.3e} Pa; {path.n_relax} Newton steps")
+    why = _equilibrium_check(path, model, state, strain_tol)
+    if why is not None:
+        return _Stop("not-converged", msg + f"; no equilibrium: {why}", root, err), None
+    if stability_check is True or (stability_check == "auto" and path.n_relax == 0
                                    and model.electrostatics):
-        stop = _saddle_check(path, model, root, state, msg)
-        if stop.status != "converged":
-            return stop
+        stop, restart = _saddle_check(path, model, root, state, msg)
+        if restart is not None:
+            return None, (root, *restart)
         msg = stop.message
-    return _Stop("converged", msg, root, err)
+    return _Stop("converged", msg, root, err), None
 
 
-def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_steps=20000,
+def _search(path, model, lam_start, strain_tol, max_expansions, stability_check):
+    """_solve with the saddle restarts (at most MAX_RESTARTS) and the outcomes of the
+    exceptions; returns (_Stop or None, path, notes)."""
+    notes = ""
+    for _ in range(MAX_RESTARTS + 1):
+        try:
+            stop, restart = _solve(path, model, lam_start, strain_tol, max_expansions,
+                                   stability_check)
+        except RelaxedIntoContact as exc:
+            lam, ci = exc.args
+            f = core_overloaded(model, ci)
+            return _Stop("clamped", notes + f"dipolar clamping: relaxing at strain {lam - 1:.4e} "
+                         f"pressed a pair against the core with {f:.3g} F_c, beyond the "
+                         f"{CORE_FORCE_LIMIT:g} F_c it holds ({ci.n_contacts} pair(s) in "
+                         f"contact, r_min = {ci.min_distance / model.sigma:.4f} sigma): the "
+                         f"collapse runs away", lam, np.nan), path, notes
+        except BudgetExceeded as exc:
+            if not path.states:
+                return None, path, notes + str(exc)
+            return _Stop("not-converged", notes + str(exc), path.visited[-1][0], np.nan), path, notes
+        if restart is None:
+            stop.message = notes + stop.message
+            return stop, path, notes
+        root, positions, why = restart
+        notes += why + "; "
+        checked = path.check_calls
+        path = RelaxedPath(model, lam_start=root, x_start=positions, tuner=path.tuner,
+                           rec=path.rec, f_tol=path.f_tol, max_steps=path.max_steps)
+        path.check_calls = checked
+        lam_start, stability_check = root, False
+    return _Stop("not-converged", notes + f"still a saddle after {MAX_RESTARTS} restarts",
+                 path.visited[-1][0], np.nan), path, notes
+
+
+MAX_RESTARTS = 2
+"""Saddle restarts of the balance search (each from a relaxed, displaced structure)."""
+
+
+def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_steps=200,
                       max_expansions=40, record=False, start=None, stability_check="auto",
-                      max_force_evals=2000, max_seconds=None) -> StrainResult:
+                      initial_displacement=None, first_contact=True, max_force_evals=2000,
+                      max_seconds=None) -> StrainResult:
     """Temperature-zero balance point of P_z and P_xy (see module docstring).
 
     Parameters
@@ -201,55 +296,59 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_fire_ste
     strain_tol : absolute tolerance of the strain [1] (Brent's xtol on lam; default 1e-6, at
         least ``budget.MIN_STRAIN_TOL``); tightened to 1e-3 of the linear first guess when the
         strain is smaller than that.
-    f_tol : FIRE force tolerance [N]; default strain_tol * chi * median rest length (the
+    f_tol : relaxation force tolerance [N]; default strain_tol * chi * median rest length (the
         remaining displacement error is then about strain_tol / n_b of a bond).
-    max_fire_steps : per relaxation. max_expansions : bracket expansions before giving up.
-    max_force_evals (default 2000), max_seconds [s] (default None) : the budget
-        (``budget.Budget``; None: no limit): the solve stops with status not-converged (strain
-        NaN) before a force call beyond either.
+    max_relax_steps : Newton steps per relaxation. max_expansions : bracket expansions before
+        giving up.
     record : keep the (lam, P_z - P_xy) pairs of every box visited in ``series``.
     start : (positions, box) on the tetragonal path to start from (see ``solve_md``).
     stability_check : True, False or "auto" (default: when no relaxation was needed, i.e. a
         perfect lattice, which is balanced by symmetry even where it is a saddle). Lowest
-        curvature of the energy at the balance point from about 20-60 force calls (Lanczos on
-        finite-difference Hessian-vector products, translations projected out); if negative,
-        the lattice is displaced along that mode and relaxed with FIRE: pairs reaching the core
-        give status ``clamped`` (dipolar clamping, Appendix A), another structure gives
-        ``unstable``. Either way the message says what was found.
+        curvature at the balance point at fixed box: 3 force calls on a Bravais lattice
+        (``stability.lattice_lowest_curvature``), Lanczos otherwise; below SADDLE_CURVATURE chi
+        the structure is displaced along that mode, relaxed, and the balance searched again
+        from there (the message says so).
+    initial_displacement : warm start of the relaxations, (N,3) [m] or ``f(box) -> (N,3)``
+        (``relaxed`` module docstring), e.g. the linear-response displacement.
+    first_contact : with status ``contact``, find E_first_contact (``contact``; a few tens of
+        force calls).
+    max_force_evals (default 2000), max_seconds [s] (default None) : the budget
+        (``budget.Budget``; None: no limit): the solve stops with status not-converged (strain
+        NaN) before a force call beyond either.
     """
     rec = Recorder(model, "quasistatic",
                    Budget(max_force_evals=max_force_evals, max_seconds=max_seconds))
     strain_tol = check_strain_step("strain_tol", strain_tol)
     if f_tol is not None and not (math.isfinite(f_tol) and f_tol > 0):
         raise ValueError(f"f_tol must be a finite force > 0 [N] or None, got {f_tol!r}")
-    max_fire_steps = check_count("max_fire_steps", max_fire_steps)
+    max_relax_steps = check_count("max_relax_steps", max_relax_steps)
     max_expansions = check_count("max_expansions", max_expansions)
     if stability_check not in (True, False, "auto"):
         raise ValueError(f"stability_check must be True, False or 'auto', got {stability_check!r}")
     if not model.electrostatics and start is None:
         return zero_field_result(rec)
     lam_start, x_start = start_point(model, start)
+    if initial_displacement is not None and not callable(initial_displacement):
+        initial_displacement = np.asarray(initial_displacement, float)
+        if initial_displacement.shape != x_start.shape or not np.all(
+                np.isfinite(initial_displacement)):
+            raise ValueError(f"initial_displacement must have shape {x_start.shape} [m] and be "
+                             f"finite, got shape {initial_displacement.shape}")
     f_tol = strain_tol * model.chi * float(np.median(model.rest)) if f_tol is None else f_tol
-    omega = stiffest_frequency(model, model.positions0, model.box0)[0]
     path = RelaxedPath(model, lam_start=lam_start, x_start=x_start, tuner=EwaldTuner(model),
-                       rec=rec, f_tol=f_tol, max_fire_steps=max_fire_steps, dt0=0.1 / omega)
+                       rec=rec, f_tol=f_tol, max_steps=max_relax_steps,
+                       initial_displacement=initial_displacement)
     try:
-        stop = _solve(path, model, lam_start, strain_tol, max_expansions, stability_check)
-    except RelaxedIntoContact as exc:
-        lam, ci = exc.args
-        stop = _Stop("clamped", f"dipolar clamping: relaxing at strain {lam - 1:.4e} pulled "
-                     f"{ci.n_contacts} pair(s) into the core (r_min = "
-                     f"{ci.min_distance / model.sigma:.4f} sigma); the strain is that of the box "
-                     f"where it happened", lam, np.nan)
-    except BudgetExceeded as exc:
-        if not path.states:
+        stop, path, notes = _search(path, model, lam_start, strain_tol, max_expansions,
+                                    stability_check)
+        if stop is None:
             return rec.result(strain=np.nan, strain_err=np.nan, status="not-converged",
-                              message=str(exc), box=model.box0, positions=model.positions0)
-        stop = _Stop("not-converged", str(exc), path.visited[-1][0], np.nan)
+                              message=notes, box=model.box0, positions=model.positions0)
     except Exception as exc:
         if not path.states:
             return rec.result(strain=np.nan, strain_err=np.nan, status="failed",
                               message=f"{type(exc).__name__}: {exc}", box=model.box0,
                               positions=model.positions0)
         stop = _Stop("failed", f"{type(exc).__name__}: {exc}", path.visited[-1][0], np.nan)
-    return _record(rec, path, stop, record)
+    return _record(rec, path, stop, record, first_contact,
+                   {"saddle": "saddle" in stop.message})

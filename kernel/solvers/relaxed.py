@@ -1,10 +1,19 @@
 """Relaxed states along the tetragonal path, cached by the box parameter lam.
 
-``RelaxedPath.state(lam)`` relaxes the positions with FIRE at the box lam (skipped when the max
+``RelaxedPath.state(lam)`` relaxes the positions at the box lam (``newton``; skipped when the max
 force is already below tolerance, as on a perfect lattice, which is balanced by symmetry) and
 returns the relaxed positions, the evaluation, g(lam) = P_z - P_xy [Pa] and the Ewald
-parameters. Each relaxation starts from the nearest cached state mapped affinely to the new box
-(the start itself for the first one).
+parameters. Pairs pulled into contact are held by the repulsive core: the relaxed state is then
+the constrained equilibrium (``ev.core_info.n_contacts`` > 0). Only a pair pressed beyond
+CORE_FORCE_LIMIT (the range the core was built for) raises ``RelaxedIntoContact``: the collapse
+runs away (dipolar clamping, Appendix A).
+
+Each relaxation starts from the nearest cached state mapped affinely to the new box (the start
+itself for the first one), plus the warm start: ``initial_displacement`` (N,3) [m] added to the
+first relaxation's start, or a callable ``initial_displacement(box) -> (N,3)`` whose value is
+added to the first start and whose change u(box) - u(box_near) is added to every later one
+(e.g. the linear response u = K^+ (F_dip - eps f), whose eps-dependence is the non-affine
+relaxation under the stretch).
 """
 from __future__ import annotations
 
@@ -13,14 +22,21 @@ from typing import NamedTuple
 
 import numpy as np
 
-from kernel import integrators
+from kernel import core
 from kernel.forcefield import pressure_tensor
 from kernel.space import stretched_box, wrap
 
+from .newton import gap_scale, newton_minimize
 from .path import stretch
 from .result import pressure_difference
 
-__all__ = ["RelaxedState", "RelaxedPath", "AffineOverlap", "RelaxedIntoContact", "contact_stop"]
+__all__ = ["RelaxedState", "RelaxedPath", "AffineOverlap", "RelaxedIntoContact", "contact_stop",
+           "CORE_FORCE_LIMIT"]
+
+CORE_FORCE_LIMIT = 10.0
+"""Largest pair force the core holds, in units of its force scale F_c: ``forcefield.build_model``
+chooses F_c so that pairs pressed by up to 10 F_c keep a gap above 0.83 of the skin. A pair
+pressed harder is beyond what the model's hard spheres are built for: the collapse runs away."""
 
 
 class AffineOverlap(Exception):
@@ -40,12 +56,20 @@ class RelaxedState(NamedTuple):
     params: object
 
 
-def contact_stop(state):
-    """FIRE stop function: ends the descent when a pair is inside the core's skin."""
-    ci = state.aux.core_info
+def contact_stop(x, aux):
+    """Relaxation stop function: ends it when a pair is inside the core's skin."""
+    ci = aux.core_info
     if ci.n_contacts > 0:
         return f"{ci.n_contacts} pair(s) reached the core"
     return None
+
+
+def core_overloaded(model, ci):
+    """The largest core pair force over F_c when it exceeds CORE_FORCE_LIMIT, else None."""
+    if ci.n_contacts == 0 or ci.n_overlaps > 0:
+        return math.inf if ci.n_overlaps > 0 else None
+    ratio = float(core.pair_force(ci.min_distance, params=model.core)) / model.core.force_scale
+    return ratio if ratio > CORE_FORCE_LIMIT else None
 
 
 class RelaxedPath:
@@ -53,24 +77,36 @@ class RelaxedPath:
 
     lam_start, x_start : the start (positions [m] at the box lam_start); tuner : EwaldTuner;
     rec : the solve's Recorder (counted, budget-checked force functions); f_tol [N],
-    max_fire_steps : per relaxation; dt0 [s] : initial FIRE step.
+    max_steps : Newton steps per relaxation; initial_displacement : the warm start (module doc).
     ``states`` lam -> RelaxedState; ``visited`` (lam, dP, n_contacts) in the order computed;
-    ``n_fire`` FIRE steps in all; ``last_fire`` the last FIRE result (None if none ran).
+    ``n_relax`` Newton steps in all; ``last_relax`` the last relaxation (None if none ran).
     """
 
-    def __init__(self, model, *, lam_start, x_start, tuner, rec, f_tol, max_fire_steps, dt0):
+    def __init__(self, model, *, lam_start, x_start, tuner, rec, f_tol, max_steps,
+                 initial_displacement=None):
         self.model = model
         self.lam_start = lam_start
         self.x_start = x_start
         self.tuner = tuner
         self.rec = rec
         self.f_tol = f_tol
-        self.max_fire_steps = max_fire_steps
-        self.dt0 = dt0
+        self.max_steps = max_steps
+        self.initial_displacement = initial_displacement
         self.states: dict[float, RelaxedState] = {}
         self.visited: list[tuple[float, float, int]] = []
-        self.n_fire = 0
-        self.last_fire = None
+        self.n_relax = 0
+        self.last_relax = None
+        self.check_calls = 0     # force calls of the stability check
+
+    def _warm(self, box):
+        u = self.initial_displacement
+        if u is None:
+            return 0.0
+        u = np.asarray(u(box) if callable(u) else u, float)
+        if u.shape != self.x_start.shape:
+            raise ValueError(f"initial_displacement must have shape {self.x_start.shape} [m], "
+                             f"got {u.shape}")
+        return u
 
     def box(self, lam):
         return stretched_box(self.model.box0, lam)
@@ -79,16 +115,28 @@ class RelaxedPath:
         if self.states:
             near = min(self.states, key=lambda q: abs(q - lam))
             x0 = self.states[near].positions * stretch(lam / near)
+            if callable(self.initial_displacement):
+                x0 = self._capped(x0, self._warm(box) - self._warm(self.box(near)), box)
         else:
-            x0 = self.x_start * stretch(lam / self.lam_start)
+            x0 = self._capped(self.x_start * stretch(lam / self.lam_start), self._warm(box), box)
         return wrap(x0, box)
 
-    def relax(self, ffn, x0, box):
-        """FIRE from x0 at ``box`` until max |F| < f_tol or a pair reaches the core."""
-        res = integrators.fire_minimize(ffn, x0, dt0=self.dt0, f_tol=self.f_tol,
-                                        max_steps=self.max_fire_steps, masses=self.model.mass,
-                                        shift_fn=lambda p: wrap(p, box), stop_fn=contact_stop)
-        self.n_fire += res.n_steps
+    def _capped(self, x, u, box):
+        """x + s u with s <= 1 halved until no close pair comes closer than half the core's
+        skin (a linear displacement beyond the first-contact field would overlap pairs)."""
+        if np.isscalar(u):
+            return x
+        m = self.model
+        reach = 2.0 * float(np.sqrt(np.max(np.sum(u * u, axis=1)))) + m.core.r_cut - m.sigma
+        return x + gap_scale(wrap(x, box), u, box, m.sigma, reach, floor=m.core.r_cut - m.sigma) * u
+
+    def relax(self, ffn, x0, box, stop_fn=None, model=None):
+        """Newton relaxation from x0 at ``box`` until max |F| < f_tol (pairs in contact are
+        held by the core)."""
+        res = newton_minimize(ffn, x0, model=self.model if model is None else model, box=box,
+                              f_tol=self.f_tol, max_iter=self.max_steps,
+                              shift_fn=lambda p: wrap(p, box), stop_fn=stop_fn)
+        self.n_relax += res.n_iter
         return res
 
     def state(self, lam) -> RelaxedState:
@@ -107,8 +155,8 @@ class RelaxedPath:
         x = x0
         if fmax >= self.f_tol:   # a perfect lattice is balanced by symmetry: no relaxation
             res = self.relax(ffn, x0, box)
-            self.rec.counter[0] -= 1  # fire_minimize re-evaluates x0 (counted twice otherwise)
-            if res.aux.core_info.n_contacts > 0:
+            self.rec.counter[0] -= 1  # the relaxation re-evaluates x0 (counted twice otherwise)
+            if core_overloaded(self.model, res.aux.core_info) is not None:
                 st = RelaxedState(res.positions, res.aux,
                                   pressure_difference(pressure_tensor(res.aux, box)), params)
                 self.states[lam] = st
@@ -117,7 +165,7 @@ class RelaxedPath:
             if not res.converged and not math.isfinite(res.max_force):
                 raise FloatingPointError(f"relaxation at lam = {lam!r}: {res.message}")
             x, ev = res.positions, res.aux
-            self.last_fire = res
+            self.last_relax = res
         st = RelaxedState(x, ev, pressure_difference(pressure_tensor(ev, box)), params)
         self.states[lam] = st
         self.visited.append((lam, st.dP, ev.core_info.n_contacts))

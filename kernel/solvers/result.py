@@ -31,6 +31,9 @@ class StrainResult:
     box (3,) [m] and positions (N,3) [m] at the end; method ("md" or "quasistatic").
     series : dict of arrays or None (md with record=True: per step "time" [s], "P_z", "P_xy" [Pa],
     "strain"; per cycle "cycle_time", "cycle_strain", "cycle_dP"); details : extra diagnostics.
+    n_contacts : pairs held inside the core's skin at the result (status ``contact`` when > 0 at
+    an equilibrium). E_first_contact [V/m] : quasistatic with contacts, the smallest field at
+    which relaxation at the start box pulls a pair into the core (``contact``); NaN otherwise.
     """
 
     strain: float
@@ -51,6 +54,8 @@ class StrainResult:
     method: str
     series: dict | None = None
     details: dict = field(default_factory=dict)
+    n_contacts: int = 0
+    E_first_contact: float = float("nan")
 
 
 def pressure_difference(P) -> float:
@@ -71,10 +76,12 @@ class Recorder:
         self.counter = [0]
         self.budget = Budget() if budget is None else budget
 
-    def force_function(self, box, params):
-        """``forcefield.force_function`` at ``box`` with these Ewald parameters, counted; each
-        call first checks the budget (raises ``BudgetExceeded``)."""
-        ffn = forcefield.force_function(self.model, box, params, self.counter)
+    def force_function(self, box, params, model=None):
+        """``forcefield.force_function`` of the solve's model (or ``model``) at ``box`` with
+        these Ewald parameters, counted; each call first checks the budget (raises
+        ``BudgetExceeded``)."""
+        ffn = forcefield.force_function(self.model if model is None else model, box, params,
+                                        self.counter)
         if self.budget.unlimited:
             return ffn
         budget, counter, elapsed = self.budget, self.counter, self.elapsed
@@ -94,7 +101,8 @@ class Recorder:
         return time.perf_counter() - self.t0
 
     def result(self, *, status, message, strain, strain_err, box, positions, P=None, ev=None,
-               params=None, series=None, details=None) -> StrainResult:
+               params=None, series=None, details=None,
+               E_first_contact=float("nan")) -> StrainResult:
         """The result at a final state: pressure tensor P [Pa] (None: NaN), evaluation ``ev``
         (U_el; None: 0), Ewald ``params`` (its force-error estimate)."""
         model = self.model
@@ -114,7 +122,9 @@ class Recorder:
                             n_force_evals=int(self.counter[0]), wall_time=self.elapsed(),
                             status=status, message=message, box=np.array(box, float),
                             positions=np.array(positions, float), method=self.method,
-                            series=series, details=details)
+                            series=series, details=details,
+                            n_contacts=int(ev.core_info.n_contacts) if ev is not None else 0,
+                            E_first_contact=float(E_first_contact))
 
 
 def zero_field_result(rec: Recorder) -> StrainResult:

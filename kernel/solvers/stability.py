@@ -17,7 +17,8 @@ import numpy as np
 from kernel import core, lattice, springs
 from kernel.forcefield import Model
 
-__all__ = ["SAFE_OMEGA_DT", "stiffest_frequency", "safe_time_step", "lowest_curvature"]
+__all__ = ["SAFE_OMEGA_DT", "stiffest_frequency", "safe_time_step", "lowest_curvature",
+           "lattice_lowest_curvature"]
 
 SAFE_OMEGA_DT = 0.5
 """Largest omega_max dt accepted (velocity Verlet is stable below 2; 0.5 keeps the energy error
@@ -71,3 +72,72 @@ def lowest_curvature(ffn, x, f0, model, tol=1e-3):
     vals, vecs = eigsh(op, k=1, which="SA", tol=tol, v0=v0, maxiter=max(300, n3), ncv=min(n3, 20))
     v = vecs[:, 0]
     return float(vals[0]), v / np.linalg.norm(v)
+
+
+def _lattice_grid(x, box):
+    """Integer grid coordinates (N,3) and grid sizes M (3,) of sites on a lattice whose
+    fractional coordinates are multiples of 1/M_a (SC: M = n; BCC, FCC: 2n), or None."""
+    rel = np.mod(x - x[0], box) / box                       # fractional coordinates in [0, 1)
+    grid, sizes = np.empty(x.shape, np.int64), np.empty(3, np.int64)
+    for a in range(3):
+        v = np.sort(rel[:, a])
+        m = 1 + int(np.count_nonzero(np.diff(v) > 1e-6))     # distinct coordinate values
+        if v[-1] - v[0] > 1.0 - 1e-6:                         # a value wrapped next to 1
+            m -= 1
+        g = rel[:, a] * m
+        gi = np.rint(g)
+        if np.max(np.abs(g - gi)) > 1e-6:
+            return None
+        grid[:, a], sizes[a] = np.mod(gi.astype(np.int64), m), m
+    keys = (grid[:, 0] * sizes[1] + grid[:, 1]) * sizes[2] + grid[:, 2]
+    if len(np.unique(keys)) != len(x):
+        return None
+    # a Bravais lattice is invariant under its own translations: check a few of them
+    site_set = np.zeros(int(np.prod(sizes)), bool)
+    site_set[keys] = True
+    for j in np.linspace(1, len(x) - 1, min(5, len(x) - 1)).astype(int):
+        g = np.mod(grid + grid[j], sizes)
+        if not np.all(site_set[(g[:, 0] * sizes[1] + g[:, 1]) * sizes[2] + g[:, 2]]):
+            return None
+    return grid, sizes
+
+
+def lattice_lowest_curvature(ffn, x, f0, box, *, sigma):
+    """Lowest eigenvalue [N/m] and unit eigenvector (3N,) of the energy Hessian of a perfect
+    Bravais lattice (SC, BCC, FCC, also stretched), translations excluded, from 3 force calls;
+    None if ``x`` is not such a lattice.
+
+    Every site is equivalent, so the Hessian is block-circulant: H_ij = Phi(R_j - R_i). One
+    particle displaced by h = 1e-4 sigma along x, y, z gives Phi(R) for every R (forward
+    differences of the forces, as ``lowest_curvature``), and the eigenvalues of H are those of
+    the 3x3 Bloch blocks D(k) = sum_R Phi(R) exp(-i k.R) at the wavevectors k_a = 2 pi m_a / L_a
+    of the box (one FFT over the site grid). k = 0 (the translations) is left out; the mode is
+    u_j = Re(e exp(i k.R_j)) of the lowest block eigenvector e.
+    """
+    lat = _lattice_grid(x, box)
+    if lat is None:
+        return None
+    grid, sizes = lat
+    h = 1e-4 * sigma
+    phi = np.empty((len(x), 3, 3))
+    for a in range(3):
+        xp = x.copy()
+        xp[0, a] += h
+        _, f1, _ = ffn(xp)
+        phi[:, :, a] = -(f1 - f0) / h                       # H[j b, 0 a] = Phi(R_0 - R_j)_ba
+    # Phi(R_j - R_0) = H[0, j] = H[j, 0]^T: place it at the grid point of R_j - R_0
+    table = np.zeros(tuple(sizes) + (3, 3))
+    table[grid[:, 0], grid[:, 1], grid[:, 2]] = np.transpose(phi, (0, 2, 1))
+    blocks = np.fft.fftn(table, axes=(0, 1, 2))
+    blocks = 0.5 * (blocks + np.conj(np.swapaxes(blocks, -1, -2)))   # Hermitian part
+    vals, vecs = np.linalg.eigh(blocks.reshape(-1, 3, 3))
+    vals[0] = np.inf                                          # k = 0: translations
+    best = int(np.argmin(vals[:, 0]))
+    m = np.array(np.unravel_index(best, tuple(sizes)))
+    phase = 2.0 * np.pi * (grid @ (m / sizes))
+    e = vecs[best][:, 0]
+    u = np.real(np.exp(1j * phase)[:, None] * e[None, :])
+    if np.linalg.norm(u) < 1e-6 * math.sqrt(len(x)):          # the cosine part vanishes
+        u = np.imag(np.exp(1j * phase)[:, None] * e[None, :])
+    u = u - u.mean(axis=0)
+    return float(vals[best, 0]), (u / np.linalg.norm(u)).reshape(-1)

@@ -1,0 +1,159 @@
+"""Newton relaxation in the metric of an approximate Hessian: holds pairs in the stiff core.
+
+Each iteration solves (H + tau D) dx = F by preconditioned conjugate gradients (3x3 block-Jacobi)
+with H the sparse approximate Hessian (``hessian``), D its diagonal and tau >= 0 a
+Levenberg-Marquardt shift raised when CG meets negative curvature; the step is capped so that no
+particle moves more than ``max_step`` and no gap r - sigma of a close pair shrinks below half
+its value (the core diverges at contact), then halved until the energy decreases (Armijo) or
+the largest force does. FIRE needs thousands of steps (and overlaps) once a pair sits in the
+core, whose stiffness is 10^3-10^4 times chi; Newton sees that curvature exactly.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sparse
+
+from .hessian import approximate_hessian, close_pairs
+
+__all__ = ["NewtonResult", "newton_minimize", "gap_scale"]
+
+
+@dataclass(frozen=True)
+class NewtonResult:
+    """positions [m], energy [J], forces [N], aux (Evaluation), max_force [N], n_iter,
+    n_force_evals, converged, message."""
+
+    positions: np.ndarray
+    energy: float
+    forces: np.ndarray
+    aux: Any
+    max_force: float
+    n_iter: int
+    n_force_evals: int
+    converged: bool
+    message: str
+
+
+def _block_jacobi(H):
+    n3 = H.shape[0]
+    idx = np.arange(n3).reshape(-1, 3)
+    blocks = np.empty((n3 // 3, 3, 3))
+    Hc = H.tocsr()
+    for a in range(3):
+        for b in range(3):
+            blocks[:, a, b] = np.asarray(Hc[idx[:, a], idx[:, b]]).ravel()
+    inv = np.linalg.inv(blocks + 1e-300 * np.eye(3)[None])
+    rows = np.repeat(idx, 3, axis=1).ravel()
+    cols = np.tile(idx, (1, 3)).ravel()
+    return sparse.csr_matrix((inv.ravel(), (rows, cols)), shape=H.shape)
+
+
+def _pcg(A, b, M, rtol, maxiter):
+    """Preconditioned CG on A x = b; returns (x, ok): ok False at negative curvature."""
+    x = np.zeros_like(b)
+    r = b.copy()
+    z = M @ r
+    p = z.copy()
+    rz = float(r @ z)
+    bn = float(np.linalg.norm(b))
+    for _ in range(maxiter):
+        Ap = A @ p
+        pAp = float(p @ Ap)
+        if pAp <= 0.0:
+            return x, False
+        alpha = rz / pAp
+        x += alpha * p
+        r -= alpha * Ap
+        if float(np.linalg.norm(r)) <= rtol * bn:
+            return x, True
+        z = M @ r
+        rz_new = float(r @ z)
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+    return x, True
+
+
+def gap_scale(x, dx, box, sigma, reach, floor=np.inf):
+    """Largest s in (0, 1] (halving) for which no close pair's gap r - sigma shrinks below half
+    of min(its value, floor [m])."""
+    pairs, d = close_pairs(x, box, sigma + reach)
+    if len(pairs) == 0:
+        return 1.0
+    gap = np.sqrt(np.sum(d * d, axis=1)) - sigma
+    ddx = dx[pairs[:, 0]] - dx[pairs[:, 1]]
+    s = 1.0
+    for _ in range(40):
+        new = np.sqrt(np.sum((d + s * ddx) ** 2, axis=1)) - sigma
+        if np.all(new >= 0.5 * np.minimum(gap, floor)):
+            return s
+        s *= 0.5
+    return s
+
+
+def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=200, shift_fn=None,
+                    max_step=None, cg_rtol=1e-3, cg_maxiter=2000, stop_fn=None) -> NewtonResult:
+    """Minimise the energy of ``force_fn`` (positions -> (energy, forces, aux)) from x0 (N,3) [m]
+    at ``box`` until max |F_i| < f_tol [N] (see module docstring). max_step [m] per iteration
+    (default 0.2 sigma); ``stop_fn(x, aux) -> str | None`` ends it early (converged=False)."""
+    sigma = model.sigma
+    max_step = 0.2 * sigma if max_step is None else max_step
+    shift_fn = (lambda p: p) if shift_fn is None else shift_fn
+    x = np.array(x0, float)
+    e, f, aux = force_fn(x)
+    evals = 1
+
+    def result(it, ok, msg):
+        fm = float(np.sqrt(np.max(np.sum(f * f, axis=1))))
+        return NewtonResult(x, float(e), f, aux, fm, it, evals, ok, msg)
+
+    tau = 0.0
+    for it in range(max_iter + 1):
+        fmax = float(np.sqrt(np.max(np.sum(f * f, axis=1))))
+        if not (math.isfinite(fmax) and math.isfinite(e)):
+            return result(it, False, f"non-finite energy or force after {it} Newton steps")
+        if fmax < f_tol:
+            return result(it, True, f"max force {fmax:.3e} N below {f_tol:.3e} N after {it} "
+                                    f"Newton steps")
+        if stop_fn is not None:
+            why = stop_fn(x, aux)
+            if why:
+                return result(it, False, why)
+        if it == max_iter:
+            break
+        H = approximate_hessian(model, x, box)
+        diag = H.diagonal()
+        fv = (f - f.mean(axis=0)).reshape(-1)
+        while True:
+            A = H + sparse.diags(tau * diag + 1e-12 * float(np.mean(diag)))
+            dx, ok = _pcg(A, fv, _block_jacobi(A), cg_rtol, cg_maxiter)
+            if ok and float(fv @ dx) > 0.0:
+                break
+            tau = max(4.0 * tau, 1e-3)
+            if tau > 1e8:
+                return result(it, False, "no descent direction (approximate Hessian)")
+        dx = dx.reshape(-1, 3)
+        dx -= dx.mean(axis=0)
+        big = float(np.sqrt(np.max(np.sum(dx * dx, axis=1))))
+        s = min(1.0, max_step / big) if big > 0 else 1.0
+        s *= gap_scale(x, s * dx, box, sigma, 2.0 * s * big + model.core.r_cut - sigma)
+        slope = float(np.sum(f * dx))
+        for _ in range(30):
+            xn = shift_fn(x + s * dx)
+            en, fn, auxn = force_fn(xn)
+            evals += 1
+            fmn = float(np.sqrt(np.max(np.sum(fn * fn, axis=1))))
+            if math.isfinite(en) and math.isfinite(fmn) and (
+                    en <= e - 1e-4 * s * slope or fmn < fmax):
+                break
+            s *= 0.5
+        else:
+            return result(it, False, f"line search failed after {it} Newton steps (max force "
+                                     f"{fmax:.3e} N)")
+        x, e, f, aux = xn, en, fn, auxn
+        tau = 0.25 * tau if s == 1.0 else tau
+    return result(max_iter, False, f"max force {fmax:.3e} N still above {f_tol:.3e} N after "
+                                   f"{max_iter} Newton steps")

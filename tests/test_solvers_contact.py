@@ -1,0 +1,189 @@
+"""Equilibria with contacts, the warm start and the cheap stability check (quasistatic solver).
+
+Physics checked independently of the solver's own bookkeeping:
+- the approximate Hessian (springs + core + near dipoles) against central differences of the
+  full forces, and the dipole pair blocks against differences of the pair energy;
+- a pair held by the core: the core force balances the dipolar + spring force on each particle
+  (total force below f_tol while the core force is many times larger);
+- a contact equilibrium's strain is a root of P_z - P_xy: relaxed states on either side of it
+  have opposite signs;
+- below the first-contact field the solve converges without contacts, above it ends in contact;
+- the Bloch-block lowest curvature of a lattice equals the Lanczos value on the same Hessian, and
+  detects the saddle of stability.yaml's SC case (1 GV/m, ell 2.5) in 3 force calls;
+- a warm start with the exact relaxed displacement needs fewer force calls for the same strain.
+"""
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from kernel import core, forcefield as ff, lattice, solvers
+from kernel.solvers import hessian, stability
+from kernel.solvers.newton import newton_minimize
+from kernel.solvers.quasistatic import SADDLE_CURVATURE as SADDLE
+from kernel.solvers.path import stretch
+from kernel.space import minimum_image, stretched_box, wrap
+
+SIGMA = 200e-9
+ETA = 0.0083
+
+
+def _model(kind="random", *, E=250e6, Y=1e5, n=128, ell=1.0, delta=0.0, boundary="tinfoil",
+           accuracy=1e-4, seed=0):
+    size = {"n_particles": n} if kind == "random" else {"n_cells": n}
+    s = lattice.make_structure(kind, eta=ETA, sigma=SIGMA, ell=ell, delta=delta, seed=seed, **size)
+    return ff.build_model(s, E=E, Y=Y, eps_p=100.0, eps_m=2.0, boundary=boundary,
+                          accuracy=accuracy)
+
+
+@pytest.fixture(scope="module")
+def contact_case():
+    """Random N = 128 at 250 MV/m: an equilibrium with pairs held by the core."""
+    m = _model()
+    r = solvers.solve_quasistatic(m, strain_tol=1e-6)
+    assert r.status == "contact", r.message
+    return m, r
+
+
+def test_dipole_pair_hessian_is_the_second_derivative():
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(5, 3)) * SIGMA * 2
+    a = np.full(5, 1.3e-36)
+
+    def u(dd):
+        r = np.linalg.norm(dd)
+        return a[0] * (1 / r ** 3 - 3 * dd[2] ** 2 / r ** 5)
+
+    blocks = hessian.dipole_pair_blocks(d, a)
+    h = 1e-3 * SIGMA      # truncation (h/r)^2 ~ 1e-7, rounding eps u / h^2 ~ 1e-13 relative
+    for m in range(5):
+        fd = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                e_i, e_j = np.eye(3)[i] * h, np.eye(3)[j] * h
+                fd[i, j] = (u(d[m] + e_i + e_j) - u(d[m] + e_i - e_j) - u(d[m] - e_i + e_j)
+                            + u(d[m] - e_i - e_j)) / (4 * h * h)
+        assert_allclose(blocks[m], fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_approximate_hessian_against_finite_differences(contact_case):
+    m, r = contact_case
+    x, box = r.positions, r.box
+    p = ff.EwaldTuner(m).params(box)
+    ffn = ff.force_function(m, box, p)
+    H = hessian.approximate_hessian(m, x, box)
+    rng = np.random.default_rng(0)
+    h = 1e-6 * SIGMA
+    for _ in range(2):
+        v = rng.normal(size=x.shape)
+        fd = -(ffn(x + h * v)[1] - ffn(x - h * v)[1]) / (2 * h)
+        # exact but for the far dipolar field: well below 1 % at these fields
+        assert np.linalg.norm(H @ v.ravel() - fd.ravel()) < 1e-2 * np.linalg.norm(fd)
+    # without a field the approximation is the exact Hessian (springs + core)
+    m0 = ff.build_model(lattice.make_structure("random", eta=ETA, sigma=SIGMA, n_particles=128,
+                                               seed=0), E=0.0, Y=1e5, eps_p=100.0, eps_m=2.0,
+                        boundary="tinfoil")
+    ffn0 = ff.force_function(m0, box, None)
+    H0 = hessian.approximate_hessian(m0, x, box)
+    v = rng.normal(size=x.shape)
+    fd = -(ffn0(x + h * v)[1] - ffn0(x - h * v)[1]) / (2 * h)
+    assert r.n_contacts > 0
+    assert np.linalg.norm(H0 @ v.ravel() - fd.ravel()) < 1e-5 * np.linalg.norm(fd)
+
+
+def test_core_holds_pairs_in_force_balance(contact_case):
+    m, r = contact_case
+    f_tol = r.details["f_tol"]
+    p = ff.EwaldTuner(m).params(r.box)
+    ev = ff.evaluate(m, r.positions, r.box, p)
+    co, info = core.repulsion_with_info(r.positions, r.box, params=m.core)
+    assert info.n_contacts == r.n_contacts and info.n_overlaps == 0
+    f_core = np.sqrt(np.sum(co.forces ** 2, axis=1))
+    held = f_core > 0
+    # core force balances dipolar + spring force on each particle it acts on
+    assert f_core[held].min() > 1e3 * f_tol
+    total = np.sqrt(np.sum(ev.forces ** 2, axis=1))
+    assert total[held].max() < f_tol
+    assert_allclose(-co.forces[held], (ev.forces - co.forces)[held], atol=f_tol)
+    # held inside the skin, never at contact
+    assert m.sigma < info.min_distance < m.core.r_cut
+
+
+def test_contact_strain_is_a_root_of_the_pressure_difference(contact_case):
+    m, r = contact_case
+    assert abs(r.P_z - r.P_xy) <= r.strain_err * m.Y_MD
+    lam = r.strain + 1.0
+    p_sign = []
+    for dl in (-10 * r.strain_err, 10 * r.strain_err):
+        box = stretched_box(m.box0, lam + dl)
+        x0 = wrap(r.positions * stretch((lam + dl) / lam), box)
+        p = ff.EwaldTuner(m).params(box)
+        res = newton_minimize(ff.force_function(m, box, p), x0, model=m, box=box,
+                              f_tol=r.details["f_tol"], shift_fn=lambda q: wrap(q, box))
+        assert res.converged
+        P = ff.pressure_tensor(res.aux, box)
+        p_sign.append(np.sign(P[2, 2] - 0.5 * (P[0, 0] + P[1, 1])))
+    assert p_sign == [1.0, -1.0]       # g > 0 below, < 0 above: a minimum of the relaxed energy
+
+
+def test_first_contact_field_separates_converged_from_contact(contact_case):
+    m, r = contact_case
+    e_fc = r.E_first_contact
+    assert 0 < e_fc < m.E and math.isfinite(e_fc)
+    below = solvers.solve_quasistatic(_model(E=0.9 * e_fc))
+    above = solvers.solve_quasistatic(_model(E=1.1 * e_fc), first_contact=False)
+    assert below.status == "converged" and below.n_contacts == 0, below.message
+    assert above.status == "contact" and above.n_contacts > 0, above.message
+    assert math.isnan(below.E_first_contact) and math.isnan(above.E_first_contact)
+
+
+def test_runaway_collapse_is_clamped_with_nan():
+    # Y = 10 Pa: no balance before the box collapses
+    r = solvers.solve_quasistatic(_model("sc", E=250e6, Y=10.0, n=3, accuracy=1e-3))
+    assert r.status == "clamped" and math.isnan(r.strain) and "touches" in r.message
+
+
+def test_warm_start_with_the_relaxed_displacement_saves_force_calls(contact_case):
+    # the contact equilibrium needs tens of Newton steps from the start; started from its own
+    # relaxed displacement (relative to the affine map of the start) it needs a few
+    m, r = contact_case
+    cold = solvers.solve_quasistatic(m, strain_tol=1e-6, first_contact=False)
+    lam = r.strain + 1.0
+    u_rel = minimum_image(r.positions - m.positions0 * stretch(lam), r.box)
+
+    def u(box):          # the relaxed displacement, the same for every box near the root
+        return u_rel
+
+    for warm_start in (u, u_rel):
+        warm = solvers.solve_quasistatic(m, strain_tol=1e-6, initial_displacement=warm_start,
+                                         first_contact=False)
+        assert warm.status == "contact", warm.message
+        assert abs(warm.strain - cold.strain) <= cold.strain_err + warm.strain_err
+        assert warm.n_force_evals < 0.5 * cold.n_force_evals
+    with pytest.raises(ValueError, match="initial_displacement must have shape"):
+        solvers.solve_quasistatic(m, initial_displacement=np.zeros((3, 3)))
+
+
+def test_bloch_lowest_curvature_equals_lanczos_and_finds_the_saddle():
+    # stability.yaml: SC at 1 GV/m, ell 2.5, vacuum-box
+    m = _model("sc", E=1e9, n=3, ell=2.5, boundary="vacuum-box")
+    lam = 0.97
+    box = stretched_box(m.box0, lam)
+    x = wrap(m.positions0 * stretch(lam), box)
+    ffn = ff.force_function(m, box, ff.EwaldTuner(m).params(box))
+    f0 = ffn(x)[1]
+    kb, vb = stability.lattice_lowest_curvature(ffn, x, f0, box, sigma=m.sigma)
+    kl, _ = stability.lowest_curvature(ffn, x, f0, m, tol=1e-8)
+    assert kb < SADDLE * m.chi
+    assert_allclose(kb, kl, rtol=1e-4)
+    h = 1e-4 * m.sigma
+    assert_allclose(-(ffn(x + h * vb.reshape(-1, 3))[1] - f0).ravel() @ vb / h, kb, rtol=1e-4)
+    # a displaced lattice is not a Bravais lattice: no Bloch answer
+    xd = x.copy()
+    xd[5, 0] += 1e-3 * SIGMA
+    assert stability.lattice_lowest_curvature(ffn, xd, f0, box, sigma=m.sigma) is None
+    r = solvers.solve_quasistatic(m)
+    assert r.details["saddle"] and "saddle" in r.message, r.message
+    assert r.details["n_stability_evals"] == 3
+    assert r.status in ("converged", "contact") and math.isfinite(r.strain)
