@@ -1,4 +1,4 @@
-# Stability: the stiff and extreme cases, checked for an honest status (converged,
+# Stability: the stiff and extreme cases, checked for an honest status (converged, contact,
 # not-converged, clamped, unstable, failed) and no NaN without a reason (DESIGN.md section 4).
 # A small Cartesian grid: the stiffest matrix (Y = 3 GPa) next to the paper's, fields below,
 # near and above the clamping field E_c ~ 500 MV/m (eqn A5), the dense eta = 0.064 (BCC

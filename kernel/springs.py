@@ -281,6 +281,23 @@ def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxi
     return float(res.fun) * chi * l0 ** 2, res
 
 
+def pair_stiffness_matrix(pairs, blocks, n):
+    """Sparse (3N, 3N) matrix [N/m] of pair terms: each pair (i, j) of ``pairs`` (M, 2) with its
+    3x3 block B of ``blocks`` (M, 3, 3) adds [[B, -B], [-B, B]] at rows/columns i, j (the
+    Hessian of a pair energy that depends on x_i - x_j)."""
+    import scipy.sparse as sparse
+
+    i3 = 3 * pairs[:, 0][:, None] + np.arange(3)[None, :]
+    j3 = 3 * pairs[:, 1][:, None] + np.arange(3)[None, :]
+    rows, cols, vals = [], [], []
+    for ri, ci, sgn in ((i3, i3, 1.0), (j3, j3, 1.0), (i3, j3, -1.0), (j3, i3, -1.0)):
+        rows.append(np.repeat(ri, 3, axis=1).reshape(-1))
+        cols.append(np.tile(ci, (1, 3)).reshape(-1))
+        vals.append(sgn * blocks.reshape(-1))
+    return sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(3 * n, 3 * n))
+
+
 def linear_response_modulus(positions, box, bonds, rest, *, chi):
     """Relaxed constant-volume uniaxial modulus [Pa] in the strict small-strain limit.
 
@@ -319,15 +336,7 @@ def linear_response_modulus(positions, box, bonds, rest, *, chi):
     f = np.zeros((n, 3))
     np.add.at(f, bonds[:, 0], fb)
     np.add.at(f, bonds[:, 1], -fb)
-    i3 = 3 * bonds[:, 0][:, None] + np.arange(3)[None, :]
-    j3 = 3 * bonds[:, 1][:, None] + np.arange(3)[None, :]
-    rows, cols, vals = [], [], []
-    for ri, ci, sgn in ((i3, i3, 1.0), (j3, j3, 1.0), (i3, j3, -1.0), (j3, i3, -1.0)):
-        rows.append(np.repeat(ri, 3, axis=1).reshape(-1))
-        cols.append(np.tile(ci, (1, 3)).reshape(-1))
-        vals.append(sgn * kb.reshape(-1))
-    K = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(3 * n, 3 * n))
+    K = pair_stiffness_matrix(bonds, kb, n)
     # K is singular only by the three translations, to which f is orthogonal (sum of bond
     # forces vanishes), so Jacobi-preconditioned CG converges on the full system; a sparse direct
     # solve of the pinned system has heavy fill-in in 3D (30 s at N = 4000 against 0.1-5 s).

@@ -7,14 +7,22 @@ pressure components balance, P_z = P_xy (eqn 46), and report the strain Sigma_z 
 Modules, one concern each:
 
 - ``md``: ``solve_md``, the Appendix B cycle, blow-up classification, bounce convergence;
-- ``quasistatic``: ``solve_quasistatic``, bracketing, Brent's root, the saddle check;
-- ``relaxed``: the relaxed states along the path with their cache (FIRE at each box);
+- ``quasistatic``: ``solve_quasistatic``, bracketing, Brent's root, equilibrium and saddle
+  checks, contact equilibria;
+- ``relaxed``: the relaxed states along the path with their cache and the warm start;
+- ``newton``, ``hessian``: the relaxation (Newton in the metric of a sparse approximate
+  Hessian), which holds pairs in the stiff core;
+- ``contact``: the field of the first contact;
 - ``path``: the constant-volume tetragonal path (stretch, start, contact limits);
-- ``stability``: the fastest mode (time step) and the lowest curvature at a balance point;
-- ``result``: ``StrainResult`` and the ``Recorder`` every solver builds it with.
+- ``stability``: the fastest mode (time step) and the lowest curvature at a balance point
+  (Bloch blocks on perfect lattices, Lanczos otherwise);
+- ``budget``: the per-solve budget and the smallest meaningful precisions;
+- ``result``: ``StrainResult`` and the ``Recorder`` every solver builds it with (strain NaN
+  unless the status is an equilibrium).
 
-A new solver is a module with a ``solve_<name>(model, **options) -> StrainResult`` that uses
-``Recorder`` and the shared pieces, and one entry in ``SOLVERS``.
+A new solver (an orthorhombic relaxation, ``linear``) is a module with a
+``solve_<name>(model, **options) -> StrainResult`` that uses ``Recorder`` (counted,
+budget-checked force functions; the result), the shared pieces, and one entry in ``SOLVERS``.
 
 Never a silent NaN or overlap: every outcome has a status from ``STATUSES``
 (``kernel.constants.SOLVER_STATUSES``) and a message that says what happened; exceptions from the

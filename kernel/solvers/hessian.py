@@ -11,10 +11,10 @@ that factor or better per step.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sparse
 from scipy.spatial import cKDTree
 
 from kernel import core
+from kernel.springs import pair_stiffness_matrix
 from kernel.space import minimum_image, wrap
 
 __all__ = ["approximate_hessian", "close_pairs", "R_NEAR"]
@@ -31,19 +31,6 @@ def close_pairs(positions, box, r):
         return np.zeros((0, 2), np.int64), np.zeros((0, 3))
     d = minimum_image(x[pairs[:, 0]] - x[pairs[:, 1]], box)
     return pairs.astype(np.int64), d
-
-
-def _assemble(pairs, blocks, n):
-    """Sparse (3N,3N) sum over pairs of the block pattern [[B, -B], [-B, B]]."""
-    i3 = 3 * pairs[:, 0][:, None] + np.arange(3)[None, :]
-    j3 = 3 * pairs[:, 1][:, None] + np.arange(3)[None, :]
-    rows, cols, vals = [], [], []
-    for ri, ci, sgn in ((i3, i3, 1.0), (j3, j3, 1.0), (i3, j3, -1.0), (j3, i3, -1.0)):
-        rows.append(np.repeat(ri, 3, axis=1).reshape(-1))
-        cols.append(np.tile(ci, (1, 3)).reshape(-1))
-        vals.append(sgn * blocks.reshape(-1))
-    return sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                             shape=(3 * n, 3 * n))
 
 
 def _central_blocks(d, u2, u1_over_r):
@@ -79,7 +66,7 @@ def approximate_hessian(model, positions, box):
     bonds = np.asarray(model.bonds, np.int64)
     d = minimum_image(x[bonds[:, 0]] - x[bonds[:, 1]], box)
     r = np.sqrt(np.sum(d * d, axis=1))
-    H = _assemble(bonds, _central_blocks(d, np.full(len(r), model.chi),
+    H = pair_stiffness_matrix(bonds, _central_blocks(d, np.full(len(r), model.chi),
                                          model.chi * (r - model.rest) / r), n)
     pairs, dp = close_pairs(x, box, max(R_NEAR * model.sigma, model.core.r_cut))
     if len(pairs):
@@ -89,8 +76,8 @@ def approximate_hessian(model, positions, box):
             rc = rp[inner]
             k = core.contact_stiffness(rc, params=model.core)
             f = core.pair_force(rc, params=model.core)          # -U'
-            H = H + _assemble(pairs[inner], _central_blocks(dp[inner], k, -f / rc), n)
+            H = H + pair_stiffness_matrix(pairs[inner], _central_blocks(dp[inner], k, -f / rc), n)
         if model.electrostatics:
             a = model.prefactor * model.mu[pairs[:, 0]] * model.mu[pairs[:, 1]]
-            H = H + _assemble(pairs, dipole_pair_blocks(dp, a), n)
+            H = H + pair_stiffness_matrix(pairs, dipole_pair_blocks(dp, a), n)
     return H.tocsr()

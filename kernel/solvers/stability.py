@@ -1,12 +1,15 @@
-"""Stability checks shared by the solvers: the fastest mode (time step and FIRE step) and the
-lowest curvature of the energy at a balance point (is it a minimum or a saddle?).
+"""Stability checks shared by the solvers: the fastest mode (time step) and the lowest
+curvature of the energy at a balance point (is it a minimum or a saddle?).
 
 - ``stiffest_frequency``: omega_max^2 = 2 max_i (sum of spring constants at i)/m
   + 2 (24 prefactor mu^2 / r_min^5)/m (head-to-tail curvature at the closest pair; factor 2:
   reduced mass) + 2 k_core(r_min)/m if a pair is inside the core skin (factor 2 in the spring
   part: Gershgorin bound of the network Hessian). Safe: omega_max dt <= SAFE_OMEGA_DT = 0.5
   (about 13 steps per shortest period).
-- ``lowest_curvature``: Lanczos (scipy eigsh) on finite-difference Hessian-vector products.
+- ``lattice_lowest_curvature``: exact on a perfect Bravais lattice from 3 force calls (Bloch
+  blocks of the block-circulant Hessian);
+- ``lowest_curvature``: Lanczos (scipy eigsh) on finite-difference Hessian-vector products
+  (about 80 force calls at N = 1024), for any configuration.
 """
 from __future__ import annotations
 
