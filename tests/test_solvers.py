@@ -35,16 +35,54 @@ def _model(kind="sc", *, E=100e6, Y=1e5, boundary="tinfoil", ell=1.0, n_cells=3,
                           accuracy=accuracy)
 
 
+def _spy_on_electrostatics(monkeypatch):
+    """Record every entry into the force field's electrostatics: the Ewald/PME parameter
+    tuning (``EwaldTuner.params``) and the dispatch all dipolar sums go through
+    (``kernel.dipolar``: dipolar, field_z, tune). The spies call through, so a solve with a
+    field still works (and shows that they fire)."""
+    calls = []
+    tuner_params = ff.EwaldTuner.params
+
+    def spy_params(self, box):
+        calls.append("EwaldTuner.params")
+        return tuner_params(self, box)
+
+    def spy(name, fn):
+        def wrapper(*a, **k):
+            calls.append(name)
+            return fn(*a, **k)
+        return wrapper
+
+    monkeypatch.setattr(ff.EwaldTuner, "params", spy_params)
+    for name in ("dipolar", "field_z", "tune"):
+        monkeypatch.setattr(dipolar, name, spy(name, getattr(dipolar, name)))
+    return calls
+
+
+MD_SHORT = dict(dt="auto", temperature=5.0, t_equil=4 * 380e-12, t_gather=2 * 380e-12,
+                max_cycles=1)
+
+
 @pytest.mark.parametrize("method", ["quasistatic", "md"])
 def test_zero_field_gives_exactly_zero_strain_without_electrostatics(method, monkeypatch):
-    def boom(*a, **k):
-        raise AssertionError("Ewald called at E = 0")
-
-    for name in ("dipolar", "field_z", "tune"):    # the dispatch all electrostatics goes through
-        monkeypatch.setattr(dipolar, name, boom)
-    r = solvers.solve_strain(_model("bcc", E=0.0, delta=0.3), method=method)
+    calls = _spy_on_electrostatics(monkeypatch)
+    opts = MD_SHORT if method == "md" else {}
+    r = solvers.solve_strain(_model("bcc", E=0.0, delta=0.3), method=method, **opts)
     assert r.strain == 0.0 and r.status == "converged" and r.U_el == 0.0
     assert r.n_force_evals == 1 and r.force_rms_error == 0.0
+    assert calls == []
+
+
+@pytest.mark.parametrize("method", ["quasistatic", "md"])
+def test_the_electrostatics_spies_fire_with_a_field(method, monkeypatch):
+    # the same spies on the same (N = 54, SPME) model with a field: both are entered, so the
+    # E = 0 test above would fail if electrostatics were computed there
+    calls = _spy_on_electrostatics(monkeypatch)
+    opts = MD_SHORT if method == "md" else {}
+    r = solvers.solve_strain(_model("bcc", E=100e6, delta=0.3, accuracy=1e-4), method=method,
+                             **opts)
+    assert r.U_el != 0.0 and r.status != "failed", r.message
+    assert "EwaldTuner.params" in calls and "dipolar" in calls
 
 
 def test_field_switched_off_returns_to_the_start():
@@ -101,7 +139,7 @@ def test_linear_response_matches_energy_derivative(kind, ell, boundary):
     predicted = -1.5 * ell * rho * dU / m.Y_MD
     r = solvers.solve_quasistatic(m, strain_tol=1e-4 * abs(predicted))
     assert r.status == "converged", r.message
-    assert r.details["n_fire_steps"] == 0          # perfect lattice: balanced by symmetry
+    assert r.details["n_relax_steps"] == 0         # perfect lattice: balanced by symmetry
     assert_allclose(r.strain, predicted, rtol=0.01)
 
 
@@ -192,7 +230,7 @@ def test_field_far_beyond_clamping_is_reported():
     # Y = 10 Pa at 250 MV/m: the linear strain estimate is about -10 (impossible): the dipolar
     # attraction wins; the quasistatic solver must say so instead of returning a number
     r = solvers.solve_quasistatic(_model("sc", E=250e6, Y=10.0, accuracy=1e-3))
-    assert r.status == "clamped", r.message
+    assert r.status == "clamped" and math.isnan(r.strain), r.message
     r = solvers.solve_md(_model("sc", E=250e6, Y=10.0, accuracy=1e-3), dt="auto",
                          temperature=5.0, t_equil=10 * 380e-12, t_gather=5 * 380e-12, s=0.1,
                          max_cycles=20)
@@ -208,6 +246,7 @@ def test_lattice_saddle_beyond_clamping_collapses_into_contact():
     ec = theory.critical_field(eps_p=100.0, eps_m=2.0, Y=1e5, rp_reduced=rp)
     r = solvers.solve_quasistatic(_model("bcc", E=8 * ec, boundary="vacuum-box", accuracy=1e-4))
     assert r.status == "clamped" and "saddle" in r.message, r.message
+    assert math.isnan(r.strain) and "runs away" in r.message
     r = solvers.solve_quasistatic(_model("bcc", E=ec, boundary="vacuum-box", accuracy=1e-4))
     assert r.status == "converged" and "lowest curvature" in r.message
 

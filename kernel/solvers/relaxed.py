@@ -1,0 +1,176 @@
+"""Relaxed states along the tetragonal path, cached by the box parameter lam.
+
+``RelaxedPath.state(lam)`` relaxes the positions at the box lam (``newton``; skipped when the max
+force is already below tolerance, as on a perfect lattice, which is balanced by symmetry) and
+returns the relaxed positions, the evaluation, g(lam) = P_z - P_xy [Pa] and the Ewald
+parameters. Pairs pulled into contact are held by the repulsive core: the relaxed state is then
+the constrained equilibrium (``ev.core_info.n_contacts`` > 0). Only a pair pressed beyond
+CORE_FORCE_LIMIT (the range the core was built for) raises ``RelaxedIntoContact``: the collapse
+runs away (dipolar clamping, Appendix A).
+
+Each relaxation starts from the nearest cached state mapped affinely to the new box (the start
+itself for the first one), plus the warm start: ``initial_displacement`` (N,3) [m] added to the
+first relaxation's start, or a callable ``initial_displacement(box) -> (N,3)`` whose value is
+added to the first start and whose change u(box) - u(box_near) is added to every later one
+(e.g. the linear response u = K^+ (F_dip - eps f), whose eps-dependence is the non-affine
+relaxation under the stretch).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from kernel import core
+from kernel.forcefield import pressure_tensor
+from kernel.space import stretched_box, wrap
+
+from .newton import gap_scale, newton_minimize
+from .path import stretch
+from .result import pressure_difference
+
+__all__ = ["RelaxedState", "RelaxedPath", "AffineOverlap", "RelaxedIntoContact", "contact_stop",
+           "CORE_FORCE_LIMIT"]
+
+CORE_FORCE_LIMIT = 10.0
+"""Largest pair force the core holds, in units of its force scale F_c: ``forcefield.build_model``
+chooses F_c so that pairs pressed by up to 10 F_c keep a gap above 0.83 of the skin. A pair
+pressed harder is beyond what the model's hard spheres are built for: the collapse runs away."""
+
+
+class AffineOverlap(Exception):
+    """The affinely stretched configuration overlaps: a box beyond contact. args: (lam,)."""
+
+
+class RelaxedIntoContact(Exception):
+    """Relaxation at a box pulled pairs into the core: dipolar clamping. args: (lam, CoreInfo)."""
+
+
+class RelaxedState(NamedTuple):
+    """positions (N,3) [m], evaluation, dP = P_z - P_xy [Pa], Ewald parameters."""
+
+    positions: np.ndarray
+    ev: object
+    dP: float
+    params: object
+
+
+def contact_stop(x, aux):
+    """Relaxation stop function: ends it when a pair is inside the core's skin."""
+    ci = aux.core_info
+    if ci.n_contacts > 0:
+        return f"{ci.n_contacts} pair(s) reached the core"
+    return None
+
+
+def core_overloaded(model, ci):
+    """The largest core pair force over F_c when it exceeds CORE_FORCE_LIMIT, else None."""
+    if ci.n_contacts == 0 or ci.n_overlaps > 0:
+        return math.inf if ci.n_overlaps > 0 else None
+    ratio = float(core.pair_force(ci.min_distance, params=model.core)) / model.core.force_scale
+    return ratio if ratio > CORE_FORCE_LIMIT else None
+
+
+class RelaxedPath:
+    """Relaxed states of ``model`` along the path (see module docstring).
+
+    lam_start, x_start : the start (positions [m] at the box lam_start); tuner : EwaldTuner;
+    rec : the solve's Recorder (counted, budget-checked force functions); f_tol [N],
+    max_steps : Newton steps per relaxation; initial_displacement : the warm start (module doc).
+    ``states`` lam -> RelaxedState; ``visited`` (lam, dP, n_contacts) in the order computed;
+    ``n_relax`` Newton steps in all; ``last_relax`` the last relaxation (None if none ran).
+    """
+
+    def __init__(self, model, *, lam_start, x_start, tuner, rec, f_tol, max_steps,
+                 initial_displacement=None):
+        self.model = model
+        self.lam_start = lam_start
+        self.x_start = x_start
+        self.tuner = tuner
+        self.rec = rec
+        self.f_tol = f_tol
+        self.max_steps = max_steps
+        self.initial_displacement = initial_displacement
+        self.states: dict[float, RelaxedState] = {}
+        self.visited: list[tuple[float, float, int]] = []
+        self.n_relax = 0
+        self.last_relax = None
+        self.check_calls = 0     # force calls of the stability check
+
+    def _warm(self, box):
+        u = self.initial_displacement
+        if u is None:
+            return 0.0
+        u = np.asarray(u(box) if callable(u) else u, float)
+        if u.shape != self.x_start.shape:
+            raise ValueError(f"initial_displacement must have shape {self.x_start.shape} [m], "
+                             f"got {u.shape}")
+        return u
+
+    def box(self, lam):
+        return stretched_box(self.model.box0, lam)
+
+    def _affine_start(self, lam, box):
+        if self.states:
+            near = min(self.states, key=lambda q: abs(q - lam))
+            x0 = self.states[near].positions * stretch(lam / near)
+            if callable(self.initial_displacement):
+                x0 = self._capped(x0, self._warm(box) - self._warm(self.box(near)), box)
+        else:
+            x0 = self._capped(self.x_start * stretch(lam / self.lam_start), self._warm(box), box)
+        return wrap(x0, box)
+
+    def _capped(self, x, u, box):
+        """x + s u with s <= 1 halved until no close pair comes closer than half the core's
+        skin (a linear displacement beyond the first-contact field would overlap pairs)."""
+        if np.isscalar(u):
+            return x
+        m = self.model
+        reach = 2.0 * float(np.sqrt(np.max(np.sum(u * u, axis=1)))) + m.core.r_cut - m.sigma
+        return x + gap_scale(wrap(x, box), u, box, m.sigma, reach, floor=m.core.r_cut - m.sigma) * u
+
+    def relax(self, ffn, x0, box, stop_fn=None, model=None):
+        """Newton relaxation from x0 at ``box`` until max |F| < f_tol (pairs in contact are
+        held by the core)."""
+        res = newton_minimize(ffn, x0, model=self.model if model is None else model, box=box,
+                              f_tol=self.f_tol, max_iter=self.max_steps,
+                              shift_fn=lambda p: wrap(p, box), stop_fn=stop_fn)
+        self.n_relax += res.n_iter
+        return res
+
+    def state(self, lam) -> RelaxedState:
+        if lam in self.states:
+            return self.states[lam]
+        box = self.box(lam)
+        x0 = self._affine_start(lam, box)
+        params = self.tuner.params(box)
+        ffn = self.rec.force_function(box, params)
+        e, f, ev = ffn(x0)
+        fmax = float(np.sqrt(np.max(np.sum(f * f, axis=1))))
+        if ev.core_info.n_overlaps > 0:
+            raise AffineOverlap(lam)     # the affine map of the nearest relaxed state overlaps
+        if not (math.isfinite(e) and math.isfinite(fmax)):
+            raise FloatingPointError(f"non-finite energy or force at lam = {lam!r}")
+        x = x0
+        if fmax >= self.f_tol:   # a perfect lattice is balanced by symmetry: no relaxation
+            res = self.relax(ffn, x0, box)
+            self.rec.counter[0] -= 1  # the relaxation re-evaluates x0 (counted twice otherwise)
+            if core_overloaded(self.model, res.aux.core_info) is not None:
+                st = RelaxedState(res.positions, res.aux,
+                                  pressure_difference(pressure_tensor(res.aux, box)), params)
+                self.states[lam] = st
+                self.visited.append((lam, st.dP, res.aux.core_info.n_contacts))
+                raise RelaxedIntoContact(lam, res.aux.core_info)
+            if not res.converged and not math.isfinite(res.max_force):
+                raise FloatingPointError(f"relaxation at lam = {lam!r}: {res.message}")
+            x, ev = res.positions, res.aux
+            self.last_relax = res
+        st = RelaxedState(x, ev, pressure_difference(pressure_tensor(ev, box)), params)
+        self.states[lam] = st
+        self.visited.append((lam, st.dP, ev.core_info.n_contacts))
+        return st
+
+    def g(self, lam) -> float:
+        """P_z - P_xy [Pa] of the relaxed state at lam."""
+        return self.state(lam).dP
