@@ -53,13 +53,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kernel import demag, springs
+from kernel import springs
 from kernel.constants import BOUNDARIES
+from kernel.dipolar import depolarisation_factor
 from kernel.forcefield import EwaldTuner, Model, evaluate
 from kernel.harmonic import network_response
 
-__all__ = ["LinearResult", "linear_strain", "linear_strain_boundaries", "VIRIAL_ERROR_FACTOR",
-           "RELAXATION_ERROR_FACTOR"]
+__all__ = ["LinearResult", "linear_strain", "linear_strain_boundaries", "warm_start",
+           "VIRIAL_ERROR_FACTOR", "RELAXATION_ERROR_FACTOR"]
 
 VIRIAL_ERROR_FACTOR = 15.0
 """Estimated error of the dipolar W / V = -(P_z - P_xy)_dip in units of accuracy x prefactor
@@ -141,17 +142,29 @@ def linear_strain_boundaries(model: Model, *, boundaries=BOUNDARIES,
     return _linear(model, boundaries, displacements)
 
 
+def warm_start(model: Model):
+    """The linear-response displacement field as a function of the box on the tetragonal path,
+    ``u(box) = K^+ F - eps(box) x_f`` [m] with eps = L_z / L_z0 - 1 (u measured from the affine
+    image of the start, as ``solvers.solve_quasistatic(initial_displacement=...)`` takes it), or
+    None when there is nothing to relax (no dipoles) or the start is no expansion point."""
+    if not model.electrostatics:
+        return None
+    try:
+        res = linear_strain(model)
+    except ValueError:
+        return None
+    xf = network_response(model.positions0, model.box0, model.bonds, model.rest).relaxation
+    u_lin, e_lin, lz0 = res.displacements, res.strain, float(model.box0[2])
+    return lambda box: u_lin + (e_lin - (float(box[2]) / lz0 - 1.0)) * xf
+
+
 # ----------------------------------------------------------------------------------------------
 
 def _surface_strain_derivative(box, boundary):
     """dD_z/d eps [1] of a boundary's depolarising factor along the constant-volume path
     (d box/d eps = (-L_x/2, -L_y/2, L_z)); 0 for tin-foil and the fixed shapes."""
     path = np.asarray(box, float) * np.array([-0.5, -0.5, 1.0])
-    if boundary == "vacuum-box":
-        return float(demag.prism_demag_z_grad(*box) @ path)
-    if boundary == "vacuum-box-center":
-        return float(demag.prism_center_depol_z_grad(*box) @ path)
-    return 0.0
+    return float(depolarisation_factor(box, boundary)[1] @ path)
 
 
 def _aniso(w):
@@ -236,6 +249,8 @@ def _linear(model, boundaries, displacements):
         if u_f is not None:
             u = u_f / chi - strain * xf
         details = {"W_dip": w, "f_K_F": coupling_term, "V_Y_relaxed": vy,
+                   "U_el": (ev.U_el + surface * (depolarisation_factor(box, b)[0]
+                                                 - depolarisation_factor(box, model.boundary)[0])) / n,
                    "err_virial_ewald": err_w_ewald / vy, "err_relax_ewald": err_relax_ewald / vy,
                    "err_relax_cg": err_relax_cg / vy, "err_modulus_rel": err_modulus / vy,
                    "cg_iterations_relaxation": net.cg_iterations,

@@ -50,7 +50,7 @@ from kernel.constants import BOUNDARIES, CLOSE_PACKING, GAMMA, LATTICES, RANDOM_
 
 from .errors import CampaignError
 
-METHODS = ("quasistatic", "md")
+METHODS = ("quasistatic", "md", "linear")
 
 # Largest volume fraction each structure can hold (the kernel's close packing and random limit).
 ETA_MAX = {**CLOSE_PACKING, "random": RANDOM_ETA_MAX}
@@ -226,9 +226,12 @@ PARAMS: dict[str, ParamSpec] = _specs(
     ParamSpec("boundary", "vacuum-box", _choice(BOUNDARIES), "1",
               "electrostatic boundary condition",
               "DESIGN.md section 5 example: the box-shaped vacuum sample a direct sum over "
-              "image blocks (the paper's check) converges to"),
+              "image blocks (the paper's check) converges to",
+              scenes=("energy", "strain", "trajectory", "theory", "convergence")),
     ParamSpec("method", "quasistatic", _choice(METHODS), "1", "strain solver",
-              "DESIGN.md section 4: the fast path; md is the paper's Appendix B protocol"),
+              "DESIGN.md section 4: the fast path; md is the paper's Appendix B protocol; "
+              "linear the exact small-field limit",
+              scenes=("energy", "strain", "trajectory", "theory", "convergence")),
     ParamSpec("induction", False, _boolean, "1", "mutual induction of dipoles (eqn 14 sum)",
               "DESIGN.md section 3: off unless asked (paper eqn 20 estimate: weak)"),
     ParamSpec("accuracy", 1e-5, _number(gt=0, lt=1), "1",
@@ -264,7 +267,7 @@ PARAMS: dict[str, ParamSpec] = _specs(
               scenes=("convergence",)),
 )
 
-SCENE_NAMES = ("energy", "strain", "trajectory", "theory", "convergence")
+SCENE_NAMES = ("energy", "strain", "trajectory", "theory", "convergence", "linear")
 
 
 def schema_table() -> str:

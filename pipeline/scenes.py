@@ -6,7 +6,7 @@ A scene's ``run(params) -> dict`` takes the FULL parameter set of one task (SI u
     {"outputs": {variable: scalar or 1-D array},   # names/units in pipeline.store.VARIABLES
      "coords": {dim: 1-D array},                   # extra dims, e.g. "time" for trajectories
      "dims": {variable: (dim, ...)},               # extra dims of the array outputs
-     "status": "converged" | "not-converged" | "clamped" | "unstable" | "skipped",
+     "status": one of kernel.constants.TASK_STATUSES,
      "message": str}
 
 A scene computes only what its outputs need (DESIGN.md section 2): ``energy`` never builds
@@ -25,12 +25,16 @@ Scenes:
   (plain Ewald with exact erfc at ``reference_accuracy``), next to the measured time per force
   evaluation [s] and the estimated error. A campaign puts ``accuracy`` on a grid axis to get the
   error-vs-time curve as a cube.
-- ``strain``, ``trajectory``: the strain solvers (``kernel.forcefield``/``kernel.solvers``).
+- ``strain``, ``trajectory``: the strain solvers (``kernel.forcefield``/``kernel.solvers``), or
+  with ``method: linear`` the exact small-field limit (``kernel.linear``).
+- ``linear``: the linear-response strain coefficient Sigma/E^2 for every boundary convention at
+  once (one dipolar evaluation and one CG solve per structure; an extra dim ``boundary``).
 - ``theory``: closed forms of ``kernel.theory`` only.
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -97,6 +101,13 @@ def dipoles_of(params: dict, n: int):
     return np.full(n, float(mu0)), float(dipoles.prefactor(params["eps_m"]))
 
 
+def _no_dipoles(params: dict) -> str:
+    """Why a task has no dipoles (E = 0, or particles as polarisable as the matrix)."""
+    if params["E"] == 0:
+        return "E = 0: no dipoles"
+    return "eps_p = eps_m: the particles carry no dipole (beta = 0, eqn 15)"
+
+
 def _tuned(box, n, mu, *, accuracy, prefactor, method="auto"):
     """Dipolar parameters at ``accuracy`` (``dipolar.tune``; "auto": the production method)."""
     from kernel import dipolar
@@ -127,11 +138,11 @@ def energy(params: dict) -> dict:
     from kernel import dipolar
     s = structure(params)
     n = len(s.positions)
-    if params["E"] == 0:
+    mu, pref = dipoles_of(params, n)
+    if not np.any(mu):
         zero = {"U_el": 0.0, "P_z": 0.0, "P_xy": 0.0, "mu": 0.0, "force_rms_error": 0.0,
                 "n_force_evals": 0.0}
-        return {"outputs": zero, "status": "converged", "message": "E = 0: no dipoles"}
-    mu, pref = dipoles_of(params, n)
+        return {"outputs": zero, "status": "converged", "message": _no_dipoles(params)}
     message = ""
     ep = _tuned(s.box, n, mu, accuracy=params["accuracy"], prefactor=pref)
     status = "converged"
@@ -184,11 +195,12 @@ def convergence(params: dict) -> dict:
     with exact erfc at ``reference_accuracy``, and the median wall time of one force evaluation
     (3 repeats) at ``accuracy``."""
     from kernel import dipolar
-    if params["E"] == 0:
-        raise ValueError("the convergence scene needs E > 0 (no dipoles at E = 0)")
     s = structure(params)
     n = len(s.positions)
     mu, pref = dipoles_of(params, n)
+    if not np.any(mu):
+        raise ValueError(f"the convergence scene needs E > 0 and eps_p != eps_m "
+                         f"({_no_dipoles(params)})")
     ep = _tuned(s.box, n, mu, accuracy=params["accuracy"], prefactor=pref)
     ref = dataclasses.replace(_tuned(s.box, n, mu, accuracy=params["reference_accuracy"],
                                      prefactor=pref, method="ewald"), exact=True)
@@ -211,23 +223,39 @@ def convergence(params: dict) -> dict:
 # --- strain (the solvers of kernel.solvers) -------------------------------------------------
 
 _STRAIN_OUTPUTS = ("strain", "strain_err", "P_z", "P_xy", "U_el", "chi", "Y_MD", "mu",
-                   "force_rms_error", "n_force_evals", "strain_maxwell")
+                   "force_rms_error", "n_force_evals", "n_contacts", "E_first_contact",
+                   "strain_maxwell")
+
+QUASISTATIC_MAX_FORCE_EVALS = 2000
+"""The quasi-static solver's own limit (``solve_quasistatic``): a task budget above it does not
+let a stuck root search run on."""
+
+
+def _budget(params: dict, method: str) -> dict:
+    """The task budget (campaign parameters max_force_evals, max_task_seconds)."""
+    evals = params.get("max_force_evals")
+    if method == "quasistatic":
+        evals = min(evals, QUASISTATIC_MAX_FORCE_EVALS) if evals else QUASISTATIC_MAX_FORCE_EVALS
+    return {"max_force_evals": None if evals is None else int(evals),
+            "max_seconds": params.get("max_task_seconds")}
 
 
 def _solver_options(params: dict, *, record: bool) -> dict:
     """The kernel.solvers options of a task (only those of its method)."""
+    budget = _budget(params, params["method"])
     if params["method"] == "md":
         return {"dt": params["dt"], "temperature": params["temperature"],
                 "t_equil": params["t_equil"], "t_gather": params["t_gather"], "s": params["s"],
                 "max_cycles": int(params["max_cycles"]), "refine_s": bool(params["refine_s"]),
-                "seed": int(params["seed"]), "record": record}
-    return {"strain_tol": params["strain_tol"], "record": False}
+                "seed": int(params["seed"]), "record": record, **budget}
+    return {"strain_tol": params["strain_tol"], "record": False, **budget}
 
 
-def _model(params: dict, s):
+def _model(params: dict, s, *, boundary=None):
     from kernel import forcefield
     return forcefield.build_model(s, E=params["E"], Y=params["Y"], eps_p=params["eps_p"],
-                                  eps_m=params["eps_m"], boundary=params["boundary"],
+                                  eps_m=params["eps_m"],
+                                  boundary=boundary or params["boundary"],
                                   accuracy=params["accuracy"], induction=params["induction"],
                                   density=params["density"])
 
@@ -240,11 +268,45 @@ def _maxwell_strain(params: dict) -> float:
     return -float(coef) * params["E"] ** 2
 
 
-def _strain_outputs(res, params) -> dict:
-    out = {name: float(getattr(res, name)) for name in _STRAIN_OUTPUTS[:-1]}
-    out["strain_maxwell"] = _maxwell_strain(params)
-    out["wall_time"] = float(res.wall_time)
+def _strain_outputs(res) -> dict:
+    return {name: float(getattr(res, name)) for name in _STRAIN_OUTPUTS[:-1]}
+
+
+_LINEAR_PARTS = ("strain_coefficient", "strain_coefficient_err", "strain_frozen",
+                 "strain_frozen_err", "strain_relaxation", "strain_relaxation_err", "dP_dip")
+
+
+def _linear_outputs(res, model) -> dict:
+    """Outputs of one ``kernel.linear.LinearResult`` (P_z and P_xy are not solved for: NaN)."""
+    out = {name: float(getattr(res, name)) for name in _LINEAR_PARTS}
+    out.update(strain=res.strain, strain_err=res.strain_err, P_z=float("nan"),
+               P_xy=float("nan"), U_el=float(res.details.get("U_el", 0.0)), chi=model.chi,
+               Y_MD=model.Y_MD, Y_relaxed=res.Y_relaxed, mu=model.mu_rms,
+               force_rms_error=res.force_rms_error, n_force_evals=float(res.n_force_evals),
+               cg_iterations=float(res.cg_iterations), n_contacts=0.0,
+               E_first_contact=float("nan"))
     return out
+
+
+def _solve(params: dict, s, *, record: bool):
+    """(result, outputs, wall time [s]) of a strain task with its method; the quasi-static
+    relaxations of a structure that needs them start from the linear-response displacement
+    (``kernel.linear.warm_start``)."""
+    from kernel import linear, solvers
+    t0 = time.perf_counter()
+    model = _model(params, s)
+    if params["method"] == "linear":
+        res = linear.linear_strain(model)
+        outputs = _linear_outputs(res, model)
+    else:
+        options = _solver_options(params, record=record)
+        if params["method"] == "quasistatic" and (s.kind == "random" or s.delta > 0):
+            options["initial_displacement"] = linear.warm_start(model)
+        res = solvers.solve_strain(model, method=params["method"], **options)
+        outputs = _strain_outputs(res)
+    outputs["strain_maxwell"] = _maxwell_strain(params)
+    outputs["wall_time"] = time.perf_counter() - t0    # the model build (chi calibration) too
+    return res, outputs
 
 
 def _positions(s, res) -> tuple[dict, dict, dict]:
@@ -271,17 +333,58 @@ def _tiny_strain(params: dict) -> dict:
 def strain(params: dict) -> dict:
     """Strain at the balance point P_z = P_xy (eqn 46) with the task's method, plus the
     start and final configurations when ``keep_positions`` is set. E = 0 needs no electrostatics (strain 0: kernel.solvers)."""
-    from kernel import solvers
     s = structure(params)
-    res = solvers.solve_strain(_model(params, s), method=params["method"],
-                               **_solver_options(params, record=False))
-    outputs = _strain_outputs(res, params)
+    res, outputs = _solve(params, s, record=False)
     dims, coords = {}, {}
-    if params["keep_positions"]:  # only Fig. 4 draws them: N x 6 numbers per task otherwise
+    if params["keep_positions"] and params["method"] != "linear":  # only Fig. 4 draws them: N x 6 numbers per task otherwise
         pos, dims, coords = _positions(s, res)
         outputs.update(pos)
     return {"outputs": outputs, "dims": dims, "coords": coords, "status": res.status,
             "message": res.message}
+
+
+# --- linear (every boundary convention from one structure) ----------------------------------
+
+_PER_BOUNDARY = ("strain_coefficient", "strain_coefficient_err", "strain_coefficient_frozen",
+                 "strain_coefficient_relaxation", "strain", "strain_err", "dP_dip", "U_el")
+
+
+@register("linear", outputs=_PER_BOUNDARY + ("Y_relaxed", "chi", "Y_MD", "mu",
+                                             "force_rms_error", "n_force_evals",
+                                             "cg_iterations"), tiny=_tiny_size)
+def linear_scene(params: dict) -> dict:
+    """Linear-response strain (``kernel.linear.linear_strain_boundaries``) of one structure for
+    every boundary convention (dim ``boundary``): the coefficient Sigma/E^2 [m^2/V^2] with its
+    frozen-structure and relaxation parts, and the strain at the task's E. One dipolar
+    evaluation and one CG solve; the conventions differ only by the surface term's shape
+    derivative."""
+    from kernel import linear
+    from kernel.constants import BOUNDARIES
+    if params["induction"]:
+        raise ValueError("the linear scene computes every boundary from one set of dipoles; "
+                         "with induction the dipoles depend on the boundary: use the strain "
+                         "scene with method: linear and a boundary axis")
+    t0 = time.perf_counter()
+    s = structure(params)
+    model = _model(params, s, boundary="tinfoil")
+    results = linear.linear_strain_boundaries(model, displacements=False)
+    e2 = params["E"] ** 2 if params["E"] else float("nan")
+    rows = [results[b] for b in BOUNDARIES]
+    per = {"strain_coefficient": [r.strain_coefficient for r in rows],
+           "strain_coefficient_err": [r.strain_coefficient_err for r in rows],
+           "strain_coefficient_frozen": [r.strain_frozen / e2 for r in rows],
+           "strain_coefficient_relaxation": [r.strain_relaxation / e2 for r in rows],
+           "strain": [r.strain for r in rows], "strain_err": [r.strain_err for r in rows],
+           "dP_dip": [r.dP_dip for r in rows],
+           "U_el": [float(r.details.get("U_el", 0.0)) for r in rows]}
+    r = results["tinfoil"]
+    outputs = {k: np.asarray(v, float) for k, v in per.items()}
+    outputs.update(Y_relaxed=r.Y_relaxed, chi=model.chi, Y_MD=model.Y_MD, mu=model.mu_rms,
+                   force_rms_error=r.force_rms_error, n_force_evals=float(r.n_force_evals),
+                   cg_iterations=float(r.cg_iterations), wall_time=time.perf_counter() - t0)
+    return {"outputs": outputs, "dims": {k: ("boundary",) for k in per},
+            "coords": {"boundary": np.array(BOUNDARIES, dtype=object)}, "status": r.status,
+            "message": r.message}
 
 
 # --- trajectory (the md time series of the Appendix B protocol) ------------------------------
@@ -301,14 +404,11 @@ def _blocks(x: np.ndarray, m: int) -> np.ndarray:
 def trajectory(params: dict) -> dict:
     """The md protocol with its time series: P_z_t, P_xy_t, strain_t (dim ``time``, block
     averages of at most MAX_TIME_POINTS points) and cycle_strain, cycle_dP (dim ``cycle``)."""
-    from kernel import solvers
     if params["method"] != "md":
-        raise ValueError("the trajectory scene needs method: md (the quasistatic solver has "
-                         "no time)")
+        raise ValueError("the trajectory scene needs method: md (the quasistatic and linear "
+                         "methods have no time)")
     s = structure(params)
-    res = solvers.solve_strain(_model(params, s), method="md",
-                               **_solver_options(params, record=True))
-    outputs = _strain_outputs(res, params)
+    res, outputs = _solve(params, s, record=True)
     dims, coords = {}, {}
     ser = res.series or {}
     if len(ser.get("time", ())):
@@ -341,18 +441,30 @@ def theory_scene(params: dict) -> dict:
     r_p = float(lattice.lattice_constant(kind, eta=params["eta"], sigma=params["sigma"]))
     common = {"eps_p": params["eps_p"], "eps_m": params["eps_m"]}
     mu = float(dipoles.dipole_moment(params["E"], sigma=params["sigma"], **common))
+    notes = []
+    if mu == 0:   # psi = E_elastic / V_ij is infinite without dipoles: nothing can clamp
+        A = math.inf
+        notes.append(f"A is infinite ({_no_dipoles(params)}: no dipolar attraction)")
+    else:
+        A = float(theory.stability_A(E=params["E"], sigma=params["sigma"], Y=params["Y"],
+                                     r_p=r_p, **common))
+    if mu == 0:
+        gamma = 0.0
+    elif params["temperature"] > 0:
+        gamma = float(theory.coupling_lattice(mu=mu, eps_m=params["eps_m"], r_p=r_p,
+                                              temperature=params["temperature"]))
+    else:
+        gamma = math.inf
+        notes.append("Gamma is infinite at T = 0 (no thermal energy)")
     out = {
         "strain_maxwell": _maxwell_strain(params),
         "eps_eff": float(theory.effective_permittivity(eta=params["eta"], **common)),
         "Y_eff": float(theory.composite_modulus(Y=params["Y"], eta=params["eta"])),
         "r_p": r_p, "mu": mu,
-        "A": float(theory.stability_A(E=params["E"], sigma=params["sigma"], Y=params["Y"],
-                                      r_p=r_p, **common)),
+        "A": A,
         "E_c": float(theory.critical_field(Y=params["Y"], rp_reduced=r_p / params["sigma"],
                                            **common)),
-        "Gamma": (float(theory.coupling_lattice(mu=mu, eps_m=params["eps_m"], r_p=r_p,
-                                                temperature=params["temperature"]))
-                  if params["temperature"] > 0 and mu > 0 else float("nan")),
+        "Gamma": gamma,
         "n_force_evals": 0.0,
     }
-    return {"outputs": out, "status": "converged", "message": ""}
+    return {"outputs": out, "status": "converged", "message": "; ".join(notes)}

@@ -60,6 +60,19 @@ VARIABLES = {
     "n_contacts": ("1", "pairs held by the repulsive core at the equilibrium"),
     "E_first_contact": ("V/m", "smallest field at which relaxation pulls a pair into the core "
                                "(NaN without contact)"),
+    "strain_coefficient": ("m2 V-2", "linear-response strain coefficient Sigma/E^2"),
+    "strain_coefficient_err": ("m2 V-2", "error estimate of the strain coefficient"),
+    "strain_coefficient_frozen": ("m2 V-2", "frozen-structure part of Sigma/E^2 (dipolar "
+                                            "stress of the start)"),
+    "strain_coefficient_relaxation": ("m2 V-2", "relaxation part of Sigma/E^2 (dipolar forces "
+                                                "moving the particles)"),
+    "strain_frozen": ("1", "frozen-structure part of the linear-response strain"),
+    "strain_frozen_err": ("1", "error estimate of the frozen-structure part"),
+    "strain_relaxation": ("1", "relaxation part of the linear-response strain"),
+    "strain_relaxation_err": ("1", "error estimate of the relaxation part"),
+    "dP_dip": ("Pa", "dipolar P_z - P_xy of the starting structure"),
+    "Y_relaxed": ("Pa", "relaxed modulus of the spring network (uniaxial, constant volume)"),
+    "cg_iterations": ("1", "conjugate-gradient iterations of the linear-response solves"),
     "time_per_eval": ("s", "wall-clock time per force evaluation"),
     "alpha": ("m-1", "Ewald splitting parameter"),
     "r_cut": ("m", "Ewald real-space cutoff"),

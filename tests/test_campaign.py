@@ -103,7 +103,7 @@ BAD = [
     ("unknown boundary", BASE + "params:\n  boundary: tin-foil\n",
      r"params\.boundary: expected one of tinfoil, vacuum-box, .*\(did you mean 'tinfoil'\?\)"),
     ("unknown method", BASE + "params:\n  method: mdd\n",
-     r"params\.method: expected one of quasistatic, md, got 'mdd'"),
+     r"params\.method: expected one of quasistatic, md, linear, got 'mdd'"),
     ("unknown scene", "scene: energie\nname: bad\n",
      r"scene: expected one of energy, strain, .*got 'energie' \(did you mean 'energy'\?\)"),
     ("missing scene", "name: bad\n", r"scene: missing; expected one of energy"),

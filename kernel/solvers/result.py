@@ -127,13 +127,21 @@ class Recorder:
                             E_first_contact=float(E_first_contact))
 
 
+def _why_no_dipoles(model) -> str:
+    """Why a model carries no dipoles: no field, or particles as polarisable as the matrix."""
+    if model.E == 0:
+        return "E = 0"
+    return "the particles carry no dipole (eps_p = eps_m gives beta = 0, eqn 15)"
+
+
 def zero_field_result(rec: Recorder) -> StrainResult:
-    """E = 0: the stress-free start is the balance point; one spring+core call confirms it."""
+    """No dipoles (E = 0, or eps_p = eps_m): the stress-free start is the balance point; one
+    spring+core call confirms it."""
     model = rec.model
     _, _, ev = rec.force_function(model.box0, None)(model.positions0)
     P = pressure_tensor(ev, model.box0)
     resid = abs(pressure_difference(P))
     return rec.result(strain=0.0, strain_err=resid / model.Y_MD, P=P, ev=ev, status="converged",
-                      message=f"E = 0: no electrostatics; the stress-free start balances "
-                              f"(|P_z - P_xy| = {resid:.2e} Pa)", box=model.box0,
+                      message=f"{_why_no_dipoles(model)}: no electrostatics; the stress-free "
+                              f"start balances (|P_z - P_xy| = {resid:.2e} Pa)", box=model.box0,
                       positions=model.positions0)

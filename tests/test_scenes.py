@@ -1,0 +1,71 @@
+"""Scenes: the wiring of kernel calls and the edge cases a user can ask for.
+
+Physics of the kernel calls is tested in the kernel's own tests; here: the linear scene's
+all-boundary result equals one linear strain per boundary (two kernel paths), the budget reaches
+the solver, and no-dipole and zero-temperature tasks give a value with a reason.
+"""
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from kernel.constants import BOUNDARIES
+from pipeline import scenes
+from pipeline.campaign import defaults
+from pipeline.expand import resolve_size
+
+
+def _params(scene, **kw):
+    p = defaults(scene)
+    p.update(kw)
+    return resolve_size(p)
+
+
+def test_linear_scene_matches_the_strain_scene_per_boundary():
+    p = _params("linear", lattice="random", N=128, E=50e6, seed=3)
+    out = scenes.SCENES["linear"].run(p)
+    coef = dict(zip(out["coords"]["boundary"], out["outputs"]["strain_coefficient"]))
+    assert tuple(out["coords"]["boundary"]) == BOUNDARIES
+    for b in ("tinfoil", "vacuum-box"):
+        q = _params("strain", lattice="random", N=128, E=50e6, seed=3, boundary=b,
+                    method="linear")
+        one = scenes.SCENES["strain"].run(q)["outputs"]
+        assert_allclose(coef[b], one["strain"] / 50e6 ** 2, rtol=1e-9)
+        assert_allclose(one["strain_frozen"] + one["strain_relaxation"], one["strain"],
+                        rtol=1e-12)
+    parts = out["outputs"]
+    assert_allclose(parts["strain_coefficient_frozen"] + parts["strain_coefficient_relaxation"],
+                    parts["strain_coefficient"], rtol=1e-12)
+
+
+def test_linear_scene_refuses_induction():
+    with pytest.raises(ValueError, match="induction"):
+        scenes.SCENES["linear"].run(_params("linear", lattice="random", N=64, induction=True))
+
+
+def test_the_task_budget_reaches_the_solver():
+    p = _params("strain", lattice="random", N=128, E=100e6, boundary="tinfoil",
+                max_force_evals=2)
+    out = scenes.SCENES["strain"].run(p)
+    assert out["status"] == "not-converged" and "max_force_evals" in out["message"]
+    assert math.isnan(out["outputs"]["strain"])
+
+
+def test_no_dipoles_when_the_particles_match_the_matrix():
+    p = _params("energy", lattice="sc", n_cells=3, eps_p=2.0, eps_m=2.0)
+    out = scenes.SCENES["energy"].run(p)
+    assert out["outputs"]["U_el"] == 0.0 and out["status"] == "converged"
+    assert "eps_p = eps_m" in out["message"]
+    q = _params("strain", lattice="sc", n_cells=3, eps_p=2.0, eps_m=2.0)
+    res = scenes.SCENES["strain"].run(q)
+    assert res["outputs"]["strain"] == 0.0 and "eps_p = eps_m" in res["message"]
+
+
+def test_theory_at_zero_field_and_zero_temperature():
+    out = scenes.SCENES["theory"].run(_params("theory", E=0.0))
+    assert out["outputs"]["A"] == math.inf and out["outputs"]["Gamma"] == 0.0
+    assert "A is infinite" in out["message"]
+    cold = scenes.SCENES["theory"].run(_params("theory", temperature=0.0))
+    assert cold["outputs"]["Gamma"] == math.inf and "T = 0" in cold["message"]
+    assert np.isfinite(cold["outputs"]["A"])
