@@ -13,7 +13,10 @@ Topology comes from the undistorted, undisplaced structure; rest lengths are the
 lengths in the actual starting structure, so every start (distorted or displaced) is stress-free at
 E = 0 (eqn 44 writes r_p as the rest length of every bond: that would pre-stress the network).
 
-Energy ``E = sum_b chi (r_b - r0_b)^2 / 2`` [J]; forces [N]; virial per ``kernel.efv``.
+Energy ``E = sum_b U(r_b)`` [J] with the bond law of ``kernel.spring_laws`` (Hookean
+``chi (r_b - r0_b)^2 / 2`` by default; FENE and inverse-Langevin chains with the same rest length
+and the same stiffness chi there); forces [N]; virial per ``kernel.efv``. The modulus and chi
+calibration below are those of the harmonic network, which is the small-strain limit of every law.
 """
 from __future__ import annotations
 
@@ -28,7 +31,9 @@ from .efv import EFV
 from .harmonic import network_response
 from .constants import GAMMA, LATTICES
 from .lattice import lattice_constant
-from .space import wrap
+from .space import min_image_1d, minimum_image, wrap
+from .spring_laws import (DEFAULT_SPRING_LAW, HOOKEAN, BondOverstretched, bond_pair,
+                          bond_stiffness, law_code, law_constants, resolve_max_extension)
 
 N_NEAREST_RANDOM = 14
 
@@ -142,7 +147,9 @@ def bonds_per_particle(bonds, n):
 # Energy, forces, virial
 
 @njit(cache=True)
-def _springs_kernel(positions, box, bonds, rest, chi, forces, virial, e_bond):
+def _springs_kernel(positions, box, bonds, rest, code, chi, max_extension, forces, virial, e_bond):
+    """System loop over bonds for the law ``code`` (``spring_laws``). Returns (energy [J], -1),
+    or (nan, m) as soon as bond m is at or beyond its maximum extension (fene, langevin)."""
     # Serial on purpose: bonds scatter into two rows each; serial accumulation keeps the result
     # bit-identical whatever the number of threads (SPEC rule), and the loop is cheap (M ~ 7 N).
     for a in range(3):
@@ -151,6 +158,7 @@ def _springs_kernel(positions, box, bonds, rest, chi, forces, virial, e_bond):
     for p in range(positions.shape[0]):
         for a in range(3):
             forces[p, a] = 0.0
+    c0, c1 = law_constants(code, max_extension)
     d = np.empty(3)
     for m in range(bonds.shape[0]):
         i = bonds[m, 0]
@@ -162,10 +170,12 @@ def _springs_kernel(positions, box, bonds, rest, chi, forces, virial, e_bond):
             d[a] = x
             r2 += x * x
         r = math.sqrt(r2)
-        stretch = r - rest[m]
-        e_bond[m] = 0.5 * chi * stretch * stretch
-        # Force on i from j: -chi (r - r0) r_ij / r.
-        g = -chi * stretch / r
+        if code != HOOKEAN and r >= max_extension * rest[m]:
+            return math.nan, m
+        e, dudr = bond_pair(code, r, rest[m], chi, max_extension, c0, c1)
+        e_bond[m] = e
+        # Force on i from j: -U'(r) r_ij / r (Hookean: -chi (r - r0) r_ij / r).
+        g = -dudr / r
         for a in range(3):
             f = g * d[a]
             forces[i, a] += f
@@ -175,22 +185,10 @@ def _springs_kernel(positions, box, bonds, rest, chi, forces, virial, e_bond):
     total = 0.0
     for m in range(bonds.shape[0]):
         total += e_bond[m]
-    return total
+    return total, -1
 
 
-def springs(positions, box, bonds, rest, *, chi):
-    """Harmonic bonds ``E = sum_b chi (r_b - r0_b)^2 / 2`` (paper eqn 44 with rest lengths r0_b).
-
-    Parameters
-    ----------
-    positions : (N, 3) [m]. box : (3,) [m]. bonds : (M, 2) int64. rest : (M,) [m].
-    chi : spring constant [N/m].
-
-    Returns
-    -------
-    EFV(energy [J], forces (N, 3) [N], virial (3, 3) [J]) with
-    ``virial[a, b] = sum_bonds r_ij[a] F_ij[b]`` (``kernel.efv`` convention).
-    """
+def _check_network(positions, box, bonds, rest):
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     box = np.ascontiguousarray(box, dtype=np.float64)
     bonds = np.ascontiguousarray(bonds, dtype=np.int64)
@@ -203,11 +201,87 @@ def springs(positions, box, bonds, rest, *, chi):
         raise ValueError(f"bonds must be (M, 2) and rest (M,), got {bonds.shape} and {rest.shape}")
     if bonds.size and (bonds.min() < 0 or bonds.max() >= positions.shape[0]):
         raise ValueError(f"bond indices must lie in [0, {positions.shape[0]})")
+    return positions, box, bonds, rest
+
+
+def _overstretched(m, positions, box, bonds, rest, law, max_extension):
+    i, j = bonds[m]
+    length = float(np.linalg.norm(minimum_image(positions[i] - positions[j], box)))
+    return BondOverstretched(bond=m, particles=(i, j), length=length,
+                             max_length=max_extension * float(rest[m]), law=law)
+
+
+def springs(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_LAW, max_extension=None):
+    """Spring network energy ``E = sum_b U(r_b)`` with the bond law ``law`` (``spring_laws``).
+
+    ``hookean`` (default): ``U = chi (r - r0)^2 / 2`` (paper eqn 44 with rest lengths r0_b);
+    ``fene`` and ``langevin``: finitely extensible chains with U(r0) = U'(r0) = 0 and
+    U''(r0) = chi, contour length ``max_extension * r0_b``.
+
+    Parameters
+    ----------
+    positions : (N, 3) [m]. box : (3,) [m]. bonds : (M, 2) int64. rest : (M,) [m].
+    chi : spring constant [N/m] (the stiffness of every law at its rest length).
+    law : one of ``spring_laws.SPRING_LAWS``.
+    max_extension : contour length / rest length [1] for fene and langevin (default
+        ``spring_laws.DEFAULT_MAX_EXTENSION``); must be None (or inf) for hookean.
+
+    Returns
+    -------
+    EFV(energy [J], forces (N, 3) [N], virial (3, 3) [J]) with
+    ``virial[a, b] = sum_bonds r_ij[a] F_ij[b]`` (``kernel.efv`` convention).
+
+    Raises
+    ------
+    BondOverstretched (a ValueError) when a fene or langevin bond is at or beyond its contour
+    length; it names the bond, its particles, its length and its maximum.
+    """
+    code = law_code(law)
+    lam = resolve_max_extension(law, max_extension)
+    positions, box, bonds, rest = _check_network(positions, box, bonds, rest)
     forces = np.empty_like(positions)
     virial = np.empty((3, 3))
     e_bond = np.empty(bonds.shape[0])
-    energy = _springs_kernel(positions, box, bonds, rest, float(chi), forces, virial, e_bond)
+    energy, bad = _springs_kernel(positions, box, bonds, rest, code, float(chi), lam, forces,
+                                  virial, e_bond)
+    if bad >= 0:
+        raise _overstretched(bad, positions, box, bonds, rest, law, lam)
     return EFV(float(energy), forces, virial)
+
+
+@njit(cache=True)
+def _max_stiffness_kernel(positions, box, bonds, rest, code, chi, max_extension):
+    c0, c1 = law_constants(code, max_extension)
+    k_max = 0.0
+    for m in range(bonds.shape[0]):
+        i = bonds[m, 0]
+        j = bonds[m, 1]
+        r2 = 0.0
+        for a in range(3):
+            x = min_image_1d(positions[i, a] - positions[j, a], box[a])
+            r2 += x * x
+        r = math.sqrt(r2)
+        if code != HOOKEAN and r >= max_extension * rest[m]:
+            return math.inf
+        k = bond_stiffness(code, r, rest[m], chi, max_extension, c0, c1)
+        _, dudr = bond_pair(code, r, rest[m], chi, max_extension, c0, c1)
+        k = max(abs(k), abs(dudr) / r)
+        if k > k_max:
+            k_max = k
+    return k_max
+
+
+def max_bond_stiffness(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_LAW,
+                       max_extension=None):
+    """Largest stiffness of any bond at this configuration [N/m]: max over bonds of
+    max(|U''(r)|, |U'(r)| / r), the along-bond and transverse eigenvalues of the bond's 3x3
+    Hessian block (the spring part of an MD time-step bound). chi for an unstressed network;
+    inf when a fene/langevin bond is at or beyond its contour length. Arguments as ``springs``.
+    """
+    code = law_code(law)
+    lam = resolve_max_extension(law, max_extension)
+    positions, box, bonds, rest = _check_network(positions, box, bonds, rest)
+    return float(_max_stiffness_kernel(positions, box, bonds, rest, code, float(chi), lam))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -254,12 +328,16 @@ def affine_modulus(positions, box, bonds, rest, *, chi):
     return float(chi * np.sum(r1 ** 2 + (r - rest) * r2) / np.prod(box))
 
 
-def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxiter=20000):
+def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxiter=20000,
+                   law=DEFAULT_SPRING_LAW, max_extension=None):
     """Spring energy [J] minimised over positions at the uniaxially strained box.
 
     The start is the affine image of ``positions``; L-BFGS (scipy) with the analytic gradient in
-    scaled units (lengths / median rest length, energy / (chi l0^2)). Returns (energy, result).
+    scaled units (lengths / median rest length, energy / (chi l0^2)). ``law``, ``max_extension``
+    as ``springs`` (every law is scale-free in these units). Returns (energy, result).
     """
+    code = law_code(law)
+    lam = resolve_max_extension(law, max_extension)
     positions = np.asarray(positions, dtype=float)
     box = np.asarray(box, dtype=float)
     new_box = uniaxial_box(box, strain)
@@ -274,7 +352,10 @@ def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxi
     e_bond = np.empty(bonds.shape[0])
 
     def fun(x):
-        e = _springs_kernel(x.reshape(n, 3), b, bonds, r0, 1.0, forces, virial, e_bond)
+        e, bad = _springs_kernel(x.reshape(n, 3), b, bonds, r0, code, 1.0, lam, forces, virial,
+                                 e_bond)
+        if bad >= 0:
+            raise _overstretched(bad, x.reshape(n, 3) * l0, new_box, bonds, rest, law, lam)
         return e, -forces.reshape(-1).copy()
 
     res = minimize(fun, x0, jac=True, method="L-BFGS-B",
@@ -297,11 +378,13 @@ def linear_response_modulus(positions, box, bonds, rest, *, chi):
     return chi * network_response(positions, box, bonds, rest).modulus_per_chi
 
 
-def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3):
+def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3, law=DEFAULT_SPRING_LAW,
+                    max_extension=None):
     """Constant-volume uniaxial modulus [Pa] with internal relaxation (small-strain limit).
 
     Second difference of the relaxed energy: ``Y = (E(+eps) + E(-eps) - 2 E(0)) / (V eps^2)``
-    (energy per volume Y eps^2 / 2, eqns 36-38), each E minimised over positions with L-BFGS.
+    (energy per volume Y eps^2 / 2, eqns 36-38), each E minimised over positions with L-BFGS,
+    with the bond law ``law`` (the same limit for every law: U''(r0) = chi; tested).
     The O(eps^2) error of the second difference is checked in the tests by comparing two
     strain sizes.
     """
@@ -309,7 +392,8 @@ def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3):
         raise ValueError(f"strain must be in (0, 0.1), got {strain!r}")
     e = {}
     for s in (-strain, 0.0, strain):
-        energy, res = relaxed_energy(positions, box, bonds, rest, chi=chi, strain=s)
+        energy, res = relaxed_energy(positions, box, bonds, rest, chi=chi, strain=s, law=law,
+                                     max_extension=max_extension)
         if not res.success and "ABNORMAL" not in str(res.message):
             raise RuntimeError(f"relaxation at strain {s} did not converge: {res.message}")
         e[s] = energy
