@@ -52,6 +52,8 @@ class Model:
     el_method: "ewald" (plain structure-factor Ewald) or "pme" (smooth PME, ``kernel.pme``).
     sigma [m]; mass [kg] per particle; core: ``core.CoreParams``; induction: mutual induction
     (eqn 14) on/off, with alpha_p [C m^2/V] and eps_m [1]. kind, eta, ell, delta: structure labels.
+    spring_law: bond law (``spring_laws.SPRING_LAWS``); max_extension: contour length / rest
+    length of fene and langevin bonds [1] (inf for hookean).
     """
 
     positions0: np.ndarray
@@ -77,6 +79,8 @@ class Model:
     ell: float = 1.0
     delta: float = 0.0
     el_method: str = "ewald"
+    spring_law: str = "hookean"
+    max_extension: float = math.inf
 
     @property
     def n(self) -> int:
@@ -134,7 +138,8 @@ class Evaluation:
 
 def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACCURACY,
                 induction=False, density=DEFAULT_DENSITY, chi=None, core_skin=0.02,
-                host="slab", el_method="auto") -> Model:
+                host="slab", el_method="auto", spring_law="hookean",
+                max_extension=None) -> Model:
     """Model of one task from a ``lattice.Structure``.
 
     Parameters
@@ -150,6 +155,10 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     density : particle mass density [kg/m^3] (default 6020, BaTiO3); mass = density pi sigma^3/6.
     chi : spring constant [N/m] to use instead of the calibration (Y_MD is then measured).
     core_skin : range of the repulsive core beyond contact, fraction of sigma (default 0.02).
+    spring_law : "hookean" (default), "fene" or "langevin" (``kernel.spring_laws``); every law
+        has stiffness chi at the rest length, so the calibration is the same for all.
+    max_extension : contour length / rest length of fene and langevin bonds [1] (default
+        ``spring_laws.DEFAULT_MAX_EXTENSION``); None for hookean.
     host : dipole model of ``dipoles.dipole_moment`` ("slab", eqn 15, default).
     el_method : "auto" (default), "ewald" or "pme". "auto" takes ``pme.choose_method`` (SPME from
         N = 50 on, measured faster there by pipeline/bench.py), except with mutual induction,
@@ -177,6 +186,7 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     if el_method == "auto":
         el_method = "ewald" if induction else pme.choose_method(structure.n, structure.box, accuracy)
     bonds, rest = springs.bond_network(structure)
+    max_extension = springs.resolve_max_extension(spring_law, max_extension)
     Y_target = theory.composite_modulus(Y=Y, eta=structure.eta)
     if chi is None:
         chi, Y_MD = springs.calibrate_chi(structure, bonds, rest, Y_target=Y_target)
@@ -197,7 +207,8 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
                  core=core.CoreParams(sigma=sigma, force_scale=f_c, skin=core_skin),
                  induction=bool(induction), alpha_p=alpha_p, eps_m=float(eps_m),
                  kind=structure.kind, eta=float(structure.eta), ell=float(structure.ell),
-                 delta=float(structure.delta), el_method=el_method)
+                 delta=float(structure.delta), el_method=el_method, spring_law=spring_law,
+                 max_extension=max_extension)
 
 
 @dataclass
@@ -236,7 +247,8 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
     """
     positions = np.asarray(positions, float)
     box = np.asarray(box, float)
-    sp = springs.springs(positions, box, model.bonds, model.rest, chi=model.chi)
+    sp = springs.springs(positions, box, model.bonds, model.rest, chi=model.chi,
+                         law=model.spring_law, max_extension=model.max_extension)
     co, info = core.repulsion_with_info(positions, box, params=model.core)
     mu = model.mu
     ind_info = None
