@@ -34,22 +34,25 @@ Why the tilt -U_chain'(r0) (r - r0): a chain whose ends sit at r0 pulls with a t
 f(r0) > 0 (f(r0) = 3 kT r0/(n b^2) Gaussian); in the unstrained elastomer that tension is
 balanced by the matrix around it (the incompressibility pressure of rubber elasticity), which the
 bead-spring model has no term for. Subtracting the constant force f(r0) along every bond is that
-balance, so the start is stress-free as the Hookean model's is. Limits: the balancing force is a
-constant force along the bond, not a pressure, so it does no work only at r = r0; in compression
-the net force f(r) - f(r0) stays finite (-f(r0) at r -> 0) and is softer than Hookean, in
-extension it stiffens; both laws lock at r = L_c. A chain at rest is then a tension-free spring
-whose stiffness grows as its extension approaches the contour length, the physics of Section 7.
+balance, so the start is stress-free as the Hookean model's is. Limits: the balance is a constant
+force along each bond, not the isotropic pressure of an incompressible network, so at large strain
+the model is a network of tension-free chains rather than a rubber continuum (at small strain the
+calibration fixes the modulus either way); in compression the net force f(r) - f(r0) stays finite
+(-f(r0) at r -> 0) and is softer than Hookean, in extension it stiffens, and both laws lock at
+r = L_c: the stiffening towards full extension that Section 7 expects to reduce large strains.
 
 Default maximum extension, DEFAULT_MAX_EXTENSION = 4 (n = 16 Kuhn segments): a chain of n segments
 whose Gaussian end-to-end distance sqrt(n) b is the rest length r0 has the contour length
-L_c = n b = sqrt(n) r0. The Gaussian (Hookean) approximation is good up to about one third of the
-contour length (the usual textbook bound: there the exact FJC tension exceeds the Gaussian
-3x by 7 %), and the paper states its Gaussian springs hold up to |Sigma_z| of 30-40 %
-(Section 7). Putting r = 1.35 r0 at L_c / 3 gives L_c = 4.05 r0, so max_extension = 4: the most
-nonlinear chain for which the paper's own statement holds. It is of the size of the locking
-stretches of rubber networks (sqrt(N) = 5.1 for Treloar's natural rubber in the Arruda-Boyce fit,
-N = 26.5). The spring stands for the network strands between two inclusions: strands in series
-stretch by the bond's ratio, so the bond inherits their limiting stretch sqrt(n).
+L_c = n b = sqrt(n) r0. The Gaussian (Hookean) approximation holds up to about one third of the
+contour length (the usual textbook bound; there the exact FJC tension L^-1(1/3) = 1.0746 exceeds
+the Gaussian 3x by 7.5 %), and the paper states that its Gaussian springs hold up to |Sigma_z| of
+30-40 % (Section 7). Putting r = 1.35 r0 at L_c / 3 gives L_c = 4.05 r0, so max_extension = 4:
+the most nonlinear chain for which the paper's own statement holds. It is of the size of the
+locking stretches fitted to rubber networks (about 5 for natural rubber in the Arruda-Boyce
+eight-chain fit of Treloar's data). The spring stands for the network strands between two
+inclusions, not one molecule (a single chain spanning r0 ~ 1 um with b ~ 1 nm would have
+L_c = r0^2 / b ~ 1000 r0 and never feel its limit): strands in series stretch by the bond's
+ratio, so the bond inherits their limiting stretch sqrt(n).
 
 A bond at or beyond L_c has no energy: ``BondOverstretched`` (a ValueError) names it.
 
