@@ -138,9 +138,7 @@ def test_langevin_energy_is_integral_of_chain_tension(lam):
     a = chi * lc ** 2 * (1 / beta0 ** 2 - 1 / np.sinh(beta0) ** 2)
 
     def tension(r):
-        x = r / lc
-        return a / lc * (_inverse_langevin_ref(x) - beta0) if x > 1e-3 else \
-            a / lc * (3 * x + 1.8 * x ** 3 - beta0)
+        return a / lc * (_inverse_langevin_ref(r / lc) - beta0)
 
     r = np.array([0.2, 0.6, 0.95, 1.05, 1.5, 0.9 * lam, 0.99 * lam]) * r0
     r = r[r < 0.995 * lc]
