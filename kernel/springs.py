@@ -1,4 +1,4 @@
-"""Harmonic spring network between the inclusions (paper Sections 3.1 and 4, eqns 37-38, 42, 44).
+"""Spring network between the inclusions (paper Sections 3.1 and 4, eqns 37-38, 42, 44).
 
 Bonds (DESIGN.md section 3):
 
