@@ -257,7 +257,9 @@ def _model(params: dict, s, *, boundary=None):
                                   eps_m=params["eps_m"],
                                   boundary=boundary or params["boundary"],
                                   accuracy=params["accuracy"], induction=params["induction"],
-                                  density=params["density"])
+                                  density=params["density"],
+                                  spring_law=params.get("springs", "hookean"),
+                                  max_extension=params.get("max_extension"))
 
 
 def _maxwell_strain(params: dict) -> float:

@@ -187,3 +187,21 @@ def test_bloch_lowest_curvature_equals_lanczos_and_finds_the_saddle():
     assert r.details["saddle"] and "saddle" in r.message, r.message
     assert r.details["n_stability_evals"] == 3
     assert r.status in ("converged", "contact") and math.isfinite(r.strain)
+
+
+@pytest.mark.parametrize("law", ["fene", "langevin"])
+def test_approximate_hessian_of_nonlinear_springs_is_exact(law):
+    # without a field the approximate Hessian is the exact one (springs + core) for every law,
+    # also where the bonds are stretched far from rest
+    s = lattice.make_structure("random", eta=ETA, sigma=SIGMA, n_particles=64, seed=2)
+    m = ff.build_model(s, E=0.0, Y=1e5, eps_p=100.0, eps_m=2.0, boundary="tinfoil",
+                       spring_law=law, max_extension=1.5)
+    rng = np.random.default_rng(1)
+    box = m.box0 * np.array([0.9, 0.9, 1.0 / 0.81])           # bonds along z near 1.2 rest
+    x = m.positions0 * box / m.box0 + 0.02 * SIGMA * rng.normal(size=m.positions0.shape)
+    ffn = ff.force_function(m, box, None)
+    H = hessian.approximate_hessian(m, x, box)
+    h = 1e-6 * SIGMA
+    v = rng.normal(size=x.shape)
+    fd = -(ffn(x + h * v)[1] - ffn(x - h * v)[1]) / (2 * h)
+    assert np.linalg.norm(H @ v.ravel() - fd.ravel()) < 1e-5 * np.linalg.norm(fd)

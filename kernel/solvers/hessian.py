@@ -1,7 +1,7 @@
 """A sparse approximation of the energy Hessian, the metric of the Newton relaxation (``newton``).
 
-H ~ K_springs + K_core + K_dipoles,near: the spring network and the repulsive core exactly (their
-pair Hessians U'' n n^T + (U'/r)(I - n n^T), tension terms included), and the dipole-dipole
+H ~ K_springs + K_core + K_dipoles,near: the spring network (any ``spring_laws`` law) and the
+repulsive core exactly (their pair Hessians U'' n n^T + (U'/r)(I - n n^T), tension terms included), and the dipole-dipole
 interaction of the pairs closer than ``r_near`` as the bare pair U = A (1 - 3 cos^2 theta) / r^3,
 A = prefactor mu_i mu_j (z-dipoles). What is left out, the far dipolar field and its Ewald and
 boundary parts, has curvatures of order prefactor mu^2 / r^5 at r >= r_near: at the paper's
@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from kernel import core
+from kernel.spring_laws import pair_energy_force
 from kernel.springs import pair_stiffness_matrix
 from kernel.space import minimum_image, wrap
 
@@ -66,8 +67,13 @@ def approximate_hessian(model, positions, box):
     bonds = np.asarray(model.bonds, np.int64)
     d = minimum_image(x[bonds[:, 0]] - x[bonds[:, 1]], box)
     r = np.sqrt(np.sum(d * d, axis=1))
-    H = pair_stiffness_matrix(bonds, _central_blocks(d, np.full(len(r), model.chi),
-                                         model.chi * (r - model.rest) / r), n)
+    if model.spring_law == "hookean":    # the same arithmetic as the general law, fewer calls
+        stiffness, tension = np.full(len(r), model.chi), model.chi * (r - model.rest)
+    else:
+        _, tension, stiffness = pair_energy_force(r, model.rest, chi=model.chi,
+                                                  law=model.spring_law,
+                                                  max_extension=model.max_extension)
+    H = pair_stiffness_matrix(bonds, _central_blocks(d, stiffness, tension / r), n)
     pairs, dp = close_pairs(x, box, max(R_NEAR * model.sigma, model.core.r_cut))
     if len(pairs):
         rp = np.sqrt(np.sum(dp * dp, axis=1))

@@ -31,6 +31,7 @@ from kernel import core, integrators, lattice
 from kernel.constants import KB
 from kernel.forcefield import EwaldTuner, Model, pressure_tensor
 from kernel.space import stretched_box, wrap
+from kernel.spring_laws import BondOverstretched
 
 from .budget import (MIN_OMEGA_DT, Budget, BudgetExceeded, check_count, check_strain_step)
 from .path import start_point, stretch
@@ -408,6 +409,10 @@ def solve_md(model: Model, *, dt=DEFAULT_DT, temperature=300.0, t_equil=380e-9, 
     except BudgetExceeded as exc:
         return _record(rec, proto, hist, state, tuner,
                        _not_converged(model, proto, hist, state, str(exc)))
+    except BondOverstretched as exc:  # a step carried a chain past its contour length
+        return _record(rec, proto, hist, state, tuner,
+                       _Stop("unstable", f"{exc} (at t = {state.t_sim:.3e} s: lower dt)", np.nan,
+                             np.nan, None))
     except Exception as exc:  # kernel errors become a status, never a crash of the campaign
         return _record(rec, proto, hist, state, tuner,
                        _Stop("failed", f"{type(exc).__name__}: {exc}", np.nan, np.nan, None))

@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sparse
 
+from kernel.spring_laws import BondOverstretched
+
 from .hessian import approximate_hessian, close_pairs
 
 __all__ = ["NewtonResult", "newton_minimize", "gap_scale"]
@@ -143,7 +145,11 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=200, shift_fn=N
         slope = float(np.sum(f * dx))
         for _ in range(30):
             xn = shift_fn(x + s * dx)
-            en, fn, auxn = force_fn(xn)
+            try:
+                en, fn, auxn = force_fn(xn)
+            except BondOverstretched:      # a finitely extensible bond past its contour length
+                s *= 0.5
+                continue
             evals += 1
             fmn = float(np.sqrt(np.max(np.sum(fn * fn, axis=1))))
             if math.isfinite(en) and math.isfinite(fmn) and (

@@ -25,6 +25,7 @@ import numpy as np
 from kernel import core
 from kernel.forcefield import pressure_tensor
 from kernel.space import stretched_box, wrap
+from kernel.spring_laws import BondOverstretched
 
 from .newton import gap_scale, newton_minimize
 from .path import stretch
@@ -40,7 +41,8 @@ pressed harder is beyond what the model's hard spheres are built for: the collap
 
 
 class AffineOverlap(Exception):
-    """The affinely stretched configuration overlaps: a box beyond contact. args: (lam,)."""
+    """The affinely stretched configuration overlaps, or stretches a finitely extensible bond
+    past its contour length: a box beyond reach. args: (lam,)."""
 
 
 class RelaxedIntoContact(Exception):
@@ -146,7 +148,10 @@ class RelaxedPath:
         x0 = self._affine_start(lam, box)
         params = self.tuner.params(box)
         ffn = self.rec.force_function(box, params)
-        e, f, ev = ffn(x0)
+        try:
+            e, f, ev = ffn(x0)
+        except BondOverstretched as exc:   # the box is beyond the network's reach
+            raise AffineOverlap(lam) from exc
         fmax = float(np.sqrt(np.max(np.sum(f * f, axis=1))))
         if ev.core_info.n_overlaps > 0:
             raise AffineOverlap(lam)     # the affine map of the nearest relaxed state overlaps

@@ -32,7 +32,10 @@ def stiffest_frequency(model: Model, positions, box) -> tuple[float, dict]:
     """Upper bound omega_max [rad/s] of the fastest mode at this configuration, and its parts."""
     m = model.mass
     nb = springs.bonds_per_particle(model.bonds, model.n)
-    w2 = {"springs": 2.0 * model.chi * float(nb.max()) / m, "dipoles": 0.0, "core": 0.0}
+    k_bond = model.chi if model.spring_law == "hookean" else springs.max_bond_stiffness(
+        positions, box, model.bonds, model.rest, chi=model.chi, law=model.spring_law,
+        max_extension=model.max_extension)      # nonlinear laws stiffen with extension
+    w2 = {"springs": 2.0 * k_bond * float(nb.max()) / m, "dipoles": 0.0, "core": 0.0}
     r_min = lattice.min_distance(positions, box) if model.n > 1 else math.inf
     if model.electrostatics:
         mu2 = float(np.max(model.mu ** 2))
