@@ -1,4 +1,5 @@
-"""Campaign files: parse (``yaml.safe_load``) and validate the YAML of DESIGN.md section 5.
+"""Campaign files: read (bounded: :mod:`pipeline.safe_yaml`), parse and validate the campaign
+YAML of docs/campaigns.md.
 
 A campaign file::
 
@@ -24,6 +25,11 @@ Defaults (``PARAMS[name].default``) are the paper's wherever the paper states a 
 --help`` prints the table (:func:`schema_table`). Bare file names resolve in the project's
 ``campaigns/`` directory (:func:`resolve_path`).
 
+Size (:mod:`pipeline.limits`): the number of tasks, the particles per task and the estimated
+memory per task are checked before any axis is built, so a mistyped ``num: 10000000`` is refused
+in milliseconds with the limit, the reason and how to raise it. Values echoed in messages are
+shortened (:func:`_describe`), so a message never repeats a whole input.
+
 System size: ``N`` (default 1024, the paper's Fig. 4) is resolved per lattice to
 ``n_cells = round((N/gamma)^(1/3))`` cells per edge (N = gamma n_cells^3 particles); random
 structures use N itself; ``n_cells`` may be given instead of N. Contradictions refused up front:
@@ -34,144 +40,31 @@ eta at or above what the structure holds (SC pi/6, BCC sqrt(3) pi/8, FCC pi/(3 s
 """
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import re
 from dataclasses import dataclass, field
-from numbers import Real
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 import yaml
 
-from kernel.constants import BOUNDARIES, CLOSE_PACKING, GAMMA, LATTICES, RANDOM_ETA_MAX
+from kernel.constants import BOUNDARIES, DEFAULT_BOUNDARY, LATTICES
 
+from . import safe_yaml
+from .campaign_checks import (ETA_MAX, ETA_MAX_TEXT, MAX_STEPS_PER_CYCLE,  # noqa: F401
+                              _check_cells, _check_contradictions, _check_md_steps,
+                              _check_particles, _check_task_count, _too_many,
+                              nearest_neighbour_distance, particles_of)
 from .errors import CampaignError
+from .limits import Limits
+from .validators import (_boolean, _choice, _describe, _fail, _integer,  # noqa: F401
+                         _Invalid, _number, _time_step, _unknown_key)
 
 METHODS = ("quasistatic", "md")
 
-# Largest volume fraction each structure can hold (the kernel's close packing and random limit).
-ETA_MAX = {**CLOSE_PACKING, "random": RANDOM_ETA_MAX}
-ETA_MAX_TEXT = {"sc": "pi/6 = 0.5236", "bcc": "sqrt(3) pi/8 = 0.6802",
-                "fcc": "pi/(3 sqrt 2) = 0.7405", "random": "0.3 (random insertion)"}
-
 TOP_KEYS = ("name", "scene", "description", "grid", "params", "seeds")
-
-
-class _Invalid(Exception):
-    """A validator's reason (without the key path); turned into CampaignError by the caller."""
-
-
-# --- small named validators: each returns the normalised value or raises _Invalid ----------
-
-def _describe(value) -> str:
-    if isinstance(value, str):
-        return repr(value)
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if value is None:
-        return "null (nothing)"
-    if isinstance(value, (list, dict)):
-        return f"a {'list' if isinstance(value, list) else 'mapping'} {value!r}"
-    return repr(value)
-
-
-_FLOAT_TEXT = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
-
-
-def _as_float(value) -> float:
-    # PyYAML (YAML 1.1) reads ``1e-5`` (no dot) as a string: accept numeric-looking strings.
-    if isinstance(value, str) and _FLOAT_TEXT.match(value.strip()):
-        return float(value)
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise _Invalid("expected a number")
-    x = float(value)
-    if not math.isfinite(x):
-        raise _Invalid("expected a finite number")
-    return x
-
-
-def _number(*, gt=None, ge=None, lt=None, le=None, what="") -> Callable:
-    """Validator of a real number within the given bounds."""
-    bounds = []
-    if gt is not None:
-        bounds.append(f"greater than {gt:g}" if gt != 0 else "greater than zero")
-    if ge is not None:
-        bounds.append(f"at least {ge:g}" if ge != 0 else "zero or more")
-    if lt is not None:
-        bounds.append(f"less than {lt:g}")
-    if le is not None:
-        bounds.append(f"at most {le:g}")
-    expected = "a number" + (" " + " and ".join(bounds) if bounds else "") + what
-
-    def check(value):
-        try:
-            x = _as_float(value)
-        except _Invalid:
-            raise _Invalid(f"expected {expected}, got {_describe(value)}") from None
-        if ((gt is not None and not x > gt) or (ge is not None and not x >= ge)
-                or (lt is not None and not x < lt) or (le is not None and not x <= le)):
-            raise _Invalid(f"expected {expected}, got {value!r}")
-        return x
-
-    check.expected = expected
-    return check
-
-
-def _integer(*, ge=None, allow_none=False) -> Callable:
-    """Validator of an integer (an integral float such as 8.0 is accepted) >= ge."""
-    expected = "an integer" + (f" of at least {ge}" if ge is not None else "")
-    if allow_none:
-        expected += " or null"
-
-    def check(value):
-        if value is None and allow_none:
-            return None
-        if isinstance(value, bool) or not isinstance(value, Real) or not float(value).is_integer():
-            raise _Invalid(f"expected {expected}, got {_describe(value)}")
-        n = int(value)
-        if ge is not None and n < ge:
-            raise _Invalid(f"expected {expected}, got {n}")
-        return n
-
-    check.expected = expected
-    return check
-
-
-def _choice(options) -> Callable:
-    """Validator of one string out of ``options`` (with a did-you-mean)."""
-    expected = "one of " + ", ".join(options)
-
-    def check(value):
-        if not isinstance(value, str) or value not in options:
-            hint = ""
-            if isinstance(value, str):
-                close = difflib.get_close_matches(value, options, n=1)
-                if close:
-                    hint = f" (did you mean {close[0]!r}?)"
-            raise _Invalid(f"expected {expected}, got {_describe(value)}{hint}")
-        return value
-
-    check.expected = expected
-    return check
-
-
-def _boolean(value):
-    if not isinstance(value, bool):
-        raise _Invalid(f"expected true or false, got {_describe(value)}")
-    return value
-
-
-_boolean.expected = "true or false"
-
-
-def _unknown_key(key, valid) -> str:
-    """The reason for an unknown key: the valid ones and the closest (difflib) as a hint."""
-    close = difflib.get_close_matches(str(key), list(valid), n=1, cutoff=0.6)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"unknown key{hint}; valid keys are: " + ", ".join(valid)
 
 
 # --- the parameter set -----------------------------------------------------------------------
@@ -196,72 +89,110 @@ def _specs(*specs: ParamSpec) -> dict:
     return {s.name: s for s in specs}
 
 
+# Bounds beyond which no task could run (the arithmetic overflows or the physics is meaningless);
+# each says why, in the message a user sees.
+_BEYOND_BREAKDOWN = "above any material's dielectric strength (below 1e10 V/m)"
+_PRECISION_FLOOR = 1e-12
+
 PARAMS: dict[str, ParamSpec] = _specs(
     ParamSpec("lattice", "bcc", _choice(LATTICES), "1", "particle arrangement",
               "paper Fig. 4: the BCC composite with N = 1024 is its showcase"),
-    ParamSpec("E", 250e6, _number(ge=0), "V m-1", "applied electric field along z",
+    ParamSpec("E", 250e6, _number(ge=0, le=1e11, why=_BEYOND_BREAKDOWN), "V m-1",
+              "applied electric field along z",
               "paper section 5: 250 MV/m, the largest field used"),
     ParamSpec("eta", 0.0083, _number(gt=0, lt=1), "1", "particle volume fraction",
               "paper section 4 (the 0.083 printed in section 5 is a typo: it would not give "
-              "the quoted r_p = 4, 5, 6.3 sigma)"),
-    ParamSpec("delta", 0.0, _number(ge=0), "sigma", "site randomness (eqn 54)",
-              "paper eqn 54: perfect lattice"),
-    ParamSpec("ell", 1.0, _number(gt=0), "1", "initial distortion ratio c/a",
-              "paper section 5: undistorted lattice"),
-    ParamSpec("Y", 0.1e6, _number(gt=0), "Pa", "Young's modulus of the host matrix",
-              "paper section 5: Y = 0.1 MPa"),
-    ParamSpec("eps_p", 100.0, _number(ge=1), "1", "relative permittivity of the particles",
-              "paper section 5"),
-    ParamSpec("eps_m", 2.0, _number(ge=1), "1", "relative permittivity of the host matrix",
-              "paper section 5"),
-    ParamSpec("sigma", 200e-9, _number(gt=0), "m", "particle diameter",
-              "paper section 4: 200 nm"),
+              "the quoted r_p = 4, 5, 6.3 sigma; docs/decisions.md)"),
+    ParamSpec("delta", 0.0, _number(ge=0, le=100, why="a displacement of 100 particle "
+                                                        "diameters leaves no lattice"),
+              "sigma", "site randomness (eqn 54)", "paper eqn 54: perfect lattice"),
+    ParamSpec("ell", 1.0, _number(ge=0.01, le=100, why="a box 100 times longer than wide "
+                                                        "holds no 3-D structure"),
+              "1", "initial distortion ratio c/a", "paper section 5: undistorted lattice"),
+    ParamSpec("Y", 0.1e6, _number(gt=0, le=1e13, why="stiffer than diamond (1.2e12 Pa)"),
+              "Pa", "Young's modulus of the host matrix", "paper section 5: Y = 0.1 MPa"),
+    ParamSpec("eps_p", 100.0, _number(ge=1, le=1e6, why="above any known permittivity"),
+              "1", "relative permittivity of the particles", "paper section 5"),
+    ParamSpec("eps_m", 2.0, _number(ge=1, le=1e6, why="above any known permittivity"),
+              "1", "relative permittivity of the host matrix", "paper section 5"),
+    ParamSpec("sigma", 200e-9, _number(ge=1e-10, le=1.0, why="particles from an atom to a "
+                                                            "metre", why_low="smaller than an atom"),
+              "m", "particle diameter", "paper section 4: 200 nm"),
     ParamSpec("N", 1024, _integer(ge=2), "1", "number of particles",
               "paper Fig. 4 (BCC, N = 1024); lattices use gamma*round((N/gamma)^(1/3))^3"),
     ParamSpec("n_cells", None, _integer(ge=1, allow_none=True), "1",
               "unit cells per box edge",
               "null: resolved from N as round((N/gamma)^(1/3)); ignored for random"),
-    ParamSpec("temperature", 300.0, _number(ge=0), "K", "thermostat temperature",
+    ParamSpec("temperature", 300.0, _number(ge=0, le=1e5, why="far above where any elastomer "
+                                                            "decomposes"),
+              "K", "thermostat temperature",
               "not stated in the paper; room temperature (its section 6 mentions it)"),
-    ParamSpec("boundary", "vacuum-box", _choice(BOUNDARIES), "1",
+    ParamSpec("boundary", DEFAULT_BOUNDARY, _choice(BOUNDARIES), "1",
               "electrostatic boundary condition",
-              "DESIGN.md section 5 example: the box-shaped vacuum sample a direct sum over "
-              "image blocks (the paper's check) converges to"),
+              "docs/boundaries.md: conducting surroundings, the bulk limit and the film between "
+              "electrodes at fixed voltage; vacuum-box-center reproduces the paper's numbers"),
     ParamSpec("method", "quasistatic", _choice(METHODS), "1", "strain solver",
-              "DESIGN.md section 4: the fast path; md is the paper's Appendix B protocol"),
+              "docs/physics.md: the fast path (T = 0); md is the paper's Appendix B protocol"),
     ParamSpec("induction", False, _boolean, "1", "mutual induction of dipoles (eqn 14 sum)",
-              "DESIGN.md section 3: off unless asked (paper eqn 20 estimate: weak)"),
-    ParamSpec("accuracy", 1e-5, _number(gt=0, lt=1), "1",
+              "docs/decisions.md: off unless asked (paper eqn 20 estimate: weak)"),
+    ParamSpec("accuracy", 1e-5, _number(ge=_PRECISION_FLOOR, lt=1,
+                                        why_low="Ewald sums cannot reach a relative force error "
+                                            "below about 1e-12 in double precision"), "1",
               "relative RMS Ewald force error target",
-              "team choice: RMS force error / ewald.force_scale"),
-    ParamSpec("dt", 380e-12, _number(gt=0), "s", "MD time step",
-              "paper section 5: h = 380 ps"),
-    ParamSpec("density", 6020.0, _number(gt=0), "kg m-3", "particle mass density",
+              "docs/decisions.md: RMS force error / ewald.force_scale; 1e-5 keeps the "
+              "cut-off bias of P_z - P_xy below 1e-4"),
+    ParamSpec("dt", 380e-12, _time_step, "s", "MD time step",
+              "paper section 5: h = 380 ps; auto: the largest safe step, at most 380 ps"),
+    ParamSpec("density", 6020.0, _number(gt=0, le=1e5, why="denser than any material "
+                                                         "(osmium: 22,590 kg/m^3)"),
+              "kg m-3", "particle mass density",
               "not in the paper; BaTiO3 (a typical high-permittivity filler), 6020 kg/m^3"),
-    ParamSpec("seed", 0, _integer(ge=0), "1", "random seed of the structure",
-              "team choice"),
+    ParamSpec("seed", 0, _integer(ge=0, le=2**53, why="seeds are hashed as floating-point "
+                                                    "numbers, exact up to 2^53"), "1",
+              "random seed of the structure",
+              "0; seeds: n in a campaign makes a seed axis 0..n-1"),
     # strain solver settings (kernel.solvers defaults; paper section 5 where it gives them)
     ParamSpec("s", 1e-3, _number(gt=0, lt=1), "1", "md: relative box increment per cycle",
               "kernel.solvers.DEFAULT_S (the paper gives no value)", scenes=("strain", "trajectory")),
-    ParamSpec("t_equil", 380e-9, _number(gt=0), "s", "md: equilibration time per cycle",
+    ParamSpec("t_equil", 380e-9, _number(gt=0, le=1.0), "s", "md: equilibration time per cycle",
               "paper section 5: Delta tau = 380 ns", scenes=("strain", "trajectory")),
-    ParamSpec("t_gather", 38e-9, _number(gt=0), "s", "md: statistics time per cycle",
+    ParamSpec("t_gather", 38e-9, _number(gt=0, le=1.0), "s", "md: statistics time per cycle",
               "paper section 5: Delta t = 38 ns", scenes=("strain", "trajectory")),
-    ParamSpec("max_cycles", 400, _integer(ge=1), "1", "md: cycles before giving up",
+    ParamSpec("max_cycles", 400, _integer(ge=1, le=10_000, why="25 times the default; a run "
+                                                             "that needs more is not converging"),
+              "1", "md: cycles before giving up",
               "kernel.solvers.solve_md default", scenes=("strain", "trajectory")),
     ParamSpec("refine_s", False, _boolean, "1", "md: halve s at each sign change",
               "kernel.solvers.solve_md default (faithful protocol)", scenes=("strain", "trajectory")),
-    ParamSpec("strain_tol", 1e-6, _number(gt=0, lt=1), "1", "quasistatic: strain tolerance",
+    ParamSpec("strain_tol", 1e-6, _number(ge=_PRECISION_FLOOR, lt=1,
+                                          why_low="the relaxation's force tolerance is strain_tol "
+                                              "x chi x bond length: below about 1e-12 it is "
+                                              "under the rounding noise of the forces "
+                                              "(positions resolve 2.2e-16 of the box) and "
+                                              "is never met"), "1",
+              "quasistatic: strain tolerance",
               "kernel.solvers.solve_quasistatic default", scenes=("strain", "trajectory")),
     ParamSpec("keep_positions", False, _boolean, "1",
               "store start and final positions and boxes (atom, xyz dims)",
-              "team choice: only Fig. 4 draws them; other sweeps leave them out",
+              "off: only Fig. 4 draws them (N x 6 numbers per task otherwise)",
               scenes=("strain",)),
     # convergence scene only: the tight Ewald accuracy the errors are measured against.
-    ParamSpec("reference_accuracy", 1e-9, _number(gt=0, lt=1), "1",
+    ParamSpec("reference_accuracy", 1e-9, _number(ge=_PRECISION_FLOOR, lt=1,
+                                                  why_low="Ewald sums cannot reach a relative force "
+                                                      "error below about 1e-12 in double "
+                                                      "precision"), "1",
               "relative accuracy of the reference calculation",
-              "team choice: far below any accuracy a campaign sweeps",
+              "far below any accuracy a campaign sweeps (docs/campaigns.md)",
               scenes=("convergence",)),
+    # per-task budget: a task that reaches it ends not-converged/failed with the reason
+    ParamSpec("max_force_evals", 1_000_000, _integer(ge=1), "1",
+              "largest number of force evaluations of one task",
+              "docs/campaigns.md: 30 times the longest shipped task (fig5's md run, about "
+              "33,000 steps)", keyed_at_default=False),
+    ParamSpec("max_task_seconds", 3600.0, _number(gt=0, le=3.2e7, why="a year"), "s",
+              "largest wall-clock time of one task",
+              "docs/campaigns.md: an hour, above the largest shipped task (stability-large, "
+              "minutes)", keyed_at_default=False),
 )
 
 SCENE_NAMES = ("energy", "strain", "trajectory", "theory", "convergence")
@@ -361,36 +292,54 @@ def resolve_path(path: str | os.PathLike) -> Path:
                         f"{root / 'campaigns' if root else 'campaigns'})")
 
 
-def load_campaign(path: str | os.PathLike) -> Campaign:
-    """Read, parse and validate a campaign file (bare names resolve in ``campaigns/``)."""
+def load_campaign(path: str | os.PathLike, *, limits: Limits | None = None) -> Campaign:
+    """Read, parse and validate a campaign file (bare names resolve in ``campaigns/``).
+
+    ``limits``: the size limits (default: :meth:`pipeline.limits.Limits.from_env`)."""
     p = resolve_path(path)
     try:
-        text = p.read_text()
+        text = safe_yaml.read_text(p)
+    except safe_yaml.YamlRefused as exc:
+        raise CampaignError(f"{path}: {exc}") from None
     except OSError as exc:
-        raise CampaignError(f"{path}: cannot read: {exc}") from exc
-    return parse_campaign(text, source=str(path), default_name=p.stem)
+        raise CampaignError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    return parse_campaign(text, source=str(path), default_name=p.stem, limits=limits)
 
 
-def parse_campaign(text: str, *, source: str = "<string>",
-                   default_name: str | None = None) -> Campaign:
-    """Parse YAML text and validate it (see :func:`validate`)."""
+def parse_campaign(text: str, *, source: str = "<string>", default_name: str | None = None,
+                   limits: Limits | None = None) -> Campaign:
+    """Parse YAML text (bounded: :func:`pipeline.safe_yaml.load`) and validate it (see
+    :func:`validate`)."""
     try:
-        doc = yaml.safe_load(text)
+        doc = safe_yaml.load(text)
+    except safe_yaml.YamlRefused as exc:
+        raise CampaignError(f"{source}: {exc}") from None
     except yaml.YAMLError as exc:
         reason = " ".join(str(exc).split())  # one line: PyYAML's message spans several
-        raise CampaignError(f"{source}: not valid YAML: {reason}") from exc
-    return validate(doc, source=source, text=text, default_name=default_name)
+        if len(reason) > 300:
+            reason = reason[:297] + "..."
+        raise CampaignError(f"{source}: not valid YAML: {reason}") from None
+    return validate(doc, source=source, text=text, default_name=default_name, limits=limits)
 
 
-def _fail(source: str, where: str, reason: str):
-    raise CampaignError(f"{source}: {where}: {reason}" if where else f"{source}: {reason}")
+def _grid_value(x: float, step: float) -> float:
+    """A computed grid value rounded to 12 significant digits of the grid step, so the values
+    are the decimals the user wrote (0.4 + 2 * 0.1 is stored as 0.6, not 0.6000000000000001,
+    and ``cube.sel(ell=0.6)`` finds it); the rounding is 1e-12 of a step, far below any
+    physical difference and never merging two grid points."""
+    if step == 0 or x == 0:
+        return float(x)
+    return float(round(x, 12 - math.floor(math.log10(abs(step)))))
 
 
-def _axis_values(spec, where: str) -> list:
-    """The raw values of a grid axis: a list, or {start, stop, num} / {start, stop, step}."""
+def _axis_values(spec, limits: Limits) -> list:
+    """The raw values of a grid axis: a list, or {start, stop, num} / {start, stop, step}.
+    An axis longer than the campaign's task limit is refused before its values are built."""
     if isinstance(spec, list):
         if not spec:
             raise _Invalid("expected a non-empty list of values")
+        if len(spec) > limits.tasks:
+            raise _too_many(len(spec), limits, "a list of")
         return spec
     if isinstance(spec, dict):
         keys = set(spec)
@@ -400,10 +349,12 @@ def _axis_values(spec, where: str) -> list:
         else:
             for k in spec:
                 if k not in ("start", "stop", "num", "step"):
-                    raise _Invalid(f"{k}: " + _unknown_key(k, ("start", "stop", "num", "step"))
+                    shown = k if isinstance(k, str) and len(k) <= 40 else _describe(k)
+                    raise _Invalid(f"{shown}: "
+                                   + _unknown_key(k, ("start", "stop", "num", "step"))
                                    + " (a range is {start, stop, num} or {start, stop, step})")
             raise _Invalid("a range needs exactly {start, stop, num} or {start, stop, step}, "
-                           f"got keys {sorted(keys)}")
+                           f"got keys {_describe(sorted(map(str, keys)))}")
         try:
             start = _number()(spec["start"])
         except _Invalid as exc:
@@ -417,38 +368,69 @@ def _axis_values(spec, where: str) -> list:
                 num = _integer(ge=1)(spec["num"])
             except _Invalid as exc:
                 raise _Invalid(f"num: {exc}") from None
-            return [float(x) for x in np.linspace(start, stop, num)]
+            if num > limits.tasks:
+                raise _too_many(num, limits, "num:")
+            step = (stop - start) / (num - 1) if num > 1 else 0.0
+            return [_grid_value(float(x), step) for x in np.linspace(start, stop, num)]
         try:
             step = _number(gt=0)(spec["step"])
         except _Invalid as exc:
             raise _Invalid(f"step: {exc}") from None
         if stop < start:
             raise _Invalid(f"stop ({stop:g}) is below start ({start:g}) with a positive step")
-        n = int(math.floor((stop - start) / step * (1 + 1e-12) + 1e-9)) + 1
-        if n > 100_000:
-            raise _Invalid(f"{n} values is too many for one axis")
-        # start + i*step, rounded to 12 significant digits so 0.1 steps give 0.3, not 0.30000004
-        return [float(f"{start + i * step:.12g}") for i in range(n)]
+        span = (stop - start) / step
+        if span >= limits.tasks:
+            raise _too_many(int(min(span, 1e18)) + 1, limits, "{start, stop, step} gives")
+        n = int(math.floor(span * (1 + 1e-12) + 1e-9)) + 1
+        return [_grid_value(start + i * step, step) for i in range(n)]
     raise _Invalid(f"expected a list of values or a range {{start, stop, num}} / "
                    f"{{start, stop, step}}, got {_describe(spec)}")
 
 
+MAX_NAME = 100
+"""Longest campaign name [characters]: it names results/<name>.nc, the figures and their
+temporary files, which must stay below the 255-byte file-name limit."""
+
+RESERVED_NAMES = ("all",)
+"""Names a campaign cannot have (``figure all`` means every figure)."""
+
+
+def _check_name(source: str, name) -> None:
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+        _fail(source, "name", f"expected a file-name-safe string (letters, digits, _ . -), "
+                              f"got {_describe(name)}")
+    if len(name) > MAX_NAME:
+        _fail(source, "name", f"{len(name)} characters is longer than the {MAX_NAME} a name may "
+                              "have (it names the cube, figure and temporary files, which must "
+                              "stay below the file system's 255-byte limit)")
+    if name in RESERVED_NAMES:
+        _fail(source, "name", f"{name!r} is reserved (`figure all` makes every figure): "
+                              "choose another name")
+
+
 def validate(doc, *, source: str = "<string>", text: str | None = None,
-             default_name: str | None = None) -> Campaign:
-    """Validate a parsed campaign document; raise CampaignError naming file, key and reason."""
+             default_name: str | None = None, limits: Limits | None = None) -> Campaign:
+    """Validate a parsed campaign document; raise CampaignError naming file, key and reason.
+
+    ``limits``: size limits (default :meth:`pipeline.limits.Limits.from_env`), checked before
+    any axis is built."""
+    if limits is None:
+        try:
+            limits = Limits.from_env()
+        except ValueError as exc:
+            _fail(source, "", f"size limits: {exc}")
     if not isinstance(doc, dict):
         _fail(source, "", f"expected a mapping with keys {', '.join(TOP_KEYS)}, "
                           f"got {_describe(doc)}")
     for k in doc:
         if k not in TOP_KEYS:
-            _fail(source, str(k), _unknown_key(k, TOP_KEYS))
+            _fail(source, _describe(k) if not isinstance(k, str) else k,
+                  _unknown_key(k, TOP_KEYS))
 
     name = doc.get("name", default_name)
     if name is None:
         _fail(source, "name", "missing (needed when the campaign is not read from a file)")
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
-        _fail(source, "name", f"expected a file-name-safe string (letters, digits, _ . -), "
-                              f"got {_describe(name)}")
+    _check_name(source, name)
     try:
         scene = _choice(SCENE_NAMES)(doc.get("scene"))
     except _Invalid as exc:
@@ -474,7 +456,7 @@ def validate(doc, *, source: str = "<string>", text: str | None = None,
         if pname in params:
             _fail(source, f"grid.{pname}", f"also fixed in params.{pname}: give it in one place")
         try:
-            raw = _axis_values(spec, f"grid.{pname}")
+            raw = _axis_values(spec, limits)
         except _Invalid as exc:
             _fail(source, f"grid.{pname}", str(exc))
         values = []
@@ -486,12 +468,13 @@ def validate(doc, *, source: str = "<string>", text: str | None = None,
         seen = set()
         for i, v in enumerate(values):
             if v in seen:
-                _fail(source, f"grid.{pname}[{i}]", f"duplicate value {v!r}")
+                _fail(source, f"grid.{pname}[{i}]", f"duplicate value {_describe(v)}")
             seen.add(v)
         if pname == "n_cells" and None in values:
             _fail(source, f"grid.{pname}", "null is not a grid value")
         axes[pname] = values
         where[pname] = f"grid.{pname}"
+        _check_task_count(source, axes, limits)
 
     fixed = {}
     for pname, value in params.items():
@@ -515,7 +498,10 @@ def validate(doc, *, source: str = "<string>", text: str | None = None,
         if "seed" in axes or "seed" in fixed:
             _fail(source, "seeds", f"contradicts {where['seed']}: give seeds: n or a seed, "
                                    "not both")
+        if seeds > limits.tasks:
+            _fail(source, "seeds", str(_too_many(seeds, limits, "seeds:")))
         if seeds > 1:
+            _check_task_count(source, {**axes, "seed": range(seeds)}, limits)
             axes["seed"] = list(range(seeds))
             where["seed"] = "seeds"
     if "N" in where and "n_cells" in where:
@@ -529,97 +515,14 @@ def validate(doc, *, source: str = "<string>", text: str | None = None,
     campaign = Campaign(name=name, scene=scene, description=description, axes=axes,
                         fixed=fixed, source=source, text=text if text is not None
                         else yaml.safe_dump(doc, sort_keys=False), seeds=seeds, where=where)
-    _check_contradictions(campaign)
-    _check_size(campaign)
+    _check_particles(campaign, limits)
+    try:
+        _check_contradictions(campaign)
+        _check_cells(campaign)
+        _check_md_steps(campaign)
+    except (OverflowError, ZeroDivisionError) as exc:
+        # a safety net: the bounds above keep the geometry finite; name the values if not
+        _fail(source, "params", f"values out of any usable range ({exc}): "
+                                + ", ".join(f"{k} = {_describe(campaign.fixed.get(k))}"
+                                            for k in ("eta", "sigma", "ell", "delta")))
     return campaign
-
-
-# --- contradictions between parameters -------------------------------------------------------
-
-def nearest_neighbour_distance(kind: str, *, eta: float, sigma: float, ell: float) -> float:
-    """Nearest-neighbour distance [m] of an SC/BCC/FCC lattice at volume fraction eta,
-    distorted to c/a = ell at constant volume (a^2 c = r_p^3, r_p = (gamma V_p/eta)^(1/3)).
-
-    Geometry only (DESIGN.md section 3), used to refuse impossible requests before running.
-    """
-    v_p = math.pi * sigma**3 / 6
-    r_p = (GAMMA[kind] * v_p / eta) ** (1 / 3)
-    a = r_p * ell ** (-1 / 3)
-    c = r_p * ell ** (2 / 3)
-    basis = {"sc": [(0, 0, 0)], "bcc": [(0, 0, 0), (0.5, 0.5, 0.5)],
-             "fcc": [(0, 0, 0), (0.5, 0.5, 0), (0.5, 0, 0.5), (0, 0.5, 0.5)]}[kind]
-    best = math.inf
-    for bx, by, bz in basis:
-        for i in (-1, 0, 1):
-            for j in (-1, 0, 1):
-                for k in (-1, 0, 1):
-                    if (bx, by, bz) == (0, 0, 0) and (i, j, k) == (0, 0, 0):
-                        continue
-                    d = math.sqrt(((bx + i) * a) ** 2 + ((by + j) * a) ** 2 + ((bz + k) * c) ** 2)
-                    best = min(best, d)
-    return best
-
-
-SPRING_SCENES = ("strain", "trajectory")
-MIN_CELLS_SPRINGS = 3   # kernel.springs: every bond needs a unique minimum image
-MIN_N_RANDOM_SPRINGS = 32  # 14 nearest neighbours each, with room to spare
-
-
-def _check_size(c: Campaign) -> None:
-    """Spring scenes need n_cells >= 3 on lattices (kernel.springs refuses smaller boxes)."""
-    if c.scene not in SPRING_SCENES:
-        return
-    import itertools
-    names = ("lattice", "N", "n_cells")
-    values = [c.axes.get(p, [c.fixed.get(p)]) for p in names]
-    for idx in itertools.product(*[range(len(v)) for v in values]):
-        kind, n, cells = (values[k][i] for k, i in enumerate(idx))
-        loc = {name: (f"{c.where[name]}[{i}]" if name in c.axes else c.where[name])
-               for name, i in zip(names, idx)}
-        if kind in GAMMA:
-            resolved = cells if cells is not None else max(1, round((n / GAMMA[kind]) ** (1 / 3)))
-            if resolved < MIN_CELLS_SPRINGS:
-                where = loc["n_cells"] if cells is not None else loc["N"]
-                _fail(c.source, where, f"the {c.scene} scene needs at least "
-                      f"{MIN_CELLS_SPRINGS} cells per edge on {kind} (N >= "
-                      f"{GAMMA[kind] * MIN_CELLS_SPRINGS**3}), got {resolved}")
-        elif n < MIN_N_RANDOM_SPRINGS:
-            _fail(c.source, loc["N"], f"the {c.scene} scene needs N >= "
-                  f"{MIN_N_RANDOM_SPRINGS} for a random network (14 bonds each), got {n}")
-
-
-def _check_contradictions(c: Campaign) -> None:
-    """Refuse parameter combinations no task could run: eta above what the structure holds,
-    displacements delta that cannot avoid overlaps. Checked over every grid combination of
-    the parameters involved (lattice, eta, delta, ell, sigma)."""
-    import itertools
-
-    involved = ("lattice", "eta", "delta", "ell", "sigma")
-    values = [c.axes.get(p, [c.fixed.get(p)]) for p in involved]
-    index = [range(len(v)) for v in values]
-    for idx in itertools.product(*index):
-        p = {name: values[n][i] for n, (name, i) in enumerate(zip(involved, idx))}
-        loc = {name: (f"{c.where[name]}[{i}]" if name in c.axes else c.where[name])
-               for name, i in zip(involved, idx)}
-        kind = p["lattice"]
-        if p["eta"] >= ETA_MAX[kind]:
-            _fail(c.source, loc["eta"] if "eta" in c.axes or "params" in loc["eta"]
-                  else loc["lattice"],
-                  f"eta = {p['eta']:g} is more than a {kind} structure can hold "
-                  f"(eta must stay below {ETA_MAX_TEXT[kind]})")
-        if kind in GAMMA and p["delta"] > 0:
-            d_nn = nearest_neighbour_distance(kind, eta=p["eta"], sigma=p["sigma"], ell=p["ell"])
-            # two neighbours each displaced by delta*sigma towards each other must not touch
-            if 2 * p["delta"] * p["sigma"] + p["sigma"] > d_nn:
-                _fail(c.source, loc["delta"],
-                      f"delta = {p['delta']:g} sigma cannot avoid overlaps on {kind} at "
-                      f"eta = {p['eta']:g}, ell = {p['ell']:g}: needs 2 delta sigma + sigma <= "
-                      f"nearest-neighbour distance {d_nn / p['sigma']:.3g} sigma, i.e. delta <= "
-                      f"{(d_nn / p['sigma'] - 1) / 2:.3g}")
-        elif kind in GAMMA:
-            d_nn = nearest_neighbour_distance(kind, eta=p["eta"], sigma=p["sigma"], ell=p["ell"])
-            if d_nn < p["sigma"]:
-                _fail(c.source, loc["ell"],
-                      f"ell = {p['ell']:g} makes {kind} neighbours overlap at eta = "
-                      f"{p['eta']:g} (nearest-neighbour distance {d_nn / p['sigma']:.3g} sigma "
-                      "< 1 sigma)")

@@ -1,4 +1,4 @@
-"""The pipeline's three exceptions (STYLE.md point 12).
+"""The pipeline's exceptions (STYLE.md point 12).
 
 - :class:`CampaignError` (a ``ValueError``): bad user input, raised before anything runs or is
   written. Its message names the file, the key and the reason, e.g.
@@ -7,6 +7,7 @@
   failure (status ``failed`` plus the message) and goes on with the other tasks.
 - :class:`StoreCorrupted` (a ``RuntimeError``): records that cannot be trusted (unreadable, or
   a stored key that does not match the stored parameters); carries the task keys.
+- :class:`CubeUnreadable` (a ``RuntimeError``): a stored cube that exists but cannot be read.
 """
 from __future__ import annotations
 
@@ -32,3 +33,16 @@ class StoreCorrupted(RuntimeError):
         shown = ", ".join(k[:12] for k in self.keys[:5])
         more = f" and {len(self.keys) - 5} more" if len(self.keys) > 5 else ""
         super().__init__(f"{reason}: {shown}{more}")
+
+
+class CubeUnreadable(RuntimeError):
+    """A stored cube (``results/<name>.nc``) that exists but cannot be read. ``path`` is the
+    file, ``reason`` what went wrong; rerunning the campaign rebuilds it from the records."""
+
+    def __init__(self, path, reason: str):
+        self.path = path
+        self.reason = reason
+        name = getattr(path, "stem", str(path))
+        super().__init__(f"{path}: cannot read the cube ({reason}): it is damaged or not a "
+                         f"cube; rerun `python -m pipeline campaign {name}.yaml` to rebuild it "
+                         "from the stored records")

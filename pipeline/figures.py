@@ -1184,7 +1184,8 @@ def figure_function(name):
     return fig_generic
 
 
-def _clean_name(name):
+def clean_name(name):
+    """A figure or cube name from a name, a path or a campaign file name."""
     name = Path(str(name)).name
     for suf in (".nc", ".yaml", ".yml"):
         if name.endswith(suf):
@@ -1206,7 +1207,7 @@ def make_figure(name, results_dir="results", *, formats=("png", "pdf"), dpi=150)
     creates it.
     """
     results_dir = Path(results_dir)
-    name = _clean_name(name)
+    name = clean_name(name)
     if name == "all":
         written, skipped = [], []
         names = list(FIGURES)

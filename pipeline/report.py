@@ -1,29 +1,65 @@
-"""A plain-text table of a cube: one row per task with its grid coordinates, status, the main
-result, its error and the run time (DESIGN.md section 5: "table, with error against run time").
+"""A cube as a table: one row per task with its grid coordinates, status, the main result, its
+error and its cost (wall time, and CPU time and worker where the cube has them).
 
-Values are printed in SI (the units row under the header) with 4 significant digits.
+Three formats: ``text`` (aligned columns with a units row; messages cut to fit, and the whole
+message of every task that did not converge listed under the table), ``csv`` and ``markdown``
+(every per-task scalar variable from ``Dataset.to_dataframe()``, messages whole). Values are SI;
+the text and markdown tables print 4 significant digits, csv every digit. Time series (``time``,
+``cycle`` dims) are summarised by their last finite value in the text table and left out of csv
+and markdown, whose rows are tasks.
 """
 from __future__ import annotations
 
+import difflib
+import textwrap
+
 import numpy as np
+import pandas as pd
 import xarray as xr
+
+from kernel.constants import EQUILIBRIUM_STATUSES, TASK_STATUSES
+
+from .errors import CampaignError
+
+FORMATS = ("text", "csv", "markdown")
+STATUSES = TASK_STATUSES + ("missing",)
 
 # (variable, error variable) pairs shown when present, in this order
 _MAIN = (("strain", "strain_err"), ("U_el", "energy_error"), ("force_rms_error", None),
          ("P_z", None), ("P_xy", None), ("time_per_eval", None))
+_COST = ("wall_time", "cpu_time", "worker", "n_force_evals")
+_SKIP = {"status", "message", "task_key", *_COST}
+MESSAGE_WIDTH = 60
 
 
 def _fmt(v) -> str:
     if isinstance(v, (float, np.floating)):
         return "nan" if np.isnan(v) else f"{v:.4g}"
+    if isinstance(v, bytes):
+        return v.decode("utf-8", "replace")
     return str(v)
 
 
-def table(cube: xr.Dataset, *, max_rows: int | None = None) -> str:
-    """The cube as a text table (rows in C order of its grid dims; time series summarised by
-    their last value)."""
-    dims = [d for d in cube["status"].dims]
-    columns = list(dims) + ["status"]
+def parse_statuses(text: str | None) -> tuple | None:
+    """``"clamped,failed"`` -> ('clamped', 'failed'); None for no filter. CampaignError for a
+    status that does not exist (with a did-you-mean)."""
+    if not text:
+        return None
+    out = []
+    for s in (x.strip() for x in str(text).split(",")):
+        if s not in STATUSES:
+            close = difflib.get_close_matches(s, STATUSES, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise CampaignError(f"--status: unknown status {s[:40]!r}{hint}; statuses are: "
+                                + ", ".join(STATUSES))
+        out.append(s)
+    return tuple(out)
+
+
+def columns(cube: xr.Dataset) -> tuple[list, list]:
+    """(grid dims, value columns) of the table: main results with their errors (or, for a cube
+    without any, every per-task float variable), then the cost columns present."""
+    dims = list(cube["status"].dims)
     shown = []
     for v, err in _MAIN:
         if v in cube:
@@ -31,50 +67,131 @@ def table(cube: xr.Dataset, *, max_rows: int | None = None) -> str:
             if err and err in cube:
                 shown.append(err)
     if not shown:  # e.g. the theory scene: every scalar result
-        skip = {"status", "message", "task_key", "wall_time", "n_force_evals"}
-        shown = [v for v in cube.data_vars if v not in skip and cube[v].dims == tuple(dims)
+        shown = [v for v in cube.data_vars if v not in _SKIP and cube[v].dims == tuple(dims)
                  and cube[v].dtype.kind == "f"]
-    shown += [v for v in ("wall_time", "n_force_evals") if v in cube]
-    columns += shown + ["message"]
-    rows = []
+    shown += [v for v in _COST if v in cube]
+    return dims, shown
+
+
+def _rows(cube: xr.Dataset, statuses):
+    """The cube stacked to one row per task (C order of the grid), filtered by status."""
+    dims = list(cube["status"].dims)
     stacked = cube.stack(__task__=dims) if dims else cube.expand_dims("__task__")
+    if statuses is not None:
+        keep = np.isin(np.asarray(stacked["status"].values).astype(str), statuses)
+        stacked = stacked.isel(__task__=np.flatnonzero(keep))
+    return stacked
+
+
+def _cell(val) -> str:
+    if val.dims:  # a time series: its last finite value
+        arr = np.asarray(val.values, dtype=float).ravel()
+        arr = arr[np.isfinite(arr)]
+        return _fmt(arr[-1]) if arr.size else "nan"
+    return _fmt(val.values.item())
+
+
+def table(cube: xr.Dataset, *, max_rows: int | None = None, status=None,
+          fmt: str = "text") -> str:
+    """The cube as a table in ``fmt`` (text, csv or markdown); ``status``: a status or a tuple
+    of statuses to keep (None: every task); ``max_rows``: the first rows only."""
+    if fmt not in FORMATS:
+        raise ValueError(f"fmt must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    statuses = (status,) if isinstance(status, str) else status
+    if fmt != "text":
+        return _dataframe_table(cube, statuses=statuses, max_rows=max_rows, fmt=fmt)
+    dims, shown = columns(cube)
+    cols = dims + ["status"] + shown + ["message"]
+    stacked = _rows(cube, statuses)
     n = stacked.sizes["__task__"]
-    for i in range(n):
+    rows, notes = [], []
+    for i in range(n if max_rows is None else min(n, max_rows)):
         row = stacked.isel(__task__=i)
-        cells = []
-        for c in columns:
-            if c in dims:
-                cells.append(_fmt(row[c].values.item()))
-                continue
-            val = row[c]
-            extra = [d for d in val.dims]
-            if extra:  # e.g. time: the last finite value
-                arr = np.asarray(val.values, dtype=float).ravel()
-                arr = arr[np.isfinite(arr)]
-                cells.append(_fmt(arr[-1]) if arr.size else "nan")
-            else:
-                cells.append(_fmt(val.values.item()))
+        cells = [_fmt(row[c].values.item()) if c in dims else _cell(row[c]) for c in cols]
+        msg = cells[-1]
+        if row["status"].item() not in EQUILIBRIUM_STATUSES and msg:
+            notes.append((len(rows) + 1, ", ".join(f"{d}={cells[k]}" for k, d in
+                                                    enumerate(dims)), row["status"].item(), msg))
+            cells[-1] = f"[{len(rows) + 1}] {msg}"
+        if len(cells[-1]) > MESSAGE_WIDTH:
+            cells[-1] = cells[-1][:MESSAGE_WIDTH - 3] + "..."
         rows.append(cells)
-        if max_rows is not None and len(rows) >= max_rows:
-            break
     units = []
-    for c in columns:
+    for c in cols:
         u = cube[c].attrs.get("units", "") if c in cube.variables else ""
         units.append(f"[{u}]" if u and u != "1" else "")
     widths = [max(len(str(c)), len(u), *(len(r[j]) for r in rows)) if rows else len(c)
-              for j, (c, u) in enumerate(zip(columns, units))]
-    widths[-1] = min(widths[-1], 60)
+              for j, (c, u) in enumerate(zip(cols, units))]
 
     def line(cells):
         return "  ".join(str(c)[:w].ljust(w) for c, w in zip(cells, widths)).rstrip()
-    out = [line(columns), line(units), line(["-" * w for w in widths])]
+    out = [line(cols), line(units), line(["-" * w for w in widths])]
     out += [line(r) for r in rows]
-    counts = {s: int((cube["status"] == s).sum()) for s in np.unique(cube["status"].values)}
-    total_time = float(np.nansum(cube["wall_time"].values)) if "wall_time" in cube else np.nan
-    out.append("")
-    out.append(f"{cube.attrs.get('campaign', '')}: {n} tasks, "
-               + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
-               + f"; total task run time {total_time:.3g} s; code {cube.attrs.get('code_revision', '?')}")
+    if notes:
+        out += ["", "tasks without an equilibrium, whole message:"]
+        for k, where, st, msg in notes:
+            out += textwrap.wrap(f"[{k}] {where} ({st}): {msg}", 100,
+                                 subsequent_indent="    ")
+    out += ["", summary(cube, shown=n, statuses=statuses)]
     if max_rows is not None and n > max_rows:
         out.append(f"(first {max_rows} of {n} rows)")
+    return "\n".join(out)
+
+
+def summary(cube: xr.Dataset, *, shown=None, statuses=None) -> str:
+    """One line: task counts by status, total wall (and CPU) time, code revision."""
+    status = np.asarray(cube["status"].values).astype(str)
+    counts = {s: int((status == s).sum()) for s in np.unique(status)}
+    times = [f"{float(np.nansum(cube[v].values)):.3g} s {label}"
+             for v, label in (("wall_time", "wall"), ("cpu_time", "CPU")) if v in cube]
+    text = (f"{cube.attrs.get('campaign', '')}: {status.size} tasks, "
+            + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+            + (f"; total task run time {', '.join(times)}" if times else "")
+            + f"; code {cube.attrs.get('code_revision', '?')}")
+    if statuses is not None:
+        text += f"; shown: {shown} with status {', '.join(statuses)}"
+    return text
+
+
+def dataframe(cube: xr.Dataset, *, statuses=None) -> pd.DataFrame:
+    """The per-task scalar variables of the cube as a DataFrame indexed by the grid dims
+    (``Dataset.to_dataframe``), rows filtered by status; columns carry no units (see the
+    cube's attrs)."""
+    dims = tuple(cube["status"].dims)
+    dims_of = {v: cube[v].dims for v in cube.data_vars}
+    names = ["status"] + [v for v in cube.data_vars if dims_of[v] == dims and v != "status"]
+    df = cube[names].to_dataframe() if dims else pd.DataFrame(
+        {v: [cube[v].values.item()] for v in names})
+    for c in df.columns:
+        if df[c].dtype == object:
+            df[c] = df[c].map(lambda x: x.decode("utf-8", "replace")
+                              if isinstance(x, bytes) else x)
+    if statuses is not None:
+        df = df[df["status"].isin(statuses)]
+    return df
+
+
+def _dataframe_table(cube, *, statuses, max_rows, fmt) -> str:
+    df = dataframe(cube, statuses=statuses)
+    if max_rows is not None:
+        df = df.head(max_rows)
+    if fmt == "csv":
+        return df.to_csv().rstrip("\n")
+    return _markdown(df, cube)
+
+
+def _markdown(df: pd.DataFrame, cube: xr.Dataset) -> str:
+    """A GitHub markdown table (pipes in cells escaped), units in the header."""
+    def head(c):
+        u = cube[c].attrs.get("units", "") if c in cube.variables else ""
+        return f"{c} [{u}]" if u and u != "1" else str(c)
+
+    def cell(v):
+        return _fmt(v).replace("|", "\\|").replace("\n", " ")
+    flat = df.reset_index() if df.index.names != [None] else df
+    cols = list(flat.columns)
+    out = ["| " + " | ".join(head(c) for c in cols) + " |",
+           "|" + "|".join("---" for _ in cols) + "|"]
+    for rec in flat.itertuples(index=False):
+        out.append("| " + " | ".join(cell(v) for v in rec) + " |")
     return "\n".join(out)

@@ -19,7 +19,7 @@ def test_defaults_are_the_papers():
     assert f["E"] == 250e6 and f["eta"] == 0.0083 and f["Y"] == 0.1e6
     assert f["eps_p"] == 100.0 and f["eps_m"] == 2.0 and f["sigma"] == 200e-9
     assert f["dt"] == 380e-12 and f["delta"] == 0.0 and f["ell"] == 1.0
-    assert f["boundary"] == "vacuum-box" and f["method"] == "quasistatic"
+    assert f["boundary"] == "tinfoil" and f["method"] == "quasistatic"  # docs/boundaries.md
     assert f["induction"] is False and f["accuracy"] == 1e-5 and f["seed"] == 0
     assert c.axes == {} and c.shape == () and c.size == 1
     for spec in PARAMS.values():  # every default passes its own validator
@@ -92,9 +92,9 @@ BAD = [
     ("grid typo", BASE + "grid:\n  latice: [sc]\n",
      r"grid\.latice: unknown key \(did you mean 'lattice'\?\)"),
     ("negative ell", BASE + "grid:\n  ell: [0.5, 1.0, 2.0, -0.5]\n",
-     r"grid\.ell\[3\]: expected a number greater than zero, got -0\.5$"),
+     r"grid\.ell\[3\]: expected a number at least 0\.01 and at most 100, got -0\.5$"),
     ("wrong type", BASE + "params:\n  E: strong\n",
-     r"params\.E: expected a number zero or more, got 'strong'"),
+     r"params\.E: expected a number zero or more and at most 1e\+11, got 'strong'"),
     ("negative field", BASE + "params:\n  E: -1.0\n", r"params\.E: expected a number zero or more"),
     ("zero eta", BASE + "grid:\n  eta: [0.01, 0]\n",
      r"grid\.eta\[1\]: expected a number greater than zero and less than 1, got 0"),

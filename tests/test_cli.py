@@ -74,12 +74,13 @@ def test_campaign_status_report_end_to_end(write_campaign, results, capsys):
     with xr.open_dataset(results / "tiny.nc") as ds:
         point = ds.sel(lattice="bcc", E=250e6)
         assert point["status"].item() == "converged"
-        # a cubic lattice at ell = 1 in a box-shaped vacuum sample: U_el ~ 0 on the scale of
-        # the tin-foil value rho mu^2 / (6 eps0 eps_m) (DESIGN.md section 3)
+        # the default boundary is tin-foil: a cubic lattice at ell = 1 has exactly
+        # U_el = -rho mu^2 / (6 eps0 eps_m) per particle (the Lorentz cavity field;
+        # docs/physics.md), to the Ewald accuracy (1e-5)
         eps0, sigma, eta, eps_m = 8.8541878128e-12, 200e-9, 0.0083, 2.0
         rho = eta / (math.pi * sigma**3 / 6)
-        scale = rho * float(point["mu"]) ** 2 / (6 * eps0 * eps_m)
-        assert abs(float(point["U_el"])) < 1e-3 * scale
+        expected = -rho * float(point["mu"]) ** 2 / (6 * eps0 * eps_m)
+        assert float(point["U_el"]) == pytest.approx(expected, rel=1e-5)
         for name, var in ds.variables.items():
             assert var.attrs.get("units") and var.attrs.get("long_name"), name
         assert ds.attrs["campaign_text"] == TINY

@@ -33,7 +33,7 @@ def test_counts_order_and_coordinates():
     assert [t.index for t in tasks] == list(itertools.product(range(3), range(3), range(3),
                                                               range(2)))
     # every task holds the full parameter set, defaults included
-    assert all(t.params["Y"] == 0.1e6 and t.params["boundary"] == "vacuum-box" for t in tasks)
+    assert all(t.params["Y"] == 0.1e6 and t.params["boundary"] == "tinfoil" for t in tasks)
     assert len({t.key for t in tasks}) == len(tasks)
 
 

@@ -1,0 +1,181 @@
+"""Checks of a whole campaign before it is expanded: its size (:mod:`pipeline.limits`: tasks,
+particles and memory per task) and the contradictions no task could run (eta above what the
+structure holds, overlapping neighbours, too few cells for the spring network, md cycles of
+too many steps). Each refusal is a CampaignError naming the file, the key and the reason."""
+from __future__ import annotations
+
+import itertools
+import math
+from typing import TYPE_CHECKING
+
+from kernel.constants import CLOSE_PACKING, GAMMA, RANDOM_ETA_MAX
+
+from .limits import Limits, task_memory
+from .validators import _fail, _Invalid
+
+if TYPE_CHECKING:
+    from .campaign import Campaign
+
+# Largest volume fraction each structure can hold (the kernel's close packing and random limit).
+ETA_MAX = {**CLOSE_PACKING, "random": RANDOM_ETA_MAX}
+ETA_MAX_TEXT = {"sc": "pi/6 = 0.5236", "bcc": "sqrt(3) pi/8 = 0.6802",
+                "fcc": "pi/(3 sqrt 2) = 0.7405", "random": "0.3 (random insertion)"}
+
+SPRING_SCENES = ("strain", "trajectory")
+MIN_CELLS_SPRINGS = 3   # kernel.springs: every bond needs a unique minimum image
+MIN_N_RANDOM_SPRINGS = 32  # 14 nearest neighbours each, with room to spare
+
+_TASKS_WHY = ("each task is expanded and hashed before anything runs and stored as a 10-30 kB "
+              "record; at a second per task that is more than a day on 2 cores")
+
+
+def _too_many(n: int, limits: Limits, what: str) -> _Invalid:
+    return _Invalid(f"{what} {n:,} values, more than the {limits.tasks:,} tasks a campaign may "
+                    f"have ({_TASKS_WHY}); {limits.how_to_raise('tasks')}")
+
+
+
+def _check_task_count(source: str, axes: dict, limits: Limits) -> None:
+    """Refuse a grid whose product of axis lengths exceeds the task limit (before the next
+    axis is even built)."""
+    lengths = [len(v) for v in axes.values()]
+    total = math.prod(lengths)
+    if total > limits.tasks:
+        shape = " x ".join(f"{n:,} ({d})" for d, n in zip(axes, lengths))
+        _fail(source, "grid", f"{shape} = {total:,} tasks, more than the {limits.tasks:,} a "
+                              f"campaign may have ({_TASKS_WHY}); split the campaign, or "
+                              + limits.how_to_raise("tasks"))
+
+
+def _combinations(c: Campaign, names):
+    """(values, location of each) over the grid combinations of the parameters ``names``."""
+    values = [c.axes.get(p, [c.fixed.get(p)]) for p in names]
+    for idx in itertools.product(*[range(len(v)) for v in values]):
+        point = {name: values[k][i] for k, (name, i) in enumerate(zip(names, idx))}
+        loc = {name: (f"{c.where[name]}[{i}]" if name in c.axes else c.where[name])
+               for name, i in zip(names, idx)}
+        yield point, loc
+
+
+def particles_of(kind: str, n, n_cells) -> int:
+    """Particles of one task: gamma n_cells^3 on a lattice (n_cells from N when null), N for
+    random (the arithmetic of pipeline.expand.resolve_size, safe for any integer)."""
+    if kind not in GAMMA:
+        return int(n)
+    if n_cells is None:
+        if n > 10**18:  # beyond any limit; (N/gamma)^(1/3) would overflow a float
+            return int(n)
+        n_cells = max(1, round((n / GAMMA[kind]) ** (1 / 3)))
+    return GAMMA[kind] * int(n_cells) ** 3
+
+
+def _check_particles(c: Campaign, limits: Limits) -> None:
+    """Refuse tasks with more particles than the limit, or an estimated memory above it."""
+    if c.scene == "theory":  # closed forms: no particles
+        return
+    for point, loc in _combinations(c, ("lattice", "N", "n_cells")):
+        n = particles_of(point["lattice"], point["N"], point["n_cells"])
+        where = loc["n_cells"] if point["n_cells"] is not None else loc["N"]
+        if n > limits.particles:
+            _fail(c.source, where, f"{n:,} particles in one task ({point['lattice']}), more than "
+                                   f"the limit of {limits.particles:,} (a task that size cannot "
+                                   "relax within its time budget on a few cores); "
+                                   + limits.how_to_raise("particles"))
+        need = task_memory(c.scene, n) / 1e9
+        if need > limits.memory_gb:
+            _fail(c.source, where, f"{n:,} particles in one {c.scene} task need about "
+                                   f"{need:.3g} GB (estimated from measured runs, "
+                                   f"docs/campaigns.md), more than the limit of "
+                                   f"{limits.memory_gb:g} GB per task; "
+                                   + limits.how_to_raise("memory_gb"))
+
+
+MAX_STEPS_PER_CYCLE = 1_000_000
+"""Most md time steps one protocol cycle may take (t_equil + t_gather)/dt: about 1000 times the
+paper's 1100 (380 ns + 38 ns at 380 ps); more is hours per cycle even for N = 108."""
+
+
+def _check_md_steps(c: Campaign) -> None:
+    if c.scene not in SPRING_SCENES:
+        return
+    for p, loc in _combinations(c, ("method", "dt", "t_equil", "t_gather")):
+        if p["method"] != "md" or p["dt"] == "auto":
+            continue
+        steps = (p["t_equil"] + p["t_gather"]) / p["dt"]
+        if steps > MAX_STEPS_PER_CYCLE:
+            _fail(c.source, loc["dt"], f"dt = {p['dt']:g} s makes one md cycle "
+                                       f"(t_equil + t_gather = {p['t_equil'] + p['t_gather']:g} s) "
+                                       f"{steps:.3g} steps, more than {MAX_STEPS_PER_CYCLE:,} "
+                                       "(hours per cycle); use a larger dt, dt: auto, or "
+                                       "shorter t_equil/t_gather")
+
+
+def nearest_neighbour_distance(kind: str, *, eta: float, sigma: float, ell: float) -> float:
+    """Nearest-neighbour distance [m] of an SC/BCC/FCC lattice at volume fraction eta,
+    distorted to c/a = ell at constant volume (a^2 c = r_p^3, r_p = (gamma V_p/eta)^(1/3)).
+
+    Geometry only (docs/physics.md), used to refuse impossible requests before running.
+    """
+    v_p = math.pi * sigma**3 / 6
+    r_p = (GAMMA[kind] * v_p / eta) ** (1 / 3)
+    a = r_p * ell ** (-1 / 3)
+    c = r_p * ell ** (2 / 3)
+    basis = {"sc": [(0, 0, 0)], "bcc": [(0, 0, 0), (0.5, 0.5, 0.5)],
+             "fcc": [(0, 0, 0), (0.5, 0.5, 0), (0.5, 0, 0.5), (0, 0.5, 0.5)]}[kind]
+    best = math.inf
+    for bx, by, bz in basis:
+        for i in (-1, 0, 1):
+            for j in (-1, 0, 1):
+                for k in (-1, 0, 1):
+                    if (bx, by, bz) == (0, 0, 0) and (i, j, k) == (0, 0, 0):
+                        continue
+                    d = math.sqrt(((bx + i) * a) ** 2 + ((by + j) * a) ** 2 + ((bz + k) * c) ** 2)
+                    best = min(best, d)
+    return best
+
+
+def _check_cells(c: Campaign) -> None:
+    """Spring scenes need n_cells >= 3 on lattices (kernel.springs refuses smaller boxes)."""
+    if c.scene not in SPRING_SCENES:
+        return
+    for point, loc in _combinations(c, ("lattice", "N", "n_cells")):
+        kind, n, cells = point["lattice"], point["N"], point["n_cells"]
+        if kind in GAMMA:
+            resolved = cells if cells is not None else max(1, round((n / GAMMA[kind]) ** (1 / 3)))
+            if resolved < MIN_CELLS_SPRINGS:
+                where = loc["n_cells"] if cells is not None else loc["N"]
+                _fail(c.source, where, f"the {c.scene} scene needs at least "
+                      f"{MIN_CELLS_SPRINGS} cells per edge on {kind} (N >= "
+                      f"{GAMMA[kind] * MIN_CELLS_SPRINGS**3}), got {resolved}")
+        elif n < MIN_N_RANDOM_SPRINGS:
+            _fail(c.source, loc["N"], f"the {c.scene} scene needs N >= "
+                  f"{MIN_N_RANDOM_SPRINGS} for a random network (14 bonds each), got {n}")
+
+
+def _check_contradictions(c: Campaign) -> None:
+    """Refuse parameter combinations no task could run: eta above what the structure holds,
+    displacements delta that cannot avoid overlaps. Checked over every grid combination of
+    the parameters involved (lattice, eta, delta, ell, sigma)."""
+    for p, loc in _combinations(c, ("lattice", "eta", "delta", "ell", "sigma")):
+        kind = p["lattice"]
+        if p["eta"] >= ETA_MAX[kind]:
+            _fail(c.source, loc["eta"] if "eta" in c.axes or "params" in loc["eta"]
+                  else loc["lattice"],
+                  f"eta = {p['eta']:g} is more than a {kind} structure can hold "
+                  f"(eta must stay below {ETA_MAX_TEXT[kind]})")
+        if kind not in GAMMA:
+            continue
+        d_nn = nearest_neighbour_distance(kind, eta=p["eta"], sigma=p["sigma"], ell=p["ell"])
+        if p["delta"] > 0:
+            # two neighbours each displaced by delta*sigma towards each other must not touch
+            if 2 * p["delta"] * p["sigma"] + p["sigma"] > d_nn:
+                _fail(c.source, loc["delta"],
+                      f"delta = {p['delta']:g} sigma cannot avoid overlaps on {kind} at "
+                      f"eta = {p['eta']:g}, ell = {p['ell']:g}: needs 2 delta sigma + sigma <= "
+                      f"nearest-neighbour distance {d_nn / p['sigma']:.3g} sigma, i.e. delta <= "
+                      f"{(d_nn / p['sigma'] - 1) / 2:.3g}")
+        elif d_nn < p["sigma"]:
+            _fail(c.source, loc["ell"],
+                  f"ell = {p['ell']:g} makes {kind} neighbours overlap at eta = "
+                  f"{p['eta']:g} (nearest-neighbour distance {d_nn / p['sigma']:.3g} sigma "
+                  "< 1 sigma)")

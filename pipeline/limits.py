@@ -1,0 +1,101 @@
+"""Size limits of a campaign, checked before anything is expanded (docs/campaigns.md, "Limits").
+
+Three limits, each a guard against a typo costing hours, not a statement about what the physics
+allows; each can be raised for one run (``--max-tasks`` etc. on the command line, or the
+environment variables below, e.g. for the Python API):
+
+- ``tasks`` (default 100,000): tasks per campaign, the product of the axis lengths and seeds.
+  Each task costs ~0.1 ms to expand and hash before anything runs, and a 10-30 kB record in
+  results/tasks once it has; at a second per task 100,000 tasks are more than a day on 2 cores.
+- ``particles`` (default 1,000,000): particles in one task (N, or gamma n_cells^3 on a lattice).
+- ``memory_gb`` (default 8): the estimated peak memory of one task [GB] (:func:`task_memory`),
+  with two workers and the parent on a 24 GB machine.
+
+The memory estimate is measured, not derived: peak resident memory above the warmed-up process
+(``ru_maxrss``) of single tasks at the default accuracy (1e-5), 1 thread:
+
+======== ========= ========== =====================================================
+scene    structure N          peak above the process
+======== ========= ========== =====================================================
+energy   sc        1,000      32 MB
+energy   random    4,000      506 MB
+energy   bcc       8,192      0.90 GB
+energy   bcc       16,000     3.4 GB
+energy   bcc       31,250     12.9 GB
+energy   random    32,000     13.6 GB
+strain   bcc       2,000      7 MB
+strain   random    4,000      84 MB
+strain   bcc       16,000     57 MB
+strain   random    16,000     336 MB (clamped early)
+======== ========= ========== =====================================================
+
+The energy and convergence scenes grow as N^2 (about 13 bytes N^2 measured: the real-space
+pairs of a cut-off that grows with the box); the strain and trajectory scenes linearly (at most
+about 21 kB per particle measured). :func:`task_memory` takes the upper envelope of these, with
+the convergence scene's reference calculation counted at 32 bytes N^2 (every pair).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, fields, replace
+
+ENV = {"tasks": "ELECTROSTRICTION_MAX_TASKS", "particles": "ELECTROSTRICTION_MAX_PARTICLES",
+       "memory_gb": "ELECTROSTRICTION_MAX_MEMORY_GB"}
+"""Environment variable of each limit."""
+
+FLAGS = {"tasks": "--max-tasks", "particles": "--max-particles", "memory_gb": "--max-memory-gb"}
+"""Command-line option of each limit (``campaign`` and ``status``)."""
+
+PROCESS_BYTES = 0.3e9
+"""Resident memory of a worker process before its task (Python, NumPy, Numba code) [bytes]."""
+
+# (bytes per particle^2, bytes per particle) of each scene: the upper envelope of the table above
+_MEMORY_MODEL = {"energy": (14.0, 1.0e5), "convergence": (32.0, 1.0e5),
+                 "strain": (0.0, 2.5e4), "trajectory": (0.0, 2.5e4), "theory": (0.0, 0.0)}
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Largest campaign accepted: ``tasks`` per campaign, ``particles`` per task, estimated
+    ``memory_gb`` [GB] per task."""
+
+    tasks: int = 100_000
+    particles: int = 1_000_000
+    memory_gb: float = 8.0
+
+    @classmethod
+    def from_env(cls, environ=None, **overrides) -> "Limits":
+        """The defaults, replaced by the environment variables in :data:`ENV` and then by any
+        ``overrides`` that are not None. ValueError for an unreadable value."""
+        environ = os.environ if environ is None else environ
+        out = cls()
+        for f in fields(cls):
+            text = environ.get(ENV[f.name])
+            if text:
+                out = replace(out, **{f.name: _parse(f.name, text, ENV[f.name])})
+            if overrides.get(f.name) is not None:
+                out = replace(out, **{f.name: _parse(f.name, overrides[f.name], FLAGS[f.name])})
+        return out
+
+    def how_to_raise(self, name: str) -> str:
+        return (f"raise it for this run with {FLAGS[name]} VALUE (or the environment variable "
+                f"{ENV[name]})")
+
+
+def _parse(name, value, where):
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: expected a number, got {str(value)[:40]!r}") from None
+    if not (math.isfinite(x) and x > 0):
+        raise ValueError(f"{where}: expected a positive number, got {str(value)[:40]!r}")
+    return x if name == "memory_gb" else int(x)
+
+
+def task_memory(scene: str, n_particles: int) -> float:
+    """Estimated peak memory [bytes] of one task of ``scene`` with ``n_particles`` particles
+    (module docstring: measured upper envelope, plus :data:`PROCESS_BYTES`)."""
+    quadratic, linear = _MEMORY_MODEL.get(scene, (32.0, 1.0e5))
+    n = float(n_particles)
+    return PROCESS_BYTES + quadratic * n * n + linear * n
