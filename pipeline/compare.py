@@ -19,7 +19,8 @@ import xarray as xr
 
 from kernel.constants import E_CHARGE, EPS0
 
-from .figures import locate_extrema, seed_mean, zero_crossings
+from .figure_tools import locate_extrema, param, seed_mean, zero_crossings
+from .safe_io import atomic_write_text
 from .store import results_dir
 
 LATTICE_ORDER = ("sc", "bcc", "fcc", "random")
@@ -69,8 +70,8 @@ def strain_signs(fig6) -> dict:
 
 def fig9_extrema(fig9) -> dict:
     """ell_max, ell_min of U_el(ell) per lattice and boundary, and U_el(ell = 1) rescaled."""
-    sigma = float(fig9.attrs.get("sigma", 200e-9))
-    eps_m = float(fig9.attrs.get("eps_m", 2.0))
+    sigma = float(param(fig9, "sigma", 200e-9))
+    eps_m = float(param(fig9, "eps_m", 2.0))
     scale = 4 * np.pi * EPS0 * eps_m * sigma / E_CHARGE ** 2
     out = {}
     u = _mean_over_seeds(fig9["U_el"].where(fig9["status"] == "converged"))
@@ -109,7 +110,8 @@ def fig8_reversal(fig8) -> dict:
         y = s.sel(lattice=lat).values
         out[lat] = {"crossings": zero_crossings(fig8["delta"].values, y).tolist(),
                     "delta_max": float(fig8["delta"].max()),
-                    "strain": y.tolist()}
+                    "strain": y.tolist(), "boundary": str(param(fig8, "boundary", "?")),
+                    "n_seeds": int(fig8.sizes.get("seed", 1))}
     return out
 
 
@@ -152,7 +154,7 @@ def build(results: Path) -> tuple[dict, list]:
         data["fig8"] = fig8_reversal(fig8)
     ps = _open(results, "paper-scale", missing)
     if ps is not None:
-        data["paper_scale"] = {"Y": float(ps.attrs.get("Y", np.nan)), **magnitudes(ps)}
+        data["paper_scale"] = {"Y": float(param(ps, "Y", np.nan)), **magnitudes(ps)}
     fig11 = _open(results, "fig11", missing)
     if fig11 is not None:
         data["E_c"] = {str(l): float(fig11["E_c"].sel(lattice=l)) for l in fig11["lattice"].values}
@@ -197,7 +199,7 @@ def table(data: dict) -> str:
                 continue
             cr = ", ".join(f"{x:.2f}" for x in v["crossings"]) or f"none up to {v['delta_max']:g}"
             rows.append(f"| Fig. 8 {lat.upper()} turns to contraction at delta | about 0.8 | {cr} | "
-                        "vacuum-box, 3 seeds |")
+                        f"{v.get('boundary', '?')}, {v.get('n_seeds', '?')} seeds |")
     if "fig6" in data:
         for b, mag in data["fig6"].items():
             for lat, e, paper in (("random", "250", "about -50 %"), ("fcc", "200", "about +12 %"),
@@ -236,8 +238,10 @@ def main(argv=None) -> int:
     if missing:
         print("\nmissing cubes: " + "; ".join(missing), file=sys.stderr)
     results.mkdir(parents=True, exist_ok=True)
-    (results / "comparison.md").write_text(text + "\n")
-    (results / "comparison.json").write_text(json.dumps(data, indent=1, default=float) + "\n")
+    # atomically, replacing (never following) a link planted at either name
+    atomic_write_text(results / "comparison.md", text + "\n")
+    atomic_write_text(results / "comparison.json", json.dumps(data, indent=1, default=float)
+                      + "\n")
     return 1 if missing else 0  # an incomplete comparison is not a success
 
 

@@ -1,5 +1,6 @@
 """pipeline.compare derives the paper's quoted numbers from stored cubes (synthetic ones here)."""
 import json
+import os
 
 import numpy as np
 import xarray as xr
@@ -45,3 +46,15 @@ def test_extrema_windows_and_signs_from_stored_cubes(tmp_path):
     assert data["signs"]["strain"]["sc/vacuum-box"] < 0 < data["signs"]["strain"]["bcc/vacuum-box"]
     table = (tmp_path / "comparison.md").read_text()
     assert "0.7664, 1.6565" in table and "0.8000" in table
+
+
+def test_comparison_never_writes_through_a_planted_link(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    for name in ("comparison.md", "comparison.json"):
+        os.symlink(victim, tmp_path / name)
+    compare.main(["--results", str(tmp_path)])  # no cubes: an (incomplete) table all the same
+    assert victim.read_text() == "keep me"
+    for name in ("comparison.md", "comparison.json"):
+        assert not (tmp_path / name).is_symlink()
+    assert "eqn 47 Maxwell coefficient" in (tmp_path / "comparison.md").read_text()

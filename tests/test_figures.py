@@ -1,13 +1,20 @@
 """Figures from stored cubes: synthetic cubes with the store schema, analytic helper checks."""
 
+import os
+import re
+import shutil
+import subprocess
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 import pytest
 import xarray as xr
+from matplotlib.text import Text
 from numpy.testing import assert_allclose
 
-from pipeline import figures
+from pipeline import cli, figures
+from pipeline.figure_style import DOUBLE, MIN_FONT_PT, SINGLE, style
 from pipeline.figures import locate_extrema, make_figure, seed_mean, zero_crossings
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -91,7 +98,7 @@ def _ds(coords, data_vars, **attrs):
          for d, (v, u, ln) in coords.items()}
     dv = {k: xr.DataArray(a, dims=dims, attrs={"units": u}) for k, (dims, a, u) in
           data_vars.items()}
-    base = dict(eps_m=2.0, eps_p=100.0, sigma=200e-9, Y=1e5, eta=0.0083)
+    base = dict(eps_m=2.0, eps_p=100.0, sigma=200e-9, Y=1e5, eta=0.0083, boundary="vacuum-box")
     base.update(attrs)
     return xr.Dataset(dv, coords=c, attrs=base)
 
@@ -279,17 +286,16 @@ def test_fig10_from_stored_energy_when_no_strain_pd(tmp_path):
 def test_fig6_labels_and_legend():
     fig = figures.fig6(cube_fig6())
     ax = fig.axes[0]
-    assert ax.get_xlabel() == "E [MV/m]" and "[%]" in ax.get_ylabel()
-    labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    for want in ("SC", "BCC", "FCC", "random"):
-        assert want in labels
+    assert ax.get_xlabel() == "$E$ [MV/m]" and "[%]" in ax.get_ylabel()
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]  # one legend under the panels
+    assert labels[:4] == ["SC", "BCC", "FCC", "random"]
     assert any("Maxwell" in t for t in labels)
-    assert any("not converged" in t for t in labels)  # the clamped point is flagged
+    assert any("no equilibrium" in t for t in labels)  # the clamped point is flagged
 
 
 def test_fig4_states_exaggeration():
     fig = figures.fig4(cube_fig4())
-    assert any("exaggerated x" in ax.get_title() for ax in fig.axes)
+    assert any("exaggerated x" in ax.get_title(loc="left") for ax in fig.axes)
 
 
 def test_missing_store_message(tmp_path):
@@ -327,3 +333,187 @@ def test_campaign_files_validate(path):
 def test_every_figure_has_a_campaign():
     stems = {p.stem for p in CAMPAIGNS}
     assert set(figures.FIGURES) <= stems
+
+
+# ------------------------------------------------------------------------------ print quality
+def _figure(name):
+    with style():
+        return figures.figure_function(name)(CUBES[name]())
+
+
+def _texts(fig):
+    return [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+
+
+@pytest.mark.parametrize("name", sorted(CUBES))
+def test_print_size_and_legible_fonts(name):
+    fig = _figure(name)
+    assert fig.get_figwidth() in (SINGLE, DOUBLE)  # a journal column or the full page
+    small = [(t.get_text()[:30], t.get_fontsize()) for t in _texts(fig)
+             if t.get_fontsize() < MIN_FONT_PT]
+    assert not small  # every text >= 7 pt at print size
+
+
+@pytest.mark.parametrize("name", sorted(CUBES))
+def test_panel_letters_are_unique(name):
+    fig = _figure(name)
+    letters = [m.group(1) for ax in fig.axes
+               for m in [re.match(r"\((\w)\) ", ax.get_title(loc="left"))] if m]
+    assert len(letters) == len(set(letters))
+    assert letters == sorted(letters)  # (a), (b), ... in drawing order
+
+
+def test_fig10_letters_run_over_every_panel():
+    fig = _figure("fig10")  # 2 boundaries x 3 lattices
+    letters = [ax.get_title(loc="left")[:3] for ax in fig.axes if ax.get_title(loc="left")]
+    assert letters == [f"({c})" for c in "abcdef"]
+
+
+def _all_text(fig):
+    return " ".join([fig._suptitle.get_text() if fig._suptitle else ""]
+                    + [ax.get_title(loc="left") for ax in fig.axes])
+
+
+@pytest.mark.parametrize("name", ["fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10",
+                                  "paper-scale"])
+def test_boundary_convention_is_named(name):
+    text = _all_text(_figure(name))
+    # the fixed convention of the cube (attr) or each value of its boundary axis
+    cube = CUBES[name]()
+    wanted = (list(cube["boundary"].values) if "boundary" in cube.dims
+              else [cube.attrs["boundary"]])
+    for b in wanted:
+        assert f"boundary {b}" in text or f"boundary: {b}" in text or f", {b}" in text
+
+
+def test_vacuum_box_center_carries_its_warning():
+    text = _all_text(_figure("fig9"))  # fig9's cube has a vacuum-box-center panel
+    assert "not the stress of any real sample" in text
+    assert "not the stress" not in _all_text(_figure("fig7"))  # vacuum-box only
+
+
+def test_parameters_in_math_text():
+    title = _all_text(_figure("fig6"))
+    assert r"$\eta$ = 0.0083" in title and r"$\varepsilon_p$ = 100" in title
+    assert "$Y$ = 0.1 MPa" in title
+
+
+def test_fig7_uses_log_axes_so_the_small_eta_curve_is_visible():
+    fig = _figure("fig7")
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "log" and ax.get_xscale() == "log"
+    # the eta = 0.0083 curve spans a decade and a half of the axis, not a sliver at zero
+    lo, hi = ax.get_ylim()
+    small = 1e-4 * 100 * (np.array([50e6, 250e6]) / 250e6) ** 2  # cube_fig7, eta = 0.0083, %
+    assert np.log10(small[1] / small[0]) / np.log10(hi / lo) > 0.3
+
+
+def test_fig10_crossings_are_one_list_per_panel():
+    fig = _figure("fig10")
+    for ax in fig.axes:
+        lists = [t.get_text() for t in ax.texts if "= 0 at" in t.get_text()]
+        # cube_fig10: BCC and FCC have two crossings each, SC none (d/dl of -1/l^3 + ...)
+        assert len(lists) <= 1
+
+
+def test_note_where_error_bars_hide_behind_symbols():
+    cube = cube_fig8()
+    cube["strain_err"][:] = 1e-12  # far below a symbol's height
+    fig = figures.fig8(cube.isel(seed=[0]))  # one seed: only the stored errors
+    assert "error bars smaller than the symbols" in fig.axes[0].get_legend().get_title().get_text()
+    big = cube_fig8()
+    big["strain_err"][:] = 5e-5  # a quarter of the plotted range
+    fig = figures.fig8(big.isel(seed=[0]))
+    assert "smaller than the symbols" not in fig.axes[0].get_legend().get_title().get_text()
+
+
+def _has_type3(pdf: bytes) -> bool:
+    return re.search(rb"/Subtype\s*/Type3", pdf) is not None
+
+
+def test_pdfs_embed_truetype_not_type3(tmp_path):
+    for name in ("fig6", "fig9", "fig11"):
+        CUBES[name]().to_netcdf(tmp_path / f"{name}.nc")
+        make_figure(name, tmp_path, formats=("pdf",), dpi=DPI)
+        pdf = (tmp_path / "figures" / f"{name}.pdf").read_bytes()
+        assert not _has_type3(pdf) and b"/FontFile2" in pdf  # embedded TrueType
+        if shutil.which("pdffonts"):
+            out = subprocess.run(["pdffonts", str(tmp_path / "figures" / f"{name}.pdf")],
+                                 capture_output=True, text=True, check=True).stdout
+            types = [line.split()[1:3] for line in out.splitlines()[2:]]
+            assert types and all(t == ["CID", "TrueType"] for t in types), out
+    # the detector detects: the same figure with matplotlib's default Type 3 fonts
+    fig = _figure("fig6")
+    with matplotlib.rc_context({"pdf.fonttype": 3}):
+        fig.savefig(tmp_path / "type3.pdf")
+    assert _has_type3((tmp_path / "type3.pdf").read_bytes())
+
+
+# ------------------------------------------------------------------------------ figure all
+def test_all_draws_the_rest_past_a_cube_it_cannot_draw(tmp_path, capsys):
+    cube_fig7().to_netcdf(tmp_path / "fig7.nc")
+    (tmp_path / "fig8.nc").write_bytes(b"not a netCDF file")          # unreadable
+    xr.Dataset({"x": ("i", [1.0])}).to_netcdf(tmp_path / "odd.nc")    # nothing to plot
+    written, failed, skipped = figures.make_all(tmp_path, dpi=DPI)
+    assert sorted(p.name for p in written) == ["fig7.pdf", "fig7.png"]
+    assert set(failed) == {"fig8", "odd"}
+    assert "cannot read the cube" in failed["fig8"] and "fig6" in skipped
+    assert cli.main(["figure", "all", "--results", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "figure fig8:" in err and "figure odd:" in err and "2 figure(s) failed" in err
+
+
+def test_unknown_name_lists_the_figures(tmp_path):
+    cube_fig7().to_netcdf(tmp_path / "mine.nc")
+    with pytest.raises(FileNotFoundError) as info:
+        make_figure("fgi7", tmp_path)
+    msg = str(info.value)
+    assert "no figure or stored cube named 'fgi7'" in msg
+    assert "fig4, fig5, fig6" in msg and "mine" in msg
+
+
+def test_figure_help_lists_the_names(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["figure", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert all(n in out for n in figures.FIGURES)
+
+
+def test_generic_figure_facets_every_remaining_dim():
+    ell = np.array([0.8, 1.0, 1.25])
+    E = np.array([50e6, 150e6, 250e6])
+    lat = (["sc", "bcc"], "", "lattice")
+    U = np.arange(2 * 2 * 3 * 3, dtype=float).reshape(2, 2, 3, 3) * 1e-20
+    cube = _ds({"lattice": lat, "boundary": BND, "E": (E, "V/m", "field"),
+                "ell": (ell, "", "c/a")}, {"U_el": (("lattice", "boundary", "E", "ell"), U, "J")},
+               campaign="quickstart")
+    fig = figures.fig_generic(cube)
+    titles = [ax.get_title(loc="left") for ax in fig.axes if ax.get_title(loc="left")]
+    assert len(titles) == 2 * 3  # one panel per boundary x ell, lines per lattice
+    assert titles[0] == "(a) tinfoil, ell=0.8" and titles[-1] == "(f) vacuum-box, ell=1.25"
+    sup = fig._suptitle.get_text()
+    assert "U_el" in sup and "one line per lattice" in sup and "boundary x ell" in " ".join(
+        sup.split())
+
+
+# ------------------------------------------------------------------------------ symlinks
+def test_figures_never_write_through_a_planted_link(tmp_path):
+    cube_fig7().to_netcdf(tmp_path / "fig7.nc")
+    (tmp_path / "figures").mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    for fmt in ("png", "pdf"):
+        os.symlink(victim, tmp_path / "figures" / f"fig7.{fmt}")
+    make_figure("fig7", tmp_path, dpi=DPI)
+    assert victim.read_text() == "keep me"
+    for fmt in ("png", "pdf"):
+        out = tmp_path / "figures" / f"fig7.{fmt}"
+        assert not out.is_symlink() and out.stat().st_size > 1000
+    # a planted figures/ directory link is refused, not followed
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    shutil.rmtree(tmp_path / "figures")
+    os.symlink(other, tmp_path / "figures")
+    with pytest.raises(OSError, match="symbolic link"):
+        make_figure("fig7", tmp_path, dpi=DPI)
+    assert not any(other.iterdir())
