@@ -44,6 +44,7 @@ import math
 import os
 import re
 from dataclasses import dataclass, field
+from fractions import Fraction
 from pathlib import Path
 from typing import Any, Callable
 
@@ -322,14 +323,17 @@ def parse_campaign(text: str, *, source: str = "<string>", default_name: str | N
     return validate(doc, source=source, text=text, default_name=default_name, limits=limits)
 
 
-def _grid_value(x: float, step: float) -> float:
-    """A computed grid value rounded to 12 significant digits of the grid step, so the values
-    are the decimals the user wrote (0.4 + 2 * 0.1 is stored as 0.6, not 0.6000000000000001,
-    and ``cube.sel(ell=0.6)`` finds it); the rounding is 1e-12 of a step, far below any
-    physical difference and never merging two grid points."""
-    if step == 0 or x == 0:
-        return float(x)
-    return float(round(x, 12 - math.floor(math.log10(abs(step)))))
+def _decimal(x: float) -> Fraction:
+    """The decimal a user wrote, exactly: the shortest repr of the float it was read as
+    (0.1 -> 1/10, not the binary 0.1000000000000000055...)."""
+    return Fraction(repr(float(x)))
+
+
+def _grid(start: Fraction, step: Fraction, n: int) -> list:
+    """start + i step for i < n in exact arithmetic, each rounded once to the nearest float,
+    so every value is the literal a user would type (0.4 + 2 * 0.1 is 0.6, not
+    0.6000000000000001, and ``cube.sel(ell=0.6)`` finds it)."""
+    return [float(start + i * step) for i in range(n)]
 
 
 def _axis_values(spec, limits: Limits) -> list:
@@ -370,19 +374,19 @@ def _axis_values(spec, limits: Limits) -> list:
                 raise _Invalid(f"num: {exc}") from None
             if num > limits.tasks:
                 raise _too_many(num, limits, "num:")
-            step = (stop - start) / (num - 1) if num > 1 else 0.0
-            return [_grid_value(float(x), step) for x in np.linspace(start, stop, num)]
+            first, last = _decimal(start), _decimal(stop)
+            return _grid(first, (last - first) / (num - 1) if num > 1 else Fraction(0), num)
         try:
             step = _number(gt=0)(spec["step"])
         except _Invalid as exc:
             raise _Invalid(f"step: {exc}") from None
         if stop < start:
             raise _Invalid(f"stop ({stop:g}) is below start ({start:g}) with a positive step")
-        span = (stop - start) / step
-        if span >= limits.tasks:
-            raise _too_many(int(min(span, 1e18)) + 1, limits, "{start, stop, step} gives")
-        n = int(math.floor(span * (1 + 1e-12) + 1e-9)) + 1
-        return [_grid_value(start + i * step, step) for i in range(n)]
+        first, step_exact = _decimal(start), _decimal(step)
+        n = math.floor((_decimal(stop) - first) / step_exact) + 1  # exact: stop is included
+        if n > limits.tasks:
+            raise _too_many(n, limits, "{start, stop, step} gives")
+        return _grid(first, step_exact, n)
     raise _Invalid(f"expected a list of values or a range {{start, stop, num}} / "
                    f"{{start, stop, step}}, got {_describe(spec)}")
 

@@ -69,6 +69,13 @@ def particles_of(kind: str, n, n_cells) -> int:
     return GAMMA[kind] * int(n_cells) ** 3
 
 
+def _count(n: int) -> str:
+    """An integer for a message: with thousands separators, or its order of magnitude when it
+    has more than 40 digits (a message never repeats a whole input)."""
+    digits = len(str(n))
+    return f"{n:,}" if digits <= 40 else f"about 10^{digits - 1}"
+
+
 def _check_particles(c: Campaign, limits: Limits) -> None:
     """Refuse tasks with more particles than the limit, or an estimated memory above it."""
     if c.scene == "theory":  # closed forms: no particles
@@ -77,7 +84,7 @@ def _check_particles(c: Campaign, limits: Limits) -> None:
         n = particles_of(point["lattice"], point["N"], point["n_cells"])
         where = loc["n_cells"] if point["n_cells"] is not None else loc["N"]
         if n > limits.particles:
-            _fail(c.source, where, f"{n:,} particles in one task ({point['lattice']}), more than "
+            _fail(c.source, where, f"{_count(n)} particles in one task ({point['lattice']}), more than "
                                    f"the limit of {limits.particles:,} (a task that size cannot "
                                    "relax within its time budget on a few cores); "
                                    + limits.how_to_raise("particles"))

@@ -207,6 +207,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         _err("interrupted: every finished task is stored; rerun to compute the rest")
         return 130
+    except BrokenPipeError:
+        # the reader stopped (`report ... | head`): no message; stdout to /dev/null so the
+        # interpreter's final flush does not fail again
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (CubeUnreadable, StoreCorrupted, TaskFailed) as exc:
         _err(str(exc))
         return 1
@@ -277,13 +283,14 @@ def _limits(args):
 
 
 def _dispatch(args, results) -> int:
-    from . import api
+    # api (dask, xarray) is imported after a campaign is validated: a refusal stays fast
     if args.command == "campaign":
         if args.workers < 1:
             _err(f"--workers must be at least 1, got {args.workers}")
             return 2
         from .campaign import load_campaign
         campaign = load_campaign(args.file, limits=_limits(args))
+        from . import api
         cube = api.run_campaign(campaign, workers=args.workers, scheduler=args.scheduler,
                                 force=args.force, results=results, progress=not args.quiet)
         status = [str(s) for s in cube["status"].values.ravel().tolist()]
@@ -303,6 +310,7 @@ def _dispatch(args, results) -> int:
     if args.command == "status":
         from .campaign import load_campaign
         campaign = load_campaign(args.file, limits=_limits(args))
+        from . import api
         counts = api.status(campaign, results=results)
         print(" ".join(f"{k} {v}" for k, v in counts.items()))
         last = api.last_run(campaign, results=results)
@@ -314,6 +322,7 @@ def _dispatch(args, results) -> int:
     if args.command == "report":
         from .report import parse_statuses, table
         statuses = parse_statuses(args.status)
+        from . import api
         print(table(_load_cube(api, args.name, results), max_rows=args.max_rows,
                     status=statuses, fmt=args.format))
         return 0

@@ -3,9 +3,13 @@ from __future__ import annotations
 
 import math
 import re
+from fractions import Fraction
+from pathlib import Path
 
 import numpy as np
 import pytest
+import xarray as xr
+import yaml
 
 from pipeline import cli
 from pipeline.campaign import (ETA_MAX, PARAMS, load_campaign, nearest_neighbour_distance,
@@ -165,3 +169,44 @@ def test_missing_file_is_refused(results):
         load_campaign("nope.yaml")
     assert cli.main(["campaign", "nope.yaml"]) == 2
     assert not results.exists()
+
+
+SHIPPED = sorted((Path(__file__).resolve().parents[1] / "campaigns").glob("*.yaml"))
+
+
+def _exact(spec):
+    """The grid values a user means, from the decimals written in the file (exact rationals,
+    computed independently of the validator)."""
+    if isinstance(spec, list):
+        return [Fraction(str(v)) for v in spec]
+    start, stop = Fraction(str(spec["start"])), Fraction(str(spec["stop"]))
+    if "num" in spec:
+        n = int(spec["num"])
+        return [start + (stop - start) * i / (n - 1) for i in range(n)] if n > 1 else [start]
+    step = Fraction(str(spec["step"]))
+    out, x = [], start
+    while x <= stop:
+        out.append(x)
+        x += step
+    return out
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
+def test_sel_by_literal_grid_value_on_every_numeric_axis(path):
+    c = load_campaign(path)
+    grid = yaml.safe_load(path.read_text()).get("grid") or {}
+    for name, spec in grid.items():
+        if not all(isinstance(v, float) for v in c.axes[name]):
+            continue  # names, not numbers
+        coord = xr.DataArray(np.arange(len(c.axes[name])), dims=name,
+                             coords={name: c.axes[name]})
+        for i, exact in enumerate(_exact(spec)):
+            literal = float(str(float(exact)))  # as a user types it: 0.6, 1.05, 2.5e8
+            assert coord.sel({name: literal}).item() == i  # KeyError if stored as 0.60...01
+
+
+def test_range_values_are_the_decimals_written():
+    c = parse_campaign("scene: energy\nname: r\ngrid:\n  ell: {start: 0.4, stop: 2.5, num: 22}\n"
+                       "  eta: {start: 0.001, stop: 0.003, step: 0.0005}\n")
+    assert c.axes["ell"][2] == 0.6 and c.axes["ell"][-1] == 2.5  # linspace: 0.6000000000000001
+    assert c.axes["eta"] == [0.001, 0.0015, 0.002, 0.0025, 0.003]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 import os
 import subprocess
 import sys
@@ -99,3 +100,94 @@ def test_bench_is_passed_through(capsys):
         cli.main(["bench", "--help"])
     assert exc.value.code == 0
     assert "--json" in capsys.readouterr().out
+
+
+def test_version(capsys):
+    from importlib import metadata
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == \
+        f"python -m pipeline {metadata.version('electrostriction')}"
+
+
+def test_corrupt_cube_in_report_is_one_message(results, capsys):
+    results.mkdir()
+    (results / "broken.nc").write_bytes(b"\x89HDF\r\n\x1a\n" + b"garbage" * 100)
+    assert cli.main(["report", "broken"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "broken.nc: cannot read the cube" in err
+    assert "rerun `python -m pipeline campaign broken.yaml`" in err
+
+
+def test_results_that_is_a_file_is_one_message(write_campaign, tmp_path, capsys):
+    path = write_campaign(TINY, name="tiny")
+    not_a_dir = tmp_path / "results-file"
+    not_a_dir.write_text("")
+    assert cli.main(["campaign", str(path), "--results", str(not_a_dir), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(not_a_dir) in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("exc,wanted", [
+    (PermissionError(13, "Permission denied", "/r/tasks/x.nc"),
+     r"/r/tasks/x\.nc: Permission denied: make it writable, or choose another results "
+     r"directory with --results DIR"),
+    (OSError(28, "No space left on device", "/r/tasks/x.nc"),
+     r"/r/tasks/x\.nc: no space left on the device: free space .* rerun to resume"),
+    (OSError(30, "Read-only file system", "/r/x.nc"), r"/r/x\.nc: Read-only file system: make"),
+    (RuntimeError("NetCDF: HDF error"),
+     r"writing to .* failed \(NetCDF: HDF error\): the disk may be full or the directory "
+     r"read-only"),
+    (TimeoutError("Timed out trying to connect to tcp://10.0.0.1:8786 after 30 s"),
+     r"lost or could not reach the dask scheduler tcp://10\.0\.0\.1:8786 \(TimeoutError: "
+     r"Timed out .*\): check that it runs"),
+    (ZeroDivisionError("float division by zero"),
+     r"unexpected ZeroDivisionError: float division by zero; run with --log-level debug for "
+     r"the traceback$"),
+])
+def test_failures_while_running_are_one_message(exc, wanted, write_campaign, results,
+                                                monkeypatch, capsys):
+    # the failure injected where the store, netCDF or dask raise it: api.run_campaign
+    from pipeline import api
+
+    def fail(*args, **kwargs):
+        raise exc
+    monkeypatch.setattr(api, "run_campaign", fail)
+    path = write_campaign(TINY, name="tiny")
+    assert cli.main(["campaign", str(path), "--scheduler", "tcp://10.0.0.1:8786"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and re.search(wanted, err.strip()), err
+
+
+def test_debug_log_level_prints_the_traceback(write_campaign, results, monkeypatch, capsys):
+    from pipeline import api
+
+    def fail(*args, **kwargs):
+        raise ZeroDivisionError("boom")
+    monkeypatch.setattr(api, "run_campaign", fail)
+    path = write_campaign(TINY, name="tiny")
+    assert cli.main(["campaign", str(path), "--log-level", "debug"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "ZeroDivisionError: boom" in err
+    assert "run with --log-level debug" not in err
+
+
+def test_interrupt_is_exit_130(write_campaign, results, monkeypatch, capsys):
+    from pipeline import api
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(api, "run_campaign", interrupted)
+    assert cli.main(["campaign", str(write_campaign(TINY, name="tiny"))]) == 130
+    assert "rerun to compute the rest" in capsys.readouterr().err
+
+
+def test_campaign_help_cites_the_docs_not_internal_notes(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["campaign", "--help"])
+    out = capsys.readouterr().out
+    assert "docs/campaigns.md" in out and "docs/boundaries.md" in out
+    for internal in ("team choice", "DESIGN.md", "Engineer"):
+        assert internal not in out
+    assert "max_force_evals" in out and "dt: auto" not in out.split("parameters")[0]
