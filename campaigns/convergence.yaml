@@ -20,5 +20,5 @@ params:
   eta: 0.0083
   N: 1024
   delta: 0.5        # sigma
-  boundary: vacuum-box
+  boundary: vacuum-box   # named: the Ewald errors do not depend on it (docs/boundaries.md)
   reference_accuracy: 1.0e-9

@@ -1,7 +1,8 @@
 # Paper Fig. 11 and Appendix A: the clamping stability function psi(r) of eqn A3 (closed form,
 # drawn by the figure for the paper's A = 0.015 ... 0.15 at r_p = 4 sigma) and the critical
 # field E_c of eqn A5 per lattice (r_p = 4, 5, 6.3 sigma at eta = 0.0083). A theory scene:
-# closed forms only, no particle kernel.
+# closed forms only, no particle kernel, so no boundary convention enters (the default,
+# tinfoil, is recorded).
 #   python -m pipeline campaign fig11.yaml && python -m pipeline figure fig11
 # Measured: 3 task(s) in 5.5 s wall (fresh store, 2 local workers, 2026-12-13).
 name: fig11

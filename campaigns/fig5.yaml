@@ -19,7 +19,7 @@ params:
   Y: 1.0e5          # Pa
   eps_p: 100.0
   eps_m: 2.0
-  boundary: vacuum-box
+  boundary: vacuum-box   # named: kept as computed so far (docs/boundaries.md)
   method: md
   temperature: 300.0  # K
   dt: 380.0e-12       # s (paper section 5)

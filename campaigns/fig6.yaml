@@ -1,6 +1,6 @@
 # Paper Fig. 6: strain vs field for SC, BCC, FCC and random composites (Y = 0.1 MPa,
 # eps_p = 100, eps_m = 2, eta = 0.0083), one panel per boundary convention (which decides the
-# BCC/FCC sign, DESIGN.md section 3). The figure overlays the Maxwell strain (eqn 47).
+# BCC/FCC sign, docs/boundaries.md). The figure overlays the Maxwell strain (eqn 47).
 # SI strains are ~1e-4..1e-3 here (far below the paper's 10-50 %): see paper-scale.yaml.
 # E = 0 tasks are free (strain 0). Random: 2 seeds (mean and standard error in the figure);
 # the perfect lattices do not depend on the seed or on N (every particle equivalent), so N is

@@ -14,5 +14,5 @@ params:
   eps_p: 100.0
   eps_m: 2.0
   n_cells: 4        # N = 128
-  boundary: vacuum-box
+  boundary: vacuum-box   # named: the paper's BCC elongation of a box-shaped sample (docs/boundaries.md)
   method: quasistatic

@@ -19,6 +19,6 @@ params:
   eps_p: 100.0
   eps_m: 2.0
   N: 128            # SC 125, BCC 128, FCC 108, random 128
-  boundary: vacuum-box
+  boundary: vacuum-box   # named: kept as computed so far (docs/boundaries.md)
   method: quasistatic
 seeds: 3

@@ -1,6 +1,6 @@
 # Paper Fig. 9: electrostatic energy per particle U_el of the frozen, distorted starting
 # structures (c/a = ell at constant volume) at E = 1 MV/m, for every boundary convention that
-# decides the sign of the BCC/FCC curves (DESIGN.md section 3). An energy scene: one Ewald
+# decides the sign of the BCC/FCC curves (docs/boundaries.md). An energy scene: one Ewald
 # evaluation per task, no springs, no dynamics (~0.1 s per task at N = 250). With seeds: 3 it
 # took 8.8 min on a loaded machine, mostly because the seed axis also triplicates the
 # seed-independent lattices.

@@ -1,6 +1,6 @@
 # Fig. 6 at a softer matrix, where the SI strains reach the paper's ~10 %. With the paper's
 # Y = 0.1 MPa the SI dipolar stresses are a few Pa at 250 MV/m and strains ~1e-4..1e-3
-# (DESIGN.md section 3); strain scales as 1/Y in linear response, so Y = 300 Pa brings them
+# (docs/physics.md, Magnitudes); strain scales as 1/Y in linear response, so Y = 300 Pa brings them
 # to ~3-30 %, into the nonlinear regime. We do not rescale anything else.
 # But the clamping field falls with the matrix too (eqn A5: E_c ~ sqrt(Y), ~30 MV/m at 300 Pa),
 # while the strain at a given field grows as 1/Y: the strain reachable below E_c does not

@@ -1,7 +1,7 @@
 # A small real campaign (about a minute on 2 cores): the electrostatic energy per particle of
 # frozen SC, BCC and FCC structures in the field, for two boundary conventions.
 # At ell = 1 the tin-foil energy is -rho mu^2 / (6 eps0 eps_m) for every cubic lattice and the
-# vacuum-box energy ~0 (DESIGN.md section 3); the distorted lattices (ell != 1) split them.
+# vacuum-box energy ~0 (docs/physics.md); the distorted lattices (ell != 1) split them.
 #   python -m pipeline campaign quickstart.yaml
 #   python -m pipeline report quickstart
 name: quickstart

@@ -188,8 +188,8 @@ PARAMS: dict[str, ParamSpec] = _specs(
     # per-task budget: a task that reaches it ends not-converged/failed with the reason
     ParamSpec("max_force_evals", 1_000_000, _integer(ge=1), "1",
               "largest number of force evaluations of one task",
-              "docs/campaigns.md: 30 times the longest shipped task (fig5's md run, about "
-              "33,000 steps)", keyed_at_default=False),
+              "docs/campaigns.md: above the most an md task at the defaults takes (400 cycles "
+              "x 1100 steps = 440,000)", keyed_at_default=False),
     ParamSpec("max_task_seconds", 3600.0, _number(gt=0, le=3.2e7, why="a year"), "s",
               "largest wall-clock time of one task",
               "docs/campaigns.md: an hour, above the largest shipped task (stability-large, "

@@ -210,3 +210,28 @@ def test_range_values_are_the_decimals_written():
                        "  eta: {start: 0.001, stop: 0.003, step: 0.0005}\n")
     assert c.axes["ell"][2] == 0.6 and c.axes["ell"][-1] == 2.5  # linspace: 0.6000000000000001
     assert c.axes["eta"] == [0.001, 0.0015, 0.002, 0.0025, 0.003]
+
+
+def test_docs_describe_every_parameter_and_limit():
+    from pipeline.limits import ENV, FLAGS, Limits
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "docs" / "campaigns.md").read_text()
+    for name in PARAMS:
+        assert f"| `{name}` |" in text, name
+    d = Limits()
+    for value in (f"{d.tasks:,}", f"{d.particles:,}", f"{d.memory_gb:g} GB"):
+        assert value in text
+    for name in ENV:
+        assert ENV[name] in text and FLAGS[name] in text
+    for doc in ("physics.md", "decisions.md", "boundaries.md"):
+        body = (root / "docs" / doc).read_text()
+        assert "../shared" not in body and "DESIGN.md" not in body
+    assert "doi:10.1039/C5CP05518A" in (root / "docs" / "physics.md").read_text()
+    readme = (root / "README.md").read_text()
+    assert "../shared" not in readme and "docs/physics.md" in readme
+
+
+def test_default_boundary_is_the_kernels():
+    from kernel.constants import DEFAULT_BOUNDARY
+    assert PARAMS["boundary"].default == DEFAULT_BOUNDARY == "tinfoil"
+    assert "docs/boundaries.md" in PARAMS["boundary"].source
