@@ -47,8 +47,6 @@ CASES = [
      r"grid\.E: num: 10,000,000 values, more than the 100,000 tasks .*ELECTROSTRICTION_MAX_TASKS"),
     ("step range of 10^7", HEAD + "grid:\n  ell: {start: 0.5, stop: 1.5, step: 1.0e-7}\n",
      r"grid\.ell: \{start, stop, step\} gives 10,000,001 values, more than the 100,000"),
-    ("list longer than the limit", HEAD + "grid:\n  seed: [" + ",".join(["1"] * 100_001) + "]\n",
-     r"grid\.seed: a list of 100,001 values, more than the 100,000 tasks"),
     ("seeds: 10^7", HEAD + "seeds: 10000000\n", r"seeds: seeds: 10,000,000 values"),
     ("seeds x grid", HEAD + "grid:\n  E: {start: 0, stop: 1.0e8, num: 1000}\nseeds: 1000\n",
      r"grid: 1,000 \(E\) x 1,000 \(seed\) = 1,000,000 tasks"),
@@ -63,13 +61,13 @@ CASES = [
      r"params\.N: 100,000 particles in one energy task need about 150 GB \(estimated from "
      r"measured runs, docs/campaigns.md\), more than the limit of 8 GB .*--max-memory-gb"),
     ("alias bomb in a value", HEAD + BOMB + "params:\n  E: *a8\n",
-     r"line \d+: the document expands to more than 200,000 values"),
+     r"line \d+: the document expands to more than 100,000 values"),
     ("alias bomb in the name", BOMB + "name: *a8\nscene: energy\n",
-     r"line \d+: the document expands to more than 200,000 values"),
+     r"line \d+: the document expands to more than 100,000 values"),
     ("recursive alias", HEAD + "grid:\n  E: &r [1.0, *r]\n",
      r"line 4: alias \*r inside the node it names"),
     ("60 MB file", HEAD + "# " + "x" * (60 * 2**20) + "\n",
-     r"62,914,58\d bytes is more than the 262,144 bytes a campaign file may have"),
+     r"62,914,58\d bytes is more than the 65,536 bytes a campaign file may have"),
     ("20,000 nested brackets", HEAD + "grid:\n  E: " + "[" * 20_000 + "]" * 20_000 + "\n",
      r"(not valid YAML: .*nesting depth|nested more than 20 levels)"),
     ("25 nested mappings", HEAD + "".join("  " * k + f"k{k}:\n" for k in range(25)) + "  " * 25
@@ -99,7 +97,7 @@ CASES = [
      r"name: expected a file-name-safe string .* got '\.\./\.\./etc/x'"),
     ("1000-character key", HEAD + "params:\n  " + "k" * 1000 + ": 1\n",
      r"params\.k{70,}\.\.\.: unknown key; valid keys are: lattice, E, eta"),
-    ("100 kB string value", HEAD + "params:\n  boundary: " + "b" * 100_000 + "\n",
+    ("50 kB string value", HEAD + "params:\n  boundary: " + "b" * 50_000 + "\n",
      r"params\.boundary: expected one of tinfoil, .* got 'b+\.\.\.b+'$"),
     ("strain_tol: 1e-15", "scene: strain\nname: h\nparams:\n  n_cells: 3\n  strain_tol: 1.0e-15\n",
      r"params\.strain_tol: expected a number at least 1e-12 .* got 1e-15 \(the relaxation's "
@@ -173,6 +171,16 @@ def test_a_bomb_and_a_huge_grid_stay_within_budget_in_a_fresh_process(tmp_path):
         assert out["rc"] == 2 and run.stderr.count("\n") == 1, run.stderr
         assert out["s"] < 5.0 and out["rss_kb"] < 500_000, (label, out)
     assert not (tmp_path / "results").exists()
+
+
+def test_a_list_longer_than_the_task_limit_is_refused_before_its_values_are_checked():
+    from pipeline.campaign import parse_campaign
+    from pipeline.errors import CampaignError
+    from pipeline.limits import Limits
+    text = HEAD + "grid:\n  E: [" + ", ".join(["strong"] * 1001) + "]\n"  # invalid values
+    with pytest.raises(CampaignError, match=r"grid\.E: a list of 1,001 values, more than the "
+                                            r"1,000 tasks"):
+        parse_campaign(text, limits=Limits(tasks=1000))
 
 
 def test_limits_can_be_raised_for_one_run(tmp_path, monkeypatch, capsys):
