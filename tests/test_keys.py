@@ -27,7 +27,9 @@ def test_golden_hash_of_a_full_default_task():
     assert task.key == GOLDEN_DEFAULT_ENERGY_KEY
 
 
-GOLDEN_DEFAULT_ENERGY_KEY = "2b3873f1ae3c01859e6ce167fa54a38db906e71378262d901c0634cafec4b632"
+# default boundary tinfoil (docs/boundaries.md); with boundary: vacuum-box it is the former
+# 2b3873f1ae3c01859e6ce167fa54a38db906e71378262d901c0634cafec4b632
+GOLDEN_DEFAULT_ENERGY_KEY = "c006a9e2152d92015ba4c44321adf40935dc924a48e6bbaf0052c5f0d9010d5e"
 
 
 def test_key_order_and_number_types_do_not_matter():
