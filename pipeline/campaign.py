@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import textwrap
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -208,8 +209,9 @@ def schema_table() -> str:
                                                       if isinstance(s.default, bool)
                                                       else f"{s.default!r}")
         units = "" if s.units == "1" else f" {s.units}"
-        lines.append(f"  {s.name:<18} {default}{units}: {s.long_name}{scenes}\n"
-                     f"  {'':<18} ({s.source})")
+        lines.append(f"  {s.name:<18} {default}{units}: {s.long_name}{scenes}")
+        lines += textwrap.wrap(f"({s.source})", 96, initial_indent=" " * 21, break_on_hyphens=False,
+                               subsequent_indent=" " * 22)
     return "\n".join(lines)
 
 

@@ -21,6 +21,7 @@ import argparse
 import errno
 import logging
 import sys
+import textwrap
 import traceback
 
 from .errors import CampaignError, CubeUnreadable, StoreCorrupted, TaskFailed
@@ -95,10 +96,11 @@ def build_parser() -> argparse.ArgumentParser:
     from .campaign import SCENE_NAMES, schema_table
     p = sub.add_parser("campaign", help="run a campaign file (only the missing tasks)",
                        parents=common, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Validate a campaign file, run its missing tasks on dask and "
-                                   "assemble results/<name>.nc. Bare names resolve in "
-                                   "campaigns/. The schema: docs/campaigns.md; the boundary "
-                                   "conventions: docs/boundaries.md.",
+                       description=textwrap.fill(
+                           "Validate a campaign file, run its missing tasks on dask and "
+                           "assemble results/<name>.nc. Bare names resolve in campaigns/. The "
+                           "schema and the size limits: docs/campaigns.md; the boundary "
+                           "conventions: docs/boundaries.md.", 96),
                        epilog="campaign file keys: name, scene (" + ", ".join(SCENE_NAMES)
                               + "), description, grid (lists or {start, stop, num} or "
                                 "{start, stop, step}), params, seeds\n\nparameters "

@@ -147,7 +147,7 @@ def fig_stability(ds):
     ax = fig.subplots()
     ax.set_axis_off()
     table = ax.table(cellText=rows, colLabels=["case", "status", "strain [%]", "message"],
-                     loc="upper center", cellLoc="left", colWidths=[0.38, 0.1, 0.1, 0.42])
+                     loc="upper center", cellLoc="left", colWidths=[0.32, 0.15, 0.1, 0.43])
     table.auto_set_font_size(False)
     table.set_fontsize(7)
     for i, row in enumerate(rows, start=1):
