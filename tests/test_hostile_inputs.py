@@ -153,16 +153,20 @@ def test_hostile_campaign_is_refused(label, content, match, tmp_path, capsys):
     assert not results.exists()  # nothing written
 
 
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
 def test_a_bomb_and_a_huge_grid_stay_within_budget_in_a_fresh_process(tmp_path):
     # the whole command in its own process: its peak resident memory, imports included
     # (time from after the imports, which cost the same for any input; memory all of it)
-    script = ("import json, resource, sys, time\n"
+    # VmHWM, the peak of this process's own memory map: ru_maxrss would include the memory
+    # of the (large) pytest process it was forked from
+    script = ("import json, re, sys, time\n"
               "from pipeline import cli\n"
               "cli.build_parser()\n"
               "t0 = time.perf_counter()\n"
               "rc = cli.main(sys.argv[1:])\n"
-              "print(json.dumps({'rc': rc, 's': time.perf_counter() - t0, 'rss_kb': "
-              "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))\n")
+              "hwm = re.search(r'VmHWM:\\s+(\\d+) kB', open('/proc/self/status').read())\n"
+              "print(json.dumps({'rc': rc, 's': time.perf_counter() - t0, "
+              "'rss_kb': int(hwm.group(1))}))\n")
     for label in ("alias bomb in a value", "10^7 grid 1000 x 1000 x 10", "60 MB file"):
         content = next(c for lab, c, _ in CASES if lab == label)
         path = _write(tmp_path, content)
