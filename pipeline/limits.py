@@ -12,27 +12,28 @@ environment variables below, e.g. for the Python API):
   with two workers and the parent on a 24 GB machine.
 
 The memory estimate is measured, not derived: peak resident memory above the warmed-up process
-(``ru_maxrss``) of single tasks at the default accuracy (1e-5), 1 thread:
+(``ru_maxrss``) of single tasks at the default accuracy (1e-5), 1 thread, with the dipolar
+package of kernel/dipolar (SPME from N = 50 on; plain Ewald with exact erfc for the convergence
+scene's reference):
 
-======== ========= ========== =====================================================
-scene    structure N          peak above the process
-======== ========= ========== =====================================================
-energy   sc        1,000      32 MB
-energy   random    4,000      506 MB
-energy   bcc       8,192      0.90 GB
-energy   bcc       16,000     3.4 GB
-energy   bcc       31,250     12.9 GB
-energy   random    32,000     13.6 GB
-strain   bcc       2,000      7 MB
-strain   random    4,000      84 MB
-strain   bcc       16,000     57 MB
-strain   random    16,000     336 MB (clamped early)
-======== ========= ========== =====================================================
+=========== ========= ========== ====================================
+scene       structure N          peak above the process
+=========== ========= ========== ====================================
+energy      random    4,000      11 MB
+energy      bcc       16,000     40 MB
+energy      random    32,000     91 MB
+energy      random    128,000    323 MB
+convergence bcc       4,394      804 MB
+convergence bcc       8,192      2.31 GB
+strain      random    4,000      103 MB
+strain      bcc       16,000     53 MB
+strain      random    16,000     428 MB (status contact)
+=========== ========= ========== ====================================
 
-The energy and convergence scenes grow as N^2 (about 13 bytes N^2 measured: the real-space
-pairs of a cut-off that grows with the box); the strain and trajectory scenes linearly (at most
-about 21 kB per particle measured). :func:`task_memory` takes the upper envelope of these, with
-the convergence scene's reference calculation counted at 32 bytes N^2 (every pair).
+The energy scene grows linearly (about 3 kB per particle), the strain and trajectory scenes
+too (at most about 27 kB per particle), the convergence scene as N^2 (about 42 bytes N^2: the
+reference's real-space pairs within a cut-off that grows with the box). :func:`task_memory`
+takes the upper envelope of these.
 """
 from __future__ import annotations
 
@@ -51,8 +52,8 @@ PROCESS_BYTES = 0.3e9
 """Resident memory of a worker process before its task (Python, NumPy, Numba code) [bytes]."""
 
 # (bytes per particle^2, bytes per particle) of each scene: the upper envelope of the table above
-_MEMORY_MODEL = {"energy": (14.0, 1.0e5), "convergence": (32.0, 1.0e5),
-                 "strain": (0.0, 2.5e4), "trajectory": (0.0, 2.5e4), "theory": (0.0, 0.0)}
+_MEMORY_MODEL = {"energy": (0.0, 4.0e3), "convergence": (48.0, 1.0e5),
+                 "strain": (0.0, 3.5e4), "trajectory": (0.0, 3.5e4), "theory": (0.0, 0.0)}
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,6 @@ def _parse(name, value, where):
 def task_memory(scene: str, n_particles: int) -> float:
     """Estimated peak memory [bytes] of one task of ``scene`` with ``n_particles`` particles
     (module docstring: measured upper envelope, plus :data:`PROCESS_BYTES`)."""
-    quadratic, linear = _MEMORY_MODEL.get(scene, (32.0, 1.0e5))
+    quadratic, linear = _MEMORY_MODEL.get(scene, (48.0, 1.0e5))
     n = float(n_particles)
     return PROCESS_BYTES + quadratic * n * n + linear * n

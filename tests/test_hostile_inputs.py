@@ -57,9 +57,10 @@ CASES = [
      r"params\.n_cells: 2,000,000,000,000 particles in one task \(bcc\)"),
     ("N with 400 digits", HEAD + "params:\n  lattice: random\n  N: " + "9" * 400 + "\n",
      r"params\.N: about 10\^399 particles in one task"),
-    ("memory estimate", HEAD + "params:\n  lattice: random\n  N: 100000\n",
-     r"params\.N: 100,000 particles in one energy task need about 150 GB \(estimated from "
-     r"measured runs, docs/campaigns.md\), more than the limit of 8 GB .*--max-memory-gb"),
+    ("memory estimate", "scene: convergence\nname: h\nparams:\n  lattice: random\n"
+     "  N: 100000\n",
+     r"params\.N: 100,000 particles in one convergence task need about 490 GB \(estimated "
+     r"from measured runs, docs/campaigns.md\), more than the limit of 8 GB .*--max-memory-gb"),
     ("alias bomb in a value", HEAD + BOMB + "params:\n  E: *a8\n",
      r"line \d+: the document expands to more than 100,000 values"),
     ("alias bomb in the name", BOMB + "name: *a8\nscene: energy\n",
@@ -207,19 +208,21 @@ def test_limits_can_be_raised_for_one_run(tmp_path, monkeypatch, capsys):
 def test_memory_limit_and_estimate(tmp_path):
     from pipeline.limits import task_memory
     # the estimate bounds every measured run of the table in pipeline.limits from above
-    measured = [("energy", 4000, 506e6), ("energy", 16000, 3.4e9), ("energy", 32000, 13.6e9),
-                ("strain", 4000, 84e6), ("strain", 16000, 336e6)]
+    measured = [("energy", 4000, 11e6), ("energy", 32000, 91e6), ("energy", 128000, 323e6),
+                ("convergence", 4394, 804e6), ("convergence", 8192, 2.31e9),
+                ("strain", 4000, 103e6), ("strain", 16000, 428e6)]
     for scene, n, peak in measured:
         assert task_memory(scene, n) > peak
         assert task_memory(scene, n) < 3 * peak + 0.5e9  # and is not absurdly pessimistic
-    path = _write(tmp_path, HEAD + "params:\n  lattice: random\n  N: 20000\n")
+    path = _write(tmp_path, "scene: convergence\nname: h\nparams:\n  lattice: random\n"
+                            "  N: 10000\n")
     from pipeline.campaign import load_campaign
     from pipeline.errors import CampaignError
     from pipeline.limits import Limits
-    with pytest.raises(CampaignError, match=r"20,000 particles in one energy task need about "
-                                            r"7\.9 GB .* limit of 4 GB"):
+    with pytest.raises(CampaignError, match=r"10,000 particles in one convergence task need "
+                                            r"about 6\.1 GB .* limit of 4 GB"):
         load_campaign(path, limits=Limits(memory_gb=4))
-    assert load_campaign(path).fixed["N"] == 20000  # under the default 8 GB
+    assert load_campaign(path).fixed["N"] == 10000  # under the default 8 GB
 
 
 def test_dt_auto_is_accepted_and_not_step_checked():
