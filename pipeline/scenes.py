@@ -327,7 +327,9 @@ def _tiny_strain(params: dict) -> dict:
     p = _tiny_size(params)
     if p["method"] == "md":
         # the same compiled code on a very short run: 1 cycle of a few steps
-        p["t_equil"], p["t_gather"], p["max_cycles"] = 4 * p["dt"], 2 * p["dt"], 1
+        from kernel.solvers import DEFAULT_DT
+        dt = DEFAULT_DT if p["dt"] == "auto" else p["dt"]
+        p["t_equil"], p["t_gather"], p["max_cycles"] = 4 * dt, 2 * dt, 1
     return p
 
 

@@ -3,9 +3,13 @@ from __future__ import annotations
 
 import math
 import re
+from fractions import Fraction
+from pathlib import Path
 
 import numpy as np
 import pytest
+import xarray as xr
+import yaml
 
 from pipeline import cli
 from pipeline.campaign import (ETA_MAX, PARAMS, load_campaign, nearest_neighbour_distance,
@@ -19,7 +23,7 @@ def test_defaults_are_the_papers():
     assert f["E"] == 250e6 and f["eta"] == 0.0083 and f["Y"] == 0.1e6
     assert f["eps_p"] == 100.0 and f["eps_m"] == 2.0 and f["sigma"] == 200e-9
     assert f["dt"] == 380e-12 and f["delta"] == 0.0 and f["ell"] == 1.0
-    assert f["boundary"] == "vacuum-box" and f["method"] == "quasistatic"
+    assert f["boundary"] == "tinfoil" and f["method"] == "quasistatic"  # docs/boundaries.md
     assert f["induction"] is False and f["accuracy"] == 1e-5 and f["seed"] == 0
     assert c.axes == {} and c.shape == () and c.size == 1
     for spec in PARAMS.values():  # every default passes its own validator
@@ -92,9 +96,9 @@ BAD = [
     ("grid typo", BASE + "grid:\n  latice: [sc]\n",
      r"grid\.latice: unknown key \(did you mean 'lattice'\?\)"),
     ("negative ell", BASE + "grid:\n  ell: [0.5, 1.0, 2.0, -0.5]\n",
-     r"grid\.ell\[3\]: expected a number greater than zero, got -0\.5$"),
+     r"grid\.ell\[3\]: expected a number at least 0\.01 and at most 100, got -0\.5$"),
     ("wrong type", BASE + "params:\n  E: strong\n",
-     r"params\.E: expected a number zero or more, got 'strong'"),
+     r"params\.E: expected a number zero or more and at most 1e\+11, got 'strong'"),
     ("negative field", BASE + "params:\n  E: -1.0\n", r"params\.E: expected a number zero or more"),
     ("zero eta", BASE + "grid:\n  eta: [0.01, 0]\n",
      r"grid\.eta\[1\]: expected a number greater than zero and less than 1, got 0"),
@@ -165,3 +169,69 @@ def test_missing_file_is_refused(results):
         load_campaign("nope.yaml")
     assert cli.main(["campaign", "nope.yaml"]) == 2
     assert not results.exists()
+
+
+SHIPPED = sorted((Path(__file__).resolve().parents[1] / "campaigns").glob("*.yaml"))
+
+
+def _exact(spec):
+    """The grid values a user means, from the decimals written in the file (exact rationals,
+    computed independently of the validator)."""
+    if isinstance(spec, list):
+        return [Fraction(str(v)) for v in spec]
+    start, stop = Fraction(str(spec["start"])), Fraction(str(spec["stop"]))
+    if "num" in spec:
+        n = int(spec["num"])
+        return [start + (stop - start) * i / (n - 1) for i in range(n)] if n > 1 else [start]
+    step = Fraction(str(spec["step"]))
+    out, x = [], start
+    while x <= stop:
+        out.append(x)
+        x += step
+    return out
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
+def test_sel_by_literal_grid_value_on_every_numeric_axis(path):
+    c = load_campaign(path)
+    grid = yaml.safe_load(path.read_text()).get("grid") or {}
+    for name, spec in grid.items():
+        if not all(isinstance(v, float) for v in c.axes[name]):
+            continue  # names, not numbers
+        coord = xr.DataArray(np.arange(len(c.axes[name])), dims=name,
+                             coords={name: c.axes[name]})
+        for i, exact in enumerate(_exact(spec)):
+            literal = float(str(float(exact)))  # as a user types it: 0.6, 1.05, 2.5e8
+            assert coord.sel({name: literal}).item() == i  # KeyError if stored as 0.60...01
+
+
+def test_range_values_are_the_decimals_written():
+    c = parse_campaign("scene: energy\nname: r\ngrid:\n  ell: {start: 0.4, stop: 2.5, num: 22}\n"
+                       "  eta: {start: 0.001, stop: 0.003, step: 0.0005}\n")
+    assert c.axes["ell"][2] == 0.6 and c.axes["ell"][-1] == 2.5  # linspace: 0.6000000000000001
+    assert c.axes["eta"] == [0.001, 0.0015, 0.002, 0.0025, 0.003]
+
+
+def test_docs_describe_every_parameter_and_limit():
+    from pipeline.limits import ENV, FLAGS, Limits
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "docs" / "campaigns.md").read_text()
+    for name in PARAMS:
+        assert f"| `{name}` |" in text, name
+    d = Limits()
+    for value in (f"{d.tasks:,}", f"{d.particles:,}", f"{d.memory_gb:g} GB"):
+        assert value in text
+    for name in ENV:
+        assert ENV[name] in text and FLAGS[name] in text
+    for doc in ("physics.md", "decisions.md", "boundaries.md"):
+        body = (root / "docs" / doc).read_text()
+        assert "../shared" not in body and "DESIGN.md" not in body
+    assert "doi:10.1039/C5CP05518A" in (root / "docs" / "physics.md").read_text()
+    readme = (root / "README.md").read_text()
+    assert "../shared" not in readme and "docs/physics.md" in readme
+
+
+def test_default_boundary_is_the_kernels():
+    from kernel.constants import DEFAULT_BOUNDARY
+    assert PARAMS["boundary"].default == DEFAULT_BOUNDARY == "tinfoil"
+    assert "docs/boundaries.md" in PARAMS["boundary"].source
