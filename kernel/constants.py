@@ -28,6 +28,16 @@ RANDOM_ETA_MAX = 0.30
 """Largest random volume fraction accepted [1]: random sequential addition of hard spheres jams
 near eta = 0.38 (Widom; Talbot et al.) and insertion slows down sharply well before that."""
 
+SPRING_LAWS = ("hookean", "fene", "langevin")
+"""Bond force laws (``kernel.spring_laws``)."""
+
+DEFAULT_SPRING_LAW = "hookean"
+"""The paper's Gaussian chains (Section 2.4)."""
+
+DEFAULT_MAX_EXTENSION = 4.0
+"""Contour length over rest length of fene/langevin bonds, L_c / r0 = sqrt(n) with n = 16 Kuhn
+segments [1] (derivation in ``kernel.spring_laws``)."""
+
 BOUNDARIES = ("tinfoil", "vacuum-box", "vacuum-box-center", "vacuum-sphere", "slab")
 """Boundary conventions of the conditionally convergent dipole sum (docs/physics.md)."""
 

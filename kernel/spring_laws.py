@@ -67,20 +67,14 @@ from fractions import Fraction
 import numpy as np
 from numba import njit
 
+# the vocabulary and default live in kernel.constants (the default is derived above)
+from .constants import DEFAULT_MAX_EXTENSION, DEFAULT_SPRING_LAW, SPRING_LAWS
+
 __all__ = ["SPRING_LAWS", "DEFAULT_SPRING_LAW", "DEFAULT_MAX_EXTENSION", "HOOKEAN", "FENE",
            "LANGEVIN", "BondOverstretched", "law_code", "resolve_max_extension", "law_constants",
            "bond_pair", "bond_stiffness", "pair_energy_force", "langevin", "langevin_slope",
            "log_sinhc", "inverse_langevin"]
 
-SPRING_LAWS = ("hookean", "fene", "langevin")
-"""Bond force laws (module docstring)."""
-
-DEFAULT_SPRING_LAW = "hookean"
-"""The paper's Gaussian chains (Section 2.4)."""
-
-DEFAULT_MAX_EXTENSION = 4.0
-"""Contour length over rest length, L_c / r0 = sqrt(n) with n = 16 Kuhn segments [1]
-(derivation in the module docstring)."""
 
 HOOKEAN, FENE, LANGEVIN = 0, 1, 2
 """Integer codes of SPRING_LAWS for the Numba loops."""

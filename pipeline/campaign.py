@@ -52,7 +52,8 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
-from kernel.constants import BOUNDARIES, DEFAULT_BOUNDARY, LATTICES
+from kernel.constants import (BOUNDARIES, DEFAULT_BOUNDARY, DEFAULT_MAX_EXTENSION, LATTICES,
+                              SPRING_LAWS)
 
 from . import safe_yaml
 from .campaign_checks import (ETA_MAX, ETA_MAX_TEXT, MAX_STEPS_PER_CYCLE,  # noqa: F401
@@ -189,6 +190,18 @@ PARAMS: dict[str, ParamSpec] = _specs(
               "relative accuracy of the reference calculation",
               "far below any accuracy a campaign sweeps (docs/campaigns.md)",
               scenes=("convergence",)),
+    # beyond the paper (its Section 7): new axes whose defaults keep every stored task's key
+    ParamSpec("springs", "hookean", _choice(SPRING_LAWS), "1", "bond force law",
+              "docs/physics.md: Hookean springs (paper Section 3); fene and langevin chains keep "
+              "the small-strain modulus and lock at the contour length",
+              scenes=("strain", "trajectory", "linear"), keyed_at_default=False),
+    ParamSpec("max_extension", None, _number(gt=1, le=1e3, allow_none=True,
+                                             why="a chain that long is Hookean at any strain "
+                                                 "a task can reach"), "1",
+              "chain contour length over the bond's rest length (fene, langevin)",
+              f"null: {DEFAULT_MAX_EXTENSION:g} (16 Kuhn segments: Gaussian statistics hold to a "
+              "third of the contour length, the paper's 30-40 % strain; docs/physics.md)",
+              scenes=("strain", "trajectory", "linear"), keyed_at_default=False),
     # per-task budget: a task that reaches it ends not-converged/failed with the reason
     ParamSpec("max_force_evals", 1_000_000, _integer(ge=1), "1",
               "largest number of force evaluations of one task",

@@ -163,6 +163,12 @@ def _check_contradictions(c: Campaign) -> None:
     """Refuse parameter combinations no task could run: eta above what the structure holds,
     displacements delta that cannot avoid overlaps. Checked over every grid combination of
     the parameters involved (lattice, eta, delta, ell, sigma)."""
+    laws = ("springs", "max_extension")
+    for p, loc in (_combinations(c, laws) if all(n in c.where for n in laws) else ()):
+        if p["springs"] == "hookean" and p["max_extension"] is not None:
+            _fail(c.source, loc["max_extension"],
+                  "max_extension is the contour length of fene and langevin chains; Hookean "
+                  "springs have none (set springs: fene or langevin, or drop max_extension)")
     for p, loc in _combinations(c, ("lattice", "eta", "delta", "ell", "sigma")):
         kind = p["lattice"]
         if p["eta"] >= ETA_MAX[kind]:

@@ -53,9 +53,11 @@ def _as_float(value) -> float:
     return x
 
 
-def _number(*, gt=None, ge=None, lt=None, le=None, what="", why="", why_low="") -> Callable:
-    """Validator of a real number within the given bounds; ``why`` (``why_low``) is appended to
-    the message when the value is above (below) its bounds and says why the bound is there."""
+def _number(*, gt=None, ge=None, lt=None, le=None, what="", why="", why_low="",
+            allow_none=False) -> Callable:
+    """Validator of a real number within the given bounds (or null with ``allow_none``); ``why``
+    (``why_low``) is appended to the message when the value is above (below) its bounds and
+    says why the bound is there."""
     bounds = []
     if gt is not None:
         bounds.append(f"greater than {gt:g}" if gt != 0 else "greater than zero")
@@ -66,8 +68,12 @@ def _number(*, gt=None, ge=None, lt=None, le=None, what="", why="", why_low="") 
     if le is not None:
         bounds.append(f"at most {le:g}")
     expected = "a number" + (" " + " and ".join(bounds) if bounds else "") + what
+    if allow_none:
+        expected += " or null"
 
     def check(value):
+        if value is None and allow_none:
+            return None
         try:
             x = _as_float(value)
         except _Invalid:

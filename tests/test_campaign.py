@@ -106,6 +106,8 @@ BAD = [
      r"grid\.lattice\[1\]: expected one of sc, bcc, fcc, random, got 'bbc' \(did you mean 'bcc'\?\)"),
     ("unknown boundary", BASE + "params:\n  boundary: tin-foil\n",
      r"params\.boundary: expected one of tinfoil, vacuum-box, .*\(did you mean 'tinfoil'\?\)"),
+    ("max_extension without a chain law", "scene: strain\nname: bad\nparams:\n  max_extension: 3\n",
+     r"params\.max_extension: max_extension is the contour length of fene and langevin chains"),
     ("unknown method", BASE + "params:\n  method: mdd\n",
      r"params\.method: expected one of quasistatic, md, linear, got 'mdd'"),
     ("unknown scene", "scene: energie\nname: bad\n",

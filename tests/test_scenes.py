@@ -69,3 +69,13 @@ def test_theory_at_zero_field_and_zero_temperature():
     cold = scenes.SCENES["theory"].run(_params("theory", temperature=0.0))
     assert cold["outputs"]["Gamma"] == math.inf and "T = 0" in cold["message"]
     assert np.isfinite(cold["outputs"]["A"])
+
+
+def test_the_spring_law_reaches_the_model():
+    # paper-scale softness: ~8 % strain, where a chain of 1.5 rest lengths stiffens visibly
+    common = dict(lattice="bcc", n_cells=3, Y=300.0, E=200e6, boundary="vacuum-box-center")
+    hooke = scenes.SCENES["strain"].run(_params("strain", **common))["outputs"]["strain"]
+    fene = scenes.SCENES["strain"].run(_params("strain", springs="fene", max_extension=1.5,
+                                               **common))["outputs"]["strain"]
+    assert 0.03 < hooke < 0.3
+    assert 0 < fene < hooke * (1 - 1e-3)     # stiffer in extension: less elongation
