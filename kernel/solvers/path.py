@@ -1,8 +1,8 @@
 """The constant-volume tetragonal path both strain solvers move along.
 
 A box on the path is L_z = lam L_z0, L_x = L_y = L_0 / sqrt(lam) (``kernel.space.stretched_box``);
-positions follow a change of lam affinely (``stretch``). Another path (e.g. an orthorhombic
-relaxation with L_x, L_y, L_z free at constant volume) gets a module of its own.
+positions follow a change of lam affinely (``stretch``). The orthorhombic relaxation (L_x, L_y,
+L_z free at constant volume) is a family of these paths, one per lateral ratio (``lateral``).
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from kernel.space import stretched_box, wrap
 
 from .result import StrainResult
 
-__all__ = ["stretch", "start_point", "contact_limits"]
+__all__ = ["stretch", "start_point", "contact_limits", "factor_limits"]
 
 
 def stretch(lam):
@@ -46,13 +46,19 @@ def contact_limits(model):
     def ok(lam):
         b = stretched_box(model.box0, lam)
         return lattice.min_distance(wrap(model.positions0 * stretch(lam), b), b) > model.core.r_cut
+    return factor_limits(ok)
+
+
+def factor_limits(ok):
+    """(lo, hi): the range of a box factor x in [1e-3, 1e3] around x = 1 (where ``ok`` holds)
+    in which ``ok(x)`` holds, by bisection in log x on either side."""
     lims = []
     for far in (1e-3, 1e3):
         near = 1.0
         if ok(far):
             lims.append(far)
             continue
-        for _ in range(24):   # bisection in log(lam): 2^-24 relative in log is plenty
+        for _ in range(24):   # bisection in log(x): 2^-24 relative in log is plenty
             mid = math.sqrt(near * far)
             if ok(mid):
                 near = mid

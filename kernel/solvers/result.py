@@ -34,6 +34,11 @@ class StrainResult:
     n_contacts : pairs held inside the core's skin at the result (status ``contact`` when > 0 at
     an equilibrium). E_first_contact [V/m] : quasistatic with contacts, the smallest field at
     which relaxation at the start box pulls a pair into the core (``contact``); NaN otherwise.
+    lateral_ratio : (L_x / L_y) / (L_x0 / L_y0) - 1 [1], which is L_x / L_y - 1 for every
+    structure ``kernel.lattice`` builds (L_x0 = L_y0): 0 for the tetragonal solvers (L_x = L_y
+    by construction), the orthorhombic relaxation's result otherwise (NaN, like the strain,
+    unless the status is an equilibrium); lateral_ratio_err [1] its error estimate. ``box`` is
+    the full box (L_x, L_y, L_z) in every case.
     """
 
     strain: float
@@ -56,6 +61,8 @@ class StrainResult:
     details: dict = field(default_factory=dict)
     n_contacts: int = 0
     E_first_contact: float = float("nan")
+    lateral_ratio: float = 0.0
+    lateral_ratio_err: float = 0.0
 
 
 def pressure_difference(P) -> float:
