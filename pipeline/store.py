@@ -70,6 +70,11 @@ VARIABLES = {
     "strain_theory": ("1", "closed-form electrostriction strain"),
     "N_actual": ("1", "number of particles simulated"),
     "L_z": ("m", "box length along the field"),
+    "L_x": ("m", "box length along x, normal to the field"),
+    "L_y": ("m", "box length along y, normal to the field"),
+    "lateral_ratio": ("1", "lateral strain ratio L_x/L_y - 1 (orthorhombic relaxation; 0 when "
+                           "tetragonal)"),
+    "lateral_ratio_err": ("1", "error estimate of the lateral strain ratio"),
     "eps_eff": ("1", "effective permittivity of the composite (eqn 30)"),
     "Y_eff": ("Pa", "composite modulus (eqn 31)"),
     "r_p": ("m", "lattice constant"),

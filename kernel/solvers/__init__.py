@@ -14,7 +14,9 @@ Modules, one concern each:
 - ``quasistatic``: ``solve_quasistatic``, bracketing, Brent's root, equilibrium and saddle
   checks, contact equilibria;
 - ``orthorhombic``: ``solve_orthorhombic``, the tetragonal balance, its lateral stability
-  check and the search in L_x / L_y (nested on ``quasistatic``);
+  check, Newton steps in (L_z, L_x / L_y);
+- ``lateral_search``: balances at fixed L_x / L_y and the 1-D search along it (soft or
+  unstable tetragonal balances);
 - ``lateral``: the constant-volume orthorhombic box (lam, r), its generalised forces;
 - ``relaxed``: the relaxed states along the path with their cache and the warm start;
 - ``newton``, ``hessian``: the relaxation (Newton in the metric of a sparse approximate

@@ -31,8 +31,7 @@ import numpy as np
 from kernel import lattice
 from kernel.space import stretched_box, wrap
 
-from .path import factor_limits, stretch
-from .result import StrainResult
+from .path import factor_limits, start_arrays, start_positions, stretch
 
 __all__ = ["lateral_factors", "orthorhombic_box", "lateral_model", "generalised_forces",
            "orthorhombic_start", "lateral_limits"]
@@ -69,19 +68,14 @@ def orthorhombic_start(model, start):
     constant-volume orthorhombic box; None: the model's stress-free start (1, 1)."""
     if start is None:
         return 1.0, 1.0, model.positions0.copy()
-    positions, box = (start.positions, start.box) if isinstance(start, StrainResult) else start
-    box = np.asarray(box, float)
+    positions, box = start_arrays(start)
     box0 = model.box0
     lam = float(box[2] / box0[2])
     r = float((box[0] / box[1]) / (box0[0] / box0[1]))
     if not (lam > 0 and r > 0 and np.allclose(box, orthorhombic_box(box0, lam, r), rtol=1e-9)):
         raise ValueError(f"start box {box} does not have the volume of the model's box {box0} "
                          f"(constant volume: L_x L_y L_z = {float(np.prod(box0)):.6e} m^3)")
-    positions = np.asarray(positions, float)
-    if positions.shape != model.positions0.shape:
-        raise ValueError(f"start positions must have shape {model.positions0.shape}, got "
-                         f"{positions.shape}")
-    return lam, r, wrap(positions, box)
+    return lam, r, start_positions(model, positions, box)
 
 
 def lateral_limits(model, lam, r):

@@ -31,7 +31,7 @@ already minimised over u). Steps:
 
 Tolerances: strain_tol, absolute, in w (the relaxation's force tolerance is derived from
 strain_tol and sets the noise of q; a finer lateral tolerance would chase it); in u that of the
-tetragonal solver (1e-3 of the strain where the strain is below strain_tol).
+tetragonal solver: strain_tol, or 1e-3 of the tetragonal strain where that is smaller.
 
 Outcomes as ``quasistatic`` (the inner solve's status where it ends there): ``converged``,
 ``contact``, ``clamped`` (also: q keeps pushing until the laterally distorted structure
@@ -49,12 +49,13 @@ import numpy as np
 from kernel.constants import EQUILIBRIUM_STATUSES
 from kernel.forcefield import EwaldTuner, Model, pressure_tensor
 
-from .budget import MIN_STRAIN_TOL, Budget, BudgetExceeded, check_count, check_strain_step
+from .budget import MIN_STRAIN_TOL, Budget, BudgetExceeded
 from .contact import first_contact_field
 from .lateral import orthorhombic_start
 from .lateral_search import (FIRST_UNSTABLE_STEP, NEWTON_STEPS, Balance, Balances, Unbalanced,
                              search_lateral)
-from .quasistatic import _equilibrium_check, _record, _saddle_check, _Stop
+from .quasistatic import (_equilibrium_check, _record, _saddle_check, _Stop,
+                          check_options, checked_displacement)
 from .relaxed import AffineOverlap, RelaxedIntoContact
 from .result import Recorder, StrainResult, zero_field_result
 
@@ -135,9 +136,12 @@ def _at_stop(bals, path, status, message) -> Balance:
                    path, math.nan, math.nan)
 
 
-def _finish(bals, bal, *, record, first_contact, first_path, lateral_err, extra):
+def _finish(bals, bal, *, record, first_contact, first_path, lateral_err, extra,
+            coupling=0.0):
     """The StrainResult of ``bal``'s relaxed state with its stop's status and message (contact
-    with its first-contact field from the start path), lateral_ratio and the details."""
+    with its first-contact field from the start path), lateral_ratio and the details. The
+    strain error adds the lateral error carried over by the coupling |K_uw / K_uu| (the
+    balance in u moves by that times the error in w)."""
     P = pressure_tensor(bal.state.ev, bal.path.box(bal.lam))
     det = {"relax": "orthorhombic", "r": bal.r, "P_xx": float(P[0, 0]), "P_yy": float(P[1, 1]),
            "P_zz": float(P[2, 2]), "residual_dP_lateral": float(P[0, 0] - P[1, 1]),
@@ -153,10 +157,14 @@ def _finish(bals, bal, *, record, first_contact, first_path, lateral_err, extra)
         except BudgetExceeded as exc:
             message += f"; first-contact field not found: {exc}"
     lateral, err = bal.r - 1.0, lateral_err
+    strain_err = res.strain_err
     if res.status not in EQUILIBRIUM_STATUSES:
         res.details["lateral_ratio_at_stop"] = lateral
         lateral, err = math.nan, math.nan
+    elif coupling > 0:
+        strain_err = math.hypot(strain_err, bal.lam * coupling * err / bal.r)
     return dataclasses.replace(res, message=message, E_first_contact=float(e_fc),
+                               strain_err=float(strain_err),
                                lateral_ratio=float(lateral), lateral_ratio_err=float(err),
                                series=_series(bals) if record else None,
                                n_force_evals=bals.rec.n_force_evals,
@@ -199,8 +207,7 @@ def _newton_2d(bals, first, K, S, tol_u, tol):
     msg = (f"{it} Newton step(s) in (ln L_z, ln L_x/L_y) with K: next step ({du:.2e}, {dw:.2e}) "
            f"below ({tol_u:.2g}, {tol:g}); residuals P_z - P_xy {g:.3e} Pa, P_xx - P_yy "
            f"{2 * q:.3e} Pa")
-    check = bals.stability_check
-    if check is True or (check == "auto" and path.n_relax == 0 and model.electrostatics):
+    if bals.stability_check is True:
         stop, restart = _saddle_check(path, path.model, lam, st, msg)
         if restart is not None:
             return None, "the positions at the Newton balance are a saddle"
@@ -224,6 +231,11 @@ def _run(bals, lam0, r0, x0, warm, record, first_contact):
         return _finish(bals, Balance(r, stop, path, math.nan, math.nan), first_path=path,
                        lateral_err=math.nan, extra={}, **done)
     done["first_path"] = first.path
+    if bals.stability_check == "auto":
+        # "auto" checks perfect lattices (no relaxation needed): decided by the tetragonal
+        # solve, since a later box reached from a relaxed state may need none either
+        bals.stability_check = bool(sum(p.n_relax for p in bals.paths) == 0
+                                    and model.electrostatics)
     n0 = rec.n_force_evals
     K, h = _lateral_check(bals, first)
     extra = {"tetragonal_strain": first.lam - 1.0, "tetragonal_lateral_ratio": r0 - 1.0,
@@ -239,6 +251,7 @@ def _run(bals, lam0, r0, x0, warm, record, first_contact):
             f"beside the balance touch)")), lateral_err=math.nan,
             extra=extra | evals() | {"tetragonal_stable": None}, **done)
     S = _reduced(K)
+    done["coupling"] = abs(K[0, 1] / K[0, 0])
     extra |= {"lateral_stiffness": S, "tetragonal_stable": bool(S > 0)}
     msg += _k_text(K, S, model)
     u_step = abs(math.log(first.lam / first.path.visited[0][0]))
@@ -314,22 +327,13 @@ def solve_orthorhombic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_s
     """
     rec = Recorder(model, "quasistatic",
                    Budget(max_force_evals=max_force_evals, max_seconds=max_seconds))
-    strain_tol = check_strain_step("strain_tol", strain_tol)
-    if f_tol is not None and not (math.isfinite(f_tol) and f_tol > 0):
-        raise ValueError(f"f_tol must be a finite force > 0 [N] or None, got {f_tol!r}")
-    max_relax_steps = check_count("max_relax_steps", max_relax_steps)
-    max_expansions = check_count("max_expansions", max_expansions)
-    if stability_check not in (True, False, "auto"):
-        raise ValueError(f"stability_check must be True, False or 'auto', got {stability_check!r}")
+    strain_tol, max_relax_steps, max_expansions = check_options(
+        strain_tol=strain_tol, f_tol=f_tol, max_relax_steps=max_relax_steps,
+        max_expansions=max_expansions, stability_check=stability_check)
     if not model.electrostatics and start is None:
         return dataclasses.replace(zero_field_result(rec), details={"relax": "orthorhombic"})
     lam0, r0, x0 = orthorhombic_start(model, start)
-    if initial_displacement is not None and not callable(initial_displacement):
-        initial_displacement = np.asarray(initial_displacement, float)
-        if initial_displacement.shape != x0.shape or not np.all(
-                np.isfinite(initial_displacement)):
-            raise ValueError(f"initial_displacement must have shape {x0.shape} [m] and be "
-                             f"finite, got shape {initial_displacement.shape}")
+    initial_displacement = checked_displacement(initial_displacement, x0.shape)
     f_tol = strain_tol * model.chi * float(np.median(model.rest)) if f_tol is None else f_tol
     bals = Balances(model, rec, EwaldTuner(model), f_tol, max_relax_steps, strain_tol,
                     max_expansions, stability_check)

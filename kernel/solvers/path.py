@@ -15,7 +15,8 @@ from kernel.space import stretched_box, wrap
 
 from .result import StrainResult
 
-__all__ = ["stretch", "start_point", "contact_limits", "factor_limits"]
+__all__ = ["stretch", "start_point", "start_arrays", "start_positions", "contact_limits",
+           "factor_limits"]
 
 
 def stretch(lam):
@@ -28,17 +29,27 @@ def start_point(model, start):
     None: the model's stress-free start (lam = 1)."""
     if start is None:
         return 1.0, model.positions0.copy()
-    positions, box = (start.positions, start.box) if isinstance(start, StrainResult) else start
-    box = np.asarray(box, float)
+    positions, box = start_arrays(start)
     lam = float(box[2] / model.box0[2])
     if not np.allclose(box, stretched_box(model.box0, lam), rtol=1e-9):
         raise ValueError(f"start box {box} is not on the constant-volume tetragonal path of the "
                          f"model's box {model.box0} (L_x = L_y = L_0 / sqrt(lam), L_z = lam L_z0)")
+    return lam, start_positions(model, positions, box)
+
+
+def start_arrays(start):
+    """(positions, box as an array) [m] of a start given as (positions, box) or a StrainResult."""
+    positions, box = (start.positions, start.box) if isinstance(start, StrainResult) else start
+    return positions, np.asarray(box, float)
+
+
+def start_positions(model, positions, box):
+    """Start positions [m] checked against the model's shape and wrapped into ``box``."""
     positions = np.asarray(positions, float)
     if positions.shape != model.positions0.shape:
         raise ValueError(f"start positions must have shape {model.positions0.shape}, got "
                          f"{positions.shape}")
-    return lam, wrap(positions, box)
+    return wrap(positions, box)
 
 
 def contact_limits(model):

@@ -284,6 +284,29 @@ MAX_RESTARTS = 2
 """Saddle restarts of the balance search (each from a relaxed, displaced structure)."""
 
 
+def check_options(*, strain_tol, f_tol, max_relax_steps, max_expansions, stability_check):
+    """The quasistatic options checked (``solve_quasistatic``): (strain_tol, max_relax_steps,
+    max_expansions) as numbers; ValueError naming the option otherwise."""
+    strain_tol = check_strain_step("strain_tol", strain_tol)
+    if f_tol is not None and not (math.isfinite(f_tol) and f_tol > 0):
+        raise ValueError(f"f_tol must be a finite force > 0 [N] or None, got {f_tol!r}")
+    max_relax_steps = check_count("max_relax_steps", max_relax_steps)
+    max_expansions = check_count("max_expansions", max_expansions)
+    if stability_check not in (True, False, "auto"):
+        raise ValueError(f"stability_check must be True, False or 'auto', got {stability_check!r}")
+    return strain_tol, max_relax_steps, max_expansions
+
+
+def checked_displacement(initial_displacement, shape):
+    """The warm start as given (None or a callable) or as a finite (N,3) array [m]."""
+    if initial_displacement is not None and not callable(initial_displacement):
+        initial_displacement = np.asarray(initial_displacement, float)
+        if initial_displacement.shape != shape or not np.all(np.isfinite(initial_displacement)):
+            raise ValueError(f"initial_displacement must have shape {shape} [m] and be "
+                             f"finite, got shape {initial_displacement.shape}")
+    return initial_displacement
+
+
 def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_steps=200,
                       max_expansions=40, record=False, start=None, stability_check="auto",
                       initial_displacement=None, first_contact=True, max_force_evals=2000,
@@ -318,22 +341,13 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_st
     """
     rec = Recorder(model, "quasistatic",
                    Budget(max_force_evals=max_force_evals, max_seconds=max_seconds))
-    strain_tol = check_strain_step("strain_tol", strain_tol)
-    if f_tol is not None and not (math.isfinite(f_tol) and f_tol > 0):
-        raise ValueError(f"f_tol must be a finite force > 0 [N] or None, got {f_tol!r}")
-    max_relax_steps = check_count("max_relax_steps", max_relax_steps)
-    max_expansions = check_count("max_expansions", max_expansions)
-    if stability_check not in (True, False, "auto"):
-        raise ValueError(f"stability_check must be True, False or 'auto', got {stability_check!r}")
+    strain_tol, max_relax_steps, max_expansions = check_options(
+        strain_tol=strain_tol, f_tol=f_tol, max_relax_steps=max_relax_steps,
+        max_expansions=max_expansions, stability_check=stability_check)
     if not model.electrostatics and start is None:
         return zero_field_result(rec)
     lam_start, x_start = start_point(model, start)
-    if initial_displacement is not None and not callable(initial_displacement):
-        initial_displacement = np.asarray(initial_displacement, float)
-        if initial_displacement.shape != x_start.shape or not np.all(
-                np.isfinite(initial_displacement)):
-            raise ValueError(f"initial_displacement must have shape {x_start.shape} [m] and be "
-                             f"finite, got shape {initial_displacement.shape}")
+    initial_displacement = checked_displacement(initial_displacement, x_start.shape)
     f_tol = strain_tol * model.chi * float(np.median(model.rest)) if f_tol is None else f_tol
     path = RelaxedPath(model, lam_start=lam_start, x_start=x_start, tuner=EwaldTuner(model),
                        rec=rec, f_tol=f_tol, max_steps=max_relax_steps,
