@@ -251,3 +251,28 @@ def test_out_of_budget_stores_nan_and_says_why():
     assert r.status == "not-converged" and "max_force_evals" in r.message
     assert math.isnan(r.strain) and math.isnan(r.lateral_ratio)
     assert r.n_force_evals <= tet.n_force_evals + 1
+
+
+def test_soft_tetragonal_balance_is_kept_where_a_finite_distortion_restores(monkeypatch):
+    from kernel.solvers import orthorhombic
+    Y = 300.0
+    r_p = lattice.lattice_constant("fcc", eta=ETA, sigma=SIGMA)
+    E = theory.critical_field(eps_p=100.0, eps_m=2.0, Y=Y, rp_reduced=r_p / SIGMA)
+    m = _model("fcc", E=E, Y=Y, ell=2.5)       # S ~ 0.002 Y_MD > 0: stable, but soft
+    stiff = solvers.solve_strain(m, relax="orthorhombic")
+    monkeypatch.setattr(orthorhombic, "SOFT", 1e-2)
+    soft = solvers.solve_strain(m, relax="orthorhombic")
+    assert 0 < stiff.details["lateral_stiffness"] < 1e-2 * m.Y_MD
+    assert "soft" in soft.message and soft.details["n_balances"] == 2
+    assert soft.lateral_ratio == stiff.lateral_ratio == 0.0 and soft.strain == stiff.strain
+
+
+@pytest.mark.parametrize("kind,delta", [("sc", 0.0), ("bcc", 0.0), ("fcc", 0.0), ("bcc", 0.5)])
+def test_cost_of_the_lateral_check(kind, delta):
+    m = _model(kind, E=250e6, delta=delta)
+    tet = solvers.solve_strain(m)
+    ort = solvers.solve_strain(m, relax="orthorhombic")
+    if delta == 0:      # a Bravais lattice in every box: the probe is one force call
+        assert ort.n_force_evals == tet.n_force_evals + 1
+    else:
+        assert ort.n_force_evals <= 2 * tet.n_force_evals

@@ -320,10 +320,13 @@ def solve_orthorhombic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_s
     record : ``series`` with every relaxed state visited: lam, r, strain, lateral_ratio, dP
         (P_zz - P_xy), dP_lateral (P_xx - P_yy) [Pa].
 
-    The result has lateral_ratio = r - 1 and lateral_ratio_err; ``details``: tetragonal_strain
-    (the balance at the start's ratio), lateral_jacobian J = d(g, q)/d(u, w) [Pa],
-    lateral_stiffness S [Pa] there, tetragonal_stable, lateral_stiffness_final (S, or the
-    secant -dq/dw at the accepted balance), n_balances, lateral_check_evals, P_xx, P_yy, P_zz.
+    The result has lateral_ratio = r - 1 and lateral_ratio_err [1]; its strain_err includes the
+    lateral error carried over by |K_uw / K_uu|. ``details``: relax ("orthorhombic"),
+    tetragonal_strain (the balance at the start's ratio), lateral_hessian K [Pa] there,
+    lateral_stiffness S [Pa] there, tetragonal_stable (S > 0), lateral_stiffness_final (S, or
+    the secant -dq/dw [Pa] at the accepted balance), n_balances, lateral_check_evals (force
+    calls after the tetragonal solve), P_xx, P_yy, P_zz [Pa], residual_dP_lateral
+    (P_xx - P_yy) [Pa], r.
     """
     rec = Recorder(model, "quasistatic",
                    Budget(max_force_evals=max_force_evals, max_seconds=max_seconds))
