@@ -19,6 +19,19 @@ orthorhombic distortion) and the force calls and seconds of both. The summary co
 points where the tetragonal balance is unstable and where the lateral ratio is resolved
 (|lateral_ratio| > 10 lateral_ratio_err), and the cost ratios (calls, time) orthorhombic /
 tetragonal over the points where both reach an equilibrium.
+
+Measured with the defaults (576 points, N = 27-108, one thread, machine shared): the two
+moduli give the same strains and lateral ratios at the same E / E_c (every stress scales as
+Y there). The field stiffens the lateral mode of BCC and SC (S / Y_MD grows with E at every
+ell) and softens that of FCC at ell >= 1; the only unstable tetragonal balance is FCC at
+ell = 2.5 and 1.25 E_c (S = -7e-4 Y_MD), which becomes face-centred orthorhombic with
+L_x / L_y = 1.107 (its positions a minimum by the Bloch-block check); FCC at ell = 2 reaches
+S = 0.003 Y_MD at 2 E_c. Beyond those fields the tetragonal solver itself finds no equilibrium
+(the lattice is a saddle in its positions). With delta = 0.5 the sample's own anisotropy gives
+|L_x / L_y - 1| of a median 0.1 of the strain (N = 54: it falls with N; 1.4e-6 against a
+strain of 2.1e-4 at BCC N = 1024). Cost ratio orthorhombic / tetragonal in force calls:
+perfect lattices 1.12 (one call more), delta = 0.5 median 1.44, max 1.83; the FCO points 4.4
+(a search of 10 balances).
 """
 from __future__ import annotations
 
