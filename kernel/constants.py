@@ -38,6 +38,10 @@ DEFAULT_MAX_EXTENSION = 4.0
 """Contour length over rest length of fene/langevin bonds, L_c / r0 = sqrt(n) with n = 16 Kuhn
 segments [1] (derivation in ``kernel.spring_laws``)."""
 
+RELAXATIONS = ("tetragonal", "orthorhombic")
+"""Which box lengths a strain solve relaxes at constant volume: L_x = L_y (the paper's), or all
+three (``kernel.solvers.orthorhombic``; quasi-static only)."""
+
 BOUNDARIES = ("tinfoil", "vacuum-box", "vacuum-box-center", "vacuum-sphere", "slab")
 """Boundary conventions of the conditionally convergent dipole sum (docs/physics.md)."""
 

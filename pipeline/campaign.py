@@ -53,7 +53,7 @@ import numpy as np
 import yaml
 
 from kernel.constants import (BOUNDARIES, DEFAULT_BOUNDARY, DEFAULT_MAX_EXTENSION, LATTICES,
-                              SPRING_LAWS)
+                              RELAXATIONS, SPRING_LAWS)
 
 from . import safe_yaml
 from .campaign_checks import (ETA_MAX, ETA_MAX_TEXT, MAX_STEPS_PER_CYCLE,  # noqa: F401
@@ -191,6 +191,11 @@ PARAMS: dict[str, ParamSpec] = _specs(
               "far below any accuracy a campaign sweeps (docs/campaigns.md)",
               scenes=("convergence",)),
     # beyond the paper (its Section 7): new axes whose defaults keep every stored task's key
+    ParamSpec("relax", "tetragonal", _choice(RELAXATIONS), "1",
+              "box lengths relaxed at constant volume",
+              "docs/physics.md: L_x = L_y as the paper; orthorhombic frees L_x/L_y too (the "
+              "BCC -> BCO, FCC -> FCO question of its Section 7; quasistatic only)",
+              scenes=("strain",), keyed_at_default=False),
     ParamSpec("springs", "hookean", _choice(SPRING_LAWS), "1", "bond force law",
               "docs/physics.md: Hookean springs (paper Section 3); fene and langevin chains keep "
               "the small-strain modulus and lock at the contour length",

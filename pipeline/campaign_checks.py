@@ -163,6 +163,13 @@ def _check_contradictions(c: Campaign) -> None:
     """Refuse parameter combinations no task could run: eta above what the structure holds,
     displacements delta that cannot avoid overlaps. Checked over every grid combination of
     the parameters involved (lattice, eta, delta, ell, sigma)."""
+    box = ("method", "relax")
+    for p, loc in (_combinations(c, box) if all(n in c.where for n in box) else ()):
+        if p["relax"] == "orthorhombic" and p["method"] != "quasistatic":
+            _fail(c.source, loc["relax"],
+                  f"relax: orthorhombic needs method: quasistatic (got {p['method']}: the md "
+                  "protocol moves the box along the tetragonal path only, the linear method "
+                  "has no box to relax)")
     laws = ("springs", "max_extension")
     for p, loc in (_combinations(c, laws) if all(n in c.where for n in laws) else ()):
         if p["springs"] == "hookean" and p["max_extension"] is not None:

@@ -304,8 +304,13 @@ def _solve(params: dict, s, *, record: bool):
         options = _solver_options(params, record=record)
         if params["method"] == "quasistatic" and (s.kind == "random" or s.delta > 0):
             options["initial_displacement"] = linear.warm_start(model)
-        res = solvers.solve_strain(model, method=params["method"], **options)
+        relax = params.get("relax", "tetragonal")
+        res = solvers.solve_strain(model, method=params["method"], relax=relax, **options)
         outputs = _strain_outputs(res)
+        if relax == "orthorhombic":     # only then: cubes of the tetragonal default stay as they were
+            outputs.update(lateral_ratio=float(res.lateral_ratio),
+                           lateral_ratio_err=float(res.lateral_ratio_err),
+                           L_x=float(res.box[0]), L_y=float(res.box[1]), L_z=float(res.box[2]))
     outputs["strain_maxwell"] = _maxwell_strain(params)
     outputs["wall_time"] = time.perf_counter() - t0    # the model build (chi calibration) too
     return res, outputs

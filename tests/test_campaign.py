@@ -108,6 +108,8 @@ BAD = [
      r"params\.boundary: expected one of tinfoil, vacuum-box, .*\(did you mean 'tinfoil'\?\)"),
     ("max_extension without a chain law", "scene: strain\nname: bad\nparams:\n  max_extension: 3\n",
      r"params\.max_extension: max_extension is the contour length of fene and langevin chains"),
+    ("orthorhombic md", "scene: strain\nname: bad\nparams:\n  method: md\n  relax: orthorhombic\n",
+     r"params\.relax: relax: orthorhombic needs method: quasistatic"),
     ("unknown method", BASE + "params:\n  method: mdd\n",
      r"params\.method: expected one of quasistatic, md, linear, got 'mdd'"),
     ("unknown scene", "scene: energie\nname: bad\n",

@@ -79,3 +79,16 @@ def test_the_spring_law_reaches_the_model():
                                                **common))["outputs"]["strain"]
     assert 0.03 < hooke < 0.3
     assert 0 < fene < hooke * (1 - 1e-3)     # stiffer in extension: less elongation
+
+
+def test_orthorhombic_relaxation_reaches_the_solver_and_stores_the_box():
+    common = dict(lattice="bcc", n_cells=3, E=100e6)
+    tet = scenes.SCENES["strain"].run(_params("strain", **common))["outputs"]
+    ortho = scenes.SCENES["strain"].run(_params("strain", relax="orthorhombic", **common))
+    out = ortho["outputs"]
+    assert "lateral_ratio" not in tet           # the default adds nothing to existing cubes
+    # a perfect cubic lattice at ell = 1 stays tetragonal (symmetry), with the same strain
+    assert abs(out["lateral_ratio"]) <= max(out["lateral_ratio_err"], 1e-9)
+    assert abs(out["strain"] - tet["strain"]) <= out["strain_err"] + tet["strain_err"]
+    l0 = out["L_z"] / (1 + out["strain"])       # the cubic start's edge
+    assert_allclose(out["L_x"] * out["L_y"] * out["L_z"], l0 ** 3, rtol=1e-9)   # constant volume

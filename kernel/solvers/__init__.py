@@ -53,8 +53,8 @@ from .result import StrainResult
 from .stability import SAFE_OMEGA_DT, safe_time_step, stiffest_frequency
 
 __all__ = ["StrainResult", "STATUSES", "SOLVERS", "RELAXATIONS", "solve_md",
-           "solve_quasistatic", "solve_orthorhombic", "solve_strain", "stiffest_frequency", "safe_time_step", "DEFAULT_DT", "DEFAULT_S",
-           "SAFE_OMEGA_DT"]
+           "solve_quasistatic", "solve_orthorhombic", "solve_strain", "stiffest_frequency",
+           "safe_time_step", "DEFAULT_DT", "DEFAULT_S", "SAFE_OMEGA_DT"]
 
 SOLVERS = {"quasistatic": solve_quasistatic, "md": solve_md}
 """Strain methods by name (tetragonal path): each ``solve(model, **options) -> StrainResult``."""
