@@ -1,101 +1,176 @@
-"""The pipeline's operations as Python functions (for notebooks); the CLI calls these.
+"""The pipeline's operations as Python functions (for notebooks and scripts); the CLI calls these.
 
     from pipeline import api
     cube = api.run_campaign("quickstart.yaml", workers=2)   # -> xarray.Dataset
+    cube = api.run_campaign({"name": "t", "scene": "energy", "grid": {"E": [1e8, 2e8]}})
+    cube = api.run_campaign("fig10", client=my_dask_client) # a Client you already have
     cube = api.load("quickstart")                            # the stored cube
     api.status("quickstart.yaml")                            # {'done': .., 'missing': .., ...}
-    api.figure("fig10")                                      # Engineer F's figures
+    api.figure("fig10")
+
+A campaign is a file path (bare names resolve in ``campaigns/``), YAML text, a dict of the same
+keys, or a :class:`pipeline.campaign.Campaign`. Results go to ``results=`` if given, else
+``$ELECTROSTRICTION_RESULTS``, else ``results/`` in the current directory.
 
 In a script (not a notebook) call these under ``if __name__ == "__main__":``: the local dask
-workers are spawned processes that re-import the main module.
+workers are spawned processes that import the main script again (refused with one message
+otherwise). Messages go through the ``logging`` module (logger ``pipeline``):
+``pipeline.execute.configure_logging("INFO")`` shows them; the progress bar is tqdm's.
 
 The runner is ``expand -> drop done -> dask map -> write atomically -> assemble``
-(STYLE.md point 10): a task is done when its record exists, re-checks and is not failed.
-Failed and corrupt records are recomputed by the next run; ``force=True`` recomputes all.
-Records computed by other kernel code are reused but counted as ``stale`` (status, cube attrs).
-Two campaigns running at once on one store may both compute a shared missing task; both writes
-are atomic and identical, so the store stays consistent.
+(STYLE.md point 10): a task is done when its record exists, verifies (key and checksum) and is
+not failed. Failed, corrupt and unverified records are recomputed by the next run (corrupt
+ones are reported); ``force=True`` recomputes all. Records computed by other kernel code are
+reused but counted as ``stale`` (status, cube attrs). Two campaigns running at once on one
+store may both compute a shared missing task; both writes are atomic and identical, so the
+store stays consistent.
 """
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import time
+from collections.abc import Mapping
 
 import xarray as xr
 
-from .campaign import Campaign, load_campaign
-from .errors import TaskFailed
+from .campaign import Campaign, load_campaign, parse_campaign, validate
+from .errors import CampaignInterrupted, ExecutionError, StoreError, TaskFailed
 from .expand import Task, expand
+from .provenance import code_revision, package_versions, utc_now
 from .scenes import SCENES
-from .store import Store, code_revision, package_versions, utc_now
+from .store import Store
+
+log = logging.getLogger(__name__)
 
 
-def _campaign(path_or_campaign) -> Campaign:
-    if isinstance(path_or_campaign, Campaign):
-        return path_or_campaign
-    return load_campaign(path_or_campaign)
+def as_campaign(campaign) -> Campaign:
+    """A Campaign from a Campaign, a dict of campaign keys, YAML text (a string with a line
+    break) or a campaign file path (CampaignError when invalid)."""
+    if isinstance(campaign, Campaign):
+        return campaign
+    if isinstance(campaign, Mapping):
+        return validate(dict(campaign), source="<dict>")
+    if isinstance(campaign, str) and "\n" in campaign:
+        return parse_campaign(campaign, source="<string>")
+    return load_campaign(campaign)
 
 
-def plan(campaign: Campaign, store: Store, *, force: bool = False):
-    """(all tasks, unique tasks to compute, states by key) of a campaign against a store."""
+def plan(campaign: Campaign, store: Store, *, force: bool = False, verify: bool = False):
+    """(all tasks, unique tasks to compute, states by key, records by key) of a campaign.
+
+    ``verify``: open and verify every record (its checksum) and return what was read
+    (key -> (state, dataset, reason)) for the cube; otherwise states come from the record
+    index (one stat per task) and no record is returned."""
     tasks = expand(campaign)
     unique: dict[str, Task] = {}
     for t in tasks:
         unique.setdefault(t.key, t)
-    states = {k: store.state(k) for k in unique}
+    records = {k: store.load_record(k) for k in unique} if verify else {}
+    states = ({k: r[0] for k, r in records.items()} if verify
+              else {k: store.state(k) for k in unique})
     todo = [t for k, t in unique.items() if force or states[k] != "done"]
-    return tasks, todo, states
+    return tasks, todo, states, records
 
 
 def stale_keys(campaign: Campaign, store: Store) -> list[str]:
     """Keys of the campaign's valid records computed by other kernel code (see
-    pipeline.store.kernel_hash); ``force=True`` recomputes them."""
+    pipeline.provenance.kernel_hash); ``force=True`` recomputes them."""
     keys = {t.key for t in expand(campaign)}
     return sorted(k for k in keys if store.inspect(k)[1])
 
 
-def run_campaign(path, *, workers: int = 2, scheduler: str | None = None, force: bool = False,
-                 results: str | os.PathLike | None = None, progress: bool = True,
-                 strict: bool = False) -> xr.Dataset:
-    """Run a campaign file (missing tasks only unless ``force``) and return its cube.
+def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, client=None,
+                 force: bool = False, results: str | os.PathLike | None = None,
+                 progress: bool = True, strict: bool = False) -> xr.Dataset:
+    """Run a campaign (its missing tasks only unless ``force``) and return its cube.
 
-    path : a campaign file (bare names resolve in ``campaigns/``) or a Campaign.
-    workers : LocalCluster worker processes (ignored with ``scheduler``).
+    campaign : a file path (bare names resolve in ``campaigns/``), YAML text, a dict of
+        campaign keys, or a Campaign.
+    workers : local worker processes (LocalCluster, one thread each; ignored with
+        ``scheduler`` or ``client``).
     scheduler : address of an existing dask scheduler, e.g. ``"tcp://127.0.0.1:8786"``.
-    results : results directory (default: see :func:`pipeline.store.results_dir`).
+    client : a ``distributed.Client`` you already have (used, never closed).
+    results : results directory (default: $ELECTROSTRICTION_RESULTS, else ./results).
     strict : raise TaskFailed (after the cube is written) if any task failed.
-    Raises CampaignError before anything is written if the campaign is invalid.
+
+    Raises CampaignError before anything is written if the campaign is invalid; StoreError
+    when the results directory cannot be written; ExecutionError when dask cannot run the
+    tasks; CampaignInterrupted (a KeyboardInterrupt) after Ctrl-C. Every finished task is
+    stored whatever happens, and a rerun computes only the rest.
     """
-    campaign = _campaign(path)
+    from .execute import in_worker_bootstrap, run_tasks
+    if in_worker_bootstrap():
+        from .execute import GUARD_ADVICE
+        # a spawned worker importing an unguarded script: one line, no second campaign
+        raise SystemExit(f"pipeline: not starting a campaign inside a dask worker; "
+                         f"{GUARD_ADVICE}")
+    if scheduler is not None and client is not None:
+        raise ValueError("give scheduler= or client=, not both")
+    campaign = as_campaign(campaign)
     store = Store(results)
-    tasks, todo, states = plan(campaign, store, force=force)
+    try:
+        tasks, todo, states, records = plan(campaign, store, force=force, verify=True)
+    except KeyboardInterrupt:
+        raise CampaignInterrupted(None, campaign.size, campaign.name) from None
+    store.prepare([t.key for t in todo])
+    bad = {s: sum(v == s for v in states.values()) for s in ("corrupt", "unverified")}
+    if bad["corrupt"]:
+        reasons = sorted({records[k][2] for k, s in states.items() if s == "corrupt"})
+        log.warning("%s: %d corrupt record(s) are recomputed (%s)", campaign.name,
+                    bad["corrupt"], "; ".join(reasons[:3]))
+    if bad["unverified"]:
+        log.warning("%s: %d record(s) without a checksum (written by an older version) are "
+                    "recomputed", campaign.name, bad["unverified"])
     t_start = time.perf_counter()
     rev = code_revision()
     run_id = f"{utc_now()}-{os.getpid()}"
+    address = scheduler or (getattr(client, "scheduler", None) and client.scheduler.address)
     base = {"run_id": run_id, "campaign": campaign.name, "source": str(campaign.source),
             "scene": campaign.scene, "host": socket.gethostname(), "pid": os.getpid(),
             "code_revision": rev["revision"], "code_commit": rev["commit"],
-            "code_dirty": rev["dirty"], "workers": None if scheduler else workers,
-            "scheduler": scheduler, "force": force}
+            "code_dirty": rev["dirty"], "electrostriction_version": rev["version"],
+            "workers": None if (scheduler or client) else workers,
+            "scheduler": address, "force": force}
     store.append_run({**base, "event": "start", "time": utc_now(), "n_tasks": len(tasks),
                       "n_unique": len(states), "n_todo": len(todo),
                       "n_done_before": sum(s == "done" for s in states.values()),
-                      "n_corrupt_before": sum(s == "corrupt" for s in states.values()),
+                      "n_corrupt_before": bad["corrupt"],
+                      "n_unverified_before": bad["unverified"],
                       "package_versions": package_versions()})
     computed, failed = [], []
 
     def on_result(task, result):
         store.write_record(key=task.key, scene=task.scene, params=task.params, result=result)
+        records.pop(task.key, None)  # read back (and verified) by the assembly
         computed.append(task.key)
         if result.get("status") == "failed":
             failed.append(task.key)
 
-    from .execute import run_tasks
-    timings = run_tasks(todo, on_result=on_result, workers=workers, scheduler=scheduler,
-                        progress=progress, label=campaign.name)
-    cube = store.assemble(campaign, tasks, scene_outputs=SCENES[campaign.scene].outputs)
-    path_cube = store.write_cube(campaign.name, cube)
+    def stopped(event: str, **extra) -> int:
+        done = {k for k, s in states.items() if s == "done"} | set(computed)
+        n_stored = len(done - set(failed))
+        try:
+            store.append_run({**base, "event": event, "time": utc_now(), "computed": computed,
+                              "failed": failed, "n_computed": len(computed),
+                              "n_failed": len(failed), **extra})
+        except StoreError:
+            pass  # the error being raised says what is wrong with the store
+        return n_stored
+
+    try:
+        timings = run_tasks(todo, on_result=on_result, workers=workers, scheduler=scheduler,
+                            client=client, progress=progress, label=campaign.name)
+        cube = store.assemble(campaign, tasks, scene_outputs=SCENES[campaign.scene].outputs,
+                              records=records)
+        cube.attrs["n_corrupt_recomputed"] = bad["corrupt"]
+        path_cube = store.write_cube(campaign.name, cube)
+    except KeyboardInterrupt:
+        raise CampaignInterrupted(stopped("interrupted"), len(states), campaign.name) from None
+    except (ExecutionError, StoreError) as exc:
+        stopped("error", error=str(exc))
+        raise
     store.append_run({**base, "event": "end", "time": utc_now(), "computed": computed,
                       "failed": failed, "n_computed": len(computed), "n_failed": len(failed),
                       "cube": str(path_cube), "wall_time": time.perf_counter() - t_start,
@@ -107,32 +182,42 @@ def run_campaign(path, *, workers: int = 2, scheduler: str | None = None, force:
     return cube
 
 
-def status(path, *, results: str | os.PathLike | None = None) -> dict:
-    """Counts of the campaign's unique tasks by state: done, failed, missing, corrupt, total,
-    and stale (done or failed records computed by other kernel code than the current one)."""
-    campaign = _campaign(path)
+def status(campaign, *, results: str | os.PathLike | None = None) -> dict:
+    """Counts of the campaign's unique tasks by record state (pipeline.store.RECORD_STATES:
+    done, failed, missing, corrupt, unverified), total, and stale (done or failed records
+    computed by other kernel code than the current one). Answers from the record index: one
+    ``stat`` per task while the index describes the records."""
+    campaign = as_campaign(campaign)
     store = Store(results)
-    _, _, states = plan(campaign, store)
-    counts = {"done": 0, "failed": 0, "missing": 0, "corrupt": 0}
-    for s in states.values():
-        counts[s] += 1
-    counts["total"] = len(states)
-    counts["stale"] = len(stale_keys(campaign, store))
+    for problem in store.layout_problems():
+        log.warning("%s", problem)
+    counts = {"done": 0, "failed": 0, "missing": 0, "corrupt": 0, "unverified": 0}
+    keys = {t.key for t in expand(campaign)}
+    n_stale = 0
+    for k in keys:
+        state, stale = store.inspect(k)
+        counts[state] += 1
+        n_stale += stale
+    counts["total"] = len(keys)
+    counts["stale"] = n_stale
     return counts
 
 
-def last_run(path, *, results: str | os.PathLike | None = None) -> dict | None:
+def last_run(campaign, *, results: str | os.PathLike | None = None) -> dict | None:
     """The run log's last run of this campaign: {'run_id', 'started', 'state'} with state
-    'finished' or 'unfinished' (still running, or killed: signac's "aborted"), or None."""
-    campaign = _campaign(path)
+    'finished', 'interrupted', 'error' or 'unfinished' (still running, or killed: signac's
+    "aborted"), or None."""
+    campaign = as_campaign(campaign)
     runs = [r for r in Store(results).runs() if r.get("campaign") == campaign.name]
     starts = [r for r in runs if r.get("event") == "start"]
     if not starts:
         return None
     last = starts[-1]
-    ended = any(r.get("event") == "end" and r.get("run_id") == last["run_id"] for r in runs)
-    return {"run_id": last["run_id"], "started": last.get("time"),
-            "state": "finished" if ended else "unfinished"}
+    ends = [r.get("event") for r in runs
+            if r.get("run_id") == last["run_id"] and r.get("event") != "start"]
+    state = {"end": "finished", "interrupted": "interrupted", "error": "error"}.get(
+        ends[-1] if ends else None, "unfinished")
+    return {"run_id": last["run_id"], "started": last.get("time"), "state": state}
 
 
 def load(name: str, *, results: str | os.PathLike | None = None) -> xr.Dataset:
@@ -152,11 +237,7 @@ def report(name: str, *, results: str | os.PathLike | None = None,
 
 
 def figure(name: str, *, results: str | os.PathLike | None = None):
-    """Make figure ``name`` (or ``"all"``) from stored cubes with Engineer F's
+    """Make figure ``name`` (or ``"all"``) from stored cubes with
     ``pipeline.figures.make_figure(name, results_dir)``."""
-    try:
-        from . import figures
-    except ImportError as exc:
-        raise RuntimeError("figures are not available yet: pipeline/figures.py "
-                           f"(Engineer F) could not be imported ({exc})") from exc
+    from . import figures
     return figures.make_figure(name, Store(results).root)

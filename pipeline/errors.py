@@ -1,4 +1,4 @@
-"""The pipeline's three exceptions (STYLE.md point 12).
+"""The pipeline's exceptions (STYLE.md point 12).
 
 - :class:`CampaignError` (a ``ValueError``): bad user input, raised before anything runs or is
   written. Its message names the file, the key and the reason, e.g.
@@ -7,6 +7,11 @@
   failure (status ``failed`` plus the message) and goes on with the other tasks.
 - :class:`StoreCorrupted` (a ``RuntimeError``): records that cannot be trusted (unreadable, or
   a stored key that does not match the stored parameters); carries the task keys.
+- :class:`StoreError` (a ``RuntimeError``): the results directory cannot be used (read-only,
+  full disk, a directory where a record belongs); names the path and what to do.
+- :class:`ExecutionError` (a ``RuntimeError``): dask cannot run the tasks (an unreachable or
+  lost scheduler, workers with other code, a script without the ``__main__`` guard).
+- :class:`CampaignInterrupted` (a ``KeyboardInterrupt``): Ctrl-C; says how many tasks are stored.
 """
 from __future__ import annotations
 
@@ -32,3 +37,32 @@ class StoreCorrupted(RuntimeError):
         shown = ", ".join(k[:12] for k in self.keys[:5])
         more = f" and {len(self.keys) - 5} more" if len(self.keys) > 5 else ""
         super().__init__(f"{reason}: {shown}{more}")
+
+
+class StoreError(RuntimeError):
+    """The results directory cannot be written or read as a store (read-only, full disk, a
+    file or directory in the wrong place, a planted link). The message names the path and
+    says what to do; every record written before it stays valid."""
+
+    def __init__(self, path, reason: str, advice: str = ""):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: {reason}" + (f"; {advice}" if advice else ""))
+
+
+class ExecutionError(RuntimeError):
+    """The dask side cannot run the campaign: a scheduler that cannot be reached or was lost,
+    workers that do not start or run other code, a script without the ``__main__`` guard.
+    Every record finished before it stays stored; a rerun computes the rest."""
+
+
+class CampaignInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped a campaign: ``stored`` of its ``total`` unique tasks have
+    records (None: stopped before any task ran), the rest are computed by the next run. A
+    KeyboardInterrupt, so that a notebook or script treats it as the interrupt it is."""
+
+    def __init__(self, stored: int | None, total: int, name: str = ""):
+        self.stored, self.total, self.name = stored, total, name
+        what = ("before any task ran; rerun to start" if stored is None
+                else f"{stored} of {total} tasks stored; rerun to resume")
+        super().__init__(f"{name + ': ' if name else ''}interrupted: {what}")

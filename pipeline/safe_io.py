@@ -5,15 +5,21 @@ through these: the content is written to a new temporary file in the target's di
 (``O_CREAT | O_EXCL``, so an existing name or link is never opened) and renamed over the target
 with ``os.replace``, which replaces a symlink itself rather than the file it points to. The run
 log is appended with ``O_NOFOLLOW``.
+
+Temporary files are named ``.<target>.<pid>.<8 hex>.tmp``; :func:`sweep_stale_tmp` removes
+those a killed writer left behind (never a live writer's: see its rules).
 """
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import time
 import uuid
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_path", "append_line"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_path", "append_line",
+           "read_lines", "sweep_stale_tmp"]
 
 TMP_SUFFIX = ".tmp"
 """Suffix of every temporary file (swept by the store's housekeeping)."""
@@ -59,9 +65,83 @@ def atomic_write_text(path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def append_line(path, line: str) -> None:
+def append_line(path, line: str, *, fsync: bool = False) -> None:
     """Append one line (a newline is added) to ``path``, refusing to follow a link there
-    (``OSError`` with errno ELOOP when ``path`` is a symlink)."""
+    (``OSError`` with errno ELOOP when ``path`` is a symlink). The line goes out in one
+    ``write`` (O_APPEND), so concurrent appenders do not interleave within a line."""
+    data = (line.rstrip("\n") + "\n").encode("utf-8")
     fd = os.open(Path(path), os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-    with os.fdopen(fd, "a", encoding="utf-8") as fh:
-        fh.write(line.rstrip("\n") + "\n")
+    try:
+        os.write(fd, data)
+        if fsync:
+            os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def read_lines(path) -> list[str]:
+    """The lines of a text file that decode as UTF-8 (others, e.g. a line cut by a kill or
+    bytes written by something else, are skipped); ``[]`` when the file does not exist."""
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        return []
+    out = []
+    for raw in data.split(b"\n"):
+        try:
+            out.append(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            continue
+    return [line for line in out if line.strip()]
+
+
+_TMP_NAME = re.compile(r"^\..+\.(?P<pid>\d+)\.[0-9a-f]{8}" + re.escape(TMP_SUFFIX) + "$")
+
+STALE_TMP_AGE = 60.0
+"""Seconds after which a temporary file whose writer's pid is not running here is stale (a
+margin for writers on other hosts of a shared filesystem, whose pids mean nothing here)."""
+
+ABANDONED_TMP_AGE = 24 * 3600.0
+"""Seconds after which any temporary file is stale, whoever wrote it."""
+
+
+def _pid_running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def sweep_stale_tmp(directory, *, now: float | None = None) -> list[Path]:
+    """Remove the temporary files a killed writer left in ``directory``; returns them.
+
+    A file is stale when its name is one of ours and either it is older than
+    :data:`STALE_TMP_AGE` and its writer's pid is not running, or it is older than
+    :data:`ABANDONED_TMP_AGE`. A live writer's file is never touched; links and directories
+    are never followed or removed."""
+    now = time.time() if now is None else now
+    removed = []
+    try:
+        entries = list(os.scandir(directory))
+    except (FileNotFoundError, NotADirectoryError):
+        return removed
+    for entry in entries:
+        m = _TMP_NAME.match(entry.name)
+        if not m:
+            continue
+        try:
+            st = entry.stat(follow_symlinks=False)
+        except FileNotFoundError:
+            continue
+        if not entry.is_file(follow_symlinks=False):
+            continue
+        age = now - st.st_mtime
+        if age > ABANDONED_TMP_AGE or (age > STALE_TMP_AGE
+                                       and not _pid_running(int(m.group("pid")))):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+    return removed

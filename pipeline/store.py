@@ -3,46 +3,66 @@
 Layout (under the results directory, see :func:`results_dir`)::
 
     tasks/<key>.nc     one record per finished task (shared by all campaigns)
-    <name>.nc          the cube of campaign <name>, assembled from the records
+    <name>.nc          the cube of campaign <name>, assembled from the records (pipeline.cube)
     runs.jsonl         append-only log of campaign runs (provenance)
+    index.jsonl        what each record was when last checked (pipeline.record_index)
     figures/           made by pipeline.figures from the cubes only
 
 Records are written by ONE process (the parent of the dask run, as results arrive: concurrent
-netCDF writes fail, xarray issues 3781/6000), atomically: the file is written to a temporary
-name in the same directory, flushed, then ``os.replace``-d into place, so a killed run leaves
-either the complete record or none. On load a record is re-checked (STYLE.md point 10): it must
-open, its stored ``key`` must equal its file name and the SHA-256 of its stored canonical task
-JSON; otherwise it is corrupt and treated as missing (recomputed), never as complete.
+netCDF writes fail, xarray issues 3781/6000), atomically and never through a planted link
+(:mod:`pipeline.safe_io`): a killed run leaves either the complete record or none. The write
+uses dask's synchronous scheduler, so a distributed Client alive in this process does not put
+its cluster-wide lock around a local file (91 ms instead of 5 ms per record when it did).
 
-The cube (STYLE.md point 13) is built from the campaign's full grid and filled from the
-records: a missing or failed task is NaN plus its ``status`` ("missing" / "failed") and
-``message``.
+A record proves its values (STYLE.md point 10): its stored ``key`` must equal its file name and
+the SHA-256 of its stored canonical task JSON, and its ``checksum`` attribute (SHA-256 of every
+variable's bytes, dims, attributes and the record's attributes, :func:`record_checksum`) must
+match what is read back. A record failing either is ``corrupt``: never complete, recomputed by
+the next run, and counted in ``status`` and the run log. Records written before records carried
+a checksum are ``unverified``: recomputed by the next run too.
+
+Each record also says who computed it: the worker's host and pid (``worker``), its CPU time
+(``cpu_time``) beside the wall time, and the worker's kernel hash, code revision and package
+versions (attributes).
 """
 from __future__ import annotations
 
-import datetime as _dt
-import functools
+import errno
 import hashlib
 import json
+import logging
 import os
-import subprocess
-import sys
-import uuid
+import stat
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
-from kernel.constants import TASK_STATUSES as STATUSES
-
 from . import keys as _keys
-from .campaign import PARAMS, Campaign, key_params, project_root
-from .errors import StoreCorrupted
+from . import safe_io
+from .campaign import key_params
+from .errors import StoreCorrupted, StoreError
+from . import provenance
+from .provenance import code_revision, package_versions, utc_now  # noqa: F401 (re-exported)
+from .record_index import INDEX_NAME, RecordIndex
+
+log = logging.getLogger(__name__)
 
 ENV_RESULTS = "ELECTROSTRICTION_RESULTS"
-"""Environment variable naming the results directory (used by tests; --results overrides)."""
+"""Environment variable naming the results directory (``--results`` / ``results=`` override)."""
+
+RECORD_FORMAT = 2
+"""Layout version of a record: 2 adds ``checksum``, ``cpu_time``, ``worker`` and the worker's
+provenance; records without a checksum (format 1) are ``unverified``."""
+
+RECORD_STATES = ("done", "failed", "missing", "corrupt", "unverified")
+"""What a task's record can be: ``done`` (verified, not failed), ``failed`` (verified, its task
+failed: recomputed by the next run), ``missing``, ``corrupt`` (unreadable, mismatched or
+altered), ``unverified`` (written before records carried a checksum)."""
 
 # netCDF metadata of every data variable a scene may produce (SPEC "Results store schema").
+# Units are UDUNITS-2 strings that pint and cf_xarray read the same way ("coulomb m": cf_xarray
+# reads the symbol "C" as degree Celsius); None: a string variable, which carries no units.
 VARIABLES = {
     "strain": ("1", "strain along the field, (L_z - L_z0)/L_z0"),
     "strain_err": ("1", "error estimate of the strain"),
@@ -51,7 +71,7 @@ VARIABLES = {
     "P_xy": ("Pa", "lateral pressure (P_xx + P_yy)/2"),
     "chi": ("N m-1", "spring constant"),
     "Y_MD": ("Pa", "modulus of the spring network (uniaxial, constant volume)"),
-    "mu": ("C m", "dipole moment per particle (RMS)"),
+    "mu": ("coulomb m", "dipole moment per particle (RMS)"),
     "force_rms_error": ("N", "RMS error of the dipolar forces"),
     "force_rms_error_est": ("N", "estimated RMS error of the dipolar forces (Wang-Holm)"),
     "energy_error": ("J", "error of the electrostatic energy per particle"),
@@ -84,98 +104,91 @@ VARIABLES = {
     "atom": ("1", "particle index"),
     "xyz": ("1", "Cartesian component"),
     "cycle": ("1", "protocol cycle (Appendix B)"),
+    "cpu_time": ("s", "CPU time of the worker process spent on the task"),
+    "worker": (None, "worker that computed the task (host:pid)"),
 }
 
 
-def describe_variable(name: str) -> tuple[str, str]:
+def describe_variable(name: str) -> tuple[str | None, str]:
     """(units, long_name) of a data variable; unknown names get units '1' and their name."""
     return VARIABLES.get(name, ("1", name.replace("_", " ")))
 
 
-# --- where things live ---------------------------------------------------------------------
+def variable_attrs(name: str) -> dict:
+    """The netCDF attributes of a data variable: long_name, and units unless it is a string."""
+    units, long_name = describe_variable(name)
+    return {"long_name": long_name} if units is None else {"units": units,
+                                                           "long_name": long_name}
+
 
 def results_dir(path: str | os.PathLike | None = None) -> Path:
     """The results directory: ``path`` if given, else $ELECTROSTRICTION_RESULTS, else
-    ``<project root>/results`` (the directory with pyproject.toml and campaigns/ above the
-    current directory), else ``./results``."""
+    ``results/`` in the current directory (never the package's own checkout)."""
     if path is not None:
         return Path(path)
     if os.environ.get(ENV_RESULTS):
         return Path(os.environ[ENV_RESULTS])
-    root = project_root()
-    return (root / "results") if root is not None else Path("results")
+    return Path.cwd() / "results"
 
 
-# --- provenance ------------------------------------------------------------------------------
-
-@functools.lru_cache(maxsize=1)
-def code_revision() -> dict:
-    """{'revision': git describe, 'commit': full hash, 'dirty': bool} of this checkout."""
-    here = Path(__file__).resolve().parent.parent
-    out = {"revision": "unknown", "commit": "unknown", "dirty": False}
-
-    def git(*args):
-        return subprocess.run(["git", *args], cwd=here, capture_output=True, text=True,
-                              timeout=10, check=True).stdout.strip()
-    try:
-        out["commit"] = git("rev-parse", "HEAD")
-        out["revision"] = git("describe", "--always", "--dirty", "--tags")
-        out["dirty"] = bool(git("status", "--porcelain", "--untracked-files=no"))
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return out
-
-
-@functools.lru_cache(maxsize=1)
-def kernel_hash() -> str:
-    """SHA-256 (first 16 hex digits) of the kernel's source files: stored in every record so a
-    record computed by other kernel code is reported as stale, never silently reused unnoticed
-    (the task key deliberately excludes code: see pipeline.keys)."""
-    import kernel
+def record_checksum(ds: xr.Dataset) -> str:
+    """SHA-256 of everything a record says: every variable's name, dims, shape, attributes
+    and bytes (strings as UTF-8), and the record's attributes except ``checksum`` itself."""
     h = hashlib.sha256()
-    for path in sorted(Path(kernel.__file__).resolve().parent.glob("*.py")):
-        h.update(path.name.encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()[:16]
+
+    def plain(value):
+        return value.item() if isinstance(value, np.generic) else value
+
+    for name in sorted(map(str, ds.variables)):
+        var = ds.variables[name]
+        arr = np.asarray(var.values)
+        text = arr.dtype.kind in "OUS"
+        head = [name, list(map(str, var.dims)), list(arr.shape),
+                "str" if text else arr.dtype.str.lstrip("<>|="),
+                sorted((str(k), plain(v)) for k, v in var.attrs.items())]
+        h.update(json.dumps(head, default=str).encode())
+        if text:
+            for item in arr.ravel().tolist():
+                b = str(item).encode("utf-8", "surrogatepass")
+                h.update(len(b).to_bytes(8, "little") + b)
+        else:
+            h.update(np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<")).tobytes())
+    attrs = sorted((str(k), plain(v)) for k, v in ds.attrs.items() if k != "checksum")
+    h.update(json.dumps(attrs, default=str).encode())
+    return "sha256:" + h.hexdigest()
 
 
-@functools.lru_cache(maxsize=1)
-def package_versions() -> dict:
-    """Versions of Python and the packages the results depend on."""
-    from importlib import metadata
-    v = {"python": sys.version.split()[0]}
-    for dist in ("electrostriction", "numpy", "numba", "scipy", "xarray", "netCDF4", "dask",
-                 "distributed", "PyYAML"):
-        try:
-            v[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            v[dist] = "not installed"
-    return v
+def _write_advice(path) -> str:
+    return (f"check that {Path(path).parent} is writable and its disk has free space, or "
+            "choose another results directory (--results DIR / results=); every record "
+            "written before is kept")
 
 
-def utc_now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+def _write_netcdf(ds: xr.Dataset, path: Path, encoding: dict | None = None) -> None:
+    """``ds`` to ``path`` atomically; any failure as StoreError naming the file."""
+    import dask
+    try:
+        with dask.config.set(scheduler="synchronous"), safe_io.atomic_path(path) as tmp:
+            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
+    except (OSError, RuntimeError) as exc:  # netCDF4 says "NetCDF: HDF error" on a full disk
+        reason = str(exc) or type(exc).__name__
+        if "HDF error" in reason:
+            reason += " (often a full disk)"
+        if isinstance(exc, IsADirectoryError) or path.is_dir():
+            raise StoreError(path, "a directory where a file belongs",
+                             "remove or rename it, then rerun") from None
+        raise StoreError(path, f"cannot write: {reason}", _write_advice(path)) from None
 
-
-def _attr_value(value):
-    """A parameter value as a netCDF attribute (no bool or None in netCDF)."""
-    if isinstance(value, (bool, np.bool_)):
-        return int(value)
-    if value is None:
-        return "null"
-    return value
-
-
-# --- records ---------------------------------------------------------------------------------
 
 class Store:
-    """The results directory: task records, cubes and the run log."""
+    """The results directory: task records, their index, cubes and the run log."""
 
     def __init__(self, root: str | os.PathLike | None = None):
         self.root = results_dir(root)
         self.tasks_dir = self.root / "tasks"
+        self.index = RecordIndex(self.root / INDEX_NAME)
 
-    # paths
+    # --- paths ---------------------------------------------------------------------------
     def record_path(self, key: str) -> Path:
         return self.tasks_dir / f"{key}.nc"
 
@@ -186,231 +199,246 @@ class Store:
     def run_log(self) -> Path:
         return self.root / "runs.jsonl"
 
-    # writing
+    # --- layout and housekeeping ---------------------------------------------------------
+    def layout_problems(self) -> list[StoreError]:
+        """Entries that stop the store from working: the results directory or ``tasks/``
+        being something other than a directory."""
+        out = []
+        for d, what in ((self.root, "the results directory"),
+                        (self.tasks_dir, "the directory of task records")):
+            if d.exists() and not d.is_dir():
+                out.append(StoreError(d, f"a file where {what} belongs",
+                                      f"move it away (e.g. mv {d} {d}.bak), then rerun"))
+                break
+        return out
+
+    def prepare(self, keys=()) -> None:
+        """Before a run writes: the layout is sound, the directories exist and are writable,
+        no record path of ``keys`` is blocked by a directory, and temporary files that killed
+        writers left behind are removed (:func:`pipeline.safe_io.sweep_stale_tmp`).
+
+        Raises StoreError naming the path and what to do; nothing has been computed then."""
+        problems = self.layout_problems()
+        if problems:
+            raise problems[0]
+        for d in (self.root, self.tasks_dir):
+            try:
+                d.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise StoreError(d, f"cannot create: {exc.strerror or exc}",
+                                 _write_advice(d / "x")) from None
+        try:
+            safe_io.atomic_write_bytes(self.tasks_dir / ".write-probe", b"")
+            os.unlink(self.tasks_dir / ".write-probe")
+        except OSError as exc:
+            raise StoreError(self.tasks_dir, f"cannot write: {exc.strerror or exc}",
+                             _write_advice(self.tasks_dir / "x")) from None
+        for key in keys:
+            path = self.record_path(key)
+            if path.is_dir() and not path.is_symlink():
+                raise StoreError(path, "a directory where the record of a task belongs",
+                                 "remove or rename it, then rerun")
+        swept = safe_io.sweep_stale_tmp(self.root) + safe_io.sweep_stale_tmp(self.tasks_dir)
+        if swept:
+            log.info("removed %d temporary file(s) left by killed writers in %s",
+                     len(swept), self.root)
+
+    # --- writing -------------------------------------------------------------------------
     def write_record(self, *, key: str, scene: str, params: dict, result: dict) -> Path:
         """Write one task's record atomically; returns its path.
 
-        ``result``: ``{"outputs": {var: scalar | 1-D array}, "coords": {dim: 1-D array},
-        "dims": {var: (dim,)}, "status": str, "message": str, "wall_time": float,
-        "started": iso time}``.
+        ``result``: ``{"outputs": {var: scalar | array}, "coords": {dim: 1-D array},
+        "dims": {var: (dim, ...)}, "status": str, "message": str, "wall_time": s,
+        "cpu_time": s, "started": iso time, "provenance": worker_provenance()}``; without
+        ``provenance`` the task counts as computed by this process.
+        Raises StoreError (nothing written) when the file cannot be written.
         """
         text = _keys.canonical_json(scene, key_params(params))
         if hashlib.sha256(text.encode("ascii")).hexdigest() != key:
             raise ValueError(f"record key {key[:12]} does not match its parameters")
-        # built in one go (Dataset.__setitem__ merges one variable at a time: slower)
+        prov = result.get("provenance") or provenance.worker_provenance()
         coords = {}
         for dim, values in (result.get("coords") or {}).items():
-            units, long_name = describe_variable(dim) if dim != "time" else ("s", "time")
-            coords[dim] = xr.Variable((dim,), np.asarray(values),
-                                      {"units": units, "long_name": long_name})
+            attrs = {"units": "s", "long_name": "time"} if dim == "time" else variable_attrs(dim)
+            coords[dim] = xr.Variable((dim,), np.asarray(values), attrs)
         dims = result.get("dims") or {}
         data_vars = {}
         for var, value in (result.get("outputs") or {}).items():
-            units, long_name = describe_variable(var)
             data_vars[var] = xr.Variable(tuple(dims.get(var, ())),
-                                         np.asarray(value, dtype=np.float64),
-                                         {"units": units, "long_name": long_name})
-        ds = xr.Dataset(data_vars, coords=coords)
+                                         np.asarray(value, dtype=np.float64), variable_attrs(var))
+        cpu = result.get("cpu_time")
+        if cpu is not None:
+            data_vars["cpu_time"] = xr.Variable((), np.float64(cpu), variable_attrs("cpu_time"))
+        data_vars["worker"] = xr.Variable((), f"{prov['host']}:{prov['pid']}",
+                                          variable_attrs("worker"))
+        ds = xr.Dataset(data_vars, coords=coords)  # built in one go: faster than __setitem__
         ds.attrs.update({
             "key": key, "scene": scene, "task_json": text,
             "status": str(result.get("status", "failed")),
             "message": str(result.get("message", "")),
             "wall_time": float(result.get("wall_time", np.nan)),
+            "cpu_time": float(np.nan if cpu is None else cpu),
             "started": str(result.get("started", "")),
             "written": utc_now(),
+            "record_format": RECORD_FORMAT,
             "schema_version": _keys.SCHEMA_VERSION,
             "physics_version": _keys.PHYSICS_VERSION,
-            "code_revision": code_revision()["revision"],
-            "code_commit": code_revision()["commit"],
-            "code_dirty": int(code_revision()["dirty"]),
-            "kernel_hash": kernel_hash(),
-            "package_versions": json.dumps(package_versions(), sort_keys=True),
+            "worker_host": str(prov["host"]), "worker_pid": int(prov["pid"]),
+            "electrostriction_version": str(prov["version"]),
+            "code_revision": str(prov["code_revision"]),
+            "code_commit": str(prov["code_commit"]),
+            "code_dirty": int(bool(prov["code_dirty"])),
+            "kernel_hash": str(prov["kernel_hash"]),
+            "package_versions": json.dumps(prov["package_versions"], sort_keys=True),
         })
-        self.tasks_dir.mkdir(parents=True, exist_ok=True)
-        final = self.record_path(key)
-        tmp = self.tasks_dir / f".{key}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
+        ds.attrs["checksum"] = record_checksum(ds)
+        problems = self.layout_problems()
+        if problems:
+            raise problems[0]
         try:
-            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-            with open(tmp, "rb+") as fh:
-                os.fsync(fh.fileno())
-            os.replace(tmp, final)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        return final
+            self.tasks_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StoreError(self.tasks_dir, f"cannot create: {exc.strerror or exc}",
+                             _write_advice(self.tasks_dir / "x")) from None
+        path = self.record_path(key)
+        # no fill value: NaN is stored as itself and read back bit for bit (the checksum)
+        _write_netcdf(ds, path, {v: {"_FillValue": None} for v in ds.variables
+                                 if ds.variables[v].dtype.kind == "f"})
+        state = "failed" if ds.attrs["status"] == "failed" else "done"
+        self.index.put(key, os.lstat(path), state=state, kernel_hash=ds.attrs["kernel_hash"])
+        return path
 
-    # reading
+    # --- reading -------------------------------------------------------------------------
+    def load_record(self, key: str) -> tuple[str, xr.Dataset | None, str]:
+        """(state, dataset, reason): the record of ``key`` read, verified and loaded in memory.
+
+        ``state`` is one of :data:`RECORD_STATES`; ``dataset`` is None when missing or
+        corrupt; ``reason`` says why a record is corrupt or unverified ("" otherwise)."""
+        path = self.record_path(key)
+        try:
+            st = os.lstat(path)
+        except (FileNotFoundError, NotADirectoryError):
+            return "missing", None, ""
+        if stat.S_ISLNK(st.st_mode):
+            return "corrupt", None, "a symbolic link where a record belongs"
+        if stat.S_ISDIR(st.st_mode):
+            return "corrupt", None, "a directory where a record belongs"
+        if not stat.S_ISREG(st.st_mode):
+            return "corrupt", None, "not a regular file"
+        state, ds, reason = self._verify(key, path)
+        self.index.put(key, st, state=state,
+                       kernel_hash=ds.attrs.get("kernel_hash", "") if ds is not None else "")
+        return state, (ds if state != "corrupt" else None), reason
+
+    @staticmethod
+    def _verify(key: str, path: Path) -> tuple[str, xr.Dataset | None, str]:
+        try:
+            with xr.open_dataset(path, engine="netcdf4", cache=False, mask_and_scale=False,
+                                 decode_times=False, decode_timedelta=False) as ds:
+                ds = ds.load()
+        except Exception as exc:  # truncated, garbage, half-written: never complete
+            return "corrupt", None, f"unreadable ({type(exc).__name__})"
+        text = str(ds.attrs.get("task_json", ""))
+        if (ds.attrs.get("key") != key
+                or hashlib.sha256(text.encode("ascii", "replace")).hexdigest() != key):
+            return "corrupt", ds, "its stored key does not match its file name or parameters"
+        stored = ds.attrs.get("checksum")
+        if stored is None:
+            return "unverified", ds, "written before records carried a checksum"
+        if stored != record_checksum(ds):
+            return "corrupt", ds, "checksum mismatch: its contents changed after it was written"
+        return ("failed" if ds.attrs.get("status") == "failed" else "done"), ds, ""
+
     def read_record(self, key: str) -> xr.Dataset | None:
         """The record of ``key`` loaded in memory, or None if absent.
 
-        Raises StoreCorrupted when the file exists but cannot be trusted.
-        """
-        path = self.record_path(key)
-        if not path.exists():
-            return None
-        try:
-            with xr.open_dataset(path, engine="netcdf4", cache=False) as ds:
-                ds = ds.load()
-        except Exception as exc:  # truncated, garbage, half-written: never complete
-            raise StoreCorrupted([key], f"unreadable record ({type(exc).__name__})") from exc
-        stored = ds.attrs.get("key")
-        text = ds.attrs.get("task_json", "")
-        if stored != key or hashlib.sha256(str(text).encode("ascii", "replace")).hexdigest() != key:
-            raise StoreCorrupted([key], "record whose stored key does not match")
+        Raises StoreCorrupted when the file exists but cannot be trusted."""
+        state, ds, reason = self.load_record(key)
+        if state == "corrupt":
+            raise StoreCorrupted([key], f"corrupt record: {reason}")
         return ds
 
     def state(self, key: str) -> str:
-        """'done' (valid record, not failed), 'failed', 'corrupt' or 'missing'."""
+        """One of :data:`RECORD_STATES` (from the index when it still describes the file)."""
         return self.inspect(key)[0]
 
     def inspect(self, key: str) -> tuple[str, bool]:
-        """(state, stale): stale when a valid record was computed by other kernel code."""
+        """(state, stale): stale when a done or failed record was computed by other kernel
+        code than this process runs. One ``stat`` when the index describes the file."""
+        path = self.record_path(key)
         try:
-            ds = self.read_record(key)
-        except StoreCorrupted:
-            return "corrupt", False
-        if ds is None:
+            st = os.lstat(path)
+        except (FileNotFoundError, NotADirectoryError):
             return "missing", False
-        stale = ds.attrs.get("kernel_hash") != kernel_hash()
-        return ("failed" if ds.attrs.get("status") == "failed" else "done"), stale
+        entry = self.index.lookup(key, st) if stat.S_ISREG(st.st_mode) else None
+        if entry is None:
+            state, ds, _ = self.load_record(key)
+            record_hash = ds.attrs.get("kernel_hash") if ds is not None else None
+        else:
+            state, record_hash = entry["state"], entry["kernel_hash"]
+        return state, (state in ("done", "failed") and record_hash != provenance.kernel_hash())
 
-    # cube
-    def assemble(self, campaign: Campaign, tasks, *, scene_outputs=()) -> xr.Dataset:
-        """The campaign's cube from its records (full grid; missing/failed are NaN + status)."""
-        dims = campaign.dims
-        shape = campaign.shape
-        records = {}
+    # --- cubes ---------------------------------------------------------------------------
+    def assemble(self, campaign, tasks, *, scene_outputs=(), records=None) -> xr.Dataset:
+        """The campaign's cube (pipeline.cube.assemble) from its records; ``records`` maps
+        keys to :meth:`load_record` results already at hand (the others are read now)."""
+        from .cube import assemble
+        loaded = dict(records or {})
         for t in tasks:
-            try:
-                ds = self.read_record(t.key)
-            except StoreCorrupted:
-                ds = None
-            records[t.key] = ds
-        # variables: those the scene declares plus any found in records; extra dims from records
-        var_dims: dict[str, tuple] = {v: () for v in scene_outputs}
-        extra_coords: dict[str, list] = {}
-        for ds in records.values():
-            if ds is None:
-                continue
-            for v in ds.data_vars:
-                var_dims[v] = tuple(ds[v].dims)
-            for d in ds.coords:
-                extra_coords.setdefault(d, [])
-                extra_coords[d].append(ds[d].values)
-        union = {}
-        for d, arrays in extra_coords.items():
-            first = arrays[0]
-            if all(a.shape == first.shape and np.array_equal(a, first) for a in arrays):
-                union[d] = first
-            else:
-                union[d] = np.unique(np.concatenate(arrays))
-        n = len(tasks)
-        n_stale = sum(1 for ds in records.values()
-                      if ds is not None and ds.attrs.get("kernel_hash") != kernel_hash())
-        status = np.full(shape, "missing", dtype=object)
-        message = np.full(shape, "", dtype=object)
-        keys = np.full(shape, "", dtype=object)
-        data = {v: np.full(shape + tuple(len(union[d]) for d in vd), np.nan)
-                for v, vd in var_dims.items()}
-        for t in tasks:
-            keys[t.index] = t.key
-            ds = records[t.key]
-            if ds is None:
-                state_path = self.record_path(t.key)
-                if state_path.exists():  # corrupt: not a result; the next run recomputes it
-                    message[t.index] = "corrupt record (will be recomputed)"
-                continue
-            status[t.index] = ds.attrs.get("status", "failed")
-            message[t.index] = ds.attrs.get("message", "")
-            for v, vd in var_dims.items():
-                if v not in ds:
-                    continue
-                da = ds[v]
-                if vd:
-                    da = da.reindex({d: union[d] for d in vd})
-                data[v][t.index] = da.values
-        cube = xr.Dataset()
-        for name, values in campaign.axes.items():
-            spec = PARAMS.get(name)
-            units, long_name = (spec.units, spec.long_name) if spec else ("1", name)
-            if name == "seed" and name not in PARAMS:
-                units, long_name = "1", "random seed of the structure"
-            vals = np.asarray([int(v) if isinstance(v, bool) else v for v in values])
-            if vals.dtype.kind in "U":
-                vals = vals.astype(object)
-            cube.coords[name] = xr.Variable((name,), vals, {"units": units,
-                                                           "long_name": long_name})
-        for d, values in union.items():
-            units, long_name = ("s", "time") if d == "time" else describe_variable(d)
-            cube.coords[d] = xr.Variable((d,), values, {"units": units, "long_name": long_name})
-        for v, vd in var_dims.items():
-            units, long_name = describe_variable(v)
-            cube[v] = xr.Variable(dims + vd, data[v], {"units": units, "long_name": long_name})
-        cube["status"] = xr.Variable(dims, status, {
-            "units": "1", "long_name": "task status",
-            "flag_values": " ".join(STATUSES + ("missing",))})
-        cube["message"] = xr.Variable(dims, message, {"units": "1",
-                                                      "long_name": "task message"})
-        cube["task_key"] = xr.Variable(dims, keys, {"units": "1",
-                                                    "long_name": "task record key (SHA-256)"})
-        counts = {s: int(np.sum(status == s)) for s in set(status.ravel().tolist())}
-        rev = code_revision()
-        cube.attrs.update({
-            "title": campaign.description or campaign.name,
-            "campaign": campaign.name, "scene": campaign.scene,
-            "campaign_source": str(campaign.source), "campaign_text": campaign.text,
-            "n_tasks": n, "status_counts": json.dumps(counts, sort_keys=True),
-            "kernel_hash": kernel_hash(), "n_stale_records": n_stale,
-            "code_revision": rev["revision"], "code_commit": rev["commit"],
-            "code_dirty": int(rev["dirty"]),
-            "package_versions": json.dumps(package_versions(), sort_keys=True),
-            "schema_version": _keys.SCHEMA_VERSION, "physics_version": _keys.PHYSICS_VERSION,
-            "created": utc_now(),
-        })
-        for pname, value in campaign.fixed.items():
-            cube.attrs[pname] = _attr_value(value)
-        return cube
+            if t.key not in loaded:
+                loaded[t.key] = self.load_record(t.key)
+        return assemble(campaign, tasks, loaded, scene_outputs=scene_outputs)
 
     def write_cube(self, name: str, cube: xr.Dataset) -> Path:
-        """Write the cube atomically to ``<root>/<name>.nc``."""
-        self.root.mkdir(parents=True, exist_ok=True)
-        final = self.cube_path(name)
-        tmp = self.root / f".{name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
+        """Write the cube atomically to ``<root>/<name>.nc`` (StoreError when it cannot)."""
         try:
-            cube.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-            os.replace(tmp, final)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        return final
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StoreError(self.root, f"cannot create: {exc.strerror or exc}",
+                             _write_advice(self.root / "x")) from None
+        path = self.cube_path(name)
+        _write_netcdf(cube, path)
+        return path
 
     def load_cube(self, name: str) -> xr.Dataset:
-        """The stored cube ``<root>/<name>.nc`` loaded in memory."""
+        """The stored cube ``<root>/<name>.nc`` loaded in memory.
+
+        FileNotFoundError when there is none; StoreError when it cannot be read."""
         path = self.cube_path(name)
         if not path.exists():
             raise FileNotFoundError(f"no cube {path}: run `python -m pipeline campaign "
                                     f"{name}.yaml` first")
-        with xr.open_dataset(path, engine="netcdf4", cache=False) as ds:
-            return ds.load()
+        try:
+            with xr.open_dataset(path, engine="netcdf4", cache=False) as ds:
+                return ds.load()
+        except Exception as exc:
+            raise StoreError(path, f"not a readable cube ({type(exc).__name__}: {exc})",
+                             f"rerun `python -m pipeline campaign {name}.yaml` to rebuild it "
+                             "from the task records") from None
 
-    # run log
+    # --- run log -------------------------------------------------------------------------
     def append_run(self, entry: dict) -> None:
-        """Append one JSON line to runs.jsonl (append-only provenance)."""
-        self.root.mkdir(parents=True, exist_ok=True)
-        line = json.dumps(entry, sort_keys=True, default=str)
-        with open(self.run_log, "a") as fh:
-            fh.write(line + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
+        """Append one JSON line to runs.jsonl (append-only provenance; never through a link)."""
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            safe_io.append_line(self.run_log, json.dumps(entry, sort_keys=True, default=str),
+                                fsync=True)
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise StoreError(self.run_log, "a symbolic link: the run log is never "
+                                 "written through one", "remove the link, then rerun") from None
+            raise StoreError(self.run_log, f"cannot append: {exc.strerror or exc}",
+                             _write_advice(self.run_log)) from None
 
     def runs(self) -> list[dict]:
-        """All entries of the run log (unparseable lines, e.g. from a kill, are skipped)."""
-        if not self.run_log.exists():
-            return []
+        """All entries of the run log (lines that are not UTF-8 JSON objects, e.g. one cut by
+        a kill, are skipped)."""
         out = []
-        for line in self.run_log.read_text().splitlines():
+        for line in safe_io.read_lines(self.run_log):
             try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
+                entry = json.loads(line)
+            except ValueError:
                 continue
+            if isinstance(entry, dict):
+                out.append(entry)
         return out

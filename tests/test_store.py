@@ -2,15 +2,18 @@
 from __future__ import annotations
 
 import json
+import os
+import time
 
 import numpy as np
 import pytest
 import xarray as xr
 
+from pipeline import safe_io
 from pipeline.campaign import parse_campaign
-from pipeline.errors import StoreCorrupted
+from pipeline.errors import StoreCorrupted, StoreError
 from pipeline.expand import expand
-from pipeline.store import Store, results_dir
+from pipeline.store import Store, record_checksum, results_dir
 
 TEXT = """\
 scene: energy
@@ -48,8 +51,8 @@ def test_results_dir_resolution(tmp_path, monkeypatch):
     assert results_dir() == tmp_path / "r"
     assert results_dir(tmp_path / "x") == tmp_path / "x"
     monkeypatch.delenv("ELECTROSTRICTION_RESULTS")
-    monkeypatch.chdir(tmp_path)  # no project here: falls back to the checkout's results/
-    assert results_dir().name == "results"
+    monkeypatch.chdir(tmp_path)  # the current directory, never the package's checkout
+    assert results_dir() == tmp_path / "results"
 
 
 def test_record_round_trip(filled):
@@ -58,6 +61,7 @@ def test_record_round_trip(filled):
     assert ds.attrs["key"] == tasks[0].key and ds.attrs["status"] == "converged"
     assert json.loads(ds.attrs["task_json"])["params"]["lattice"] == "sc"
     assert float(ds["U_el"]) == -1.0 and ds["U_el"].attrs["units"] == "J"
+    assert ds.attrs["checksum"] == record_checksum(ds)  # what was read is what was written
     assert store.state(tasks[0].key) == "done"
     assert store.state(tasks[2].key) == "missing"
     assert store.state(tasks[3].key) == "failed"
@@ -93,16 +97,30 @@ def test_tampered_parameters_are_corrupt(filled):
     assert store.state(tasks[0].key) == "corrupt"
 
 
-def test_failed_write_leaves_nothing(results, monkeypatch):
+@pytest.mark.parametrize("error", [OSError(28, "No space left on device"),
+                                   RuntimeError("NetCDF: HDF error"),
+                                   PermissionError(13, "Permission denied"),
+                                   MemoryError()])
+def test_failed_write_leaves_nothing(results, monkeypatch, error):
     (t,) = expand(parse_campaign("scene: energy\nname: w\n"))
     store = Store()
 
-    def boom(self, *a, **k):
-        raise OSError("disk full")
-    monkeypatch.setattr(xr.Dataset, "to_netcdf", boom)
-    with pytest.raises(OSError, match="disk full"):
-        store.write_record(key=t.key, scene="energy", params=t.params, result=_result(1.0))
+    def half_written(self, path, *a, **k):  # a writer that dies after writing part of a file
+        with open(path, "wb") as fh:
+            fh.write(b"\x89HDF\r\n\x1a\n half")
+        raise error
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", half_written)
+    if isinstance(error, MemoryError):
+        with pytest.raises(MemoryError):
+            store.write_record(key=t.key, scene="energy", params=t.params, result=_result(1.0))
+    else:
+        with pytest.raises(StoreError, match="cannot write") as exc:
+            store.write_record(key=t.key, scene="energy", params=t.params, result=_result(1.0))
+        # one message naming the file and what to do
+        assert str(store.record_path(t.key)) in str(exc.value)
+        assert "--results" in str(exc.value) and "free space" in str(exc.value)
     assert list(store.tasks_dir.iterdir()) == []
+    assert store.state(t.key) == "missing"
 
 
 def test_cube_full_grid_with_missing_and_failed(filled):
@@ -124,13 +142,34 @@ def test_cube_file_opens_and_selects(filled):
         assert float(ds.sel(lattice="sc", E=2.5e8)["U_el"]) == -2.0
         assert ds.sel(lattice="bcc", E=2.5e8)["status"].item() == "failed"
         for name, var in ds.variables.items():
-            assert "units" in var.attrs and "long_name" in var.attrs, name
+            assert "long_name" in var.attrs, name
+            # units on every quantity, none on text or flags (CF)
+            quantity = var.dtype.kind not in "OUS" and "flag_meanings" not in var.attrs
+            assert ("units" in var.attrs) == quantity, name
         assert ds["E"].attrs["units"] == "V m-1"
-        assert ds.attrs["campaign_text"] == TEXT and ds.attrs["eta"] == 0.0083
-        assert ds.attrs["induction"] == 0 and ds.attrs["n_cells"] == "null"
+        assert ds.attrs["campaign_text"] == TEXT
+        # fixed parameters: scalar coordinates with units, not attributes
+        assert ds["eta"].item() == 0.0083 and ds["eta"].attrs["units"] == "1"
+        assert ds["sigma"].attrs["units"] == "m" and ds["induction"].item() == False  # noqa
+        assert "eta" not in ds.attrs and "n_cells" not in ds.attrs
+        # N was resolved per lattice (16 -> SC 3^3 = 27, BCC 2*2^3 = 16): a variable on the grid
+        assert ds["N"].dims == ("lattice", "E")
+        assert ds["N"].sel(lattice="sc").values.tolist() == [27, 27]
+        assert ds["N"].sel(lattice="bcc").values.tolist() == [16, 16]
+        assert ds["n_cells"].sel(lattice="sc").values.tolist() == [3, 3]
         for key in ("code_revision", "code_dirty", "package_versions", "created",
-                    "schema_version"):
+                    "schema_version", "history", "references", "source"):
             assert key in ds.attrs
+        assert ds.attrs["Conventions"] == "CF-1.8"
+        assert "10.1039/C5CP05518A" in ds.attrs["references"]
+        # status as CF flags beside the text
+        flag = ds["status_flag"]
+        meanings = flag.attrs["flag_meanings"].split()
+        assert flag.attrs["standard_name"] == "status_flag"
+        assert list(flag.attrs["flag_values"]) == list(range(len(meanings)))
+        decoded = np.array(meanings, dtype=object)[flag.values]
+        np.testing.assert_array_equal(decoded, ds["status"].values)
+        assert ds["U_el"].attrs["ancillary_variables"] == "status_flag"
         assert json.loads(ds.attrs["status_counts"]) == {"converged": 2, "failed": 1,
                                                          "missing": 1}
 
@@ -161,7 +200,272 @@ def test_run_log_is_append_only(results):
 def test_records_of_other_kernel_code_are_reported_stale(filled, monkeypatch):
     store, c, tasks = filled
     assert store.inspect(tasks[0].key) == ("done", False)
-    monkeypatch.setattr("pipeline.store.kernel_hash", lambda: "another-kernel")
+    monkeypatch.setattr("pipeline.provenance.kernel_hash", lambda: "another-kernel")
     assert store.inspect(tasks[0].key) == ("done", True)  # still usable, but flagged
     cube = store.assemble(c, tasks)
     assert cube.attrs["n_stale_records"] == 3
+
+
+# --- records that prove their values ---------------------------------------------------------
+
+def _series_record(store, task):
+    """A record whose data regions are easy to find: a scalar and a 64-value time series."""
+    series = np.linspace(1.2345e-3, 9.876e-3, 64) * (1 + 1e-9 * np.arange(64))
+    store.write_record(key=task.key, scene="energy", params=task.params, result={
+        "outputs": {"U_el": -1.2345678912345e-19, "strain_t": series},
+        "coords": {"time": np.arange(64) * 1e-9}, "dims": {"strain_t": ("time",)},
+        "status": "converged", "wall_time": 0.5, "cpu_time": 0.4})
+    return series
+
+
+def test_every_byte_edit_of_a_data_variable_is_detected(results):
+    (t,) = expand(parse_campaign("scene: energy\nname: b\n"))
+    store = Store()
+    series = _series_record(store, t)
+    path = store.record_path(t.key)
+    original = path.read_bytes()
+    regions = []
+    for value in (series, np.float64(-1.2345678912345e-19)):
+        raw = np.asarray(value, dtype="<f8").tobytes()
+        at = original.find(raw)
+        assert at >= 0 and original.find(raw, at + 1) < 0  # the variable's data, found once
+        regions.append(range(at, at + len(raw)))
+    edits = 0
+    for region in regions:
+        for i in region:
+            data = bytearray(original)
+            data[i] ^= 0xFF
+            path.write_bytes(bytes(data))
+            state, ds, reason = store.load_record(t.key)
+            assert state == "corrupt" and ds is None, i
+            assert "checksum" in reason
+            edits += 1
+    assert edits == 64 * 8 + 8
+    path.write_bytes(original)
+    assert store.load_record(t.key)[0] == "done"
+
+
+def test_values_and_status_changed_in_place_are_corrupt(filled):
+    import netCDF4
+    store, c, tasks = filled
+    with netCDF4.Dataset(store.record_path(tasks[0].key), "r+") as nc:
+        nc["U_el"][...] = nc["U_el"][...] * 1000       # the stored value x1000
+    with netCDF4.Dataset(store.record_path(tasks[3].key), "r+") as nc:
+        nc.setncattr("status", "converged")           # a failed task passed off as converged
+    for k in (tasks[0].key, tasks[3].key):
+        assert store.load_record(k)[0] == "corrupt"
+        assert store.state(Store().record_path(k).stem) == "corrupt"  # a fresh store agrees
+    cube = store.assemble(c, tasks)
+    assert cube["status"].values[0, 0] == "corrupt" and np.isnan(cube["U_el"].values[0, 0])
+    assert "recomputed by the next run" in cube["message"].values[0, 0]
+
+
+def test_records_without_a_checksum_are_unverified(filled):
+    import netCDF4
+    store, c, tasks = filled
+    with netCDF4.Dataset(store.record_path(tasks[1].key), "r+") as nc:
+        nc.delncattr("checksum")                      # as records were written before
+    state, ds, reason = store.load_record(tasks[1].key)
+    assert state == "unverified" and float(ds["U_el"]) == -2.0 and "checksum" in reason
+    from pipeline import api
+    counts = api.status(c)
+    assert counts["unverified"] == 1 and counts["done"] == 1 and counts["failed"] == 1
+
+
+def test_record_stores_cpu_time_and_worker(results):
+    (t,) = expand(parse_campaign("scene: energy\nname: p\n"))
+    store = Store()
+    prov = {"host": "node7", "pid": 4242, "kernel_hash": "0123abcd", "version": "9.9",
+            "code_revision": "v9.9", "code_commit": "f" * 40, "code_dirty": False,
+            "package_versions": {"numpy": "1"}}
+    store.write_record(key=t.key, scene="energy", params=t.params,
+                       result={**_result(1.0), "cpu_time": 0.25, "provenance": prov})
+    ds = store.read_record(t.key)
+    assert float(ds["cpu_time"]) == 0.25 and ds["cpu_time"].attrs["units"] == "s"
+    assert ds["worker"].item() == "node7:4242" and "units" not in ds["worker"].attrs
+    # the worker's code, not this process's
+    assert ds.attrs["kernel_hash"] == "0123abcd" and ds.attrs["code_revision"] == "v9.9"
+    assert store.inspect(t.key) == ("done", True)
+
+
+# --- the record index ------------------------------------------------------------------------
+
+@pytest.fixture
+def count_verifications(monkeypatch):
+    calls = []
+    real = Store._verify
+
+    def counting(key, path):
+        calls.append(key)
+        return real(key, path)
+    monkeypatch.setattr(Store, "_verify", staticmethod(counting))
+    return calls
+
+
+def test_index_answers_without_opening_records(results, count_verifications):
+    c = parse_campaign("scene: energy\nname: ix\ngrid:\n  E: {start: 1.0e6, stop: 3.0e6, "
+                       "num: 30}\n")
+    tasks = expand(c)
+    writer = Store()
+    for i, t in enumerate(tasks):
+        writer.write_record(key=t.key, scene="energy", params=t.params, result=_result(-i))
+    calls = count_verifications
+    assert [Store().state(t.key) for t in tasks] == ["done"] * 30 and calls == []
+    # a record changed after it was indexed is opened again (and found corrupt)
+    import netCDF4
+    with netCDF4.Dataset(writer.record_path(tasks[4].key), "r+") as nc:
+        nc["U_el"][...] = 123.0
+    assert Store().state(tasks[4].key) == "corrupt" and calls == [tasks[4].key]
+    # no index: every record is verified once and the index rebuilt
+    (results / "index.jsonl").unlink()
+    calls.clear()
+    assert sum(Store().state(t.key) == "done" for t in tasks) == 29 and len(calls) == 30
+    calls.clear()
+    # garbage lines (a kill, another program, not UTF-8) are skipped and cleaned away
+    with open(results / "index.jsonl", "ab") as fh:
+        fh.write(b'\xff\xfe\x00garbage\n{"key": 1}\n{"trunc')
+    assert sum(Store().state(t.key) == "done" for t in tasks) == 29 and calls == []
+    assert all(json.loads(line)["key"] for line in safe_io.read_lines(results / "index.jsonl"))
+
+
+def test_status_of_10000_tasks_opens_no_record(results, count_verifications):
+    from pipeline import api
+    c = parse_campaign("scene: energy\nname: big\ngrid:\n  E: {start: 1.0e6, stop: 1.0e9, "
+                       "num: 10000}\n")
+    tasks = expand(c)
+    store = Store()
+    store.write_record(key=tasks[0].key, scene="energy", params=tasks[0].params,
+                       result=_result(-1.0))
+    template = store.record_path(tasks[0].key).read_bytes()
+    from pipeline.provenance import kernel_hash
+    # synthetic records: copies of one record, indexed as they would be when written
+    for t in tasks[1:]:
+        path = store.record_path(t.key)
+        path.write_bytes(template)
+        store.index.put(t.key, os.lstat(path), state="done", kernel_hash=kernel_hash())
+    calls = count_verifications
+    assert api.status(c) == {"done": 10000, "failed": 0, "missing": 0, "corrupt": 0,
+                             "unverified": 0, "total": 10000, "stale": 0}
+    assert calls == []
+    # files changed since they were indexed are verified: copies under other keys are corrupt
+    later = time.time_ns() + 10**9
+    for t in tasks[1:6]:
+        os.utime(store.record_path(t.key), ns=(later, later))
+    counts = api.status(c)
+    assert counts["done"] == 9995 and counts["corrupt"] == 5 and len(calls) == 5
+
+
+# --- housekeeping and hostile layouts ----------------------------------------------------------
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_stale_temporary_files_are_swept_and_live_ones_kept(results):
+    store = Store()
+    store.prepare()
+    now = time.time()
+    dead, live = _dead_pid(), os.getpid()
+
+    def tmp(name, pid, age):
+        path = store.tasks_dir / f".{name}.nc.{pid}.0badf00d.tmp"
+        path.write_bytes(b"half a record")
+        os.utime(path, (now - age, now - age))
+        return path
+    killed = tmp("a", dead, 120)                  # a kill -9 two minutes ago
+    just_now = tmp("b", dead, 1)                  # maybe a writer on another host: wait
+    running = tmp("c", live, 3600)                # a live writer here: never touched
+    abandoned = tmp("d", live, 3 * 86400)         # days old: stale whoever wrote it
+    victim = store.root / "victim"
+    victim.write_text("keep")
+    link = store.tasks_dir / f".e.nc.{dead}.0badf00d.tmp"
+    link.symlink_to(victim)
+    os.utime(link, (now - 600, now - 600), follow_symlinks=False)
+    cube_tmp = store.root / f".fig.nc.{dead}.12345678.tmp"
+    cube_tmp.write_bytes(b"")
+    os.utime(cube_tmp, (now - 600, now - 600))
+    store.prepare()
+    assert not killed.exists() and not abandoned.exists() and not cube_tmp.exists()
+    assert just_now.exists() and running.exists()
+    assert link.is_symlink() and victim.read_text() == "keep"
+
+
+def test_a_directory_where_a_record_belongs(filled):
+    from pipeline import api
+    store, c, tasks = filled
+    store.record_path(tasks[2].key).mkdir()
+    counts = api.status(c)  # no crash: counted, and the run says what to do
+    assert counts["corrupt"] == 1 and counts["done"] == 2
+    with pytest.raises(StoreError, match="a directory where the record of a task belongs"):
+        store.prepare([tasks[2].key])
+
+
+def test_a_file_where_tasks_belongs(results, write_campaign):
+    from pipeline import api
+    results.mkdir()
+    (results / "tasks").write_text("not a directory")
+    c = parse_campaign(TEXT)
+    assert api.status(c)["missing"] == 4
+    with pytest.raises(StoreError, match="a file where the directory of task records belongs"):
+        api.run_campaign(c, workers=1, progress=False)
+    assert (results / "tasks").read_text() == "not a directory"
+
+
+def test_run_log_that_is_not_utf8(results):
+    from pipeline import api
+    store = Store()
+    store.append_run({"event": "start", "campaign": "cube", "run_id": "r1", "time": "t"})
+    with open(store.run_log, "ab") as fh:
+        fh.write(b"\xff\xfe\xfa not text\n\x00\x01\n")
+    store.append_run({"event": "end", "campaign": "cube", "run_id": "r1"})
+    assert [r["event"] for r in store.runs()] == ["start", "end"]
+    assert api.last_run(parse_campaign(TEXT), results=results)["state"] == "finished"
+
+
+def test_read_only_results_is_one_clear_error(results, monkeypatch):
+    store = Store()
+    results.mkdir()
+    if os.geteuid() == 0:  # root writes anyway: make the store's writes fail as they would
+        def refused(*a, **k):
+            raise PermissionError(13, "Permission denied")
+        monkeypatch.setattr(safe_io, "atomic_write_bytes", refused)
+        (results / "tasks").mkdir()
+    else:
+        results.chmod(0o555)
+    try:
+        with pytest.raises(StoreError, match="(cannot write|cannot create).*Permission denied"):
+            store.prepare()
+    finally:
+        results.chmod(0o755)
+
+
+# --- planted links ---------------------------------------------------------------------------
+
+def test_no_write_follows_a_planted_link(results, tmp_path):
+    c = parse_campaign(TEXT)
+    tasks = expand(c)
+    store = Store()
+    store.prepare()
+    victims = {}
+    for name in ("record", "cube", "runs", "index"):
+        victims[name] = tmp_path / f"victim-{name}"
+        victims[name].write_text("keep me")
+    store.record_path(tasks[0].key).symlink_to(victims["record"])
+    store.cube_path("cube").symlink_to(victims["cube"])
+    store.run_log.symlink_to(victims["runs"])
+    (results / "index.jsonl").symlink_to(victims["index"])
+    assert store.state(tasks[0].key) == "corrupt"  # a link is never taken for a record
+    store.write_record(key=tasks[0].key, scene="energy", params=tasks[0].params,
+                       result=_result(-1.0))
+    store.write_cube("cube", store.assemble(c, tasks))
+    with pytest.raises(StoreError, match="symbolic link"):
+        store.append_run({"event": "start"})
+    assert all(v.read_text() == "keep me" for v in victims.values())
+    assert not store.record_path(tasks[0].key).is_symlink()
+    assert not store.cube_path("cube").is_symlink()
+    assert store.state(tasks[0].key) == "done"
+    assert not (results / "index.jsonl").is_symlink()
