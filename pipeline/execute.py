@@ -232,19 +232,21 @@ def in_worker_bootstrap() -> bool:
 # --- clusters --------------------------------------------------------------------------------
 
 @contextlib.contextmanager
-def _sigint_blocked():
-    """SIGINT blocked in this thread while the local cluster starts: its event-loop thread,
-    and through it every worker process, inherit the mask, so a Ctrl-C at the terminal (sent
-    to the whole process group) reaches only this process, which stops the workers itself. A
-    SIGINT arriving meanwhile is delivered when the mask is restored."""
-    if not hasattr(signal, "pthread_sigmask"):
+def _sigint_ignored():
+    """SIGINT ignored while the local cluster starts: the worker processes spawned meanwhile
+    inherit the ignored disposition (Python then installs no KeyboardInterrupt handler in
+    them), so a Ctrl-C at the terminal, sent to the whole process group, reaches only this
+    process, which stops the workers itself. (Blocking the signal instead is not inherited:
+    distributed spawns from a thread that exists before.) A Ctrl-C during these few seconds is
+    lost; the next one works."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        signal.signal(signal.SIGINT, old)
 
 
 def start_local_cluster(workers: int):
@@ -254,7 +256,7 @@ def start_local_cluster(workers: int):
     from distributed import Client, LocalCluster
     from distributed.security import Security
     try:
-        with _sigint_blocked():
+        with _sigint_ignored():
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                    security=Security.temporary(), env=dict(WORKER_ENV),

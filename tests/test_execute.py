@@ -1,9 +1,13 @@
-"""Execution on dask: worker-count independence, failures, resume after SIGKILL, existing cluster.
+"""Execution on dask: worker-count independence, failures, resume after SIGKILL and Ctrl-C,
+an existing cluster, a client the user has, clean refusals (wrong address, unguarded script,
+mixed kernels), and the local cluster's TLS.
 
-Real (small) energy tasks throughout: no fake physics. Timings are not asserted.
+Real (small) energy tasks throughout: no fake physics. Timings are not asserted except as
+generous upper bounds on how long a refusal or an interrupt may take.
 """
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import socket
@@ -51,14 +55,14 @@ params:
 
 
 def _science(cube: xr.Dataset) -> xr.Dataset:
-    """The cube without run times, timestamps and provenance attrs."""
-    out = cube.drop_vars(["wall_time"], errors="ignore")
+    """The cube without run times, workers, timestamps and provenance attrs."""
+    out = cube.drop_vars(["wall_time", "cpu_time", "worker"], errors="ignore")
     out.attrs = {}
     return out
 
 
 def _subprocess_env(results):
-    env = dict(os.environ, ELECTROSTRICTION_RESULTS=str(results))
+    env = dict(os.environ, ELECTROSTRICTION_RESULTS=str(results), NUMBA_NUM_THREADS="1")
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
     return env
 
@@ -72,6 +76,11 @@ def test_one_and_two_workers_give_identical_cubes(write_campaign, tmp_path):
     xr.testing.assert_identical(_science(one), _science(two))
     # the seed matters for the displaced structures (delta = 0.5), the cube keeps them apart
     assert not np.array_equal(one["U_el"].sel(seed=0).values, one["U_el"].sel(seed=1).values)
+    # who computed each task and at what cost: a worker process, never this one
+    assert (one["cpu_time"] > 0).all() and one["cpu_time"].attrs["units"] == "s"
+    hosts_pids = [w.rsplit(":", 1) for w in one["worker"].values.ravel()]
+    assert {h for h, _ in hosts_pids} == {socket.gethostname()}
+    assert os.getpid() not in {int(p) for _, p in hosts_pids}
     # a rerun computes nothing (no cluster is even started) and gives the same cube
     again = api.run_campaign(path, workers=2, results=tmp_path / "r1", progress=False)
     assert Store(tmp_path / "r1").runs()[-1]["n_computed"] == 0
@@ -93,13 +102,13 @@ def test_failed_task_is_recorded_and_the_rest_go_on(write_campaign, results):
     assert "needs E > 0" in cube["message"].values.ravel()[0]
     assert np.isnan(cube["force_rms_error"].values[0, 0])
     assert cube["force_rms_error"].values[1, 0] > 0
-    assert api.status(path) == {"done": 1, "failed": 1, "missing": 0, "corrupt": 0, "total": 2,
-                                 "stale": 0}
+    assert api.status(path) == {"done": 1, "failed": 1, "missing": 0, "corrupt": 0,
+                                 "unverified": 0, "total": 2, "stale": 0}
     log = Store().runs()
     assert log[-1]["n_failed"] == 1 and log[-1]["event"] == "end"
 
 
-def test_sigkill_mid_run_then_resume(write_campaign, results, tmp_path):
+def test_sigkill_mid_run_then_resume(write_campaign, results, tmp_path, caplog):
     path = write_campaign(SLOW, name="slow")
     tasks = expand(load_campaign(path))
     store = Store(results)
@@ -131,8 +140,17 @@ def test_sigkill_mid_run_then_resume(write_campaign, results, tmp_path):
     if len(missing) > 1:
         store.record_path(missing[1]).write_bytes(good)
     done.discard(victim)
+    import netCDF4
+    tampered = sorted(done)[0]
+    with netCDF4.Dataset(store.record_path(tampered), "r+") as nc:
+        nc["U_el"][...] = nc["U_el"][...] * 1000   # a value changed in place
+    done.discard(tampered)
 
-    cube = api.run_campaign(path, workers=2, progress=False)
+    with caplog.at_level(logging.WARNING, logger="pipeline"):
+        cube = api.run_campaign(path, workers=2, progress=False)
+    # the run says so, and the run log counts them
+    assert any("corrupt record(s) are recomputed" in r.getMessage() for r in caplog.records)
+    assert store.runs()[-2]["n_corrupt_before"] >= 3
     end = store.runs()[-1]
     assert end["event"] == "end" and api.last_run(path)["state"] == "finished"
     assert set(end["computed"]) == {t.key for t in tasks} - done  # exactly the missing ones
@@ -156,13 +174,14 @@ def test_campaign_on_an_existing_cluster(write_campaign, results, tmp_path):
     env["NUMBA_NUM_THREADS"] = "1"
     procs = []
     try:
+        # the scheduler and worker of this interpreter, however it was started (no PATH)
         procs.append(subprocess.Popen(
-            ["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
-             "--no-dashboard"], env=env, cwd=ROOT, start_new_session=True,
+            [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+             "--port", str(port), "--no-dashboard"], env=env, cwd=ROOT, start_new_session=True,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         procs.append(subprocess.Popen(
-            ["dask", "worker", address, "--nworkers", "1", "--nthreads", "1",
-             "--host", "127.0.0.1", "--no-dashboard"], env=env, cwd=ROOT,
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
+             "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"], env=env, cwd=ROOT,
             start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         from distributed import Client
         with Client(address, timeout="60s") as client:
@@ -171,6 +190,8 @@ def test_campaign_on_an_existing_cluster(write_campaign, results, tmp_path):
         cube = api.run_campaign(path, scheduler=address, progress=False)
         assert (cube["status"] == "converged").all()
         assert Store().runs()[-1]["scheduler"] == address
+        worker_pids = {int(w.rsplit(":", 1)[1]) for w in cube["worker"].values.ravel()}
+        assert len(worker_pids) == 1 and os.getpid() not in worker_pids
         # the same numbers as the scene run right here, in this process
         for t in expand(load_campaign(path))[:2]:
             here = run_task(t.scene, t.params, t.key)["outputs"]["U_el"]
@@ -187,6 +208,219 @@ def test_campaign_on_an_existing_cluster(write_campaign, results, tmp_path):
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
+
+
+@pytest.mark.parametrize("target", ["group", "parent"])
+def test_one_ctrl_c_stops_keeps_every_record_and_resumes(write_campaign, results, target):
+    # "group": what a terminal does (the parent and its local workers get SIGINT); "parent":
+    # the signal to the runner alone
+    path = write_campaign(SLOW, name="slow")
+    tasks = expand(load_campaign(path))
+    store = Store(results)
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "campaign", str(path),
+                             "--workers", "2"], env=_subprocess_env(results), cwd=ROOT,
+                            start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 180
+        while time.time() < deadline and proc.poll() is None:
+            if len(list(store.tasks_dir.glob("*.nc"))) >= 2:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run finished before it could be interrupted"
+        t0 = time.monotonic()
+        (os.killpg if target == "group" else os.kill)(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    done = {t.key for t in tasks if store.state(t.key) == "done"}
+    assert 2 <= len(done) < len(tasks)
+    # one line: how much is kept, what to do
+    assert err.strip().splitlines()[-1] == (f"slow: interrupted: {len(done)} of {len(tasks)} "
+                                            "tasks stored; rerun to resume")
+    assert took < 30, f"took {took:.1f} s to stop"  # aim 5 s (README); bound for a loaded box
+    assert not list(store.tasks_dir.glob(".*.tmp"))
+    assert api.last_run(path)["state"] == "interrupted"
+    if target == "group":
+        cube = api.run_campaign(path, workers=2, progress=False)
+        assert set(store.runs()[-1]["computed"]) == {t.key for t in tasks} - done
+        assert (cube["status"] == "converged").all()
+
+
+def test_wrong_scheduler_address_is_one_quick_message(write_campaign, results):
+    from pipeline.errors import ExecutionError
+    path = write_campaign(SMALL, name="small")
+    port = _free_port()  # nothing listens there
+    t0 = time.monotonic()
+    with pytest.raises(ExecutionError, match=f"cannot reach the dask scheduler at "
+                                             f"tcp://127.0.0.1:{port}: .*dask scheduler"):
+        api.run_campaign(path, scheduler=f"tcp://127.0.0.1:{port}", progress=False)
+    assert time.monotonic() - t0 < 10
+    with pytest.raises(ExecutionError, match="not-an-address"):
+        api.run_campaign(path, scheduler="tcp://not-an-address.invalid:8786", progress=False)
+    assert not list(Store().tasks_dir.glob("*.nc"))  # refused before anything was computed
+    assert Store().runs()[-1]["event"] == "error" and api.last_run(path)["state"] == "error"
+
+
+SCRIPT = """from pipeline import api
+campaign = {"name": "scripted", "scene": "energy", "grid": {"E": [1.0e8, 2.0e8]},
+            "params": {"lattice": "sc", "N": 27}}
+GUARD
+    cube = api.run_campaign(campaign, workers=1, progress=False)
+    print("statuses", sorted(set(cube["status"].values.ravel().tolist())))
+"""
+
+
+@pytest.mark.parametrize("guarded", [True, False])
+def test_a_script_with_and_without_the_main_guard(tmp_path, guarded):
+    script = tmp_path / "work" / "sweep.py"
+    script.parent.mkdir()
+    script.write_text(SCRIPT.replace("GUARD", 'if __name__ == "__main__":' if guarded
+                                     else "if True:"))
+    env = {k: v for k, v in os.environ.items() if k != "ELECTROSTRICTION_RESULTS"}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    env["NUMBA_NUM_THREADS"] = "1"
+    before = set((ROOT / "results").glob("*")) if (ROOT / "results").exists() else set()
+    run = subprocess.run([sys.executable, str(script)], cwd=script.parent, env=env,
+                         capture_output=True, text=True, timeout=300)
+    if guarded:
+        assert run.returncode == 0, run.stderr
+        assert "statuses ['converged']" in run.stdout
+        # a dict campaign, results in ./results of the directory the user works in
+        assert (script.parent / "results" / "scripted.nc").exists()
+    else:
+        assert run.returncode == 1
+        assert f'{script}:5: the campaign is started at the top level' in run.stderr
+        assert 'if __name__ == "__main__":' in run.stderr
+        assert "Nanny" not in run.stderr and run.stderr.count("Traceback") == 1
+        assert len(run.stderr.splitlines()) < 15
+        assert not (script.parent / "results" / "scripted.nc").exists()
+    after = set((ROOT / "results").glob("*")) if (ROOT / "results").exists() else set()
+    assert after == before  # never the package's checkout
+
+
+def test_campaign_on_a_client_the_user_has(tmp_path):
+    from distributed import Client, LocalCluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        text = ("scene: energy\nname: mine\ngrid:\n  E: [1.0e8, 2.0e8]\nparams:\n"
+                "  lattice: sc\n  N: 27\n")
+        cube = api.run_campaign(text, client=client, results=tmp_path / "r", progress=False)
+        assert (cube["status"] == "converged").all()
+        assert client.status == "running"  # used, not closed
+        assert client.submit(lambda x: x + 1, 1).result() == 2
+    assert (tmp_path / "r" / "mine.nc").exists()
+
+
+def test_writes_never_take_the_distributed_lock(results, monkeypatch):
+    # a default Client in this process made every netCDF write take a cluster-wide lock
+    import distributed
+    from distributed import Client, LocalCluster
+    taken = []
+    real = distributed.Lock.acquire
+
+    def counting(self, *a, **k):
+        taken.append(self.name)
+        return real(self, *a, **k)
+    monkeypatch.setattr(distributed.Lock, "acquire", counting)
+    (t,) = expand(load_campaign_text("scene: energy\nname: lock\n"))
+    with LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster):
+        xr.Dataset({"a": ((), 1.0)}).to_netcdf(results.parent / "plain.nc")
+        assert taken  # the spy sees xarray's lock under a default client
+        taken.clear()
+        Store().write_record(key=t.key, scene="energy", params=t.params,
+                             result={"outputs": {"U_el": 1.0}, "status": "converged"})
+        assert taken == []
+
+
+def test_local_cluster_refuses_clients_without_its_credentials():
+    import asyncio
+    import ssl
+    from distributed.comm import CommClosedError, connect
+    from distributed.security import Security
+    from pipeline.execute import start_local_cluster
+
+    async def knock(address, ctx):
+        comm = await connect(address, timeout="5s", ssl_context=ctx)
+        try:  # the scheduler hangs up on a client whose certificate its CA did not sign
+            await asyncio.wait_for(comm.read(), 10)
+        finally:
+            await comm.close()
+
+    def careless(security=None):  # trusts any server; presents a certificate if it has one
+        ctx = (security.get_connection_args("client")["ssl_context"] if security
+               else ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT))
+        ctx.check_hostname, ctx.verify_mode = False, ssl.CERT_NONE
+        return ctx
+    cluster, client = start_local_cluster(1)
+    try:
+        address = cluster.scheduler_address
+        assert address.startswith("tls://127.0.0.1:")
+        assert client.submit(lambda x: 2 * x, 21).result() == 42  # the runner's own client
+        for ctx in (careless(), careless(Security.temporary())):
+            with pytest.raises(CommClosedError):
+                asyncio.run(knock(address, ctx))
+        with pytest.raises((CommClosedError, OSError)):  # plain TCP: no TLS, no entry
+            asyncio.run(knock(address.replace("tls://", "tcp://"), None))
+    finally:
+        client.close()
+        cluster.close()
+
+
+def test_workers_with_other_kernel_code_are_refused(write_campaign, results, monkeypatch):
+    from pipeline.errors import ExecutionError
+    # this process now "runs" other kernel code than the workers it spawns
+    monkeypatch.setattr("pipeline.provenance.kernel_hash", lambda: "0000000000000000")
+    path = write_campaign(SMALL, name="small")
+    with pytest.raises(ExecutionError, match="run other kernel code than this process"):
+        api.run_campaign(path, workers=1, progress=False)
+    assert not list(Store().tasks_dir.glob("*.nc"))  # refused before any task ran
+    assert api.last_run(path)["state"] == "error"
+
+
+def test_a_task_that_runs_out_of_memory_leaves_one_complete_failed_record(results, monkeypatch):
+    from pipeline.scenes import SCENES, Scene
+
+    def greedy(params):
+        raise MemoryError("Unable to allocate 7.3 EiB")
+    monkeypatch.setitem(SCENES, "energy", Scene("energy", greedy, outputs=("U_el",)))
+    (t,) = expand(load_campaign_text("scene: energy\nname: oom\n"))
+    result = run_task(t.scene, t.params, t.key)
+    assert result["status"] == "failed" and "MemoryError" in result["message"]
+    assert "more memory than this worker has" in result["message"]
+    store = Store()
+    store.write_record(key=t.key, scene=t.scene, params=t.params, result=result)
+    assert store.load_record(t.key)[0] == "failed"  # complete: verifies
+    assert [p.name for p in store.tasks_dir.iterdir()] == [f"{t.key}.nc"]
+
+
+def test_configure_logging_levels(capsys):
+    import logging as lg
+    from pipeline.execute import configure_logging
+    logger = lg.getLogger("pipeline")
+    saved = (logger.level, logger.propagate, list(logger.handlers))
+    try:
+        configure_logging("WARNING")
+        lg.getLogger("pipeline.execute").info("hidden")
+        lg.getLogger("pipeline.api").warning("shown")
+        configure_logging("debug")
+        lg.getLogger("pipeline.store").debug("detail")
+        err = capsys.readouterr().err
+        assert "hidden" not in err and "shown\n" in err
+        assert "DEBUG pipeline.store: detail" in err
+        assert sum(getattr(h, "_pipeline_handler", False) for h in logger.handlers) == 1
+        with pytest.raises(ValueError, match="unknown log level 'loud'"):
+            configure_logging("loud")
+    finally:
+        logger.setLevel(saved[0])
+        logger.propagate = saved[1]
+        logger.handlers[:] = saved[2]
 
 
 def test_theory_scene_gives_the_papers_maxwell_coefficient():
