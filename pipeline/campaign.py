@@ -204,7 +204,7 @@ PARAMS: dict[str, ParamSpec] = _specs(
     ParamSpec("eta", 0.0083, _number(gt=0, lt=1), "1", "particle volume fraction",
               "paper section 4 (the 0.083 printed in section 5 is a typo: it would not give "
               "the quoted r_p = 4, 5, 6.3 sigma)"),
-    ParamSpec("delta", 0.0, _number(ge=0), "sigma", "site randomness (eqn 54)",
+    ParamSpec("delta", 0.0, _number(ge=0), "1", "site randomness (eqn 54)",
               "paper eqn 54: perfect lattice"),
     ParamSpec("ell", 1.0, _number(gt=0), "1", "initial distortion ratio c/a",
               "paper section 5: undistorted lattice"),
