@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .errors import CampaignError
+from .errors import CampaignError, CampaignInterrupted
 
 
 def _add_results(p):
@@ -150,6 +150,9 @@ def main(argv=None) -> int:
     except CampaignError as exc:
         _err(str(exc))
         return 2
+    except CampaignInterrupted as exc:  # Ctrl-C: one line, the shell's code for SIGINT
+        print(exc, file=sys.stderr)
+        return 130
     except (FileNotFoundError, RuntimeError) as exc:
         _err(str(exc))
         return 1
