@@ -19,7 +19,7 @@ import xarray as xr
 
 from kernel.constants import E_CHARGE, EPS0
 
-from .figures import locate_extrema, seed_mean, zero_crossings
+from .figures import locate_extrema, param, seed_mean, zero_crossings
 from .store import results_dir
 
 LATTICE_ORDER = ("sc", "bcc", "fcc", "random")
@@ -69,8 +69,8 @@ def strain_signs(fig6) -> dict:
 
 def fig9_extrema(fig9) -> dict:
     """ell_max, ell_min of U_el(ell) per lattice and boundary, and U_el(ell = 1) rescaled."""
-    sigma = float(fig9.attrs.get("sigma", 200e-9))
-    eps_m = float(fig9.attrs.get("eps_m", 2.0))
+    sigma = float(param(fig9, "sigma", 200e-9))
+    eps_m = float(param(fig9, "eps_m", 2.0))
     scale = 4 * np.pi * EPS0 * eps_m * sigma / E_CHARGE ** 2
     out = {}
     u = _mean_over_seeds(fig9["U_el"].where(fig9["status"] == "converged"))
@@ -152,7 +152,7 @@ def build(results: Path) -> tuple[dict, list]:
         data["fig8"] = fig8_reversal(fig8)
     ps = _open(results, "paper-scale", missing)
     if ps is not None:
-        data["paper_scale"] = {"Y": float(ps.attrs.get("Y", np.nan)), **magnitudes(ps)}
+        data["paper_scale"] = {"Y": float(param(ps, "Y", np.nan)), **magnitudes(ps)}
     fig11 = _open(results, "fig11", missing)
     if fig11 is not None:
         data["E_c"] = {str(l): float(fig11["E_c"].sel(lattice=l)) for l in fig11["lattice"].values}
