@@ -453,7 +453,11 @@ def _run_all(client, tasks, on_result, *, progress: bool, label: str, address) -
         nonlocal failed
         if fut.key in handled or fut.status not in ("finished", "error"):
             return  # cancelled: by a lost scheduler (checked below) or by another client
-        result = fut.result() if fut.status == "finished" else _lost_result(fut.exception())
+        try:
+            result = (fut.result() if fut.status == "finished"
+                      else _lost_result(fut.exception()))
+        except Exception as exc:  # the result could not be fetched: the cluster went away
+            raise lost(f"{type(exc).__name__}: {exc}") from None
         handled.add(fut.key)
         prov = result.get("provenance") or {}
         if prov and prov.get("kernel_hash") != here and prov.get("host") not in foreign:
@@ -468,10 +472,10 @@ def _run_all(client, tasks, on_result, *, progress: bool, label: str, address) -
         bar.update(1)
         fut.release()
 
-    def lost() -> ExecutionError:
+    def lost(why: str = "") -> ExecutionError:
         return ExecutionError(f"lost the connection to the dask scheduler at {address} "
-                              f"(client {client.status}); every finished task is stored: "
-                              "rerun to compute the rest")
+                              f"({why or 'client ' + client.status}); every finished task is "
+                              "stored: rerun to compute the rest")
 
     try:
         with _SigintStops() as sigint, _progress_bar(len(tasks), label, progress) as bar:

@@ -7,6 +7,7 @@ generous upper bounds on how long a refusal or an interrupt may take.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import signal
@@ -167,22 +168,31 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_campaign_on_an_existing_cluster(write_campaign, results, tmp_path):
-    port = _free_port()
+def _start_cluster(env, port):
+    """A scheduler and one single-threaded worker of this interpreter on loopback."""
     address = f"tcp://127.0.0.1:{port}"
-    env = _subprocess_env(results)
-    env["NUMBA_NUM_THREADS"] = "1"
-    procs = []
+    sched = subprocess.Popen(
+        [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+         "--port", str(port), "--no-dashboard"], env=env, cwd=ROOT, start_new_session=True,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
+         "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"], env=env, cwd=ROOT,
+        start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return address, [sched, worker]
+
+
+def _stop(procs):
+    for p in reversed(procs):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+
+
+def test_campaign_on_an_existing_cluster(write_campaign, results, tmp_path):
+    # the scheduler and worker of this interpreter, however it was started (no PATH needed)
+    address, procs = _start_cluster(_subprocess_env(results), _free_port())
     try:
-        # the scheduler and worker of this interpreter, however it was started (no PATH)
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-             "--port", str(port), "--no-dashboard"], env=env, cwd=ROOT, start_new_session=True,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
-             "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"], env=env, cwd=ROOT,
-            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         from distributed import Client
         with Client(address, timeout="60s") as client:
             client.wait_for_workers(1, timeout=60)
@@ -197,17 +207,34 @@ def test_campaign_on_an_existing_cluster(write_campaign, results, tmp_path):
             here = run_task(t.scene, t.params, t.key)["outputs"]["U_el"]
             assert float(cube["U_el"].values[t.index]) == here
     finally:
-        for p in reversed(procs):
-            try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        for p in reversed(procs):
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+        _stop(procs)
+
+
+def test_a_lost_scheduler_stops_the_run_with_one_error(write_campaign, results):
+    import threading
+    from distributed import Client
+    from pipeline.errors import ExecutionError
+    env = _subprocess_env(results)
+    address, procs = _start_cluster(env, _free_port())
+    try:
+        with Client(address, timeout="60s") as c:
+            c.wait_for_workers(1, timeout=60)
+        path = write_campaign(SLOW, name="slow")
+        store = Store(results)
+
+        def kill_scheduler_after_first_record():
+            deadline = time.time() + 180
+            while time.time() < deadline and not list(store.tasks_dir.glob("*.nc")):
+                time.sleep(0.05)
+            os.killpg(procs[0].pid, signal.SIGKILL)
+        threading.Thread(target=kill_scheduler_after_first_record, daemon=True).start()
+        with pytest.raises(ExecutionError, match="lost the connection to the dask scheduler"):
+            api.run_campaign(path, scheduler=address, progress=False)
+        assert 1 <= sum(store.state(t.key) == "done"
+                        for t in expand(load_campaign(path))) < 6
+        assert api.last_run(path)["state"] == "error"
+    finally:
+        _stop(procs)
 
 
 @pytest.mark.parametrize("target", ["group", "parent"])
