@@ -14,7 +14,7 @@ puts a cluster-wide lock around every netCDF write of this process.
 Ctrl-C: the first SIGINT stops the run after the record being written; finished results not
 yet written are written, the cluster is closed, and KeyboardInterrupt is raised (the API turns
 it into :class:`pipeline.errors.CampaignInterrupted`, "k of n stored"). The local workers start
-with SIGINT blocked, so a Ctrl-C at the terminal (sent to the whole process group) reaches only
+with SIGINT ignored, so a Ctrl-C at the terminal (sent to the whole process group) reaches only
 this process; a second Ctrl-C abandons the clean-up.
 
 Numba: worker processes get ``NUMBA_NUM_THREADS=1`` (and :func:`run_task` calls
@@ -66,7 +66,7 @@ LOST_SCHEDULER_AFTER = 10.0
 HEARTBEAT = 30.0
 """Seconds between progress lines while no task finishes and stderr is not a terminal."""
 
-provenance.kernel_hash()  # bound to the kernel source this process loads, before anything can change it
+provenance.kernel_hash()  # bound to the kernel source this process loads, before it can change
 
 
 def configure_logging(level: int | str = "INFO", *, stream=None) -> logging.Handler:
@@ -397,7 +397,7 @@ def run_tasks(tasks, *, on_result, workers: int = 2, scheduler: str | None = Non
             raise ExecutionError(f"{where}: the campaign is started at the top level of the "
                                  f"script; {GUARD_ADVICE}")
     own_client = client is None
-    cluster = None
+    cluster, local_workers = None, []
     t0 = time.perf_counter()
     if scheduler:  # before the warm-up: a wrong address fails at once
         client = connect(scheduler)
@@ -418,7 +418,7 @@ def run_tasks(tasks, *, on_result, workers: int = 2, scheduler: str | None = Non
                  else f"{workers} local worker process(es)")
         if client is None:
             cluster, client = start_local_cluster(workers)
-        check_workers(client)
+        local_workers = _processes(check_workers(client)) if cluster else []
         timings["startup"] = time.perf_counter() - t0 - timings["warmup"]
         link = _dashboard(client)
         if link:
@@ -430,7 +430,7 @@ def run_tasks(tasks, *, on_result, workers: int = 2, scheduler: str | None = Non
         finally:
             timings["run"] = time.perf_counter() - t1
     finally:
-        _shutdown(client if own_client else None, cluster)
+        _shutdown(client if own_client else None, cluster, local_workers)
     if interrupted:
         raise KeyboardInterrupt
     return timings
@@ -499,10 +499,13 @@ def _run_all(client, tasks, on_result, *, progress: bool, label: str, address) -
                     bar.refresh()
                     last = now
             if sigint.stop.is_set():
-                # results that arrived with the interrupt are finished work: keep them
-                for fut in futures:
-                    if fut.status == "finished":
-                        handle(fut, bar)
+                # results that arrived with the interrupt are finished work: keep them, and
+                # start nothing more meanwhile
+                arrived = [f for f in futures if f.status == "finished"]
+                with contextlib.suppress(Exception):
+                    client.cancel([f for f in futures if not f.done()])
+                for fut in arrived:
+                    handle(fut, bar)
                 return True
         missing = len(tasks) - len(handled)
         if missing:
@@ -517,13 +520,39 @@ def _run_all(client, tasks, on_result, *, progress: bool, label: str, address) -
             client.cancel([f for f in futures if not f.done()])
 
 
-def _shutdown(client, cluster) -> None:
-    """Close our client and local cluster quickly (their running tasks are abandoned); a
-    second Ctrl-C meanwhile skips the rest."""
+def _processes(provenance: dict) -> list:
+    """psutil handles of the worker processes (they remember each process's start time, so a
+    reused pid is never mistaken for a worker)."""
+    import psutil
+    out = []
+    for p in provenance.values():
+        with contextlib.suppress(psutil.Error):
+            out.append(psutil.Process(p["pid"]))
+    return out
+
+
+def _shutdown(client, cluster, workers=()) -> None:
+    """Close our client and local cluster quickly. A worker busy in compiled code cannot answer
+    a polite close, so once the cluster is closing (its nannies restart nothing) a worker that
+    is still there is killed: its task is abandoned, and the next run computes it. A second
+    Ctrl-C meanwhile skips the rest."""
+    import psutil
+
+    def close_cluster():
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=10)
     with contextlib.suppress(KeyboardInterrupt):
         with contextlib.suppress(Exception):
             if client is not None:
                 client.close(timeout=2)
-        with contextlib.suppress(Exception):
-            if cluster is not None:
-                cluster.close(timeout=5)
+        if cluster is None:
+            return
+        closer = threading.Thread(target=close_cluster, name="close-local-cluster", daemon=True)
+        closer.start()
+        closer.join(0.5)
+        if closer.is_alive():
+            for proc in workers:
+                with contextlib.suppress(psutil.Error):
+                    if proc.is_running():
+                        proc.kill()
+        closer.join(10)

@@ -237,11 +237,15 @@ def test_a_lost_scheduler_stops_the_run_with_one_error(write_campaign, results):
         _stop(procs)
 
 
+# ~1-3 s per task (N = 3456): time to interrupt even on a loaded machine
+SLOWER = SLOW.replace("N: 1024", "N: 3456")
+
+
 @pytest.mark.parametrize("target", ["group", "parent"])
 def test_one_ctrl_c_stops_keeps_every_record_and_resumes(write_campaign, results, target):
     # "group": what a terminal does (the parent and its local workers get SIGINT); "parent":
     # the signal to the runner alone
-    path = write_campaign(SLOW, name="slow")
+    path = write_campaign(SLOWER, name="slow")
     tasks = expand(load_campaign(path))
     store = Store(results)
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "campaign", str(path),
