@@ -25,8 +25,22 @@ SCHEMA_VERSION = "electrostriction-task-1"
 PHYSICS_VERSION = "physics-1"
 
 
+def _number(value) -> float:
+    x = float(value)
+    if not math.isfinite(x):
+        raise ValueError(f"cannot hash a non-finite number: {value!r}")
+    return 0.0 if x == 0.0 else x
+
+
 def canonical(value):
     """``value`` with every number, sequence and mapping in canonical Python form."""
+    # exact built-in types first: the abstract-class checks below cost most of the time of
+    # hashing a large campaign's tasks
+    t = type(value)
+    if t is str or t is bool or value is None:
+        return value
+    if t is float or t is int:
+        return _number(value)
     if isinstance(value, np.ndarray):
         return [canonical(v) for v in value.tolist()]
     if isinstance(value, np.generic):
@@ -34,10 +48,7 @@ def canonical(value):
     if value is None or isinstance(value, (bool, str)):
         return value
     if isinstance(value, (Integral, Real)):
-        x = float(value)
-        if not math.isfinite(x):
-            raise ValueError(f"cannot hash a non-finite number: {value!r}")
-        return 0.0 if x == 0.0 else x
+        return _number(value)
     if isinstance(value, dict):
         out = {}
         for k, v in value.items():

@@ -365,9 +365,8 @@ class Store:
     def inspect(self, key: str) -> tuple[str, bool]:
         """(state, stale): stale when a done or failed record was computed by other kernel
         code than this process runs. One ``stat`` when the index describes the file."""
-        path = self.record_path(key)
-        try:
-            st = os.lstat(path)
+        try:  # os.path: Path objects cost more than the stat itself here
+            st = os.lstat(os.path.join(self.tasks_dir, key + ".nc"))
         except (FileNotFoundError, NotADirectoryError):
             return "missing", False
         entry = self.index.lookup(key, st) if stat.S_ISREG(st.st_mode) else None
