@@ -310,6 +310,8 @@ def check_workers(client, *, timeout: float = 10.0) -> dict:
             log.warning("the dask workers did not say which code they run within %.0f s; "
                         "each record is checked instead", timeout)
             return {}
+    if not info:
+        log.info("no dask worker is connected yet: the tasks wait for workers to join")
     here = provenance.kernel_hash()
     other = {addr: p for addr, p in info.items() if p.get("kernel_hash") != here}
     if other:

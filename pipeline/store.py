@@ -33,6 +33,7 @@ import json
 import logging
 import os
 import stat
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -227,9 +228,10 @@ class Store:
             except OSError as exc:
                 raise StoreError(d, f"cannot create: {exc.strerror or exc}",
                                  _write_advice(d / "x")) from None
-        try:
-            safe_io.atomic_write_bytes(self.tasks_dir / ".write-probe", b"")
-            os.unlink(self.tasks_dir / ".write-probe")
+        try:  # a name of its own: concurrent campaigns probe the same directory
+            fd, probe = tempfile.mkstemp(dir=self.tasks_dir, prefix=".write-probe.")
+            os.close(fd)
+            os.unlink(probe)
         except OSError as exc:
             raise StoreError(self.tasks_dir, f"cannot write: {exc.strerror or exc}",
                              _write_advice(self.tasks_dir / "x")) from None

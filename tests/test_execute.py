@@ -68,6 +68,16 @@ def _subprocess_env(results):
     return env
 
 
+def _wait_for_records(proc, store, n, timeout=180):
+    """Wait until the running campaign ``proc`` has stored ``n`` records (and still runs)."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        if len(list(store.tasks_dir.glob("*.nc"))) >= n:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be interrupted"
+
+
 def test_one_and_two_workers_give_identical_cubes(write_campaign, tmp_path):
     path = write_campaign(SMALL, name="small")
     one = api.run_campaign(path, workers=1, results=tmp_path / "r1", progress=False)
@@ -118,12 +128,7 @@ def test_sigkill_mid_run_then_resume(write_campaign, results, tmp_path, caplog):
                             cwd=ROOT, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.time() + 120
-        while time.time() < deadline and proc.poll() is None:
-            if len(list(store.tasks_dir.glob("*.nc"))) >= 2:
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, "the run finished before it could be interrupted"
+        _wait_for_records(proc, store, 2)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the run, its nanny and worker: no clean-up code
         proc.wait()
@@ -253,12 +258,7 @@ def test_one_ctrl_c_stops_keeps_every_record_and_resumes(write_campaign, results
                             start_new_session=True, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.time() + 180
-        while time.time() < deadline and proc.poll() is None:
-            if len(list(store.tasks_dir.glob("*.nc"))) >= 2:
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, "the run finished before it could be interrupted"
+        _wait_for_records(proc, store, 2)
         t0 = time.monotonic()
         (os.killpg if target == "group" else os.kill)(proc.pid, signal.SIGINT)
         out, err = proc.communicate(timeout=60)

@@ -432,7 +432,7 @@ def test_read_only_results_is_one_clear_error(results, monkeypatch):
     if os.geteuid() == 0:  # root writes anyway: make the store's writes fail as they would
         def refused(*a, **k):
             raise PermissionError(13, "Permission denied")
-        monkeypatch.setattr(safe_io, "atomic_write_bytes", refused)
+        monkeypatch.setattr("tempfile.mkstemp", refused)
         (results / "tasks").mkdir()
     else:
         results.chmod(0o555)
