@@ -54,7 +54,8 @@ def test_campaign_status_report_end_to_end(write_campaign, results, capsys):
     path = write_campaign(TINY, name="tiny")
     assert cli.main(["status", str(path)]) == 0
     assert capsys.readouterr().out.split() == ["done", "0", "failed", "0", "missing", "4",
-                                               "corrupt", "0", "total", "4", "stale", "0"]
+                                               "corrupt", "0", "unverified", "0", "total",
+                                               "4", "stale", "0"]
     env = dict(os.environ, ELECTROSTRICTION_RESULTS=str(results),
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     run = subprocess.run([sys.executable, "-m", "pipeline", "campaign", str(path),
@@ -81,7 +82,9 @@ def test_campaign_status_report_end_to_end(write_campaign, results, capsys):
         scale = rho * float(point["mu"]) ** 2 / (6 * eps0 * eps_m)
         assert abs(float(point["U_el"])) < 1e-3 * scale
         for name, var in ds.variables.items():
-            assert var.attrs.get("units") and var.attrs.get("long_name"), name
+            # units on every quantity; text and CF flag variables carry none
+            quantity = var.dtype.kind not in "OUS" and "flag_meanings" not in var.attrs
+            assert bool(var.attrs.get("units")) == quantity and var.attrs.get("long_name"), name
         assert ds.attrs["campaign_text"] == TINY
 
 
