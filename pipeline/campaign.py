@@ -108,7 +108,8 @@ PARAMS: dict[str, ParamSpec] = _specs(
               "the quoted r_p = 4, 5, 6.3 sigma; docs/decisions.md)"),
     ParamSpec("delta", 0.0, _number(ge=0, le=100, why="a displacement of 100 particle "
                                                         "diameters leaves no lattice"),
-              "sigma", "site randomness (eqn 54)", "paper eqn 54: perfect lattice"),
+              "1", "site randomness (eqn 54), in units of sigma",
+              "paper eqn 54: perfect lattice"),
     ParamSpec("ell", 1.0, _number(ge=0.01, le=100, why="a box 100 times longer than wide "
                                                         "holds no 3-D structure"),
               "1", "initial distortion ratio c/a", "paper section 5: undistorted lattice"),

@@ -24,7 +24,8 @@ import sys
 import textwrap
 import traceback
 
-from .errors import CampaignError, CubeUnreadable, StoreCorrupted, TaskFailed
+from .errors import (CampaignError, CampaignInterrupted, CubeUnreadable, ExecutionError,
+                     StoreCorrupted, StoreError, TaskFailed)
 
 LOG_LEVELS = ("debug", "info", "warning", "error")
 LOG = logging.getLogger("pipeline")
@@ -58,7 +59,7 @@ def _common() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(add_help=False)
     p.add_argument("--results", metavar="DIR", default=argparse.SUPPRESS,
                    help="results directory (default: $ELECTROSTRICTION_RESULTS or "
-                        "<project>/results)")
+                        "./results in the current directory)")
     _logging_options(p)
     return p
 
@@ -216,6 +217,9 @@ def main(argv=None) -> int:
     except CampaignError as exc:
         _err(str(exc))
         return 2
+    except CampaignInterrupted as exc:  # Ctrl-C during a run: one line, the shell's SIGINT code
+        print(exc, file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
         _err("interrupted: every finished task is stored; rerun to compute the rest")
         return 130
@@ -225,6 +229,9 @@ def main(argv=None) -> int:
         import os
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except (StoreError, ExecutionError) as exc:   # the message names the path / what to do
+        _err(str(exc))
+        return 2
     except (CubeUnreadable, StoreCorrupted, TaskFailed) as exc:
         _err(str(exc))
         return 1
