@@ -49,7 +49,7 @@ SLOW = """\
 scene: convergence
 name: slow
 grid:
-  E: [1.0e8, 1.25e8, 1.5e8, 1.75e8, 2.0e8, 2.25e8]
+  E: [1.0e8, 1.25e8, 1.5e8, 1.75e8, 2.0e8, 2.25e8, 2.5e8, 2.75e8, 3.0e8, 3.25e8]
 params:
   lattice: bcc
   N: 1024
