@@ -1,4 +1,4 @@
-"""Exact small-field limit of the quasi-static strain (``method: linear``, DESIGN.md section 3).
+"""Exact small-field limit of the quasi-static strain (``method: linear``, docs/physics.md).
 
 Expansion around the stress-free start (E = 0 equilibrium), to second order in the particle
 displacements u (N, 3) [m] and the constant-volume strain eps (L_z = (1 + eps) L_z0,

@@ -1,6 +1,6 @@
 """Spring network between the inclusions (paper Sections 3.1 and 4, eqns 37-38, 42, 44).
 
-Bonds (DESIGN.md section 3):
+Bonds (docs/physics.md):
 
 - SC: 6 at r_p + 8 at sqrt(3) r_p (the paper prints "r_p sqrt 2" but counts 8: those are the body
   diagonals; the 12 face diagonals would be at sqrt 2),

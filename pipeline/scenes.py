@@ -9,7 +9,7 @@ A scene's ``run(params) -> dict`` takes the FULL parameter set of one task (SI u
      "status": one of kernel.constants.TASK_STATUSES,
      "message": str}
 
-A scene computes only what its outputs need (DESIGN.md section 2): ``energy`` never builds
+A scene computes only what its outputs need: ``energy`` never builds
 springs or runs dynamics, ``theory`` never touches the particle kernel, an ``E = 0`` strain
 task skips electrostatics (strain 0, status converged). Exceptions are not caught here: the
 executor records them as status ``failed``.
@@ -168,7 +168,7 @@ def _induce(params, s, mu0, ep):
     mu, info = induction.induce(s.positions, s.box, mu0=mu0, alpha_p=alpha_p,
                                 eps_m=params["eps_m"], params=ep, boundary=params["boundary"],
                                 tol=1e-10)
-    # DESIGN.md section 3: when induction is on, its size is reported
+    # when induction is on, its size is reported (docs/physics.md)
     msg = (f"induction ({info.get('method', '?')}): {info.get('iterations', '?')} iterations, "
            f"max |mu - mu0|/mu0 = {info.get('max_rel_change', float('nan')):.3e}"
            + ("" if info.get("converged", True) else ", NOT converged"))

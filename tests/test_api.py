@@ -90,8 +90,7 @@ def test_per_task_sizes_are_variables_not_a_wrong_attribute(tmp_path, client):
 
 
 def test_units_read_as_meant_by_cf_xarray_and_pint():
-    cf_units = pytest.importorskip("cf_xarray.units").units
-    ureg = cf_units
+    from cf_xarray.units import units as ureg     # the test extra installs cf-xarray and pint
     strings = {u for u, _ in VARIABLES.values() if u} | {s.units for s in PARAMS.values()}
     for units in sorted(strings):
         q = ureg.Quantity(1, units)

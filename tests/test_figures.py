@@ -14,6 +14,7 @@ from matplotlib.text import Text
 from numpy.testing import assert_allclose
 
 from pipeline import cli, figures
+from pipeline.campaign import load_campaign
 from pipeline.figure_style import DOUBLE, MIN_FONT_PT, SINGLE, style
 from pipeline.figures import locate_extrema, make_figure, seed_mean, zero_crossings
 
@@ -325,8 +326,7 @@ CAMPAIGNS = sorted((Path(__file__).resolve().parents[1] / "campaigns").glob("*.y
 
 @pytest.mark.parametrize("path", CAMPAIGNS, ids=[p.name for p in CAMPAIGNS])
 def test_campaign_files_validate(path):
-    campaign = pytest.importorskip("pipeline.campaign")
-    c = campaign.load_campaign(path)
+    c = load_campaign(path)
     assert c.name == path.stem  # the cube (and figure) name is the file's stem
 
 
