@@ -20,6 +20,12 @@ forces that occur (head-to-tail dipolar contact force, spring forces), so every 
 choice). The curvature at gap h is ``k(h) = F_c (n+1)/w (w/h)^(n+2)``: the stability check
 (``kernel.solvers``) uses it for the time step when pairs are in contact.
 
+Polydisperse particles (radii R_i, ``CoreParams.radii``): the same law in the gap
+h = r - (R_i + R_j) of each pair, with the same skin width w = skin * sigma (sigma the nominal
+diameter) and the same F_c for every pair, so the gap under a load is the same function of the
+load for every pair. Without radii every pair has contact distance sigma (bit for bit: the
+kernel gets R_i = sigma / 2, and sigma/2 + sigma/2 = sigma exactly).
+
 Short ranged: with the paper's spacings (4-6 sigma) almost every step has no pair in range, so the
 search is a cell list with cells no smaller than the interaction range, capped at about 2N cells
 (the pair test is then a handful of distance checks per particle). Serial and deterministic.
@@ -27,83 +33,122 @@ search is a cell list with cells no smaller than the interaction range, capped a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
 from kernel.efv import EFV
+from kernel.lattice import close_pairs, min_distance
 
 __all__ = ["CoreParams", "CoreInfo", "repulsion", "repulsion_with_info", "pair_force",
-           "pair_energy", "contact_stiffness", "gap_at_force"]
+           "pair_energy", "contact_stiffness", "gap_at_force", "outside_range"]
 
 
 @dataclass(frozen=True)
 class CoreParams:
     """Parameters of the repulsive core.
 
-    sigma : inclusion diameter [m] (contact distance).
+    sigma : inclusion diameter [m] (contact distance); with ``radii``, the nominal diameter that
+        sets the skin width.
     skin : range of the core beyond contact, as a fraction of sigma [1] (default 0.01).
     force_scale : F_c [N]; the force at which the gap has shrunk to w 2^(-1/(n+1)).
     exponent : n [1] of the power law (default 12).
+    radii : (N,) [m] per-particle radii of polydisperse inclusions (contact at R_i + R_j), or
+        None: every pair at sigma.
     """
 
     sigma: float
     force_scale: float
     skin: float = 0.01
     exponent: int = 12
+    radii: np.ndarray | None = field(default=None, compare=False)
+
+    @property
+    def width(self) -> float:
+        """Skin width w = skin * sigma [m], the core's range beyond contact (every pair)."""
+        return self.skin * self.sigma
 
     @property
     def r_cut(self) -> float:
-        """Range of the core [m]."""
-        return self.sigma * (1.0 + self.skin)
+        """Range of the core [m]: of the pair of the two largest particles when polydisperse."""
+        if self.radii is None:
+            return self.sigma * (1.0 + self.skin)
+        return float(np.sum(np.sort(self.radii)[-2:])) + self.width
+
+    def contact(self, pairs):
+        """Contact distances [m] of ``pairs`` (M, 2): sigma (a float) without radii, else
+        R_i + R_j (M,)."""
+        if self.radii is None:
+            return self.sigma
+        pairs = np.asarray(pairs)
+        return self.radii[pairs[:, 0]] + self.radii[pairs[:, 1]]
+
+    def pair_r_cut(self, pairs):
+        """Range [m] of the core for ``pairs`` (M, 2): r_cut without radii, else
+        R_i + R_j + w (M,)."""
+        if self.radii is None:
+            return self.r_cut
+        return self.contact(pairs) + self.width
 
 
 @dataclass(frozen=True)
 class CoreInfo:
     """What the core saw in one evaluation.
 
-    n_contacts : pairs inside the skin (r < sigma (1 + skin)).
-    n_overlaps : pairs at r <= sigma (never happens in a stable run; energy is then inf).
+    n_contacts : pairs inside the skin (r < contact + w; monodisperse: r < sigma (1 + skin)).
+    n_overlaps : pairs at or inside contact (never happens in a stable run; energy is then inf).
     min_distance : the smallest pair distance among pairs in range [m] (inf if none).
+    min_gap : the smallest gap r - contact among pairs in range [m] (inf if none).
+    max_force : the largest core force of any pair [N] (0 if none; inf with an overlap); for
+        polydisperse particles the pair at min_distance need not be the most loaded one.
     """
 
     n_contacts: int
     n_overlaps: int
     min_distance: float
+    min_gap: float = math.inf
+    max_force: float = 0.0
 
 
-def pair_energy(r, *, params: CoreParams):
-    """U(r) [J] of one pair at distance r [m] (inf at or inside contact, 0 beyond the skin)."""
+def _gap(r, params, contact):
+    return r - (params.sigma if contact is None else contact)
+
+
+def pair_energy(r, *, params: CoreParams, contact=None):
+    """U(r) [J] of one pair at distance r [m] (inf at or inside contact, 0 beyond the skin);
+    contact [m]: the pair's contact distance (default sigma), e.g. ``params.contact(pairs)``."""
     r = np.asarray(r, dtype=float)
     w = params.skin * params.sigma
     n = params.exponent
     eps = params.force_scale * w / n
-    h = r - params.sigma
+    h = _gap(r, params, contact)
     with np.errstate(divide="ignore", invalid="ignore"):
         u = eps * ((w / h) ** n - 1.0 - n * (1.0 - h / w))
     u = np.where(h >= w, 0.0, u)
     return np.where(h <= 0.0, np.inf, u)
 
 
-def pair_force(r, *, params: CoreParams):
-    """f(r) = -dU/dr [N] (positive = repulsive) of one pair at distance r [m]."""
+def pair_force(r, *, params: CoreParams, contact=None):
+    """f(r) = -dU/dr [N] (positive = repulsive) of one pair at distance r [m] (contact as
+    ``pair_energy``)."""
     r = np.asarray(r, dtype=float)
     w = params.skin * params.sigma
     n = params.exponent
-    h = r - params.sigma
+    h = _gap(r, params, contact)
     with np.errstate(divide="ignore", invalid="ignore"):
         f = params.force_scale * ((w / h) ** (n + 1) - 1.0)
     f = np.where(h >= w, 0.0, f)
     return np.where(h <= 0.0, np.inf, f)
 
 
-def contact_stiffness(r, *, params: CoreParams):
-    """d^2U/dr^2 [N/m] of the core at distance r [m] (0 beyond the skin)."""
+def contact_stiffness(r, *, params: CoreParams, contact=None):
+    """d^2U/dr^2 [N/m] of the core at distance r [m] (0 beyond the skin; contact as
+    ``pair_energy``)."""
     r = np.asarray(r, dtype=float)
     w = params.skin * params.sigma
     n = params.exponent
-    h = r - params.sigma
+    h = _gap(r, params, contact)
     with np.errstate(divide="ignore", invalid="ignore"):
         k = params.force_scale * (n + 1) / w * (w / h) ** (n + 2)
     k = np.where(h >= w, 0.0, k)
@@ -117,15 +162,15 @@ def gap_at_force(f, *, params: CoreParams):
 
 
 @njit(cache=True)
-def _core_kernel(pos, box, sigma, w, fc, n, n_side, forces, e_part, vir_part, stats):
-    """Cell-list loop. forces, e_part (N,), vir_part (N,9) are zeroed by the caller.
+def _core_kernel(pos, box, radii, w, fc, n, n_side, forces, e_part, vir_part, stats):
+    """Cell-list loop; pair contact distance radii[i] + radii[j]. forces, e_part (N,),
+    vir_part (N,9) are zeroed by the caller; cells are at least as wide as the largest range.
 
-    stats[0] = contacts, stats[1] = overlaps, stats[2] = min distance (init inf by caller).
+    stats[0] = contacts, stats[1] = overlaps, stats[2] = min distance, stats[3] = min gap,
+    stats[4] = max pair force (init 0, 0, inf, inf, 0 by the caller).
     Each pair is handled once (i < j); its energy and virial go to row i (serial: deterministic).
     """
     npart = pos.shape[0]
-    rc = sigma + w
-    rc2 = rc * rc
     eps = fc * w / n
     nx, ny, nz = n_side[0], n_side[1], n_side[2]
     ncell = nx * ny * nz
@@ -166,20 +211,27 @@ def _core_kernel(pos, box, sigma, w, fc, n, n_side, forces, e_part, vir_part, st
                             dy -= box[1] * round(dy / box[1])
                             dz -= box[2] * round(dz / box[2])
                             r2 = dx * dx + dy * dy + dz * dz
-                            if r2 < rc2:
+                            contact = radii[i] + radii[j]
+                            rc = contact + w
+                            if r2 < rc * rc:
                                 r = math.sqrt(r2)
                                 stats[0] += 1.0
                                 if r < stats[2]:
                                     stats[2] = r
-                                h = r - sigma
+                                h = r - contact
+                                if h < stats[3]:
+                                    stats[3] = h
                                 if h <= 0.0:
                                     stats[1] += 1.0
                                     e_part[i] = np.inf
+                                    stats[4] = np.inf
                                 else:
                                     q = w / h
                                     qn = q ** n
                                     e_part[i] += eps * (qn - 1.0 - n * (1.0 - h / w))
                                     f = fc * (qn * q - 1.0)
+                                    if f > stats[4]:
+                                        stats[4] = f
                                     fr = f / r
                                     fx = fr * dx
                                     fy = fr * dy
@@ -226,22 +278,44 @@ def repulsion_with_info(positions, box, *, params: CoreParams) -> tuple[EFV, Cor
         raise ValueError(f"box must be three positive lengths [m]: got {box}")
     if params.sigma <= 0 or params.skin <= 0 or params.force_scale <= 0 or params.exponent < 1:
         raise ValueError(f"core parameters must be positive (exponent >= 1): got {params}")
+    npart = pos.shape[0]
+    radii = _radii(params, npart)
     if 2.0 * params.r_cut >= box.min():
         raise ValueError(f"core range {params.r_cut:.3e} m must be below half the shortest box "
                          f"side {box.min():.3e} m")
-    npart = pos.shape[0]
     forces = np.zeros((npart, 3))
     e_part = np.zeros(npart)
     vir_part = np.zeros((npart, 9))
-    stats = np.array([0.0, 0.0, np.inf])
+    stats = np.array([0.0, 0.0, np.inf, np.inf, 0.0])
     side = _n_side(box, params.r_cut, npart)
-    _core_kernel(pos, box, float(params.sigma), float(params.skin * params.sigma),
+    _core_kernel(pos, box, radii, float(params.skin * params.sigma),
                  float(params.force_scale), int(params.exponent), side, forces, e_part,
                  vir_part, stats)
     energy = float(np.sum(e_part))
     virial = np.sum(vir_part, axis=0).reshape(3, 3)
-    info = CoreInfo(int(stats[0]), int(stats[1]), float(stats[2]))
+    info = CoreInfo(int(stats[0]), int(stats[1]), float(stats[2]), float(stats[3]),
+                    float(stats[4]))
     return EFV(energy, forces, virial), info
+
+
+def _radii(params, npart):
+    if params.radii is None:
+        return np.full(npart, 0.5 * float(params.sigma))    # R_i + R_j = sigma exactly
+    radii = np.ascontiguousarray(params.radii, dtype=np.float64)
+    if radii.shape != (npart,) or not np.all(radii > 0):
+        raise ValueError(f"core radii must be {npart} positive lengths [m] (one per particle), "
+                         f"got shape {radii.shape}")
+    return radii
+
+
+def outside_range(positions, box, *, params: CoreParams) -> bool:
+    """True when no pair of ``positions`` (N, 3) [m] in ``box`` (3,) [m] is inside the core's
+    range (r < R_i + R_j + w; monodisperse: the closest pair beyond r_cut)."""
+    if params.radii is None:
+        return min_distance(positions, box) > params.r_cut
+    pairs, d = close_pairs(positions, box, params.r_cut)
+    r = np.sqrt(np.sum(d * d, axis=1))
+    return bool(np.all(r > params.pair_r_cut(pairs)))
 
 
 def repulsion(positions, box, *, params: CoreParams) -> EFV:

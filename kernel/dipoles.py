@@ -2,10 +2,14 @@
 
 Spheres of diameter sigma (radius R = sigma / 2), permittivity eps_p, in a host of permittivity
 eps_m; field E along z. Clausius-Mossotti factor beta = (eps_p - eps_m) / (eps_p + 2 eps_m).
+Polydisperse spheres (radii R_i): eqn 15 per particle, mu_i = 4 pi eps0 R_i^3 beta E
+(``polarisabilities``, ``structure_dipoles``).
 """
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from .constants import EPS0
 
@@ -40,6 +44,27 @@ def polarisability(*, sigma, eps_p, eps_m, host="slab"):
     if host == "sphere":
         alpha *= 3.0 * eps_m / (eps_m + 2.0)
     return alpha
+
+
+def polarisabilities(*, radii, eps_p, eps_m, host="slab"):
+    """(N,) polarisabilities alpha_i [C m^2 / V] of spheres of radii ``radii`` (N,) [m]: the
+    formula of ``polarisability`` per particle, alpha_i = 4 pi eps0 R_i^3 beta (slab host)."""
+    radii = np.asarray(radii, dtype=float)
+    if radii.ndim != 1 or not np.all(np.isfinite(radii) & (radii > 0)):
+        raise ValueError(f"radii must be a 1-D array of finite lengths > 0 [m], got {radii!r}")
+    # unit-diameter polarisability (checks eps_p, eps_m, host) times (2 R_i)^3
+    return polarisability(sigma=1.0, eps_p=eps_p, eps_m=eps_m, host=host) * (2.0 * radii) ** 3
+
+
+def structure_dipoles(structure, *, E, eps_p, eps_m, host="slab"):
+    """(mu (N,) [C m], alpha_p [C m^2 / V]) of a ``lattice.Structure`` in the field E [V/m]:
+    every particle mu = alpha_p E of diameter sigma (alpha_p a float) or, polydisperse, per
+    particle from its radius (alpha_p (N,))."""
+    if not structure.polydisperse:
+        alpha = polarisability(sigma=float(structure.sigma), eps_p=eps_p, eps_m=eps_m, host=host)
+        return np.full(structure.n, alpha * E), alpha
+    alpha = polarisabilities(radii=structure.radii, eps_p=eps_p, eps_m=eps_m, host=host)
+    return alpha * E, alpha
 
 
 def dipole_moment(E, *, sigma, eps_p, eps_m, host="slab"):

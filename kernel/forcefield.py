@@ -51,10 +51,15 @@ class Model:
     boundary: one of ``BOUNDARIES``; accuracy: relative RMS Ewald force error.
     el_method: "ewald" (plain structure-factor Ewald) or "pme" (smooth PME), ``dipolar.tune``'s
     method.
-    sigma [m]; mass [kg] per particle; core: ``core.CoreParams``; induction: mutual induction
-    (eqn 14) on/off, with alpha_p [C m^2/V] and eps_m [1]. kind, eta, ell, delta: structure labels.
-    spring_law: bond law (``spring_laws.SPRING_LAWS``); max_extension: contour length / rest
-    length of fene and langevin bonds [1] (inf for hookean).
+    sigma [m]: the nominal diameter (polydisperse: of the particle of mean volume), the length
+    scale of the core's skin, of step limits, finite-difference steps and messages; mass [kg] per
+    particle (a float, or (N,) when polydisperse); core: ``core.CoreParams``; induction: mutual
+    induction (eqn 14) on/off, with alpha_p [C m^2/V] (a float, or (N,) when polydisperse) and
+    eps_m [1]. kind, eta, ell, delta: structure labels. spring_law: bond law
+    (``spring_laws.SPRING_LAWS``); max_extension: contour length / rest length of fene and
+    langevin bonds [1] (inf for hookean). polydispersity [1]: relative standard deviation of the
+    radius; radii (N,) [m] (None: every particle sigma / 2); bond_weights (M,) [1]: the bonds'
+    spring constants are chi bond_weights (``springs.bond_weights``; None: all chi).
     """
 
     positions0: np.ndarray
@@ -82,6 +87,9 @@ class Model:
     el_method: str = "ewald"
     spring_law: str = "hookean"
     max_extension: float = math.inf
+    polydispersity: float = 0.0
+    radii: np.ndarray | None = None
+    bond_weights: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -153,7 +161,8 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     boundary : one of ``BOUNDARIES``.
     accuracy : relative RMS Ewald force error (default 1e-4).
     induction : mutual induction of eqn 14 (``kernel.induction``), off by default.
-    density : particle mass density [kg/m^3] (default 6020, BaTiO3); mass = density pi sigma^3/6.
+    density : particle mass density [kg/m^3] (default 6020, BaTiO3); mass = density pi sigma^3/6
+        (polydisperse: density (4/3) pi R_i^3 per particle).
     chi : spring constant [N/m] to use instead of the calibration (Y_MD is then measured).
     core_skin : range of the repulsive core beyond contact, fraction of sigma (default 0.02).
     spring_law : "hookean" (default), "fene" or "langevin" (``kernel.spring_laws``); every law
@@ -169,6 +178,14 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     (an infinite chain pulls with about 1.2 times the pair force) or the spring force chi sigma,
     whichever is larger, so a pair pressed by up to 10 F_c keeps a gap above 0.83 of the skin
     (``core.gap_at_force``).
+
+    A polydisperse structure (``structure.polydispersity`` > 0) gives every particle its own
+    radius R_i: mu_i = 4 pi eps0 R_i^3 beta E (eqn 15 per particle), alpha_p and the mass per
+    particle proportional to R_i^3, the core at contact R_i + R_j, and graded springs
+    chi w_b (``springs.bond_weights``; chi calibrated with the weights fixed, so Y_MD is still
+    Y~). F_c then takes the largest head-to-tail contact force of any pair,
+    6 prefactor mu_a mu_b / (R_a + R_b)^4 of the two largest particles (it grows with both
+    radii), and the spring force chi max(w_b) sigma.
     """
     if boundary not in BOUNDARIES:
         raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(BOUNDARIES)}")
@@ -184,29 +201,39 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     if el_method == "auto":
         el_method = dipolar.choose_method(structure.n)
     bonds, rest = springs.bond_network(structure)
+    weights = springs.bond_weights(structure, bonds)
     max_extension = springs.resolve_max_extension(spring_law, max_extension)
     Y_target = theory.composite_modulus(Y=Y, eta=structure.eta)
     if chi is None:
-        chi, Y_MD = springs.calibrate_chi(structure, bonds, rest, Y_target=Y_target)
+        chi, Y_MD = springs.calibrate_chi(structure, bonds, rest, Y_target=Y_target,
+                                          weights=weights)
     else:
         Y_MD = springs.network_modulus(structure.positions, structure.box, bonds, rest, chi=chi,
-                                       relax=springs.needs_relaxation(structure))
-    n = structure.n
+                                       relax=springs.needs_relaxation(structure), weights=weights)
     sigma = float(structure.sigma)
-    mu0 = dipoles.dipole_moment(E, sigma=sigma, eps_p=eps_p, eps_m=eps_m, host=host)
-    alpha_p = dipoles.polarisability(sigma=sigma, eps_p=eps_p, eps_m=eps_m, host=host)
+    mu, alpha_p = dipoles.structure_dipoles(structure, E=E, eps_p=eps_p, eps_m=eps_m, host=host)
     pref = dipoles.prefactor(float(eps_m))
-    f_dip = 6.0 * pref * mu0 ** 2 / sigma ** 4
-    f_c = max(2.0 * f_dip, chi * sigma)
+    radii = None
+    if structure.polydisperse:
+        radii = np.array(structure.radii, float)
+        a, b = np.argsort(radii)[-2:]
+        f_dip = 6.0 * pref * abs(mu[a] * mu[b]) / (radii[a] + radii[b]) ** 4
+        f_c = max(2.0 * f_dip, chi * float(np.max(weights)) * sigma)
+        mass = density * (4.0 / 3.0) * math.pi * radii ** 3
+    else:
+        f_dip = 6.0 * pref * float(mu[0]) ** 2 / sigma ** 4
+        f_c = max(2.0 * f_dip, chi * sigma)
+        mass = density * math.pi * sigma ** 3 / 6.0
     return Model(positions0=np.array(structure.positions, float), box0=np.array(structure.box, float),
                  bonds=bonds, rest=rest, chi=float(chi), Y_MD=float(Y_MD), Y_target=float(Y_target),
-                 E=float(E), mu=np.full(n, mu0), prefactor=pref, boundary=boundary,
-                 accuracy=float(accuracy), sigma=sigma, mass=density * math.pi * sigma ** 3 / 6.0,
-                 core=core.CoreParams(sigma=sigma, force_scale=f_c, skin=core_skin),
+                 E=float(E), mu=mu, prefactor=pref, boundary=boundary,
+                 accuracy=float(accuracy), sigma=sigma, mass=mass,
+                 core=core.CoreParams(sigma=sigma, force_scale=f_c, skin=core_skin, radii=radii),
                  induction=bool(induction), alpha_p=alpha_p, eps_m=float(eps_m),
                  kind=structure.kind, eta=float(structure.eta), ell=float(structure.ell),
                  delta=float(structure.delta), el_method=el_method, spring_law=spring_law,
-                 max_extension=max_extension)
+                 max_extension=max_extension, polydispersity=float(structure.polydispersity),
+                 radii=radii, bond_weights=weights)
 
 
 @dataclass
@@ -248,7 +275,8 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
     positions = np.asarray(positions, float)
     box = np.asarray(box, float)
     sp = springs.springs(positions, box, model.bonds, model.rest, chi=model.chi,
-                         law=model.spring_law, max_extension=model.max_extension)
+                         law=model.spring_law, max_extension=model.max_extension,
+                         weights=model.bond_weights)
     co, info = core.repulsion_with_info(positions, box, params=model.core)
     mu = model.mu
     ind_info = None
@@ -262,9 +290,13 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
                                             eps_m=model.eps_m, params=ewald_params,
                                             boundary=model.boundary)
             # the energy whose gradient at fixed (self-consistent) mu gives the forces:
-            # U_dd(mu) + prefactor |mu - mu0|^2 / (2 c), c = alpha_p / (4 pi eps0) (see induction)
+            # U_dd(mu) + prefactor sum_i (mu_i - mu0_i)^2 / (2 c_i), c_i = alpha_i / (4 pi eps0)
+            # (see induction)
             c = model.alpha_p * model.prefactor * model.eps_m
-            u_pol = model.prefactor * float(np.sum((mu - model.mu) ** 2)) / (2.0 * c)
+            if np.ndim(c) == 0:
+                u_pol = model.prefactor * float(np.sum((mu - model.mu) ** 2)) / (2.0 * c)
+            else:
+                u_pol = model.prefactor * float(np.sum((mu - model.mu) ** 2 / (2.0 * c)))
         el = dipolar.dipolar(positions, mu, box, params=ewald_params, boundary=model.boundary,
                              prefactor=model.prefactor)
         el = EFV(el.energy + u_pol, el.forces, el.virial)

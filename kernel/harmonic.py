@@ -12,6 +12,10 @@ L_x,y -> L / sqrt(1 + eps)) gives ``E = chi [u.K1.u / 2 + eps u.f1 + eps^2 (a + 
 - a + p [m^2]: the affine term sum (G d).kb.(G d) and the tension against the path's curvature
   d2(d)/d eps^2 = diag(3/4, 3/4, 0) d.
 
+Graded springs (``springs.bond_weights``): bond b has the spring constant chi w_b, so each
+bond's kb / chi above is multiplied by w_b, in K1, f1 and a + p alike (w_b = 1 without weights,
+bit for bit).
+
 Minimising over u: u = -eps K1^+ f1 and the relaxed modulus Y = chi (a + p - f1.K1^+.f1) / V.
 K1 is applied matrix-free (a Numba loop over bonds: no assembly, 5-10x less memory traffic than a
 sparse matrix) and solved by block-Jacobi preconditioned conjugate gradients. Everything is
@@ -45,10 +49,10 @@ _CG_WINDOW = 8   # iterations per block of the geometric tail estimate of the CG
 
 
 @njit(cache=True)
-def _network_terms(positions, box, bonds, rest, unit, tension, coupling, blocks):
+def _network_terms(positions, box, bonds, rest, weights, unit, tension, coupling, blocks):
     """Per bond at chi = 1: unit vector and tension ratio tau = (r - r0) / r (bond stiffness
-    kb / chi = (1 - tau) u u^T + tau I); per particle the affine coupling f = sum kb G d and the
-    3x3 diagonal stiffness blocks. Returns (a + p [m^2], sum over bonds of |kb G d|^2 [m^2]).
+    kb / chi = w_b [(1 - tau) u u^T + tau I]); per particle the affine coupling f = sum kb G d and
+    the 3x3 diagonal stiffness blocks. Returns (a + p [m^2], sum over bonds of |kb G d|^2 [m^2]).
     Serial: fixed-order sums, the same bits on any number of threads."""
     coupling[:] = 0.0
     blocks[:] = 0.0
@@ -73,35 +77,37 @@ def _network_terms(positions, box, bonds, rest, unit, tension, coupling, blocks)
             unit[m, a] = d[a] / r
             ud += unit[m, a] * gd[a]
         g2 = 0.0
+        wb = weights[m]
         for a in range(3):
-            k = (1.0 - tau) * ud * unit[m, a] + tau * gd[a]
+            k = wb * ((1.0 - tau) * ud * unit[m, a] + tau * gd[a])
             coupling[i, a] += k
             coupling[j, a] -= k
             fb2 += k * k
             g2 += gd[a] * gd[a]
             for b in range(3):
-                kab = (1.0 - tau) * unit[m, a] * unit[m, b] + (tau if a == b else 0.0)
+                kab = wb * ((1.0 - tau) * unit[m, a] * unit[m, b] + (tau if a == b else 0.0))
                 blocks[i, a, b] += kab
                 blocks[j, a, b] += kab
         # second derivative of the path itself: d2(d)/d eps^2 = diag(3/4, 3/4, 0) d, against the
         # bond tension
-        affine += (1.0 - tau) * ud * ud + tau * g2 + tau * 0.75 * (d[0] * d[0] + d[1] * d[1])
+        affine += wb * ((1.0 - tau) * ud * ud + tau * g2 + tau * 0.75 * (d[0] * d[0] + d[1] * d[1]))
     return affine, fb2
 
 
 @njit(cache=True)
-def _stiffness_apply(bonds, unit, tension, x, out):
+def _stiffness_apply(bonds, unit, tension, weights, x, out):
     """out = K1 x (chi = 1): each bond adds kb (x_i - x_j) to i and subtracts it from j."""
     out[:] = 0.0
     for m in range(bonds.shape[0]):
         i = bonds[m, 0]
         j = bonds[m, 1]
         tau = tension[m]
+        wb = weights[m]
         s = 0.0
         for a in range(3):
             s += unit[m, a] * (x[i, a] - x[j, a])
         for a in range(3):
-            y = (1.0 - tau) * s * unit[m, a] + tau * (x[i, a] - x[j, a])
+            y = wb * ((1.0 - tau) * s * unit[m, a] + tau * (x[i, a] - x[j, a]))
             out[i, a] += y
             out[j, a] -= y
 
@@ -123,7 +129,7 @@ def _dot(a, b):
 
 
 @njit(cache=True)
-def _pcg(bonds, unit, tension, dinv, b, x, rtol, atol, maxiter, window, alphas, betas):
+def _pcg(bonds, unit, tension, weights, dinv, b, x, rtol, atol, maxiter, window, alphas, betas):
     """Block-Jacobi preconditioned CG for K1 x = b from x = 0 (b without translation part).
 
     ||x_k - x*||_K^2 = sum_{j >= k} alpha_j rho_j (Hestenes-Stiefel; rho_j = r_j.z_j), so the
@@ -146,7 +152,7 @@ def _pcg(bonds, unit, tension, dinv, b, x, rtol, atol, maxiter, window, alphas, 
     if math.sqrt(_dot(r, r)) <= atol:
         return 0, 0.0, True
     for k in range(maxiter):
-        _stiffness_apply(bonds, unit, tension, p, q)
+        _stiffness_apply(bonds, unit, tension, weights, p, q)
         pq = _dot(p, q)
         if not pq > 0.0:
             return k, err2, False
@@ -192,7 +198,8 @@ class NetworkResponse:
 
     order (N,): the solver's particle order (solver index k is particle order[k]: sorted by
     cell, so the bond loop touches nearby memory); in that order: bonds (M, 2), unit (M, 3) bond
-    unit vectors, tension (M,) (r - r0)/r [1], dinv (N, 3, 3) the inverse diagonal blocks of K1
+    unit vectors, tension (M,) (r - r0)/r [1], weights (M,) the bonds' spring-constant weights
+    w_b [1] (ones without grading), dinv (N, 3, 3) the inverse diagonal blocks of K1
     (preconditioner). In the particles' own order: coupling f1 (N, 3) [m]; affine a + p per chi
     [m^2]; volume [m^3]; relaxation ``K1^+ f1`` (N, 3) [m]: the non-affine displacement field per
     unit strain is minus this; cg_iterations, cg_error2 (estimated squared K1-norm error of
@@ -204,6 +211,7 @@ class NetworkResponse:
     bonds: np.ndarray
     unit: np.ndarray
     tension: np.ndarray
+    weights: np.ndarray
     dinv: np.ndarray
     coupling: np.ndarray
     affine: float
@@ -227,7 +235,7 @@ class NetworkResponse:
         """K1 x for a displacement field x (N, 3) [m] -> (N, 3) [m]."""
         xs = np.ascontiguousarray(np.asarray(x, dtype=np.float64)[self.order])
         out = np.empty_like(xs)
-        _stiffness_apply(self.bonds, self.unit, self.tension, xs, out)
+        _stiffness_apply(self.bonds, self.unit, self.tension, self.weights, xs, out)
         return self._unsort(out)
 
     def jacobi_norm2(self, rhs):
@@ -258,8 +266,8 @@ class NetworkResponse:
         alphas = np.zeros(maxiter)
         betas = np.zeros(maxiter)
         x = np.empty_like(b)
-        it, err2, ok = _pcg(self.bonds, self.unit, self.tension, self.dinv, b, x, float(rtol),
-                            float(atol), maxiter, _CG_WINDOW, alphas, betas)
+        it, err2, ok = _pcg(self.bonds, self.unit, self.tension, self.weights, self.dinv, b, x,
+                            float(rtol), float(atol), maxiter, _CG_WINDOW, alphas, betas)
         if not ok:
             raise RuntimeError(f"linear-response solve did not converge ({it} CG iterations)")
         x -= x.mean(axis=0)
@@ -297,7 +305,7 @@ def _geometry_key(*arrays):
     return h.digest()
 
 
-def _solver_order(positions, box, bonds, rest):
+def _solver_order(positions, box, bonds, rest, weights):
     """Particles sorted by cells of about 16 particles (z fastest), bonds renumbered and sorted
     by their first particle: the matrix-free product then reads and writes nearby memory
     (measured 1.5x faster at N = 65,536 than the insertion order of a random structure)."""
@@ -309,22 +317,31 @@ def _solver_order(positions, box, bonds, rest):
     rank[order] = np.arange(n)
     b = rank[bonds]
     rows = np.lexsort((b[:, 1], b[:, 0]))
-    return order, np.ascontiguousarray(b[rows]), np.ascontiguousarray(rest[rows])
+    return (order, np.ascontiguousarray(b[rows]), np.ascontiguousarray(rest[rows]),
+            np.ascontiguousarray(weights[rows]))
 
 
-def network_response(positions, box, bonds, rest) -> NetworkResponse:
+def network_response(positions, box, bonds, rest, *, weights=None) -> NetworkResponse:
     """The network's harmonic response per unit chi (see ``NetworkResponse``), one CG solve.
 
-    positions (N, 3) [m], box (3,) [m], bonds (M, 2), rest (M,) [m]. The last result is kept
-    (keyed by a hash of the four arrays): the chi calibration of ``forcefield.build_model`` and
+    positions (N, 3) [m], box (3,) [m], bonds (M, 2), rest (M,) [m], weights (M,) [1] the bonds'
+    spring-constant weights (``springs.bond_weights``; None: all 1). The last result is kept
+    (keyed by a hash of the arrays): the chi calibration of ``forcefield.build_model`` and
     ``kernel.linear`` on the same model then share one solve. Raises ValueError for a particle
-    without bonds, RuntimeError when CG does not converge.
+    without bonds or a weight that is not a positive number, RuntimeError when CG does not
+    converge.
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     box = np.ascontiguousarray(box, dtype=np.float64)
     bonds = np.ascontiguousarray(bonds, dtype=np.int64)
     rest = np.ascontiguousarray(rest, dtype=np.float64)
-    key = _geometry_key(positions, box, bonds, rest)
+    m = bonds.shape[0]
+    weights = (np.ones(m) if weights is None
+               else np.ascontiguousarray(weights, dtype=np.float64))
+    if weights.shape != (m,) or not np.all(np.isfinite(weights) & (weights > 0)):
+        raise ValueError(f"bond weights must be {m} finite numbers > 0 (one per bond), got "
+                         f"shape {weights.shape}")
+    key = _geometry_key(positions, box, bonds, rest, weights)
     with _CACHE_LOCK:
         hit = _RESPONSE_CACHE.get(key)
     if hit is not None:
@@ -332,19 +349,19 @@ def network_response(positions, box, bonds, rest) -> NetworkResponse:
     n = positions.shape[0]
     if np.any(np.bincount(bonds.reshape(-1), minlength=n) == 0):
         raise ValueError("network has a particle without bonds: no stiffness")
-    order, bonds_s, rest_s = _solver_order(positions, box, bonds, rest)
-    m = bonds.shape[0]
+    order, bonds_s, rest_s, weights_s = _solver_order(positions, box, bonds, rest, weights)
     unit = np.empty((m, 3))
     tension = np.empty(m)
     coupling = np.empty((n, 3))
     blocks = np.empty((n, 3, 3))
     affine, fb2 = _network_terms(np.ascontiguousarray(positions[order]), box, bonds_s, rest_s,
-                                 unit, tension, coupling, blocks)
+                                 weights_s, unit, tension, coupling, blocks)
     # a tiny multiple of the trace keeps a block invertible when a particle's bonds are coplanar
     # (any symmetric positive definite preconditioner is valid)
     tr = np.trace(blocks, axis1=1, axis2=2)
     dinv = np.linalg.inv(blocks + 1e-9 * tr[:, None, None] * np.eye(3))
-    resp = NetworkResponse(order=order, bonds=bonds_s, unit=unit, tension=tension, dinv=dinv,
+    resp = NetworkResponse(order=order, bonds=bonds_s, unit=unit, tension=tension,
+                           weights=weights_s, dinv=dinv,
                            coupling=np.zeros((n, 3)), affine=float(affine),
                            volume=float(np.prod(box)), relaxation=np.zeros((n, 3)),
                            cg_iterations=0, cg_error2=0.0, ritz_min=math.nan)

@@ -6,7 +6,9 @@ where G_i(mu) is the Gaussian-form z-field at i from all other dipoles and image
 (``dipolar.field_z``, plain Ewald or SPME), so alpha_p eps_m E_loc,i = (alpha_p / (4 pi EPS0))
 G_i(mu). G is linear in mu, G = -A mu with A the (symmetric) Hessian of the Gaussian Ewald energy
 (SPME's too: its field interpolates the mesh potential with the spreading weights), so eqn 14 is
-the linear system (1 + c A) mu = mu0, c = alpha_p / (4 pi EPS0) [m^3]. Solved by fixed-point iteration (the paper's
+the linear system (1 + c A) mu = mu0, c = alpha_p / (4 pi EPS0) [m^3]; polydisperse particles
+have their own alpha_i ~ R_i^3, c = diag(c_i) (the fixed point and GMRES need no symmetry).
+Solved by fixed-point iteration (the paper's
 regime: c A is a small perturbation, ~ 1/(8 eps_m r*^3)); if it does not contract it falls back to
 GMRES on the same operator.
 """
@@ -22,7 +24,8 @@ def induce(positions, box, *, mu0, alpha_p, eps_m, params, boundary, tol=1e-10, 
     """Self-consistent z-dipoles of paper eqn 14.
 
     positions (N, 3) [m]; box (3,) [m]; mu0 (N,) bare moments alpha_p E [C m]; alpha_p
-    polarisability [C m^2 / V]; eps_m matrix relative permittivity [1] (enters only through the
+    polarisability [C m^2 / V], one for all or (N,) per particle; eps_m matrix relative
+    permittivity [1] (enters only through the
     definition of E_loc: eps_m E_loc = Gaussian field / (4 pi EPS0)); params dipolar.EwaldParams or
     dipolar.PMEParams (``dipolar.tune``); boundary one of BOUNDARIES; tol relative change of mu
     between iterations (max norm).
@@ -30,8 +33,12 @@ def induce(positions, box, *, mu0, alpha_p, eps_m, params, boundary, tol=1e-10, 
     "converged", "method" ("fixed-point" or "gmres"), "residual" (max |mu - mu0 - c G(mu)| / max|mu0|)}.
     """
     mu0 = np.asarray(mu0, dtype=float)
-    if not (np.isfinite(alpha_p) and alpha_p >= 0):
-        raise ValueError(f"alpha_p must be a non-negative polarisability [C m^2/V], got {alpha_p!r}")
+    alpha_p = np.asarray(alpha_p, dtype=float) if np.ndim(alpha_p) else alpha_p
+    if np.ndim(alpha_p) not in (0, 1) or (np.ndim(alpha_p) == 1 and alpha_p.shape != mu0.shape):
+        raise ValueError(f"alpha_p must be one polarisability or one per particle {mu0.shape}, "
+                         f"got shape {np.shape(alpha_p)}")
+    if not np.all(np.isfinite(alpha_p) & (np.asarray(alpha_p) >= 0)):
+        raise ValueError(f"alpha_p must be non-negative polarisabilities [C m^2/V], got {alpha_p!r}")
     if not (np.isfinite(eps_m) and eps_m > 0):
         raise ValueError(f"eps_m must be a positive relative permittivity, got {eps_m!r}")
     if boundary not in BOUNDARIES:

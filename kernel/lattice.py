@@ -12,8 +12,21 @@ Randomness (eqn 54, in units of sigma): each site moves by exactly ``delta * sig
 random direction, redrawn when it would come closer than ``CONTACT_GAP * sigma`` to an
 already-placed particle (random insertion keeps the same gap).
 
-All random numbers come from ``numpy.random.default_rng(seed)``; the Numba loops only accept or
-reject candidates drawn in Python, so a structure is reproducible from ``seed`` alone.
+Polydispersity (the paper's Section 7, "First"): the radii R_i are log-normal with relative
+standard deviation ``polydispersity`` = std(R)/mean(R), ln R ~ Normal(m, s^2) with
+s^2 = ln(1 + polydispersity^2), scaled per sample so that mean(R_i^3) = (sigma/2)^3 exactly. The
+box and the lattice constant are those of the monodisperse structure of diameter sigma, so the
+volume fraction sum_i (pi/6) d_i^3 / V is eta to rounding, the number density and the lattice
+sites are unchanged, and so is the total dipole sum mu_i ~ sum R_i^3 (the macroscopic
+polarisation at given eta and E). The population median is then (sigma/2) exp(-3 s^2/2). Every
+pair of a polydisperse structure starts at r_ij >= CONTACT_GAP (R_i + R_j) (lattices too: their
+radii are random, so two large neighbours could otherwise start inside the core). ``sigma`` stays
+the nominal diameter: that of the particle of mean volume.
+
+All random numbers come from ``numpy.random.default_rng(seed)`` (the radii from their own stream
+of the same seed, so the positions' draws start as in the monodisperse structure); the Numba
+loops only accept or reject candidates drawn in Python, so a structure is reproducible from
+``seed`` alone.
 """
 from __future__ import annotations
 
@@ -22,9 +35,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
+from scipy.spatial import cKDTree
 
 from .constants import CLOSE_PACKING, GAMMA, LATTICES, RANDOM_ETA_MAX
-from .space import distortion_scale, wrap
+from .space import distortion_scale, minimum_image, wrap
 
 # Basis of the conventional cubic cell in units of the lattice constant.
 BASIS = {
@@ -40,6 +54,12 @@ RANDOM_NN_FACTOR = 0.554
 _MAX_TRIES_PER_PARTICLE = 2000
 _RESTARTS = 5
 _DEFAULT_SIGMA = 200e-9
+_RADII_STREAM = 1      # spawn key of the radii's random stream (the positions use the root)
+
+MAX_POLYDISPERSITY = 0.5
+"""Largest relative standard deviation of the radius accepted (the range of the campaign axis:
+at 0.5 the largest of 1000 radii is about 3 times the mean, and the graded springs span a
+factor of about 50)."""
 
 
 def _check_kind(kind):
@@ -54,7 +74,8 @@ def _check_positive(name, value):
 
 
 CONTACT_GAP = 1.05
-"""Random insertion and delta displacements keep every pair at r >= CONTACT_GAP sigma: the
+"""Random insertion and delta displacements keep every pair at r >= CONTACT_GAP sigma
+(polydisperse: CONTACT_GAP (R_i + R_j)): the
 repulsive core (``kernel.core``, range 1.02 sigma in ``forcefield.build_model``) then exerts no
 force on any starting structure, which stays stress-free at E = 0. (Found when a random N = 128
 start with a pair at 1.013 sigma carried a 4.9 kPa core stress at E = 0.)"""
@@ -108,8 +129,11 @@ class Structure:
         (ell^(-1/3), ell^(-1/3), ell^(2/3)); for random: the inserted positions, scaled the same way).
     bonds : (M, 2) int64 or None. ``make_structure`` leaves it None; ``springs.bond_network``
         builds the network (store it with ``dataclasses.replace`` if wanted).
-    sigma : sphere diameter [m]. eta : volume fraction [1]. ell : c/a distortion [1].
+    sigma : nominal sphere diameter [m] (polydisperse: of the particle of mean volume).
+    eta : volume fraction [1]. ell : c/a distortion [1].
     delta : randomness of eqn 54 [sigma]. seed : int. n_cells : cells per side (None for random).
+    polydispersity : relative standard deviation of the radius [1] (0: monodisperse).
+    radii : (N,) [m] particle radii (sigma / 2 for every particle when not given).
     """
 
     kind: str
@@ -123,6 +147,19 @@ class Structure:
     delta: float
     seed: int
     n_cells: int | None
+    polydispersity: float = 0.0
+    radii: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.radii is None:
+            radii = np.full(self.positions.shape[0], 0.5 * self.sigma)
+            radii.flags.writeable = False
+            object.__setattr__(self, "radii", radii)
+
+    @property
+    def polydisperse(self):
+        """True when the radii are drawn (polydispersity > 0)."""
+        return self.polydispersity > 0.0
 
     @property
     def n(self):
@@ -181,12 +218,15 @@ def _cell_of(p, box, nc):
 
 
 @njit(cache=True)
-def _overlaps(p, placed, head, nxt, nc, box, s2):
-    """True if p is closer than sqrt(s2) (minimum image) to a particle in the cell grid.
+def _overlaps(p, scale_p, placed, scale, head, nxt, nc, box, s2):
+    """True if p is closer than sqrt(s2) (scale_p + scale_j) / 2 (minimum image) to a particle j
+    in the cell grid (scale: diameters in units of sigma, 1 for every particle when
+    monodisperse, where the threshold is then s2 itself, bit for bit).
 
-    Cells are at least sqrt(s2) wide, so the 27 cells around p's hold every particle that can
-    overlap it (with fewer than 3 cells along an axis some are visited twice: the answer is the
-    same). The answer is that of checking every particle, so structures do not depend on it."""
+    Cells are at least as wide as the largest threshold, so the 27 cells around p's hold every
+    particle that can overlap it (with fewer than 3 cells along an axis some are visited twice:
+    the answer is the same). The answer is that of checking every particle, so structures do
+    not depend on it."""
     c0 = np.empty(3, np.int64)
     for a in range(3):
         c0[a] = int(math.floor(p[a] / box[a] * nc[a])) % nc[a]
@@ -203,7 +243,8 @@ def _overlaps(p, placed, head, nxt, nc, box, s2):
                         d = p[a] - placed[j, a]
                         d -= box[a] * np.round(d / box[a])
                         r2 += d * d
-                    if r2 < s2:
+                    q = 0.5 * (scale_p + scale[j])
+                    if r2 < s2 * (q * q):
                         return True
                     j = nxt[j]
     return False
@@ -216,18 +257,21 @@ def _add_to_grid(i, p, head, nxt, nc, box):
     head[c] = i
 
 
-def _grid(n, box, s2):
+def _grid(n, box, s2, scale):
     """Empty cell grid (head (cells,), next (n,), cells per axis (3,)) for overlap checks at
-    distance sqrt(s2): cells at least that wide and about one particle per cell."""
+    distances up to sqrt(s2) max(scale): cells at least that wide and about one particle per
+    cell."""
     box = np.asarray(box, dtype=np.float64)
-    width = max(math.sqrt(s2), (float(np.prod(box)) / max(n, 1)) ** (1.0 / 3.0))
+    width = max(math.sqrt(s2) * float(np.max(scale)),
+                (float(np.prod(box)) / max(n, 1)) ** (1.0 / 3.0))
     nc = np.maximum(1, np.floor(box / width)).astype(np.int64)
     return np.full(int(np.prod(nc)), -1, np.int64), np.full(n, -1, np.int64), nc
 
 
 @njit(cache=True)
-def _insert_random(candidates, placed, n_placed, fails, box, s2, max_fail, head, nxt, nc):
-    """Accept candidates in order while they do not overlap.
+def _insert_random(candidates, placed, scale, n_placed, fails, box, s2, max_fail, head, nxt, nc):
+    """Accept candidates in order while they do not overlap (particle i has diameter
+    scale[i] sigma).
 
     ``fails`` counts consecutive rejections (carried across batches); returns
     (n_placed, fails, failed).
@@ -237,7 +281,7 @@ def _insert_random(candidates, placed, n_placed, fails, box, s2, max_fail, head,
     while n_placed < n_target and used < candidates.shape[0]:
         p = candidates[used]
         used += 1
-        if _overlaps(p, placed, head, nxt, nc, box, s2):
+        if _overlaps(p, scale[n_placed], placed, scale, head, nxt, nc, box, s2):
             fails += 1
             if fails > max_fail:
                 return n_placed, fails, True
@@ -250,7 +294,8 @@ def _insert_random(candidates, placed, n_placed, fails, box, s2, max_fail, head,
 
 
 @njit(cache=True)
-def _displace(sites, directions, step, placed, n_placed, fails, box, s2, max_fail, head, nxt, nc):
+def _displace(sites, directions, step, placed, scale, n_placed, fails, box, s2, max_fail, head,
+              nxt, nc):
     """Move sites[n_placed:] one by one by ``step`` along ``directions``, redrawing on overlap.
 
     A candidate is checked against the particles already moved (indices < i): every pair is then
@@ -265,7 +310,7 @@ def _displace(sites, directions, step, placed, n_placed, fails, box, s2, max_fai
         for a in range(3):
             p[a] = sites[i, a] + step * directions[used, a]
         used += 1
-        if _overlaps(p, placed, head, nxt, nc, box, s2):
+        if _overlaps(p, scale[i], placed, scale, head, nxt, nc, box, s2):
             fails += 1
             if fails > max_fail:
                 return n_placed, fails, True
@@ -292,6 +337,45 @@ def min_distance(positions, box):
     out = np.empty(positions.shape[0])
     _min_distance_rows(positions, box, out)
     return float(math.sqrt(out.min()))
+
+
+def close_pairs(positions, box, r):
+    """Pairs (M, 2) closer than r [m] (minimum image) and their vectors d = x_i - x_j (M, 3) [m]."""
+    x = wrap(positions, box)
+    pairs = cKDTree(x, boxsize=box).query_pairs(r, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros((0, 2), np.int64), np.zeros((0, 3))
+    d = minimum_image(x[pairs[:, 0]] - x[pairs[:, 1]], box)
+    return pairs.astype(np.int64), d
+
+
+def closest_contact(positions, box, radii):
+    """(r_ij / (R_i + R_j), i, j) of the pair closest to contact relative to its contact
+    distance (minimum image), among pairs closer than CONTACT_GAP times theirs; (inf, -1, -1) if
+    there is none. positions (N, 3) [m], box (3,) [m], radii (N,) [m]."""
+    radii = np.asarray(radii, dtype=float)
+    top = np.sort(radii)[-2:].sum()
+    pairs, d = close_pairs(np.asarray(positions, float), np.asarray(box, float),
+                           CONTACT_GAP * top)
+    if len(pairs) == 0:
+        return math.inf, -1, -1
+    ratio = np.sqrt(np.sum(d * d, axis=1)) / (radii[pairs[:, 0]] + radii[pairs[:, 1]])
+    k = int(np.argmin(ratio))
+    return float(ratio[k]), int(pairs[k, 0]), int(pairs[k, 1])
+
+
+def lognormal_radii(n, *, sigma, polydispersity, rng):
+    """(n,) log-normal radii [m] with relative standard deviation ``polydispersity`` [1].
+
+    ln R ~ Normal(m, s^2) with s^2 = ln(1 + polydispersity^2) (then std(R) / mean(R) =
+    polydispersity), drawn from ``rng`` and scaled so that the sample's mean(R^3) is
+    (sigma/2)^3 exactly: n spheres then fill the volume of n spheres of diameter sigma [m], so the
+    box of the monodisperse structure holds them at the same eta. For the population this is
+    m = ln(sigma/2) - 3 s^2 / 2 (E[R^3] = exp(3 m + 9 s^2 / 2)).
+    """
+    s = math.sqrt(math.log1p(polydispersity * polydispersity))
+    raw = np.exp(s * rng.standard_normal(int(n)))
+    return raw * (0.5 * sigma / np.cbrt(np.mean(raw ** 3)))
 
 
 def lattice_min_distance(kind, *, r_p, ell=1.0):
@@ -324,7 +408,7 @@ def lattice_sites(kind, *, n_cells, r_p, ell=1.0):
 
 
 def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles=None, ell=1.0,
-                   delta=0.0, seed=0):
+                   delta=0.0, seed=0, polydispersity=0.0):
     """Build a starting structure.
 
     Parameters
@@ -339,12 +423,15 @@ def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles
         configuration is distorted affinely the same way.
     delta : randomness (eqn 54) [sigma]: every particle ends exactly delta*sigma from its site.
     seed : int seed of ``numpy.random.default_rng``.
+    polydispersity : relative standard deviation of the radius [1], 0 <= p <= MAX_POLYDISPERSITY
+        (log-normal, ``lognormal_radii``; module docstring). 0 (default): every diameter sigma.
 
     Raises
     ------
     ValueError for unknown kinds, non-positive sizes, eta beyond close packing (lattices) or beyond
-    what random insertion reaches (random), overlapping distorted lattices, or a delta whose
-    displacements cannot avoid overlaps.
+    what random insertion reaches (random), overlapping distorted lattices, a delta whose
+    displacements cannot avoid overlaps, a polydispersity out of range, or polydisperse lattice
+    radii that put a pair closer than CONTACT_GAP (R_i + R_j).
     """
     _check_kind(kind)
     _check_positive("eta", eta)
@@ -355,11 +442,24 @@ def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles
         raise ValueError(f"delta must be a finite number >= 0 (units of sigma), got {delta!r}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise ValueError(f"seed must be an integer, got {seed!r}")
+    if not (isinstance(polydispersity, (int, float, np.integer, np.floating))
+            and 0.0 <= polydispersity <= MAX_POLYDISPERSITY):
+        raise ValueError(f"polydispersity (relative standard deviation of the radius) must be a "
+                         f"number in [0, {MAX_POLYDISPERSITY}], got {polydispersity!r}")
     rng = np.random.default_rng(int(seed))
     eta = float(eta)
     sigma = float(sigma)
     ell = float(ell)
     delta = float(delta)
+    polydispersity = float(polydispersity)
+    # the radii have their own stream of the seed: the positions' draws start as without them
+    radii = None
+    if polydispersity > 0.0:
+        n_total = _particle_count(kind, n_cells, n_particles)
+        radii = lognormal_radii(n_total, sigma=sigma, polydispersity=polydispersity,
+                                rng=np.random.default_rng(
+                                    np.random.SeedSequence(int(seed), spawn_key=(_RADII_STREAM,))))
+    sizes = np.ones(1) if radii is None else radii / (0.5 * sigma)   # diameters / sigma
 
     if kind == "random":
         if n_cells is not None:
@@ -374,7 +474,7 @@ def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles
         n = int(n_particles)
         side = (n * particle_volume(sigma) / eta) ** (1.0 / 3.0)
         cube = np.full(3, side)
-        sites0 = _random_insertion(n, cube, sigma, rng)
+        sites0 = _random_insertion(n, cube, sigma, rng, np.broadcast_to(sizes, (n,)))
         scale = distortion_scale(ell)
         sites = sites0 * scale
         box = cube * scale
@@ -405,31 +505,58 @@ def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles
                 f"(closest pair {d_min / sigma:.4f} sigma); lower eta or bring ell closer to 1")
         sites, box = lattice_sites(kind, n_cells=int(n_cells), r_p=r_p, ell=ell)
         n_cells_out = int(n_cells)
+        if radii is not None and delta == 0.0:
+            _check_lattice_radii(kind, sites, box, radii, eta, polydispersity, seed)
 
     if delta > 0.0:
-        positions = _displace_sites(sites, box, sigma, delta, rng)
+        positions = _displace_sites(sites, box, sigma, delta, rng,
+                                    np.broadcast_to(sizes, (sites.shape[0],)))
     else:
         positions = sites.copy()
     positions = wrap(positions, box)
-    for arr in (positions, sites):
+    for arr in (positions, sites) + (() if radii is None else (radii,)):
         arr.flags.writeable = False
     box.flags.writeable = False
     return Structure(kind=kind, positions=positions, box=box, sites=sites, bonds=None,
                      sigma=sigma, eta=eta, ell=ell, delta=delta, seed=int(seed),
-                     n_cells=n_cells_out)
+                     n_cells=n_cells_out, polydispersity=polydispersity, radii=radii)
 
 
-def _random_insertion(n, box, sigma, rng):
-    """Uniform random insertion of n non-overlapping spheres (minimum image) into ``box``."""
+def _particle_count(kind, n_cells, n_particles):
+    """N of a structure request (the radii are drawn before the sites; the sizes are checked
+    again, with their messages, when the sites are built)."""
+    if kind == "random":
+        return int(n_particles) if isinstance(n_particles, (int, np.integer)) else 0
+    if isinstance(n_cells, (int, np.integer)):
+        return GAMMA[kind] * int(n_cells) ** 3
+    if isinstance(n_particles, (int, np.integer)):
+        return int(n_particles)
+    return 0
+
+
+def _check_lattice_radii(kind, sites, box, radii, eta, polydispersity, seed):
+    ratio, i, j = closest_contact(sites, box, radii)
+    if ratio < CONTACT_GAP:
+        raise ValueError(
+            f"{kind} at eta = {eta} with polydispersity = {polydispersity} (seed {seed}) puts "
+            f"particles {i} and {j} (radii {radii[i]:.4g} m, {radii[j]:.4g} m) at "
+            f"{ratio:.4f} times their contact distance, below {CONTACT_GAP}; lower eta or the "
+            f"polydispersity, or add delta (displacements avoid such pairs)")
+
+
+def _random_insertion(n, box, sigma, rng, scale):
+    """Uniform random insertion of n non-overlapping spheres of diameters scale * sigma (minimum
+    image) into ``box``, in index order."""
     placed = np.empty((n, 3))
+    scale = np.ascontiguousarray(scale, dtype=np.float64)
     n_placed = 0
     fails = 0
     max_fail = _MAX_TRIES_PER_PARTICLE
     s2 = (CONTACT_GAP * sigma) ** 2
-    head, nxt, nc = _grid(n, box, s2)
+    head, nxt, nc = _grid(n, box, s2, scale)
     while n_placed < n:
         batch = rng.random((max(64, 2 * (n - n_placed)), 3)) * box
-        n_placed, fails, failed = _insert_random(batch, placed, n_placed, fails, box, s2,
+        n_placed, fails, failed = _insert_random(batch, placed, scale, n_placed, fails, box, s2,
                                                  max_fail, head, nxt, nc)
         if failed:
             raise ValueError(
@@ -443,10 +570,12 @@ def _random_directions(rng, m):
     return v / np.sqrt((v ** 2).sum(axis=1))[:, None]
 
 
-def _displace_sites(sites, box, sigma, delta, rng):
-    """Eqn 54 displacements; a particle that finds no free direction (its neighbours moved towards
-    it) restarts the whole pass with fresh draws, up to ``_RESTARTS`` times, then raises."""
+def _displace_sites(sites, box, sigma, delta, rng, scale):
+    """Eqn 54 displacements (diameters scale * sigma); a particle that finds no free direction
+    (its neighbours moved towards it) restarts the whole pass with fresh draws, up to
+    ``_RESTARTS`` times, then raises."""
     n = sites.shape[0]
+    scale = np.ascontiguousarray(scale, dtype=np.float64)
     step = delta * sigma
     max_fail = _MAX_TRIES_PER_PARTICLE
     s2 = (CONTACT_GAP * sigma) ** 2
@@ -455,11 +584,12 @@ def _displace_sites(sites, box, sigma, delta, rng):
         n_placed = 0
         fails = 0
         failed = False
-        head, nxt, nc = _grid(n, box, s2)
+        head, nxt, nc = _grid(n, box, s2, scale)
         while n_placed < n and not failed:
             directions = _random_directions(rng, max(64, 2 * (n - n_placed)))
-            n_placed, fails, failed = _displace(sites, directions, step, placed, n_placed, fails,
-                                                box, s2, max_fail, head, nxt, nc)
+            n_placed, fails, failed = _displace(sites, directions, step, placed, scale,
+                                                n_placed, fails, box, s2, max_fail, head, nxt,
+                                                nc)
         if not failed:
             return placed
     raise ValueError(

@@ -153,7 +153,8 @@ def warm_start(model: Model):
         res = linear_strain(model)
     except ValueError:
         return None
-    xf = network_response(model.positions0, model.box0, model.bonds, model.rest).relaxation
+    xf = network_response(model.positions0, model.box0, model.bonds, model.rest,
+                          weights=model.bond_weights).relaxation
     u_lin, e_lin, lz0 = res.displacements, res.strain, float(model.box0[2])
     return lambda box: u_lin + (e_lin - (float(box[2]) / lz0 - 1.0)) * xf
 
@@ -192,7 +193,7 @@ def _linear(model, boundaries, displacements):
     if not model.electrostatics:
         return _zero_field(model, boundaries, t0, displacements)
     x0, box = model.positions0, model.box0
-    net = network_response(x0, box, model.bonds, model.rest)
+    net = network_response(x0, box, model.bonds, model.rest, weights=model.bond_weights)
     chi = model.chi
     vy = chi * (net.affine - float(np.sum(net.coupling * net.relaxation)))   # V Y_relaxed [J]
     volume = model.volume
@@ -203,7 +204,7 @@ def _linear(model, boundaries, displacements):
                          f"range: not a force-free expansion point for the linear response")
     # dipolar forces alone: the spring forces of the stress-free start are rounding, and the core
     # exerts none outside its range
-    sp = springs.springs(x0, box, model.bonds, model.rest, chi=chi)
+    sp = springs.springs(x0, box, model.bonds, model.rest, chi=chi, weights=model.bond_weights)
     f_dip = ev.forces - sp.forces
     f_dip = f_dip - f_dip.mean(axis=0)        # a net force is an Ewald artefact
     w_model = -_aniso(ev.W_el)                # dE_dip/d eps at the start [J]

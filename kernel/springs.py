@@ -17,6 +17,13 @@ Energy ``E = sum_b U(r_b)`` [J] with the bond law of ``kernel.spring_laws`` (Hoo
 ``chi (r_b - r0_b)^2 / 2`` by default; FENE and inverse-Langevin chains with the same rest length
 and the same stiffness chi there); forces [N]; virial per ``kernel.efv``. The modulus and chi
 calibration below are those of the harmonic network, which is the small-strain limit of every law.
+
+Graded springs (polydisperse inclusions, the paper's Section 7 "First" (i)): bond b = (i, j) has
+the spring constant chi w_b with ``bond_weights`` w_b = (R_i^2 + R_j^2) / (2 (sigma/2)^2), the
+mean surface of its two particles over that of a particle of the nominal diameter. Every law is
+linear in its spring constant, so a weight multiplies the bond's energy, force and stiffness;
+without weights (None) every w_b is 1 (bit for bit: the loops multiply by 1.0). The calibration
+fixes the weights and scales the one chi, so the network's modulus is still Y~.
 """
 from __future__ import annotations
 
@@ -143,13 +150,44 @@ def bonds_per_particle(bonds, n):
     return np.bincount(np.asarray(bonds).reshape(-1), minlength=n)
 
 
+def bond_weights(structure, bonds):
+    """Spring-constant weights (M,) [1] of the bonds (M, 2) of a polydisperse ``structure``:
+    w_b = (R_i^2 + R_j^2) / (2 (sigma/2)^2); None for a monodisperse one (every w_b = 1).
+
+    Why the mean surface: the chains anchored on a particle are proportional to its surface,
+    and the strands of a bond are those of both of its particles acting in parallel, so their
+    stiffnesses add. The product or geometric mean R_i R_j would let a bond vanish with its
+    smaller particle, leaving small inclusions nearly free although they are embedded in the
+    matrix; the mean surface keeps every bond at least half as stiff as its larger particle's
+    surface makes it.
+    """
+    if not structure.polydisperse:
+        return None
+    r2 = np.asarray(structure.radii, dtype=float) ** 2
+    bonds = np.asarray(bonds, dtype=np.int64)
+    return (r2[bonds[:, 0]] + r2[bonds[:, 1]]) / (2.0 * (0.5 * structure.sigma) ** 2)
+
+
+def _weights(weights, m):
+    """Per-bond weights as a contiguous (m,) array (ones for None)."""
+    if weights is None:
+        return np.ones(m)
+    w = np.ascontiguousarray(weights, dtype=np.float64)
+    if w.shape != (m,) or not np.all(np.isfinite(w) & (w > 0)):
+        raise ValueError(f"bond weights must be {m} finite numbers > 0 (one per bond), got "
+                         f"shape {w.shape}")
+    return w
+
+
 # ----------------------------------------------------------------------------------------------
 # Energy, forces, virial
 
 @njit(cache=True)
-def _springs_kernel(positions, box, bonds, rest, code, chi, max_extension, forces, virial, e_bond):
-    """System loop over bonds for the law ``code`` (``spring_laws``). Returns (energy [J], -1),
-    or (nan, m) as soon as bond m is at or beyond its maximum extension (fene, langevin)."""
+def _springs_kernel(positions, box, bonds, rest, weights, code, chi, max_extension, forces,
+                    virial, e_bond):
+    """System loop over bonds for the law ``code`` (``spring_laws``), bond m with the spring
+    constant chi weights[m]. Returns (energy [J], -1), or (nan, m) as soon as bond m is at or
+    beyond its maximum extension (fene, langevin)."""
     # Serial on purpose: bonds scatter into two rows each; serial accumulation keeps the result
     # bit-identical whatever the number of threads (SPEC rule), and the loop is cheap (M ~ 7 N).
     for a in range(3):
@@ -172,7 +210,7 @@ def _springs_kernel(positions, box, bonds, rest, code, chi, max_extension, force
         r = math.sqrt(r2)
         if code != HOOKEAN and r >= max_extension * rest[m]:
             return math.nan, m
-        e, dudr = bond_pair(code, r, rest[m], chi, max_extension, c0, c1)
+        e, dudr = bond_pair(code, r, rest[m], chi * weights[m], max_extension, c0, c1)
         e_bond[m] = e
         # Force on i from j: -U'(r) r_ij / r (Hookean: -chi (r - r0) r_ij / r).
         g = -dudr / r
@@ -211,7 +249,8 @@ def _overstretched(m, positions, box, bonds, rest, law, max_extension):
                              max_length=max_extension * float(rest[m]), law=law)
 
 
-def springs(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_LAW, max_extension=None):
+def springs(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_LAW, max_extension=None,
+            weights=None):
     """Spring network energy ``E = sum_b U(r_b)`` with the bond law ``law`` (``spring_laws``).
 
     ``hookean`` (default): ``U = chi (r - r0)^2 / 2`` (paper eqn 44 with rest lengths r0_b);
@@ -225,6 +264,8 @@ def springs(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_LAW, max_ext
     law : one of ``spring_laws.SPRING_LAWS``.
     max_extension : contour length / rest length [1] for fene and langevin (default
         ``spring_laws.DEFAULT_MAX_EXTENSION``); must be None (or inf) for hookean.
+    weights : (M,) [1] bond b has the spring constant chi weights[b] (``bond_weights``); None:
+        every bond chi.
 
     Returns
     -------
@@ -242,15 +283,15 @@ def springs(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_LAW, max_ext
     forces = np.empty_like(positions)
     virial = np.empty((3, 3))
     e_bond = np.empty(bonds.shape[0])
-    energy, bad = _springs_kernel(positions, box, bonds, rest, code, float(chi), lam, forces,
-                                  virial, e_bond)
+    energy, bad = _springs_kernel(positions, box, bonds, rest, _weights(weights, len(rest)),
+                                  code, float(chi), lam, forces, virial, e_bond)
     if bad >= 0:
         raise _overstretched(bad, positions, box, bonds, rest, law, lam)
     return EFV(float(energy), forces, virial)
 
 
 @njit(cache=True)
-def _max_stiffness_kernel(positions, box, bonds, rest, code, chi, max_extension):
+def _max_stiffness_kernel(positions, box, bonds, rest, weights, code, chi, max_extension):
     c0, c1 = law_constants(code, max_extension)
     k_max = 0.0
     for m in range(bonds.shape[0]):
@@ -263,8 +304,8 @@ def _max_stiffness_kernel(positions, box, bonds, rest, code, chi, max_extension)
         r = math.sqrt(r2)
         if code != HOOKEAN and r >= max_extension * rest[m]:
             return math.inf
-        k = bond_stiffness(code, r, rest[m], chi, max_extension, c0, c1)
-        _, dudr = bond_pair(code, r, rest[m], chi, max_extension, c0, c1)
+        k = bond_stiffness(code, r, rest[m], chi * weights[m], max_extension, c0, c1)
+        _, dudr = bond_pair(code, r, rest[m], chi * weights[m], max_extension, c0, c1)
         k = max(abs(k), abs(dudr) / r)
         if k > k_max:
             k_max = k
@@ -272,16 +313,18 @@ def _max_stiffness_kernel(positions, box, bonds, rest, code, chi, max_extension)
 
 
 def max_bond_stiffness(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_LAW,
-                       max_extension=None):
+                       max_extension=None, weights=None):
     """Largest stiffness of any bond at this configuration [N/m]: max over bonds of
     max(|U''(r)|, |U'(r)| / r), the along-bond and transverse eigenvalues of the bond's 3x3
-    Hessian block (the spring part of an MD time-step bound). chi for an unstressed network;
-    inf when a fene/langevin bond is at or beyond its contour length. Arguments as ``springs``.
+    Hessian block (the spring part of an MD time-step bound). chi (chi max(weights)) for an
+    unstressed network; inf when a fene/langevin bond is at or beyond its contour length.
+    Arguments as ``springs``.
     """
     code = law_code(law)
     lam = resolve_max_extension(law, max_extension)
     positions, box, bonds, rest = _check_network(positions, box, bonds, rest)
-    return float(_max_stiffness_kernel(positions, box, bonds, rest, code, float(chi), lam))
+    return float(_max_stiffness_kernel(positions, box, bonds, rest,
+                                       _weights(weights, len(rest)), code, float(chi), lam))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -304,8 +347,9 @@ def uniaxial_box(box, strain):
     return np.asarray(box, dtype=float) * np.array([lam ** -0.5, lam ** -0.5, lam])
 
 
-def affine_modulus(positions, box, bonds, rest, *, chi):
-    """Constant-volume uniaxial modulus [Pa] of the network under affine deformation.
+def affine_modulus(positions, box, bonds, rest, *, chi, weights=None):
+    """Constant-volume uniaxial modulus [Pa] of the network under affine deformation (bond b
+    with the spring constant chi weights[b]; None: chi).
 
     Second derivative of the spring energy per volume under L_z -> (1+eps) L_z,
     L_x,y -> L / sqrt(1+eps), at eps = 0 (eqns 36-38: energy per volume = Y eps^2 / 2):
@@ -325,16 +369,19 @@ def affine_modulus(positions, box, bonds, rest, *, chi):
     s2 = 2.0 * (x2 + z2)
     r1 = s1 / (2.0 * r)
     r2 = s2 / (2.0 * r) - s1 ** 2 / (4.0 * r ** 3)
-    return float(chi * np.sum(r1 ** 2 + (r - rest) * r2) / np.prod(box))
+    terms = r1 ** 2 + (r - rest) * r2
+    if weights is not None:
+        terms = _weights(weights, len(rest)) * terms
+    return float(chi * np.sum(terms) / np.prod(box))
 
 
 def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxiter=20000,
-                   law=DEFAULT_SPRING_LAW, max_extension=None):
+                   law=DEFAULT_SPRING_LAW, max_extension=None, weights=None):
     """Spring energy [J] minimised over positions at the uniaxially strained box.
 
     The start is the affine image of ``positions``; L-BFGS (scipy) with the analytic gradient in
-    scaled units (lengths / median rest length, energy / (chi l0^2)). ``law``, ``max_extension``
-    as ``springs`` (every law is scale-free in these units). Returns (energy, result).
+    scaled units (lengths / median rest length, energy / (chi l0^2)). ``law``, ``max_extension``,
+    ``weights`` as ``springs`` (every law is scale-free in these units). Returns (energy, result).
     """
     code = law_code(law)
     lam = resolve_max_extension(law, max_extension)
@@ -350,10 +397,11 @@ def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxi
     forces = np.empty((n, 3))
     virial = np.empty((3, 3))
     e_bond = np.empty(bonds.shape[0])
+    w = _weights(weights, len(r0))
 
     def fun(x):
-        e, bad = _springs_kernel(x.reshape(n, 3), b, bonds, r0, code, 1.0, lam, forces, virial,
-                                 e_bond)
+        e, bad = _springs_kernel(x.reshape(n, 3), b, bonds, r0, w, code, 1.0, lam, forces,
+                                 virial, e_bond)
         if bad >= 0:
             raise _overstretched(bad, x.reshape(n, 3) * l0, new_box, bonds, rest, law, lam)
         return e, -forces.reshape(-1).copy()
@@ -380,7 +428,7 @@ def pair_stiffness_matrix(pairs, blocks, n):
                              shape=(3 * n, 3 * n))
 
 
-def linear_response_modulus(positions, box, bonds, rest, *, chi):
+def linear_response_modulus(positions, box, bonds, rest, *, chi, weights=None):
     """Relaxed constant-volume uniaxial modulus [Pa] in the strict small-strain limit.
 
     Harmonic expansion of the spring energy around ``positions`` in the particle displacements u
@@ -390,13 +438,14 @@ def linear_response_modulus(positions, box, bonds, rest, *, chi):
     a + p; minimising over u gives ``Y = (a + p - f.K^+.f) / V`` (K^+ on the complement of the
     translations). Much faster than the L-BFGS relaxation for large N,
     and the same limit (tested against each other). Valid around a force-free configuration.
-    The solve is ``harmonic.network_response``'s (shared with ``kernel.linear``).
+    The solve is ``harmonic.network_response``'s (shared with ``kernel.linear``); ``weights``
+    as ``springs``.
     """
-    return chi * network_response(positions, box, bonds, rest).modulus_per_chi
+    return chi * network_response(positions, box, bonds, rest, weights=weights).modulus_per_chi
 
 
 def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3, law=DEFAULT_SPRING_LAW,
-                    max_extension=None):
+                    max_extension=None, weights=None):
     """Constant-volume uniaxial modulus [Pa] with internal relaxation (small-strain limit).
 
     Second difference of the relaxed energy: ``Y = (E(+eps) + E(-eps) - 2 E(0)) / (V eps^2)``
@@ -410,7 +459,7 @@ def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3, law=DEFAUL
     e = {}
     for s in (-strain, 0.0, strain):
         energy, res = relaxed_energy(positions, box, bonds, rest, chi=chi, strain=s, law=law,
-                                     max_extension=max_extension)
+                                     max_extension=max_extension, weights=weights)
         if not res.success and "ABNORMAL" not in str(res.message):
             raise RuntimeError(f"relaxation at strain {s} did not converge: {res.message}")
         e[s] = energy
@@ -420,14 +469,16 @@ def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3, law=DEFAUL
 RELAX_METHODS = ("linear", "lbfgs")
 
 
-def network_modulus(positions, box, bonds, rest, *, chi, relax, strain=1e-3, method="linear"):
+def network_modulus(positions, box, bonds, rest, *, chi, relax, strain=1e-3, method="linear",
+                    weights=None):
     """Constant-volume uniaxial modulus Y_MD [Pa] of the spring network (eqns 37-38, eps -> 0).
 
     ``relax=False``: closed form for affine deformation (exact for SC/BCC/FCC, also distorted).
-    ``relax=True``: with internal relaxation (needed for random and delta-displaced networks,
-    which are not Bravais lattices): ``method="linear"`` (default) the exact small-strain limit by
-    a sparse linear solve (``linear_response_modulus``), ``method="lbfgs"`` positions minimised
-    at +-strain and the second difference of the energy (``relaxed_modulus``). chi [N/m].
+    ``relax=True``: with internal relaxation (needed for random, delta-displaced and graded
+    networks, which are not Bravais lattices of equal bonds): ``method="linear"`` (default) the
+    exact small-strain limit by a sparse linear solve (``linear_response_modulus``),
+    ``method="lbfgs"`` positions minimised at +-strain and the second difference of the energy
+    (``relaxed_modulus``). chi [N/m]; weights (M,) [1] as ``springs``.
     """
     if method not in RELAX_METHODS:
         raise ValueError(f"unknown method {method!r}: allowed are {', '.join(RELAX_METHODS)}")
@@ -435,24 +486,27 @@ def network_modulus(positions, box, bonds, rest, *, chi, relax, strain=1e-3, met
         raise ValueError(f"strain must be in (0, 0.1), got {strain!r}")
     if relax:
         if method == "lbfgs":
-            return relaxed_modulus(positions, box, bonds, rest, chi=chi, strain=strain)
-        return linear_response_modulus(positions, box, bonds, rest, chi=chi)
-    return affine_modulus(positions, box, bonds, rest, chi=chi)
+            return relaxed_modulus(positions, box, bonds, rest, chi=chi, strain=strain,
+                                   weights=weights)
+        return linear_response_modulus(positions, box, bonds, rest, chi=chi, weights=weights)
+    return affine_modulus(positions, box, bonds, rest, chi=chi, weights=weights)
 
 
 def needs_relaxation(structure):
-    """True unless the structure is an undisplaced (possibly distorted) Bravais lattice."""
-    return structure.kind == "random" or structure.delta > 0.0
+    """True unless the structure is an undisplaced (possibly distorted) Bravais lattice of equal
+    particles (graded springs make the affine deformation unbalanced)."""
+    return structure.kind == "random" or structure.delta > 0.0 or structure.polydisperse
 
 
 def calibrate_chi(structure, bonds, rest, *, Y_target=None, Y=None, method="linear",
-                  strain=1e-3):
+                  strain=1e-3, weights=None):
     """Spring constant chi [N/m] for which the network modulus Y_MD equals ``Y_target`` [Pa].
 
     Y_MD is linear in chi, so one measurement at chi = 1 N/m suffices. Default target (``Y_target``
     None): the composite modulus Y~ of eqn 31 for the host modulus ``Y`` [Pa] and structure.eta.
     Lattices without delta use the closed form, others the relaxed modulus (``method``, see
-    ``network_modulus``). Returns (chi [N/m], Y_MD [Pa] at that chi).
+    ``network_modulus``). ``weights`` (M,) [1]: the bond grading (``bond_weights``), held fixed:
+    bond b gets chi weights[b]. Returns (chi [N/m], Y_MD [Pa] at that chi).
     """
     if Y_target is None:
         if Y is None:
@@ -462,7 +516,8 @@ def calibrate_chi(structure, bonds, rest, *, Y_target=None, Y=None, method="line
     if not Y_target > 0:
         raise ValueError(f"Y_target must be > 0 Pa, got {Y_target!r}")
     y1 = network_modulus(structure.positions, structure.box, bonds, rest, chi=1.0,
-                         relax=needs_relaxation(structure), strain=strain, method=method)
+                         relax=needs_relaxation(structure), strain=strain, method=method,
+                         weights=weights)
     if not y1 > 0:
         raise RuntimeError(f"network has no uniaxial stiffness (Y_MD per unit chi = {y1})")
     chi = Y_target / y1

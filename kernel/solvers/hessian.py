@@ -1,7 +1,9 @@
 """A sparse approximation of the energy Hessian, the metric of the Newton relaxation (``newton``).
 
-H ~ K_springs + K_core + K_dipoles,near: the spring network (any ``spring_laws`` law) and the
-repulsive core exactly (their pair Hessians U'' n n^T + (U'/r)(I - n n^T), tension terms included), and the dipole-dipole
+H ~ K_springs + K_core + K_dipoles,near: the spring network (any ``spring_laws`` law, graded
+springs with their weights) and the repulsive core exactly (their pair Hessians
+U'' n n^T + (U'/r)(I - n n^T), tension terms included; polydisperse pairs at their own contact
+distance R_i + R_j), and the dipole-dipole
 interaction of the pairs closer than ``r_near`` as the bare pair U = A (1 - 3 cos^2 theta) / r^3,
 A = prefactor mu_i mu_j (z-dipoles). What is left out, the far dipolar field and its Ewald and
 boundary parts, has curvatures of order prefactor mu^2 / r^5 at r >= r_near: at the paper's
@@ -11,9 +13,9 @@ that factor or better per step.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from kernel import core
+from kernel.lattice import close_pairs
 from kernel.spring_laws import pair_energy_force
 from kernel.springs import pair_stiffness_matrix
 from kernel.space import minimum_image, wrap
@@ -22,16 +24,6 @@ __all__ = ["approximate_hessian", "close_pairs", "R_NEAR"]
 
 R_NEAR = 3.0
 """Range [sigma] of the dipolar pairs in the approximate Hessian."""
-
-
-def close_pairs(positions, box, r):
-    """Pairs (M,2) closer than r [m] (minimum image) and their vectors d = x_i - x_j (M,3)."""
-    x = wrap(positions, box)
-    pairs = cKDTree(x, boxsize=box).query_pairs(r, output_type="ndarray")
-    if len(pairs) == 0:
-        return np.zeros((0, 2), np.int64), np.zeros((0, 3))
-    d = minimum_image(x[pairs[:, 0]] - x[pairs[:, 1]], box)
-    return pairs.astype(np.int64), d
 
 
 def _central_blocks(d, u2, u1_over_r):
@@ -73,15 +65,18 @@ def approximate_hessian(model, positions, box):
         _, tension, stiffness = pair_energy_force(r, model.rest, chi=model.chi,
                                                   law=model.spring_law,
                                                   max_extension=model.max_extension)
+    if model.bond_weights is not None:     # every law is linear in its spring constant
+        stiffness, tension = stiffness * model.bond_weights, tension * model.bond_weights
     H = pair_stiffness_matrix(bonds, _central_blocks(d, stiffness, tension / r), n)
     pairs, dp = close_pairs(x, box, max(R_NEAR * model.sigma, model.core.r_cut))
     if len(pairs):
         rp = np.sqrt(np.sum(dp * dp, axis=1))
-        inner = rp < model.core.r_cut
+        inner = rp < model.core.pair_r_cut(pairs)
         if np.any(inner):
             rc = rp[inner]
-            k = core.contact_stiffness(rc, params=model.core)
-            f = core.pair_force(rc, params=model.core)          # -U'
+            contact = None if model.core.radii is None else model.core.contact(pairs[inner])
+            k = core.contact_stiffness(rc, params=model.core, contact=contact)
+            f = core.pair_force(rc, params=model.core, contact=contact)          # -U'
             H = H + pair_stiffness_matrix(pairs[inner], _central_blocks(dp[inner], k, -f / rc), n)
         if model.electrostatics:
             a = model.prefactor * model.mu[pairs[:, 0]] * model.mu[pairs[:, 1]]

@@ -28,7 +28,7 @@ import dataclasses
 
 import numpy as np
 
-from kernel import lattice
+from kernel import core
 from kernel.space import stretched_box, wrap
 
 from .path import factor_limits, start_arrays, start_positions, stretch
@@ -84,6 +84,6 @@ def lateral_limits(model, lam, r):
     def ok(x):
         f = lateral_factors(r * x) * stretch(lam)
         b = model.box0 * f
-        return lattice.min_distance(wrap(model.positions0 * f, b), b) > model.core.r_cut
+        return core.outside_range(wrap(model.positions0 * f, b), b, params=model.core)
     lo, hi = factor_limits(ok)
     return r * lo, r * hi

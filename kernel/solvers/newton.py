@@ -79,17 +79,19 @@ def _pcg(A, b, M, rtol, maxiter):
     return x, True
 
 
-def gap_scale(x, dx, box, sigma, reach, floor=np.inf):
+def gap_scale(x, dx, box, sigma, reach, floor=np.inf, radii=None):
     """Largest s in (0, 1] (halving) for which no close pair's gap r - sigma shrinks below half
-    of min(its value, floor [m])."""
+    of min(its value, floor [m]); with ``radii`` (N,) [m] the gap is r - (R_i + R_j) (pairs
+    searched within sigma + reach)."""
     pairs, d = close_pairs(x, box, sigma + reach)
     if len(pairs) == 0:
         return 1.0
-    gap = np.sqrt(np.sum(d * d, axis=1)) - sigma
+    contact = sigma if radii is None else radii[pairs[:, 0]] + radii[pairs[:, 1]]
+    gap = np.sqrt(np.sum(d * d, axis=1)) - contact
     ddx = dx[pairs[:, 0]] - dx[pairs[:, 1]]
     s = 1.0
     for _ in range(40):
-        new = np.sqrt(np.sum((d + s * ddx) ** 2, axis=1)) - sigma
+        new = np.sqrt(np.sum((d + s * ddx) ** 2, axis=1)) - contact
         if np.all(new >= 0.5 * np.minimum(gap, floor)):
             return s
         s *= 0.5
@@ -141,7 +143,8 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=200, shift_fn=N
         dx -= dx.mean(axis=0)
         big = float(np.sqrt(np.max(np.sum(dx * dx, axis=1))))
         s = min(1.0, max_step / big) if big > 0 else 1.0
-        s *= gap_scale(x, s * dx, box, sigma, 2.0 * s * big + model.core.r_cut - sigma)
+        s *= gap_scale(x, s * dx, box, sigma, 2.0 * s * big + model.core.r_cut - sigma,
+                       radii=model.core.radii)
         slope = float(np.sum(f * dx))
         for _ in range(30):
             xn = shift_fn(x + s * dx)

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from kernel import lattice
+from kernel import core
 from kernel.space import stretched_box, wrap
 
 from .result import StrainResult
@@ -56,7 +56,7 @@ def contact_limits(model):
     """lam range in which the affinely stretched start keeps every pair outside the core skin."""
     def ok(lam):
         b = stretched_box(model.box0, lam)
-        return lattice.min_distance(wrap(model.positions0 * stretch(lam), b), b) > model.core.r_cut
+        return core.outside_range(wrap(model.positions0 * stretch(lam), b), b, params=model.core)
     return factor_limits(ok)
 
 

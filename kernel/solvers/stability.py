@@ -5,7 +5,11 @@ curvature of the energy at a balance point (is it a minimum or a saddle?).
   + 2 (24 prefactor mu^2 / r_min^5)/m (head-to-tail curvature at the closest pair; factor 2:
   reduced mass) + 2 k_core(r_min)/m if a pair is inside the core skin (factor 2 in the spring
   part: Gershgorin bound of the network Hessian). Safe: omega_max dt <= SAFE_OMEGA_DT = 0.5
-  (about 13 steps per shortest period).
+  (about 13 steps per shortest period). Polydisperse particles (masses m_i, graded springs
+  k_b = w_b k): the Gershgorin bound of the mass-weighted Hessian M^-1/2 H M^-1/2,
+  max_i sum_{b at i} k_b (1/m_i + 1/sqrt(m_i m_j)); the dipoles 2 x 24 prefactor
+  max(mu) max(mu/m) / r_min^5 (mu_i mu_j (1/m_i + 1/m_j) <= 2 max(mu) max(mu/m)); the core
+  max over pairs in range of k_core(h_ij) (1/m_i + 1/m_j).
 - ``lattice_lowest_curvature``: exact on a perfect Bravais lattice from 3 force calls (Bloch
   blocks of the block-circulant Hessian);
 - ``lowest_curvature``: Lanczos (scipy eigsh) on finite-difference Hessian-vector products
@@ -20,6 +24,8 @@ import numpy as np
 from kernel import core, lattice, springs
 from kernel.forcefield import Model
 
+from .hessian import close_pairs
+
 __all__ = ["SAFE_OMEGA_DT", "stiffest_frequency", "safe_time_step", "lowest_curvature",
            "lattice_lowest_curvature"]
 
@@ -31,17 +37,45 @@ of the fastest mode around 3 %)."""
 def stiffest_frequency(model: Model, positions, box) -> tuple[float, dict]:
     """Upper bound omega_max [rad/s] of the fastest mode at this configuration, and its parts."""
     m = model.mass
-    nb = springs.bonds_per_particle(model.bonds, model.n)
     k_bond = model.chi if model.spring_law == "hookean" else springs.max_bond_stiffness(
         positions, box, model.bonds, model.rest, chi=model.chi, law=model.spring_law,
         max_extension=model.max_extension)      # nonlinear laws stiffen with extension
-    w2 = {"springs": 2.0 * k_bond * float(nb.max()) / m, "dipoles": 0.0, "core": 0.0}
     r_min = lattice.min_distance(positions, box) if model.n > 1 else math.inf
+    if model.radii is not None:
+        return _polydisperse_frequency(model, positions, box, k_bond, r_min)
+    nb = springs.bonds_per_particle(model.bonds, model.n)
+    w2 = {"springs": 2.0 * k_bond * float(nb.max()) / m, "dipoles": 0.0, "core": 0.0}
     if model.electrostatics:
         mu2 = float(np.max(model.mu ** 2))
         w2["dipoles"] = 2.0 * 24.0 * model.prefactor * mu2 / r_min ** 5 / m
     if r_min < model.core.r_cut:
         w2["core"] = 2.0 * float(core.contact_stiffness(r_min, params=model.core)) / m
+    omega = math.sqrt(sum(w2.values()))
+    return omega, {k: math.sqrt(v) for k, v in w2.items()} | {"r_min": r_min}
+
+
+def _polydisperse_frequency(model, positions, box, k_bond, r_min):
+    """``stiffest_frequency`` for per-particle masses, graded springs and contact distances
+    (module docstring). k_bond: the largest bond stiffness per unit weight [N/m]."""
+    m = np.broadcast_to(np.asarray(model.mass, float), (model.n,))
+    i, j = model.bonds[:, 0], model.bonds[:, 1]
+    w = np.ones(len(i)) if model.bond_weights is None else model.bond_weights
+    cross = k_bond * w / np.sqrt(m[i] * m[j])
+    rows = (np.bincount(i, k_bond * w / m[i] + cross, model.n)
+            + np.bincount(j, k_bond * w / m[j] + cross, model.n))
+    w2 = {"springs": float(rows.max()), "dipoles": 0.0, "core": 0.0}
+    if model.electrostatics:
+        mu = np.abs(model.mu)
+        w2["dipoles"] = (2.0 * 24.0 * model.prefactor * float(mu.max()) * float(np.max(mu / m))
+                         / r_min ** 5)
+    pairs, d = close_pairs(positions, box, model.core.r_cut)
+    if len(pairs):
+        r = np.sqrt(np.sum(d * d, axis=1))
+        inside = r < model.core.pair_r_cut(pairs)
+        if np.any(inside):
+            p = pairs[inside]
+            k = core.contact_stiffness(r[inside], params=model.core, contact=model.core.contact(p))
+            w2["core"] = float(np.max(k * (1.0 / m[p[:, 0]] + 1.0 / m[p[:, 1]])))
     omega = math.sqrt(sum(w2.values()))
     return omega, {k: math.sqrt(v) for k, v in w2.items()} | {"r_min": r_min}
 
@@ -108,10 +142,11 @@ def _lattice_grid(x, box):
     return grid, sizes
 
 
-def lattice_lowest_curvature(ffn, x, f0, box, *, sigma):
+def lattice_lowest_curvature(ffn, x, f0, box, *, sigma, radii=None):
     """Lowest eigenvalue [N/m] and unit eigenvector (3N,) of the energy Hessian of a perfect
     Bravais lattice (SC, BCC, FCC, also stretched), translations excluded, from 3 force calls;
-    None if ``x`` is not such a lattice.
+    None if ``x`` is not such a lattice, or if ``radii`` (N,) [m] are given and not all equal
+    (particles of different sizes on the sites: not translation invariant).
 
     Every site is equivalent, so the Hessian is block-circulant: H_ij = Phi(R_j - R_i). One
     particle displaced by h = 1e-4 sigma along x, y, z gives Phi(R) for every R (forward
@@ -120,6 +155,8 @@ def lattice_lowest_curvature(ffn, x, f0, box, *, sigma):
     of the box (one FFT over the site grid). k = 0 (the translations) is left out; the mode is
     u_j = Re(e exp(i k.R_j)) of the lowest block eigenvector e.
     """
+    if radii is not None and np.ptp(np.asarray(radii, float)) > 0.0:
+        return None
     lat = _lattice_grid(x, box)
     if lat is None:
         return None
