@@ -38,6 +38,10 @@ DEFAULT_MAX_EXTENSION = 4.0
 """Contour length over rest length of fene/langevin bonds, L_c / r0 = sqrt(n) with n = 16 Kuhn
 segments [1] (derivation in ``kernel.spring_laws``)."""
 
+MAX_POLYDISPERSITY = 0.5
+"""Largest relative standard deviation of the particle radius (``kernel.lattice``, log-normal):
+at 0.5 the largest of 1000 radii is about 3.2 sigma/2 and the smallest about 0.16 sigma/2."""
+
 RELAXATIONS = ("tetragonal", "orthorhombic")
 """Which box lengths a strain solve relaxes at constant volume: L_x = L_y (the paper's), or all
 three (``kernel.solvers.orthorhombic``; quasi-static only)."""

@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
 
-from .constants import CLOSE_PACKING, GAMMA, LATTICES, RANDOM_ETA_MAX
+from .constants import CLOSE_PACKING, GAMMA, LATTICES, MAX_POLYDISPERSITY, RANDOM_ETA_MAX
 from .space import distortion_scale, minimum_image, wrap
 
 # Basis of the conventional cubic cell in units of the lattice constant.
@@ -56,10 +56,6 @@ _RESTARTS = 5
 _DEFAULT_SIGMA = 200e-9
 _RADII_STREAM = 1      # spawn key of the radii's random stream (the positions use the root)
 
-MAX_POLYDISPERSITY = 0.5
-"""Largest relative standard deviation of the radius accepted (the range of the campaign axis:
-at 0.5 the largest of 1000 radii is about 3 times the mean, and the graded springs span a
-factor of about 50)."""
 
 
 def _check_kind(kind):

@@ -53,7 +53,7 @@ import numpy as np
 import yaml
 
 from kernel.constants import (BOUNDARIES, DEFAULT_BOUNDARY, DEFAULT_MAX_EXTENSION, LATTICES,
-                              RELAXATIONS, SPRING_LAWS)
+                              MAX_POLYDISPERSITY, RELAXATIONS, SPRING_LAWS)
 
 from . import safe_yaml
 from .campaign_checks import (ETA_MAX, ETA_MAX_TEXT, MAX_STEPS_PER_CYCLE,  # noqa: F401
@@ -207,6 +207,14 @@ PARAMS: dict[str, ParamSpec] = _specs(
               f"null: {DEFAULT_MAX_EXTENSION:g} (16 Kuhn segments: Gaussian statistics hold to a "
               "third of the contour length, the paper's 30-40 % strain; docs/physics.md)",
               scenes=("strain", "trajectory", "linear"), keyed_at_default=False),
+    ParamSpec("polydispersity", 0.0, _number(ge=0, le=MAX_POLYDISPERSITY,
+                                             why="the log-normal radii then span more than a "
+                                                 "factor of 20"), "1",
+              "relative standard deviation of the particle radius (log-normal)",
+              "docs/physics.md: 0, the paper's equal spheres; mean R^3 = (sigma/2)^3 keeps eta "
+              "and the box, springs graded by the mean surface (its Section 7)",
+              scenes=("energy", "strain", "trajectory", "convergence", "linear"),
+              keyed_at_default=False),
     # per-task budget: a task that reaches it ends not-converged/failed with the reason
     ParamSpec("max_force_evals", 1_000_000, _integer(ge=1), "1",
               "largest number of force evaluations of one task",

@@ -90,15 +90,17 @@ def structure(params: dict):
             else {"n_cells": int(params["n_cells"])})
     return lattice.make_structure(kind, eta=params["eta"], sigma=params["sigma"],
                                   ell=params["ell"], delta=params["delta"],
-                                  seed=int(params["seed"]), **size)
+                                  seed=int(params["seed"]),
+                                  polydispersity=params.get("polydispersity", 0.0), **size)
 
 
-def dipoles_of(params: dict, n: int):
-    """(mu (n,) [C m], prefactor [m/F]): the induced z-dipoles of eqn 15 (slab host)."""
+def dipoles_of(params: dict, s):
+    """(mu (N,) [C m], prefactor [m/F]): the induced z-dipoles of eqn 15 (slab host) of the
+    structure ``s`` (per particle from its radius when polydisperse)."""
     from kernel import dipoles
-    mu0 = dipoles.dipole_moment(params["E"], sigma=params["sigma"], eps_p=params["eps_p"],
-                                eps_m=params["eps_m"])
-    return np.full(n, float(mu0)), float(dipoles.prefactor(params["eps_m"]))
+    mu, _ = dipoles.structure_dipoles(s, E=params["E"], eps_p=params["eps_p"],
+                                      eps_m=params["eps_m"])
+    return mu, float(dipoles.prefactor(params["eps_m"]))
 
 
 def _no_dipoles(params: dict) -> str:
@@ -138,7 +140,7 @@ def energy(params: dict) -> dict:
     from kernel import dipolar
     s = structure(params)
     n = len(s.positions)
-    mu, pref = dipoles_of(params, n)
+    mu, pref = dipoles_of(params, s)
     if not np.any(mu):
         zero = {"U_el": 0.0, "P_z": 0.0, "P_xy": 0.0, "mu": 0.0, "force_rms_error": 0.0,
                 "n_force_evals": 0.0}
@@ -163,8 +165,8 @@ def energy(params: dict) -> dict:
 def _induce(params, s, mu0, ep):
     """Self-consistent dipoles of eqn 14 (kernel.induction); returns (mu, message)."""
     from kernel import dipoles, induction
-    alpha_p = dipoles.polarisability(sigma=params["sigma"], eps_p=params["eps_p"],
-                                     eps_m=params["eps_m"])
+    _, alpha_p = dipoles.structure_dipoles(s, E=params["E"], eps_p=params["eps_p"],
+                                           eps_m=params["eps_m"])
     mu, info = induction.induce(s.positions, s.box, mu0=mu0, alpha_p=alpha_p,
                                 eps_m=params["eps_m"], params=ep, boundary=params["boundary"],
                                 tol=1e-10)
@@ -197,7 +199,7 @@ def convergence(params: dict) -> dict:
     from kernel import dipolar
     s = structure(params)
     n = len(s.positions)
-    mu, pref = dipoles_of(params, n)
+    mu, pref = dipoles_of(params, s)
     if not np.any(mu):
         raise ValueError(f"the convergence scene needs E > 0 and eps_p != eps_m "
                          f"({_no_dipoles(params)})")
