@@ -259,7 +259,8 @@ class EwaldTuner:
             self._params = dipolar.tune(box, self.model.n, self.model.mu_rms,
                                         accuracy=self.model.accuracy,
                                         prefactor=self.model.prefactor,
-                                        method=self.model.el_method)
+                                        method=self.model.el_method,
+                                        spread=dipolar.moment_spread(self.model.mu))
             self._box = box.copy()
             self.n_tunes += 1
         return self._params

@@ -114,7 +114,8 @@ def _tuned(box, n, mu, *, accuracy, prefactor, method="auto"):
     """Dipolar parameters at ``accuracy`` (``dipolar.tune``; "auto": the production method)."""
     from kernel import dipolar
     mu_rms = float(np.sqrt(np.mean(mu**2)))
-    return dipolar.tune(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor, method=method)
+    return dipolar.tune(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor, method=method,
+                        spread=dipolar.moment_spread(mu))
 
 
 def _parameter_outputs(ep) -> dict:

@@ -11,8 +11,9 @@ The entry points, used by the force field, mutual induction and every scene:
   and virial [J] (``kernel.efv`` convention);
 - ``field_z(positions, mu, box, *, params, boundary)``: the Gaussian z-field at each dipole,
   -dU/dmu_i / prefactor;
-- ``tune(box, n, mu_rms, *, accuracy, prefactor, method="auto")``: parameters of least estimated
-  cost at a relative RMS force accuracy; ``choose_method(n)``: the faster method for n dipoles.
+- ``tune(box, n, mu_rms, *, accuracy, prefactor, method="auto", spread=1.0)``: parameters of
+  least estimated cost at a relative RMS force accuracy (``spread = moment_spread(mu)`` for
+  unequal moments); ``choose_method(n)``: the faster method for n dipoles.
 
 The type of ``params`` selects the reciprocal part: ``EwaldParams`` the plain structure-factor
 sum (``kspace``), ``PMEParams`` smooth PME (``spme``). One module per part:
@@ -36,7 +37,7 @@ import numpy as np
 from ..efv import EFV
 from . import kspace, spme, surface
 from .common import as_system, check_alpha, check_boundary, check_k_max, check_mesh_order, check_r_cut
-from .estimates import force_scale
+from .estimates import force_scale, moment_spread
 from .params import EwaldParams, PMEParams
 from .real import RowsPlan
 from .schedule import run_terms, runs_concurrently
@@ -44,7 +45,7 @@ from .surface import depolarisation_factor, self_energy, self_field, surface_fie
 from .tuning import choose_method, tune
 
 __all__ = ["dipolar", "field_z", "tune", "choose_method", "EwaldParams", "PMEParams",
-           "force_scale", "depolarisation_factor"]
+           "force_scale", "moment_spread", "depolarisation_factor"]
 
 
 def _check_params(params, box):

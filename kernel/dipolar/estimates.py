@@ -164,6 +164,23 @@ _REC_FIT = {
 }
 
 
+def moment_spread(mu) -> float:
+    """sqrt(mean mu^4) / mean mu^2 [1] of the moments mu (N,): 1 exactly when all |mu_i| are
+    equal, larger for unequal (polydisperse) ones.
+
+    Why SPME needs it: its reciprocal error is dominated by each dipole's own aliasing force,
+    proportional to mu_i^2, whose RMS over the particles is sqrt(mean mu^4), not the
+    mean mu^2 = mu_rms^2 of ``spme_force_error`` (measured: the self part 92-97 % of the
+    reciprocal RMS error of 200 random log-normal dipoles, polydispersity 0.5; that error was
+    2.4-3.0 times the equal-moment one at the same positions, spread 4.7-8.1, so this factor is
+    conservative). Plain Ewald's structure-factor sum has no such term."""
+    a = np.abs(np.asarray(mu, dtype=np.float64))
+    if a.size == 0 or np.all(a == a.flat[0]):
+        return 1.0
+    m2 = a * a
+    return float(math.sqrt(np.mean(m2 * m2)) / np.mean(m2))
+
+
 def spme_force_error(box, n, mu_rms, *, alpha, mesh, order, prefactor) -> float:
     """Empirical SPME reciprocal RMS force error [N] (calibration described at _REC_FIT).
 

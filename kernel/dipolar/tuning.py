@@ -71,13 +71,16 @@ def choose_method(n) -> str:
     return "pme" if n >= 50 else "ewald"
 
 
-def tune(box, n, mu_rms, *, accuracy, prefactor, method="auto", **options):
+def tune(box, n, mu_rms, *, accuracy, prefactor, method="auto", spread=1.0, **options):
     """Cheapest parameters for a relative RMS force ``accuracy`` with ``method`` "ewald", "pme"
-    or "auto" (``choose_method``); options go to ``tune_ewald`` or ``tune_spme``."""
+    or "auto" (``choose_method``); options go to ``tune_ewald`` or ``tune_spme``. spread: the
+    moments' ``estimates.moment_spread`` [1] (1: equal moments); SPME's reciprocal estimate is
+    scaled by it, plain Ewald's error does not depend on it."""
     if method == "auto":
         method = choose_method(n)
     if method == "pme":
-        return tune_spme(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor, **options)
+        return tune_spme(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor, spread=spread,
+                         **options)
     if method == "ewald":
         return tune_ewald(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor, **options)
     raise ValueError(f"unknown method {method!r}; allowed: 'auto', 'ewald', 'pme'")
@@ -194,18 +197,23 @@ def _fft_friendly(kmin: int) -> int:
 
 
 def tune_spme(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), r_cuts=None,
-              rec_scale=1.0, threads=1) -> PMEParams:
+              rec_scale=1.0, threads=1, spread=1.0) -> PMEParams:
     """Cheapest SPME (alpha, r_cut, mesh, order) for a relative RMS force accuracy.
 
     Error model: the real-space estimate plus the empirical SPME reciprocal estimate (random
     positions; times ``rec_scale``: 1 is safe everywhere, about 0.3 fits slightly perturbed
-    lattices, where the aliasing error is 2-5x lower), combined in quadrature; cost model
+    lattices, where the aliasing error is 2-5x lower; and times ``spread``, the moments'
+    ``estimates.moment_spread``, 1 for equal moments), combined in quadrature; cost model
     ``cost_ms`` for ``threads`` Numba threads (on >= 2 threads both ways of using them are costed
     and the cheaper is stored in ``concurrent``). r_cuts [m]: the grid (default multiples of d).
     """
     box = _check_request(box, n, mu_rms, accuracy)
     if not rec_scale > 0:
         raise ValueError(f"rec_scale must be > 0, got {rec_scale}")
+    if not (np.isfinite(spread) and spread >= 1.0):
+        raise ValueError(f"spread (sqrt(mean mu^4) / mean mu^2) must be a finite number >= 1, "
+                         f"got {spread!r}")
+    rec_scale = rec_scale * spread
     target = accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
     d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
     best = None
