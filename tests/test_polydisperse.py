@@ -17,7 +17,7 @@ checks derived independently of the code under test.
   second method); force = -grad E and virial = -dE/dstrain; the harmonic stiffness operator
   equals finite differences of the forces; the Newton Hessian's spring and core parts too.
 - Linear response equals the quasi-static strain as E -> 0 on polydisperse random and lattice
-  structures (the difference shrinks as E^2).
+  structures (the difference shrinks as E^2); its error estimate covers the measured Ewald error.
 - Mutual induction with alpha_i ~ R_i^3: self-consistent, forces = -grad of the variational
   energy. The time-step bound is above the highest mass-weighted frequency.
 """
@@ -564,6 +564,18 @@ def test_linear_response_equals_quasistatic_as_the_field_vanishes(kind, kw, E1):
         rel.append(qs.strain / lin.strain - 1.0)
     assert abs(rel[0]) < 0.01
     assert 3.0 < rel[1] / rel[0] < 5.0           # the next order is E^2 relative
+
+
+def test_linear_strain_error_estimate_covers_the_ewald_error_of_unequal_moments():
+    # the estimate's factors were measured on equal moments (kernel.linear); p = 0.5 measured
+    # 0.01-0.17 of the estimate for random N = 128, 512, BCC and displaced FCC
+    s = lattice.make_structure("random", eta=ETA, n_particles=128, polydispersity=0.5, seed=2)
+    ref = linear.linear_strain(_model(s, E=1e8, Y=1e5, accuracy=1e-8))
+    for acc in (1e-3, 1e-4):
+        r = linear.linear_strain(_model(s, E=1e8, Y=1e5, accuracy=acc))
+        assert abs(r.strain_frozen - ref.strain_frozen) <= r.strain_frozen_err
+        assert abs(r.strain_relaxation - ref.strain_relaxation) <= r.strain_relaxation_err
+        assert abs(r.strain - ref.strain) <= r.strain_err
 
 
 def test_energy_scene_uses_per_particle_moments():
