@@ -1,0 +1,442 @@
+"""Finite-size analysis of linear-response cubes (scene ``linear``): seed statistics, the
+extrapolation of Sigma/E^2 to N -> infinity, and Sigma/E^2 against disorder delta.
+
+Reads cubes only (no kernel calls). Three parts of the strain coefficient [m^2/V^2] are
+analysed alike (:data:`PARTS`): the total Sigma/E^2 and its frozen-structure and relaxation
+parts (kernel.linear).
+
+Seed statistics (:func:`seed_statistics`): per grid point (N, boundary, lattice, delta, ...),
+the mean over the seeds whose status is ``converged`` and whose value is finite, its standard
+error (sample standard deviation / sqrt(n)), and the count of the seeds left out, by status.
+Nothing is averaged silently: ``n_excluded`` is part of every result and of the printed report.
+The per-task error estimate of kernel.linear (Ewald truncation and CG, ~1e-4 of the values on
+the paper's parameters) is reported beside the seed error (``task_err``), not added to it.
+
+Leading finite-size correction (docs/random-composites.md derives it). A periodic random sample
+has no surface; its intensive averages differ from the bulk by the periodic images and by the
+discrete k-sum of the correlations, each O(1/N) when the correlations are short-ranged in real
+space and the summand is bounded at k -> 0: the dipolar stress of the frozen structure is a
+sum over k of an angular factor times the structure factor (bounded), and the relaxation term
+f.K^+.F couples two force fields whose Fourier transforms both vanish like k at small k
+(Newton's third law for the spring and the dipolar pair forces), so the network Green's function
+K^+ ~ 1/k^2 leaves a bounded summand. The self-image term of the frozen part is exactly the SC
+lattice coefficient over N. Slower candidates (N^-1/3 of a surface-like term, as for
+hydrodynamic 1/L corrections of diffusion; N^-2/3) and a second order (1/N + 1/N^2) are fitted
+beside it; the choice is made by the data (:func:`choose`: the smallest Akaike criterion
+chi^2 + 2 k), and models that fit acceptably but extrapolate differently are all quoted.
+
+Fits (:func:`fit_finite_size`): weighted linear least squares of y(N) = S_inf + sum_j a_j N^-p_j
+with weights 1 / s.e.^2 from the seeds; the parameter covariance (A^T W A)^-1, scaled by
+chi^2/dof when that exceeds 1 (then the sign probability uses Student's t with dof degrees of
+freedom instead of the normal distribution).
+
+Usage: ``python -m pipeline.finite_size [--results DIR] [--n-min N]`` prints the tables of the
+stored ``finite-size`` and ``finite-size-disorder`` cubes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+from scipy import stats as _stats
+
+from kernel.constants import EPS0
+
+from .figure_tools import param, zero_crossings
+
+PARTS = {"total": "strain_coefficient", "frozen": "strain_coefficient_frozen",
+         "relaxation": "strain_coefficient_relaxation"}
+"""Part name -> cube variable [m^2/V^2]."""
+
+MODELS = {"1/N": (1.0,), "N^-2/3": (2.0 / 3.0,), "N^-1/3": (1.0 / 3.0,),
+          "1/N + 1/N^2": (1.0, 2.0)}
+"""Finite-size models: name -> exponents p_j of y = S_inf + sum_j a_j N^-p_j."""
+
+ACCEPTABLE_P = 0.05
+"""A fit is acceptable when its chi^2 p-value is at least this."""
+
+
+# --- seed statistics -------------------------------------------------------------------------
+
+def seed_statistics(ds: xr.Dataset, parts=PARTS) -> xr.Dataset:
+    """Mean and standard error over ``seed`` of each part, converged seeds only.
+
+    Parameters
+    ----------
+    ds : a cube of the linear scene (variables of :data:`PARTS`, ``status``; optional
+        ``strain_coefficient_err``).
+
+    Returns
+    -------
+    Dataset with dim ``part`` plus every dim of the variables but ``seed``: ``mean``, ``sem``,
+    ``std`` [m^2/V^2], ``n_used`` (seeds in the mean), ``n_excluded`` (seeds left out),
+    ``excluded`` (counts by ``excluded_status``: each non-converged status present, and
+    ``non-finite`` for converged seeds without a finite value), ``task_err`` (mean per-task
+    error estimate of the total, when stored). A cube without a seed dim gives n_used 1 and a
+    NaN standard error.
+    """
+    missing = [v for v in parts.values() if v not in ds]
+    if missing or "status" not in ds:
+        raise ValueError(f"not a linear-scene cube: missing {', '.join(missing or ['status'])}")
+    status = ds["status"].astype(str)
+    converged = status == "converged"
+    out, excl = {}, []
+    for part, var in parts.items():
+        da = ds[var].astype(float)
+        ok = converged.broadcast_like(da) & np.isfinite(da)
+        good = da.where(ok)
+        if "seed" in da.dims:
+            n = ok.sum("seed")
+            mean = good.mean("seed", skipna=True)
+            std = good.std("seed", ddof=1, skipna=True).where(n > 1)
+        else:
+            n, mean, std = ok.astype(int), good, xr.full_like(good, np.nan)
+        out[part] = xr.Dataset({"mean": mean, "std": std, "sem": std / np.sqrt(n),
+                                "n_used": n, "n_excluded": (~ok).sum("seed") if "seed" in
+                                da.dims else (~ok).astype(int)})
+        if part == "total":
+            st = status.broadcast_like(da)
+            labels = sorted(set(np.unique(st.values)) - {"converged"})
+            for lab in labels:
+                excl.append(((st == lab)).sum("seed") if "seed" in st.dims
+                            else (st == lab).astype(int))
+            nonfinite = converged.broadcast_like(da) & ~np.isfinite(da)
+            labels.append("non-finite")
+            excl.append(nonfinite.sum("seed") if "seed" in da.dims else nonfinite.astype(int))
+            excluded = xr.concat(excl, dim="excluded_status").assign_coords(
+                excluded_status=np.array(labels, dtype=object))
+    res = xr.concat(list(out.values()), dim="part").assign_coords(
+        part=np.array(list(out), dtype=object))
+    res["excluded"] = excluded
+    if "strain_coefficient_err" in ds:
+        e = ds["strain_coefficient_err"].where(converged)
+        res["task_err"] = e.mean("seed", skipna=True) if "seed" in e.dims else e
+    for name in ("mean", "sem", "std", "task_err"):
+        if name in res:
+            res[name].attrs["units"] = "m2 V-2"
+    return res
+
+
+# --- fits ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Fit:
+    """Weighted least-squares fit y = S_inf + sum_j a_j N^-p_j (:func:`fit_finite_size`).
+
+    S_inf, S_inf_err [units of y]: the N -> infinity value and its standard error (covariance
+    scaled by chi2/dof when > 1: ``scaled``); coefficients (S_inf, a_1, ...) and their
+    covariance ``cov``; chi2, dof and the p-value of chi2 (before any scaling); sizes: the N
+    fitted."""
+
+    model: str
+    exponents: tuple
+    coefficients: np.ndarray
+    cov: np.ndarray
+    chi2: float
+    dof: int
+    p_value: float
+    scaled: bool
+    sizes: tuple
+
+    @property
+    def S_inf(self) -> float:
+        return float(self.coefficients[0])
+
+    @property
+    def S_inf_err(self) -> float:
+        return float(math.sqrt(self.cov[0, 0]))
+
+    @property
+    def aic(self) -> float:
+        return self.chi2 + 2 * len(self.coefficients)
+
+    @property
+    def acceptable(self) -> bool:
+        return self.dof > 0 and self.p_value >= ACCEPTABLE_P
+
+    def predict(self, n) -> np.ndarray:
+        """The fitted curve at sizes ``n``."""
+        x = np.asarray(n, float)
+        return self.coefficients[0] + sum(a * x ** -p for a, p in
+                                          zip(self.coefficients[1:], self.exponents))
+
+    def sign(self) -> dict:
+        """Sign of S_inf with its confidence: ``z`` = S_inf / S_inf_err, the one-sided
+        probabilities ``p_positive``, ``p_negative`` (normal, or Student's t with dof degrees
+        of freedom when the errors were scaled by chi2/dof) and ``sign`` (+1, -1, or 0 when
+        neither probability reaches 0.95)."""
+        z = self.S_inf / self.S_inf_err if self.S_inf_err > 0 else math.copysign(math.inf,
+                                                                                 self.S_inf)
+        dist = _stats.t(self.dof) if self.scaled and self.dof > 0 else _stats.norm()
+        p_pos = float(dist.cdf(z))
+        sign = 1 if p_pos >= 0.95 else (-1 if 1 - p_pos >= 0.95 else 0)
+        return {"z": float(z), "p_positive": p_pos, "p_negative": 1 - p_pos, "sign": sign}
+
+
+def fit_finite_size(N, y, err, exponents=(1.0,), *, model: str | None = None) -> Fit:
+    """Weighted least squares of y(N) = S_inf + sum_j a_j N^-p_j.
+
+    Parameters
+    ----------
+    N : sizes (particles). y : values at each size. err : their standard errors (> 0), the
+        weights are 1/err^2. exponents : the p_j. Points with a non-finite y or err are dropped.
+
+    Returns
+    -------
+    :class:`Fit`. Raises ValueError with fewer points than parameters.
+    """
+    N, y, err = (np.asarray(a, float).ravel() for a in (N, y, err))
+    ok = np.isfinite(N) & np.isfinite(y) & np.isfinite(err) & (err > 0)
+    N, y, err = N[ok], y[ok], err[ok]
+    k = 1 + len(exponents)
+    if len(N) < k:
+        raise ValueError(f"{len(N)} usable sizes for a {k}-parameter fit")
+    A = np.column_stack([np.ones_like(N)] + [N ** -p for p in exponents]) / err[:, None]
+    b = y / err
+    coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+    cov = np.linalg.inv(A.T @ A)
+    chi2 = float(np.sum((A @ coef - b) ** 2))
+    dof = len(N) - k
+    p = float(_stats.chi2.sf(chi2, dof)) if dof > 0 else float("nan")
+    scaled = dof > 0 and chi2 / dof > 1
+    if scaled:
+        cov = cov * (chi2 / dof)
+    return Fit(model or " + ".join(f"N^-{p:g}" for p in exponents), tuple(exponents), coef, cov,
+               chi2, dof, p, scaled, tuple(int(n) for n in N))
+
+
+def fit_models(N, y, err, models=MODELS) -> dict:
+    """:func:`fit_finite_size` for every model (name -> Fit; models with too few points are
+    left out)."""
+    fits = {}
+    for name, exps in models.items():
+        try:
+            fits[name] = fit_finite_size(N, y, err, exps, model=name)
+        except ValueError:
+            continue
+    return fits
+
+
+def choose(fits: dict):
+    """The model the data prefer: the smallest Akaike criterion chi^2 + 2 k. Returns (name,
+    others): ``others`` the names of the other ACCEPTABLE fits whose S_inf differs from the
+    chosen one's by more than their combined standard error (quote them too)."""
+    if not fits:
+        raise ValueError("no fit to choose from")
+    best = min(fits, key=lambda m: fits[m].aic)
+    b = fits[best]
+    others = [m for m, f in fits.items() if m != best and f.acceptable
+              and abs(f.S_inf - b.S_inf) > math.hypot(f.S_inf_err, b.S_inf_err)]
+    return best, others
+
+
+@dataclass(frozen=True)
+class Extrapolation:
+    """The fits of one part and boundary: ``fits`` (model -> Fit), the ``chosen`` model, the
+    acceptable models that disagree with it (``disagree``), and the smallest N fitted."""
+
+    part: str
+    boundary: str | None
+    fits: dict
+    chosen: str
+    disagree: list
+    n_min: int
+
+    @property
+    def best(self) -> Fit:
+        return self.fits[self.chosen]
+
+
+def extrapolate(stats: xr.Dataset, part: str, boundary=None, *, n_min: int = 0,
+                models=MODELS) -> Extrapolation:
+    """Fit every model to ``stats`` (:func:`seed_statistics` of a cube with an ``N`` dim) for
+    one part and boundary, over the sizes N >= n_min."""
+    sel = {"part": part}
+    if boundary is not None and "boundary" in stats.dims:
+        sel["boundary"] = boundary
+    s = stats.sel(sel)
+    N = np.asarray(s["N"].values, float)
+    keep = N >= n_min
+    fits = fit_models(N[keep], np.asarray(s["mean"].values)[keep],
+                      np.asarray(s["sem"].values)[keep], models)
+    chosen, others = choose(fits)
+    return Extrapolation(part, boundary, fits, chosen, others, int(N[keep].min()))
+
+
+# --- closed forms from stored parameters -----------------------------------------------------
+
+def correlation_hole_coefficient(ds: xr.Dataset) -> float:
+    """The correlation-hole mean field of the frozen random structure in tin-foil [m^2/V^2]:
+    Sigma_frozen / E^2 = -rho^2 mu^2 / (5 eps0 eps_m Y_relaxed E^2), rho = eta / (pi sigma^3/6)
+    (docs/random-composites.md derives it), from the cube's stored mu, Y_relaxed (seed means
+    of converged tasks) and its fixed E, eta, sigma, eps_m."""
+    E = float(param(ds, "E"))
+    eta, sigma, eps_m = (float(param(ds, n)) for n in ("eta", "sigma", "eps_m"))
+    ok = ds["status"].astype(str) == "converged"
+    mu = float(ds["mu"].where(ok).mean())
+    Y = float(ds["Y_relaxed"].where(ok).mean())
+    rho = eta / (math.pi * sigma**3 / 6)
+    return -rho**2 * mu**2 / (5 * EPS0 * eps_m * Y * E**2)
+
+
+# --- disorder --------------------------------------------------------------------------------
+
+def pooled_reference(ds: xr.Dataset, lattice="random", part="total", boundary="tinfoil"):
+    """Mean and standard error of one part of ``lattice`` over every converged (delta, seed)
+    of a disorder cube (a displaced random structure is random: the delta axis adds seeds).
+    Returns (mean, sem, n_used, n_excluded)."""
+    sel = {"lattice": lattice}
+    if "boundary" in ds[PARTS[part]].dims:
+        sel["boundary"] = boundary
+    da = ds[PARTS[part]].sel(sel).astype(float)
+    ok = (ds["status"].sel(lattice=lattice).astype(str) == "converged") & np.isfinite(da)
+    v = np.asarray(da.where(ok).values, float).ravel()
+    v = v[np.isfinite(v)]
+    n_ex = int((~ok).sum())
+    if v.size < 2:
+        return float("nan"), float("nan"), int(v.size), n_ex
+    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)), int(v.size), n_ex
+
+
+def crossing(x, mean, sem, *, draws: int = 4000, seed: int = 0) -> dict:
+    """Where a seed-mean curve crosses zero, with its uncertainty.
+
+    ``x_mean``: the first crossing of the mean curve (linear interpolation; NaN when none);
+    from a parametric bootstrap (each point drawn from a normal of its mean and s.e.,
+    ``draws`` times, fixed RNG ``seed``): ``fraction`` of draws with a crossing, the median
+    ``x_median`` and half the 16-84 % range ``x_err`` of their first crossings."""
+    x, mean, sem = (np.asarray(a, float) for a in (x, mean, sem))
+    first = zero_crossings(x, mean)
+    rng = np.random.default_rng(seed)
+    s = np.where(np.isfinite(sem), sem, 0.0)
+    found = []
+    for _ in range(draws):
+        c = zero_crossings(x, mean + s * rng.standard_normal(mean.shape))
+        if c.size:
+            found.append(c[0])
+    found = np.asarray(found)
+    out = {"x_mean": float(first[0]) if first.size else float("nan"),
+           "fraction": found.size / draws, "x_median": float("nan"), "x_err": float("nan")}
+    if found.size:
+        lo, med, hi = np.percentile(found, [16, 50, 84])
+        out.update(x_median=float(med), x_err=float((hi - lo) / 2))
+    return out
+
+
+def approach(x, mean, sem, ref, ref_err, *, z_max: float = 2.0) -> dict:
+    """How a curve approaches a reference value: ``z`` = (mean - ref) / combined error at each
+    x, and ``x_from``: the smallest x from which every later point is within ``z_max`` of the
+    reference (NaN when the last point is not)."""
+    x, mean, sem = (np.asarray(a, float) for a in (x, mean, sem))
+    z = (mean - ref) / np.hypot(sem, ref_err)
+    inside = np.abs(z) <= z_max
+    x_from = float("nan")
+    for i in range(len(x) - 1, -1, -1):
+        if not inside[i]:
+            break
+        x_from = float(x[i])
+    return {"z": z, "x_from": x_from}
+
+
+# --- report ----------------------------------------------------------------------------------
+
+def _e(v, e=None, scale=1e21) -> str:
+    if e is None:
+        return f"{v * scale:+.3f}"
+    return f"{v * scale:+.3f} +- {e * scale:.3f}"
+
+
+def _excluded_text(stats) -> str:
+    ex = stats["excluded"].sum([d for d in stats["excluded"].dims if d != "excluded_status"])
+    bad = {str(k): int(v) for k, v in zip(ex["excluded_status"].values, ex.values) if v}
+    return ("excluded: " + ", ".join(f"{v} {k}" for k, v in bad.items())) if bad \
+        else "excluded: none (every seed converged)"
+
+
+def report_finite_size(ds: xr.Dataset, *, n_min: int = 0) -> str:
+    """The finite-size tables (units 1e-21 m^2/V^2): per N and boundary the seed mean +- s.e.
+    of each part, then per boundary and part every model's fit and the chosen one's sign."""
+    st = seed_statistics(ds)
+    bounds = [str(b) for b in st["boundary"].values] if "boundary" in st.dims else [None]
+    lines = [f"finite-size: Sigma/E^2 [1e-21 m^2/V^2], seed mean +- s.e.; {_excluded_text(st)}"]
+    for b in bounds:
+        lines.append(f"\nboundary {b}")
+        lines.append(f"{'N':>8} {'n':>4} " + " ".join(f"{p:>18}" for p in PARTS))
+        for n in st["N"].values:
+            s = st.sel(N=n, **({"boundary": b} if b else {}))
+            cells = [_e(float(s["mean"].sel(part=p)), float(s["sem"].sel(part=p)))
+                     for p in PARTS]
+            lines.append(f"{int(n):>8} {int(s['n_used'].sel(part='total')):>4} "
+                         + " ".join(f"{c:>18}" for c in cells))
+    for b in bounds:
+        lines.append(f"\nextrapolation N -> infinity, boundary {b} (N >= {n_min}; weighted "
+                     "least squares, errors scaled by chi2/dof when > 1)")
+        for p in PARTS:
+            ex = extrapolate(st, p, b, n_min=n_min)
+            for m, f in ex.fits.items():
+                mark = "*" if m == ex.chosen else " "
+                lines.append(f"  {p:>10} {mark} {m:<12} S_inf = {_e(f.S_inf, f.S_inf_err)}  "
+                             f"chi2/dof = {f.chi2:.1f}/{f.dof}  p = {f.p_value:.3g}")
+            sg = ex.best.sign()
+            lines.append(f"  {p:>10}   sign: z = {sg['z']:+.1f}, P(>0) = {sg['p_positive']:.4g}"
+                         + (f"; also acceptable and different: {', '.join(ex.disagree)}"
+                            if ex.disagree else ""))
+    hole = correlation_hole_coefficient(ds)
+    lines.append(f"\ncorrelation-hole mean field (tinfoil frozen part): {_e(hole)}")
+    return "\n".join(lines)
+
+
+def report_disorder(ds: xr.Dataset, *, boundary="tinfoil") -> str:
+    """Sigma/E^2 against delta per lattice (tinfoil unless asked), its zero crossings and the
+    approach to the random composite of the same cube."""
+    st = seed_statistics(ds)
+    bsel = {"boundary": boundary} if "boundary" in st.dims else {}
+    ref = pooled_reference(ds, boundary=boundary) if "random" in st["lattice"].values else None
+    lines = [f"disorder ({boundary}): Sigma/E^2 [1e-21 m^2/V^2]; {_excluded_text(st)}"]
+    if ref:
+        lines.append(f"random composite (pooled over delta and seeds, n = {ref[2]}): "
+                     f"{_e(ref[0], ref[1])}")
+    x = np.asarray(st["delta"].values, float)
+    for lat in [str(v) for v in st["lattice"].values if v != "random"]:
+        s = st.sel(lattice=lat, part="total", **bsel)
+        m, e = np.asarray(s["mean"].values), np.asarray(s["sem"].values)
+        lines.append(f"\n{lat}: " + ", ".join(f"{d:g}: {_e(a, b)}" for d, a, b in zip(x, m, e)))
+        c = crossing(x, m, e)
+        lines.append(f"  zero crossing: mean curve {c['x_mean']:.3g}, bootstrap "
+                     f"{c['x_median']:.3g} +- {c['x_err']:.2g} ({100 * c['fraction']:.0f} % "
+                     "of draws cross)")
+        if ref:
+            a = approach(x, m, e, ref[0], ref[1])
+            lines.append(f"  within 2 s.e. of the random composite from delta = {a['x_from']:.3g}"
+                         f"; at delta = {x[-1]:g}: z = {a['z'][-1]:+.1f}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    import argparse
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(prog="python -m pipeline.finite_size",
+                                 description="Print the finite-size and disorder analysis of "
+                                             "the stored linear-scene cubes.")
+    ap.add_argument("--results", default="results", help="results directory (default results)")
+    ap.add_argument("--n-min", type=int, default=0, help="smallest N fitted (default all)")
+    args = ap.parse_args(argv)
+    done = False
+    for name, fn, kw in (("finite-size", report_finite_size, {"n_min": args.n_min}),
+                         ("finite-size-disorder", report_disorder, {})):
+        path = Path(args.results) / f"{name}.nc"
+        if path.exists():
+            with xr.open_dataset(path) as ds:
+                print(fn(ds.load(), **kw), end="\n\n")
+            done = True
+    if not done:
+        print(f"no finite-size or finite-size-disorder cube in {args.results}")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,242 @@
+"""Finite-size analysis (pipeline.finite_size) on synthetic cubes with known answers, the
+closed forms it quotes, and the two figures from small real cubes."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+from numpy.testing import assert_allclose
+from scipy import stats
+
+from pipeline import finite_size as fs
+
+SIZES = np.array([128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768, 65536, 131072])
+BOUNDARIES = ["tinfoil", "vacuum-box"]
+
+
+def synthetic_cube(rng, *, S_inf=2.0e-21, a=-1.5e-19, exponent=1.0, s128=1.5e-21, seeds=32,
+                   sizes=SIZES, offset=3.98e-21):
+    """A linear-scene cube whose seed values are S_inf + a N^-p + noise of known standard
+    deviation s128 sqrt(128/N) (self-averaging); the frozen part is -S_inf/2 + a/N plus its own
+    noise, the relaxation part the rest; vacuum-box is tinfoil + offset (a fixed shape term)."""
+    n = len(sizes)
+    noise_sd = s128 * np.sqrt(128.0 / sizes)[:, None]
+    total = S_inf + a * sizes[:, None] ** -exponent + noise_sd * rng.standard_normal((n, seeds))
+    frozen = -S_inf / 2 + a / sizes[:, None] + noise_sd * rng.standard_normal((n, seeds))
+    relax = total - frozen
+    stack = lambda v: np.stack([v, v + offset * (v is not relax)], axis=-1)  # noqa: E731
+    dims = ("N", "seed", "boundary")
+    ds = xr.Dataset(
+        {"strain_coefficient": (dims, stack(total)),
+         "strain_coefficient_frozen": (dims, stack(frozen)),
+         "strain_coefficient_relaxation": (dims, stack(relax)),
+         "strain_coefficient_err": (dims, np.full((n, seeds, 2), 3e-25)),
+         "status": (("N", "seed"), np.full((n, seeds), "converged", dtype=object))},
+        coords={"N": sizes, "seed": np.arange(seeds), "boundary": BOUNDARIES})
+    return ds
+
+
+# --- seed statistics -------------------------------------------------------------------------
+
+def test_excluded_statuses_are_left_out_and_counted():
+    rng = np.random.default_rng(1)
+    ds = synthetic_cube(rng, seeds=8, sizes=np.array([128, 512, 2048]))
+    status = ds["status"].values.copy()
+    status[0, 1] = "failed"
+    status[0, 2] = "contact"          # an equilibrium, but not the linear-response one asked
+    status[1, 0] = "not-converged"
+    status[1, 5] = "missing"
+    ds["status"] = (("N", "seed"), status)
+    # garbage in the excluded tasks must not reach the mean
+    for v in fs.PARTS.values():
+        ds[v][0, 1, :] = np.nan
+        ds[v][0, 2, :] = 1.0
+        ds[v][1, 0, :] = 0.0
+        ds[v][1, 5, :] = -7.0
+    ds["strain_coefficient"][2, 3, :] = np.nan  # converged but no value: excluded and counted
+    st = fs.seed_statistics(ds)
+    keep = status == "converged"
+    for part, var in fs.PARTS.items():
+        vals = ds[var].sel(boundary="tinfoil").values
+        for i in range(3):
+            ok = keep[i] & np.isfinite(vals[i])
+            assert_allclose(st["mean"].sel(part=part, boundary="tinfoil").values[i],
+                            vals[i][ok].mean(), rtol=1e-13)
+            assert_allclose(st["sem"].sel(part=part, boundary="tinfoil").values[i],
+                            vals[i][ok].std(ddof=1) / math.sqrt(ok.sum()), rtol=1e-12)
+    n_used = st["n_used"].sel(part="total", boundary="tinfoil").values
+    assert list(n_used) == [6, 6, 7]
+    assert list(st["n_excluded"].sel(part="total", boundary="tinfoil").values) == [2, 2, 1]
+    ex = st["excluded"].sel(boundary="tinfoil")
+    counts = {str(s): list(ex.sel(excluded_status=s).values) for s in ex["excluded_status"].values}
+    assert counts == {"contact": [1, 0, 0], "failed": [1, 0, 0], "missing": [0, 1, 0],
+                      "not-converged": [0, 1, 0], "non-finite": [0, 0, 1]}
+    assert "excluded: 1 contact, 1 failed, 1 missing, 1 not-converged, 1 non-finite" \
+        in fs._excluded_text(st.sel(boundary="tinfoil"))
+
+
+def test_not_a_linear_cube_is_refused():
+    with pytest.raises(ValueError, match="not a linear-scene cube: missing strain_coefficient"):
+        fs.seed_statistics(xr.Dataset({"strain": ("N", [1.0])}))
+
+
+# --- fits ------------------------------------------------------------------------------------
+
+def test_noise_free_data_are_fitted_exactly():
+    y = 2e-21 - 3e-19 / SIZES + 5e-17 / SIZES**2
+    f = fs.fit_finite_size(SIZES, y, np.full(len(SIZES), 1e-23), (1.0, 2.0))
+    assert_allclose(f.coefficients, [2e-21, -3e-19, 5e-17], rtol=1e-8)
+    assert f.chi2 < 1e-12 and f.dof == len(SIZES) - 3 and not f.scaled
+    assert_allclose(f.predict(SIZES), y, rtol=1e-9)
+
+
+def test_fit_is_weighted_least_squares():
+    # three points, straight line in 1/N, one with a 10x larger error: against the closed-form
+    # weighted solution of the 2x2 normal equations
+    N = np.array([100.0, 200.0, 400.0])
+    y = np.array([1.0, 2.0, 2.2])
+    e = np.array([0.1, 1.0, 0.1])
+    w = 1 / e**2
+    x = 1 / N
+    sw, sx, sy, sxx, sxy = w.sum(), (w * x).sum(), (w * y).sum(), (w * x * x).sum(), \
+        (w * x * y).sum()
+    det = sw * sxx - sx**2
+    b = (sw * sxy - sx * sy) / det
+    a = (sy - b * sx) / sw
+    f = fs.fit_finite_size(N, y, e)
+    chi2 = float(np.sum(w * (y - a - b * x) ** 2))
+    assert_allclose(f.coefficients, [a, b], rtol=1e-10)
+    assert_allclose(f.chi2, chi2, rtol=1e-10)
+    scale = chi2 / 1 if chi2 > 1 else 1.0
+    assert_allclose(f.S_inf_err, math.sqrt(sxx / det * scale), rtol=1e-10)
+    assert f.scaled == (chi2 > 1)
+
+
+def test_extrapolation_is_calibrated_on_synthetic_cubes():
+    """S_inf + a/N + noise, 32 seeds per size: the 1/N fit recovers S_inf within its stated
+    error in ~68 % of the draws and within two errors in ~95 % (pulls of unit spread)."""
+    rng = np.random.default_rng(20261216)
+    S_inf, pulls, chosen = 2.0e-21, [], []
+    for _ in range(200):
+        st = fs.seed_statistics(synthetic_cube(rng, S_inf=S_inf))
+        ex = fs.extrapolate(st, "total", "tinfoil")
+        f = ex.fits["1/N"]
+        pulls.append((f.S_inf - S_inf) / f.S_inf_err)
+        chosen.append(ex.chosen)
+    pulls = np.asarray(pulls)
+    inside1, inside2 = np.mean(np.abs(pulls) < 1), np.mean(np.abs(pulls) < 2)
+    # binomial spread of a fraction over 200 draws: ~0.033 at 68 %, ~0.015 at 95 %
+    assert 0.58 <= inside1 <= 0.78, inside1
+    assert inside2 >= 0.90, inside2
+    assert 0.8 <= np.std(pulls) <= 1.2 and abs(np.mean(pulls)) < 0.25
+    # the data choose the model they were drawn from, most of the time
+    assert chosen.count("1/N") / len(chosen) > 0.5
+
+
+def test_the_data_choose_a_slow_correction_when_there_is_one():
+    rng = np.random.default_rng(5)
+    st = fs.seed_statistics(synthetic_cube(rng, S_inf=1e-21, a=-4e-20, exponent=1 / 3,
+                                           s128=0.5e-21))
+    ex = fs.extrapolate(st, "total", "tinfoil")
+    assert ex.chosen == "N^-1/3"
+    assert not ex.fits["1/N"].acceptable        # the wrong exponent fails its chi^2
+    f = ex.best
+    assert abs(f.S_inf - 1e-21) < 3 * f.S_inf_err
+
+
+def test_boundary_offset_moves_only_the_extrapolated_value():
+    rng = np.random.default_rng(3)
+    st = fs.seed_statistics(synthetic_cube(rng, offset=3.98e-21))
+    a = fs.extrapolate(st, "frozen", "tinfoil").fits["1/N"]
+    b = fs.extrapolate(st, "frozen", "vacuum-box").fits["1/N"]
+    assert_allclose(b.S_inf - a.S_inf, 3.98e-21, rtol=1e-9)
+    assert_allclose(b.S_inf_err, a.S_inf_err, rtol=1e-9)
+
+
+def test_sign_confidence_is_the_normal_tail():
+    N = SIZES.astype(float)
+    e = np.full(len(N), 1e-22)
+    f = fs.fit_finite_size(N, 3e-22 + 0 / N, e, (1.0,))   # chi2 = 0: no scaling
+    s = f.sign()
+    assert_allclose(s["z"], 3e-22 / f.S_inf_err, rtol=1e-12)
+    assert_allclose(s["p_positive"], stats.norm.cdf(s["z"]), rtol=1e-12)
+    assert s["sign"] == (1 if s["p_positive"] >= 0.95 else 0)
+    # scaled errors use Student's t with the fit's degrees of freedom
+    y = 3e-22 + np.where(np.arange(len(N)) % 2, 3e-22, -3e-22)
+    g = fs.fit_finite_size(N, y, e, (1.0,))
+    assert g.scaled
+    assert_allclose(g.sign()["p_positive"], stats.t(g.dof).cdf(g.S_inf / g.S_inf_err))
+
+
+def test_fewer_sizes_than_parameters_is_refused():
+    with pytest.raises(ValueError, match="2 usable sizes for a 3-parameter fit"):
+        fs.fit_finite_size([128, 256], [1.0, 2.0], [0.1, 0.1], (1.0, 2.0))
+    fits = fs.fit_models([128, 256], [1.0, 2.0], [0.1, 0.1])
+    assert "1/N + 1/N^2" not in fits and "1/N" in fits
+
+
+# --- disorder --------------------------------------------------------------------------------
+
+def test_crossing_and_its_error_by_propagation():
+    # two points (-1 +- e, +1 +- e): the crossing 0.5 with error sqrt(e^2/4 + e^2/4)/2 from
+    # x_c = x_a - y_a (x_b - x_a)/(y_b - y_a) linearised
+    e = 0.01
+    c = fs.crossing([0.0, 1.0], [-1.0, 1.0], [e, e], draws=4000)
+    assert_allclose(c["x_mean"], 0.5)
+    assert c["fraction"] == 1.0
+    assert_allclose(c["x_err"], math.sqrt(0.5) * e / 2, rtol=0.1)
+    none = fs.crossing([0.0, 1.0, 2.0], [1.0, 2.0, 3.0], [0.01] * 3, draws=200)
+    assert math.isnan(none["x_mean"]) and none["fraction"] == 0.0
+
+
+def test_approach_finds_where_the_curve_meets_the_reference():
+    x = np.linspace(0, 1.4, 15)
+    m = -5.0 + 5.0 * np.exp(-x / 0.2)   # meets -5 at large x
+    a = fs.approach(x, m, np.full(15, 0.1), -5.0, 0.05)
+    z_expected = (m + 5.0) / math.hypot(0.1, 0.05)
+    assert_allclose(a["z"], z_expected)
+    first = x[np.flatnonzero(np.abs(z_expected) <= 2)[0]]
+    assert_allclose(a["x_from"], first)
+
+
+# --- closed forms ----------------------------------------------------------------------------
+
+def _spheroid_Nz(m):
+    """Depolarising factor along the axis of a prolate spheroid of axis ratio m > 1."""
+    s = math.sqrt(m * m - 1)
+    return (m / (2 * s) * math.log((m + s) / (m - s)) - 1) / (m * m - 1)
+
+
+def test_correlation_hole_coefficient_from_the_ellipsoidal_cavity():
+    """-rho^2 mu^2 / (5 eps0 eps_m Y): the energy per particle of a dipole in its correlation
+    hole, -(rho mu^2 / (2 eps0 eps_m)) N_z, with the hole stretched affinely at constant volume
+    (axis ratio (1 + eps)^(3/2)); dN_z/deps from the spheroid's closed form by differences."""
+    from kernel.constants import EPS0
+    eta, sigma, eps_p, eps_m, Y, E = 0.0083, 200e-9, 100.0, 2.0, 102172.1349, 100e6
+    mu = 4 * math.pi * EPS0 * (sigma / 2) ** 3 * (eps_p - eps_m) / (eps_p + 2 * eps_m) * E
+    rho = eta / (math.pi * sigma**3 / 6)
+    h = 1e-4
+    dNz = (_spheroid_Nz((1 + h) ** 1.5) - 1 / 3) / h
+    assert_allclose(dNz, -0.4, rtol=1e-3)
+    expected = -(rho**2 * mu**2 / (2 * EPS0 * eps_m)) * (-dNz) / (Y * E**2)
+    ds = xr.Dataset({"mu": ("seed", [mu] * 3), "Y_relaxed": ("seed", [Y] * 3),
+                     "status": ("seed", ["converged"] * 3)},
+                    attrs={"E": E, "eta": eta, "sigma": sigma, "eps_m": eps_m})
+    assert_allclose(fs.correlation_hole_coefficient(ds), expected, rtol=1e-3)
+    assert_allclose(fs.correlation_hole_coefficient(ds), -4.772e-21, rtol=1e-3)
+
+
+def test_a_uniform_shell_exerts_no_virial_anisotropy():
+    """Eqn 48's pair force on a shell of aligned dipoles: the virial anisotropy
+    r_z F_z - (r_x F_x + r_y F_y)/2 is proportional to 6 c^2 - 7.5 c^4 - 0.5 (c = cos theta),
+    whose average over the sphere is 0 (Gauss-Legendre, exact for polynomials)."""
+    c, w = np.polynomial.legendre.leggauss(8)
+    s2 = 1 - c**2
+    # force direction of eqn 48: (1 - 5 c^2) e_r + 2 c e_z; virial components r_a F_a / r
+    rz_fz = c * ((1 - 5 * c**2) * c + 2 * c)
+    rxy_fxy = (1 - 5 * c**2) * s2
+    anis = rz_fz - rxy_fxy / 2
+    assert_allclose(anis, 6 * c**2 - 7.5 * c**4 - 0.5, atol=1e-14)
+    assert abs(np.sum(w * anis) / 2) < 1e-14
