@@ -35,6 +35,7 @@ from .figure_tools import (BAD_STATUS, LATTICE_STYLE, STATUS_COLOURS,  # noqa: F
                            param, param_note, sci_y, seed_mean, short, zero_crossings)
 from .figures_md import fig4, fig5
 from .figures_paper import fig6, fig7, fig8, fig9, fig10, fig11, fig_paper_scale
+from .figures_random import fig_finite_size, fig_finite_size_disorder
 from .safe_io import atomic_path
 
 
@@ -247,6 +248,8 @@ FIGURES = {
     "paper-scale": fig_paper_scale,
     "convergence": fig_convergence,
     "stability": fig_stability,
+    "finite-size": fig_finite_size,
+    "finite-size-disorder": fig_finite_size_disorder,
 }
 """Figure name -> function; the name is also the campaign (and cube) name."""
 

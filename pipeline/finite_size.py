@@ -23,7 +23,8 @@ K^+ ~ 1/k^2 leaves a bounded summand. The self-image term of the frozen part is 
 lattice coefficient over N. Slower candidates (N^-1/3 of a surface-like term, as for
 hydrodynamic 1/L corrections of diffusion; N^-2/3) and a second order (1/N + 1/N^2) are fitted
 beside it; the choice is made by the data (:func:`choose`: the smallest Akaike criterion
-chi^2 + 2 k), and models that fit acceptably but extrapolate differently are all quoted.
+chi^2 + 2 k, keeping the derived 1/N unless another model beats it by more than 2), and
+models that fit acceptably but extrapolate differently are all quoted.
 
 Fits (:func:`fit_finite_size`): weighted linear least squares of y(N) = S_inf + sum_j a_j N^-p_j
 with weights 1 / s.e.^2 from the seeds; the parameter covariance (A^T W A)^-1, scaled by
@@ -56,6 +57,13 @@ MODELS = {"1/N": (1.0,), "N^-2/3": (2.0 / 3.0,), "N^-1/3": (1.0 / 3.0,),
 
 ACCEPTABLE_P = 0.05
 """A fit is acceptable when its chi^2 p-value is at least this."""
+
+PREFERRED = "1/N"
+"""The leading correction derived for a periodic sample (module docstring)."""
+
+AIC_EVIDENCE = 2.0
+"""Akaike-criterion margin by which another model must beat the preferred one to replace it
+(a difference below 2 is no evidence either way)."""
 
 
 # --- seed statistics -------------------------------------------------------------------------
@@ -117,6 +125,31 @@ def seed_statistics(ds: xr.Dataset, parts=PARTS) -> xr.Dataset:
         if name in res:
             res[name].attrs["units"] = "m2 V-2"
     return res
+
+
+def boundary_groups(ds: xr.Dataset) -> list:
+    """The boundary conventions of a cube grouped by identical values of every part in every
+    task (tinfoil, vacuum-sphere and slab coincide: a fixed sample shape adds no anisotropy,
+    docs/boundaries.md). Returns lists of names, each led by its first convention in the cube."""
+    if "boundary" not in ds.dims:
+        return [[None]]
+    names = [str(b) for b in ds["boundary"].values]
+    groups = []
+    for b in names:
+        for g in groups:
+            if all(np.array_equal(ds[v].sel(boundary=b).values, ds[v].sel(boundary=g[0]).values,
+                                  equal_nan=True) for v in PARTS.values()):
+                g.append(b)
+                break
+        else:
+            groups.append([b])
+    return groups
+
+
+def group_label(group) -> str:
+    """``tinfoil (= vacuum-sphere = slab)`` for a group of :func:`boundary_groups`."""
+    head, *rest = group
+    return f"{head}" + (f" (= {' = '.join(rest)})" if rest else "")
 
 
 # --- fits ------------------------------------------------------------------------------------
@@ -219,17 +252,29 @@ def fit_models(N, y, err, models=MODELS) -> dict:
     return fits
 
 
-def choose(fits: dict):
-    """The model the data prefer: the smallest Akaike criterion chi^2 + 2 k. Returns (name,
-    others): ``others`` the names of the other ACCEPTABLE fits whose S_inf differs from the
-    chosen one's by more than their combined standard error (quote them too)."""
+def choose(fits: dict, preferred: str = PREFERRED):
+    """The model the data prefer. The Akaike criterion chi^2 + 2 k ranks the fits; the derived
+    leading correction ``preferred`` is kept unless another model's criterion is lower by more
+    than AIC_EVIDENCE (the data then favour it; within that margin they cannot tell the models
+    apart). Returns (name, others): ``others`` the names of the other ACCEPTABLE fits whose
+    S_inf differs from the chosen one's by more than their combined standard error (quote them
+    too)."""
     if not fits:
         raise ValueError("no fit to choose from")
     best = min(fits, key=lambda m: fits[m].aic)
+    if preferred in fits and fits[preferred].aic - fits[best].aic <= AIC_EVIDENCE:
+        best = preferred
     b = fits[best]
     others = [m for m, f in fits.items() if m != best and f.acceptable
               and abs(f.S_inf - b.S_inf) > math.hypot(f.S_inf_err, b.S_inf_err)]
     return best, others
+
+
+def model_spread(ex: "Extrapolation") -> float:
+    """Largest |S_inf - S_inf(chosen)| over the acceptable fits: the model uncertainty of the
+    extrapolated value [units of y] (0 when only the chosen fit is acceptable)."""
+    b = ex.best.S_inf
+    return max([abs(f.S_inf - b) for f in ex.fits.values() if f.acceptable], default=0.0)
 
 
 @dataclass(frozen=True)
@@ -359,10 +404,12 @@ def report_finite_size(ds: xr.Dataset, *, n_min: int = 0) -> str:
     """The finite-size tables (units 1e-21 m^2/V^2): per N and boundary the seed mean +- s.e.
     of each part, then per boundary and part every model's fit and the chosen one's sign."""
     st = seed_statistics(ds)
-    bounds = [str(b) for b in st["boundary"].values] if "boundary" in st.dims else [None]
+    groups = boundary_groups(ds)
+    bounds = [g[0] for g in groups]
+    labels = {g[0]: group_label(g) for g in groups}
     lines = [f"finite-size: Sigma/E^2 [1e-21 m^2/V^2], seed mean +- s.e.; {_excluded_text(st)}"]
     for b in bounds:
-        lines.append(f"\nboundary {b}")
+        lines.append(f"\nboundary {labels[b]}")
         lines.append(f"{'N':>8} {'n':>4} " + " ".join(f"{p:>18}" for p in PARTS))
         for n in st["N"].values:
             s = st.sel(N=n, **({"boundary": b} if b else {}))
@@ -371,16 +418,19 @@ def report_finite_size(ds: xr.Dataset, *, n_min: int = 0) -> str:
             lines.append(f"{int(n):>8} {int(s['n_used'].sel(part='total')):>4} "
                          + " ".join(f"{c:>18}" for c in cells))
     for b in bounds:
-        lines.append(f"\nextrapolation N -> infinity, boundary {b} (N >= {n_min}; weighted "
+        lines.append(f"\nextrapolation N -> infinity, boundary {labels[b]} (N >= {n_min}; weighted "
                      "least squares, errors scaled by chi2/dof when > 1)")
         for p in PARTS:
             ex = extrapolate(st, p, b, n_min=n_min)
             for m, f in ex.fits.items():
                 mark = "*" if m == ex.chosen else " "
+                amp = ", ".join(f"a = {_e(a, math.sqrt(f.cov[i + 1, i + 1]))}"
+                                for i, a in enumerate(f.coefficients[1:]))
                 lines.append(f"  {p:>10} {mark} {m:<12} S_inf = {_e(f.S_inf, f.S_inf_err)}  "
-                             f"chi2/dof = {f.chi2:.1f}/{f.dof}  p = {f.p_value:.3g}")
+                             f"chi2/dof = {f.chi2:.1f}/{f.dof}  p = {f.p_value:.3g}  {amp}")
             sg = ex.best.sign()
-            lines.append(f"  {p:>10}   sign: z = {sg['z']:+.1f}, P(>0) = {sg['p_positive']:.4g}"
+            lines.append(f"  {p:>10}   sign: z = {sg['z']:+.1f}, P(>0) = {sg['p_positive']:.4g}, "
+                         f"model spread {_e(model_spread(ex))}"
                          + (f"; also acceptable and different: {', '.join(ex.disagree)}"
                             if ex.disagree else ""))
     hole = correlation_hole_coefficient(ds)

@@ -240,3 +240,105 @@ def test_a_uniform_shell_exerts_no_virial_anisotropy():
     anis = rz_fz - rxy_fxy / 2
     assert_allclose(anis, 6 * c**2 - 7.5 * c**4 - 0.5, atol=1e-14)
     assert abs(np.sum(w * anis) / 2) < 1e-14
+    # <c^2> = 1/3 and <c^4> = 1/5: 6/3 - 7.5/5 - 1/2 = 0 exactly
+    assert_allclose([np.sum(w * c**2) / 2, np.sum(w * c**4) / 2], [1 / 3, 1 / 5], rtol=1e-14)
+    # eqn 49's integrand over the upper hemisphere, (1 - 5c^2) c + 2 c^2, integrates to -1/12;
+    # eqn 51's antiderivative [-c^2/2 + 5 c^4/4] drops the 2 c^2 term and prints -3/4
+    cu, wu = np.polynomial.legendre.leggauss(8)
+    cu, wu = (cu + 1) / 2, wu / 2                  # nodes on c in [0, 1]
+    assert_allclose(np.sum(wu * ((1 - 5 * cu**2) * cu + 2 * cu**2)), -1 / 12, rtol=1e-13)
+    assert_allclose(np.sum(wu * (1 - 5 * cu**2) * cu), -3 / 4, rtol=1e-13)
+
+
+# --- figures from small real cubes -----------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def real_cubes(tmp_path_factory):
+    """A small finite-size cube (random N = 64, 128, 256, 3 seeds) and a small disorder cube
+    (SC and random, delta 0 and 0.5, N = 125/128, 3 seeds), run through the campaign runner."""
+    from pipeline import api
+    root = tmp_path_factory.mktemp("fs")
+    results = root / "results"
+    common = ("params: {E: 100.0e6, eta: 0.0083, Y: 1.0e5, eps_p: 100.0, eps_m: 2.0"
+              "%s}\nseeds: 3\n")
+    (root / "finite-size.yaml").write_text(
+        "name: finite-size\nscene: linear\ngrid: {N: [64, 128, 256]}\n"
+        + common % ", lattice: random")
+    (root / "finite-size-disorder.yaml").write_text(
+        "name: finite-size-disorder\nscene: linear\ngrid: {lattice: [sc, random], "
+        "delta: [0.0, 0.5]}\n" + common % ", N: 128")
+    cubes = {name: api.run_campaign(root / f"{name}.yaml", workers=1, results=results,
+                                    progress=False)
+             for name in ("finite-size", "finite-size-disorder")}
+    return results, cubes
+
+
+def _texts(fig):
+    from matplotlib.text import Text
+    return [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+
+
+@pytest.mark.parametrize("name", ["finite-size", "finite-size-disorder"])
+def test_figure_renders_from_a_real_cube(real_cubes, name):
+    import re
+
+    from pipeline import figures
+    from pipeline.figure_style import DOUBLE, MIN_FONT_PT, style
+    results, cubes = real_cubes
+    assert set(np.unique(cubes[name]["status"].values.astype(str))) == {"converged"}
+    paths = figures.make_figure(name, results, dpi=50)
+    assert sorted(p.suffix for p in paths) == [".pdf", ".png"]
+    assert all(p.stat().st_size > 2000 for p in paths)
+    with xr.open_dataset(results / f"{name}.nc") as ds:
+        ds.load()
+    with style():
+        fig = figures.FIGURES[name](ds)
+    assert fig.get_figwidth() == DOUBLE
+    assert not [t.get_text() for t in _texts(fig) if t.get_fontsize() < MIN_FONT_PT]
+    letters = [m.group(1) for ax in fig.axes
+               for m in [re.match(r"\((\w)\) ", ax.get_title(loc="left"))] if m]
+    assert letters == sorted(set(letters)) and letters
+    legend = " ".join(t.get_text() for lg in fig.legends for t in lg.get_texts())
+    if name == "finite-size":
+        assert "correlation hole" in legend and "frozen structure" in legend
+        assert "relaxation" in legend
+    else:
+        # the random composite at the same N, and the extrapolated band from the cube beside
+        assert "random, same $N$" in legend and r"$N\to\infty$" in legend
+
+
+def test_disorder_figure_says_when_the_finite_size_cube_is_missing(real_cubes, tmp_path):
+    from pipeline import figures
+    from pipeline.figure_style import style
+    results, _ = real_cubes
+    import shutil
+    shutil.copy(results / "finite-size-disorder.nc", tmp_path / "finite-size-disorder.nc")
+    with xr.open_dataset(tmp_path / "finite-size-disorder.nc") as ds:
+        ds.load()
+    with style():
+        fig = figures.fig_finite_size_disorder(ds)
+    assert "no finite-size cube beside this one" in fig._suptitle.get_text()
+
+
+def test_boundary_groups_of_a_real_cube(real_cubes):
+    """tinfoil, vacuum-sphere and slab coincide (fixed shapes add no anisotropy); vacuum-box and
+    vacuum-box-center differ from tinfoil in the frozen part only, by the shape derivative of
+    their depolarising factor: (5/2) Sigma_hole dD/deps per task (docs/random-composites.md)."""
+    from kernel.dipolar import depolarisation_factor
+    _, cubes = real_cubes
+    ds = cubes["finite-size"]
+    groups = fs.boundary_groups(ds)
+    assert groups == [["tinfoil", "vacuum-sphere", "slab"], ["vacuum-box"],
+                      ["vacuum-box-center"]]
+    assert_allclose(ds["strain_coefficient_relaxation"].sel(boundary="vacuum-box"),
+                    ds["strain_coefficient_relaxation"].sel(boundary="tinfoil"), rtol=1e-12)
+    hole = fs.correlation_hole_coefficient(ds)
+
+    def box(e):
+        return np.array([(1 + e) ** -0.5, (1 + e) ** -0.5, 1 + e])
+    for b in ("vacuum-box", "vacuum-box-center"):
+        h = 1e-6
+        dD = (depolarisation_factor(box(h), b)[0] - depolarisation_factor(box(-h), b)[0]) / (2 * h)
+        shift = (ds["strain_coefficient_frozen"].sel(boundary=b)
+                 - ds["strain_coefficient_frozen"].sel(boundary="tinfoil"))
+        assert_allclose(shift.values, 2.5 * hole * dD, rtol=1e-6)
