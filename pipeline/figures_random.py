@@ -24,7 +24,7 @@ from matplotlib.figure import Figure
 from . import finite_size as fs
 from .figure_style import (DOUBLE, boundary_notes, figure_legend, panel_title, styled,
                            suptitle)
-from .figure_tools import LATTICE_STYLE, MARKERSIZE, lattice_style, param_note
+from .figure_tools import LATTICE_STYLE, MARKERSIZE, lattice_style, param_note, small_text
 
 UNIT = 1e-21
 UNIT_TEXT = r"$10^{-21}$ m$^2$/V$^2$"
@@ -188,9 +188,11 @@ def _finite_size_reference(ds):
 
 @styled
 def fig_finite_size_disorder(ds):
-    """Disordered lattices against delta (module docstring). Needs a linear-scene cube with
-    dims (lattice, delta, seed, boundary); the reference lines need ``random`` on the lattice
-    axis and/or the finite-size cube beside it."""
+    """Disordered lattices against delta (module docstring): (a) the total for every lattice,
+    (b) the same zoomed on BCC and FCC with their zero crossings (bootstrap error), (c) the
+    frozen and (d) the relaxation part. Needs a linear-scene cube with dims (lattice, delta,
+    seed, boundary); the reference lines need ``random`` on the lattice axis and/or the
+    finite-size cube beside it."""
     st = fs.seed_statistics(ds)
     b = "tinfoil" if "boundary" in st.dims else None
     bsel = {"boundary": b} if b else {}
@@ -198,50 +200,65 @@ def fig_finite_size_disorder(ds):
     x = np.asarray(st["delta"].values, float)
     ref_cube = _finite_size_reference(ds)
     ref_st = fs.seed_statistics(ref_cube) if ref_cube is not None else None
-    fig = Figure(figsize=(DOUBLE, 3.0), layout="constrained")
-    axes = fig.subplots(1, 3, sharey=False)
+    fig = Figure(figsize=(DOUBLE, 5.4), layout="constrained")
+    axes = fig.subplots(2, 2).ravel()
+    panels = [("total", None, "total"), ("total", ("bcc", "fcc"), "total: BCC and FCC"),
+              ("frozen", None, "frozen structure"), ("relaxation", None, "relaxation")]
     pink = LATTICE_STYLE["random"]["color"]
-    for k, (ax, part) in enumerate(zip(axes, fs.PARTS)):
+    for k, (ax, (part, only, title)) in enumerate(zip(axes, panels)):
+        crossings = []
         for lat in lats:
-            if lat == "random":
+            if lat == "random" or (only and lat not in only):
                 continue
             s = st.sel(lattice=lat, part=part, **bsel)
+            m, e = s["mean"].values / UNIT, s["sem"].values / UNIT
             sty = lattice_style(lat)
             sty.pop("markersize", None)
-            ax.errorbar(x, s["mean"].values / UNIT, yerr=s["sem"].values / UNIT,
-                        ms=MARKERSIZE - 0.5, lw=0.9, **sty)
+            ax.errorbar(x, m, yerr=e, ms=MARKERSIZE - 0.5, lw=0.9, **sty)
+            if only:
+                c = fs.crossing(x, m, e)
+                if np.isfinite(c["x_median"]):
+                    ax.axvline(c["x_median"], color=sty["color"], lw=0.6, ls="--")
+                    crossings.append((sty["label"], c, sty["color"]))
+        for i, (lab, c, col) in enumerate(crossings):
+            small_text(ax, 0.02, 0.78 - 0.08 * i,
+                       f"{lab} crosses 0 at $\\delta$ = {c['x_median']:.3f} $\\pm$ "
+                       f"{c['x_err']:.3f}", ha="left", va="top", color=col)
         if "random" in lats:
-            m, e, n, _ = fs.pooled_reference(ds, part=part, boundary=b or "tinfoil")
+            m, e, n, _, d0 = fs.reference_of(ds, part=part, boundary=b or "tinfoil")
+            where = f"$\\delta$ = {d0:g}" if np.isfinite(d0) else "pooled over $\\delta$"
             ax.axhline(m / UNIT, color=pink, lw=1.0,
-                       label=f"random, same $N$ (pooled, {n} tasks)")
+                       label=f"random, same $N$ ({where}, {n} tasks)")
             ax.axhspan((m - e) / UNIT, (m + e) / UNIT, color=pink, alpha=0.25, lw=0)
         if ref_st is not None:
             f = fs.extrapolate(ref_st, part, b).best
-            ax.axhspan((f.S_inf - f.S_inf_err) / UNIT, (f.S_inf + f.S_inf_err) / UNIT,
-                       facecolor="none", edgecolor="0.3", hatch="/////", lw=0.0,
+            ax.axhline(f.S_inf / UNIT, color="0.2", lw=0.9, ls=(0, (4, 2)),
                        label=r"random, $N\to\infty$ (finite-size fit)")
+            ax.axhspan((f.S_inf - f.S_inf_err) / UNIT, (f.S_inf + f.S_inf_err) / UNIT,
+                       color="0.2", alpha=0.2, lw=0)
         ax.axhline(0, color="0.6", lw=0.5)
-        ax.set_xlabel(r"randomness $\delta$ [$\sigma$]")
-        if k == 0:
+        if k >= 2:
+            ax.set_xlabel(r"randomness $\delta$ [$\sigma$]")
+        if k % 2 == 0:
             ax.set_ylabel(rf"$\Sigma/E^2$ [{UNIT_TEXT}]")
-        panel_title(ax, k, {"total": "total", "frozen": "frozen structure",
-                            "relaxation": "relaxation"}[part])
+        panel_title(ax, k, title)
     figure_legend(fig, list(axes), ncols=5)
     offsets = []
     if "boundary" in ds.dims:
         for g in fs.boundary_groups(ds)[1:]:
             d = (ds["strain_coefficient"].sel(boundary=g[0])
-                 - ds["strain_coefficient"].sel(boundary="tinfoil"))
-            offsets.append(f"{fs.group_label(g)} {float(d.mean()) / UNIT:+.2f} "
-                           f"(spread {float(d.std()) / UNIT:.1g})")
+                 - ds["strain_coefficient"].sel(boundary="tinfoil")) / UNIT
+            same = float(d.std()) <= 1e-6 * abs(float(d.mean()))
+            offsets.append(f"{fs.group_label(g)} {float(d.mean()):+.2f}"
+                           + ("" if same else f" (spread {float(d.std()):.2g})"))
     N = {lat: _size(ds, lat) for lat in lats}
     excluded = fs._excluded_text(st)
     suptitle(fig, "Disordered lattices, linear response: $\\Sigma/E^2$ against randomness "
              f"(boundary {b or '?'})\n{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; "
              + ", ".join(f"{lt} {n}" for lt, n in N.items() if n) + " particles; "
              f"{ds.sizes.get('seed', 1)} seeds (mean and standard error), {excluded}"
-             + (f"\nother conventions add a constant to every curve: {'; '.join(offsets)}"
-                if offsets else "")
+             + (f"\nother conventions add the same constant to every task: "
+                f"{'; '.join(offsets)}" if offsets else "")
              + ("" if ref_st is not None else "\nno finite-size cube beside this one: "
                 "no $N\\to\\infty$ band"))
     return fig

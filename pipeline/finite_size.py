@@ -328,21 +328,49 @@ def correlation_hole_coefficient(ds: xr.Dataset) -> float:
 
 # --- disorder --------------------------------------------------------------------------------
 
-def pooled_reference(ds: xr.Dataset, lattice="random", part="total", boundary="tinfoil"):
-    """Mean and standard error of one part of ``lattice`` over every converged (delta, seed)
-    of a disorder cube (a displaced random structure is random: the delta axis adds seeds).
-    Returns (mean, sem, n_used, n_excluded)."""
+def pooled_reference(ds: xr.Dataset, lattice="random", part="total", boundary="tinfoil",
+                     delta=None):
+    """Mean and standard error of one part of ``lattice`` over every converged seed of a
+    disorder cube, at one ``delta`` or pooled over all (None). A displaced random structure
+    keeps the 14-neighbour network of its undisplaced positions (kernel.springs), so only
+    delta = 0 is a plain random composite (:func:`delta_trend` tests the pooling). Returns
+    (mean, sem, n_used, n_excluded)."""
     sel = {"lattice": lattice}
     if "boundary" in ds[PARTS[part]].dims:
         sel["boundary"] = boundary
     da = ds[PARTS[part]].sel(sel).astype(float)
-    ok = (ds["status"].sel(lattice=lattice).astype(str) == "converged") & np.isfinite(da)
+    status = ds["status"].sel(lattice=lattice)
+    if delta is not None:
+        da, status = da.sel(delta=delta), status.sel(delta=delta)
+    ok = (status.astype(str) == "converged") & np.isfinite(da)
     v = np.asarray(da.where(ok).values, float).ravel()
     v = v[np.isfinite(v)]
     n_ex = int((~ok).sum())
     if v.size < 2:
         return float("nan"), float("nan"), int(v.size), n_ex
     return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)), int(v.size), n_ex
+
+
+def reference_of(ds: xr.Dataset, part="total", boundary="tinfoil"):
+    """The random composite of a disorder cube: at delta = 0 when the axis has it (a plain
+    random composite), else pooled over delta. Returns (mean, sem, n_used, n_excluded,
+    delta or NaN when pooled)."""
+    deltas = np.asarray(ds["delta"].values, float) if "delta" in ds.dims else np.array([])
+    if deltas.size and np.any(deltas == 0):
+        return (*pooled_reference(ds, part=part, boundary=boundary, delta=0.0), 0.0)
+    return (*pooled_reference(ds, part=part, boundary=boundary), float("nan"))
+
+
+def delta_trend(stats: xr.Dataset, lattice="random", part="total", boundary="tinfoil") -> Fit:
+    """Weighted straight line y = c + b delta through the seed means of ``lattice`` (a Fit
+    with exponent -1: coefficients (c, b)); its chi2 against a constant tests whether pooling
+    over delta is allowed."""
+    sel = {"lattice": lattice, "part": part}
+    if "boundary" in stats.dims:
+        sel["boundary"] = boundary
+    s = stats.sel(sel)
+    return fit_finite_size(s["delta"].values, s["mean"].values, s["sem"].values, (-1.0,),
+                           model="linear in delta")
 
 
 def crossing(x, mean, sem, *, draws: int = 4000, seed: int = 0) -> dict:
@@ -430,7 +458,7 @@ def report_finite_size(ds: xr.Dataset, *, n_min: int = 0) -> str:
                              f"chi2/dof = {f.chi2:.1f}/{f.dof}  p = {f.p_value:.3g}  {amp}")
             sg = ex.best.sign()
             lines.append(f"  {p:>10}   sign: z = {sg['z']:+.1f}, P(>0) = {sg['p_positive']:.4g}, "
-                         f"model spread {_e(model_spread(ex))}"
+                         f"model spread {model_spread(ex) / 1e-21:.3f}"
                          + (f"; also acceptable and different: {', '.join(ex.disagree)}"
                             if ex.disagree else ""))
     hole = correlation_hole_coefficient(ds)
@@ -438,16 +466,24 @@ def report_finite_size(ds: xr.Dataset, *, n_min: int = 0) -> str:
     return "\n".join(lines)
 
 
-def report_disorder(ds: xr.Dataset, *, boundary="tinfoil") -> str:
+def report_disorder(ds: xr.Dataset, *, boundary="tinfoil", limit=None) -> str:
     """Sigma/E^2 against delta per lattice (tinfoil unless asked), its zero crossings and the
-    approach to the random composite of the same cube."""
+    approach to the random composite of the same cube and, given ``limit`` (S_inf, error) of
+    the finite-size fit, to the random composite at N -> infinity."""
     st = seed_statistics(ds)
     bsel = {"boundary": boundary} if "boundary" in st.dims else {}
-    ref = pooled_reference(ds, boundary=boundary) if "random" in st["lattice"].values else None
+    ref = None
     lines = [f"disorder ({boundary}): Sigma/E^2 [1e-21 m^2/V^2]; {_excluded_text(st)}"]
-    if ref:
-        lines.append(f"random composite (pooled over delta and seeds, n = {ref[2]}): "
-                     f"{_e(ref[0], ref[1])}")
+    if "random" in st["lattice"].values:
+        ref = reference_of(ds, boundary=boundary)
+        pooled = pooled_reference(ds, boundary=boundary)
+        lines.append(f"random composite at delta = {ref[4]:g} (n = {ref[2]}): "
+                     f"{_e(ref[0], ref[1])}; pooled over delta (n = {pooled[2]}): "
+                     f"{_e(pooled[0], pooled[1])}")
+        for part in PARTS:
+            t = delta_trend(st, part=part, boundary=boundary)
+            lines.append(f"  displaced random, {part}: slope {_e(t.coefficients[1], t.cov[1, 1] ** 0.5)}"
+                         f" per sigma, chi2/dof = {t.chi2:.1f}/{t.dof}")
     x = np.asarray(st["delta"].values, float)
     for lat in [str(v) for v in st["lattice"].values if v != "random"]:
         s = st.sel(lattice=lat, part="total", **bsel)
@@ -457,10 +493,12 @@ def report_disorder(ds: xr.Dataset, *, boundary="tinfoil") -> str:
         lines.append(f"  zero crossing: mean curve {c['x_mean']:.3g}, bootstrap "
                      f"{c['x_median']:.3g} +- {c['x_err']:.2g} ({100 * c['fraction']:.0f} % "
                      "of draws cross)")
-        if ref:
-            a = approach(x, m, e, ref[0], ref[1])
-            lines.append(f"  within 2 s.e. of the random composite from delta = {a['x_from']:.3g}"
-                         f"; at delta = {x[-1]:g}: z = {a['z'][-1]:+.1f}")
+        for what, r in (("the random composite (same N)", ref), ("N -> infinity", limit)):
+            if r:
+                a = approach(x, m, e, r[0], r[1])
+                lines.append(f"  within 2 s.e. of {what} from delta = {a['x_from']:.3g}; at "
+                             f"delta = {x[-1]:g}: difference {_e(m[-1] - r[0])}, "
+                             f"z = {a['z'][-1]:+.1f}")
     return "\n".join(lines)
 
 
@@ -474,13 +512,19 @@ def main(argv=None) -> int:
     ap.add_argument("--results", default="results", help="results directory (default results)")
     ap.add_argument("--n-min", type=int, default=0, help="smallest N fitted (default all)")
     args = ap.parse_args(argv)
-    done = False
-    for name, fn, kw in (("finite-size", report_finite_size, {"n_min": args.n_min}),
-                         ("finite-size-disorder", report_disorder, {})):
+    done, limit = False, None
+    for name, fn in (("finite-size", report_finite_size), ("finite-size-disorder",
+                                                           report_disorder)):
         path = Path(args.results) / f"{name}.nc"
         if path.exists():
             with xr.open_dataset(path) as ds:
-                print(fn(ds.load(), **kw), end="\n\n")
+                ds.load()
+            if fn is report_finite_size:
+                print(fn(ds, n_min=args.n_min), end="\n\n")
+                f = extrapolate(seed_statistics(ds), "total", "tinfoil", n_min=args.n_min).best
+                limit = (f.S_inf, f.S_inf_err)
+            else:
+                print(fn(ds, limit=limit), end="\n\n")
             done = True
     if not done:
         print(f"no finite-size or finite-size-disorder cube in {args.results}")

@@ -201,6 +201,29 @@ def test_approach_finds_where_the_curve_meets_the_reference():
     assert_allclose(a["x_from"], first)
 
 
+def test_random_reference_is_taken_at_delta_zero_and_the_trend_tested():
+    """A disorder cube whose random row drifts with delta (slope -0.4 per sigma): the reference
+    is the delta = 0 row, the pooled mean is biased, and the straight-line fit finds the slope."""
+    rng = np.random.default_rng(11)
+    deltas = np.linspace(0, 1.4, 15)
+    seeds = 64
+    base = 3.0 - 0.4 * deltas[:, None] + 0.5 * rng.standard_normal((15, seeds))
+    data = np.stack([base, base - 20.0], axis=0)           # lattice: random, sc
+    dims = ("lattice", "delta", "seed")
+    ds = xr.Dataset({v: (dims, data) for v in fs.PARTS.values()}
+                    | {"status": (dims, np.full(data.shape, "converged", dtype=object))},
+                    coords={"lattice": ["random", "sc"], "delta": deltas,
+                            "seed": np.arange(seeds)})
+    m, e, n, n_ex, d0 = fs.reference_of(ds)
+    assert d0 == 0.0 and n == seeds and n_ex == 0
+    assert_allclose(m, base[0].mean(), rtol=1e-12)
+    pooled = fs.pooled_reference(ds)
+    assert_allclose(pooled[0], base.mean(), rtol=1e-12) and pooled[2] == 15 * seeds
+    t = fs.delta_trend(fs.seed_statistics(ds))
+    assert abs(t.coefficients[1] + 0.4) < 3 * math.sqrt(t.cov[1, 1])
+    assert abs(t.coefficients[1]) > 3 * math.sqrt(t.cov[1, 1])   # the drift is detected
+
+
 # --- closed forms ----------------------------------------------------------------------------
 
 def _spheroid_Nz(m):
