@@ -7,10 +7,11 @@
 # Analysis (mean and standard error per N and boundary, the fit to N -> infinity):
 # pipeline/finite_size.py, `python -m pipeline.finite_size` prints it; the results and methods:
 # docs/random-composites.md. The disordered lattices: finite-size-disorder.yaml.
-#   python -m pipeline campaign finite-size.yaml --max-memory-gb 900 && python -m pipeline figure finite-size
-# (--max-memory-gb: pipeline.limits has no memory model for the linear scene and takes the
-# convergence scene's 48 N^2 bytes, 838 GB at N = 131,072; measured peak 0.63 GB there,
-# benchmarks/finite_size_timing.py.)
+#   python -m pipeline campaign finite-size.yaml && python -m pipeline figure finite-size
+# Peak memory 0.63 GB per task at N = 131,072 (benchmarks/finite_size_timing.py).
+# Measured: 352 task(s) in 15.9 min wall (2 local workers, 1 thread each, shared machine at
+# load average 6.5; sum of task times 1,866 s); estimated 7 min on 2 quiet cores from one-task
+# timings (docs/random-composites.md, "Run time").
 name: finite-size
 scene: linear
 description: Random composites, Sigma/E^2 against N (linear response, every boundary)

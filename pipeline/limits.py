@@ -28,10 +28,14 @@ convergence bcc       8,192      2.31 GB
 strain      random    4,000      103 MB
 strain      bcc       16,000     53 MB
 strain      random    16,000     428 MB (status contact)
+linear      random    8,192      39 MB
+linear      random    65,536     362 MB
+linear      random    131,072    633 MB
 =========== ========= ========== ====================================
 
 The energy scene grows linearly (about 3 kB per particle), the strain and trajectory scenes
-too (at most about 27 kB per particle), the convergence scene as N^2 (about 42 bytes N^2: the
+too (at most about 27 kB per particle), the linear scene too (about 5 kB per particle), the
+convergence scene as N^2 (about 42 bytes N^2: the
 reference's real-space pairs within a cut-off that grows with the box). :func:`task_memory`
 takes the upper envelope of these.
 """
@@ -53,7 +57,8 @@ PROCESS_BYTES = 0.3e9
 
 # (bytes per particle^2, bytes per particle) of each scene: the upper envelope of the table above
 _MEMORY_MODEL = {"energy": (0.0, 4.0e3), "convergence": (48.0, 1.0e5),
-                 "strain": (0.0, 3.5e4), "trajectory": (0.0, 3.5e4), "theory": (0.0, 0.0)}
+                 "strain": (0.0, 3.5e4), "trajectory": (0.0, 3.5e4), "theory": (0.0, 0.0),
+                 "linear": (0.0, 1.0e4)}
 
 
 @dataclass(frozen=True)

@@ -252,7 +252,8 @@ def test_correlation_hole_coefficient_from_the_ellipsoidal_cavity():
 
 
 def test_a_uniform_shell_exerts_no_virial_anisotropy():
-    """Eqn 48's pair force on a shell of aligned dipoles: the virial anisotropy
+    """Eqn 48's pair force on a shell of aligned dipoles (its hemisphere averages, eqns 49-52,
+    are checked in test_theory.py): the virial anisotropy
     r_z F_z - (r_x F_x + r_y F_y)/2 is proportional to 6 c^2 - 7.5 c^4 - 0.5 (c = cos theta),
     whose average over the sphere is 0 (Gauss-Legendre, exact for polynomials)."""
     c, w = np.polynomial.legendre.leggauss(8)
@@ -265,12 +266,6 @@ def test_a_uniform_shell_exerts_no_virial_anisotropy():
     assert abs(np.sum(w * anis) / 2) < 1e-14
     # <c^2> = 1/3 and <c^4> = 1/5: 6/3 - 7.5/5 - 1/2 = 0 exactly
     assert_allclose([np.sum(w * c**2) / 2, np.sum(w * c**4) / 2], [1 / 3, 1 / 5], rtol=1e-14)
-    # eqn 49's integrand over the upper hemisphere, (1 - 5c^2) c + 2 c^2, integrates to -1/12;
-    # eqn 51's antiderivative [-c^2/2 + 5 c^4/4] drops the 2 c^2 term and prints -3/4
-    cu, wu = np.polynomial.legendre.leggauss(8)
-    cu, wu = (cu + 1) / 2, wu / 2                  # nodes on c in [0, 1]
-    assert_allclose(np.sum(wu * ((1 - 5 * cu**2) * cu + 2 * cu**2)), -1 / 12, rtol=1e-13)
-    assert_allclose(np.sum(wu * (1 - 5 * cu**2) * cu), -3 / 4, rtol=1e-13)
 
 
 # --- figures from small real cubes -----------------------------------------------------------
@@ -365,3 +360,11 @@ def test_boundary_groups_of_a_real_cube(real_cubes):
         shift = (ds["strain_coefficient_frozen"].sel(boundary=b)
                  - ds["strain_coefficient_frozen"].sel(boundary="tinfoil"))
         assert_allclose(shift.values, 2.5 * hole * dD, rtol=1e-6)
+
+
+def test_linear_memory_estimate_bounds_the_measured_peaks():
+    """pipeline.limits' model of the linear scene against the peaks measured with
+    benchmarks/finite_size_timing.py (resident memory above the warmed-up process)."""
+    from pipeline.limits import task_memory
+    for n, peak in ((8192, 39e6), (65536, 362e6), (131072, 633e6)):
+        assert peak < task_memory("linear", n) < 3 * peak + 0.5e9
