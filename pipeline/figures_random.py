@@ -6,10 +6,13 @@ from stored cubes only, with the analysis of :mod:`pipeline.finite_size`.
   conventions with identical values; the total and both parts with their seed errors, the fits
   and the extrapolated values at N -> infinity; below, the tin-foil values against N
   (logarithmic) with every model's fit and the extrapolated band, the seed spread times
-  sqrt(N) (constant for a self-averaging quantity), and the extrapolated value of every model.
+  sqrt(N) (constant for a self-averaging quantity), and each model's extrapolated value minus
+  the chosen one's.
 - ``fig_finite_size_disorder(ds)``: Sigma/E^2 of SC, BCC and FCC against the randomness delta
-  (eqn 54), total and both parts, with the random composite at the same N (pooled over delta
-  and seeds) and, when the finite-size cube is stored beside this one, its N -> infinity value.
+  (eqn 54), total and both parts, BCC and FCC zoomed with their zero crossings, with the random
+  composite at the same N (its delta = 0 row: a displaced random structure keeps the network of
+  its undisplaced positions) and, when the finite-size cube is stored beside this one, its
+  N -> infinity value.
 
 Display units: 1e-21 m^2/V^2 (the cubes hold SI).
 """
@@ -24,7 +27,8 @@ from matplotlib.figure import Figure
 from . import finite_size as fs
 from .figure_style import (DOUBLE, boundary_notes, figure_legend, panel_title, styled,
                            suptitle)
-from .figure_tools import LATTICE_STYLE, MARKERSIZE, lattice_style, param_note, small_text
+from .figure_tools import (LATTICE_STYLE, MARKERSIZE, lattice_style, param, param_note,
+                           small_text)
 
 UNIT = 1e-21
 UNIT_TEXT = r"$10^{-21}$ m$^2$/V$^2$"
@@ -256,7 +260,8 @@ def fig_finite_size_disorder(ds):
     suptitle(fig, "Disordered lattices, linear response: $\\Sigma/E^2$ against randomness "
              f"(boundary {b or '?'})\n{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; "
              + ", ".join(f"{lt} {n}" for lt, n in N.items() if n) + " particles; "
-             f"{ds.sizes.get('seed', 1)} seeds (mean and standard error), {excluded}"
+             f"{ds.sizes.get('seed', 1)} seeds (mean and standard error), {excluded}; "
+             "springs: the bonds of the undisplaced sites (docs/random-composites.md)"
              + (f"\nother conventions add the same constant to every task: "
                 f"{'; '.join(offsets)}" if offsets else "")
              + ("" if ref_st is not None else "\nno finite-size cube beside this one: "
@@ -267,8 +272,8 @@ def fig_finite_size_disorder(ds):
 def _size(ds, lat):
     """Particles of ``lat`` in the cube (gamma round((N/gamma)^(1/3))^3 on lattices)."""
     from .campaign_checks import particles_of
-    n = fs.param(ds, "N")
-    cells = fs.param(ds, "n_cells")
+    n = param(ds, "N")
+    cells = param(ds, "n_cells")
     try:
         return particles_of(lat, int(n), None if cells in (None, "null") else int(cells))
     except (TypeError, ValueError):

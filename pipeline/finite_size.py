@@ -19,8 +19,8 @@ space and the summand is bounded at k -> 0: the dipolar stress of the frozen str
 sum over k of an angular factor times the structure factor (bounded), and the relaxation term
 f.K^+.F couples two force fields whose Fourier transforms both vanish like k at small k
 (Newton's third law for the spring and the dipolar pair forces), so the network Green's function
-K^+ ~ 1/k^2 leaves a bounded summand. The self-image term of the frozen part is exactly the SC
-lattice coefficient over N. Slower candidates (N^-1/3 of a surface-like term, as for
+K^+ ~ 1/k^2 leaves a bounded summand. Each particle's interaction with its own periodic images
+alone adds the SC lattice coefficient over N to the frozen part. Slower candidates (N^-1/3 of a surface-like term, as for
 hydrodynamic 1/L corrections of diffusion; N^-2/3) and a second order (1/N + 1/N^2) are fitted
 beside it; the choice is made by the data (:func:`choose`: the smallest Akaike criterion
 chi^2 + 2 k, keeping the derived 1/N unless another model beats it by more than 2), and
@@ -482,8 +482,9 @@ def report_disorder(ds: xr.Dataset, *, boundary="tinfoil", limit=None) -> str:
                      f"{_e(pooled[0], pooled[1])}")
         for part in PARTS:
             t = delta_trend(st, part=part, boundary=boundary)
-            lines.append(f"  displaced random, {part}: slope {_e(t.coefficients[1], t.cov[1, 1] ** 0.5)}"
-                         f" per sigma, chi2/dof = {t.chi2:.1f}/{t.dof}")
+            slope = _e(t.coefficients[1], math.sqrt(t.cov[1, 1]))
+            lines.append(f"  displaced random, {part}: slope {slope} per sigma, "
+                         f"chi2/dof = {t.chi2:.1f}/{t.dof}")
     x = np.asarray(st["delta"].values, float)
     for lat in [str(v) for v in st["lattice"].values if v != "random"]:
         s = st.sel(lattice=lat, part="total", **bsel)
