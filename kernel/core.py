@@ -115,44 +115,40 @@ def _gap(r, params, contact):
     return r - (params.sigma if contact is None else contact)
 
 
+def _skin(r, params: CoreParams, contact):
+    """(gap h [m], skin width w [m], exponent n) of pairs at distance r [m]."""
+    return _gap(np.asarray(r, dtype=float), params, contact), params.skin * params.sigma, \
+        params.exponent
+
+
+def _inside(h, w, value):
+    """``value`` inside the skin, 0 beyond it, inf at or past contact."""
+    return np.where(h <= 0.0, np.inf, np.where(h >= w, 0.0, value))
+
+
 def pair_energy(r, *, params: CoreParams, contact=None):
     """U(r) [J] of one pair at distance r [m] (inf at or inside contact, 0 beyond the skin);
     contact [m]: the pair's contact distance (default sigma), e.g. ``params.contact(pairs)``."""
-    r = np.asarray(r, dtype=float)
-    w = params.skin * params.sigma
-    n = params.exponent
+    h, w, n = _skin(r, params, contact)
     eps = params.force_scale * w / n
-    h = _gap(r, params, contact)
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = eps * ((w / h) ** n - 1.0 - n * (1.0 - h / w))
-    u = np.where(h >= w, 0.0, u)
-    return np.where(h <= 0.0, np.inf, u)
+        return _inside(h, w, eps * ((w / h) ** n - 1.0 - n * (1.0 - h / w)))
 
 
 def pair_force(r, *, params: CoreParams, contact=None):
     """f(r) = -dU/dr [N] (positive = repulsive) of one pair at distance r [m] (contact as
     ``pair_energy``)."""
-    r = np.asarray(r, dtype=float)
-    w = params.skin * params.sigma
-    n = params.exponent
-    h = _gap(r, params, contact)
+    h, w, n = _skin(r, params, contact)
     with np.errstate(divide="ignore", invalid="ignore"):
-        f = params.force_scale * ((w / h) ** (n + 1) - 1.0)
-    f = np.where(h >= w, 0.0, f)
-    return np.where(h <= 0.0, np.inf, f)
+        return _inside(h, w, params.force_scale * ((w / h) ** (n + 1) - 1.0))
 
 
 def contact_stiffness(r, *, params: CoreParams, contact=None):
     """d^2U/dr^2 [N/m] of the core at distance r [m] (0 beyond the skin; contact as
     ``pair_energy``)."""
-    r = np.asarray(r, dtype=float)
-    w = params.skin * params.sigma
-    n = params.exponent
-    h = _gap(r, params, contact)
+    h, w, n = _skin(r, params, contact)
     with np.errstate(divide="ignore", invalid="ignore"):
-        k = params.force_scale * (n + 1) / w * (w / h) ** (n + 2)
-    k = np.where(h >= w, 0.0, k)
-    return np.where(h <= 0.0, np.inf, k)
+        return _inside(h, w, params.force_scale * (n + 1) / w * (w / h) ** (n + 2))
 
 
 def gap_at_force(f, *, params: CoreParams):
