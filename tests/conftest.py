@@ -22,3 +22,18 @@ def write_campaign(tmp_path):
         path.write_text(textwrap.dedent(text))
         return path
     return write
+
+
+@pytest.fixture(autouse=True)
+def _restore_pipeline_logger():
+    """Undo what a test's in-process CLI call or configure_logging did to the "pipeline" logger.
+
+    Both attach a stderr handler and stop propagation; left in place, a later test's caplog (on
+    the root logger) sees nothing and the handler writes to pytest's closed capture stream.
+    """
+    import logging
+    logger = logging.getLogger("pipeline")
+    saved = (list(logger.handlers), logger.propagate, logger.level)
+    yield
+    logger.handlers[:] = saved[0]
+    logger.propagate, logger.level = saved[1], saved[2]
