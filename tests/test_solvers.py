@@ -240,13 +240,18 @@ def test_field_far_beyond_clamping_is_reported():
 def test_lattice_saddle_beyond_clamping_collapses_into_contact():
     # BCC at 8 times the printed E_c (eqn A5) with Y = 0.1 MPa: the affine balance point exists
     # but the perfect lattice is a saddle there (balanced by symmetry only); the stability check
-    # finds the negative curvature, follows it, and the pairs clamp
+    # finds the negative curvature, follows it, and every particle clamps into head-to-tail
+    # chains held by the core: a contact equilibrium far below the affine one. Accuracy 1e-6:
+    # at 1e-4 the RMS force error of the collapsed chains is 40 times f_tol.
     from kernel import theory
     rp = lattice.lattice_constant("bcc", eta=ETA, sigma=SIGMA) / SIGMA
     ec = theory.critical_field(eps_p=100.0, eps_m=2.0, Y=1e5, rp_reduced=rp)
-    r = solvers.solve_quasistatic(_model("bcc", E=8 * ec, boundary="vacuum-box", accuracy=1e-4))
-    assert r.status == "clamped" and "saddle" in r.message, r.message
-    assert math.isnan(r.strain) and "runs away" in r.message
+    m = _model("bcc", E=8 * ec, boundary="vacuum-box", accuracy=1e-6)
+    r = solvers.solve_quasistatic(m)
+    assert r.status == "contact" and "saddle" in r.message, r.message
+    assert r.n_contacts == m.n and r.strain < -0.3          # one chain bond per particle
+    f = ff.evaluate(m, r.positions, r.box, ff.EwaldTuner(m).params(r.box)).forces
+    assert np.sqrt(np.max(np.sum(f * f, axis=1))) < r.details["f_tol"]
     r = solvers.solve_quasistatic(_model("bcc", E=ec, boundary="vacuum-box", accuracy=1e-4))
     assert r.status == "converged" and "lowest curvature" in r.message
 

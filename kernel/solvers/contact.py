@@ -33,7 +33,9 @@ __all__ = ["first_contact_field"]
 
 def first_contact_field(path, *, rtol=1e-2, max_trials=30):
     """E_first_contact [V/m] of ``path.model`` (see module docstring) and the number of force
-    calls it took. path : the solve's RelaxedPath (start, tuner, recorder, tolerances)."""
+    calls it took. path : a RelaxedPath of the solve (its origin's start, tuner, recorder and
+    tolerances are used)."""
+    path = path.origin
     model = path.model
     rec = path.rec
     n0 = rec.n_force_evals

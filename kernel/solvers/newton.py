@@ -1,12 +1,16 @@
 """Newton relaxation in the metric of an approximate Hessian: holds pairs in the stiff core.
 
 Each iteration solves (H + tau D) dx = F by preconditioned conjugate gradients (3x3 block-Jacobi)
-with H the sparse approximate Hessian (``hessian``), D its diagonal and tau >= 0 a
-Levenberg-Marquardt shift raised when CG meets negative curvature; the step is capped so that no
-particle moves more than ``max_step`` and no gap r - sigma of a close pair shrinks below half
-its value (the core diverges at contact), then halved until the energy decreases (Armijo) or
-the largest force does. FIRE needs thousands of steps (and overlaps) once a pair sits in the
-core, whose stiffness is 10^3-10^4 times chi; Newton sees that curvature exactly.
+with H the sparse approximate Hessian (``hessian``), D the absolute value of its diagonal and
+tau >= 0 a Levenberg-Marquardt shift. Where CG meets negative curvature (a head-to-tail pair
+outside the core, about to snap into contact), the near dipole pair blocks are first replaced by
+their absolute values (``saddle_free_correction``: that pair moves along its force, the others
+keep their Newton step); only if CG still fails is tau raised, which damps every particle. The
+step is capped so that no particle moves more than ``max_step`` and no gap r - sigma of a close
+pair shrinks below half its value (the core diverges at contact), then halved until the energy
+decreases (Armijo) or the largest force does. FIRE needs thousands of steps (and overlaps) once
+a pair sits in the core, whose stiffness is 10^3-10^4 times chi; Newton sees that curvature
+exactly. H is only the metric: the converged state is a zero of the full forces.
 """
 from __future__ import annotations
 
@@ -19,7 +23,9 @@ import scipy.sparse as sparse
 
 from kernel.spring_laws import BondOverstretched
 
-from .hessian import approximate_hessian, close_pairs
+from kernel.springs import pair_stiffness_matrix
+
+from .hessian import R_NEAR, approximate_hessian, close_pairs, dipole_pair_blocks
 
 __all__ = ["NewtonResult", "newton_minimize", "gap_scale"]
 
@@ -96,6 +102,26 @@ def gap_scale(x, dx, box, sigma, reach, floor=np.inf):
     return s
 
 
+def saddle_free_correction(model, x, box):
+    """Sparse (3N,3N) [N/m] that turns each near dipole pair block of the approximate Hessian
+    into its absolute value: + 2 |l| v v^T for every negative eigenvalue l (eigenvector v) of
+    the pair block. A head-to-tail pair outside the core has a negative curvature along its
+    axis (it is about to snap into contact); with the block made positive Newton moves it along
+    its force by (force / |curvature|) instead of damping every particle's step."""
+    if not model.electrostatics:
+        return None
+    pairs, d = close_pairs(x, box, R_NEAR * model.sigma)
+    if len(pairs) == 0:
+        return None
+    blocks = dipole_pair_blocks(d, model.prefactor * model.mu[pairs[:, 0]] * model.mu[pairs[:, 1]])
+    lam, vec = np.linalg.eigh(blocks)
+    neg = np.minimum(lam, 0.0)
+    if not np.any(neg < 0):
+        return None
+    fix = -2.0 * np.einsum("mak,mk,mbk->mab", vec, neg, vec)
+    return pair_stiffness_matrix(pairs, fix, model.n)
+
+
 def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=200, shift_fn=None,
                     max_step=None, cg_rtol=1e-3, cg_maxiter=2000, stop_fn=None) -> NewtonResult:
     """Minimise the energy of ``force_fn`` (positions -> (energy, forces, aux)) from x0 (N,3) [m]
@@ -127,13 +153,23 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=200, shift_fn=N
         if it == max_iter:
             break
         H = approximate_hessian(model, x, box)
-        diag = H.diagonal()
+        # |diag|: a close head-to-tail pair outside the core has a negative diagonal (its
+        # dipolar curvature beats the springs); a shift along it would never make A positive
+        diag = np.abs(H.diagonal())
         fv = (f - f.mean(axis=0)).reshape(-1)
+        fixed = False
         while True:
             A = H + sparse.diags(tau * diag + 1e-12 * float(np.mean(diag)))
             dx, ok = _pcg(A, fv, _block_jacobi(A), cg_rtol, cg_maxiter)
             if ok and float(fv @ dx) > 0.0:
                 break
+            if not fixed:          # negative curvature: first the saddle-free pair blocks
+                fixed = True
+                fix = saddle_free_correction(model, x, box)
+                if fix is not None:
+                    H = (H + fix).tocsr()
+                    diag = np.abs(H.diagonal())
+                    continue
             tau = max(4.0 * tau, 1e-3)
             if tau > 1e8:
                 return result(it, False, "no descent direction (approximate Hessian)")

@@ -36,8 +36,8 @@ from kernel.space import minimum_image, wrap
 from .budget import Budget, BudgetExceeded, check_count, check_strain_step
 from .contact import first_contact_field
 from .path import contact_limits, start_point
-from .relaxed import (CORE_FORCE_LIMIT, AffineOverlap, RelaxedIntoContact, RelaxedPath,
-                      core_overloaded)
+from .relaxed import (CORE_FORCE_LIMIT, AffineOverlap, RelaxationFailed, RelaxedIntoContact,
+                      RelaxedPath, core_overloaded)
 from .result import Recorder, StrainResult, zero_field_result
 from .stability import lattice_lowest_curvature, lowest_curvature
 
@@ -71,7 +71,9 @@ class _Bracket:
 
 def _probe(path, frm, cand, limits, strain_tol, lam_start):
     """g at cand; a box whose affine start overlaps moves the contact limit there and the probe
-    halves back towards frm. Returns (cand, g) or None at the limit."""
+    halves back towards frm; so does a box whose relaxation fails (a long step into a
+    collapse: shorter steps follow it). Returns (cand, g) or None at the contact limit;
+    RelaxationFailed when even a step of the tolerance fails."""
     while True:
         try:
             return cand, path.g(cand)
@@ -80,6 +82,10 @@ def _probe(path, frm, cand, limits, strain_tol, lam_start):
             cand = 0.5 * (frm + cand)
             if abs(cand - frm) < max(strain_tol, 1e-3 * abs(cand - lam_start)):
                 return None
+        except RelaxationFailed:
+            cand = 0.5 * (frm + cand)
+            if abs(cand - frm) < max(strain_tol, 1e-3 * abs(cand - lam_start)):
+                raise
 
 
 def _touching(b, lim) -> _Stop:
@@ -159,19 +165,41 @@ def _saddle_check(path, model, root, state, msg):
                                        f"mode it {where}; balance searched again from there")
 
 
+def _first_contact(path, message, held):
+    """(E_first_contact [V/m], force calls, message) when the solve's start state holds pairs in
+    contact (``contact.first_contact_field``), else (NaN, 0, message; with the reason when the
+    reported state holds pairs: ``held``)."""
+    origin = path.origin
+    start = origin.states.get(origin.lam_start)
+    if start is None or not start.contacts:
+        if held:
+            message += ("; no pair in contact in the start box at this field (the contacts "
+                        "formed along the path): no first-contact field")
+        return np.nan, 0, message
+    try:
+        e_fc, evals = first_contact_field(origin)
+    except BudgetExceeded as exc:
+        return np.nan, 0, message + f"; first-contact field not found: {exc}"
+    return e_fc, evals, message + f"; first contact at E = {e_fc:.4g} V/m"
+
+
 def _record(rec, path, stop: _Stop, record, first_contact, extra=None) -> StrainResult:
     """The StrainResult of the relaxed state at stop.lam (status contact for a balance with
-    pairs held by the core, with its first-contact field)."""
+    pairs held by the core); with ``first_contact``, E_first_contact whenever the start state
+    holds pairs in contact, whatever the outcome."""
     model = rec.model
-    x, ev, dp, params = path.state(stop.lam)
+    state = path.state(stop.lam)
+    x, ev, dp, params = state.positions, state.ev, state.dP, state.params
     box = path.box(stop.lam)
+    visited = path.earlier + path.visited
     det = {"lam": stop.lam, "residual_dP": dp, "f_tol": path.f_tol,
-           "n_relax_steps": path.n_relax, "n_boxes": len(path.visited),
+           "n_relax_steps": path.n_relax, "n_boxes": len(visited),
            "n_tunes": path.tuner.n_tunes, "n_stability_evals": path.check_calls} | (extra or {})
     series = None
     if record:
-        arr = np.array([(a, b) for a, b, _ in path.visited])
-        series = {"lam": arr[:, 0], "strain": arr[:, 0] - 1.0, "dP": arr[:, 1]}
+        arr = np.array([(a, b, c) for a, b, c in visited], float)
+        series = {"lam": arr[:, 0], "strain": arr[:, 0] - 1.0, "dP": arr[:, 1],
+                  "n_contacts": arr[:, 2]}
     status, message = stop.status, stop.message
     e_fc = np.nan
     ci = ev.core_info
@@ -179,20 +207,19 @@ def _record(rec, path, stop: _Stop, record, first_contact, extra=None) -> Strain
         status = "contact"
         message += (f"; {ci.n_contacts} pair(s) held by the core (r_min = "
                     f"{ci.min_distance / model.sigma:.4f} sigma)")
-        if first_contact:
-            try:
-                e_fc, det["first_contact_evals"] = first_contact_field(path)
-                message += f"; first contact at E = {e_fc:.4g} V/m"
-            except BudgetExceeded as exc:
-                message += f"; first-contact field not found: {exc}"
+    if first_contact and status != "failed":
+        e_fc, n_fc, message = _first_contact(path, message, ci.n_contacts > 0)
+        if n_fc:
+            det["first_contact_evals"] = n_fc
     return rec.result(status=status, message=message, strain=stop.lam - 1.0,
                       strain_err=stop.strain_err, P=pressure_tensor(ev, box), ev=ev, params=params,
                       box=box, positions=x, series=series, details=det, E_first_contact=e_fc)
 
 
-def _equilibrium_check(path, model, state, strain_tol) -> str | None:
+def _equilibrium_check(path, model, state, strain_tol, slope=None) -> str | None:
     """Why the state at the root is no equilibrium, or None: relaxed forces below f_tol and the
-    residual P_z - P_xy within RESIDUAL_FACTOR Y_MD strain_tol."""
+    residual P_z - P_xy within RESIDUAL_FACTOR strain_tol times the slope of g there (Y_MD, or
+    the steeper ``slope`` [Pa] of a continuous branch: pairs pressed into the stiff core)."""
     f = state.ev.forces
     fmax = float(np.sqrt(np.max(np.sum(f * f, axis=1))))
     if not fmax < path.f_tol:
@@ -204,15 +231,62 @@ def _equilibrium_check(path, model, state, strain_tol) -> str | None:
             why += (f"; f_tol is below the force field's RMS force error {fre:.2e} N: raise "
                     f"strain_tol or f_tol, or lower accuracy")
         return why
-    if abs(state.dP) > RESIDUAL_FACTOR * model.Y_MD * strain_tol:
-        return (f"P_z - P_xy = {state.dP:.3e} Pa at the root exceeds {RESIDUAL_FACTOR:g} Y_MD "
-                f"strain_tol: it jumps across the bracket (a contact that forms at this box)")
+    stiff = max(model.Y_MD, abs(slope)) if slope is not None else model.Y_MD
+    if abs(state.dP) > RESIDUAL_FACTOR * stiff * strain_tol:
+        return (f"P_z - P_xy = {state.dP:.3e} Pa at the root exceeds {RESIDUAL_FACTOR:g} "
+                f"strain_tol times the slope {stiff:.3g} Pa: it jumps across the bracket (a "
+                f"contact that forms at this box)")
     return None
 
 
-def _solve(path, model, lam_start, strain_tol, max_expansions, stability_check):
-    """The balance point on ``path``: (_Stop, path of the reported state, saddle restart or
-    None)."""
+SLOPE_JUMP = 4.0
+"""g is continuous across Brent's last pair of states when its secant slope there is at most
+this many times the secant slopes just outside them (and the contacts are the same); a jump
+has a slope of order (its step in g) / strain_tol instead."""
+
+
+def _straddle(path, root):
+    """(near, far) lams of the adjacent cached states around the root with opposite signs of g
+    (near: on the side of the path's start), the secant slope of g between them [Pa] and
+    whether g is continuous there (SLOPE_JUMP); None if there is no such pair."""
+    lams = sorted(path.states)
+    g = {q: path.states[q].dP for q in lams}
+    for k in range(len(lams) - 1):
+        a, b = lams[k], lams[k + 1]
+        if np.sign(g[a]) != np.sign(g[b]) and a <= root <= b:
+            break
+    else:
+        return None
+    slope = (g[b] - g[a]) / (b - a)
+    outer = []
+    if k > 0:
+        outer.append(abs((g[a] - g[lams[k - 1]]) / (a - lams[k - 1])))
+    if k + 2 < len(lams):
+        outer.append(abs((g[lams[k + 2]] - g[b]) / (lams[k + 2] - b)))
+    continuous = (path.states[a].contacts == path.states[b].contacts and bool(outer)
+                  and abs(slope) <= SLOPE_JUMP * max(outer))
+    near, far = (a, b) if abs(a - path.lam_start) < abs(b - path.lam_start) else (b, a)
+    return near, far, slope, continuous
+
+
+def _branch_jump(path, near, far):
+    """The restart past a jump of g between the relaxed states at near and far (a contact that
+    forms or releases at that box): (lam, positions, why) of the state on the far side from the
+    path's start, the state the box is in once it has passed the jump."""
+    sa, sb = path.states[near], path.states[far]
+    gained, lost = len(sb.contacts - sa.contacts), len(sa.contacts - sb.contacts)
+    what = ", ".join(t for t in (f"{gained} pair(s) enter the core" if gained else "",
+                                 f"{lost} pair(s) leave it" if lost else "") if t)
+    why = (f"at strain {far - 1:.6e} g jumps from {sa.dP:.3e} to {sb.dP:.3e} Pa ("
+           f"{what or 'another structure, the same contacts'}): no balance there; the state "
+           f"past the jump ({len(sb.contacts)} pair(s) in contact) continued from there")
+    return far, sb.positions, why
+
+
+def _solve(path, model, lam_start, strain_tol, max_expansions, stability_check, fixed_tol=False):
+    """The balance point on ``path``: (_Stop, None), or (None, restart) with restart =
+    (kind "saddle" | "branch", lam, positions, why, working strain_tol): a new search starts
+    there. fixed_tol: strain_tol is the working tolerance as given (restarts)."""
     g0 = path.g(lam_start)
     if g0 == 0.0:
         return _Stop("converged", "P_z = P_xy at the start", lam_start, 0.0), None
@@ -222,7 +296,8 @@ def _solve(path, model, lam_start, strain_tol, max_expansions, stability_check):
     step = float(np.clip(step, 0.5 * (lo_lam - lam_start), 0.5 * (hi_lam - lam_start)))
     # strains below the absolute tolerance are still resolved to 0.1 % of themselves
     # (Y = 3 GPa gives strains of 1e-9): the working tolerance is relative there
-    strain_tol = min(strain_tol, max(1e-3 * abs(step), 1e-14))
+    if not fixed_tol:
+        strain_tol = min(strain_tol, max(1e-3 * abs(step), 1e-14))
     br = _bracket(path, lam_start, g0, step, {"lo": lo_lam, "hi": hi_lam}, strain_tol,
                   max_expansions)
     if isinstance(br, _Stop):
@@ -231,29 +306,45 @@ def _solve(path, model, lam_start, strain_tol, max_expansions, stability_check):
                   maxiter=200)
     # report the visited box closest to the root (its relaxed state is the one returned)
     state = path.state(root)
-    err = math.hypot(strain_tol, abs(state.dP) / model.Y_MD)
+    around = _straddle(path, root)
+    slope = around[2] if around is not None and around[3] else None
+    err = math.hypot(strain_tol, abs(state.dP) / max(model.Y_MD, abs(slope or 0.0)))
     msg = (f"Brent root of P_z - P_xy in [{br.lo - 1:.6e}, {br.hi - 1:.6e}] to {strain_tol:g}; "
            f"residual {state.dP:.3e} Pa; {path.n_relax} Newton steps")
-    why = _equilibrium_check(path, model, state, strain_tol)
+    if slope is not None and abs(slope) > 10.0 * model.Y_MD:
+        msg += f"; local slope of P_z - P_xy {slope:.3e} Pa (stiff: pairs pressed together)"
+    why = _equilibrium_check(path, model, state, strain_tol, slope)
     if why is not None:
+        if around is not None and not around[3] and _forces_ok(path, state):
+            return None, ("branch", *_branch_jump(path, around[0], around[1]), strain_tol)
         return _Stop("not-converged", msg + f"; no equilibrium: {why}", root, err), None
     if stability_check is True or (stability_check == "auto" and path.n_relax == 0
                                    and model.electrostatics):
         stop, restart = _saddle_check(path, model, root, state, msg)
         if restart is not None:
-            return None, (root, *restart)
+            return None, ("saddle", root, *restart, strain_tol)
         msg = stop.message
     return _Stop("converged", msg, root, err), None
 
 
+def _forces_ok(path, state) -> bool:
+    f = state.ev.forces
+    return float(np.sqrt(np.max(np.sum(f * f, axis=1)))) < path.f_tol
+
+
 def _search(path, model, lam_start, strain_tol, max_expansions, stability_check):
-    """_solve with the saddle restarts (at most MAX_RESTARTS) and the outcomes of the
-    exceptions; returns (_Stop or None, path, notes)."""
+    """_solve with its restarts (at most MAX_RESTARTS from saddles, MAX_BRANCH_RESTARTS from
+    jumps of g) and the outcomes of the exceptions; returns (_Stop or None, path, notes).
+
+    A restart continues from a relaxed state (the displaced saddle, or the state past a jump
+    with its contacts) on a new path that keeps the solve's origin and the boxes visited."""
     notes = ""
-    for _ in range(MAX_RESTARTS + 1):
+    restarts = {"saddle": 0, "branch": 0}
+    fixed_tol = False
+    while True:
         try:
             stop, restart = _solve(path, model, lam_start, strain_tol, max_expansions,
-                                   stability_check)
+                                   stability_check, fixed_tol)
         except RelaxedIntoContact as exc:
             lam, ci = exc.args
             f = core_overloaded(model, ci)
@@ -266,22 +357,37 @@ def _search(path, model, lam_start, strain_tol, max_expansions, stability_check)
             if not path.states:
                 return None, path, notes + str(exc)
             return _Stop("not-converged", notes + str(exc), path.visited[-1][0], np.nan), path, notes
+        except RelaxationFailed as exc:
+            lam, why = exc.args
+            if not path.states:
+                return None, path, notes + f"relaxation at strain {lam - 1:.4e} failed: {why}"
+            return _Stop("not-converged", notes + f"relaxation at strain {lam - 1:.4e} did not "
+                         f"reach f_tol: {why}", path.visited[-1][0], np.nan), path, notes
         if restart is None:
             stop.message = notes + stop.message
             return stop, path, notes
-        root, positions, why = restart
+        kind, lam, positions, why, tol = restart
         notes += why + "; "
-        checked = path.check_calls
-        path = RelaxedPath(model, lam_start=root, x_start=positions, tuner=path.tuner,
-                           rec=path.rec, f_tol=path.f_tol, max_steps=path.max_steps)
-        path.check_calls = checked
-        lam_start, stability_check = root, False
-    return _Stop("not-converged", notes + f"still a saddle after {MAX_RESTARTS} restarts",
-                 path.visited[-1][0], np.nan), path, notes
+        restarts[kind] += 1
+        limit = MAX_RESTARTS if kind == "saddle" else MAX_BRANCH_RESTARTS
+        if restarts[kind] > limit:
+            what = "a saddle" if kind == "saddle" else "g still jumps across the balance"
+            return _Stop("not-converged", notes + f"{what} after {limit} restarts",
+                         path.visited[-1][0], np.nan), path, notes
+        path = RelaxedPath(model, lam_start=lam, x_start=positions, tuner=path.tuner,
+                           rec=path.rec, f_tol=path.f_tol, max_steps=path.max_steps, after=path)
+        lam_start = lam
+        if kind == "saddle":
+            stability_check = False
+        else:
+            strain_tol, fixed_tol = tol, True
 
 
 MAX_RESTARTS = 2
 """Saddle restarts of the balance search (each from a relaxed, displaced structure)."""
+
+MAX_BRANCH_RESTARTS = 4
+"""Restarts from the state past a jump of g (a contact that forms or releases at the jump)."""
 
 
 def check_options(*, strain_tol, f_tol, max_relax_steps, max_expansions, stability_check):

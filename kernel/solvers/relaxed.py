@@ -2,18 +2,25 @@
 
 ``RelaxedPath.state(lam)`` relaxes the positions at the box lam (``newton``; skipped when the max
 force is already below tolerance, as on a perfect lattice, which is balanced by symmetry) and
-returns the relaxed positions, the evaluation, g(lam) = P_z - P_xy [Pa] and the Ewald
-parameters. Pairs pulled into contact are held by the repulsive core: the relaxed state is then
-the constrained equilibrium (``ev.core_info.n_contacts`` > 0). Only a pair pressed beyond
-CORE_FORCE_LIMIT (the range the core was built for) raises ``RelaxedIntoContact``: the collapse
-runs away (dipolar clamping, Appendix A).
+returns the relaxed positions, the evaluation, g(lam) = P_z - P_xy [Pa], the Ewald parameters
+and the pairs held in the core's skin. Pairs pulled into contact are held by the repulsive core:
+the relaxed state is then the constrained equilibrium (``ev.core_info.n_contacts`` > 0). Only a
+pair pressed beyond CORE_FORCE_LIMIT (the range the core was built for) raises
+``RelaxedIntoContact``: the collapse runs away (dipolar clamping, Appendix A). A relaxation that
+ends above UNRELAXED_LIMIT f_tol raises ``RelaxationFailed``: its g would be that of an
+unrelaxed structure.
 
-Each relaxation starts from the nearest cached state mapped affinely to the new box (the start
-itself for the first one), plus the warm start: ``initial_displacement`` (N,3) [m] added to the
-first relaxation's start, or a callable ``initial_displacement(box) -> (N,3)`` whose value is
-added to the first start and whose change u(box) - u(box_near) is added to every later one
-(e.g. the linear response u = K^+ (F_dip - eps f), whose eps-dependence is the non-affine
-relaxation under the stretch).
+The states are a continuation along the path, and the pairs in contact are part of a state
+(contacts form and release with hysteresis, so two relaxed states can exist at one box). Each
+relaxation starts from a cached state mapped affinely to the new box: the nearest one, unless
+its contacts differ from those of the nearest state on the start side (between lam_start and
+lam), which is then taken: the box reaches lam from the start, so the state there is the one
+continued from that side (``_source``). Without contacts every source is the nearest state.
+
+Warm start: ``initial_displacement`` (N,3) [m] is added to the first relaxation's start; a
+callable ``initial_displacement(box) -> (N,3)`` is added to the first start and its change
+u(box) - u(box_source) to every later one (e.g. the linear response u = K^+ (F_dip - eps f),
+whose eps-dependence is the non-affine relaxation under the stretch).
 """
 from __future__ import annotations
 
@@ -27,17 +34,25 @@ from kernel.forcefield import pressure_tensor
 from kernel.space import stretched_box, wrap
 from kernel.spring_laws import BondOverstretched
 
+from .hessian import close_pairs
 from .newton import gap_scale, newton_minimize
 from .path import stretch
 from .result import pressure_difference
 
-__all__ = ["RelaxedState", "RelaxedPath", "AffineOverlap", "RelaxedIntoContact", "contact_stop",
-           "CORE_FORCE_LIMIT"]
+__all__ = ["RelaxedState", "RelaxedPath", "AffineOverlap", "RelaxedIntoContact",
+           "RelaxationFailed", "contact_stop", "contact_pairs", "CORE_FORCE_LIMIT"]
 
 CORE_FORCE_LIMIT = 10.0
 """Largest pair force the core holds, in units of its force scale F_c: ``forcefield.build_model``
 chooses F_c so that pairs pressed by up to 10 F_c keep a gap above 0.83 of the skin. A pair
 pressed harder is beyond what the model's hard spheres are built for: the collapse runs away."""
+
+
+UNRELAXED_LIMIT = 10.0
+"""A relaxation that stops above f_tol (at the force field's precision floor, say) still gives
+a state of the path when its max force is at most this many times f_tol: g is then off by a
+strain of order 10 strain_tol, which moves the bracket, not the root (the state at the root
+must pass f_tol itself, ``quasistatic._equilibrium_check``). Above it: RelaxationFailed."""
 
 
 class AffineOverlap(Exception):
@@ -49,13 +64,28 @@ class RelaxedIntoContact(Exception):
     """Relaxation at a box pulled pairs into the core: dipolar clamping. args: (lam, CoreInfo)."""
 
 
+class RelaxationFailed(RuntimeError):
+    """A relaxation ended with its max force above f_tol (Newton steps used up, no descent
+    direction, line search): no relaxed state at that box. args: (lam, message)."""
+
+
 class RelaxedState(NamedTuple):
-    """positions (N,3) [m], evaluation, dP = P_z - P_xy [Pa], Ewald parameters."""
+    """positions (N,3) [m], evaluation, dP = P_z - P_xy [Pa], Ewald parameters, contacts: the
+    pairs (i, j), i < j, held inside the core's skin."""
 
     positions: np.ndarray
     ev: object
     dP: float
     params: object
+    contacts: frozenset = frozenset()
+
+
+def contact_pairs(model, positions, box, ev) -> frozenset:
+    """The pairs (i, j), i < j, inside the core's skin (r < sigma (1 + skin))."""
+    if ev.core_info.n_contacts == 0:
+        return frozenset()
+    pairs, _ = close_pairs(positions, box, model.core.r_cut)
+    return frozenset(map(tuple, pairs.tolist()))
 
 
 def contact_stop(x, aux):
@@ -82,10 +112,13 @@ class RelaxedPath:
     max_steps : Newton steps per relaxation; initial_displacement : the warm start (module doc).
     ``states`` lam -> RelaxedState; ``visited`` (lam, dP, n_contacts) in the order computed;
     ``n_relax`` Newton steps in all; ``last_relax`` the last relaxation (None if none ran).
+    ``origin``: the first path of the solve (a restart continues from a state of an earlier
+    path; the first contact belongs to the solve's start); ``earlier``: the boxes the earlier
+    paths visited.
     """
 
     def __init__(self, model, *, lam_start, x_start, tuner, rec, f_tol, max_steps,
-                 initial_displacement=None):
+                 initial_displacement=None, after=None):
         self.model = model
         self.lam_start = lam_start
         self.x_start = x_start
@@ -99,6 +132,10 @@ class RelaxedPath:
         self.n_relax = 0
         self.last_relax = None
         self.check_calls = 0     # force calls of the stability check
+        self.origin = self if after is None else after.origin
+        self.earlier = [] if after is None else after.earlier + after.visited
+        if after is not None:
+            self.n_relax, self.check_calls = after.n_relax, after.check_calls
 
     def _warm(self, box):
         u = self.initial_displacement
@@ -113,9 +150,19 @@ class RelaxedPath:
     def box(self, lam):
         return stretched_box(self.model.box0, lam)
 
+    def _source(self, lam):
+        """The cached lam to continue from (module docstring)."""
+        near = min(self.states, key=lambda q: abs(q - lam))
+        side = [q for q in self.states if (q - self.lam_start) * (lam - q) >= 0]
+        if side:
+            back = min(side, key=lambda q: abs(q - lam))
+            if self.states[back].contacts != self.states[near].contacts:
+                return back
+        return near
+
     def _affine_start(self, lam, box):
         if self.states:
-            near = min(self.states, key=lambda q: abs(q - lam))
+            near = self._source(lam)
             x0 = self.states[near].positions * stretch(lam / near)
             if callable(self.initial_displacement):
                 x0 = self._capped(x0, self._warm(box) - self._warm(self.box(near)), box)
@@ -161,17 +208,21 @@ class RelaxedPath:
         if fmax >= self.f_tol:   # a perfect lattice is balanced by symmetry: no relaxation
             res = self.relax(ffn, x0, box)
             self.rec.counter[0] -= 1  # the relaxation re-evaluates x0 (counted twice otherwise)
-            if core_overloaded(self.model, res.aux.core_info) is not None:
-                st = RelaxedState(res.positions, res.aux,
-                                  pressure_difference(pressure_tensor(res.aux, box)), params)
-                self.states[lam] = st
-                self.visited.append((lam, st.dP, res.aux.core_info.n_contacts))
-                raise RelaxedIntoContact(lam, res.aux.core_info)
-            if not res.converged and not math.isfinite(res.max_force):
-                raise FloatingPointError(f"relaxation at lam = {lam!r}: {res.message}")
-            x, ev = res.positions, res.aux
             self.last_relax = res
-        st = RelaxedState(x, ev, pressure_difference(pressure_tensor(ev, box)), params)
+            if core_overloaded(self.model, res.aux.core_info) is not None:
+                self._keep(lam, res.positions, res.aux, box, params)
+                raise RelaxedIntoContact(lam, res.aux.core_info)
+            if not res.converged:
+                if not math.isfinite(res.max_force):
+                    raise FloatingPointError(f"relaxation at lam = {lam!r}: {res.message}")
+                if not res.max_force <= UNRELAXED_LIMIT * self.f_tol:
+                    raise RelaxationFailed(lam, res.message)
+            x, ev = res.positions, res.aux
+        return self._keep(lam, x, ev, box, params)
+
+    def _keep(self, lam, x, ev, box, params) -> RelaxedState:
+        st = RelaxedState(x, ev, pressure_difference(pressure_tensor(ev, box)), params,
+                          contact_pairs(self.model, x, box, ev))
         self.states[lam] = st
         self.visited.append((lam, st.dP, ev.core_info.n_contacts))
         return st
