@@ -34,9 +34,9 @@ System size: ``N`` (default 1024, the paper's Fig. 4) is resolved per lattice to
 ``n_cells = round((N/gamma)^(1/3))`` cells per edge (N = gamma n_cells^3 particles); random
 structures use N itself; ``n_cells`` may be given instead of N. Contradictions refused up front:
 eta at or above what the structure holds (SC pi/6, BCC sqrt(3) pi/8, FCC pi/(3 sqrt 2), random
-0.3), lattice distortions ell that make neighbours overlap, displacements with
-2 delta sigma + sigma > nearest-neighbour distance, spring scenes on lattices with fewer than
-3 cells per edge.
+0.3), lattice distortions ell that make neighbours overlap, displacements delta the kernel's
+redraw is not sure to place (``campaign_checks.displacement_blocked_fraction``), spring scenes
+on lattices with fewer than 3 cells per edge.
 """
 from __future__ import annotations
 

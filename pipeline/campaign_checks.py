@@ -8,6 +8,8 @@ import itertools
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from kernel.constants import CLOSE_PACKING, GAMMA, RANDOM_ETA_MAX
 
 from .limits import Limits, task_memory
@@ -141,6 +143,62 @@ def nearest_neighbour_distance(kind: str, *, eta: float, sigma: float, ell: floa
     return best
 
 
+MAX_BLOCKED_FRACTION = 0.99
+"""Refuse a displacement delta when a particle's placed neighbours can block this fraction of
+its directions or more: below it each draw finds a free direction with probability >= 1 %, and
+the kernel's 2000 draws per particle fail with probability <= 0.99^2000 = 2e-9."""
+
+_BASIS = {"sc": [(0, 0, 0)], "bcc": [(0, 0, 0), (0.5, 0.5, 0.5)],
+          "fcc": [(0, 0, 0), (0.5, 0.5, 0), (0.5, 0, 0.5), (0, 0.5, 0.5)]}
+
+
+def _gap() -> float:
+    """The closest approach [sigma] the kernel's delta redraw keeps (kernel.lattice), imported
+    only when a displacement is checked (kernel.lattice compiles Numba code)."""
+    from kernel.lattice import CONTACT_GAP
+    return CONTACT_GAP
+
+
+def displacement_blocked_fraction(kind: str, *, eta: float, sigma: float, ell: float,
+                                  delta: float) -> float:
+    """Worst-case fraction [1] of the directions in which a site of an SC/BCC/FCC lattice (at
+    volume fraction eta, distorted to c/a = ell) cannot be displaced by delta sigma without
+    coming closer than the kernel's gap g (``kernel.lattice.CONTACT_GAP``) to a neighbour that
+    was displaced by delta sigma in any direction.
+
+    A neighbour at distance d, moved to distance s in [d - R, d + R] (R = delta sigma), blocks
+    the cap of the sphere of radius R inside its ball of radius g: the solid-angle fraction
+    (g^2 - (R - s)^2) / (4 R s), at most (1 - sqrt(1 - g^2/R^2)) / 2 at s = sqrt(R^2 - g^2), and
+    all of it when s + R <= g. Summed over every site within 2 R + g (the lattices are Bravais:
+    every site sees the same neighbours), the bound holds whatever the neighbours drew; below
+    1 every particle has a free direction. Geometry only (no Numba: see ``_gap``)."""
+    v_p = math.pi * sigma**3 / 6
+    r_p = (GAMMA[kind] * v_p / eta) ** (1 / 3)
+    a, c = r_p * ell ** (-1 / 3), r_p * ell ** (2 / 3)
+    R, g = delta * sigma, _gap() * sigma
+    reach = 2 * R + g
+    ni, nk = int(math.ceil(reach / a)) + 1, int(math.ceil(reach / c)) + 1
+    grid = np.stack(np.meshgrid(np.arange(-ni, ni + 1), np.arange(-ni, ni + 1),
+                                np.arange(-nk, nk + 1), indexing="ij"), axis=-1).reshape(-1, 3)
+    scale = np.array([a, a, c])
+    d = np.concatenate([np.linalg.norm((grid + np.array(b)) * scale, axis=1)
+                        for b in _BASIS[kind]])
+    d = d[(d > 0) & (d < reach)]
+
+    def cap(s):
+        s = np.maximum(s, 1e-300 * sigma)
+        out = np.where(s + R <= g, 1.0, (g * g - (R - s) ** 2) / (4 * R * s))
+        return np.clip(out, 0.0, 1.0)
+
+    lo, hi = np.maximum(d - R, 0.0), d + R
+    worst = np.maximum(cap(lo), cap(hi))          # the cap is unimodal in s
+    if R > g:
+        s_star = math.sqrt(R * R - g * g)
+        peak = (1 - math.sqrt(1 - (g / R) ** 2)) / 2
+        worst = np.where((lo <= s_star) & (s_star <= hi), np.maximum(worst, peak), worst)
+    return float(np.sum(worst))
+
+
 def _check_cells(c: Campaign) -> None:
     """Spring scenes need n_cells >= 3 on lattices (kernel.springs refuses smaller boxes)."""
     if c.scene not in SPRING_SCENES:
@@ -161,7 +219,8 @@ def _check_cells(c: Campaign) -> None:
 
 def _check_contradictions(c: Campaign) -> None:
     """Refuse parameter combinations no task could run: eta above what the structure holds,
-    displacements delta that cannot avoid overlaps. Checked over every grid combination of
+    displacements delta the kernel's redraw is not sure to place
+    (``displacement_blocked_fraction``). Checked over every grid combination of
     the parameters involved (lattice, eta, delta, ell, sigma)."""
     box = ("method", "relax")
     for p, loc in (_combinations(c, box) if all(n in c.where for n in box) else ()):
@@ -187,13 +246,17 @@ def _check_contradictions(c: Campaign) -> None:
             continue
         d_nn = nearest_neighbour_distance(kind, eta=p["eta"], sigma=p["sigma"], ell=p["ell"])
         if p["delta"] > 0:
-            # two neighbours each displaced by delta*sigma towards each other must not touch
-            if 2 * p["delta"] * p["sigma"] + p["sigma"] > d_nn:
+            blocked = displacement_blocked_fraction(kind, eta=p["eta"], sigma=p["sigma"],
+                                                    ell=p["ell"], delta=p["delta"])
+            if blocked >= MAX_BLOCKED_FRACTION:
                 _fail(c.source, loc["delta"],
-                      f"delta = {p['delta']:g} sigma cannot avoid overlaps on {kind} at "
-                      f"eta = {p['eta']:g}, ell = {p['ell']:g}: needs 2 delta sigma + sigma <= "
-                      f"nearest-neighbour distance {d_nn / p['sigma']:.3g} sigma, i.e. delta <= "
-                      f"{(d_nn / p['sigma'] - 1) / 2:.3g}")
+                      f"delta = {p['delta']:g} sigma on {kind} at eta = {p['eta']:g}, ell = "
+                      f"{p['ell']:g}: the kernel moves every site by exactly delta sigma and "
+                      f"redraws a direction that brings a pair closer than {_gap():g} sigma; "
+                      f"here the neighbours within reach can block up to {100 * blocked:.0f} % "
+                      f"of a particle's directions (nearest neighbours {d_nn / p['sigma']:.3g} "
+                      f"sigma apart), so the redraw is not sure to find one (refused from "
+                      f"{100 * MAX_BLOCKED_FRACTION:g} %); lower delta or eta")
         elif d_nn < p["sigma"]:
             _fail(c.source, loc["ell"],
                   f"ell = {p['ell']:g} makes {kind} neighbours overlap at eta = "
