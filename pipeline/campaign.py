@@ -52,8 +52,8 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
-from kernel.constants import (BOUNDARIES, DEFAULT_BOUNDARY, DEFAULT_MAX_EXTENSION, LATTICES,
-                              RELAXATIONS, SPRING_LAWS)
+from kernel.constants import (BOUNDARIES, DEFAULT_BOUNDARY, DEFAULT_MAX_EXTENSION, GAMMA,
+                              LATTICES, RELAXATIONS, SPRING_LAWS)
 
 from . import safe_yaml
 from .campaign_checks import (ETA_MAX, ETA_MAX_TEXT, MAX_STEPS_PER_CYCLE,  # noqa: F401
@@ -241,11 +241,23 @@ def scene_params(scene: str) -> dict[str, ParamSpec]:
     return {n: s for n, s in PARAMS.items() if s.scenes is None or scene in s.scenes}
 
 
+def seed_free(params: dict) -> bool:
+    """Whether the task's result cannot depend on its seed: a perfect lattice (the seed only
+    draws random structures and displacements) outside md (whose thermostat draws from it)."""
+    return (params.get("lattice") in GAMMA and params.get("delta", 0.0) == 0.0
+            and params.get("method") != "md")
+
+
 def key_params(params: dict) -> dict:
     """The parameters that enter a task's key: ``params`` without those that are at their
-    default and marked ``keyed_at_default=False``."""
-    return {n: v for n, v in params.items()
-            if not (n in PARAMS and not PARAMS[n].keyed_at_default and v == PARAMS[n].default)}
+    default and marked ``keyed_at_default=False``; the seed of a ``seed_free`` task counts as
+    0, so the replicas of a perfect lattice on a seed axis are one task (seed 0's key, as
+    before)."""
+    out = {n: v for n, v in params.items()
+           if not (n in PARAMS and not PARAMS[n].keyed_at_default and v == PARAMS[n].default)}
+    if "seed" in out and seed_free(params):
+        out["seed"] = PARAMS["seed"].default
+    return out
 
 
 def defaults(scene: str = "strain") -> dict:

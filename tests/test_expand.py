@@ -34,7 +34,8 @@ def test_counts_order_and_coordinates():
                                                               range(2)))
     # every task holds the full parameter set, defaults included
     assert all(t.params["Y"] == 0.1e6 and t.params["boundary"] == "tinfoil" for t in tasks)
-    assert len({t.key for t in tasks}) == len(tasks)
+    # perfect lattices do not depend on the seed: their two replicas are one task
+    assert len({t.key for t in tasks}) == 2 * 3 * 3 + 3 * 3 * 2
 
 
 @pytest.mark.parametrize("kind,N,n_cells,N_actual", [
