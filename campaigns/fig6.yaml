@@ -2,12 +2,13 @@
 # eps_p = 100, eps_m = 2, eta = 0.0083), one panel per boundary convention (which decides the
 # BCC/FCC sign, docs/boundaries.md). The figure overlays the Maxwell strain (eqn 47).
 # SI strains are ~1e-4..1e-3 here (far below the paper's 10-50 %): see paper-scale.yaml.
-# E = 0 tasks are free (strain 0). Random: 2 seeds (mean and standard error in the figure);
-# the perfect lattices do not depend on the seed or on N (every particle equivalent), so N is
-# sized for the random composite. 144 tasks: 120 with a field; a perfect-lattice quasistatic
-# task takes ~1.7 s (measured, N <= 250), the random ones dominate.
+# Random: N = 1024, 16 seeds (mean and standard error of the contact-free seeds; seeds whose
+# equilibrium holds pairs in contact, status `contact`, are drawn apart with their own mean,
+# never mixed in: from 150 MV/m on most random seeds have one, docs/clamping.md). The perfect
+# lattices do not depend on the seed (one task per point, pipeline.campaign.seed_free) nor on
+# N (every particle equivalent): SC 1000, BCC 1024, FCC 864 particles. E = 0 tasks are free.
+# Tasks: 342 unique (288 random, 54 lattice), 270 with a field.
 #   python -m pipeline campaign fig6.yaml && python -m pipeline figure fig6
-# Measured: 144 task(s) in 67 s wall (fresh store, 2 local workers, 2026-12-13).
 name: fig6
 scene: strain
 description: Strain vs applied field for SC/BCC/FCC/random composites (paper Fig. 6)
@@ -20,6 +21,6 @@ params:
   Y: 1.0e5          # Pa
   eps_p: 100.0
   eps_m: 2.0
-  N: 128            # SC 125, BCC 128, FCC 108, random 128
+  N: 1024           # SC 1000, BCC 1024, FCC 864, random 1024
   method: quasistatic
-seeds: 2
+seeds: 16

@@ -53,8 +53,9 @@ def first_contact_field(path, *, rtol=1e-2, max_trials=30):
         et = math.sqrt(e2)
         trial = dataclasses.replace(model, E=et, mu=model.mu * (et / E))
         ffn = rec.force_function(box, params, model=trial)
-        # the linear-response part of the warm start scales as E^2
-        x0 = wrap(x_lo + (warm * (e2 / (E * E)) if lo2 == 0.0 else 0.0), box)
+        # the linear-response part of the warm start scales as E^2; capped as on the path
+        # (the linear displacement of a pair that snaps in would overlap it)
+        x0 = wrap(path._capped(x_lo, warm * (e2 / (E * E)), box) if lo2 == 0.0 else x_lo, box)
         res = path.relax(ffn, x0, box, stop_fn=contact_stop, model=trial)
         if res.aux.core_info.n_contacts > 0:
             hi2 = e2

@@ -102,6 +102,28 @@ def gap_scale(x, dx, box, sigma, reach, floor=np.inf):
     return s
 
 
+def gap_factors(x, dx, box, sigma, reach):
+    """Per-particle factors f_i in (0, 1] (halving) such that the relative step of every close
+    pair, with its particles' steps scaled by f, shrinks its gap r - sigma to no less than half:
+    only the particles of pairs closing in slow down (one scale for all would throttle every
+    particle to the pace of the fastest-closing pair)."""
+    n = x.shape[0]
+    f = np.ones(n)
+    pairs, d = close_pairs(x, box, sigma + reach)
+    if len(pairs) == 0:
+        return f
+    gap = np.sqrt(np.sum(d * d, axis=1)) - sigma
+    i, j = pairs[:, 0], pairs[:, 1]
+    for _ in range(40):
+        new = np.sqrt(np.sum((d + f[i, None] * dx[i] - f[j, None] * dx[j]) ** 2, axis=1)) - sigma
+        bad = new < 0.5 * gap
+        if not np.any(bad):
+            break
+        np.minimum.at(f, i[bad], 0.5 * np.minimum(f[i[bad]], f[j[bad]]))
+        np.minimum.at(f, j[bad], 0.5 * np.minimum(f[i[bad]], f[j[bad]]))
+    return f
+
+
 def saddle_free_correction(model, x, box):
     """Sparse (3N,3N) [N/m] that turns each near dipole pair block of the approximate Hessian
     into its absolute value: + 2 |l| v v^T for every negative eigenvalue l (eigenvector v) of
@@ -120,6 +142,27 @@ def saddle_free_correction(model, x, box):
         return None
     fix = -2.0 * np.einsum("mak,mk,mbk->mab", vec, neg, vec)
     return pair_stiffness_matrix(pairs, fix, model.n)
+
+
+def _line_search(force_fn, shift_fn, x, dx, s, e, fmax, slope, halvings):
+    """x + s dx with s halved until the energy decreases (Armijo; slope = F.dx > 0) or the
+    largest force does: ((positions, energy, forces, aux, s) or None if none does, force
+    calls)."""
+    calls = 0
+    for _ in range(halvings):
+        xn = shift_fn(x + s * dx)
+        try:
+            en, fn, auxn = force_fn(xn)
+        except BondOverstretched:      # a finitely extensible bond past its contour length
+            s *= 0.5
+            continue
+        calls += 1
+        fmn = float(np.sqrt(np.max(np.sum(fn * fn, axis=1))))
+        if math.isfinite(en) and math.isfinite(fmn) and (
+                en <= e - 1e-4 * s * slope or fmn < fmax):
+            return (xn, en, fn, auxn, s), calls
+        s *= 0.5
+    return None, calls
 
 
 def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=200, shift_fn=None,
@@ -177,24 +220,23 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=200, shift_fn=N
         dx -= dx.mean(axis=0)
         big = float(np.sqrt(np.max(np.sum(dx * dx, axis=1))))
         s = min(1.0, max_step / big) if big > 0 else 1.0
-        s *= gap_scale(x, s * dx, box, sigma, 2.0 * s * big + model.core.r_cut - sigma)
-        slope = float(np.sum(f * dx))
-        for _ in range(30):
-            xn = shift_fn(x + s * dx)
-            try:
-                en, fn, auxn = force_fn(xn)
-            except BondOverstretched:      # a finitely extensible bond past its contour length
-                s *= 0.5
-                continue
-            evals += 1
-            fmn = float(np.sqrt(np.max(np.sum(fn * fn, axis=1))))
-            if math.isfinite(en) and math.isfinite(fmn) and (
-                    en <= e - 1e-4 * s * slope or fmn < fmax):
+        reach = 2.0 * s * big + model.core.r_cut - sigma
+        # first the step with only the closing pairs slowed down (if still a descent direction),
+        # then the whole step scaled
+        local = dx * gap_factors(x, s * dx, box, sigma, reach)[:, None]
+        tries = [(local, 10)] if float(np.sum(f * local)) > 0.0 else []
+        tries.append((dx, 30))
+        for cand, halvings in tries:
+            sc = s * gap_scale(x, s * cand, box, sigma, reach)
+            found, n_ev = _line_search(force_fn, shift_fn, x, cand, sc, e, fmax,
+                                       float(np.sum(f * cand)), halvings)
+            evals += n_ev
+            if found is not None:
                 break
-            s *= 0.5
-        else:
+        if found is None:
             return result(it, False, f"line search failed after {it} Newton steps (max force "
                                      f"{fmax:.3e} N)")
+        xn, en, fn, auxn, s = found
         x, e, f, aux = xn, en, fn, auxn
         tau = 0.25 * tau if s == 1.0 else tau
     return result(max_iter, False, f"max force {fmax:.3e} N still above {f_tol:.3e} N after "

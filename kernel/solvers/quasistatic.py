@@ -166,12 +166,11 @@ def _saddle_check(path, model, root, state, msg):
 
 
 def _first_contact(path, message, held):
-    """(E_first_contact [V/m], force calls, message) when the solve's start state holds pairs in
-    contact (``contact.first_contact_field``), else (NaN, 0, message; with the reason when the
-    reported state holds pairs: ``held``)."""
+    """(E_first_contact [V/m], force calls, message) when relaxing the solve's start pulled pairs
+    into the core (``contact.first_contact_field``; also when that relaxation failed), else
+    (NaN, 0, message; with the reason when the reported state holds pairs: ``held``)."""
     origin = path.origin
-    start = origin.states.get(origin.lam_start)
-    if start is None or not start.contacts:
+    if not origin.reached_core(origin.lam_start):
         if held:
             message += ("; no pair in contact in the start box at this field (the contacts "
                         "formed along the path): no first-contact field")
@@ -462,8 +461,12 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_st
         stop, path, notes = _search(path, model, lam_start, strain_tol, max_expansions,
                                     stability_check)
         if stop is None:
+            e_fc = np.nan
+            if first_contact:   # the start box failed: its first contact is still defined
+                e_fc, _, notes = _first_contact(path, notes, False)
             return rec.result(strain=np.nan, strain_err=np.nan, status="not-converged",
-                              message=notes, box=model.box0, positions=model.positions0)
+                              message=notes, box=model.box0, positions=model.positions0,
+                              E_first_contact=e_fc)
     except Exception as exc:
         if not path.states:
             return rec.result(strain=np.nan, strain_err=np.nan, status="failed",

@@ -111,7 +111,8 @@ class RelaxedPath:
     rec : the solve's Recorder (counted, budget-checked force functions); f_tol [N],
     max_steps : Newton steps per relaxation; initial_displacement : the warm start (module doc).
     ``states`` lam -> RelaxedState; ``visited`` (lam, dP, n_contacts) in the order computed;
-    ``n_relax`` Newton steps in all; ``last_relax`` the last relaxation (None if none ran).
+    ``n_relax`` Newton steps in all; ``last_relax`` the last relaxation (None if none ran);
+    ``unrelaxed`` lam -> the relaxation that failed there (RelaxationFailed).
     ``origin``: the first path of the solve (a restart continues from a state of an earlier
     path; the first contact belongs to the solve's start); ``earlier``: the boxes the earlier
     paths visited.
@@ -132,6 +133,7 @@ class RelaxedPath:
         self.n_relax = 0
         self.last_relax = None
         self.check_calls = 0     # force calls of the stability check
+        self.unrelaxed = {}      # lam -> NewtonResult of a relaxation that failed there
         self.origin = self if after is None else after.origin
         self.earlier = [] if after is None else after.earlier + after.visited
         if after is not None:
@@ -216,6 +218,7 @@ class RelaxedPath:
                 if not math.isfinite(res.max_force):
                     raise FloatingPointError(f"relaxation at lam = {lam!r}: {res.message}")
                 if not res.max_force <= UNRELAXED_LIMIT * self.f_tol:
+                    self.unrelaxed[lam] = res
                     raise RelaxationFailed(lam, res.message)
             x, ev = res.positions, res.aux
         return self._keep(lam, x, ev, box, params)
@@ -226,6 +229,14 @@ class RelaxedPath:
         self.states[lam] = st
         self.visited.append((lam, st.dP, ev.core_info.n_contacts))
         return st
+
+    def reached_core(self, lam) -> bool:
+        """Whether relaxing at lam pulled pairs into the core (a kept state with contacts, or a
+        failed relaxation that ended with pairs inside the skin)."""
+        if lam in self.states:
+            return bool(self.states[lam].contacts)
+        res = self.unrelaxed.get(lam)
+        return res is not None and res.aux.core_info.n_contacts > 0
 
     def g(self, lam) -> float:
         """P_z - P_xy [Pa] of the relaxed state at lam."""
