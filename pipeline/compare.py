@@ -42,6 +42,37 @@ def _converged(cube, var="strain"):
     return cube[var].where(cube["status"] == "converged")
 
 
+EQUILIBRIA = ("converged", "contact")
+"""The equilibrium statuses, each averaged on its own: contact-free and with pairs in contact."""
+
+
+def status_stats(strain, status, err=None) -> dict:
+    """Over every value of ``strain`` (the seeds of one point): for each status of EQUILIBRIA
+    {"mean", "sem", "n"} (sem: standard error over the seeds, with the per-task errors ``err``
+    in quadrature: sqrt(sum err^2) / n) and "n_other": tasks without an equilibrium."""
+    v = np.asarray(strain, float).ravel()
+    st = np.asarray(status).astype(str).ravel()
+    e = np.zeros_like(v) if err is None else np.asarray(err, float).ravel()
+    out = {}
+    for name in EQUILIBRIA:
+        m = (st == name) & np.isfinite(v)
+        n = int(m.sum())
+        if n == 0:
+            out[name] = {"mean": float("nan"), "sem": float("nan"), "n": 0}
+            continue
+        sem = float(v[m].std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0
+        per = float(np.sqrt(np.sum(np.where(np.isfinite(e[m]), e[m], 0.0) ** 2)) / n)
+        out[name] = {"mean": float(v[m].mean()), "sem": float(np.hypot(sem, per)), "n": n}
+    out["n_other"] = int(np.sum(~np.isin(st, EQUILIBRIA)))
+    return out
+
+
+def _point_stats(cube, sel) -> dict:
+    sub = cube.sel(sel)
+    return status_stats(sub["strain"].values, sub["status"].values,
+                        sub["strain_err"].values if "strain_err" in sub else None)
+
+
 def _mean_over_seeds(da):
     if "seed" in da.dims:
         mean, _ = seed_mean(da)
@@ -57,15 +88,34 @@ def _pct(x):
     return "n/a" if x is None or not np.isfinite(x) else f"{100 * x:+.3g} %"
 
 
+def _pct_err(row) -> str:
+    """'+1.2e-02 +- 3e-03 % (16 seeds)' of one status's stats, or 'none'."""
+    if not row or row["n"] == 0:
+        return "none"
+    return (f"{100 * row['mean']:+.2e} +- {100 * row['sem']:.1e} % ({row['n']} seed"
+            f"{'s' if row['n'] != 1 else ''})")
+
+
+def _by_status_text(stats) -> str:
+    """'contact-free ...; pairs in contact ...; k without equilibrium' of status_stats."""
+    parts = [f"contact-free {_pct_err(stats['converged'])}",
+             f"pairs in contact {_pct_err(stats['contact'])}"]
+    if stats.get("n_other"):
+        parts.append(f"{stats['n_other']} without equilibrium")
+    return "; ".join(parts)
+
+
 def strain_signs(fig6) -> dict:
-    """Strain at the largest field per lattice and boundary (seed mean of converged tasks)."""
+    """Strain at the largest field per lattice and boundary: "strain" the seed mean of the
+    contact-free (converged) tasks, "by_status" every equilibrium status apart."""
     e = float(fig6["E"].max())
-    out = {}
+    out, by = {}, {}
     for b in fig6["boundary"].values:
         for lat in fig6["lattice"].values:
             da = _mean_over_seeds(_converged(fig6).sel(boundary=b, lattice=lat, E=e))
             out[f"{lat}/{b}"] = float(da)
-    return {"E": e, "strain": out}
+            by[f"{lat}/{b}"] = _point_stats(fig6, {"boundary": b, "lattice": lat, "E": e})
+    return {"E": e, "strain": out, "by_status": by}
 
 
 def fig9_extrema(fig9) -> dict:
@@ -101,17 +151,55 @@ def fig10_windows(fig10) -> dict:
     return out
 
 
-def fig8_reversal(fig8) -> dict:
+def _sign_runs(delta, stats, status):
+    """(crossings of the seed mean of ``status`` along delta (NaN points dropped), the deltas
+    where it is positive / negative by more than 2 standard errors)."""
+    y = np.array([r[status]["mean"] for r in stats])
+    e = np.array([r[status]["sem"] for r in stats])
+    pos = [float(d) for d, m, s in zip(delta, y, e) if np.isfinite(m) and m > 2 * s]
+    neg = [float(d) for d, m, s in zip(delta, y, e) if np.isfinite(m) and m < -2 * s]
+    return zero_crossings(delta, y).tolist(), pos, neg
+
+
+def fig8_reversal(fig8, fig6=None) -> dict:
+    """Per lattice along delta: each equilibrium status's seed mean, standard error and count
+    (never mixed), the crossings of each mean and where it is significantly (2 standard
+    errors) positive or negative; the random composite (fig8's random row, else fig6's random
+    tasks at fig8's E and boundary) by status."""
     out = {}
-    s = _mean_over_seeds(_converged(fig8))
+    delta = np.asarray(fig8["delta"].values, float)
+    boundary = str(param(fig8, "boundary", "?"))
     for lat in fig8["lattice"].values:
         if lat == "random":
             continue
-        y = s.sel(lattice=lat).values
-        out[lat] = {"crossings": zero_crossings(fig8["delta"].values, y).tolist(),
-                    "delta_max": float(fig8["delta"].max()),
-                    "strain": y.tolist(), "boundary": str(param(fig8, "boundary", "?")),
-                    "n_seeds": int(fig8.sizes.get("seed", 1))}
+        stats = [_point_stats(fig8, {"lattice": lat, "delta": d}) for d in fig8["delta"].values]
+        row = {"delta": delta.tolist(), "delta_max": float(delta.max()), "boundary": boundary,
+               "n_seeds": int(fig8.sizes.get("seed", 1)), "by_status": stats,
+               "strain": [r["converged"]["mean"] for r in stats],
+               "n_contact": [r["contact"]["n"] for r in stats]}
+        for status in EQUILIBRIA:
+            cr, pos, neg = _sign_runs(delta, stats, status)
+            row[status] = {"crossings": cr, "positive": pos, "negative": neg}
+        row["crossings"] = row["converged"]["crossings"]
+        out[str(lat)] = row
+    ref = None
+    if "random" in fig8["lattice"].values:
+        sub = fig8.sel(lattice="random")
+        ref = status_stats(sub["strain"].values, sub["status"].values,
+                           sub["strain_err"].values if "strain_err" in sub else None)
+        ref["source"] = "fig8 random row"
+    elif fig6 is not None:
+        E = float(param(fig8, "E", np.nan))
+        ok = ("random" in fig6["lattice"].values and E in fig6["E"].values
+              and ("boundary" not in fig6.dims or boundary in fig6["boundary"].values))
+        if ok:
+            sel = {"lattice": "random", "E": E}
+            if "boundary" in fig6.dims:
+                sel["boundary"] = boundary
+            ref = _point_stats(fig6, sel)
+            ref["source"] = f"fig6 random tasks at {E / 1e6:g} MV/m, {boundary}"
+    if ref is not None:
+        out["random_reference"] = ref
     return out
 
 
@@ -128,9 +216,14 @@ def magnitudes(cube, boundary=None) -> dict:
         row = {}
         for e in cube["E"].values:
             sel = st.sel(lattice=lat, E=e).values.ravel()
+            point = {"lattice": lat, "E": e}
+            if boundary is not None and "boundary" in cube.dims:
+                point["boundary"] = boundary
             row[f"{e / 1e6:g}"] = {"strain": float(s.sel(lattice=lat, E=e)),
                                    "n_clamped": int(np.sum(sel == "clamped")),
-                                   "n_tasks": int(sel.size)}
+                                   "n_contact": int(np.sum(sel == "contact")),
+                                   "n_tasks": int(sel.size),
+                                   "by_status": _point_stats(cube, point)}
         out[str(lat)] = row
     return out
 
@@ -151,7 +244,7 @@ def build(results: Path) -> tuple[dict, list]:
         data["fig10"] = fig10_windows(fig10)
     fig8 = _open(results, "fig8", missing)
     if fig8 is not None:
-        data["fig8"] = fig8_reversal(fig8)
+        data["fig8"] = fig8_reversal(fig8, fig6)
     ps = _open(results, "paper-scale", missing)
     if ps is not None:
         data["paper_scale"] = {"Y": float(param(ps, "Y", np.nan)), **magnitudes(ps)}
@@ -163,14 +256,35 @@ def build(results: Path) -> tuple[dict, list]:
     return data, missing
 
 
+def _fig8_text(v) -> str:
+    """The reversal row of one lattice: the contact-free mean's sign along delta (crossings,
+    where it is 2 standard errors from zero) and where contact equilibria take over."""
+    parts = []
+    for status, what in (("converged", "contact-free"), ("contact", "pairs in contact")):
+        r = v.get(status)
+        if not r:
+            continue
+        n = [row[status]["n"] for row in v["by_status"]]
+        have = [d for d, k in zip(v["delta"], n) if k]
+        if not have:
+            continue
+        cr = ", ".join(f"{x:.2f}" for x in r["crossings"]) or "none"
+        parts.append(f"{what} (delta {have[0]:g}-{have[-1]:g}): crossings {cr}; > 0 by 2 SE at "
+                     f"{', '.join(f'{d:g}' for d in r['positive']) or 'none'}; < 0 by 2 SE at "
+                     f"{', '.join(f'{d:g}' for d in r['negative']) or 'none'}")
+    return "; ".join(parts) or f"none up to {v['delta_max']:g}"
+
+
 def table(data: dict) -> str:
     rows = ["| paper's claim | paper | ours | convention / note |", "|---|---|---|---|"]
     if "signs" in data:
         e = data["signs"]["E"] / 1e6
         for key, v in data["signs"]["strain"].items():
             lat, b = key.split("/")
+            by = data["signs"].get("by_status", {}).get(key)
+            ours = _by_status_text(by) if by else _pct(v)
             rows.append(f"| sign of strain, {lat.upper()}, ell = 1, {e:g} MV/m | "
-                        f"{PAPER_SIGN[lat]} | {_pct(v)} | {b} |")
+                        f"{PAPER_SIGN[lat]} | {ours} | {b} |")
     if "fig9" in data:
         for key, v in data["fig9"].items():
             lat, b = key.split("/")
@@ -195,11 +309,15 @@ def table(data: dict) -> str:
                         f"{paper} | {cr}; {v['ell_at_max']:.2f} | {b} |")
     if "fig8" in data:
         for lat, v in data["fig8"].items():
-            if lat == "sc":
+            if lat in ("sc", "random_reference"):
                 continue
-            cr = ", ".join(f"{x:.2f}" for x in v["crossings"]) or f"none up to {v['delta_max']:g}"
-            rows.append(f"| Fig. 8 {lat.upper()} turns to contraction at delta | about 0.8 | {cr} | "
-                        f"{v.get('boundary', '?')}, {v.get('n_seeds', '?')} seeds |")
+            rows.append(f"| Fig. 8 {lat.upper()} turns to contraction at delta | about 0.8 | "
+                        f"{_fig8_text(v)} | {v.get('boundary', '?')}, {v.get('n_seeds', '?')} "
+                        "seeds per delta |")
+        ref = data["fig8"].get("random_reference")
+        if ref:
+            rows.append(f"| Fig. 8 random composite (the large-delta limit) | about -50 % | "
+                        f"{_by_status_text(ref)} | {ref.get('source', '')} |")
     if "fig6" in data:
         for b, mag in data["fig6"].items():
             for lat, e, paper in (("random", "250", "about -50 %"), ("fcc", "200", "about +12 %"),
@@ -207,8 +325,10 @@ def table(data: dict) -> str:
                 if lat in mag and e in mag[lat]:
                     m = mag[lat][e]
                     note = f", {m['n_clamped']}/{m['n_tasks']} clamped" if m["n_clamped"] else ""
+                    ours = (_by_status_text(m["by_status"]) if "by_status" in m
+                            else _pct(m["strain"]))
                     rows.append(f"| Fig. 6 {lat.upper()} strain at {e} MV/m | {paper} | "
-                                f"{_pct(m['strain'])} | {b}, Y = 0.1 MPa{note} |")
+                                f"{ours} | {b}, Y = 0.1 MPa{note} |")
     if "paper_scale" in data:
         ps = data["paper_scale"]
         for lat, e, paper in (("random", "250", "about -50 %"), ("fcc", "200", "about +12 %"),

@@ -16,7 +16,8 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from .figure_style import (DOUBLE, HIDDEN_ERROR_BARS, SINGLE, add_legend_note, boundary_notes,
+from .figure_style import (DOUBLE, HIDDEN_ERROR_BARS, MIN_FONT_PT, SINGLE, add_legend_note,
+                           boundary_notes,
                            error_bars_hidden, figure_legend, note_small_error_bars, panel_title,
                            styled, suptitle)
 from .figure_tools import (BAD_STATUS, LATTICE_STYLE, MARKERSIZE, MAXWELL_STYLE, PAPER_DEFAULTS,
@@ -31,26 +32,128 @@ def _boundaries(ds):
     return panel_values(ds, "boundary") if "boundary" in ds.dims else [param(ds, "boundary")]
 
 
+EQUILIBRIA = (("converged", "contact-free"), ("contact", "pairs in contact"))
+"""The two equilibrium statuses a strain figure averages, each on its own (never together)."""
+
+
+def status_means(ds, sel, keep, notes):
+    """Per equilibrium status (EQUILIBRIA): (seed mean %, its standard error %, number of seeds
+    in the mean) along the kept dim at selection ``sel``, and the points holding tasks without
+    an equilibrium: {"converged": (y, err, n), "contact": (y, err, n), "bad": (mask, y)}.
+    The error is the standard error over seeds combined with the per-task strain_err
+    (``seed_mean``); without a status variable every task counts as converged."""
+    s = reduce_extra(ds["strain"].sel(sel), keep, notes)
+    e = reduce_extra(ds["strain_err"].sel(sel), keep, None) if "strain_err" in ds else None
+    if "status" in ds:
+        text = np.asarray(reduce_extra(ds["status"].sel(sel), keep, None).values).astype(str)
+    else:
+        text = np.full(s.shape, "converged")
+    out = {}
+    for status, _ in EQUILIBRIA:
+        mask = xr.DataArray(text == status, dims=s.dims)
+        m, err = seed_mean(s.where(mask), None if e is None else e.where(mask))
+        n = mask.sum("seed") if "seed" in mask.dims else mask.astype(int)
+        out[status] = (100 * np.asarray(m.values, float),
+                       None if err is None else 100 * np.asarray(err.values, float),
+                       np.asarray(n.values, int))
+    bad = xr.DataArray(np.isin(text, BAD_STATUS), dims=s.dims)
+    raw = s.where(bad)
+    if "seed" in bad.dims:
+        raw, bad = raw.mean("seed", skipna=True), bad.any("seed")
+    out["bad"] = (np.asarray(bad.values, bool), 100 * np.asarray(raw.values, float))
+    return out
+
+
+def plot_status_series(ax, x, series, style):
+    """The contact-free mean (filled symbols, solid line) and the contact mean (open symbols,
+    dashed line), each with its error bars, and grey crosses where tasks have no equilibrium;
+    returns the set of mark kinds drawn ("contact", "bad")."""
+    st = dict(style)
+    ms = st.pop("markersize", MARKERSIZE)
+    label = st.pop("label")
+    y, err, n = series["converged"]
+    ax.errorbar(x, np.where(n > 0, y, np.nan), yerr=err, ls="-", ms=ms, lw=1.0, label=label,
+                **st)
+    kinds = set()
+    yc, errc, nc = series["contact"]
+    if np.any(nc > 0):
+        ax.errorbar(x, np.where(nc > 0, yc, np.nan), yerr=errc, ls="--", ms=ms + 1, lw=0.8,
+                    mfc="white", mew=1.0, label=f"{label}, pairs in contact", zorder=4, **st)
+        kinds.add("contact")
+    mask, yb = series["bad"]
+    if np.any(mask):
+        ax.plot(np.asarray(x, float)[mask], np.where(np.isfinite(yb), yb, 0.0)[mask], ls="none",
+                marker="x", color="grey", ms=ms + 2, mew=1.0, zorder=5)
+        kinds.add("bad")
+    return kinds
+
+
+def count_rows(ax, x, rows, what, labels=True):
+    """Under a panel (``ax`` shares its x axis): for each series (label, colour, status
+    means) the number of seeds in its contact-free/contact means at every x, aligned with the
+    points; the series' names left of the first panel only (``labels``)."""
+    ax.set_axis_off()
+    ax.set_ylim(0, len(rows) + 1)
+    ax.text(0.0, len(rows) + 0.5, f"seeds in each mean, contact-free/contact ({what}):",
+            transform=ax.get_yaxis_transform(), fontsize=MIN_FONT_PT, va="center")
+    for r, (label, colour, ser) in enumerate(rows):
+        y = len(rows) - r - 0.3
+        if labels:
+            ax.text(-0.01, y, label, transform=ax.get_yaxis_transform(), ha="right",
+                    va="center", fontsize=MIN_FONT_PT, color=colour)
+        for xi, a, b in zip(x, ser["converged"][2], ser["contact"][2]):
+            ax.text(xi, y, f"{a}/{b}", ha="center", va="center", fontsize=MIN_FONT_PT,
+                    color=colour)
+
+
+def _seeds_differ(ds, lat) -> bool:
+    """Whether the seeds of lattice ``lat`` are different structures (random, or displaced by
+    a delta > 0): then the figure says how many are in each mean."""
+    if "seed" not in ds.dims:
+        return False
+    if str(lat) == "random":
+        return True
+    delta = ds["delta"].values if "delta" in ds.dims else [param(ds, "delta", 0.0)]
+    return bool(np.any(np.asarray(delta, float) > 0))
+
+
+def _mark_legend(ax, kinds):
+    """Legend entry for the points without an equilibrium (the contact series carry labels)."""
+    if "bad" in kinds:
+        ax.plot([], [], ls="none", marker="x", color="grey", ms=MARKERSIZE + 2, mew=1.0,
+                label="no equilibrium (not in any mean)")
+
+
 def _strain_vs_field(ds, title):
     if "strain" not in ds:
         raise ValueError("cube has no `strain` variable")
     panels = panel_values(ds, "boundary")
     n = len(panels)
-    fig = Figure(figsize=(SINGLE if n == 1 else DOUBLE, 3.6 if n == 1 else 3.2),
+    tabled = [lat for lat in lattices(ds) if _seeds_differ(ds, lat)]
+    fig = Figure(figsize=(SINGLE if n == 1 else DOUBLE,
+                          (3.6 if n == 1 else 3.2) + 0.18 * (len(tabled) + 1) * bool(tabled)),
                  layout="constrained")
-    axes = fig.subplots(1, n, squeeze=False, sharey=True)[0]
+    grid = fig.subplots(2 if tabled else 1, n, squeeze=False, sharex="col", sharey="row",
+                        height_ratios=[5, 0.5 + 0.5 * len(tabled)] if tabled else None)
+    axes = grid[0]
     maxwell = maxwell_overlay(ds)
     notes, twins, hidden = [], [], []
     x = np.asarray(ds["E"].values, float) / 1e6
     for k, (ax, b) in enumerate(zip(axes, panels)):
         bsel = {"boundary": b} if b is not None else {}
-        drawn, kinds, ymax = [], set(), 0.0
+        drawn, kinds, ymax, counts = [], set(), 0.0, []
         for lat in lattices(ds):
-            y, err, marks = strain_pct(ds, {**bsel, **lat_sel(ds, lat)}, {"E"}, notes)
-            kinds |= plot_series(ax, x, y, err, marks, lattice_style(lat))
-            drawn.append((x, y, err))
-            if np.any(np.isfinite(y)):
-                ymax = max(ymax, np.nanmax(np.abs(y)))
+            ser = status_means(ds, {**bsel, **lat_sel(ds, lat)}, {"E"}, notes)
+            kinds |= plot_status_series(ax, x, ser, lattice_style(lat))
+            for status, _ in EQUILIBRIA:
+                y, err, cnt = ser[status]
+                y = np.where(cnt > 0, y, np.nan)
+                drawn.append((x, y, err))
+                if np.any(np.isfinite(y)):
+                    ymax = max(ymax, np.nanmax(np.abs(y)))
+            if lat in tabled:
+                st = lattice_style(lat)
+                counts.append((st["label"], st["color"], ser))
         if maxwell is not None:
             xm, ym = maxwell[0] / 1e6, 100 * maxwell[1]
             mmax = np.nanmax(np.abs(ym)) if np.any(np.isfinite(ym)) else 0
@@ -68,9 +171,12 @@ def _strain_vs_field(ds, title):
             else:
                 ax.plot(xm, ym, label=r"Maxwell $\Sigma_M$ (eqn 47)", **MAXWELL_STYLE)
         ax.axhline(0, color="0.6", lw=0.5)
-        add_mark_legend(ax, kinds)
+        _mark_legend(ax, kinds)
         clipped = limit_to_values(ax, [y for _, y, _ in drawn], [(y, e) for _, y, e in drawn])
+        if counts:
+            count_rows(grid[1][k], x, counts, "per E", labels=k == 0)
         ax.set_xlabel("$E$ [MV/m]")
+        ax.tick_params(labelbottom=True)
         if k == 0:
             ax.set_ylabel(r"strain $\Sigma_z$ [%]")
         sci_y(ax)
@@ -174,58 +280,130 @@ def fig7(ds):
     return fig
 
 
+RANDOM_REFERENCE_KEYS = ("E", "eta", "Y", "eps_p", "eps_m", "N", "method", "accuracy")
+"""Fixed parameters fig8's random reference must share with the figure's cube."""
+
+
+def _random_from_fig6(ds):
+    """The random composite's strain for fig8 from the fig6 cube stored next to ``ds`` (the
+    same E, boundary, N and material; ``random`` on fig6's lattice axis): (strain, strain_err,
+    status) DataArrays over seeds and a note, or None with the reason."""
+    src = ds.encoding.get("source")
+    if not src:
+        return None, "no random reference (fig8 has no random row and its file is unknown)"
+    from pathlib import Path
+    path = Path(src).with_name("fig6.nc")
+    if not path.exists():
+        return None, "no random reference: run fig6 (its random tasks are the reference)"
+    with xr.open_dataset(path) as f6:
+        f6.load()
+    if "lattice" not in f6.dims or "random" not in f6["lattice"].values:
+        return None, "no random reference: fig6 has no random row"
+    sel = {"lattice": "random"}
+    E = float(param(ds, "E", np.nan))
+    if "E" in f6.dims:
+        if E not in f6["E"].values:
+            return None, f"no random reference: fig6 has no E = {E / 1e6:g} MV/m"
+        sel["E"] = E
+    b = param(ds, "boundary")
+    if "boundary" in f6.dims:
+        if b not in f6["boundary"].values:
+            return None, f"no random reference: fig6 has no boundary {b}"
+        sel["boundary"] = b
+    for key in RANDOM_REFERENCE_KEYS:
+        if key == "E":
+            continue
+        mine, theirs = param(ds, key), param(f6, key)
+        if mine != theirs and not (isinstance(mine, float) and isinstance(theirs, float)
+                                   and math.isclose(mine, theirs, rel_tol=1e-12)):
+            return None, f"no random reference: fig6 has {key} = {theirs}, fig8 {mine}"
+    sub = f6.sel(sel)
+    return sub, "random composite from fig6's tasks at this E, boundary and N"
+
+
+def _random_reference(ds):
+    """{status: (mean %, error %, n)} of the random composite (fig8's own random row over all
+    delta and seeds, else fig6's random tasks) and a note; ({}, note) when there is none."""
+    if "lattice" in ds.dims and "random" in ds["lattice"].values:
+        sub, note = ds.sel(lattice="random"), "random composite: every delta and seed"
+    else:
+        sub, note = _random_from_fig6(ds)
+        if sub is None:
+            return {}, note
+    strain = np.asarray(sub["strain"].values, float).ravel()
+    err = (np.asarray(sub["strain_err"].values, float).ravel() if "strain_err" in sub
+           else np.zeros_like(strain))
+    st = (np.asarray(sub["status"].values).astype(str).ravel() if "status" in sub
+          else np.full(strain.shape, "converged"))
+    out = {}
+    for status, _ in EQUILIBRIA:
+        m = (st == status) & np.isfinite(strain)
+        k = int(m.sum())
+        if k:
+            v = strain[m]
+            sem = v.std(ddof=1) / math.sqrt(k) if k > 1 else 0.0
+            out[status] = (100 * v.mean(), 100 * math.hypot(sem, math.sqrt(np.sum(err[m] ** 2))
+                                                               / k), k)
+    return out, note
+
+
 @styled
 def fig8(ds):
-    """Paper Fig. 8: strain vs randomness delta for SC/BCC/FCC, error bars over seeds; the
-    random composite as a pink reference line (its mean over all stored delta and seeds when
-    ``random`` is on the lattice axis, or a stored ``strain_random``). Needs ``strain`` with
-    dims (lattice, delta, [seed])."""
+    """Paper Fig. 8: strain vs randomness delta for SC/BCC/FCC, error bars over seeds, the
+    contact-free and the contact equilibria as separate means (with the number of seeds in
+    each); the random composite as pink reference bands, one per status (fig8's own random
+    row over all delta and seeds, else fig6's random tasks at the same E, boundary and N).
+    Needs ``strain`` with dims (lattice, delta, [seed])."""
     if "strain" not in ds:
         raise ValueError("cube has no `strain` variable")
-    fig = Figure(figsize=(SINGLE, 2.8), layout="constrained")
-    ax = fig.subplots()
-    notes, kinds, series = [], set(), []
+    tabled = [lat for lat in lattices(ds) if lat != "random" and _seeds_differ(ds, lat)]
+    fig = Figure(figsize=(DOUBLE, 3.0 + 0.18 * (len(tabled) + 1) * bool(tabled)),
+                 layout="constrained")
+    if tabled:
+        ax, ax_n = fig.subplots(2, 1, sharex=True,
+                                height_ratios=[5, 0.5 + 0.5 * len(tabled)])
+    else:
+        ax, ax_n = fig.subplots(), None
+    notes, kinds, series, counts = [], set(), [], []
     lats = lattices(ds)
     x = np.asarray(ds["delta"].values, float)
     for lat in lats:
         if lat == "random":
             continue
-        y, err, marks = strain_pct(ds, lat_sel(ds, lat), {"delta"}, notes)
-        kinds |= plot_series(ax, x, y, err, marks, lattice_style(lat))
-        series.append((x, y, err))
-    ref = None
-    if "random" in lats:
-        r = ds["strain"].sel(lattice="random")
-        if "status" in ds:  # converged tasks only, as in strain_pct
-            st = np.asarray(ds["status"].sel(lattice="random").values).astype(str)
-            r = r.where(xr.DataArray(st == "converged", dims=r.dims))
-        r = reduce_extra(r, {"delta"}, notes)
-        vals = np.asarray(r.values, float)
-        vals = vals[np.isfinite(vals)]
-        if vals.size:
-            ref = (100 * vals.mean(), 100 * vals.std(ddof=1) / np.sqrt(vals.size)
-                   if vals.size > 1 else 0.0, vals.size)
-    elif "strain_random" in ds:
-        vals = np.asarray(ds["strain_random"].values, float)
-        vals = vals[np.isfinite(vals)]
-        if vals.size:
-            ref = (100 * vals.mean(), 0.0, vals.size)
-    if ref is not None:
-        c = LATTICE_STYLE["random"]["color"]
-        ax.axhline(ref[0], color=c, lw=1.0, label=f"random composite ({ref[2]} tasks)")
-        if ref[1] > 0:
-            ax.axhspan(ref[0] - ref[1], ref[0] + ref[1], color=c, alpha=0.15, lw=0)
+        ser = status_means(ds, lat_sel(ds, lat), {"delta"}, notes)
+        kinds |= plot_status_series(ax, x, ser, lattice_style(lat))
+        for status, _ in EQUILIBRIA:
+            y, err, cnt = ser[status]
+            series.append((x, np.where(cnt > 0, y, np.nan), err))
+        if lat in tabled:
+            st = lattice_style(lat)
+            counts.append((st["label"], st["color"], ser))
+    ref, ref_note = _random_reference(ds)
+    c = LATTICE_STYLE["random"]["color"]
+    for status, what in EQUILIBRIA:
+        if status not in ref:
+            continue
+        m, e, k = ref[status]
+        ls = "-" if status == "converged" else "--"
+        ax.axhline(m, color=c, lw=1.0, ls=ls, label=f"random composite, {what} ({k} seeds)")
+        if e > 0:
+            ax.axhspan(m - e, m + e, color=c, alpha=0.15 if status == "converged" else 0.08,
+                       lw=0)
     ax.axhline(0, color="0.6", lw=0.5)
-    add_mark_legend(ax, kinds)
+    _mark_legend(ax, kinds)
     ax.set_xlabel(r"randomness $\delta$ [$\sigma$]")
     ax.set_ylabel(r"strain $\Sigma_z$ [%]")
     sci_y(ax)
-    ax.legend(loc="best")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.tick_params(labelbottom=True)
     note_small_error_bars(ax, series, markersize=MARKERSIZE)
+    if counts:
+        count_rows(ax_n, x, counts, "per delta")
     nseed = ds.sizes.get("seed", 1)
     notes_b = boundary_notes(_boundaries(ds))
-    suptitle(fig, f"Fig. 8: strain vs randomness (mean of {nseed} seed(s), standard error)\n"
-             f"{param_note(ds)}" + (f"\n{notes_b}" if notes_b else "") + cut_note(notes))
+    suptitle(fig, f"Fig. 8: strain vs randomness ({nseed} seeds; mean and standard error of "
+             f"each status)\n{param_note(ds)}" + (f"\n{notes_b}" if notes_b else "")
+             + (f"\n{ref_note}" if ref_note else "") + cut_note(notes))
     return fig
 
 
@@ -291,6 +469,9 @@ def fig9(ds):
             y = k * np.asarray(m.values, float)
             st = lattice_style(lat)
             lab = st.pop("label")
+            if _seeds_differ(ds, lat):
+                n_min = int(u.count("seed").min())
+                lab += f" (mean of {n_min} seeds, band: standard error)"
             st.pop("markersize", None)
             ax.plot(x, y, ms=2.5, lw=1.0, label=lab, **st)
             if err is not None and "seed" in u.dims:

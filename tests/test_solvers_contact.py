@@ -205,3 +205,88 @@ def test_approximate_hessian_of_nonlinear_springs_is_exact(law):
     v = rng.normal(size=x.shape)
     fd = -(ffn(x + h * v)[1] - ffn(x - h * v)[1]) / (2 * h)
     assert np.linalg.norm(H @ v.ravel() - fd.ravel()) < 1e-5 * np.linalg.norm(fd)
+
+
+# --- history of the contact states: cold and warm relaxations reach the same equilibrium -----
+
+def _independent_check(m, r):
+    """A contact equilibrium checked from scratch: a fresh evaluation at the stored positions
+    and box has every force below f_tol, P_z - P_xy within the strain error times Y_MD, and
+    on every particle the core holds, the core force balances dipoles and springs."""
+    f_tol = r.details["f_tol"]
+    p = ff.EwaldTuner(m).params(r.box)
+    ev = ff.evaluate(m, r.positions, r.box, p)
+    assert np.sqrt(np.max(np.sum(ev.forces ** 2, axis=1))) < f_tol
+    P = ff.pressure_tensor(ev, r.box)
+    assert abs(P[2, 2] - 0.5 * (P[0, 0] + P[1, 1])) <= r.strain_err * m.Y_MD
+    co, info = core.repulsion_with_info(r.positions, r.box, params=m.core)
+    assert info.n_contacts == r.n_contacts > 0 and info.n_overlaps == 0
+    held = np.sqrt(np.sum(co.forces ** 2, axis=1)) > 0
+    assert_allclose(-co.forces[held], (ev.forces - co.forces)[held], atol=f_tol)
+    pairs, _ = hessian.close_pairs(r.positions, r.box, m.core.r_cut)
+    return frozenset(map(tuple, pairs.tolist()))
+
+
+@pytest.mark.parametrize("n,seed,E", [(1024, 1, 250e6), (512, 2, 150e6)])
+def test_cold_and_warm_relaxations_reach_the_same_contact_equilibrium(n, seed, E):
+    # random N = 1024, seed 1, 250 MV/m at accuracy 1e-5 ended not-converged without the warm
+    # start (a Newton step with no descent direction at an affine start left that start as the
+    # 'relaxed' state: g jumped by 30 Pa between neighbouring boxes) and contact with it
+    from kernel import linear
+    m = _model(n=n, seed=seed, E=E, accuracy=1e-5)
+    cold = solvers.solve_quasistatic(m, first_contact=False)
+    warm = solvers.solve_quasistatic(m, first_contact=False,
+                                     initial_displacement=linear.warm_start(m))
+    assert cold.status == warm.status == "contact", (cold.message, warm.message)
+    assert abs(cold.strain - warm.strain) <= cold.strain_err + warm.strain_err
+    assert _independent_check(m, cold) == _independent_check(m, warm)
+
+
+def test_a_relaxation_that_does_not_settle_is_no_state():
+    # two Newton steps per box cannot relax the contact case: no box of the path may take an
+    # unrelaxed structure's P_z - P_xy; the solve says so and stores no strain
+    m = _model()
+    r = solvers.solve_quasistatic(m, max_relax_steps=2, first_contact=False)
+    assert r.status == "not-converged" and math.isnan(r.strain)
+    assert "did not reach f_tol" in r.message or "failed" in r.message, r.message
+
+
+def test_saddle_free_pair_blocks_are_the_absolute_value():
+    # two dipoles head to tail at 1.1 sigma (outside the core): the pair block has a negative
+    # curvature along z; the correction turns the block into |B| (same eigenvectors)
+    from kernel.solvers import newton
+    s = lattice.make_structure("random", eta=ETA, sigma=SIGMA, n_particles=64, seed=4)
+    m = ff.build_model(s, E=250e6, Y=1e5, eps_p=100.0, eps_m=2.0, boundary="tinfoil")
+    x = m.positions0.copy()
+    x[1] = x[0] + np.array([0.0, 0.0, 1.1 * SIGMA])
+    x = wrap(x, m.box0)
+    pairs, d = hessian.close_pairs(x, m.box0, hessian.R_NEAR * SIGMA)
+    k = next(i for i, (a, b) in enumerate(pairs) if {a, b} == {0, 1})
+    B = hessian.dipole_pair_blocks(d[k:k + 1], m.prefactor * m.mu[:1] * m.mu[1:2])[0]
+    lam, vec = np.linalg.eigh(B)
+    assert lam.min() < 0
+    fix = newton.saddle_free_correction(m, x, m.box0).toarray()
+    i3, j3 = slice(3 * pairs[k, 0], 3 * pairs[k, 0] + 3), slice(3 * pairs[k, 1], 3 * pairs[k, 1] + 3)
+    # the (i, j) block of a pair term is -B_fix; only this pair touches both particles
+    abs_b = (vec * np.abs(lam)) @ vec.T
+    assert_allclose(-fix[i3, j3], abs_b - B, atol=1e-12 * np.abs(B).max())
+
+
+def test_g_jump_is_told_from_a_steep_continuous_branch():
+    # the classification at Brent's root: a sign change of g between neighbouring states with
+    # different contacts and a secant far steeper than just outside is a jump (restart past
+    # it); the same sign change on a uniformly steep branch with the same contacts is a root
+    from types import SimpleNamespace as NS
+    from kernel.solvers.quasistatic import _straddle
+
+    def path(gs, contacts):
+        lams = [1.0, 1.001, 1.002, 1.002001, 1.003]
+        return NS(lam_start=1.0, states={q: NS(dP=g, contacts=c)
+                                         for q, g, c in zip(lams, gs, contacts)})
+
+    a, b = frozenset(), frozenset({(1, 2)})
+    jump = path([30.0, 20.0, 10.0, -20.0, -30.0], [a, a, a, b, b])
+    near, far, slope, continuous = _straddle(jump, 1.002001)
+    assert (near, far, continuous) == (1.002, 1.002001, False) and slope < -1e6
+    steep = path([2e7, 1e7, 5e3, -5e3, -1e7], [b, b, b, b, b])
+    assert _straddle(steep, 1.002001)[3] is True
