@@ -2,7 +2,7 @@
 
 Definition: relax the start structure in the start box (lam_start) at the field E'; E_first_contact
 is the smallest E' for which that relaxation ends with a pair inside the core's skin
-(r < sigma (1 + skin)). Dipoles scale as E (also with mutual induction), so the trial models are
+(r < sigma (1 + skin); polydisperse pairs r < R_i + R_j + skin sigma). Dipoles scale as E (also with mutual induction), so the trial models are
 the task's model with mu scaled by E'/E and the same core and Ewald parameters (the relative
 Ewald error does not depend on mu).
 
@@ -33,7 +33,9 @@ __all__ = ["first_contact_field"]
 
 def first_contact_field(path, *, rtol=1e-2, max_trials=30):
     """E_first_contact [V/m] of ``path.model`` (see module docstring) and the number of force
-    calls it took. path : the solve's RelaxedPath (start, tuner, recorder, tolerances)."""
+    calls it took. path : a RelaxedPath of the solve (its origin's start, tuner, recorder and
+    tolerances are used)."""
+    path = path.origin
     model = path.model
     rec = path.rec
     n0 = rec.n_force_evals
@@ -51,8 +53,9 @@ def first_contact_field(path, *, rtol=1e-2, max_trials=30):
         et = math.sqrt(e2)
         trial = dataclasses.replace(model, E=et, mu=model.mu * (et / E))
         ffn = rec.force_function(box, params, model=trial)
-        # the linear-response part of the warm start scales as E^2
-        x0 = wrap(x_lo + (warm * (e2 / (E * E)) if lo2 == 0.0 else 0.0), box)
+        # the linear-response part of the warm start scales as E^2; capped as on the path
+        # (the linear displacement of a pair that snaps in would overlap it)
+        x0 = wrap(path._capped(x_lo, warm * (e2 / (E * E)), box) if lo2 == 0.0 else x_lo, box)
         res = path.relax(ffn, x0, box, stop_fn=contact_stop, model=trial)
         if res.aux.core_info.n_contacts > 0:
             hi2 = e2

@@ -2,18 +2,25 @@
 
 ``RelaxedPath.state(lam)`` relaxes the positions at the box lam (``newton``; skipped when the max
 force is already below tolerance, as on a perfect lattice, which is balanced by symmetry) and
-returns the relaxed positions, the evaluation, g(lam) = P_z - P_xy [Pa] and the Ewald
-parameters. Pairs pulled into contact are held by the repulsive core: the relaxed state is then
-the constrained equilibrium (``ev.core_info.n_contacts`` > 0). Only a pair pressed beyond
-CORE_FORCE_LIMIT (the range the core was built for) raises ``RelaxedIntoContact``: the collapse
-runs away (dipolar clamping, Appendix A).
+returns the relaxed positions, the evaluation, g(lam) = P_z - P_xy [Pa], the Ewald parameters
+and the pairs held in the core's skin. Pairs pulled into contact are held by the repulsive core:
+the relaxed state is then the constrained equilibrium (``ev.core_info.n_contacts`` > 0). Only a
+pair pressed beyond CORE_FORCE_LIMIT (the range the core was built for) raises
+``RelaxedIntoContact``: the collapse runs away (dipolar clamping, Appendix A). A relaxation that
+ends above UNRELAXED_LIMIT f_tol raises ``RelaxationFailed``: its g would be that of an
+unrelaxed structure.
 
-Each relaxation starts from the nearest cached state mapped affinely to the new box (the start
-itself for the first one), plus the warm start: ``initial_displacement`` (N,3) [m] added to the
-first relaxation's start, or a callable ``initial_displacement(box) -> (N,3)`` whose value is
-added to the first start and whose change u(box) - u(box_near) is added to every later one
-(e.g. the linear response u = K^+ (F_dip - eps f), whose eps-dependence is the non-affine
-relaxation under the stretch).
+The states are a continuation along the path, and the pairs in contact are part of a state
+(contacts form and release with hysteresis, so two relaxed states can exist at one box). Each
+relaxation starts from a cached state mapped affinely to the new box: the nearest one, unless
+its contacts differ from those of the nearest state on the start side (between lam_start and
+lam), which is then taken: the box reaches lam from the start, so the state there is the one
+continued from that side (``_source``). Without contacts every source is the nearest state.
+
+Warm start: ``initial_displacement`` (N,3) [m] is added to the first relaxation's start; a
+callable ``initial_displacement(box) -> (N,3)`` is added to the first start and its change
+u(box) - u(box_source) to every later one (e.g. the linear response u = K^+ (F_dip - eps f),
+whose eps-dependence is the non-affine relaxation under the stretch).
 """
 from __future__ import annotations
 
@@ -22,22 +29,29 @@ from typing import NamedTuple
 
 import numpy as np
 
-from kernel import core
 from kernel.forcefield import pressure_tensor
 from kernel.space import stretched_box, wrap
 from kernel.spring_laws import BondOverstretched
 
+from .hessian import close_pairs
 from .newton import gap_scale, newton_minimize
 from .path import stretch
 from .result import pressure_difference
 
-__all__ = ["RelaxedState", "RelaxedPath", "AffineOverlap", "RelaxedIntoContact", "contact_stop",
-           "CORE_FORCE_LIMIT"]
+__all__ = ["RelaxedState", "RelaxedPath", "AffineOverlap", "RelaxedIntoContact",
+           "RelaxationFailed", "contact_stop", "contact_pairs", "CORE_FORCE_LIMIT"]
 
 CORE_FORCE_LIMIT = 10.0
 """Largest pair force the core holds, in units of its force scale F_c: ``forcefield.build_model``
 chooses F_c so that pairs pressed by up to 10 F_c keep a gap above 0.83 of the skin. A pair
 pressed harder is beyond what the model's hard spheres are built for: the collapse runs away."""
+
+
+UNRELAXED_LIMIT = 10.0
+"""A relaxation that stops above f_tol (at the force field's precision floor, say) still gives
+a state of the path when its max force is at most this many times f_tol: g is then off by a
+strain of order 10 strain_tol, which moves the bracket, not the root (the state at the root
+must pass f_tol itself, ``quasistatic._equilibrium_check``). Above it: RelaxationFailed."""
 
 
 class AffineOverlap(Exception):
@@ -49,13 +63,28 @@ class RelaxedIntoContact(Exception):
     """Relaxation at a box pulled pairs into the core: dipolar clamping. args: (lam, CoreInfo)."""
 
 
+class RelaxationFailed(RuntimeError):
+    """A relaxation ended with its max force above f_tol (Newton steps used up, no descent
+    direction, line search): no relaxed state at that box. args: (lam, message)."""
+
+
 class RelaxedState(NamedTuple):
-    """positions (N,3) [m], evaluation, dP = P_z - P_xy [Pa], Ewald parameters."""
+    """positions (N,3) [m], evaluation, dP = P_z - P_xy [Pa], Ewald parameters, contacts: the
+    pairs (i, j), i < j, held inside the core's skin."""
 
     positions: np.ndarray
     ev: object
     dP: float
     params: object
+    contacts: frozenset = frozenset()
+
+
+def contact_pairs(model, positions, box, ev) -> frozenset:
+    """The pairs (i, j), i < j, inside the core's skin (r < sigma (1 + skin))."""
+    if ev.core_info.n_contacts == 0:
+        return frozenset()
+    pairs, _ = close_pairs(positions, box, model.core.r_cut)
+    return frozenset(map(tuple, pairs.tolist()))
 
 
 def contact_stop(x, aux):
@@ -70,7 +99,8 @@ def core_overloaded(model, ci):
     """The largest core pair force over F_c when it exceeds CORE_FORCE_LIMIT, else None."""
     if ci.n_contacts == 0 or ci.n_overlaps > 0:
         return math.inf if ci.n_overlaps > 0 else None
-    ratio = float(core.pair_force(ci.min_distance, params=model.core)) / model.core.force_scale
+    # the most loaded pair (with polydisperse radii it need not be the closest one)
+    ratio = ci.max_force / model.core.force_scale
     return ratio if ratio > CORE_FORCE_LIMIT else None
 
 
@@ -81,11 +111,15 @@ class RelaxedPath:
     rec : the solve's Recorder (counted, budget-checked force functions); f_tol [N],
     max_steps : Newton steps per relaxation; initial_displacement : the warm start (module doc).
     ``states`` lam -> RelaxedState; ``visited`` (lam, dP, n_contacts) in the order computed;
-    ``n_relax`` Newton steps in all; ``last_relax`` the last relaxation (None if none ran).
+    ``n_relax`` Newton steps in all; ``last_relax`` the last relaxation (None if none ran);
+    ``unrelaxed`` lam -> the relaxation that failed there (RelaxationFailed).
+    ``origin``: the first path of the solve (a restart continues from a state of an earlier
+    path; the first contact belongs to the solve's start); ``earlier``: the boxes the earlier
+    paths visited.
     """
 
     def __init__(self, model, *, lam_start, x_start, tuner, rec, f_tol, max_steps,
-                 initial_displacement=None):
+                 initial_displacement=None, after=None):
         self.model = model
         self.lam_start = lam_start
         self.x_start = x_start
@@ -99,6 +133,11 @@ class RelaxedPath:
         self.n_relax = 0
         self.last_relax = None
         self.check_calls = 0     # force calls of the stability check
+        self.unrelaxed = {}      # lam -> NewtonResult of a relaxation that failed there
+        self.origin = self if after is None else after.origin
+        self.earlier = [] if after is None else after.earlier + after.visited
+        if after is not None:
+            self.n_relax, self.check_calls = after.n_relax, after.check_calls
 
     def _warm(self, box):
         u = self.initial_displacement
@@ -113,9 +152,19 @@ class RelaxedPath:
     def box(self, lam):
         return stretched_box(self.model.box0, lam)
 
+    def _source(self, lam):
+        """The cached lam to continue from (module docstring)."""
+        near = min(self.states, key=lambda q: abs(q - lam))
+        side = [q for q in self.states if (q - self.lam_start) * (lam - q) >= 0]
+        if side:
+            back = min(side, key=lambda q: abs(q - lam))
+            if self.states[back].contacts != self.states[near].contacts:
+                return back
+        return near
+
     def _affine_start(self, lam, box):
         if self.states:
-            near = min(self.states, key=lambda q: abs(q - lam))
+            near = self._source(lam)
             x0 = self.states[near].positions * stretch(lam / near)
             if callable(self.initial_displacement):
                 x0 = self._capped(x0, self._warm(box) - self._warm(self.box(near)), box)
@@ -130,7 +179,8 @@ class RelaxedPath:
             return x
         m = self.model
         reach = 2.0 * float(np.sqrt(np.max(np.sum(u * u, axis=1)))) + m.core.r_cut - m.sigma
-        return x + gap_scale(wrap(x, box), u, box, m.sigma, reach, floor=m.core.r_cut - m.sigma) * u
+        return x + gap_scale(wrap(x, box), u, box, m.sigma, reach, floor=m.core.width,
+                             radii=m.core.radii) * u
 
     def relax(self, ffn, x0, box, stop_fn=None, model=None):
         """Newton relaxation from x0 at ``box`` until max |F| < f_tol (pairs in contact are
@@ -161,20 +211,33 @@ class RelaxedPath:
         if fmax >= self.f_tol:   # a perfect lattice is balanced by symmetry: no relaxation
             res = self.relax(ffn, x0, box)
             self.rec.counter[0] -= 1  # the relaxation re-evaluates x0 (counted twice otherwise)
-            if core_overloaded(self.model, res.aux.core_info) is not None:
-                st = RelaxedState(res.positions, res.aux,
-                                  pressure_difference(pressure_tensor(res.aux, box)), params)
-                self.states[lam] = st
-                self.visited.append((lam, st.dP, res.aux.core_info.n_contacts))
-                raise RelaxedIntoContact(lam, res.aux.core_info)
-            if not res.converged and not math.isfinite(res.max_force):
-                raise FloatingPointError(f"relaxation at lam = {lam!r}: {res.message}")
-            x, ev = res.positions, res.aux
             self.last_relax = res
-        st = RelaxedState(x, ev, pressure_difference(pressure_tensor(ev, box)), params)
+            if core_overloaded(self.model, res.aux.core_info) is not None:
+                self._keep(lam, res.positions, res.aux, box, params)
+                raise RelaxedIntoContact(lam, res.aux.core_info)
+            if not res.converged:
+                if not math.isfinite(res.max_force):
+                    raise FloatingPointError(f"relaxation at lam = {lam!r}: {res.message}")
+                if not res.max_force <= UNRELAXED_LIMIT * self.f_tol:
+                    self.unrelaxed[lam] = res
+                    raise RelaxationFailed(lam, res.message)
+            x, ev = res.positions, res.aux
+        return self._keep(lam, x, ev, box, params)
+
+    def _keep(self, lam, x, ev, box, params) -> RelaxedState:
+        st = RelaxedState(x, ev, pressure_difference(pressure_tensor(ev, box)), params,
+                          contact_pairs(self.model, x, box, ev))
         self.states[lam] = st
         self.visited.append((lam, st.dP, ev.core_info.n_contacts))
         return st
+
+    def reached_core(self, lam) -> bool:
+        """Whether relaxing at lam pulled pairs into the core (a kept state with contacts, or a
+        failed relaxation that ended with pairs inside the skin)."""
+        if lam in self.states:
+            return bool(self.states[lam].contacts)
+        res = self.unrelaxed.get(lam)
+        return res is not None and res.aux.core_info.n_contacts > 0
 
     def g(self, lam) -> float:
         """P_z - P_xy [Pa] of the relaxed state at lam."""
