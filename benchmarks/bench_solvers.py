@@ -30,8 +30,7 @@ import time
 import numpy as np
 
 from kernel import forcefield as ff
-from kernel import integrators, lattice, solvers, theory
-from kernel.constants import KB
+from kernel import lattice, solvers, theory
 
 PAPER = dict(eta=0.0083, E=250e6, Y=0.1e6, eps_p=100.0, eps_m=2.0, sigma=200e-9)
 

@@ -19,16 +19,14 @@ in the ``kernel.efv`` convention.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from kernel import core, dipolar, dipoles, induction, springs, theory
 from kernel.constants import BOUNDARIES
 from kernel.efv import EFV
-from kernel.space import stretched_box, wrap
 
 __all__ = ["Model", "Evaluation", "build_model", "evaluate", "EwaldTuner", "force_function",
            "pressure_tensor", "DEFAULT_DENSITY", "DEFAULT_ACCURACY"]

@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from .efv import EFV
 from .harmonic import network_response
-from .constants import GAMMA, LATTICES
+from .constants import LATTICES
 from .lattice import lattice_constant
 from .space import min_image_1d, minimum_image, wrap
 from .spring_laws import (DEFAULT_SPRING_LAW, HOOKEAN, BondOverstretched, bond_pair,

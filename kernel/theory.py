@@ -17,7 +17,7 @@ import numpy as np
 from scipy.special import k0
 
 from .constants import EPS0, KB
-from .dipoles import clausius_mossotti, dipole_moment, polarisability, prefactor
+from .dipoles import clausius_mossotti, dipole_moment, prefactor
 
 K1_EINSTEIN = 2.5
 K2_EINSTEIN = 14.1

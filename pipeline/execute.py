@@ -38,7 +38,6 @@ import concurrent.futures
 import contextlib
 import logging
 import multiprocessing
-import os
 import signal
 import socket
 import sys

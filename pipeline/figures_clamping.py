@@ -76,7 +76,8 @@ def fig_clamping(ds):
     axf.set_ylim(-0.02, 1.02)
     axf.set_xlabel("$E$ [MV/m]")
     axf.set_ylabel(r"fraction of seeds with $E_{first\ contact} < E$")
-    axf.legend(loc="lower right", title="band: Wilson 68 % interval")
+    axf.legend(loc="lower right", title="band: Wilson 68 % interval",
+               frameon=True, framealpha=0.9, edgecolor="none")
     panel_title(axf, 1, "seeds with pairs in contact vs field")
     suptitle(fig, "Clamping of random composites: first contact in the start box "
              "(bisection to 1 % in E)\n"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from kernel import dipolar, dipoles, forcefield as ff, lattice, theory
+from kernel import dipolar, forcefield as ff, lattice, theory
 
 SIGMA = 200e-9
 

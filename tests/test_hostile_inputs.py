@@ -3,7 +3,6 @@ that names the file and the reason (never the whole input), exit status 2, nothi
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys

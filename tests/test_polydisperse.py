@@ -35,7 +35,7 @@ from kernel import springs
 from kernel.constants import EPS0
 from kernel.solvers import hessian, solve_quasistatic, stability
 from kernel.solvers.newton import gap_scale
-from kernel.space import minimum_image, stretched_box
+from kernel.space import minimum_image
 
 SIGMA = 200e-9
 ETA = 0.0083

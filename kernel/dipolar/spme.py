@@ -246,9 +246,6 @@ def _kspace(Qh, gx, gy, gz, kx, ky, kz, alpha, c0, scale, K3, acc):
     for i in prange(n1):
         # plane sums in scalars (registers); the per-j parts that do not depend on l factored out
         s0 = 0.0
-        sxx = 0.0
-        syy = 0.0
-        szz = 0.0
         sfxx = 0.0
         sfyy = 0.0
         sfzz = 0.0
