@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
@@ -113,22 +113,10 @@ class ChainState:
 
 
 @dataclass(frozen=True)
-class NVTState:
-    """Particle state (as NVEState) plus the thermostat chain."""
+class NVTState(NVEState):
+    """Particle state (as NVEState) plus the thermostat chain (keyword ``chain``)."""
 
-    positions: np.ndarray
-    velocities: np.ndarray
-    forces: np.ndarray
-    energy: float
-    aux: Any
-    masses: np.ndarray
-    chain: ChainState
-    n_steps: int = 0
-
-    @property
-    def kinetic(self) -> float:
-        """Kinetic energy [J]."""
-        return float(0.5 * np.sum(self.masses * self.velocities ** 2))
+    chain: ChainState = field(kw_only=True)
 
     @property
     def conserved_energy(self) -> float:
@@ -277,7 +265,7 @@ def nvt_nose_hoover(force_fn: Callable, *, dt: float, kT: float, masses, tau: fl
             Q[0] *= nf
             chain = ChainState(np.zeros(chain_length), np.zeros(chain_length), Q, nf, kT)
         energy, forces, aux = force_fn(x)
-        return NVTState(x, v, forces, float(energy), aux, m, chain)
+        return NVTState(x, v, forces, float(energy), aux, m, chain=chain)
 
     def step(state):
         v, chain = _chain_half_step(state.velocities, state.chain, state.masses, dt,
@@ -293,21 +281,14 @@ def nvt_nose_hoover(force_fn: Callable, *, dt: float, kT: float, masses, tau: fl
 # ----------------------------------------------------------------------------------------------
 # FIRE 2.0
 @dataclass(frozen=True)
-class FireState:
+class FireState(NVEState):
     """FIRE state: positions [m], velocities [m/s], forces [N], energy [J], aux, masses (N,1) [kg],
     dt [s], alpha, n_pos (downhill steps in a row), n_neg (uphill steps), n_steps."""
 
-    positions: np.ndarray
-    velocities: np.ndarray
-    forces: np.ndarray
-    energy: float
-    aux: Any
-    masses: np.ndarray
-    dt: float
-    alpha: float
-    n_pos: int = 0
-    n_neg: int = 0
-    n_steps: int = 0
+    dt: float = field(kw_only=True)
+    alpha: float = field(kw_only=True)
+    n_pos: int = field(default=0, kw_only=True)
+    n_neg: int = field(default=0, kw_only=True)
 
 
 @dataclass(frozen=True)
@@ -349,7 +330,8 @@ def fire(force_fn: Callable, *, dt0: float, masses=1.0, dt_max: float | None = N
         x = np.array(positions, dtype=float)
         energy, forces, aux = force_fn(x)
         m = _masses(masses, len(x))
-        return FireState(x, np.zeros_like(x), forces, float(energy), aux, m, dt0, alpha0)
+        return FireState(x, np.zeros_like(x), forces, float(energy), aux, m, dt=dt0,
+                         alpha=alpha0)
 
     def step(s):
         p = float(np.sum(s.forces * s.velocities))
@@ -383,8 +365,8 @@ def fire(force_fn: Callable, *, dt0: float, masses=1.0, dt_max: float | None = N
             return dataclasses.replace(s, velocities=np.zeros_like(v), dt=dt * f_dec,
                                        alpha=alpha0, n_pos=0, n_neg=n_neg + 1,
                                        n_steps=s.n_steps + 1)
-        return FireState(x_new, v, forces, float(energy), aux, s.masses, dt, alpha, n_pos, n_neg,
-                         s.n_steps + 1)
+        return FireState(x_new, v, forces, float(energy), aux, s.masses, s.n_steps + 1, dt=dt,
+                         alpha=alpha, n_pos=n_pos, n_neg=n_neg)
 
     return init, step
 

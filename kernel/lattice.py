@@ -265,34 +265,12 @@ def _grid(n, box, s2, scale):
 
 
 @njit(cache=True)
-def _insert_random(candidates, placed, scale, n_placed, fails, box, s2, max_fail, head, nxt, nc):
-    """Accept candidates in order while they do not overlap (particle i has diameter
-    scale[i] sigma).
-
-    ``fails`` counts consecutive rejections (carried across batches); returns
-    (n_placed, fails, failed).
-    """
-    n_target = placed.shape[0]
-    used = 0
-    while n_placed < n_target and used < candidates.shape[0]:
-        p = candidates[used]
-        used += 1
-        if _overlaps(p, scale[n_placed], placed, scale, head, nxt, nc, box, s2):
-            fails += 1
-            if fails > max_fail:
-                return n_placed, fails, True
-        else:
-            placed[n_placed] = p
-            _add_to_grid(n_placed, p, head, nxt, nc, box)
-            n_placed += 1
-            fails = 0
-    return n_placed, fails, False
-
-
-@njit(cache=True)
-def _displace(sites, directions, step, placed, scale, n_placed, fails, box, s2, max_fail, head,
-              nxt, nc):
-    """Move sites[n_placed:] one by one by ``step`` along ``directions``, redrawing on overlap.
+def _place(sites, directions, step, placed, scale, n_placed, fails, box, s2, max_fail, head,
+           nxt, nc):
+    """Place particles n_placed.. one by one at sites[i] + step * directions[k] (k the next
+    unused draw), redrawing on overlap (particle i has diameter scale[i] sigma). Displacement
+    (eqn 54): the lattice sites and unit directions; random insertion: sites 0, step 1 and
+    uniform candidate positions as the directions.
 
     A candidate is checked against the particles already moved (indices < i): every pair is then
     checked once, when its later member is placed, so the final configuration has no overlap.
@@ -550,10 +528,11 @@ def _random_insertion(n, box, sigma, rng, scale):
     max_fail = _MAX_TRIES_PER_PARTICLE
     s2 = (CONTACT_GAP * sigma) ** 2
     head, nxt, nc = _grid(n, box, s2, scale)
+    origin = np.zeros((n, 3))
     while n_placed < n:
         batch = rng.random((max(64, 2 * (n - n_placed)), 3)) * box
-        n_placed, fails, failed = _insert_random(batch, placed, scale, n_placed, fails, box, s2,
-                                                 max_fail, head, nxt, nc)
+        n_placed, fails, failed = _place(origin, batch, 1.0, placed, scale, n_placed, fails,
+                                         box, s2, max_fail, head, nxt, nc)
         if failed:
             raise ValueError(
                 f"random insertion failed: {max_fail} consecutive overlapping attempts after "
@@ -583,9 +562,8 @@ def _displace_sites(sites, box, sigma, delta, rng, scale):
         head, nxt, nc = _grid(n, box, s2, scale)
         while n_placed < n and not failed:
             directions = _random_directions(rng, max(64, 2 * (n - n_placed)))
-            n_placed, fails, failed = _displace(sites, directions, step, placed, scale,
-                                                n_placed, fails, box, s2, max_fail, head, nxt,
-                                                nc)
+            n_placed, fails, failed = _place(sites, directions, step, placed, scale, n_placed,
+                                             fails, box, s2, max_fail, head, nxt, nc)
         if not failed:
             return placed
     raise ValueError(

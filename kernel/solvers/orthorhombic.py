@@ -49,15 +49,15 @@ import numpy as np
 from kernel.constants import EQUILIBRIUM_STATUSES
 from kernel.forcefield import EwaldTuner, Model, pressure_tensor
 
-from .budget import MIN_STRAIN_TOL, Budget, BudgetExceeded
+from .budget import MIN_STRAIN_TOL, BudgetExceeded
 from .contact import first_contact_field
 from .lateral import orthorhombic_start
 from .lateral_search import (FIRST_UNSTABLE_STEP, NEWTON_STEPS, Balance, Balances, Unbalanced,
                              search_lateral)
 from .quasistatic import (_equilibrium_check, _record, _saddle_check, _Stop,
-                          check_options, checked_displacement)
+                          begin_solve, checked_displacement)
 from .relaxed import AffineOverlap, RelaxedIntoContact
-from .result import Recorder, StrainResult, zero_field_result
+from .result import StrainResult, zero_field_result
 
 __all__ = ["solve_orthorhombic", "LATERAL_STEP", "SOFT"]
 
@@ -328,11 +328,10 @@ def solve_orthorhombic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_s
     calls after the tetragonal solve), P_xx, P_yy, P_zz [Pa], residual_dP_lateral
     (P_xx - P_yy) [Pa], r.
     """
-    rec = Recorder(model, "quasistatic",
-                   Budget(max_force_evals=max_force_evals, max_seconds=max_seconds))
-    strain_tol, max_relax_steps, max_expansions = check_options(
-        strain_tol=strain_tol, f_tol=f_tol, max_relax_steps=max_relax_steps,
-        max_expansions=max_expansions, stability_check=stability_check)
+    rec, strain_tol, max_relax_steps, max_expansions = begin_solve(
+        model, max_force_evals=max_force_evals, max_seconds=max_seconds, strain_tol=strain_tol,
+        f_tol=f_tol, max_relax_steps=max_relax_steps, max_expansions=max_expansions,
+        stability_check=stability_check)
     if not model.electrostatics and start is None:
         return dataclasses.replace(zero_field_result(rec), details={"relax": "orthorhombic"})
     lam0, r0, x0 = orthorhombic_start(model, start)

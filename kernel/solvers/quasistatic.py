@@ -402,6 +402,14 @@ def check_options(*, strain_tol, f_tol, max_relax_steps, max_expansions, stabili
     return strain_tol, max_relax_steps, max_expansions
 
 
+def begin_solve(model, *, max_force_evals, max_seconds, **options):
+    """The recorder of a quasistatic solve (tetragonal or orthorhombic) with its budget, and the
+    checked options (``check_options``): (rec, strain_tol, max_relax_steps, max_expansions)."""
+    rec = Recorder(model, "quasistatic",
+                   Budget(max_force_evals=max_force_evals, max_seconds=max_seconds))
+    return (rec, *check_options(**options))
+
+
 def checked_displacement(initial_displacement, shape):
     """The warm start as given (None or a callable) or as a finite (N,3) array [m]."""
     if initial_displacement is not None and not callable(initial_displacement):
@@ -444,11 +452,10 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_st
         (``budget.Budget``; None: no limit): the solve stops with status not-converged (strain
         NaN) before a force call beyond either.
     """
-    rec = Recorder(model, "quasistatic",
-                   Budget(max_force_evals=max_force_evals, max_seconds=max_seconds))
-    strain_tol, max_relax_steps, max_expansions = check_options(
-        strain_tol=strain_tol, f_tol=f_tol, max_relax_steps=max_relax_steps,
-        max_expansions=max_expansions, stability_check=stability_check)
+    rec, strain_tol, max_relax_steps, max_expansions = begin_solve(
+        model, max_force_evals=max_force_evals, max_seconds=max_seconds, strain_tol=strain_tol,
+        f_tol=f_tol, max_relax_steps=max_relax_steps, max_expansions=max_expansions,
+        stability_check=stability_check)
     if not model.electrostatics and start is None:
         return zero_field_result(rec)
     lam_start, x_start = start_point(model, start)
