@@ -135,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=FORMATS, default="text",
                    help="text (default), csv or markdown (every per-task scalar variable)")
 
-    from .figures import FIGURES
+    from .figure_names import FIGURE_NAMES as FIGURES
     p = sub.add_parser("figure", help="make a paper figure from stored data", parents=common,
                        description="Make figure NAME (or all) from the stored cubes only; "
                                    "writes results/figures/NAME.png and .pdf. Figures: "

@@ -13,13 +13,17 @@ from __future__ import annotations
 import difflib
 import textwrap
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
-import xarray as xr
 
 from kernel.constants import EQUILIBRIUM_STATUSES, TASK_STATUSES
 
 from .errors import CampaignError
+
+if TYPE_CHECKING:   # the command line's parser imports this module: pandas only when used
+    import pandas as pd
+    import xarray as xr
 
 FORMATS = ("text", "csv", "markdown")
 STATUSES = TASK_STATUSES + ("missing",)
@@ -157,6 +161,7 @@ def dataframe(cube: xr.Dataset, *, statuses=None) -> pd.DataFrame:
     """The per-task scalar variables of the cube as a DataFrame indexed by the grid dims
     (``Dataset.to_dataframe``), rows filtered by status; columns carry no units (see the
     cube's attrs)."""
+    import pandas as pd
     dims = tuple(cube["status"].dims)
     dims_of = {v: cube[v].dims for v in cube.data_vars}
     names = ["status"] + [v for v in cube.data_vars if dims_of[v] == dims and v != "status"]

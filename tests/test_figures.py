@@ -4,6 +4,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -477,6 +478,21 @@ def test_figure_help_lists_the_names(capsys):
         cli.main(["figure", "--help"])
     out = " ".join(capsys.readouterr().out.split())
     assert all(n in out for n in figures.FIGURES)
+
+
+def test_the_light_name_list_is_the_registry():
+    # the parser lists figure_names.FIGURE_NAMES so as not to import matplotlib on every call
+    from pipeline.figure_names import FIGURE_NAMES
+    assert FIGURE_NAMES == tuple(figures.FIGURES)
+
+
+def test_the_command_line_parser_imports_no_plotting_or_pandas():
+    code = ("import sys; from pipeline import cli; cli.build_parser(); "
+            "print(sorted(m for m in ('matplotlib', 'pandas', 'xarray', 'numba', 'dask') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parents[1], check=True).stdout.strip()
+    assert out == "[]"
 
 
 def test_generic_figure_facets_every_remaining_dim():

@@ -1,0 +1,5 @@
+"""The names of the figures ``pipeline.figures.FIGURES`` draws, without importing matplotlib:
+the command line's parser lists them in its help (tests check the two agree)."""
+
+FIGURE_NAMES = ("fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig11", "paper-scale",
+                "convergence", "stability", "finite-size", "finite-size-disorder", "clamping")
