@@ -94,16 +94,20 @@ def count_rows(ax, x, rows, what, labels=True):
     points; the series' names left of the first panel only (``labels``)."""
     ax.set_axis_off()
     ax.set_ylim(0, len(rows) + 1)
-    ax.text(0.0, len(rows) + 0.5, f"seeds in each mean, contact-free/contact ({what}):",
-            transform=ax.get_yaxis_transform(), fontsize=MIN_FONT_PT, va="center")
+    # the counts stay out of the layout: they sit under the points, and a table wider than its
+    # panel must not shrink the panels
+    if labels:
+        ax.text(0.0, len(rows) + 0.5, f"seeds per mean, contact-free/contact ({what}):",
+                transform=ax.get_yaxis_transform(), fontsize=MIN_FONT_PT, va="center",
+                in_layout=False)
     for r, (label, colour, ser) in enumerate(rows):
         y = len(rows) - r - 0.3
         if labels:
-            ax.text(-0.01, y, label, transform=ax.get_yaxis_transform(), ha="right",
+            ax.text(-0.07, y, label, transform=ax.get_yaxis_transform(), ha="right",
                     va="center", fontsize=MIN_FONT_PT, color=colour)
         for xi, a, b in zip(x, ser["converged"][2], ser["contact"][2]):
             ax.text(xi, y, f"{a}/{b}", ha="center", va="center", fontsize=MIN_FONT_PT,
-                    color=colour)
+                    color=colour, in_layout=False)
 
 
 def _seeds_differ(ds, lat) -> bool:
