@@ -2,7 +2,7 @@
 
 Run from the repository root (nothing happens at import):
 
-    python benchmarks/bench_solvers.py [--section paper|extremes|all] [--n-cells 8] [--full-md]
+    python benchmarks/bench_solvers.py [--section paper|disorder|extremes|all] [--n-cells 8] [--full-md]
                                        [--md-cycles 2] [--temperature 300]
 
 paper: BCC at the paper's parameters (eta 0.0083, E 250 MV/m, Y 0.1 MPa, eps_p 100, eps_m 2,
@@ -16,6 +16,10 @@ its converged value:
     the thermal noise of P_z - P_xy per gather, and the cost to 1 % is computed from them
     (refined s: cycles = halvings from s to 1 % of the strain, plus the gathers needed to bring
     the noise below 1 % of Y_MD Sigma); --full-md runs the refined protocol to the end instead.
+disorder: the disordered-lattice task of the random-composite issue (BCC N = 1024, delta 1.0,
+250 MV/m, tin-foil, the production accuracy 1e-5) over seeds, cold and warm started (the strain
+scene's warm start is the linear-response displacement, ``kernel.linear.warm_start``): status,
+force calls and wall time per solve, and their medians.
 extremes: the stiff and extreme cases (Y up to 3 GPa, E around and above E_c, ell 0.4 and 2.5,
 eta 0.064, delta 1.5, N ~ 10^4 quasistatic) with their outcome (status and message).
 Timings on a shared machine are noisy: medians of repeated calls where it matters.
@@ -145,6 +149,35 @@ EXTREMES = [
 ]
 
 
+def disorder_section(seeds, threads_note):
+    from kernel import linear
+    print(f"disordered BCC N = 1024, delta 1.0, E 250 MV/m, tinfoil, accuracy 1e-5 ({threads_note})")
+    print(f"{'seed':>4s} {'start':5s} {'status':10s} {'strain':>12s} {'err':>9s} {'calls':>6s} "
+          f"{'time':>7s}")
+    rows = {"cold": [], "warm": []}
+    builds = []
+    solvers.solve_quasistatic(_model("bcc", n_cells=3, delta=1.0, boundary="tinfoil"),
+                              max_force_evals=3)            # compile outside the timings
+    for seed in seeds:
+        t = time.perf_counter()
+        m = _model("bcc", n_cells=8, delta=1.0, seed=seed, boundary="tinfoil", accuracy=1e-5)
+        builds.append(time.perf_counter() - t)  # structure, bonds, chi calibration
+        for start in ("cold", "warm"):
+            t = time.perf_counter()
+            kw = {"initial_displacement": linear.warm_start(m)} if start == "warm" else {}
+            r = solvers.solve_quasistatic(m, **kw)
+            dt = time.perf_counter() - t       # the warm start's own cost included
+            rows[start].append((r.n_force_evals, dt))
+            print(f"{seed:4d} {start:5s} {r.status:10s} {r.strain:12.4e} {r.strain_err:9.1e} "
+                  f"{r.n_force_evals:6d} {dt:6.2f}s", flush=True)
+    print(f"model build (structure, bonds, calibration): median {statistics.median(builds):.2f} s")
+    for start, v in rows.items():
+        print(f"median {start}: {statistics.median(c for c, _ in v):.0f} force calls, solve "
+              f"{statistics.median(t for _, t in v):.2f} s, task (build + solve) "
+              f"{statistics.median(t + b for (_, t), b in zip(v, builds)):.2f} s over {len(v)} "
+              "seeds")
+
+
 def extremes_section(skip_large=False):
     print(f"{'case':42s} {'status':14s} {'strain':>12s} {'err':>9s} {'calls':>6s} {'time':>7s}"
           f"  message")
@@ -175,7 +208,9 @@ def extremes_section(skip_large=False):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python benchmarks/bench_solvers.py",
                                  description=__doc__.split("\n\n")[0])
-    ap.add_argument("--section", choices=("paper", "extremes", "all"), default="all")
+    ap.add_argument("--section", choices=("paper", "disorder", "extremes", "all"),
+                    default="all")
+    ap.add_argument("--seeds", type=int, default=7, help="seeds of the disorder section")
     ap.add_argument("--n-cells", type=int, default=8, help="BCC cells per side (N = 2 n^3)")
     ap.add_argument("--full-md", action="store_true", help="run the refined md to the end")
     ap.add_argument("--md-cycles", type=int, default=1, help="md cycles to measure (default 1)")
@@ -184,6 +219,10 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.section in ("paper", "all"):
         paper_section(a.n_cells, a.full_md, a.md_cycles, a.temperature)
+    if a.section in ("disorder", "all"):
+        print()
+        import os
+        disorder_section(range(a.seeds), f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'all')}")
     if a.section in ("extremes", "all"):
         print()
         extremes_section(a.skip_large)
