@@ -1,0 +1,248 @@
+"""Onset of instability of perfect lattices (kernel.onset, kernel.lattice_sums): checks derived
+independently of their code.
+
+- Lattice sums: the Lorentz value S = 4 pi / (3 v) on cubic lattices; the energy per particle
+  against the production Ewald code (tin-foil and vacuum-box, distorted lattices); T(k) is
+  traceless (Laplace); far-apart chains: the Bloch block at k_z = pi/c equals the closed form of
+  one chain, -96 p (1 - 2^-5) zeta(5) / c^5 along z, half of it with the opposite sign across.
+- Bloch blocks of the whole force field (springs with tension, a nonlinear law, dipoles, core)
+  at a strained balance against central differences of the production forces of a periodic
+  box, at every wavevector of the box.
+- The branch: its strain at a field equals the quasi-static solver's (perfect lattices need no
+  relaxation); its small-field slope equals kernel.linear's Sigma/E^2 within its error.
+- The onset against the quasi-static solver by fields 0.5 % below and above it: a Bloch onset on
+  SC (the solver's Bloch saddle check: stable below, a saddle above) and a fold on BCC
+  (converged below, clamped above).
+- Scale invariance: strain at onset independent of eta, Y, eps_p, eps_m; E_onset proportional
+  to sqrt(Y~ eps_m) / (eta beta); independent of the reference field.
+- The SC network's floppy chain-sliding modes at the M points; the floppy branch of
+  softening_ratio.
+"""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from scipy.optimize import brentq
+from scipy.special import zeta
+
+from kernel import dipolar, dipoles, forcefield as ff, lattice, linear, onset, theory
+from kernel.lattice_sums import (dipolar_blocks, dipole_sum_zz, dipole_tensor_sum,
+                                 primitive_cell, reciprocal_cell)
+from kernel.solvers import solve_quasistatic
+from kernel.space import minimum_image, stretched_box, wrap
+
+SIGMA = 200e-9
+ETA = 0.0083
+
+
+def _model(kind, *, n_cells=3, ell=1.0, eta=ETA, E=2.5e8, Y=300.0, eps_p=100.0, eps_m=2.0,
+           boundary="tinfoil", accuracy=1e-6, **kw):
+    s = lattice.make_structure(kind, eta=eta, sigma=SIGMA, n_cells=n_cells, ell=ell)
+    return ff.build_model(s, E=E, Y=Y, eps_p=eps_p, eps_m=eps_m, boundary=boundary,
+                          accuracy=accuracy, **kw)
+
+
+def _balance(net, field2):
+    """lam of the branch's balance at (E'/E)^2 = field2 (bracketed on a fine strain grid)."""
+    br = onset._Branch(net)
+    ts = np.geomspace(1e-7, 0.999 * br.t_max, 400)
+    f2 = np.array([br.state(t)[0] for t in ts])
+    j = int(np.argmax(f2 > field2))
+    assert j > 0, "field beyond the branch"
+    return br.lam(brentq(lambda t: br.state(t)[0] - field2, ts[j - 1], ts[j]))
+
+
+# --- lattice sums -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["sc", "bcc", "fcc"])
+def test_lorentz_sum_on_cubic_lattices(kind):
+    cell = primitive_cell(kind, r_p=1.7e-6)
+    v = abs(np.linalg.det(cell))
+    assert_allclose(dipole_sum_zz(cell), 4.0 * math.pi / (3.0 * v), rtol=1e-12)
+
+
+@pytest.mark.parametrize("kind,ell", [("sc", 0.7), ("bcc", 1.3), ("fcc", 1.6)])
+@pytest.mark.parametrize("boundary", ["tinfoil", "vacuum-box"])
+def test_energy_per_particle_matches_production_ewald(kind, ell, boundary):
+    m = _model(kind, ell=ell, boundary=boundary)
+    net = onset.lattice_network(m)
+    params = dipolar.tune(m.box0, m.n, m.mu_rms, accuracy=1e-9, prefactor=m.prefactor,
+                          method="ewald")
+    u_ewald = dipolar.dipolar(m.positions0, m.mu, m.box0, params=params, boundary=boundary,
+                              prefactor=m.prefactor).energy / m.n
+    u_sum, _, _ = net.dipoles_path(1.0)
+    assert_allclose(u_sum, u_ewald, rtol=1e-8)
+
+
+def test_dipole_tensor_is_traceless():
+    cell = primitive_cell("bcc", r_p=1.0, ell=1.4)
+    k = np.random.default_rng(3).normal(size=(7, 3)) * 4.0
+    t = dipole_tensor_sum(k, cell)
+    assert np.max(np.abs(np.trace(t, axis1=1, axis2=2))) < 1e-12 * np.max(np.abs(t))
+
+
+def test_far_apart_chains_give_the_single_chain_closed_form():
+    # SC with c/a = 0.1: chains ten spacings apart; interchain terms at k_z = pi/c ~ exp(-10 pi)
+    cell = primitive_cell("sc", r_p=1.0, ell=0.1)
+    c = cell[2, 2]
+    pair = 2.5
+    d = dipolar_blocks(np.array([[0.0, 0.0, math.pi / c]]), cell, pair=pair)[0]
+    odd = (1.0 - 2.0 ** -5) * zeta(5)
+    assert_allclose(np.diag(d), pair * odd / c ** 5 * np.array([48.0, 48.0, -96.0]), rtol=1e-10)
+    assert np.max(np.abs(d - np.diag(np.diag(d)))) < 1e-12 * abs(d[2, 2])
+
+
+# --- Bloch blocks of the whole force field -----------------------------------------------------
+
+def _production_blocks(m, x, box, kvecs, h=1e-4):
+    """Bloch blocks from central differences of the production forces (particle 0 displaced)."""
+    tuner = ff.EwaldTuner(m)
+    ffn = ff.force_function(m, box, tuner.params(box))
+    phi = np.empty((m.n, 3, 3))
+    for a in range(3):
+        xp, xm = x.copy(), x.copy()
+        xp[0, a] += h * m.sigma
+        xm[0, a] -= h * m.sigma
+        phi[:, :, a] = -(ffn(xp)[1] - ffn(xm)[1]) / (2.0 * h * m.sigma)   # H[j b, 0 a]
+    d = minimum_image(x - x[0], box)
+    blocks = np.einsum("kj,jba->kab", np.exp(1j * kvecs @ d.T), phi)
+    return np.real(0.5 * (blocks + np.conj(np.swapaxes(blocks, -1, -2))))
+
+
+@pytest.mark.parametrize("kind,ell,boundary,law", [
+    ("bcc", 1.0, "tinfoil", "hookean"), ("fcc", 1.3, "vacuum-box", "fene"),
+    ("sc", 0.8, "tinfoil", "langevin")])
+def test_bloch_blocks_at_a_strained_balance_match_finite_differences(kind, ell, boundary, law):
+    kw = {} if law == "hookean" else {"spring_law": law, "max_extension": 1.6}
+    m = _model(kind, ell=ell, boundary=boundary, E=1.5e8, **kw)
+    net = onset.lattice_network(m)
+    lam = _balance(net, 1.0)
+    assert abs(lam - 1.0) > 1e-3                      # a strained state: the tension matters
+    box = stretched_box(m.box0, lam)
+    x = wrap(m.positions0 * (box / m.box0), box)
+    kvecs = onset.box_k_points(kind, 3, box)
+    frac = kvecs @ (net.cell * onset._stretch(lam)[None, :]).T / (2.0 * math.pi)
+    kvecs = kvecs[np.max(np.abs(frac - np.round(frac)), axis=1) > 1e-9]
+    mine = net.hessian_blocks(kvecs, lam, 1.0)
+    theirs = _production_blocks(m, x, box, kvecs)
+    assert_allclose(mine, theirs, atol=2e-5 * m.chi)
+
+
+# --- the branch -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kind,boundary", [("bcc", "tinfoil"), ("fcc", "vacuum-box")])
+def test_branch_strain_is_the_quasistatic_strain(kind, boundary):
+    m = _model(kind, boundary=boundary, E=2.0e8)
+    net = onset.lattice_network(m)
+    res = solve_quasistatic(m, strain_tol=1e-9, stability_check=False)
+    assert res.status == "converged"
+    # the solver's dipolar stress carries the Ewald bias: up to 15 x accuracy (kernel.linear)
+    assert_allclose(_balance(net, 1.0) - 1.0, res.strain, rtol=15 * m.accuracy, atol=1e-9)
+
+
+@pytest.mark.parametrize("kind,ell,boundary", [("sc", 1.0, "tinfoil"), ("bcc", 0.7, "vacuum-box"),
+                                               ("fcc", 1.5, "vacuum-box-center")])
+def test_small_field_slope_is_the_linear_strain_coefficient(kind, ell, boundary):
+    m = _model(kind, ell=ell, boundary=boundary)
+    lin = linear.linear_strain(m)
+    coef = onset._strain_coefficient(onset.lattice_network(m))
+    assert abs(coef - lin.strain_coefficient) <= lin.strain_coefficient_err + 1e-5 * abs(coef)
+
+
+# --- the onset against the quasi-static solver -------------------------------------------------
+
+@pytest.mark.slow
+def test_sc_bloch_onset_brackets_the_solvers_first_saddle():
+    m = _model("sc", E=1.5e8)
+    net = onset.lattice_network(m)
+    res = onset.onset_field(net, k_points=onset.box_k_points("sc", 3, m.box0))
+    assert res.mode == "bloch"
+    for factor, stable in ((0.995, True), (1.005, False)):
+        e = factor * res.E_onset
+        qs = solve_quasistatic(dataclasses.replace(m, E=e, mu=m.mu * (e / m.E)),
+                               stability_check=True)
+        saddle = "saddle" in qs.message
+        assert saddle != stable, (factor, qs.status, qs.message[-200:])
+        if stable:
+            assert qs.status == "converged"
+            assert_allclose(qs.strain, res.strain_onset, rtol=0.02)
+
+
+@pytest.mark.slow
+def test_bcc_fold_brackets_the_solvers_clamping_field():
+    m = _model("bcc", E=2.5e8)
+    res = onset.onset_field(onset.lattice_network(m))
+    assert res.mode == "fold"
+    assert_allclose(res.E_fold, res.E_onset)
+    for factor, status in ((0.995, "converged"), (1.005, "clamped")):
+        e = factor * res.E_onset
+        qs = solve_quasistatic(dataclasses.replace(m, E=e, mu=m.mu * (e / m.E)),
+                               stability_check=False)
+        assert qs.status == status, (factor, qs.message[-200:])
+
+
+# --- scale invariance -------------------------------------------------------------------------
+
+def _onset(kind="fcc", ell=1.0, **kw):
+    m = _model(kind, ell=ell, **kw)
+    return onset.onset_field(onset.lattice_network(m)), m
+
+
+@pytest.mark.parametrize("kind,ell", [("fcc", 1.0), ("bcc", 0.6)])
+def test_onset_scales_with_the_material_and_its_strain_does_not(kind, ell):
+    ref, _ = _onset(kind, ell)
+    for change in ({"eta": 0.02}, {"Y": 5e4}, {"eps_p": 7.0}, {"eps_m": 4.7}, {"E": 1e7}):
+        other, _ = _onset(kind, ell, **change)
+        assert other.mode == ref.mode
+        assert_allclose(other.strain_onset, ref.strain_onset, rtol=2e-4)
+        p = {"eta": ETA, "Y": 300.0, "eps_p": 100.0, "eps_m": 2.0} | change
+
+        def scale(q):
+            beta = (q["eps_p"] - q["eps_m"]) / (q["eps_p"] + 2.0 * q["eps_m"])
+            y_t = theory.composite_modulus(Y=q["Y"], eta=q["eta"])
+            return math.sqrt(y_t * q["eps_m"]) / (q["eta"] * abs(beta))
+        expected = ref.E_onset * scale(p) / scale({"eta": ETA, "Y": 300.0, "eps_p": 100.0,
+                                                   "eps_m": 2.0})
+        assert_allclose(other.E_onset, expected, rtol=2e-4)
+
+
+def test_fcc_soft_mode_is_a_basal_shear():
+    res, _ = _onset("fcc", 1.0)
+    assert res.mode == "shear"
+    pol = np.abs(res.polarisation)
+    k = np.abs(res.k_soft) / np.linalg.norm(res.k_soft)
+    # k along [110], displacement along [1-10]: the L_x != L_y distortion (FCC -> FCO)
+    assert_allclose(k, [2 ** -0.5, 2 ** -0.5, 0.0], atol=1e-2)
+    assert_allclose(pol, [2 ** -0.5, 2 ** -0.5, 0.0], atol=1e-2)
+    assert abs(np.dot(res.polarisation, res.k_soft)) < 1e-2 * np.linalg.norm(res.k_soft)
+
+
+# --- the SC network's floppy modes --------------------------------------------------------------
+
+def test_sc_network_is_floppy_at_the_m_points():
+    m = _model("sc")
+    net = onset.lattice_network(m)
+    recip = reciprocal_cell(net.cell)
+    k = 0.5 * (recip[0] + recip[1])[None, :]
+    vals, vecs = np.linalg.eigh(onset.spring_blocks(k, net.bonds, net.rest, chi=net.chi))
+    assert vals[0, 0] < 1e-12 * net.chi
+    assert_allclose(np.abs(vecs[0, :, 0]), [0.0, 0.0, 1.0], atol=1e-12)
+
+
+def test_softening_ratio_on_a_floppy_block():
+    k = np.diag([0.0, 1.0, 2.0])[None]
+    mu, e = onset.softening_ratio(k, np.diag([-1.0, -0.5, 0.4])[None])
+    assert mu[0] == math.inf and abs(e[0, 0]) == 1.0
+    mu, _ = onset.softening_ratio(k, np.diag([+1.0, -0.5, 0.4])[None])
+    assert_allclose(mu[0], 0.5)
+
+
+def test_refuses_what_it_cannot_compute():
+    s = lattice.make_structure("random", eta=ETA, sigma=SIGMA, n_particles=64, seed=1)
+    m = ff.build_model(s, E=1e8, Y=300.0, eps_p=100.0, eps_m=2.0, boundary="tinfoil")
+    with pytest.raises(ValueError, match="perfect lattices"):
+        onset.lattice_network(m)
+    with pytest.raises(ValueError, match="E > 0"):
+        onset.lattice_network(_model("bcc", E=0.0))
