@@ -23,6 +23,7 @@ Units: SI; lattice vectors in m, wavevectors in 1/m.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -60,15 +61,25 @@ def reciprocal_cell(cell):
     return 2.0 * math.pi * np.linalg.inv(np.asarray(cell, float)).T
 
 
+@functools.lru_cache(maxsize=64)
+def _index_box(span):
+    """Integer vectors n with |n_i| <= span_i, (m, 3) (cached: the path revisits the same few)."""
+    n = np.stack(np.meshgrid(*[np.arange(-s, s + 1) for s in span], indexing="ij"),
+                 axis=-1).reshape(-1, 3).astype(float)
+    n.flags.writeable = False
+    return n
+
+
 def _points_within(cell, radius, *, include_origin):
     """All lattice vectors n . cell with |.| <= radius, (m, 3)."""
     recip = reciprocal_cell(cell)
-    span = [int(math.ceil(radius * np.linalg.norm(recip[i]) / (2.0 * math.pi))) for i in range(3)]
-    n = np.stack(np.meshgrid(*[np.arange(-s, s + 1) for s in span], indexing="ij"),
-                 axis=-1).reshape(-1, 3)
-    r = n @ np.asarray(cell, float)
-    d = np.sqrt(np.sum(r * r, axis=1))
-    keep = d <= radius if include_origin else (d <= radius) & (d > 0)
+    span = tuple(int(math.ceil(radius * np.linalg.norm(recip[i]) / (2.0 * math.pi)))
+                 for i in range(3))
+    r = _index_box(span) @ np.asarray(cell, float)
+    d2 = np.einsum("ij,ij->i", r, r)
+    keep = d2 <= radius * radius
+    if not include_origin:
+        keep &= d2 > 0
     return r[keep]
 
 

@@ -91,7 +91,7 @@ softest of a new scan are added when the scan at the onset finds a softer one)."
 
 _N_DIRECTIONS = 200
 _PATH_STEP = 2e-3          # finite-difference step in lam of the dipolar path derivatives
-_N_SAMPLES = 48            # geometric samples of the strain along the branch
+_N_SAMPLES = 32            # geometric samples of the strain along the branch
 
 
 def spring_blocks(kvecs, bonds, rest, *, chi, law="hookean", max_extension=None):
@@ -202,7 +202,8 @@ class LatticeNetwork:
     def dipoles_path(self, lam, step=_PATH_STEP):
         """(U_d, U_d', U_d'') [J] per particle at the field E along the path at lam: the lattice
         sum plus the boundary's surface term, five-point differences in lam (truncation
-        ~step^4, rounding ~1e-16/step^2 relative)."""
+        ~step^4, rounding ~1e-16/step^2 of U_d; near ell = 1 U_d' is ~100 times smaller than
+        U_d, which a three-point stencil would resolve only to 1e-4)."""
         lams = lam * (1.0 + step * np.arange(-2.0, 3.0))
         u = np.array([self._dipole_energy(x) for x in lams])
         h = lam * step

@@ -4,7 +4,7 @@ YAML of docs/campaigns.md.
 A campaign file::
 
     name: fig10                   # store results/fig10.nc; defaults to the file's stem
-    scene: strain                 # energy | strain | trajectory | theory | convergence
+    scene: strain                 # energy | strain | trajectory | theory | convergence | linear | design
     description: Strain vs initial distortion ratio (paper Fig. 10)
     grid:                         # Cartesian product; axes become the cube's dims in this order
       lattice: [sc, bcc, fcc]
@@ -52,12 +52,12 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
-from kernel.constants import (BOUNDARIES, DEFAULT_BOUNDARY, DEFAULT_MAX_EXTENSION, LATTICES,
-                              RELAXATIONS, SPRING_LAWS)
+from kernel.constants import (BOUNDARIES, DEFAULT_BOUNDARY, DEFAULT_MAX_EXTENSION, GAMMA,
+                              LATTICES, RELAXATIONS, SPRING_LAWS)
 
 from . import safe_yaml
 from .campaign_checks import (ETA_MAX, ETA_MAX_TEXT, MAX_STEPS_PER_CYCLE,  # noqa: F401
-                              _check_cells, _check_contradictions, _check_md_steps,
+                              _check_cells, _check_contradictions, _check_md_steps, _combinations,
                               _check_particles, _check_task_count, _too_many,
                               nearest_neighbour_distance, particles_of)
 from .errors import CampaignError
@@ -135,7 +135,7 @@ PARAMS: dict[str, ParamSpec] = _specs(
               "electrostatic boundary condition",
               "docs/boundaries.md: conducting surroundings, the bulk limit and the film between "
               "electrodes at fixed voltage; vacuum-box-center reproduces the paper's numbers",
-              scenes=("energy", "strain", "trajectory", "theory", "convergence")),
+              scenes=("energy", "strain", "trajectory", "theory", "convergence", "design")),
     ParamSpec("method", "quasistatic", _choice(METHODS), "1", "strain solver",
               "docs/physics.md: the fast path (T = 0); md is the paper's Appendix B protocol; "
               "linear the exact small-field limit",
@@ -200,14 +200,14 @@ PARAMS: dict[str, ParamSpec] = _specs(
     ParamSpec("springs", "hookean", _choice(SPRING_LAWS), "1", "bond force law",
               "docs/physics.md: Hookean springs (paper Section 3); fene and langevin chains keep "
               "the small-strain modulus and lock at the contour length",
-              scenes=("strain", "trajectory", "linear"), keyed_at_default=False),
+              scenes=("strain", "trajectory", "linear", "design"), keyed_at_default=False),
     ParamSpec("max_extension", None, _number(gt=1, le=1e3, allow_none=True,
                                              why="a chain that long is Hookean at any strain "
                                                  "a task can reach"), "1",
               "chain contour length over the bond's rest length (fene, langevin)",
               f"null: {DEFAULT_MAX_EXTENSION:g} (16 Kuhn segments: Gaussian statistics hold to a "
               "third of the contour length, the paper's 30-40 % strain; docs/physics.md)",
-              scenes=("strain", "trajectory", "linear"), keyed_at_default=False),
+              scenes=("strain", "trajectory", "linear", "design"), keyed_at_default=False),
     # per-task budget: a task that reaches it ends not-converged/failed with the reason
     ParamSpec("max_force_evals", 1_000_000, _integer(ge=1), "1",
               "largest number of force evaluations of one task",
@@ -219,7 +219,7 @@ PARAMS: dict[str, ParamSpec] = _specs(
               "minutes)", keyed_at_default=False),
 )
 
-SCENE_NAMES = ("energy", "strain", "trajectory", "theory", "convergence", "linear")
+SCENE_NAMES = ("energy", "strain", "trajectory", "theory", "convergence", "linear", "design")
 
 
 def schema_table() -> str:
@@ -436,6 +436,35 @@ def _check_name(source: str, name) -> None:
                               "choose another name")
 
 
+def _check_design(c: Campaign) -> None:
+    """The design scene computes perfect lattices (a Brillouin zone) with the bare dipoles of
+    eqn 15 and a spring network of at least 3 cells per edge (kernel.onset)."""
+    if c.scene != "design":
+        return
+    for p, loc in _combinations(c, ("E", "eps_p", "eps_m")):
+        if not p["E"] > 0:
+            _fail(c.source, loc["E"], "the design scene needs a reference field E > 0 (every "
+                  "output is independent of its value)")
+        if p["eps_p"] == p["eps_m"]:
+            _fail(c.source, loc["eps_p"], f"equals {loc['eps_m']}: without contrast there are "
+                  "no dipoles and no onset")
+    for p, loc in _combinations(c, ("lattice", "delta", "induction", "N", "n_cells")):
+        if p["lattice"] not in GAMMA:
+            _fail(c.source, loc["lattice"], "the design scene computes perfect lattices (sc, "
+                  "bcc, fcc): a random structure has no Brillouin zone")
+        if p["delta"] > 0:
+            _fail(c.source, loc["delta"], "the design scene computes perfect lattices: delta "
+                  "must be 0 (displaced sites: use the linear or strain scene)")
+        if p["induction"]:
+            _fail(c.source, loc["induction"], "the design scene uses the bare dipoles of eqn 15: "
+                  "induction must be false")
+        cells = particles_of(p["lattice"], p["N"], p["n_cells"]) // GAMMA[p["lattice"]]
+        if round(cells ** (1 / 3)) < 3:
+            _fail(c.source, loc["n_cells"] if p["n_cells"] is not None else loc["N"],
+                  "the design scene needs at least 3 cells per edge (the spring network's "
+                  f"minimum image), got {round(cells ** (1 / 3))}")
+
+
 def validate(doc, *, source: str = "<string>", text: str | None = None,
              default_name: str | None = None, limits: Limits | None = None) -> Campaign:
     """Validate a parsed campaign document; raise CampaignError naming file, key and reason.
@@ -548,6 +577,7 @@ def validate(doc, *, source: str = "<string>", text: str | None = None,
         _check_contradictions(campaign)
         _check_cells(campaign)
         _check_md_steps(campaign)
+        _check_design(campaign)
     except (OverflowError, ZeroDivisionError) as exc:
         # a safety net: the bounds above keep the geometry finite; name the values if not
         _fail(source, "params", f"values out of any usable range ({exc}): "

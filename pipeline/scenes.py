@@ -29,6 +29,8 @@ Scenes:
   with ``method: linear`` the exact small-field limit (``kernel.linear``).
 - ``linear``: the linear-response strain coefficient Sigma/E^2 for every boundary convention at
   once (one dipolar evaluation and one CG solve per structure; an extra dim ``boundary``).
+- ``design``: for perfect lattices, Sigma/E^2 beside the Maxwell term and the onset field of
+  instability of the quasi-static balance (``kernel.onset``): the design map.
 - ``theory``: closed forms of ``kernel.theory`` only.
 """
 from __future__ import annotations
@@ -394,6 +396,57 @@ def linear_scene(params: dict) -> dict:
     return {"outputs": outputs, "dims": {k: ("boundary",) for k in per},
             "coords": {"boundary": np.array(BOUNDARIES, dtype=object)}, "status": r.status,
             "message": r.message}
+
+
+# --- design (strain per V^2 and the onset field of perfect lattices: the design map) --------
+
+_DESIGN_OUTPUTS = ("strain_coefficient", "strain_coefficient_err", "strain_coefficient_maxwell",
+                   "E_onset", "strain_onset", "onset_mode", "E_fold", "E_onset_linear",
+                   "strain_maxwell_onset", "E_c", "chi", "Y_MD", "n_force_evals")
+
+
+@register("design", outputs=_DESIGN_OUTPUTS, tiny=_tiny_size)
+def design_scene(params: dict) -> dict:
+    """What a composite maker reads off a perfect lattice (``kernel.onset``): the strain
+    coefficient Sigma/E^2 [m^2/V^2] (``kernel.linear``, the task's boundary) beside the Maxwell
+    coefficient of eqn 47 (a contraction), and the field up to which the quasi-static balance
+    stays a stable minimum, E_onset [V/m], with the strain there and how it ends (onset_mode:
+    the index in ``kernel.onset.ONSET_MODES``), the end of the branch E_fold, the small-strain
+    estimate E_onset_linear and eqn A5's E_c. The onset is that of the infinite lattice (the
+    whole Brillouin zone): the task's N sets only the box of the strain coefficient, which is
+    the same for every N on a perfect lattice. The E of the task is a reference: every output
+    is independent of it (the dipolar terms scale as E^2)."""
+    from kernel import linear, onset, theory
+    t0 = time.perf_counter()
+    s = structure(params)
+    model = _model(params, s)
+    lin = linear.linear_strain(model, displacements=False)
+    net = onset.lattice_network(model)
+    res = onset.onset_field(net)
+    maxwell = -float(theory.maxwell_strain_coefficient(
+        eps_p=params["eps_p"], eps_m=params["eps_m"], Y=params["Y"], eta=params["eta"]))
+    e_c = float(theory.critical_field(eps_p=params["eps_p"], eps_m=params["eps_m"],
+                                      Y=params["Y"], rp_reduced=net.r_p / params["sigma"]))
+    check = abs(res.strain_coefficient / lin.strain_coefficient - 1.0)
+    outputs = {"strain_coefficient": lin.strain_coefficient,
+               "strain_coefficient_err": lin.strain_coefficient_err,
+               "strain_coefficient_maxwell": maxwell, "E_onset": res.E_onset,
+               "strain_onset": res.strain_onset,
+               "onset_mode": float(onset.ONSET_MODES.index(res.mode)), "E_fold": res.E_fold,
+               "E_onset_linear": res.E_linear, "strain_maxwell_onset": maxwell * res.E_onset ** 2,
+               "E_c": e_c, "chi": model.chi, "Y_MD": model.Y_MD,
+               "n_force_evals": float(lin.n_force_evals),
+               "onset_wavevector": np.asarray(res.k_soft, float),
+               "onset_polarisation": np.asarray(res.polarisation, float),
+               "wall_time": time.perf_counter() - t0}
+    message = (f"onset: {res.mode} at E = {res.E_onset:.4g} V/m (strain {res.strain_onset:+.4g}); "
+               f"branch ends (fold) at {res.E_fold:.4g} V/m; small-strain Bloch onset "
+               f"{res.E_linear:.4g} V/m; Sigma/E^2 = {lin.strain_coefficient:.4e} m^2/V^2 "
+               f"(lattice sums agree to {check:.1e}); {res.n_k} wavevectors")
+    return {"outputs": outputs,
+            "dims": {"onset_wavevector": ("xyz",), "onset_polarisation": ("xyz",)},
+            "coords": {"xyz": np.array(["x", "y", "z"], dtype=object)},
+            "status": "converged", "message": message}
 
 
 # --- trajectory (the md time series of the Appendix B protocol) ------------------------------

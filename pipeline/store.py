@@ -129,6 +129,21 @@ VARIABLES = {
     "xyz": ("1", "Cartesian component"),
     "cycle": ("1", "protocol cycle (Appendix B)"),
     "cpu_time": ("s", "CPU time of the worker process spent on the task"),
+    "strain_coefficient_maxwell": ("m2 V-2", "Maxwell strain coefficient Sigma_M/E^2 of the "
+                                             "composite (eqn 47; negative: a contraction)"),
+    "E_onset": ("V m-1", "field at which the quasi-static balance of the perfect lattice stops "
+                         "being a stable minimum (0: at any field; inf: never)"),
+    "strain_onset": ("1", "strain along the field at the onset field"),
+    "onset_mode": ("1", "how the branch of balances ends: 0 none, 1 bloch (a lattice mode), "
+                        "2 shear (a long-wavelength shear), 3 fold (the strain runs away), "
+                        "4 contact (pairs reach the core)"),
+    "E_fold": ("V m-1", "field at which the branch of balances on the tetragonal path ends "
+                        "(clamping; inf: it does not)"),
+    "E_onset_linear": ("V m-1", "small-strain estimate of the Bloch onset field (generalised "
+                                "eigenvalue problem at the start)"),
+    "strain_maxwell_onset": ("1", "Maxwell strain of the composite at the onset field (eqn 47)"),
+    "onset_wavevector": ("m-1", "wavevector of the soft lattice mode at the onset"),
+    "onset_polarisation": ("1", "unit displacement of the soft lattice mode at the onset"),
     "worker": (None, "worker that computed the task (host:pid)"),
 }
 

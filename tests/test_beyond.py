@@ -1,0 +1,129 @@
+"""The design scene (pipeline.scenes.design_scene) through the real pipeline.
+
+- Two routes to the strain coefficient: the design scene's Sigma/E^2 equals the linear scene's
+  (one CG solve for every boundary at once) for the same lattice, ell and boundary, and the
+  slope of the branch of balances from the Ewald lattice sums (kernel.onset, no CG at all).
+- The onset field it stores is that of kernel.onset for the same composite: the case that
+  tests/test_onset.py brackets against the quasi-static solver (BCC, tin-foil, ell = 1: a fold,
+  converged 0.5 % below and clamped 0.5 % above), so the scene passes the material through.
+- Every stored variable has its own entry in pipeline.store.VARIABLES (units and long_name).
+- The validator refuses what the scene cannot compute, naming the file and the key.
+"""
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from kernel import forcefield as ff, lattice, onset
+from pipeline import api, store
+from pipeline.campaign import PARAMS, load_campaign
+from pipeline.errors import CampaignError
+
+MATERIAL = {"eta": 0.0083, "Y": 300.0, "eps_p": 100.0, "eps_m": 2.0, "sigma": 200e-9,
+            "E": 2.5e8, "accuracy": 1e-6, "n_cells": 3}
+LATTICES = ["bcc", "fcc"]
+ELLS = [1.0, 1.3]
+BOUNDARIES = ["tinfoil", "vacuum-box"]
+
+
+@pytest.fixture(scope="module")
+def cubes(tmp_path_factory):
+    results = tmp_path_factory.mktemp("results")
+    design = api.run_campaign(
+        {"name": "design-tiny", "scene": "design", "params": MATERIAL,
+         "grid": {"lattice": LATTICES, "boundary": BOUNDARIES, "ell": ELLS}},
+        workers=1, results=results, progress=False, strict=True)
+    linear = api.run_campaign(
+        {"name": "linear-tiny", "scene": "linear", "params": MATERIAL,
+         "grid": {"lattice": LATTICES, "ell": ELLS}},
+        workers=1, results=results, progress=False, strict=True)
+    return design, linear
+
+
+def _kernel_model(kind, ell, boundary):
+    s = lattice.make_structure(kind, eta=MATERIAL["eta"], sigma=MATERIAL["sigma"],
+                               n_cells=MATERIAL["n_cells"], ell=ell)
+    return ff.build_model(s, E=MATERIAL["E"], Y=MATERIAL["Y"], eps_p=MATERIAL["eps_p"],
+                          eps_m=MATERIAL["eps_m"], boundary=boundary,
+                          accuracy=MATERIAL["accuracy"])
+
+
+def test_every_task_converged_and_every_variable_is_described(cubes):
+    design, _ = cubes
+    assert (design.status == "converged").all()
+    for name in design.data_vars:
+        if name in PARAMS or name in ("status", "status_flag", "message", "task_key",
+                                      "kernel_hash", "worker"):
+            continue
+        assert name in store.VARIABLES, f"{name} falls back to the generic description"
+        attrs = design[name].attrs
+        assert attrs.get("units") and attrs.get("long_name"), name
+
+
+def test_strain_coefficient_agrees_with_the_linear_scene(cubes):
+    design, linear = cubes
+    for b in BOUNDARIES:
+        d = design.sel(boundary=b)
+        lin = linear.sel(boundary=b)
+        tol = d.strain_coefficient_err + lin.strain_coefficient_err
+        diff = abs(d.strain_coefficient - lin.strain_coefficient)
+        assert (diff <= tol + 1e-9 * abs(lin.strain_coefficient)).all(), (b, diff.values)
+    # the boundary matters (a check that the scene does not ignore it)
+    assert not np.allclose(design.strain_coefficient.sel(boundary="tinfoil"),
+                           design.strain_coefficient.sel(boundary="vacuum-box"), rtol=1e-3,
+                           atol=0.0)
+
+
+@pytest.mark.parametrize("kind,ell,boundary", [("bcc", 1.3, "vacuum-box"),
+                                               ("fcc", 1.0, "tinfoil")])
+def test_strain_coefficient_agrees_with_the_lattice_sum_slope(cubes, kind, ell, boundary):
+    design, _ = cubes
+    d = design.sel(lattice=kind, ell=ell, boundary=boundary)
+    slope = onset._strain_coefficient(onset.lattice_network(_kernel_model(kind, ell, boundary)))
+    assert abs(float(d.strain_coefficient) - slope) <= (float(d.strain_coefficient_err)
+                                                        + 1e-5 * abs(slope))
+
+
+def test_onset_is_the_one_checked_against_the_quasistatic_solver(cubes):
+    design, _ = cubes
+    d = design.sel(lattice="bcc", ell=1.0, boundary="tinfoil")
+    res = onset.onset_field(onset.lattice_network(_kernel_model("bcc", 1.0, "tinfoil")))
+    assert res.mode == "fold"
+    assert onset.ONSET_MODES[int(d.onset_mode)] == "fold"
+    assert_allclose(float(d.E_onset), res.E_onset, rtol=1e-9)
+    assert_allclose(float(d.strain_onset), res.strain_onset, rtol=1e-9)
+    assert_allclose(float(d.E_fold), float(d.E_onset), rtol=1e-9)
+
+
+def test_maxwell_term_is_a_contraction_at_the_onset(cubes):
+    design, _ = cubes
+    assert (design.strain_coefficient_maxwell < 0).all()
+    finite = np.isfinite(design.E_onset)
+    assert_allclose(design.strain_maxwell_onset.where(finite),
+                    (design.strain_coefficient_maxwell * design.E_onset ** 2).where(finite))
+
+
+BASE = """\
+    scene: design
+    grid:
+      lattice: [bcc, fcc]
+    params:
+      n_cells: 3
+"""
+
+
+@pytest.mark.parametrize("old,new,key,reason", [
+    ("[bcc, fcc]", "[bcc, random]", "grid.lattice[1]", "perfect lattices"),
+    ("n_cells: 3", "n_cells: 3\n      delta: 0.1", "params.delta", "delta must be 0"),
+    ("n_cells: 3", "n_cells: 3\n      induction: true", "params.induction",
+     "induction must be false"),
+    ("n_cells: 3", "n_cells: 3\n      E: 0.0", "params.E", "E > 0"),
+    ("n_cells: 3", "n_cells: 3\n      eps_p: 2.0\n      eps_m: 2.0", "params.eps_p", "contrast"),
+    ("n_cells: 3", "n_cells: 2", "params.n_cells", "at least 3 cells per edge"),
+    ("n_cells: 3", "N: 16", "params.N", "at least 3 cells per edge"),
+])
+def test_design_refuses_what_it_cannot_compute(write_campaign, old, new, key, reason):
+    path = write_campaign(BASE.replace(old, new))
+    with pytest.raises(CampaignError) as info:
+        load_campaign(path)
+    msg = str(info.value)
+    assert str(path) in msg and key in msg and reason in msg, msg
