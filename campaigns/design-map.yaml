@@ -7,13 +7,14 @@
 # Materials: eps_m = 2 (SEBS, the paper's Section 6) and the paper's Y = 0.1 MPa; eps_p on the
 # grid gives eps_p/eps_m = 2 .. 1000. Other Y and eps_m follow exactly (docs/design-map.md):
 # Sigma/E^2 scales as beta^2 eta^2 / (eps_m Y~) and E_onset as sqrt(eps_m Y~) / (eta |beta|)
-# (tests/test_onset.py), the strain at onset not at all.
+# (tests/test_onset.py), the strain at onset not at all, except where contact ends the branch
+# (the core's range is fixed in sigma, the spacing is not: BCC at eta = 0.1, ell <= 0.6).
 # The task's E is only a reference (every output is independent of it); n_cells = 3 is exact for
 # the strain coefficient of a perfect lattice, and the onset is that of the infinite lattice.
-# Measured: 1320 tasks in 12.6 min wall on 2 workers with other jobs running (loaded machine,
-# 1.05 s per task on average, 2.6 s at most); see docs/design-map.md.
+# Measured: 1320 tasks in 9 min 42 s wall on 2 workers (loaded machine: load average 6-7 on
+# 2 cores; 1.14 s per task on average, 5.6 s at most); see docs/design-map.md.
 #   python -m pipeline campaign design-map.yaml
-#   python -m pipeline figures design-map
+#   python -m pipeline figure design-map
 name: design-map
 scene: design
 description: Design map - strain per V^2 and onset field of perfect-lattice composites (beyond the paper, issue 12)

@@ -33,6 +33,7 @@ from .figure_style import (DOUBLE, SINGLE, boundary_notes, figure_legend, panel_
 from .figure_tools import (BAD_STATUS, LATTICE_STYLE, STATUS_COLOURS,  # noqa: F401
                            combos, coord_values, first_var, lattice_style, locate_extrema,
                            param, param_note, sci_y, seed_mean, short, zero_crossings)
+from .figures_beyond import fig_design_map, fig_orthorhombic, fig_spring_laws
 from .figures_md import fig4, fig5
 from .figures_paper import fig6, fig7, fig8, fig9, fig10, fig11, fig_paper_scale
 from .safe_io import atomic_path
@@ -247,6 +248,7 @@ FIGURES = {
     "paper-scale": fig_paper_scale,
     "convergence": fig_convergence,
     "stability": fig_stability,
+    "design-map": fig_design_map, "orthorhombic": fig_orthorhombic, "spring-laws": fig_spring_laws,
 }
 """Figure name -> function; the name is also the campaign (and cube) name."""
 

@@ -102,6 +102,18 @@ def test_maxwell_term_is_a_contraction_at_the_onset(cubes):
                     (design.strain_coefficient_maxwell * design.E_onset ** 2).where(finite))
 
 
+def test_design_map_figure_names_the_largest_elongation(cubes, tmp_path):
+    from pipeline.figures_beyond import best_composite, fig_design_map
+    design, _ = cubes
+    fig = fig_design_map(design)
+    assert len(fig.axes) == 9
+    best = best_composite(design)
+    converged = design.strain_coefficient.where(design.status == "converged")
+    assert best["strain_coefficient"] == float(converged.max())
+    at = design.sel(lattice=best["lattice"], boundary=best["boundary"], ell=best["ell"])
+    assert best["E_onset"] == float(at.E_onset)
+
+
 BASE = """\
     scene: design
     grid:
@@ -127,3 +139,24 @@ def test_design_refuses_what_it_cannot_compute(write_campaign, old, new, key, re
         load_campaign(path)
     msg = str(info.value)
     assert str(path) in msg and key in msg and reason in msg, msg
+
+
+# keys of the default task of every scene that existed before the design scene, recorded with
+# the code before it (commit a9ff739) and on main: the design scene's additions to the specs of
+# boundary, springs and max_extension leave every existing record where it is
+GOLDEN_DEFAULT_KEYS = {
+    "energy": "c006a9e2152d92015ba4c44321adf40935dc924a48e6bbaf0052c5f0d9010d5e",
+    "strain": "d4d189e278116ac66be40d6815ed4a7c0e52de8e48c59e44a8f29a7524c6bbea",
+    "trajectory": "5be110d0b7ab00e54047683debd780c58483ea629a95a22fe041270876125136",
+    "theory": "292d4013b5b54d5bce352ead64ed5ac84de5c92c06ad376b93181c50596156cd",
+    "convergence": "c53814566cc40fa486268c15c2cc07a44cbd03ab5baa8939e6b9f82d6649f45f",
+    "linear": "59e742fd7f1c26d1546b31bda48e8fc6b9af7459b678cbfa5157acbe7d2d2cf1",
+}
+
+
+@pytest.mark.parametrize("scene", sorted(GOLDEN_DEFAULT_KEYS))
+def test_existing_scenes_keep_their_default_keys(scene):
+    from pipeline.campaign import parse_campaign
+    from pipeline.expand import expand
+    (task,) = expand(parse_campaign(f"scene: {scene}\nname: g\n"))
+    assert task.key == GOLDEN_DEFAULT_KEYS[scene]

@@ -1,0 +1,24 @@
+# Strain against field for Hookean, FENE and inverse-Langevin springs at the paper-scale modulus
+# (Y = 300 Pa, where strains reach 10-30 %), up to and beyond the clamping field (issue 12
+# item 2; the paper's Section 7 expects smaller strains with Langevin chains). Every law has the
+# same small-strain modulus (chi calibration unchanged), so the curves part only at large
+# strain. Default max_extension 4 (16 Kuhn segments); the shorter chains (1.5) are in
+# spring-laws-short.yaml (a campaign grid cannot pair hookean with a max_extension). The
+# figures `spring-laws` and `spring-laws-short` draw one cube each, with the status of every
+# point. Boundary vacuum-box (a free box-shaped sample: BCC and FCC elongate, SC contracts).
+# Measured: 117 tasks in 1 min 51 s wall on 2 workers (loaded machine). Result: at 300 MV/m BCC
+# reaches 12.1 % (hookean), 11.9 % (fene), 12.0 % (langevin); SC clamps above 125 MV/m.
+#   python -m pipeline campaign spring-laws.yaml && python -m pipeline campaign spring-laws-short.yaml
+#   python -m pipeline figure spring-laws
+name: spring-laws
+scene: strain
+description: Strain vs field for hookean, fene and langevin springs at Y = 300 Pa (beyond the paper, issue 12)
+grid:
+  lattice: [sc, bcc, fcc]
+  springs: [hookean, fene, langevin]
+  E: {start: 0.0, stop: 300.0e6, step: 25.0e6}     # V/m
+params:
+  Y: 300.0
+  boundary: vacuum-box
+  method: quasistatic
+  n_cells: 4          # SC 64, BCC 128, FCC 256 particles
