@@ -34,6 +34,7 @@ from .figure_tools import (BAD_STATUS, LATTICE_STYLE, STATUS_COLOURS,  # noqa: F
                            combos, coord_values, first_var, lattice_style, locate_extrema,
                            param, param_note, sci_y, seed_mean, short, zero_crossings)
 from .figures_clamping import fig_clamping
+from .figures_beyond import fig_design_map, fig_orthorhombic, fig_spring_laws
 from .figures_md import fig4, fig5
 from .figures_paper import fig6, fig7, fig8, fig9, fig10, fig11, fig_paper_scale
 from .figures_random import fig_finite_size, fig_finite_size_disorder
@@ -252,6 +253,9 @@ FIGURES = {
     "finite-size": fig_finite_size,
     "finite-size-disorder": fig_finite_size_disorder,
     "clamping": fig_clamping,
+    "design-map": fig_design_map,
+    "orthorhombic": fig_orthorhombic,
+    "spring-laws": fig_spring_laws,
 }
 """Figure name -> function; the name is also the campaign (and cube) name."""
 
