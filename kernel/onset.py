@@ -378,7 +378,6 @@ def _scan_points(net, k_points):
 def _refine(branch, t, start, is_probe):
     """Nelder-Mead on the softest mode's wavevector at strain t (directions only for a
     long-wavelength probe): the wavevector in reciprocal-cell coordinates."""
-    net = branch.net
     if is_probe:
         length = float(np.linalg.norm(start))
         d0 = start / length
