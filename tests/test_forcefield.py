@@ -9,6 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from kernel import dipolar, forcefield as ff, lattice, theory
+from kernel.space import stretched_box, wrap
 
 SIGMA = 200e-9
 
@@ -22,7 +23,7 @@ def _model(kind="bcc", *, E=250e6, Y=1e5, boundary="vacuum-box", delta=0.0, ell=
 
 def _displaced(m, amp, seed=0):
     rng = np.random.default_rng(seed)
-    return ff.wrap(m.positions0 + amp * SIGMA * rng.normal(size=m.positions0.shape), m.box0)
+    return wrap(m.positions0 + amp * SIGMA * rng.normal(size=m.positions0.shape), m.box0)
 
 
 def _push_pair_into_skin(m, x):
@@ -30,7 +31,7 @@ def _push_pair_into_skin(m, x):
     x = x.copy()
     d = np.array([0.3, 0.2, 0.93])
     x[1] = x[0] + d / np.linalg.norm(d) * SIGMA * (1 + 0.5 * m.core.skin)
-    return ff.wrap(x, m.box0)
+    return wrap(x, m.box0)
 
 
 def test_build_model_calibration_mass_and_dipoles():
@@ -88,14 +89,14 @@ def test_stretch_force_is_volume_times_pressure_anisotropy():
     x = _displaced(m, 0.05, seed=2)
     p = ff.EwaldTuner(m).params(m.box0)
     lam = 1.02
-    box = ff.stretched_box(m.box0, lam)
+    box = stretched_box(m.box0, lam)
     xl = x * box / m.box0
     ev = ff.evaluate(m, xl, box, p)
     P = ff.pressure_tensor(ev, box)
     h = 1e-6
 
     def energy(l):
-        b = ff.stretched_box(m.box0, l)
+        b = stretched_box(m.box0, l)
         return ff.evaluate(m, x * b / m.box0, b, p).energy
 
     fd = -(energy(lam + h) - energy(lam - h)) / (2 * h)
@@ -145,8 +146,8 @@ def test_ewald_retuned_when_the_box_moves():
     m = _model()
     tuner = ff.EwaldTuner(m)
     p0 = tuner.params(m.box0)
-    assert tuner.params(ff.stretched_box(m.box0, 1.005)) is p0 and tuner.n_tunes == 1
-    p1 = tuner.params(ff.stretched_box(m.box0, 1.05))
+    assert tuner.params(stretched_box(m.box0, 1.005)) is p0 and tuner.n_tunes == 1
+    p1 = tuner.params(stretched_box(m.box0, 1.05))
     assert tuner.n_tunes == 2 and p1 is not p0
     # the accuracy parameter is used
     m2 = _model(accuracy=1e-7)

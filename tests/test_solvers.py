@@ -22,6 +22,7 @@ from numpy.testing import assert_allclose
 
 from kernel import dipolar, forcefield as ff, integrators, lattice, solvers
 from kernel.constants import BOUNDARIES, KB
+from kernel.space import wrap
 
 SIGMA = 200e-9
 ETA = 0.0083
@@ -95,7 +96,7 @@ def test_field_switched_off_returns_to_the_start():
     assert abs(off.strain) <= max(off.strain_err, 1e-7)
     assert_allclose(off.box, m.box0, rtol=2e-7)
     # positions back on the start up to a rigid translation (the relaxation conserves the mean)
-    d = ff.wrap(off.positions - m.positions0 + 0.5 * m.box0, m.box0) - 0.5 * m.box0
+    d = wrap(off.positions - m.positions0 + 0.5 * m.box0, m.box0) - 0.5 * m.box0
     assert_allclose(d - d.mean(axis=0), 0.0, atol=1e-4 * SIGMA)
 
 
@@ -182,7 +183,7 @@ def test_nve_energy_conserved_at_the_paper_step(kind):
     m = _model(kind, E=250e6, Y=1e5, n_cells=n_cells, boundary="vacuum-box", accuracy=1e-3)
     p = ff.EwaldTuner(m).params(m.box0)
     init, step = integrators.nve_verlet(ff.force_function(m, m.box0, p), dt=solvers.DEFAULT_DT,
-                                        masses=m.mass, shift_fn=lambda x: ff.wrap(x, m.box0))
+                                        masses=m.mass, shift_fn=lambda x: wrap(x, m.box0))
     s = init(m.positions0, kT=KB * 300.0, seed=2)
     kin = 1.5 * m.n * KB * 300.0
     e0 = s.total_energy
@@ -200,7 +201,7 @@ def test_nve_springs_and_core_10k_steps(kind):
     n_cells = 2 if kind == "fcc" else 3
     m = _model(kind, E=0.0, Y=1e5, n_cells=n_cells)
     init, step = integrators.nve_verlet(ff.force_function(m, m.box0, None), dt=solvers.DEFAULT_DT,
-                                        masses=m.mass, shift_fn=lambda x: ff.wrap(x, m.box0))
+                                        masses=m.mass, shift_fn=lambda x: wrap(x, m.box0))
     s = init(m.positions0, kT=KB * 300.0, seed=3)
     kin = 1.5 * m.n * KB * 300.0
     e0 = s.total_energy

@@ -58,6 +58,10 @@ class AffineOverlap(Exception):
     """The affinely stretched configuration overlaps, or stretches a finitely extensible bond
     past its contour length: a box beyond reach. args: (lam,)."""
 
+    def __str__(self):
+        return (f"the start of the relaxation at strain {self.args[0] - 1:.4e} overlaps pairs "
+                "or stretches a bond past its contour length")
+
 
 class RelaxedIntoContact(Exception):
     """Relaxation at a box pulled pairs into the core: dipolar clamping. args: (lam, CoreInfo)."""
@@ -178,7 +182,12 @@ class RelaxedPath:
         if np.isscalar(u):
             return x
         m = self.model
-        reach = 2.0 * float(np.sqrt(np.max(np.sum(u * u, axis=1)))) + m.core.r_cut - m.sigma
+        big = float(np.sqrt(np.max(np.sum(u * u, axis=1))))
+        if big > m.sigma:
+            # linear response beyond a diameter per particle says nothing about the state (far
+            # above the first contact), and the gap check needs the start's minimum images
+            u = u * (m.sigma / big)
+        reach = 2.0 * min(big, m.sigma) + m.core.r_cut - m.sigma
         return x + gap_scale(wrap(x, box), u, box, m.sigma, reach, floor=m.core.width,
                              radii=m.core.radii) * u
 
