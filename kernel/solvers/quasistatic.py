@@ -162,7 +162,9 @@ def _saddle_check(path, model, root, state, msg):
              else f"relaxes to another structure (max displacement {dmax / model.sigma:.3f} "
                   f"sigma)")
     return None, (res.positions, msg + f": the lattice is a saddle; displaced along the soft "
-                                       f"mode it {where}; balance searched again from there")
+                                       f"mode it {where}; balance searched again from there "
+                                       f"(its curvature is not checked: no lattice symmetry "
+                                       f"holds it at a saddle)")
 
 
 def _first_contact(path, message, held):
