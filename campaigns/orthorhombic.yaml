@@ -7,9 +7,10 @@
 # Reduced grid: the first grid (sc, bcc, fcc x tinfoil, vacuum-box x 6 ell x 7 E up to
 # 300 MV/m, 504 tasks) ran at about 18 tasks per minute on a loaded machine (SC, tin-foil and the
 # clamped high-field tasks are the slow ones): about half an hour. This grid (vacuum-box, BCC and
-# FCC, E <= 150 MV/m, 100 tasks) measured 1 min 54 s wall on 2 workers, loaded machine.
-# Result (docs/beyond-the-paper.md): L_x = L_y exactly on every perfect lattice; only displaced
-# sites (delta = 0.5) give |L_x/L_y - 1| up to 0.45 %.
+# FCC, E <= 150 MV/m, 100 tasks) measured 2 min 0 s wall on 2 workers, loaded machine.
+# Result (docs/beyond-the-paper.md): L_x = L_y on every contact-free perfect lattice; FCC at
+# ell = 0.5, 150 MV/m with pairs in contact is FCO (+2.4 %); displaced sites (delta = 0.5)
+# give |L_x/L_y - 1| up to 0.45 % without contacts, 2.5 % with them.
 #   python -m pipeline campaign orthorhombic.yaml
 #   python -m pipeline figure orthorhombic
 name: orthorhombic
