@@ -251,10 +251,11 @@ def scene_params(scene: str) -> dict[str, ParamSpec]:
 
 
 def seed_free(params: dict) -> bool:
-    """Whether the task's result cannot depend on its seed: a perfect lattice (the seed only
-    draws random structures and displacements) outside md (whose thermostat draws from it)."""
+    """Whether the task's result cannot depend on its seed: a perfect lattice of equal spheres
+    (the seed draws random structures, displacements and polydisperse radii) outside md (whose
+    thermostat draws from it)."""
     return (params.get("lattice") in GAMMA and params.get("delta", 0.0) == 0.0
-            and params.get("method") != "md")
+            and params.get("polydispersity", 0.0) == 0.0 and params.get("method") != "md")
 
 
 def key_params(params: dict) -> dict:
