@@ -36,6 +36,7 @@ from .figure_tools import (BAD_STATUS, LATTICE_STYLE, STATUS_COLOURS,  # noqa: F
 from .figures_clamping import fig_clamping
 from .figures_md import fig4, fig5
 from .figures_paper import fig6, fig7, fig8, fig9, fig10, fig11, fig_paper_scale
+from .figures_poly import fig_polydispersity
 from .figures_random import fig_finite_size, fig_finite_size_disorder
 from .safe_io import atomic_path
 
@@ -252,6 +253,7 @@ FIGURES = {
     "finite-size": fig_finite_size,
     "finite-size-disorder": fig_finite_size_disorder,
     "clamping": fig_clamping,
+    "polydispersity": fig_polydispersity,
 }
 """Figure name -> function; the name is also the campaign (and cube) name."""
 

@@ -190,6 +190,42 @@ def _finite_size_reference(ds):
     return ref
 
 
+def lattice_curve(ax, x, mean, err, lat, *, crossing=False):
+    """One lattice's seed-mean curve ``mean`` +- ``err`` (display units) against ``x``; with
+    ``crossing`` its first zero crossing (bootstrap, :func:`finite_size.crossing`) as a dashed
+    line, returned as (label, crossing, colour), else None."""
+    sty = lattice_style(lat)
+    sty.pop("markersize", None)
+    ax.errorbar(x, mean, yerr=err, ms=MARKERSIZE - 0.5, lw=0.9, **sty)
+    if not crossing:
+        return None
+    c = fs.crossing(x, mean, err)
+    if not np.isfinite(c["x_median"]):
+        return None
+    ax.axvline(c["x_median"], color=sty["color"], lw=0.6, ls="--")
+    return sty["label"], c, sty["color"]
+
+
+def crossing_notes(ax, crossings, symbol, *, top):
+    """One line per crossing of :func:`lattice_curve` in the panel's top left, from ``top``
+    (axes fraction) down: "BCC crosses 0 at <symbol> = x +- err"."""
+    for i, (lab, c, col) in enumerate(crossings):
+        small_text(ax, 0.02, top - 0.08 * i,
+                   f"{lab} crosses 0 at {symbol} = {c['x_median']:.3f} $\\pm$ "
+                   f"{c['x_err']:.3f}", ha="left", va="top", color=col)
+
+
+def grid_panel(ax, k, title, xlabel):
+    """Panel k of a 2 x 2 grid of Sigma/E^2: the zero line, the x label on the bottom row, the
+    y label on the left column, letter and title."""
+    ax.axhline(0, color="0.6", lw=0.5)
+    if k >= 2:
+        ax.set_xlabel(xlabel)
+    if k % 2 == 0:
+        ax.set_ylabel(rf"$\Sigma/E^2$ [{UNIT_TEXT}]")
+    panel_title(ax, k, title)
+
+
 @styled
 def fig_finite_size_disorder(ds):
     """Disordered lattices against delta (module docstring): (a) the total for every lattice,
@@ -215,19 +251,10 @@ def fig_finite_size_disorder(ds):
             if lat == "random" or (only and lat not in only):
                 continue
             s = st.sel(lattice=lat, part=part, **bsel)
-            m, e = s["mean"].values / UNIT, s["sem"].values / UNIT
-            sty = lattice_style(lat)
-            sty.pop("markersize", None)
-            ax.errorbar(x, m, yerr=e, ms=MARKERSIZE - 0.5, lw=0.9, **sty)
-            if only:
-                c = fs.crossing(x, m, e)
-                if np.isfinite(c["x_median"]):
-                    ax.axvline(c["x_median"], color=sty["color"], lw=0.6, ls="--")
-                    crossings.append((sty["label"], c, sty["color"]))
-        for i, (lab, c, col) in enumerate(crossings):
-            small_text(ax, 0.02, 0.78 - 0.08 * i,
-                       f"{lab} crosses 0 at $\\delta$ = {c['x_median']:.3f} $\\pm$ "
-                       f"{c['x_err']:.3f}", ha="left", va="top", color=col)
+            c = lattice_curve(ax, x, s["mean"].values / UNIT, s["sem"].values / UNIT, lat,
+                              crossing=bool(only))
+            crossings += [c] if c else []
+        crossing_notes(ax, crossings, "$\\delta$", top=0.78)
         if "random" in lats:
             m, e, n, _, d0 = fs.reference_of(ds, part=part, boundary=b or "tinfoil")
             where = f"$\\delta$ = {d0:g}" if np.isfinite(d0) else "pooled over $\\delta$"
@@ -240,12 +267,7 @@ def fig_finite_size_disorder(ds):
                        label=r"random, $N\to\infty$ (finite-size fit)")
             ax.axhspan((f.S_inf - f.S_inf_err) / UNIT, (f.S_inf + f.S_inf_err) / UNIT,
                        color="0.2", alpha=0.2, lw=0)
-        ax.axhline(0, color="0.6", lw=0.5)
-        if k >= 2:
-            ax.set_xlabel(r"randomness $\delta$ [$\sigma$]")
-        if k % 2 == 0:
-            ax.set_ylabel(rf"$\Sigma/E^2$ [{UNIT_TEXT}]")
-        panel_title(ax, k, title)
+        grid_panel(ax, k, title, r"randomness $\delta$ [$\sigma$]")
     figure_legend(fig, list(axes), ncols=5)
     offsets = []
     if "boundary" in ds.dims:
