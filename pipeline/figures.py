@@ -37,6 +37,7 @@ from .figures_clamping import fig_clamping
 from .figures_beyond import fig_design_map, fig_orthorhombic, fig_spring_laws
 from .figures_md import fig4, fig5
 from .figures_paper import fig6, fig7, fig8, fig9, fig10, fig11, fig_paper_scale
+from .figures_poly import fig_polydispersity
 from .figures_random import fig_finite_size, fig_finite_size_disorder
 from .safe_io import atomic_path
 
@@ -256,6 +257,7 @@ FIGURES = {
     "design-map": fig_design_map,
     "orthorhombic": fig_orthorhombic,
     "spring-laws": fig_spring_laws,
+    "polydispersity": fig_polydispersity,
 }
 """Figure name -> function; the name is also the campaign (and cube) name."""
 
