@@ -22,3 +22,8 @@ params:
   boundary: vacuum-box
   method: quasistatic
   n_cells: 4          # SC 64, BCC 128, FCC 256 particles
+  # SC with FENE or Langevin chains above ~200 MV/m collapses along z: the probes of ever
+  # flatter boxes (L_z -> 5 sigma in a 4-cell box) need SPME meshes up to 288 x 288 x 45, 0.1 s
+  # per force call, and such a task ran for over 10 minutes without a balance. The budget ends
+  # it as not-converged with that reason (the figure marks it: no equilibrium).
+  max_task_seconds: 30.0

@@ -303,8 +303,12 @@ def _solve(path, model, lam_start, strain_tol, max_expansions, stability_check, 
                   max_expansions)
     if isinstance(br, _Stop):
         return br, None
-    root = brentq(path.g, br.lo, br.hi, xtol=strain_tol, rtol=4 * np.finfo(float).eps,
-                  maxiter=200)
+    try:
+        root = brentq(path.g, br.lo, br.hi, xtol=strain_tol, rtol=4 * np.finfo(float).eps,
+                      maxiter=200)
+    except AffineOverlap as exc:   # pairs snap together between the bracket's relaxed ends
+        return _Stop("not-converged", f"no balance found: inside the bracket [{br.lo - 1:.6e}, "
+                     f"{br.hi - 1:.6e}] {exc}", path.visited[-1][0], np.nan), None
     # report the visited box closest to the root (its relaxed state is the one returned)
     state = path.state(root)
     around = _straddle(path, root)
