@@ -19,7 +19,7 @@ import xarray as xr
 
 from kernel.constants import E_CHARGE, EPS0
 
-from .figure_tools import locate_extrema, param, seed_mean, zero_crossings
+from .figure_tools import locate_extrema, param, replicas, seed_mean, zero_crossings
 from .safe_io import atomic_write_text
 from .store import results_dir
 
@@ -46,13 +46,17 @@ EQUILIBRIA = ("converged", "contact")
 """The equilibrium statuses, each averaged on its own: contact-free and with pairs in contact."""
 
 
-def status_stats(strain, status, err=None) -> dict:
+def status_stats(strain, status, err=None, keys=None) -> dict:
     """Over every value of ``strain`` (the seeds of one point): for each status of EQUILIBRIA
     {"mean", "sem", "n"} (sem: standard error over the seeds, with the per-task errors ``err``
-    in quadrature: sqrt(sum err^2) / n) and "n_other": tasks without an equilibrium."""
+    in quadrature: sqrt(sum err^2) / n) and "n_other": tasks without an equilibrium. With the
+    task ``keys``, a task stored once per seed (a perfect lattice) counts once."""
     v = np.asarray(strain, float).ravel()
     st = np.asarray(status).astype(str).ravel()
     e = np.zeros_like(v) if err is None else np.asarray(err, float).ravel()
+    if keys is not None:
+        first = ~replicas(np.asarray(keys).ravel())
+        v, st, e = v[first], st[first], e[first]
     out = {}
     for name in EQUILIBRIA:
         m = (st == name) & np.isfinite(v)
@@ -70,7 +74,8 @@ def status_stats(strain, status, err=None) -> dict:
 def _point_stats(cube, sel) -> dict:
     sub = cube.sel(sel)
     return status_stats(sub["strain"].values, sub["status"].values,
-                        sub["strain_err"].values if "strain_err" in sub else None)
+                        sub["strain_err"].values if "strain_err" in sub else None,
+                        sub["task_key"].values if "task_key" in sub else None)
 
 
 def _mean_over_seeds(da):
@@ -92,7 +97,7 @@ def _pct_err(row) -> str:
     """'+1.2e-02 +- 3e-03 % (16 seeds)' of one status's stats, or 'none'."""
     if not row or row["n"] == 0:
         return "none"
-    return (f"{100 * row['mean']:+.2e} +- {100 * row['sem']:.1e} % ({row['n']} seed"
+    return (f"{100 * row['mean']:+.2e} +- {100 * row['sem']:.1e} % ({row['n']} task"
             f"{'s' if row['n'] != 1 else ''})")
 
 
@@ -186,7 +191,8 @@ def fig8_reversal(fig8, fig6=None) -> dict:
     if "random" in fig8["lattice"].values:
         sub = fig8.sel(lattice="random")
         ref = status_stats(sub["strain"].values, sub["status"].values,
-                           sub["strain_err"].values if "strain_err" in sub else None)
+                           sub["strain_err"].values if "strain_err" in sub else None,
+                           sub["task_key"].values if "task_key" in sub else None)
         ref["source"] = "fig8 random row"
     elif fig6 is not None:
         E = float(param(fig8, "E", np.nan))

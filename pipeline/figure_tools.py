@@ -184,6 +184,17 @@ def coord_values(ds, dim):
     return [v.item() if hasattr(v, "item") else v for v in ds[dim].values]
 
 
+def replicas(keys, axis=-1):
+    """Mask of the entries along ``axis`` of the task keys ``keys`` that repeat an earlier one:
+    the seeds of a seed-free task (a perfect lattice) are one task stored once per seed, and a
+    mean over them must count it once."""
+    k = np.moveaxis(np.asarray(keys).astype(str), axis, -1)
+    dup = np.zeros(k.shape, bool)
+    for j in range(1, k.shape[-1]):
+        dup[..., j] = (k[..., :j] == k[..., j:j + 1]).any(axis=-1)
+    return np.moveaxis(dup, -1, axis)
+
+
 def reduce_extra(da, keep, notes=None):
     """Select the first value of every dim not in ``keep`` (``seed`` is kept for averaging);
     append ``"dim=value"`` to ``notes`` when a dim of size > 1 was cut."""

@@ -24,7 +24,7 @@ from .figure_tools import (BAD_STATUS, LATTICE_STYLE, MARKERSIZE, MAXWELL_STYLE,
                            add_mark_legend, cut_note, energy_rescale, lat_sel, lattice_style,
                            lattices, limit_to_values, locate_extrema, maxwell_overlay,
                            panel_values, param, param_note, plot_series, psi_eqn_a3,
-                           reduce_extra, sci_y, seed_mean, small_text, strain_pct,
+                           reduce_extra, replicas, sci_y, seed_mean, small_text, strain_pct,
                            zero_crossings)
 
 
@@ -48,6 +48,9 @@ def status_means(ds, sel, keep, notes):
         text = np.asarray(reduce_extra(ds["status"].sel(sel), keep, None).values).astype(str)
     else:
         text = np.full(s.shape, "converged")
+    if "task_key" in ds and "seed" in s.dims:    # a seed-free task counts once in its mean
+        keys = reduce_extra(ds["task_key"].sel(sel), keep, None).transpose(*s.dims)
+        text = np.where(replicas(keys.values, s.dims.index("seed")), "replica", text)
     out = {}
     for status, _ in EQUILIBRIA:
         mask = xr.DataArray(text == status, dims=s.dims)

@@ -58,3 +58,21 @@ def test_comparison_never_writes_through_a_planted_link(tmp_path):
     for name in ("comparison.md", "comparison.json"):
         assert not (tmp_path / name).is_symlink()
     assert "eqn 47 Maxwell coefficient" in (tmp_path / "comparison.md").read_text()
+
+
+def test_a_task_stored_once_per_seed_counts_once():
+    # a perfect lattice is one task whatever the seed: 16 replicas of one value with error e
+    # are one measurement (standard error e), not 16 (e / 4)
+    from pipeline.figure_tools import replicas
+    keys = np.array(["a"] * 16)
+    assert replicas(keys).sum() == 15 and not replicas(keys)[0]
+    one = compare.status_stats(np.full(16, 2e-4), ["converged"] * 16, np.full(16, 1e-6), keys)
+    assert one["converged"]["n"] == 1 and one["converged"]["sem"] == 1e-6
+    # sixteen distinct seeds: the standard error over the seeds
+    v = np.linspace(1e-4, 3e-4, 16)
+    many = compare.status_stats(v, ["converged"] * 16, None, np.array(list("abcdefghijklmnop")))
+    assert many["converged"]["n"] == 16
+    assert np.isclose(many["converged"]["sem"], v.std(ddof=1) / 4)
+    # replicas along the seed axis of a 2-D grid (seed last), one row seed-free
+    k2 = np.array([["x"] * 4, ["p", "q", "r", "s"]])
+    assert replicas(k2, axis=1).tolist() == [[False, True, True, True], [False] * 4]
