@@ -342,8 +342,10 @@ def table(data: dict) -> str:
             if lat in ps and e in ps[lat]:
                 m = ps[lat][e]
                 note = f", {m['n_clamped']}/{m['n_tasks']} clamped" if m["n_clamped"] else ""
+                ours = (_by_status_text(m["by_status"]) if "by_status" in m
+                        else _pct(m["strain"]))
                 rows.append(f"| Fig. 6 {lat.upper()} strain at {e} MV/m, soft matrix | {paper} | "
-                            f"{_pct(m['strain'])} | paper-scale, Y = {ps['Y']:g} Pa{note} |")
+                            f"{ours} | paper-scale, Y = {ps['Y']:g} Pa{note} |")
     rows.append(f"| eqn 47 Maxwell coefficient [m^2/V^2] | 4.42e-17 | {data['eqn47']:.4g} | "
                 "eta = 0.0083 (the 0.083 printed in section 5 is a typo) |")
     if "E_c" in data:
