@@ -5,6 +5,7 @@
 # a seed still without a contact at E stores NaN and is counted as censored). The strain solve
 # at that field is part of each task; its equilibrium holds tens of pairs in contact.
 # Compared with eqn A5's E_c (r_p* = 2.205 for the random composite: 161 MV/m as printed).
+# Measured: 64 tasks in 2.7 min wall from an empty store (2 workers, nothing else running).
 #   python -m pipeline campaign clamping.yaml && python -m pipeline figure clamping
 name: clamping
 scene: strain

@@ -11,8 +11,8 @@
 # (the core's range is fixed in sigma, the spacing is not: BCC at eta = 0.1, ell <= 0.6).
 # The task's E is only a reference (every output is independent of it); n_cells = 3 is exact for
 # the strain coefficient of a perfect lattice, and the onset is that of the infinite lattice.
-# Measured: 1320 tasks in 9 min 42 s wall on 2 workers (loaded machine: load average 6-7 on
-# 2 cores; 1.14 s per task on average, 5.6 s at most); see docs/design-map.md.
+# Measured: 1320 tasks in 6.7 min wall on 2 workers from an empty store, nothing else running
+# (9 min 42 s on a loaded machine); see docs/design-map.md.
 #   python -m pipeline campaign design-map.yaml
 #   python -m pipeline figure design-map
 name: design-map

@@ -9,7 +9,7 @@
 # Zero crossings measured (vacuum-box-center): BCC 0.780 and 1.672, FCC 0.564 and 1.247 (the
 # paper's Fig. 9 extrema: 0.7664, 1.6565 and 0.5637, 1.241); tinfoil gives a much narrower
 # BCC window (1.07-1.29).
-# Measured: 198 task(s) in 73 s wall (fresh store, 2 local workers, 2026-12-13).
+# Measured: 198 task(s) in 15 s wall (fresh store, 2 local workers, warm Numba cache, 2026-12-16).
 name: fig10
 scene: strain
 description: Strain vs initial distortion ratio ell for BCC/FCC/SC (paper Fig. 10)

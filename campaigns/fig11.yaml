@@ -4,7 +4,7 @@
 # closed forms only, no particle kernel, so no boundary convention enters (the default,
 # tinfoil, is recorded).
 #   python -m pipeline campaign fig11.yaml && python -m pipeline figure fig11
-# Measured: 3 task(s) in 5.5 s wall (fresh store, 2 local workers, 2026-12-13).
+# Measured: 3 task(s) in 4 s wall (fresh store, 2 local workers, 2026-12-16).
 name: fig11
 scene: theory
 description: Clamping stability psi(r) and critical field E_c per lattice (paper Fig. 11, eqns A3-A5)

@@ -4,7 +4,7 @@
 # box_final). The SI strain is ~1e-4 (docs/physics.md, Magnitudes): the figure exaggerates the
 # displacements by a factor it states in the panel title.
 #   python -m pipeline campaign fig4.yaml && python -m pipeline figure fig4
-# Measured: 1 task(s) in 15 s wall (fresh store, 2 local workers, 2026-12-13).
+# Measured: 1 task(s) in 7 s wall (fresh store, 2 local workers, 2026-12-16).
 name: fig4
 scene: strain
 description: BCC bead-spring model, start and final configurations at 250 MV/m (paper Fig. 4)

@@ -6,7 +6,7 @@
 # the strain climbs over ~11 cycles, then bounces by +-s around the balance point until the
 # bounce test stops it. Measured with s = 5e-6: 30 cycles (33,000 steps), 6.5 min, strain
 # 1.125e-4 (converged).
-# Measured: 1 task in 117 s wall with s = 1e-5 (fresh store, 2026-12-13).
+# Measured: 1 task in 43 s wall with s = 1e-5 (fresh store, 2026-12-16).
 #   python -m pipeline campaign fig5.yaml && python -m pipeline figure fig5
 name: fig5
 scene: trajectory

@@ -7,7 +7,8 @@
 # never mixed in: from 150 MV/m on most random seeds have one, docs/clamping.md). The perfect
 # lattices do not depend on the seed (one task per point, pipeline.campaign.seed_free) nor on
 # N (every particle equivalent): SC 1000, BCC 1024, FCC 864 particles. E = 0 tasks are free.
-# Tasks: 342 unique (288 random, 54 lattice), 270 with a field.
+# Tasks: 342 unique (288 random, 54 lattice), 270 with a field. Measured: 3.8 min wall from an
+# empty store (2 workers, nothing else running, 2026-12-16).
 #   python -m pipeline campaign fig6.yaml && python -m pipeline figure fig6
 name: fig6
 scene: strain

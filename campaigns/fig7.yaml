@@ -1,7 +1,7 @@
 # Paper Fig. 7: BCC strain vs field at two volume fractions, eta = 0.0083 and 0.064.
 # Perfect BCC: every particle is equivalent (strain independent of N), so a small box is exact.
 #   python -m pipeline campaign fig7.yaml && python -m pipeline figure fig7
-# Measured: 12 task(s) in 18 s wall (fresh store, 2 local workers, 2026-12-13).
+# Measured: 12 task(s) in 7 s wall (fresh store, 2 local workers, 2026-12-16).
 name: fig7
 scene: strain
 description: BCC strain vs applied field at eta = 0.0083 and 0.064 (paper Fig. 7)

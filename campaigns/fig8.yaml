@@ -9,7 +9,9 @@
 # The random composite's line comes from fig6's random tasks at the same E, boundary and N
 # (run fig6 first): random sites displaced by delta stay random, and 16 x 8 random tasks at
 # 250 MV/m would cost more than the whole figure.
-# Tasks: 339 unique (3 perfect lattices, 336 displaced).
+# Tasks: 339 unique (3 perfect lattices, 336 displaced). Measured: 6.3 min wall from an empty
+# store (2 workers, nothing else running, 2026-12-16); the contact equilibria at delta >= 2.1
+# take most of it.
 #   python -m pipeline campaign fig8.yaml && python -m pipeline figure fig8
 name: fig8
 scene: strain

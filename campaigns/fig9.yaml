@@ -7,7 +7,8 @@
 # FCC 864) for the random composite, 16 seeds (the figure shows their mean and standard error).
 # ell in steps of 0.1: the extrema from the cubic spline through the points are then good to
 # about 1e-3 (pipeline.figure_tools.locate_extrema).
-# Tasks: 1254 unique (198 lattice, 1056 random).
+# Tasks: 1254 unique (198 lattice, 1056 random). Measured: 67 s wall from an empty store
+# (2 workers, nothing else running, 2026-12-16).
 #   python -m pipeline campaign fig9.yaml && python -m pipeline figure fig9
 name: fig9
 scene: energy

@@ -11,8 +11,8 @@
 # of the size scan (N for one structure), and one grid is a Cartesian product.
 # Analysis: pipeline/finite_size.py; results: docs/random-composites.md.
 #   python -m pipeline campaign finite-size-disorder.yaml && python -m pipeline figure finite-size-disorder
-# Measured: 1,920 task(s) in 12.5 min wall (2 local workers, shared machine at load average
-# 6-7; sum of task times 916 s); estimated about 4 min on 2 quiet cores.
+# Measured: 1,920 grid points (1,827 tasks: perfect lattices are seed-free) in 3.0 min wall
+# from an empty store (2 local workers, nothing else running, 2026-12-16); 12.5 min loaded.
 name: finite-size-disorder
 scene: linear
 description: Disordered SC/BCC/FCC and random composites, Sigma/E^2 against delta (linear response)

@@ -9,9 +9,8 @@
 # docs/random-composites.md. The disordered lattices: finite-size-disorder.yaml.
 #   python -m pipeline campaign finite-size.yaml && python -m pipeline figure finite-size
 # Peak memory 0.63 GB per task at N = 131,072 (benchmarks/finite_size_timing.py).
-# Measured: 352 task(s) in 15.9 min wall (2 local workers, 1 thread each, shared machine at
-# load average 6.5; sum of task times 1,866 s); estimated 7 min on 2 quiet cores from one-task
-# timings (docs/random-composites.md, "Run time").
+# Measured: 352 task(s) in 5.6 min wall from an empty store (2 local workers, nothing else
+# running, 2026-12-16); 15.9 min on a machine loaded by other jobs (docs/random-composites.md).
 name: finite-size
 scene: linear
 description: Random composites, Sigma/E^2 against N (linear response, every boundary)

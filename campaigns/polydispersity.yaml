@@ -9,8 +9,8 @@
 # the stored strain (the coefficient does not depend on it).
 # Figure: pipeline/figures_poly.py; results: docs/physics.md "The polydispersity campaign".
 #   python -m pipeline campaign polydispersity.yaml && python -m pipeline figure polydispersity
-# Measured: 258 task(s) (288 grid points) in 43 s wall (2 local workers, 1 thread each, shared
-# machine at load average 3.6-6.2; sum of task times 61 s).
+# Measured: 258 task(s) (288 grid points) in 28 s wall from an empty store (2 local workers,
+# nothing else running, 2026-12-16); 43 s on a loaded machine.
 name: polydispersity
 scene: linear
 description: Polydisperse BCC, FCC and random composites, Sigma/E^2 against polydispersity (linear response)

@@ -1,7 +1,7 @@
 # The spring-laws campaign with short chains: contour length 1.5 times the rest length (the
 # bonds lock at 50 % extension), fene and langevin only (hookean has no maximum extension).
-# Its figure `spring-laws-short` is drawn like `spring-laws`. Measured: 78 tasks in 39 s wall on
-# 2 workers (loaded machine). At 300 MV/m BCC reaches 10.6 % (fene), 10.7 % (langevin).
+# Its figure `spring-laws-short` is drawn like `spring-laws`. Measured: 78 tasks in 33 s wall on
+# 2 workers from an empty store. At 300 MV/m BCC reaches 10.60 % (fene), 10.70 % (langevin).
 #   python -m pipeline campaign spring-laws-short.yaml
 #   python -m pipeline figure spring-laws-short
 name: spring-laws-short

@@ -6,8 +6,9 @@
 # spring-laws-short.yaml (a campaign grid cannot pair hookean with a max_extension). The
 # figures `spring-laws` and `spring-laws-short` draw one cube each, with the status of every
 # point. Boundary vacuum-box (a free box-shaped sample: BCC and FCC elongate, SC contracts).
-# Measured: 117 tasks in 1 min 51 s wall on 2 workers (loaded machine). Result: at 300 MV/m BCC
-# reaches 12.1 % (hookean), 11.9 % (fene), 12.0 % (langevin); SC clamps above 125 MV/m.
+# Measured: 117 tasks in 3.8 min wall on 2 workers from an empty store (the SC tasks above
+# 200 MV/m end on the 30 s budget below). Result: at 300 MV/m BCC reaches 12.08 % (hookean),
+# 11.93 % (fene), 11.99 % (langevin); SC has no equilibrium from 150 MV/m on.
 #   python -m pipeline campaign spring-laws.yaml && python -m pipeline campaign spring-laws-short.yaml
 #   python -m pipeline figure spring-laws
 name: spring-laws
