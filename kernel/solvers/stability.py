@@ -183,4 +183,5 @@ def lattice_lowest_curvature(ffn, x, f0, box, *, sigma, radii=None):
     if np.linalg.norm(u) < 1e-6 * math.sqrt(len(x)):          # the cosine part vanishes
         u = np.imag(np.exp(1j * phase)[:, None] * e[None, :])
     u = u - u.mean(axis=0)
-    return float(vals[best, 0]), (u / np.linalg.norm(u)).reshape(-1)
+    norm = np.linalg.norm(u)     # 0 when the softest k is a translation (BCC/FCC site grids)
+    return float(vals[best, 0]), (u / norm if norm > 0 else u).reshape(-1)
