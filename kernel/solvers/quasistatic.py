@@ -43,9 +43,10 @@ from .stability import lattice_lowest_curvature, lowest_curvature
 
 SADDLE_CURVATURE = -1e-4
 """Lowest curvature (in units of chi) below which a balance point is a saddle. Above it a mode
-is marginal at the force field's accuracy: a BCC lattice's softest Bloch mode reads
--9.1e-8 N/m = -2.7e-6 chi with SPME at accuracy 1e-4 but -1.6e-12 N/m at 1e-6 (the same
-h-independent value for h = 1e-4..1e-2 sigma), so the threshold sits 30 times above it."""
+is marginal at the force field's accuracy: the zero modes of a BCC lattice (the translations,
+which on its cubic site grid also sit at the k equivalent to k = 0, so the Bloch check can
+report them as the lowest) read -9.1e-8 N/m = -2.7e-6 chi with SPME at accuracy 1e-4 but
+-1.6e-12 N/m at 1e-6, so the threshold sits 30 times above that noise."""
 
 RESIDUAL_FACTOR = 10.0
 """A balance point's |P_z - P_xy| may be at most this many times Y_MD strain_tol."""
