@@ -28,13 +28,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 
 import numpy as np
 
 from kernel import forcefield as ff
-from kernel import lattice, solvers, theory
+from kernel import lattice, linear, solvers, theory
 
 PAPER = dict(eta=0.0083, E=250e6, Y=0.1e6, eps_p=100.0, eps_m=2.0, sigma=200e-9)
 
@@ -150,7 +151,6 @@ EXTREMES = [
 
 
 def disorder_section(seeds, threads_note):
-    from kernel import linear
     print(f"disordered BCC N = 1024, delta 1.0, E 250 MV/m, tinfoil, accuracy 1e-5 ({threads_note})")
     print(f"{'seed':>4s} {'start':5s} {'status':10s} {'strain':>12s} {'err':>9s} {'calls':>6s} "
           f"{'time':>7s}")
@@ -221,8 +221,8 @@ def main(argv=None):
         paper_section(a.n_cells, a.full_md, a.md_cycles, a.temperature)
     if a.section in ("disorder", "all"):
         print()
-        import os
-        disorder_section(range(a.seeds), f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'all')}")
+        threads = os.environ.get("NUMBA_NUM_THREADS", "all")
+        disorder_section(range(a.seeds), f"NUMBA_NUM_THREADS={threads}")
     if a.section in ("extremes", "all"):
         print()
         extremes_section(a.skip_large)

@@ -281,6 +281,23 @@ def _fig8_text(v) -> str:
     return "; ".join(parts) or f"none up to {v['delta_max']:g}"
 
 
+FIG6_CLAIMS = (("random", "250", "about -50 %"), ("fcc", "200", "about +12 %"),
+               ("bcc", "250", "largest elongation"))
+"""(lattice, field [MV/m], the paper's claim) of Fig. 6's magnitudes."""
+
+
+def _magnitude_rows(mag, claims, what, where) -> list:
+    """Table rows of ``magnitudes`` output for each claim: every equilibrium status apart."""
+    rows = []
+    for lat, e, paper in claims:
+        if lat in mag and e in mag[lat]:
+            m = mag[lat][e]
+            note = f", {m['n_clamped']}/{m['n_tasks']} clamped" if m["n_clamped"] else ""
+            rows.append(f"| Fig. 6 {lat.upper()} strain at {e} MV/m{what} | {paper} | "
+                        f"{_by_status_text(m['by_status'])} | {where}{note} |")
+    return rows
+
+
 def table(data: dict) -> str:
     rows = ["| paper's claim | paper | ours | convention / note |", "|---|---|---|---|"]
     if "signs" in data:
@@ -326,26 +343,11 @@ def table(data: dict) -> str:
                         f"{_by_status_text(ref)} | {ref.get('source', '')} |")
     if "fig6" in data:
         for b, mag in data["fig6"].items():
-            for lat, e, paper in (("random", "250", "about -50 %"), ("fcc", "200", "about +12 %"),
-                                  ("bcc", "250", "largest elongation")):
-                if lat in mag and e in mag[lat]:
-                    m = mag[lat][e]
-                    note = f", {m['n_clamped']}/{m['n_tasks']} clamped" if m["n_clamped"] else ""
-                    ours = (_by_status_text(m["by_status"]) if "by_status" in m
-                            else _pct(m["strain"]))
-                    rows.append(f"| Fig. 6 {lat.upper()} strain at {e} MV/m | {paper} | "
-                                f"{ours} | {b}, Y = 0.1 MPa{note} |")
+            rows += _magnitude_rows(mag, FIG6_CLAIMS, "", f"{b}, Y = 0.1 MPa")
     if "paper_scale" in data:
         ps = data["paper_scale"]
-        for lat, e, paper in (("random", "250", "about -50 %"), ("fcc", "200", "about +12 %"),
-                              ("bcc", "250", "largest elongation"), ("sc", "250", "contraction")):
-            if lat in ps and e in ps[lat]:
-                m = ps[lat][e]
-                note = f", {m['n_clamped']}/{m['n_tasks']} clamped" if m["n_clamped"] else ""
-                ours = (_by_status_text(m["by_status"]) if "by_status" in m
-                        else _pct(m["strain"]))
-                rows.append(f"| Fig. 6 {lat.upper()} strain at {e} MV/m, soft matrix | {paper} | "
-                            f"{ours} | paper-scale, Y = {ps['Y']:g} Pa{note} |")
+        rows += _magnitude_rows(ps, FIG6_CLAIMS + (("sc", "250", "contraction"),),
+                                ", soft matrix", f"paper-scale, Y = {ps['Y']:g} Pa")
     rows.append(f"| eqn 47 Maxwell coefficient [m^2/V^2] | 4.42e-17 | {data['eqn47']:.4g} | "
                 "eta = 0.0083 (the 0.083 printed in section 5 is a typo) |")
     if "E_c" in data:
