@@ -16,6 +16,7 @@ import numpy as np
 from scipy.special import erfc
 
 from .efv import EFV
+from .space import minimum_image
 
 
 def _check(positions, mu, box, K):
@@ -106,7 +107,7 @@ def ewald_real_pairs(positions, mu, box, *, alpha, r_cut, prefactor=1.0):
     ``kernel.dipolar.pair`` (written here with scipy's erfc); W_ab = 1/2 sum r_a F_b."""
     positions, mu, box, _ = _check(positions, mu, box, 0)
     d = positions[:, None, :] - positions[None, :, :]
-    d -= box * np.rint(d / box)
+    d = minimum_image(d, box)
     r = np.linalg.norm(d, axis=2)
     np.fill_diagonal(r, np.inf)
     m = r < r_cut

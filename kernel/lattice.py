@@ -38,7 +38,7 @@ from numba import njit, prange
 from scipy.spatial import cKDTree
 
 from .constants import CLOSE_PACKING, GAMMA, LATTICES, MAX_POLYDISPERSITY, RANDOM_ETA_MAX
-from .space import distortion_scale, minimum_image, wrap
+from .space import distortion_scale, min_image_1d, minimum_image, wrap
 
 # Basis of the conventional cubic cell in units of the lattice constant.
 BASIS = {
@@ -197,7 +197,7 @@ def _min_distance_rows(positions, box, out):
             r2 = 0.0
             for a in range(3):
                 d = positions[i, a] - positions[j, a]
-                d -= box[a] * np.round(d / box[a])
+                d = min_image_1d(d, box[a])
                 r2 += d * d
             if r2 < best:
                 best = r2
@@ -237,7 +237,7 @@ def _overlaps(p, scale_p, placed, scale, head, nxt, nc, box, s2):
                     r2 = 0.0
                     for a in range(3):
                         d = p[a] - placed[j, a]
-                        d -= box[a] * np.round(d / box[a])
+                        d = min_image_1d(d, box[a])
                         r2 += d * d
                     q = 0.5 * (scale_p + scale[j])
                     if r2 < s2 * (q * q):

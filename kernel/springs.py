@@ -121,9 +121,9 @@ def bond_network(structure):
     # Topological bond vectors: minimum image in the undistorted undisplaced structure, then the
     # affine distortion, then the actual displacements (positions - sites, minimum image).
     d0 = sites0[i] - sites0[j]
-    d0 -= box0 * np.round(d0 / box0)
+    d0 = minimum_image(d0, box0)
     disp = np.asarray(structure.positions) - np.asarray(structure.sites)
-    disp -= structure.box * np.round(disp / structure.box)
+    disp = minimum_image(disp, structure.box)
     vec = d0 * scale + disp[i] - disp[j]
     limit = _MAX_COMPONENT_FRACTION * structure.box
     if np.any(np.abs(vec) > limit):
@@ -139,7 +139,7 @@ def bond_network(structure):
     # Self-consistency: the minimum image of the actual positions is this same vector.
     pos = np.asarray(structure.positions)
     dp = pos[pairs[:, 0]] - pos[pairs[:, 1]]
-    dp -= structure.box * np.round(dp / structure.box)
+    dp = minimum_image(dp, structure.box)
     if not np.allclose(dp, vec, rtol=0, atol=1e-9 * float(np.max(structure.box))):
         raise ValueError("bond vectors disagree with the minimum image of the positions")
     return pairs.astype(np.int64), rest
@@ -204,7 +204,7 @@ def _springs_kernel(positions, box, bonds, rest, weights, code, chi, max_extensi
         r2 = 0.0
         for a in range(3):
             x = positions[i, a] - positions[j, a]
-            x -= box[a] * np.round(x / box[a])
+            x = min_image_1d(x, box[a])
             d[a] = x
             r2 += x * x
         r = math.sqrt(r2)
@@ -361,7 +361,7 @@ def affine_modulus(positions, box, bonds, rest, *, chi, weights=None):
     positions = np.asarray(positions, dtype=float)
     box = np.asarray(box, dtype=float)
     d = positions[bonds[:, 0]] - positions[bonds[:, 1]]
-    d -= box * np.round(d / box)
+    d = minimum_image(d, box)
     x2 = d[:, 0] ** 2 + d[:, 1] ** 2
     z2 = d[:, 2] ** 2
     r = np.sqrt(x2 + z2)
