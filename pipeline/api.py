@@ -9,13 +9,13 @@
     api.figure("fig10")
 
 A campaign is a file path (bare names resolve in ``campaigns/``), YAML text, a dict of the same
-keys, or a :class:`pipeline.campaign.Campaign`. Results go to ``results=`` if given, else
+keys, or a :class:`pipeline.campaign.validation.Campaign`. Results go to ``results=`` if given, else
 ``$ELECTROSTRICTION_RESULTS``, else ``results/`` in the current directory.
 
 In a script (not a notebook) call these under ``if __name__ == "__main__":``: the local dask
 workers are spawned processes that import the main script again (refused with one message
 otherwise). Messages go through the ``logging`` module (logger ``pipeline``):
-``pipeline.execute.configure_logging("INFO")`` shows them; the progress bar is tqdm's.
+``pipeline.execute.run.configure_logging("INFO")`` shows them; the progress bar is tqdm's.
 
 The runner is ``expand -> drop done -> dask map -> write atomically -> assemble``
 (STYLE.md point 10): a task is done when its record exists, verifies (key and checksum) and is
@@ -35,12 +35,12 @@ from collections.abc import Mapping
 
 import xarray as xr
 
-from .campaign import Campaign, load_campaign, parse_campaign, validate
+from pipeline.campaign.validation import Campaign, load_campaign, parse_campaign, validate
 from .errors import CampaignInterrupted, ExecutionError, StoreError, TaskFailed
-from .expand import Task, expand
-from .provenance import code_revision, package_versions, utc_now
-from .scenes import SCENES
-from .store import Store
+from pipeline.campaign.expand import Task, expand
+from pipeline.store.provenance import code_revision, package_versions, utc_now
+from pipeline.scenes.registry import SCENES
+from pipeline.store.store import Store
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +76,7 @@ def plan(campaign: Campaign, store: Store, *, force: bool = False, verify: bool 
 
 def stale_keys(campaign: Campaign, store: Store) -> list[str]:
     """Keys of the campaign's valid records computed by other kernel code (see
-    pipeline.provenance.kernel_hash); ``force=True`` recomputes them."""
+    pipeline.store.provenance.kernel_hash); ``force=True`` recomputes them."""
     keys = {t.key for t in expand(campaign)}
     return sorted(k for k in keys if store.inspect(k)[1])
 
@@ -100,9 +100,9 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
     tasks; CampaignInterrupted (a KeyboardInterrupt) after Ctrl-C. Every finished task is
     stored whatever happens, and a rerun computes only the rest.
     """
-    from .execute import in_worker_bootstrap, run_tasks
+    from pipeline.execute.run import in_worker_bootstrap, run_tasks
     if in_worker_bootstrap():
-        from .execute import GUARD_ADVICE
+        from pipeline.execute.run import GUARD_ADVICE
         # a spawned worker importing an unguarded script: one line, no second campaign
         raise SystemExit(f"pipeline: not starting a campaign inside a dask worker; "
                          f"{GUARD_ADVICE}")
@@ -183,7 +183,7 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
 
 
 def status(campaign, *, results: str | os.PathLike | None = None) -> dict:
-    """Counts of the campaign's unique tasks by record state (pipeline.store.RECORD_STATES:
+    """Counts of the campaign's unique tasks by record state (pipeline.store.store.RECORD_STATES:
     done, failed, missing, corrupt, unverified), total, and stale (done or failed records
     computed by other kernel code than the current one). Answers from the record index: one
     ``stat`` per task while the index describes the records."""
@@ -231,13 +231,13 @@ def load(name: str, *, results: str | os.PathLike | None = None) -> xr.Dataset:
 
 def report(name: str, *, results: str | os.PathLike | None = None,
            max_rows: int | None = None) -> str:
-    """The stored cube ``name`` as a text table (pipeline.report.table)."""
-    from .report import table
+    """The stored cube ``name`` as a text table (pipeline.analysis.report.table)."""
+    from pipeline.analysis.report import table
     return table(load(name, results=results), max_rows=max_rows)
 
 
 def figure(name: str, *, results: str | os.PathLike | None = None):
     """Make figure ``name`` (or ``"all"``) from stored cubes with
-    ``pipeline.figures.make_figure(name, results_dir)``."""
-    from . import figures
+    ``pipeline.figures.make.make_figure(name, results_dir)``."""
+    from pipeline.figures import make as figures
     return figures.make_figure(name, Store(results).root)

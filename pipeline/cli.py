@@ -72,7 +72,7 @@ def _logging_options(p) -> None:
 
 
 def _limit_options(p) -> None:
-    from .limits import ENV, Limits
+    from pipeline.campaign.limits import ENV, Limits
     d = Limits()
     p.add_argument("--max-tasks", type=_positive, metavar="N", default=None,
                    help=f"largest campaign accepted (default {d.tasks:,} tasks, or "
@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     common = [_common()]
 
-    from .campaign import SCENE_NAMES, schema_table
+    from pipeline.campaign.validation import SCENE_NAMES, schema_table
     p = sub.add_parser("campaign", help="run a campaign file (only the missing tasks)",
                        parents=common, formatter_class=argparse.RawDescriptionHelpFormatter,
                        description=textwrap.fill(
@@ -122,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", help="campaign YAML file")
     _limit_options(p)
 
-    from .report import FORMATS, STATUSES
+    from pipeline.analysis.report import FORMATS, STATUSES
     p = sub.add_parser("report", help="table of a campaign's cube", parents=common,
                        description="Print results/<NAME>.nc as a table: coordinates, status, "
                                    "result, error, wall time (and CPU time and worker where "
@@ -135,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=FORMATS, default="text",
                    help="text (default), csv or markdown (every per-task scalar variable)")
 
-    from .figure_names import FIGURE_NAMES as FIGURES
+    from pipeline.figures.names import FIGURE_NAMES as FIGURES
     p = sub.add_parser("figure", help="make a paper figure from stored data", parents=common,
                        description="Make figure NAME (or all) from the stored cubes only; "
                                    "writes results/figures/NAME.png and .pdf. Figures: "
@@ -247,7 +247,7 @@ def main(argv=None) -> int:
 
 
 def _results_root(results) -> str:
-    from .store import results_dir
+    from pipeline.store.store import results_dir
     return str(results_dir(results))
 
 
@@ -293,7 +293,7 @@ def _failure_message(exc: Exception, args, results, level: str) -> str:
 
 
 def _limits(args):
-    from .limits import Limits
+    from pipeline.campaign.limits import Limits
     try:
         return Limits.from_env(tasks=args.max_tasks, particles=args.max_particles,
                                memory_gb=args.max_memory_gb)
@@ -307,14 +307,14 @@ def _dispatch(args, results) -> int:
         if args.workers < 1:
             _err(f"--workers must be at least 1, got {args.workers}")
             return 2
-        from .campaign import load_campaign
+        from pipeline.campaign.validation import load_campaign
         campaign = load_campaign(args.file, limits=_limits(args))
         from . import api
         cube = api.run_campaign(campaign, workers=args.workers, scheduler=args.scheduler,
                                 force=args.force, results=results, progress=not args.quiet)
         status = [str(s) for s in cube["status"].values.ravel().tolist()]
         n_failed = status.count("failed") + status.count("missing")
-        from .store import Store
+        from pipeline.store.store import Store
         print(f"{cube.attrs['campaign']}: {len(status)} tasks, "
               f"{len(status) - n_failed} with results, {n_failed} failed/missing -> "
               f"{Store(results).cube_path(cube.attrs['campaign'])}")
@@ -324,10 +324,10 @@ def _dispatch(args, results) -> int:
                  "current one (see `status`); --force recomputes them")
         return 1 if n_failed else 0
     if args.command == "compare":
-        from . import compare
+        from pipeline.analysis import compare
         return compare.main([] if results is None else ["--results", str(results)])
     if args.command == "status":
-        from .campaign import load_campaign
+        from pipeline.campaign.validation import load_campaign
         campaign = load_campaign(args.file, limits=_limits(args))
         from . import api
         counts = api.status(campaign, results=results)
@@ -339,7 +339,7 @@ def _dispatch(args, results) -> int:
             print(f"last run {last['run_id']}: {last['state']}{note}", file=sys.stderr)
         return 0
     if args.command == "report":
-        from .report import parse_statuses, table
+        from pipeline.analysis.report import parse_statuses, table
         statuses = parse_statuses(args.status)
         from . import api
         print(table(_load_cube(api, args.name, results), max_rows=args.max_rows,
@@ -359,19 +359,19 @@ def _load_cube(api, name, results):
     except (FileNotFoundError, CampaignError):
         raise
     except Exception as exc:  # noqa: BLE001 - netCDF/HDF5/xarray raise many types for a bad file
-        from .store import Store
+        from pipeline.store.store import Store
         raise CubeUnreadable(Store(results).cube_path(_cube_name(name)),
                              f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}") from exc
 
 
 def _cube_name(name: str) -> str:
-    from .figures import clean_name
+    from pipeline.figures.make import clean_name
     return clean_name(name)
 
 
 def _figure(name, results) -> int:
-    from . import figures
-    from .store import Store
+    from pipeline.figures import make as figures
+    from pipeline.store.store import Store
     root = Store(results).root
     if figures.clean_name(name) != "all":
         for path in figures.make_figure(name, root):

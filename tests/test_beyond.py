@@ -1,4 +1,4 @@
-"""The design scene (pipeline.scenes.design_scene) through the real pipeline.
+"""The design scene (pipeline.scenes.registry.design_scene) through the real pipeline.
 
 - Two routes to the strain coefficient: the design scene's Sigma/E^2 equals the linear scene's
   (one CG solve for every boundary at once) for the same lattice, ell and boundary, and the
@@ -6,7 +6,7 @@
 - The onset field it stores is that of kernel.onset for the same composite: the case that
   tests/test_onset.py brackets against the quasi-static solver (BCC, tin-foil, ell = 1: a fold,
   converged 0.5 % below and clamped 0.5 % above), so the scene passes the material through.
-- Every stored variable has its own entry in pipeline.store.VARIABLES (units and long_name).
+- Every stored variable has its own entry in pipeline.store.store.VARIABLES (units and long_name).
 - The validator refuses what the scene cannot compute, naming the file and the key.
 """
 import numpy as np
@@ -14,8 +14,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from kernel import forcefield as ff, lattice, onset
-from pipeline import api, store
-from pipeline.campaign import PARAMS, load_campaign
+from pipeline import api
+from pipeline.store import store
+from pipeline.campaign.validation import PARAMS, load_campaign
 from pipeline.errors import CampaignError
 
 MATERIAL = {"eta": 0.0083, "Y": 300.0, "eps_p": 100.0, "eps_m": 2.0, "sigma": 200e-9,
@@ -103,7 +104,7 @@ def test_maxwell_term_is_a_contraction_at_the_onset(cubes):
 
 
 def test_design_map_figure_names_the_largest_elongation(cubes, tmp_path):
-    from pipeline.figures_beyond import best_composite, fig_design_map
+    from pipeline.figures.beyond import best_composite, fig_design_map
     design, _ = cubes
     fig = fig_design_map(design)
     assert len(fig.axes) == 9
@@ -156,7 +157,7 @@ GOLDEN_DEFAULT_KEYS = {
 
 @pytest.mark.parametrize("scene", sorted(GOLDEN_DEFAULT_KEYS))
 def test_existing_scenes_keep_their_default_keys(scene):
-    from pipeline.campaign import parse_campaign
-    from pipeline.expand import expand
+    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign.expand import expand
     (task,) = expand(parse_campaign(f"scene: {scene}\nname: g\n"))
     assert task.key == GOLDEN_DEFAULT_KEYS[scene]

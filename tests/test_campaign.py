@@ -12,7 +12,7 @@ import xarray as xr
 import yaml
 
 from pipeline import cli
-from pipeline.campaign import (ETA_MAX, PARAMS, load_campaign, nearest_neighbour_distance,
+from pipeline.campaign.validation import (ETA_MAX, PARAMS, load_campaign, nearest_neighbour_distance,
                                parse_campaign, resolve_path)
 from pipeline.errors import CampaignError
 
@@ -217,7 +217,7 @@ def test_range_values_are_the_decimals_written():
 
 
 def test_docs_describe_every_parameter_and_limit():
-    from pipeline.limits import ENV, FLAGS, Limits
+    from pipeline.campaign.limits import ENV, FLAGS, Limits
     root = Path(__file__).resolve().parents[1]
     text = (root / "docs" / "campaigns.md").read_text()
     for name in PARAMS:

@@ -1,4 +1,4 @@
-"""Clamping statistics (pipeline.clamping, the clamping figure) and the first-contact field.
+"""Clamping statistics (pipeline.analysis.clamping, the clamping figure) and the first-contact field.
 
 Physics: E_first_contact is a property of the structure in its start box, not of the field
 the task runs at (solves at two fields give the same value within the bisection's 1 %); below
@@ -13,8 +13,8 @@ import xarray as xr
 
 from kernel import forcefield as ff, lattice, solvers
 from kernel.dipoles import clausius_mossotti
-from pipeline import clamping
-from pipeline.figures import make_figure
+from pipeline.analysis import clamping
+from pipeline.figures.make import make_figure
 
 SIGMA = 200e-9
 ETA = 0.0083

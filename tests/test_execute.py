@@ -22,10 +22,10 @@ import pytest
 import xarray as xr
 
 from pipeline import api
-from pipeline.campaign import load_campaign
-from pipeline.execute import run_task
-from pipeline.expand import expand
-from pipeline.store import Store
+from pipeline.campaign.validation import load_campaign
+from pipeline.execute.run import run_task
+from pipeline.campaign.expand import expand
+from pipeline.store.store import Store
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -378,7 +378,7 @@ def test_local_cluster_refuses_clients_without_its_credentials():
     import ssl
     from distributed.comm import CommClosedError, connect
     from distributed.security import Security
-    from pipeline.execute import start_local_cluster
+    from pipeline.execute.run import start_local_cluster
 
     async def knock(address, ctx):
         comm = await connect(address, timeout="5s", ssl_context=ctx)
@@ -410,7 +410,7 @@ def test_local_cluster_refuses_clients_without_its_credentials():
 def test_workers_with_other_kernel_code_are_refused(write_campaign, results, monkeypatch):
     from pipeline.errors import ExecutionError
     # this process now "runs" other kernel code than the workers it spawns
-    monkeypatch.setattr("pipeline.provenance.kernel_hash", lambda: "0000000000000000")
+    monkeypatch.setattr("pipeline.store.provenance.kernel_hash", lambda: "0000000000000000")
     path = write_campaign(SMALL, name="small")
     with pytest.raises(ExecutionError, match="run other kernel code than this process"):
         api.run_campaign(path, workers=1, progress=False)
@@ -419,7 +419,7 @@ def test_workers_with_other_kernel_code_are_refused(write_campaign, results, mon
 
 
 def test_a_task_that_runs_out_of_memory_leaves_one_complete_failed_record(results, monkeypatch):
-    from pipeline.scenes import SCENES, Scene
+    from pipeline.scenes.registry import SCENES, Scene
 
     def greedy(params):
         raise MemoryError("Unable to allocate 7.3 EiB")
@@ -436,18 +436,18 @@ def test_a_task_that_runs_out_of_memory_leaves_one_complete_failed_record(result
 
 def test_configure_logging_levels(capsys):
     import logging as lg
-    from pipeline.execute import configure_logging
+    from pipeline.execute.run import configure_logging
     logger = lg.getLogger("pipeline")
     saved = (logger.level, logger.propagate, list(logger.handlers))
     try:
         configure_logging("WARNING")
-        lg.getLogger("pipeline.execute").info("hidden")
+        lg.getLogger("pipeline.execute.run").info("hidden")
         lg.getLogger("pipeline.api").warning("shown")
         configure_logging("debug")
-        lg.getLogger("pipeline.store").debug("detail")
+        lg.getLogger("pipeline.store.store").debug("detail")
         err = capsys.readouterr().err
         assert "hidden" not in err and "shown\n" in err
-        assert "DEBUG pipeline.store: detail" in err
+        assert "DEBUG pipeline.store.store: detail" in err
         assert sum(getattr(h, "_pipeline_handler", False) for h in logger.handlers) == 1
         with pytest.raises(ValueError, match="unknown log level 'loud'"):
             configure_logging("loud")
@@ -487,5 +487,5 @@ def test_strain_scene_leaves_positions_out_unless_asked():
 
 
 def load_campaign_text(text):
-    from pipeline.campaign import parse_campaign
+    from pipeline.campaign.validation import parse_campaign
     return parse_campaign(text)

@@ -5,8 +5,8 @@ import itertools
 
 import pytest
 
-from pipeline.campaign import parse_campaign
-from pipeline.expand import expand, resolve_size
+from pipeline.campaign.validation import parse_campaign
+from pipeline.campaign.expand import expand, resolve_size
 
 TEXT = """\
 scene: energy
@@ -67,7 +67,7 @@ def test_no_grid_is_one_task():
 
 
 def test_a_new_parameter_at_its_default_keeps_every_existing_key(monkeypatch):
-    from pipeline import campaign
+    from pipeline.campaign import validation as campaign
     before = [t.key for t in expand(parse_campaign(TEXT))]
     spec = campaign.ParamSpec("new_axis", "off", campaign._choice(("off", "on")), "1",
                               "a parameter added later", "test", keyed_at_default=False)

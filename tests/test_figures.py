@@ -14,10 +14,11 @@ import xarray as xr
 from matplotlib.text import Text
 from numpy.testing import assert_allclose
 
-from pipeline import cli, figures
-from pipeline.campaign import load_campaign
-from pipeline.figure_style import DOUBLE, MIN_FONT_PT, SINGLE, style
-from pipeline.figures import locate_extrema, make_figure, seed_mean, zero_crossings
+from pipeline import cli
+from pipeline.figures import make as figures
+from pipeline.campaign.validation import load_campaign
+from pipeline.figures.style import DOUBLE, MIN_FONT_PT, SINGLE, style
+from pipeline.figures.make import locate_extrema, make_figure, seed_mean, zero_crossings
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DPI = 50  # small PNGs keep the suite fast; the layout is the same at any dpi
@@ -482,7 +483,7 @@ def test_figure_help_lists_the_names(capsys):
 
 def test_the_light_name_list_is_the_registry():
     # the parser lists figure_names.FIGURE_NAMES so as not to import matplotlib on every call
-    from pipeline.figure_names import FIGURE_NAMES
+    from pipeline.figures.names import FIGURE_NAMES
     assert FIGURE_NAMES == tuple(figures.FIGURES)
 
 

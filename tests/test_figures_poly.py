@@ -23,9 +23,9 @@ from matplotlib.text import Text
 from numpy.testing import assert_allclose
 
 from kernel import forcefield as ff, lattice, linear
-from pipeline.figure_style import DOUBLE, MIN_FONT_PT
-from pipeline.figures import make_figure
-from pipeline.figures_poly import boundary_offsets, fig_polydispersity, poly_statistics
+from pipeline.figures.style import DOUBLE, MIN_FONT_PT
+from pipeline.figures.make import make_figure
+from pipeline.figures.polydispersity import boundary_offsets, fig_polydispersity, poly_statistics
 
 BOUNDS = ["tinfoil", "vacuum-sphere", "slab", "vacuum-box", "vacuum-box-center"]
 OFFSET = {"vacuum-box": 4e-21, "vacuum-box-center": 6.5e-21}
@@ -136,8 +136,8 @@ def test_figure_refuses_a_cube_without_seeds():
 # ------------------------------------------------------------------------------ campaign keys
 
 def test_polydisperse_lattice_seeds_are_separate_tasks():
-    from pipeline.campaign import parse_campaign
-    from pipeline.expand import expand
+    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign.expand import expand
     text = ("scene: linear\nname: k\ngrid:\n  polydispersity: [0.0, 0.2]\nparams:\n"
             "  lattice: bcc\n  N: 54\nseeds: 3\n")
     tasks = expand(parse_campaign(text))

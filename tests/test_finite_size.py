@@ -1,4 +1,4 @@
-"""Finite-size analysis (pipeline.finite_size) on synthetic cubes with known answers, the
+"""Finite-size analysis (pipeline.analysis.finite_size) on synthetic cubes with known answers, the
 closed forms it quotes, and the two figures from small real cubes."""
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import xarray as xr
 from numpy.testing import assert_allclose
 from scipy import stats
 
-from pipeline import finite_size as fs
+from pipeline.analysis import finite_size as fs
 
 SIZES = np.array([128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768, 65536, 131072])
 BOUNDARIES = ["tinfoil", "vacuum-box"]
@@ -300,8 +300,8 @@ def _texts(fig):
 def test_figure_renders_from_a_real_cube(real_cubes, name):
     import re
 
-    from pipeline import figures
-    from pipeline.figure_style import DOUBLE, MIN_FONT_PT, style
+    from pipeline.figures import make as figures
+    from pipeline.figures.style import DOUBLE, MIN_FONT_PT, style
     results, cubes = real_cubes
     assert set(np.unique(cubes[name]["status"].values.astype(str))) == {"converged"}
     paths = figures.make_figure(name, results, dpi=50)
@@ -326,8 +326,8 @@ def test_figure_renders_from_a_real_cube(real_cubes, name):
 
 
 def test_disorder_figure_says_when_the_finite_size_cube_is_missing(real_cubes, tmp_path):
-    from pipeline import figures
-    from pipeline.figure_style import style
+    from pipeline.figures import make as figures
+    from pipeline.figures.style import style
     results, _ = real_cubes
     import shutil
     shutil.copy(results / "finite-size-disorder.nc", tmp_path / "finite-size-disorder.nc")
@@ -363,8 +363,8 @@ def test_boundary_groups_of_a_real_cube(real_cubes):
 
 
 def test_linear_memory_estimate_bounds_the_measured_peaks():
-    """pipeline.limits' model of the linear scene against the peaks measured with
+    """pipeline.campaign.limits' model of the linear scene against the peaks measured with
     benchmarks/finite_size_timing.py (resident memory above the warmed-up process)."""
-    from pipeline.limits import task_memory
+    from pipeline.campaign.limits import task_memory
     for n, peak in ((8192, 39e6), (65536, 362e6), (131072, 633e6)):
         assert peak < task_memory("linear", n) < 3 * peak + 0.5e9

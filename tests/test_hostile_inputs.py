@@ -180,9 +180,9 @@ def test_a_bomb_and_a_huge_grid_stay_within_budget_in_a_fresh_process(tmp_path):
 
 
 def test_a_list_longer_than_the_task_limit_is_refused_before_its_values_are_checked():
-    from pipeline.campaign import parse_campaign
+    from pipeline.campaign.validation import parse_campaign
     from pipeline.errors import CampaignError
-    from pipeline.limits import Limits
+    from pipeline.campaign.limits import Limits
     text = HEAD + "grid:\n  E: [" + ", ".join(["strong"] * 1001) + "]\n"  # invalid values
     with pytest.raises(CampaignError, match=r"grid\.E: a list of 1,001 values, more than the "
                                             r"1,000 tasks"):
@@ -194,8 +194,8 @@ def test_limits_can_be_raised_for_one_run(tmp_path, monkeypatch, capsys):
                   "  ell: {start: 0.5, stop: 1.5, num: 1000}\n")
     assert cli.main(["status", str(path)]) == 2  # 200,000 tasks
     assert "--max-tasks" in capsys.readouterr().err
-    from pipeline.campaign import load_campaign
-    from pipeline.limits import Limits
+    from pipeline.campaign.validation import load_campaign
+    from pipeline.campaign.limits import Limits
     assert load_campaign(path, limits=Limits(tasks=200_000)).size == 200_000
     monkeypatch.setenv("ELECTROSTRICTION_MAX_TASKS", "2e5")
     assert load_campaign(path).size == 200_000
@@ -205,8 +205,8 @@ def test_limits_can_be_raised_for_one_run(tmp_path, monkeypatch, capsys):
 
 
 def test_memory_limit_and_estimate(tmp_path):
-    from pipeline.limits import task_memory
-    # the estimate bounds every measured run of the table in pipeline.limits from above
+    from pipeline.campaign.limits import task_memory
+    # the estimate bounds every measured run of the table in pipeline.campaign.limits from above
     measured = [("energy", 4000, 11e6), ("energy", 32000, 91e6), ("energy", 128000, 323e6),
                 ("convergence", 4394, 804e6), ("convergence", 8192, 2.31e9),
                 ("strain", 4000, 103e6), ("strain", 16000, 428e6)]
@@ -215,9 +215,9 @@ def test_memory_limit_and_estimate(tmp_path):
         assert task_memory(scene, n) < 3 * peak + 0.5e9  # and is not absurdly pessimistic
     path = _write(tmp_path, "scene: convergence\nname: h\nparams:\n  lattice: random\n"
                             "  N: 10000\n")
-    from pipeline.campaign import load_campaign
+    from pipeline.campaign.validation import load_campaign
     from pipeline.errors import CampaignError
-    from pipeline.limits import Limits
+    from pipeline.campaign.limits import Limits
     with pytest.raises(CampaignError, match=r"10,000 particles in one convergence task need "
                                             r"about 6\.1 GB .* limit of 4 GB"):
         load_campaign(path, limits=Limits(memory_gb=4))
@@ -225,15 +225,15 @@ def test_memory_limit_and_estimate(tmp_path):
 
 
 def test_dt_auto_is_accepted_and_not_step_checked():
-    from pipeline.campaign import parse_campaign
+    from pipeline.campaign.validation import parse_campaign
     c = parse_campaign("scene: strain\nname: d\nparams:\n  n_cells: 3\n  method: md\n"
                        "  dt: auto\n")
     assert c.fixed["dt"] == "auto"
 
 
 def test_budget_parameters_stay_out_of_keys_at_their_defaults():
-    from pipeline.campaign import PARAMS, parse_campaign
-    from pipeline.expand import expand
+    from pipeline.campaign.validation import PARAMS, parse_campaign
+    from pipeline.campaign.expand import expand
     assert PARAMS["max_force_evals"].default == 1_000_000
     assert PARAMS["max_task_seconds"].default == 3600.0 and PARAMS["max_task_seconds"].units == "s"
     base = expand(parse_campaign(HEAD))[0]

@@ -6,7 +6,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from pipeline.keys import PHYSICS_VERSION, SCHEMA_VERSION, canonical, canonical_json, task_key
+from pipeline.campaign.keys import PHYSICS_VERSION, SCHEMA_VERSION, canonical, canonical_json, task_key
 
 
 def test_key_is_sha256_of_the_documented_canonical_json():
@@ -19,8 +19,8 @@ def test_key_is_sha256_of_the_documented_canonical_json():
 
 
 def test_golden_hash_of_a_full_default_task():
-    from pipeline.campaign import parse_campaign
-    from pipeline.expand import expand
+    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign.expand import expand
     (task,) = expand(parse_campaign("scene: energy\nname: g\n"))
     # pinned: changing any default, the key recipe or a version tag changes this on purpose
     assert (SCHEMA_VERSION, PHYSICS_VERSION) == ("electrostriction-task-1", "physics-1")

@@ -10,7 +10,7 @@ import pytest
 import xarray as xr
 
 from pipeline import cli
-from pipeline.report import table
+from pipeline.analysis.report import table
 
 LONG = ("clamped at E = 2.1e8 V/m after 23 force evaluations: pair 17-42 reached 1.02 sigma "
         "along z; the strain is NaN because no equilibrium exists beyond the first contact")

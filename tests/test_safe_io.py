@@ -2,7 +2,7 @@ import os
 
 import pytest
 
-from pipeline import safe_io
+from pipeline.store import safe_io
 
 
 def test_atomic_write_replaces_a_planted_link_not_its_target(tmp_path):

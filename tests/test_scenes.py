@@ -11,9 +11,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from kernel.constants import BOUNDARIES
-from pipeline import scenes
-from pipeline.campaign import defaults
-from pipeline.expand import resolve_size
+from pipeline.scenes import registry as scenes
+from pipeline.campaign.validation import defaults
+from pipeline.campaign.expand import resolve_size
 
 
 def _params(scene, **kw):

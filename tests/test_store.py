@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from pipeline import safe_io
-from pipeline.campaign import parse_campaign
+from pipeline.store import safe_io
+from pipeline.campaign.validation import parse_campaign
 from pipeline.errors import StoreCorrupted, StoreError
-from pipeline.expand import expand
-from pipeline.store import Store, record_checksum, results_dir
+from pipeline.campaign.expand import expand
+from pipeline.store.store import Store, record_checksum, results_dir
 
 TEXT = """\
 scene: energy
@@ -200,7 +200,7 @@ def test_run_log_is_append_only(results):
 def test_records_of_other_kernel_code_are_reported_stale(filled, monkeypatch):
     store, c, tasks = filled
     assert store.inspect(tasks[0].key) == ("done", False)
-    monkeypatch.setattr("pipeline.provenance.kernel_hash", lambda: "another-kernel")
+    monkeypatch.setattr("pipeline.store.provenance.kernel_hash", lambda: "another-kernel")
     assert store.inspect(tasks[0].key) == ("done", True)  # still usable, but flagged
     cube = store.assemble(c, tasks)
     assert cube.attrs["n_stale_records"] == 3
@@ -337,7 +337,7 @@ def test_status_of_10000_tasks_opens_no_record(results, count_verifications):
     store.write_record(key=tasks[0].key, scene="energy", params=tasks[0].params,
                        result=_result(-1.0))
     template = store.record_path(tasks[0].key).read_bytes()
-    from pipeline.provenance import kernel_hash
+    from pipeline.store.provenance import kernel_hash
     # synthetic records: copies of one record, indexed as they would be when written
     for t in tasks[1:]:
         path = store.record_path(t.key)

@@ -1,7 +1,7 @@
 """The paper's Figs. 6-11 (and Fig. 6 at a soft matrix) from stored cubes: each ``figN(ds)``
 takes one campaign's cube and returns a ``matplotlib.figure.Figure`` at print size
-(:mod:`pipeline.figure_style`). Figs. 4 and 5 (configurations, time series) are in
-:mod:`pipeline.figures_md`.
+(:mod:`pipeline.figures.style`). Figs. 4 and 5 (configurations, time series) are in
+:mod:`pipeline.figures.md`.
 
 Display units only (SI in the cubes): E in MV/m, strain in %, energies in J per particle or in
 the paper's rescaled units 4 pi eps0 eps_m sigma U / e^2 (Fig. 9 text). Every figure whose
@@ -16,11 +16,11 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from .figure_style import (DOUBLE, HIDDEN_ERROR_BARS, MIN_FONT_PT, SINGLE, add_legend_note,
+from pipeline.figures.style import (DOUBLE, HIDDEN_ERROR_BARS, MIN_FONT_PT, SINGLE, add_legend_note,
                            boundary_notes,
                            error_bars_hidden, figure_legend, note_small_error_bars, panel_title,
                            styled, suptitle)
-from .figure_tools import (BAD_STATUS, LATTICE_STYLE, MARKERSIZE, MAXWELL_STYLE, PAPER_DEFAULTS,
+from pipeline.figures.tools import (BAD_STATUS, LATTICE_STYLE, MARKERSIZE, MAXWELL_STYLE, PAPER_DEFAULTS,
                            add_mark_legend, cut_note, energy_rescale, lat_sel, lattice_style,
                            lattices, limit_to_values, locate_extrema, maxwell_overlay,
                            panel_values, param, param_note, plot_series, psi_eqn_a3,

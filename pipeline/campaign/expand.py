@@ -2,8 +2,8 @@
 
 Each task carries the FULL parameter set (defaults included) with the system size resolved
 (lattices: ``n_cells = round((N/gamma)^(1/3))`` unless given, then ``N = gamma n_cells^3``;
-random: ``N`` as given and ``n_cells = None``), and its key (:func:`pipeline.keys.task_key` of
-:func:`pipeline.campaign.key_params`), so that two campaigns asking for the same physical task
+random: ``N`` as given and ``n_cells = None``), and its key (:func:`pipeline.campaign.keys.task_key` of
+:func:`pipeline.campaign.validation.key_params`), so that two campaigns asking for the same physical task
 share one record.
 """
 from __future__ import annotations
@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 from kernel.constants import GAMMA
 
-from .campaign import Campaign, key_params
-from .keys import task_key
+from pipeline.campaign.validation import Campaign, key_params
+from pipeline.campaign.keys import task_key
 
 
 @dataclass(frozen=True)

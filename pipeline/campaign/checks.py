@@ -1,4 +1,4 @@
-"""Checks of a whole campaign before it is expanded: its size (:mod:`pipeline.limits`: tasks,
+"""Checks of a whole campaign before it is expanded: its size (:mod:`pipeline.campaign.limits`: tasks,
 particles and memory per task) and the contradictions no task could run (eta above what the
 structure holds, overlapping neighbours, too few cells for the spring network, md cycles of
 too many steps). Each refusal is a CampaignError naming the file, the key and the reason."""
@@ -12,11 +12,11 @@ import numpy as np
 
 from kernel.constants import CLOSE_PACKING, GAMMA, RANDOM_ETA_MAX
 
-from .limits import Limits, task_memory
-from .validators import _fail, _Invalid
+from pipeline.campaign.limits import Limits, task_memory
+from pipeline.campaign.validators import _fail, _Invalid
 
 if TYPE_CHECKING:
-    from .campaign import Campaign
+    from pipeline.campaign.validation import Campaign
 
 # Largest volume fraction each structure can hold (the kernel's close packing and random limit).
 ETA_MAX = {**CLOSE_PACKING, "random": RANDOM_ETA_MAX}
@@ -61,7 +61,7 @@ def _combinations(c: Campaign, names):
 
 def particles_of(kind: str, n, n_cells) -> int:
     """Particles of one task: gamma n_cells^3 on a lattice (n_cells from N when null), N for
-    random (the arithmetic of pipeline.expand.resolve_size, safe for any integer)."""
+    random (the arithmetic of pipeline.campaign.expand.resolve_size, safe for any integer)."""
     if kind not in GAMMA:
         return int(n)
     if n_cells is None:

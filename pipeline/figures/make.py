@@ -3,19 +3,19 @@
 Each ``figN(ds)`` takes the assembled cube of one campaign (an ``xarray.Dataset`` with the
 schema of the results store: grid axes as dims, ``seed`` for replicas, ``time`` for
 trajectories, ``atom``/``xyz`` for stored positions) and returns a ``matplotlib.figure.Figure``
-at print size (journal column widths, fonts >= 7 pt, TrueType in PDFs: pipeline.figure_style).
+at print size (journal column widths, fonts >= 7 pt, TrueType in PDFs: pipeline.figures.style).
 ``make_figure(name, results_dir)`` opens ``results_dir/<name>.nc`` and writes
 ``results_dir/figures/<name>.png`` and ``.pdf`` (atomically, never through a planted link:
-pipeline.safe_io); ``make_all`` draws every stored cube and reports the ones it could not draw.
+pipeline.store.safe_io); ``make_all`` draws every stored cube and reports the ones it could not draw.
 
 Nothing here runs a simulation. Theory overlays come from variables the campaign stored in the
 cube (``strain_maxwell``, ``strain_pd``, ``psi``, ``E_c``, ``ell_max``/``ell_min``); where a
 variable is missing and the overlay is a cheap closed form of stored parameters (eqns 47, A3,
 A5), it is evaluated here and the figure says so.
 
-Modules: the paper's Figs. 6-11 in pipeline.figures_paper, Figs. 4-5 in pipeline.figures_md,
+Modules: the paper's Figs. 6-11 in pipeline.figures.paper, Figs. 4-5 in pipeline.figures.md,
 the convergence, stability and generic figures here; the shared helpers in
-pipeline.figure_tools. Figures are built on ``matplotlib.figure.Figure`` directly (no pyplot,
+pipeline.figures.tools. Figures are built on ``matplotlib.figure.Figure`` directly (no pyplot,
 no global backend switch), so this works without a screen and does not disturb a notebook.
 """
 from __future__ import annotations
@@ -27,19 +27,19 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from .errors import CubeUnreadable
-from .figure_style import (DOUBLE, SINGLE, boundary_notes, figure_legend, panel_title, style,
+from pipeline.errors import CubeUnreadable
+from pipeline.figures.style import (DOUBLE, SINGLE, boundary_notes, figure_legend, panel_title, style,
                            styled, suptitle)
-from .figure_tools import (BAD_STATUS, LATTICE_STYLE, STATUS_COLOURS,  # noqa: F401
+from pipeline.figures.tools import (BAD_STATUS, LATTICE_STYLE, STATUS_COLOURS,  # noqa: F401
                            combos, coord_values, first_var, lattice_style, locate_extrema,
                            param, param_note, sci_y, seed_mean, short, zero_crossings)
-from .figures_clamping import fig_clamping
-from .figures_beyond import fig_design_map, fig_orthorhombic, fig_spring_laws
-from .figures_md import fig4, fig5
-from .figures_paper import fig6, fig7, fig8, fig9, fig10, fig11, fig_paper_scale
-from .figures_poly import fig_polydispersity
-from .figures_random import fig_finite_size, fig_finite_size_disorder
-from .safe_io import atomic_path
+from pipeline.figures.clamping import fig_clamping
+from pipeline.figures.beyond import fig_design_map, fig_orthorhombic, fig_spring_laws
+from pipeline.figures.md import fig4, fig5
+from pipeline.figures.paper import fig6, fig7, fig8, fig9, fig10, fig11, fig_paper_scale
+from pipeline.figures.polydispersity import fig_polydispersity
+from pipeline.figures.random_composites import fig_finite_size, fig_finite_size_disorder
+from pipeline.store.safe_io import atomic_path
 
 
 class StoreMissing(FileNotFoundError):
@@ -284,7 +284,7 @@ def clean_name(name):
 
 def _missing(name, results_dir: Path) -> StoreMissing:
     known = name in FIGURES or figure_function(name) is not fig_generic
-    from .campaign import project_root
+    from pipeline.campaign.validation import project_root
     root = project_root()
     has_campaign = root is not None and (root / "campaigns" / f"{name}.yaml").is_file()
     if known or has_campaign:

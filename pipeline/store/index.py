@@ -10,7 +10,7 @@ The index is only a cache: an entry is used only while the record's size, mtime 
 those it names; otherwise (or without an entry, or when the file is missing or garbled) the
 record is opened and verified again and a fresh line appended. The last line of a key wins.
 Lines are appended with ``O_APPEND`` in one write each (concurrent campaigns do not garble
-each other's lines); the file is rewritten atomically (:func:`pipeline.safe_io.atomic_write_text`,
+each other's lines); the file is rewritten atomically (:func:`pipeline.store.safe_io.atomic_write_text`,
 never through a planted link) when superseded lines dominate it. A line lost to a concurrent
 rewrite only costs one more verification later.
 """
@@ -21,7 +21,7 @@ import logging
 import os
 from pathlib import Path
 
-from . import safe_io
+from pipeline.store import safe_io
 
 log = logging.getLogger(__name__)
 

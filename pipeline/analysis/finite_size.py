@@ -31,7 +31,7 @@ with weights 1 / s.e.^2 from the seeds; the parameter covariance (A^T W A)^-1, s
 chi^2/dof when that exceeds 1 (then the sign probability uses Student's t with dof degrees of
 freedom instead of the normal distribution).
 
-Usage: ``python -m pipeline.finite_size [--results DIR] [--n-min N]`` prints the tables of the
+Usage: ``python -m pipeline.analysis.finite_size [--results DIR] [--n-min N]`` prints the tables of the
 stored ``finite-size`` and ``finite-size-disorder`` cubes.
 """
 from __future__ import annotations
@@ -45,7 +45,7 @@ from scipy import stats as _stats
 
 from kernel.constants import EPS0
 
-from .figure_tools import param, zero_crossings
+from pipeline.figures.tools import param, zero_crossings
 
 PARTS = {"total": "strain_coefficient", "frozen": "strain_coefficient_frozen",
          "relaxation": "strain_coefficient_relaxation"}
@@ -507,7 +507,7 @@ def main(argv=None) -> int:
     import argparse
     from pathlib import Path
 
-    ap = argparse.ArgumentParser(prog="python -m pipeline.finite_size",
+    ap = argparse.ArgumentParser(prog="python -m pipeline.analysis.finite_size",
                                  description="Print the finite-size and disorder analysis of "
                                              "the stored linear-scene cubes.")
     ap.add_argument("--results", default="results", help="results directory (default results)")

@@ -3,14 +3,14 @@
 Layout (under the results directory, see :func:`results_dir`)::
 
     tasks/<key>.nc     one record per finished task (shared by all campaigns)
-    <name>.nc          the cube of campaign <name>, assembled from the records (pipeline.cube)
+    <name>.nc          the cube of campaign <name>, assembled from the records (pipeline.store.cube)
     runs.jsonl         append-only log of campaign runs (provenance)
-    index.jsonl        what each record was when last checked (pipeline.record_index)
-    figures/           made by pipeline.figures from the cubes only
+    index.jsonl        what each record was when last checked (pipeline.store.index)
+    figures/           made by pipeline.figures.make from the cubes only
 
 Records are written by ONE process (the parent of the dask run, as results arrive: concurrent
 netCDF writes fail, xarray issues 3781/6000), atomically and never through a planted link
-(:mod:`pipeline.safe_io`): a killed run leaves either the complete record or none. The write
+(:mod:`pipeline.store.safe_io`): a killed run leaves either the complete record or none. The write
 uses dask's synchronous scheduler, so a distributed Client alive in this process does not put
 its cluster-wide lock around a local file (91 ms instead of 5 ms per record when it did).
 
@@ -39,13 +39,13 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from . import keys as _keys
-from . import safe_io
-from .campaign import key_params
-from .errors import StoreCorrupted, StoreError
-from . import provenance
-from .provenance import code_revision, package_versions, utc_now  # noqa: F401 (re-exported)
-from .record_index import INDEX_NAME, RecordIndex
+from pipeline.campaign import keys as _keys
+from pipeline.store import safe_io
+from pipeline.campaign.validation import key_params
+from pipeline.errors import StoreCorrupted, StoreError
+from pipeline.store import provenance
+from pipeline.store.provenance import code_revision, package_versions, utc_now  # noqa: F401 (re-exported)
+from pipeline.store.index import INDEX_NAME, RecordIndex
 
 log = logging.getLogger(__name__)
 
@@ -254,7 +254,7 @@ class Store:
     def prepare(self, keys=()) -> None:
         """Before a run writes: the layout is sound, the directories exist and are writable,
         no record path of ``keys`` is blocked by a directory, and temporary files that killed
-        writers left behind are removed (:func:`pipeline.safe_io.sweep_stale_tmp`).
+        writers left behind are removed (:func:`pipeline.store.safe_io.sweep_stale_tmp`).
 
         Raises StoreError naming the path and what to do; nothing has been computed then."""
         problems = self.layout_problems()
@@ -419,9 +419,9 @@ class Store:
 
     # --- cubes ---------------------------------------------------------------------------
     def assemble(self, campaign, tasks, *, scene_outputs=(), records=None) -> xr.Dataset:
-        """The campaign's cube (pipeline.cube.assemble) from its records; ``records`` maps
+        """The campaign's cube (pipeline.store.cube.assemble) from its records; ``records`` maps
         keys to :meth:`load_record` results already at hand (the others are read now)."""
-        from .cube import assemble
+        from pipeline.store.cube import assemble
         loaded = dict(records or {})
         for t in tasks:
             if t.key not in loaded:

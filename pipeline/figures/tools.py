@@ -17,7 +17,7 @@ import xarray as xr
 
 from kernel.constants import E_CHARGE, EPS0, EQUILIBRIUM_STATUSES, SOLVER_STATUSES
 
-from .figure_style import MIN_FONT_PT, param_text
+from pipeline.figures.style import MIN_FONT_PT, param_text
 
 # Paper legends (Fig. 6 caption): BCC red squares, FCC blue circles, SC black triangles,
 # random pink stars, Maxwell green dashed.

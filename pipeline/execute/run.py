@@ -24,7 +24,7 @@ so the ``cache=True`` on-disk cache is complete and workers only read it (concur
 compilation into the same cache is racy: numba issue 4807).
 
 Provenance: each result carries the worker's host, pid, CPU time and kernel hash
-(:func:`pipeline.provenance.worker_provenance`). Workers whose kernel differs from this
+(:func:`pipeline.store.provenance.worker_provenance`). Workers whose kernel differs from this
 process's are refused before any task is submitted; a result from such a worker that joined
 later is stored (it says which code computed it), counted stale and warned about.
 
@@ -46,10 +46,10 @@ import time
 import traceback
 from pathlib import Path
 
-from .errors import ExecutionError
-from . import provenance
-from .provenance import utc_now, worker_provenance
-from .scenes import SCENES
+from pipeline.errors import ExecutionError
+from pipeline.store import provenance
+from pipeline.store.provenance import utc_now, worker_provenance
+from pipeline.scenes.registry import SCENES
 
 log = logging.getLogger(__name__)
 

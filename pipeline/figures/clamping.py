@@ -1,16 +1,16 @@
 """The clamping figure (campaign clamping): the field of the first contact of random composites
 against N, and the fraction of seeds with a contact against E, with eqn A5's E_c.
 
-Numbers from :mod:`pipeline.clamping`; display units MV/m.
+Numbers from :mod:`pipeline.analysis.clamping`; display units MV/m.
 """
 from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from .clamping import contact_fraction, critical_fields, first_contact_by_size
-from .figure_style import DOUBLE, panel_title, styled, suptitle
-from .figure_tools import param_note, small_text
+from pipeline.analysis.clamping import contact_fraction, critical_fields, first_contact_by_size
+from pipeline.figures.style import DOUBLE, panel_title, styled, suptitle
+from pipeline.figures.tools import param_note, small_text
 
 __all__ = ["fig_clamping"]
 

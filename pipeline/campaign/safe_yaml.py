@@ -33,7 +33,7 @@ MAX_DEPTH = 20
 
 MAX_NODES = 100_000
 """Most YAML nodes a document may have with its aliases expanded (a campaign has tens; no axis
-may be longer than the task limit of pipeline.limits, 100,000 by default)."""
+may be longer than the task limit of pipeline.campaign.limits, 100,000 by default)."""
 
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 

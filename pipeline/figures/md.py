@@ -1,6 +1,6 @@
 """The paper's Figs. 4 and 5 from stored cubes: the bead-spring configuration in 3-D (start
 and final) and the pressures and strain along the Appendix B protocol in time. Print size and
-style as in :mod:`pipeline.figure_style`."""
+style as in :mod:`pipeline.figures.style`."""
 from __future__ import annotations
 
 import math
@@ -8,8 +8,8 @@ import math
 import numpy as np
 from matplotlib.figure import Figure
 
-from .figure_style import DOUBLE, SINGLE, boundary_notes, panel_title, styled, suptitle
-from .figure_tools import cut_note, param, param_note, reduce_extra, sci_y
+from pipeline.figures.style import DOUBLE, SINGLE, boundary_notes, panel_title, styled, suptitle
+from pipeline.figures.tools import cut_note, param, param_note, reduce_extra, sci_y
 
 
 @styled

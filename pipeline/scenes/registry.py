@@ -1,9 +1,9 @@
 """Scenes: which kernel calls a task needs. A registry ``SCENES[name] -> Scene``.
 
 A scene's ``run(params) -> dict`` takes the FULL parameter set of one task (SI units, see
-:data:`pipeline.campaign.PARAMS`) and returns::
+:data:`pipeline.campaign.validation.PARAMS`) and returns::
 
-    {"outputs": {variable: scalar or 1-D array},   # names/units in pipeline.store.VARIABLES
+    {"outputs": {variable: scalar or 1-D array},   # names/units in pipeline.store.store.VARIABLES
      "coords": {dim: 1-D array},                   # extra dims, e.g. "time" for trajectories
      "dims": {variable: (dim, ...)},               # extra dims of the array outputs
      "status": one of kernel.constants.TASK_STATUSES,

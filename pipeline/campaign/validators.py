@@ -10,7 +10,7 @@ import reprlib
 from numbers import Real
 from typing import Callable
 
-from .errors import CampaignError
+from pipeline.errors import CampaignError
 
 
 class _Invalid(Exception):

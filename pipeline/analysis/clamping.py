@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from .figure_tools import PAPER_DEFAULTS, param
+from pipeline.figures.tools import PAPER_DEFAULTS, param
 
 __all__ = ["first_contact_by_size", "contact_fraction", "wilson_interval", "critical_fields",
            "random_rp_reduced", "E_FC_RESOLUTION"]

@@ -1,5 +1,5 @@
 """Figures of the random-composite study (campaigns finite-size and finite-size-disorder), made
-from stored cubes only, with the analysis of :mod:`pipeline.finite_size`.
+from stored cubes only, with the analysis of :mod:`pipeline.analysis.finite_size`.
 
 - ``fig_finite_size(ds)``: Sigma/E^2 of the random composite against the scaling variable of
   the chosen fit (1/N unless the data prefer another), one panel per group of boundary
@@ -24,10 +24,10 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from . import finite_size as fs
-from .figure_style import (DOUBLE, boundary_notes, figure_legend, panel_title, styled,
+from pipeline.analysis import finite_size as fs
+from pipeline.figures.style import (DOUBLE, boundary_notes, figure_legend, panel_title, styled,
                            suptitle)
-from .figure_tools import (LATTICE_STYLE, MARKERSIZE, lattice_style, param, param_note,
+from pipeline.figures.tools import (LATTICE_STYLE, MARKERSIZE, lattice_style, param, param_note,
                            small_text)
 
 UNIT = 1e-21
@@ -293,7 +293,7 @@ def fig_finite_size_disorder(ds):
 
 def _size(ds, lat):
     """Particles of ``lat`` in the cube (gamma round((N/gamma)^(1/3))^3 on lattices)."""
-    from .campaign_checks import particles_of
+    from pipeline.campaign.checks import particles_of
     n = param(ds, "N")
     cells = param(ds, "n_cells")
     try:

@@ -17,7 +17,7 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-from . import __version__
+from pipeline import __version__
 
 DISTRIBUTIONS = ("electrostriction", "numpy", "numba", "scipy", "xarray", "netCDF4", "dask",
                  "distributed", "PyYAML")
@@ -59,7 +59,7 @@ def code_revision() -> dict:
 def kernel_hash() -> str:
     """SHA-256 (first 16 hex digits) of the kernel's source files: stored in every record so a
     record computed by other kernel code is reported as stale, never silently reused unnoticed
-    (the task key deliberately excludes code: see pipeline.keys)."""
+    (the task key deliberately excludes code: see pipeline.campaign.keys)."""
     import kernel
     h = hashlib.sha256()
     root = Path(kernel.__file__).resolve().parent

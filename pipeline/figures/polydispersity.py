@@ -1,5 +1,5 @@
 """Figure of the polydispersity study (campaign ``polydispersity``), made from its stored cube
-only, with the seed statistics of :mod:`pipeline.finite_size`.
+only, with the seed statistics of :mod:`pipeline.analysis.finite_size`.
 
 - ``fig_polydispersity(ds)``: the linear strain coefficient Sigma/E^2 of BCC, FCC and random
   composites against the polydispersity p (relative standard deviation of the radius): (a) the
@@ -22,10 +22,10 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from . import finite_size as fs
-from .figure_style import DOUBLE, boundary_notes, figure_legend, styled, suptitle
-from .figure_tools import lattice_style, param_note
-from .figures_random import UNIT, crossing_notes, grid_panel, lattice_curve
+from pipeline.analysis import finite_size as fs
+from pipeline.figures.style import DOUBLE, boundary_notes, figure_legend, styled, suptitle
+from pipeline.figures.tools import lattice_style, param_note
+from pipeline.figures.random_composites import UNIT, crossing_notes, grid_panel, lattice_curve
 
 MAIN_BOUNDARY = "tinfoil"
 ZOOMED = ("bcc", "fcc")

@@ -8,7 +8,7 @@
 - ``spring-laws`` (campaigns/spring-laws.yaml, also spring-laws-short.yaml): strain against E
   up to the clamping field for each spring law at the paper-scale modulus.
 
-Status rule as everywhere (pipeline.figure_tools): only tasks with an equilibrium enter a
+Status rule as everywhere (pipeline.figures.tools): only tasks with an equilibrium enter a
 curve; the others are marked and counted.
 """
 from __future__ import annotations
@@ -19,8 +19,8 @@ from matplotlib.figure import Figure
 from kernel.constants import LATTICES
 from kernel.onset import ONSET_MODES
 
-from .figure_style import DOUBLE, figure_legend, panel_title, styled, suptitle
-from .figure_tools import (MAXWELL_STYLE, add_mark_legend, lattice_style, param, param_note,
+from pipeline.figures.style import DOUBLE, figure_legend, panel_title, styled, suptitle
+from pipeline.figures.tools import (MAXWELL_STYLE, add_mark_legend, lattice_style, param, param_note,
                            plot_series, strain_pct)
 
 _ETA_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02")

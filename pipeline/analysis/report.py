@@ -19,7 +19,7 @@ import numpy as np
 
 from kernel.constants import EQUILIBRIUM_STATUSES, TASK_STATUSES
 
-from .errors import CampaignError
+from pipeline.errors import CampaignError
 
 if TYPE_CHECKING:   # the command line's parser imports this module: pandas only when used
     import pandas as pd

@@ -1,4 +1,4 @@
-"""Campaign files: read (bounded: :mod:`pipeline.safe_yaml`), parse and validate the campaign
+"""Campaign files: read (bounded: :mod:`pipeline.campaign.safe_yaml`), parse and validate the campaign
 YAML of docs/campaigns.md.
 
 A campaign file::
@@ -25,7 +25,7 @@ Defaults (``PARAMS[name].default``) are the paper's wherever the paper states a 
 --help`` prints the table (:func:`schema_table`). Bare file names resolve in the project's
 ``campaigns/`` directory (:func:`resolve_path`).
 
-Size (:mod:`pipeline.limits`): the number of tasks, the particles per task and the estimated
+Size (:mod:`pipeline.campaign.limits`): the number of tasks, the particles per task and the estimated
 memory per task are checked before any axis is built, so a mistyped ``num: 10000000`` is refused
 in milliseconds with the limit, the reason and how to raise it. Values echoed in messages are
 shortened (:func:`_describe`), so a message never repeats a whole input.
@@ -55,14 +55,14 @@ import yaml
 from kernel.constants import (BOUNDARIES, DEFAULT_BOUNDARY, DEFAULT_MAX_EXTENSION, GAMMA,
                               LATTICES, MAX_POLYDISPERSITY, RELAXATIONS, SPRING_LAWS)
 
-from . import safe_yaml
-from .campaign_checks import (ETA_MAX, ETA_MAX_TEXT, MAX_STEPS_PER_CYCLE,  # noqa: F401
+from pipeline.campaign import safe_yaml
+from pipeline.campaign.checks import (ETA_MAX, ETA_MAX_TEXT, MAX_STEPS_PER_CYCLE,  # noqa: F401
                               _check_cells, _check_contradictions, _check_md_steps, _combinations,
                               _check_particles, _check_task_count, _too_many,
                               nearest_neighbour_distance, particles_of)
-from .errors import CampaignError
-from .limits import Limits
-from .validators import (_boolean, _choice, _describe, _fail, _integer,  # noqa: F401
+from pipeline.errors import CampaignError
+from pipeline.campaign.limits import Limits
+from pipeline.campaign.validators import (_boolean, _choice, _describe, _fail, _integer,  # noqa: F401
                          _Invalid, _number, _time_step, _unknown_key)
 
 METHODS = ("quasistatic", "md", "linear")
@@ -341,7 +341,7 @@ def resolve_path(path: str | os.PathLike) -> Path:
 def load_campaign(path: str | os.PathLike, *, limits: Limits | None = None) -> Campaign:
     """Read, parse and validate a campaign file (bare names resolve in ``campaigns/``).
 
-    ``limits``: the size limits (default: :meth:`pipeline.limits.Limits.from_env`)."""
+    ``limits``: the size limits (default: :meth:`pipeline.campaign.limits.Limits.from_env`)."""
     p = resolve_path(path)
     try:
         text = safe_yaml.read_text(p)
@@ -354,7 +354,7 @@ def load_campaign(path: str | os.PathLike, *, limits: Limits | None = None) -> C
 
 def parse_campaign(text: str, *, source: str = "<string>", default_name: str | None = None,
                    limits: Limits | None = None) -> Campaign:
-    """Parse YAML text (bounded: :func:`pipeline.safe_yaml.load`) and validate it (see
+    """Parse YAML text (bounded: :func:`pipeline.campaign.safe_yaml.load`) and validate it (see
     :func:`validate`)."""
     try:
         doc = safe_yaml.load(text)
@@ -490,7 +490,7 @@ def validate(doc, *, source: str = "<string>", text: str | None = None,
              default_name: str | None = None, limits: Limits | None = None) -> Campaign:
     """Validate a parsed campaign document; raise CampaignError naming file, key and reason.
 
-    ``limits``: size limits (default :meth:`pipeline.limits.Limits.from_env`), checked before
+    ``limits``: size limits (default :meth:`pipeline.campaign.limits.Limits.from_env`), checked before
     any axis is built."""
     if limits is None:
         try:

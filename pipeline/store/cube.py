@@ -4,7 +4,7 @@ The collector builds the full grid from the campaign and fills it from the recor
 point 13): a missing, failed or corrupt task is NaN plus its ``status`` and ``message``.
 
 - dims and dimension coordinates: the campaign's grid axes (units and long_name from
-  :data:`pipeline.campaign.PARAMS`).
+  :data:`pipeline.campaign.validation.PARAMS`).
 - every other parameter: a scalar coordinate with units and long_name when all tasks ran it
   with one value, so ``xr.concat`` / ``xr.open_mfdataset`` of two cubes of one scene line up
   without a preprocess step (cubes that differ in a fixed parameter concatenate along it);
@@ -24,12 +24,12 @@ import xarray as xr
 
 from kernel.constants import TASK_STATUSES
 
-from . import __version__
-from . import keys as _keys
-from .campaign import PARAMS
-from . import provenance
-from .provenance import code_revision, package_versions, utc_now
-from .store import variable_attrs
+from pipeline import __version__
+from pipeline.campaign import keys as _keys
+from pipeline.campaign.validation import PARAMS
+from pipeline.store import provenance
+from pipeline.store.provenance import code_revision, package_versions, utc_now
+from pipeline.store.store import variable_attrs
 
 CONVENTIONS = "CF-1.8"
 
@@ -101,7 +101,7 @@ def _fill_string_or_nan(kind: str, shape: tuple):
 
 def assemble(campaign, tasks, records: dict, *, scene_outputs=()) -> xr.Dataset:
     """The cube of ``campaign`` from ``records`` (key -> (state, dataset or None, reason), as
-    :meth:`pipeline.store.Store.load_record` returns them)."""
+    :meth:`pipeline.store.store.Store.load_record` returns them)."""
     dims, shape = campaign.dims, campaign.shape
     datasets = {k: r[1] for k, r in records.items() if r[1] is not None and r[0] != "corrupt"}
     # variables: those the scene declares plus any found in records; extra dims from records
