@@ -46,6 +46,17 @@ RELAXATIONS = ("tetragonal", "orthorhombic")
 """Which box lengths a strain solve relaxes at constant volume: L_x = L_y (the paper's), or all
 three (``kernel.solvers.orthorhombic``; quasi-static only)."""
 
+DEFAULT_RELAXATION = "tetragonal"
+"""The paper's box: L_x = L_y."""
+
+STRAIN_METHODS = ("quasistatic", "md", "linear")
+"""How a strain is found: the temperature-zero balance (``kernel.solvers.quasistatic``), the
+paper's Appendix B protocol (``kernel.solvers.md``), or the exact small-field limit
+(``kernel.linear``)."""
+
+DEFAULT_STRAIN_METHOD = "quasistatic"
+"""The fast path: thermal energies are far below the elastic ones (docs/physics.md)."""
+
 BOUNDARIES = ("tinfoil", "vacuum-box", "vacuum-box-center", "vacuum-sphere", "slab")
 """Boundary conventions of the conditionally convergent dipole sum (docs/physics.md)."""
 

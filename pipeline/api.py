@@ -35,11 +35,11 @@ from collections.abc import Mapping
 
 import xarray as xr
 
-from pipeline.campaign.validation import Campaign, load_campaign, parse_campaign, validate
+from pipeline.campaign import Campaign, load_campaign, parse_campaign, validate
 from .errors import CampaignInterrupted, ExecutionError, StoreError, TaskFailed
 from pipeline.campaign.expand import Task, expand
 from pipeline.store.provenance import code_revision, package_versions, utc_now
-from pipeline.scenes.registry import SCENES
+from pipeline.scenes import SCENES
 from pipeline.store.store import Store
 
 log = logging.getLogger(__name__)

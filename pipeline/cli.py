@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     common = [_common()]
 
-    from pipeline.campaign.validation import SCENE_NAMES, schema_table
+    from pipeline.campaign.schema import scene_names, schema_table
     p = sub.add_parser("campaign", help="run a campaign file (only the missing tasks)",
                        parents=common, formatter_class=argparse.RawDescriptionHelpFormatter,
                        description=textwrap.fill(
@@ -102,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "assemble results/<name>.nc. Bare names resolve in campaigns/. The "
                            "schema and the size limits: docs/campaigns.md; the boundary "
                            "conventions: docs/boundaries.md.", 96),
-                       epilog="campaign file keys: name, scene (" + ", ".join(SCENE_NAMES)
+                       epilog="campaign file keys: name, scene (" + ", ".join(scene_names())
                               + "), description, grid (lists or {start, stop, num} or "
                                 "{start, stop, step}), params, seeds\n\nparameters "
                                 "(default, SI units; why each default, in parentheses):\n"
@@ -307,7 +307,7 @@ def _dispatch(args, results) -> int:
         if args.workers < 1:
             _err(f"--workers must be at least 1, got {args.workers}")
             return 2
-        from pipeline.campaign.validation import load_campaign
+        from pipeline.campaign import load_campaign
         campaign = load_campaign(args.file, limits=_limits(args))
         from . import api
         cube = api.run_campaign(campaign, workers=args.workers, scheduler=args.scheduler,
@@ -327,7 +327,7 @@ def _dispatch(args, results) -> int:
         from pipeline.analysis import compare
         return compare.main([] if results is None else ["--results", str(results)])
     if args.command == "status":
-        from pipeline.campaign.validation import load_campaign
+        from pipeline.campaign import load_campaign
         campaign = load_campaign(args.file, limits=_limits(args))
         from . import api
         counts = api.status(campaign, results=results)

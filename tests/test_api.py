@@ -12,7 +12,7 @@ import pytest
 import xarray as xr
 
 from pipeline import api
-from pipeline.campaign.validation import PARAMS
+from pipeline.campaign import PARAMS
 from pipeline.errors import CampaignError, StoreError
 from pipeline.store.store import VARIABLES, Store
 

@@ -16,7 +16,7 @@ from numpy.testing import assert_allclose
 from kernel import forcefield as ff, lattice, onset
 from pipeline import api
 from pipeline.store import store
-from pipeline.campaign.validation import PARAMS, load_campaign
+from pipeline.campaign import PARAMS, load_campaign
 from pipeline.errors import CampaignError
 
 MATERIAL = {"eta": 0.0083, "Y": 300.0, "eps_p": 100.0, "eps_m": 2.0, "sigma": 200e-9,
@@ -157,7 +157,7 @@ GOLDEN_DEFAULT_KEYS = {
 
 @pytest.mark.parametrize("scene", sorted(GOLDEN_DEFAULT_KEYS))
 def test_existing_scenes_keep_their_default_keys(scene):
-    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign import parse_campaign
     from pipeline.campaign.expand import expand
     (task,) = expand(parse_campaign(f"scene: {scene}\nname: g\n"))
     assert task.key == GOLDEN_DEFAULT_KEYS[scene]

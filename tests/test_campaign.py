@@ -12,8 +12,8 @@ import xarray as xr
 import yaml
 
 from pipeline import cli
-from pipeline.campaign.validation import (ETA_MAX, PARAMS, load_campaign, nearest_neighbour_distance,
-                               parse_campaign, resolve_path)
+from pipeline.campaign import PARAMS, load_campaign, parse_campaign, resolve_path
+from pipeline.campaign.checks import ETA_MAX, nearest_neighbour_distance
 from pipeline.errors import CampaignError
 
 
@@ -113,8 +113,8 @@ BAD = [
     ("unknown method", BASE + "params:\n  method: mdd\n",
      r"params\.method: expected one of quasistatic, md, linear, got 'mdd'"),
     ("unknown scene", "scene: energie\nname: bad\n",
-     r"scene: expected one of energy, strain, .*got 'energie' \(did you mean 'energy'\?\)"),
-    ("missing scene", "name: bad\n", r"scene: missing; expected one of energy"),
+     r"scene: expected one of .*energy, .*strain, .*got 'energie' \(did you mean 'energy'\?\)"),
+    ("missing scene", "name: bad\n", r"scene: missing; expected one of .*energy"),
     ("bool as int", BASE + "params:\n  induction: 1\n",
      r"params\.induction: expected true or false, got 1"),
     ("float N", BASE + "params:\n  N: 100.5\n", r"params\.N: expected an integer of at least 2"),

@@ -13,7 +13,7 @@ import pytest
 
 from kernel import lattice
 from kernel.space import minimum_image
-from pipeline.campaign.validation import load_campaign
+from pipeline.campaign import load_campaign
 from pipeline.campaign.checks import (MAX_BLOCKED_FRACTION, displacement_blocked_fraction,
                                       nearest_neighbour_distance)
 from pipeline.errors import CampaignError

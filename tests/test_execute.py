@@ -22,7 +22,7 @@ import pytest
 import xarray as xr
 
 from pipeline import api
-from pipeline.campaign.validation import load_campaign
+from pipeline.campaign import load_campaign
 from pipeline.execute.run import run_task
 from pipeline.campaign.expand import expand
 from pipeline.store.store import Store
@@ -487,5 +487,5 @@ def test_strain_scene_leaves_positions_out_unless_asked():
 
 
 def load_campaign_text(text):
-    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign import parse_campaign
     return parse_campaign(text)

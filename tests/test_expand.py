@@ -5,7 +5,7 @@ import itertools
 
 import pytest
 
-from pipeline.campaign.validation import parse_campaign
+from pipeline.campaign import parse_campaign
 from pipeline.campaign.expand import expand, resolve_size
 
 TEXT = """\
@@ -67,11 +67,12 @@ def test_no_grid_is_one_task():
 
 
 def test_a_new_parameter_at_its_default_keeps_every_existing_key(monkeypatch):
-    from pipeline.campaign import validation as campaign
+    from pipeline.campaign import params
+    from pipeline.campaign.validators import _choice
     before = [t.key for t in expand(parse_campaign(TEXT))]
-    spec = campaign.ParamSpec("new_axis", "off", campaign._choice(("off", "on")), "1",
-                              "a parameter added later", "test", keyed_at_default=False)
-    monkeypatch.setitem(campaign.PARAMS, "new_axis", spec)
+    spec = params.ParamSpec("new_axis", "off", _choice(("off", "on")), "1",
+                            "a parameter added later", "test", keyed_at_default=False)
+    monkeypatch.setitem(params.PARAMS, "new_axis", spec)
     tasks = expand(parse_campaign(TEXT))
     assert all(t.params["new_axis"] == "off" for t in tasks)
     assert [t.key for t in tasks] == before

@@ -16,7 +16,7 @@ from numpy.testing import assert_allclose
 
 from pipeline import cli
 from pipeline.figures import make as figures
-from pipeline.campaign.validation import load_campaign
+from pipeline.campaign import load_campaign
 from pipeline.figures.style import DOUBLE, MIN_FONT_PT, SINGLE, style
 from pipeline.figures.make import locate_extrema, make_figure, seed_mean, zero_crossings
 

@@ -136,7 +136,7 @@ def test_figure_refuses_a_cube_without_seeds():
 # ------------------------------------------------------------------------------ campaign keys
 
 def test_polydisperse_lattice_seeds_are_separate_tasks():
-    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign import parse_campaign
     from pipeline.campaign.expand import expand
     text = ("scene: linear\nname: k\ngrid:\n  polydispersity: [0.0, 0.2]\nparams:\n"
             "  lattice: bcc\n  N: 54\nseeds: 3\n")

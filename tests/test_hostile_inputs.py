@@ -180,7 +180,7 @@ def test_a_bomb_and_a_huge_grid_stay_within_budget_in_a_fresh_process(tmp_path):
 
 
 def test_a_list_longer_than_the_task_limit_is_refused_before_its_values_are_checked():
-    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign import parse_campaign
     from pipeline.errors import CampaignError
     from pipeline.campaign.limits import Limits
     text = HEAD + "grid:\n  E: [" + ", ".join(["strong"] * 1001) + "]\n"  # invalid values
@@ -194,7 +194,7 @@ def test_limits_can_be_raised_for_one_run(tmp_path, monkeypatch, capsys):
                   "  ell: {start: 0.5, stop: 1.5, num: 1000}\n")
     assert cli.main(["status", str(path)]) == 2  # 200,000 tasks
     assert "--max-tasks" in capsys.readouterr().err
-    from pipeline.campaign.validation import load_campaign
+    from pipeline.campaign import load_campaign
     from pipeline.campaign.limits import Limits
     assert load_campaign(path, limits=Limits(tasks=200_000)).size == 200_000
     monkeypatch.setenv("ELECTROSTRICTION_MAX_TASKS", "2e5")
@@ -215,7 +215,7 @@ def test_memory_limit_and_estimate(tmp_path):
         assert task_memory(scene, n) < 3 * peak + 0.5e9  # and is not absurdly pessimistic
     path = _write(tmp_path, "scene: convergence\nname: h\nparams:\n  lattice: random\n"
                             "  N: 10000\n")
-    from pipeline.campaign.validation import load_campaign
+    from pipeline.campaign import load_campaign
     from pipeline.errors import CampaignError
     from pipeline.campaign.limits import Limits
     with pytest.raises(CampaignError, match=r"10,000 particles in one convergence task need "
@@ -225,14 +225,14 @@ def test_memory_limit_and_estimate(tmp_path):
 
 
 def test_dt_auto_is_accepted_and_not_step_checked():
-    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign import parse_campaign
     c = parse_campaign("scene: strain\nname: d\nparams:\n  n_cells: 3\n  method: md\n"
                        "  dt: auto\n")
     assert c.fixed["dt"] == "auto"
 
 
 def test_budget_parameters_stay_out_of_keys_at_their_defaults():
-    from pipeline.campaign.validation import PARAMS, parse_campaign
+    from pipeline.campaign import PARAMS, parse_campaign
     from pipeline.campaign.expand import expand
     assert PARAMS["max_force_evals"].default == 1_000_000
     assert PARAMS["max_task_seconds"].default == 3600.0 and PARAMS["max_task_seconds"].units == "s"

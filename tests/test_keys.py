@@ -19,7 +19,7 @@ def test_key_is_sha256_of_the_documented_canonical_json():
 
 
 def test_golden_hash_of_a_full_default_task():
-    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign import parse_campaign
     from pipeline.campaign.expand import expand
     (task,) = expand(parse_campaign("scene: energy\nname: g\n"))
     # pinned: changing any default, the key recipe or a version tag changes this on purpose

@@ -87,7 +87,7 @@ def test_explicit_zero_is_the_monodisperse_model(kind, kw):
 
 
 def test_campaign_key_unchanged_at_the_default():
-    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign import parse_campaign
     from pipeline.campaign.expand import expand
     base = "scene: strain\nname: k\nparams:\n  lattice: random\n  N: 64\n"
     (plain,) = expand(parse_campaign(base))
@@ -103,7 +103,7 @@ def test_polydispersity_out_of_range_is_refused(bad):
 
 
 def test_campaign_refuses_polydispersity_above_half():
-    from pipeline.campaign.validation import parse_campaign
+    from pipeline.campaign import parse_campaign
     from pipeline.errors import CampaignError
     with pytest.raises(CampaignError, match="polydispersity"):
         parse_campaign("scene: strain\nname: k\nparams:\n  polydispersity: 0.6\n")
@@ -580,7 +580,7 @@ def test_linear_strain_error_estimate_covers_the_ewald_error_of_unequal_moments(
 
 def test_energy_scene_uses_per_particle_moments():
     from pipeline.scenes import registry as scenes
-    from pipeline.campaign.validation import defaults
+    from pipeline.campaign import defaults
     from pipeline.campaign.expand import resolve_size
     p = resolve_size({**defaults("energy"), "lattice": "random", "N": 64, "polydispersity": 0.4,
                       "seed": 3})

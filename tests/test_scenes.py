@@ -12,7 +12,7 @@ from numpy.testing import assert_allclose
 
 from kernel.constants import BOUNDARIES
 from pipeline.scenes import registry as scenes
-from pipeline.campaign.validation import defaults
+from pipeline.campaign import defaults
 from pipeline.campaign.expand import resolve_size
 
 

@@ -2,7 +2,8 @@
 seed (kernel.lattice draws random numbers only for random structures and displacements; md's
 thermostat draws its own), so its seed counts as 0 in the key (seed 0's key, unchanged)."""
 from kernel import forcefield as ff, lattice, solvers
-from pipeline.campaign.validation import defaults, key_params, seed_free
+from pipeline.campaign import defaults
+from pipeline.campaign.keys import key_params, seed_free
 from pipeline.campaign.expand import resolve_size
 from pipeline.campaign.keys import task_key
 

@@ -10,7 +10,7 @@ import pytest
 import xarray as xr
 
 from pipeline.store import safe_io
-from pipeline.campaign.validation import parse_campaign
+from pipeline.campaign import parse_campaign
 from pipeline.errors import StoreCorrupted, StoreError
 from pipeline.campaign.expand import expand
 from pipeline.store.store import Store, record_checksum, results_dir

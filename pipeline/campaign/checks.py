@@ -11,19 +11,20 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from kernel.constants import CLOSE_PACKING, GAMMA, RANDOM_ETA_MAX
+from kernel.sizes import cells_per_edge, particles
 
 from pipeline.campaign.limits import Limits, task_memory
-from pipeline.campaign.validators import _fail, _Invalid
+from pipeline.campaign.validators import _describe, _fail, _Invalid
+from pipeline.scenes import SCENES
 
 if TYPE_CHECKING:
-    from pipeline.campaign.validation import Campaign
+    from pipeline.campaign.document import Campaign
 
 # Largest volume fraction each structure can hold (the kernel's close packing and random limit).
 ETA_MAX = {**CLOSE_PACKING, "random": RANDOM_ETA_MAX}
 ETA_MAX_TEXT = {"sc": "pi/6 = 0.5236", "bcc": "sqrt(3) pi/8 = 0.6802",
                 "fcc": "pi/(3 sqrt 2) = 0.7405", "random": "0.3 (random insertion)"}
 
-SPRING_SCENES = ("strain", "trajectory")
 MIN_CELLS_SPRINGS = 3   # kernel.springs: every bond needs a unique minimum image
 MIN_N_RANDOM_SPRINGS = 32  # 14 nearest neighbours each, with room to spare
 
@@ -31,13 +32,13 @@ _TASKS_WHY = ("each task is expanded and hashed before anything runs and stored 
               "record; at a second per task that is more than a day on 2 cores")
 
 
-def _too_many(n: int, limits: Limits, what: str) -> _Invalid:
+def too_many(n: int, limits: Limits, what: str) -> _Invalid:
     return _Invalid(f"{what} {n:,} values, more than the {limits.tasks:,} tasks a campaign may "
                     f"have ({_TASKS_WHY}); {limits.how_to_raise('tasks')}")
 
 
 
-def _check_task_count(source: str, axes: dict, limits: Limits) -> None:
+def check_task_count(source: str, axes: dict, limits: Limits) -> None:
     """Refuse a grid whose product of axis lengths exceeds the task limit (before the next
     axis is even built)."""
     lengths = [len(v) for v in axes.values()]
@@ -59,18 +60,6 @@ def _combinations(c: Campaign, names):
         yield point, loc
 
 
-def particles_of(kind: str, n, n_cells) -> int:
-    """Particles of one task: gamma n_cells^3 on a lattice (n_cells from N when null), N for
-    random (the arithmetic of pipeline.campaign.expand.resolve_size, safe for any integer)."""
-    if kind not in GAMMA:
-        return int(n)
-    if n_cells is None:
-        if n > 10**18:  # beyond any limit; (N/gamma)^(1/3) would overflow a float
-            return int(n)
-        n_cells = max(1, round((n / GAMMA[kind]) ** (1 / 3)))
-    return GAMMA[kind] * int(n_cells) ** 3
-
-
 def _count(n: int) -> str:
     """An integer for a message: with thousands separators, or its order of magnitude when it
     has more than 40 digits (a message never repeats a whole input)."""
@@ -80,10 +69,10 @@ def _count(n: int) -> str:
 
 def _check_particles(c: Campaign, limits: Limits) -> None:
     """Refuse tasks with more particles than the limit, or an estimated memory above it."""
-    if c.scene == "theory":  # closed forms: no particles
+    if not SCENES[c.scene].particles:  # closed forms: no particles
         return
     for point, loc in _combinations(c, ("lattice", "N", "n_cells")):
-        n = particles_of(point["lattice"], point["N"], point["n_cells"])
+        n = particles(point["lattice"], point["N"], point["n_cells"])
         where = loc["n_cells"] if point["n_cells"] is not None else loc["N"]
         if n > limits.particles:
             _fail(c.source, where, f"{_count(n)} particles in one task ({point['lattice']}), more than "
@@ -105,7 +94,7 @@ paper's 1100 (380 ns + 38 ns at 380 ps); more is hours per cycle even for N = 10
 
 
 def _check_md_steps(c: Campaign) -> None:
-    if c.scene not in SPRING_SCENES:
+    if not SCENES[c.scene].springs:
         return
     for p, loc in _combinations(c, ("method", "dt", "t_equil", "t_gather")):
         if p["method"] != "md" or p["dt"] == "auto":
@@ -201,12 +190,12 @@ def displacement_blocked_fraction(kind: str, *, eta: float, sigma: float, ell: f
 
 def _check_cells(c: Campaign) -> None:
     """Spring scenes need n_cells >= 3 on lattices (kernel.springs refuses smaller boxes)."""
-    if c.scene not in SPRING_SCENES:
+    if not SCENES[c.scene].springs:
         return
     for point, loc in _combinations(c, ("lattice", "N", "n_cells")):
         kind, n, cells = point["lattice"], point["N"], point["n_cells"]
         if kind in GAMMA:
-            resolved = cells if cells is not None else max(1, round((n / GAMMA[kind]) ** (1 / 3)))
+            resolved = cells_per_edge(kind, n, cells)
             if resolved < MIN_CELLS_SPRINGS:
                 where = loc["n_cells"] if cells is not None else loc["N"]
                 _fail(c.source, where, f"the {c.scene} scene needs at least "
@@ -262,3 +251,32 @@ def _check_contradictions(c: Campaign) -> None:
                   f"ell = {p['ell']:g} makes {kind} neighbours overlap at eta = "
                   f"{p['eta']:g} (nearest-neighbour distance {d_nn / p['sigma']:.3g} sigma "
                   "< 1 sigma)")
+
+
+def _check_scene(c: Campaign) -> None:
+    """The scene's own refusals (``Scene.check``) over every grid combination it names."""
+    scene = SCENES[c.scene]
+    if scene.check is None:
+        return
+    for point, loc in _combinations(c, scene.check_params):
+        refused = scene.check(point)
+        if refused is not None:
+            name, reason = refused
+            _fail(c.source, loc[name], reason)
+
+
+def check_campaign(c: Campaign, limits: Limits) -> None:
+    """Every check of a whole campaign: the particles and memory per task, contradictions, the
+    cells a spring network needs, the md steps per cycle, and the scene's own refusals."""
+    _check_particles(c, limits)
+    try:
+        _check_contradictions(c)
+        _check_cells(c)
+        _check_md_steps(c)
+        _check_scene(c)
+    except (OverflowError, ZeroDivisionError) as exc:
+        # a safety net: the bounds of the parameter table keep the geometry finite; name the
+        # values if not
+        _fail(c.source, "params", f"values out of any usable range ({exc}): "
+                                  + ", ".join(f"{k} = {_describe(c.fixed.get(k))}"
+                                              for k in ("eta", "sigma", "ell", "delta")))

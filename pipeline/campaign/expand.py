@@ -3,7 +3,7 @@
 Each task carries the FULL parameter set (defaults included) with the system size resolved
 (lattices: ``n_cells = round((N/gamma)^(1/3))`` unless given, then ``N = gamma n_cells^3``;
 random: ``N`` as given and ``n_cells = None``), and its key (:func:`pipeline.campaign.keys.task_key` of
-:func:`pipeline.campaign.validation.key_params`), so that two campaigns asking for the same physical task
+:func:`pipeline.campaign.keys.key_params`), so that two campaigns asking for the same physical task
 share one record.
 """
 from __future__ import annotations
@@ -12,9 +12,10 @@ import itertools
 from dataclasses import dataclass
 
 from kernel.constants import GAMMA
+from kernel.sizes import cells_per_edge
 
-from pipeline.campaign.validation import Campaign, key_params
-from pipeline.campaign.keys import task_key
+from pipeline.campaign.document import Campaign
+from pipeline.campaign.keys import key_params, task_key
 
 
 @dataclass(frozen=True)
@@ -36,12 +37,9 @@ def resolve_size(params: dict) -> dict:
     p = dict(params)
     kind = p["lattice"]
     if kind in GAMMA:
-        gamma = GAMMA[kind]
-        n = p.get("n_cells")
-        if n is None:
-            n = max(1, int(round((p["N"] / gamma) ** (1 / 3))))
-        p["n_cells"] = int(n)
-        p["N"] = int(gamma * n**3)
+        n = cells_per_edge(kind, p["N"], p.get("n_cells"))
+        p["n_cells"] = n
+        p["N"] = int(GAMMA[kind] * n**3)
     else:
         p["n_cells"] = None
         p["N"] = int(p["N"])

@@ -21,6 +21,10 @@ from numbers import Integral, Real
 
 import numpy as np
 
+from kernel.constants import GAMMA
+
+from pipeline.campaign.params import PARAMS
+
 SCHEMA_VERSION = "electrostriction-task-1"
 PHYSICS_VERSION = "physics-1"
 
@@ -72,3 +76,23 @@ def canonical_json(scene: str, params: dict) -> str:
 def task_key(scene: str, params: dict) -> str:
     """64-hex-digit SHA-256 key of a task (scene + full parameter set)."""
     return hashlib.sha256(canonical_json(scene, params).encode("ascii")).hexdigest()
+
+
+def seed_free(params: dict) -> bool:
+    """Whether the task's result cannot depend on its seed: a perfect lattice of equal spheres
+    (the seed draws random structures, displacements and polydisperse radii) outside md (whose
+    thermostat draws from it)."""
+    return (params.get("lattice") in GAMMA and params.get("delta", 0.0) == 0.0
+            and params.get("polydispersity", 0.0) == 0.0 and params.get("method") != "md")
+
+
+def key_params(params: dict) -> dict:
+    """The parameters that enter a task's key: ``params`` without those that are at their
+    default and marked ``keyed_at_default=False``; the seed of a ``seed_free`` task counts as
+    0, so the replicas of a perfect lattice on a seed axis are one task (seed 0's key, as
+    before)."""
+    out = {n: v for n, v in params.items()
+           if not (n in PARAMS and not PARAMS[n].keyed_at_default and v == PARAMS[n].default)}
+    if "seed" in out and seed_free(params):
+        out["seed"] = PARAMS["seed"].default
+    return out

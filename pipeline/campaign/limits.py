@@ -55,10 +55,6 @@ FLAGS = {"tasks": "--max-tasks", "particles": "--max-particles", "memory_gb": "-
 PROCESS_BYTES = 0.3e9
 """Resident memory of a worker process before its task (Python, NumPy, Numba code) [bytes]."""
 
-# (bytes per particle^2, bytes per particle) of each scene: the upper envelope of the table above
-_MEMORY_MODEL = {"energy": (0.0, 4.0e3), "convergence": (48.0, 1.0e5),
-                 "strain": (0.0, 3.5e4), "trajectory": (0.0, 3.5e4), "theory": (0.0, 0.0),
-                 "linear": (0.0, 1.0e4)}
 
 
 @dataclass(frozen=True)
@@ -102,6 +98,10 @@ def _parse(name, value, where):
 def task_memory(scene: str, n_particles: int) -> float:
     """Estimated peak memory [bytes] of one task of ``scene`` with ``n_particles`` particles
     (module docstring: measured upper envelope, plus :data:`PROCESS_BYTES`)."""
-    quadratic, linear = _MEMORY_MODEL.get(scene, (48.0, 1.0e5))
+    from pipeline.scenes import SCENES
+    from pipeline.scenes.registry import DEFAULT_MEMORY
+    # (bytes per particle^2, bytes per particle): each scene states the upper envelope of the
+    # table above in its registration
+    quadratic, linear = SCENES[scene].memory if scene in SCENES else DEFAULT_MEMORY
     n = float(n_particles)
     return PROCESS_BYTES + quadratic * n * n + linear * n

@@ -49,7 +49,7 @@ from pathlib import Path
 from pipeline.errors import ExecutionError
 from pipeline.store import provenance
 from pipeline.store.provenance import utc_now, worker_provenance
-from pipeline.scenes.registry import SCENES
+from pipeline.scenes import SCENES
 
 log = logging.getLogger(__name__)
 

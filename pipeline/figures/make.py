@@ -284,7 +284,7 @@ def clean_name(name):
 
 def _missing(name, results_dir: Path) -> StoreMissing:
     known = name in FIGURES or figure_function(name) is not fig_generic
-    from pipeline.campaign.validation import project_root
+    from pipeline.campaign.files import project_root
     root = project_root()
     has_campaign = root is not None and (root / "campaigns" / f"{name}.yaml").is_file()
     if known or has_campaign:

@@ -293,10 +293,10 @@ def fig_finite_size_disorder(ds):
 
 def _size(ds, lat):
     """Particles of ``lat`` in the cube (gamma round((N/gamma)^(1/3))^3 on lattices)."""
-    from pipeline.campaign.checks import particles_of
+    from kernel.sizes import particles
     n = param(ds, "N")
     cells = param(ds, "n_cells")
     try:
-        return particles_of(lat, int(n), None if cells in (None, "null") else int(cells))
+        return particles(lat, int(n), None if cells in (None, "null") else int(cells))
     except (TypeError, ValueError):
         return None

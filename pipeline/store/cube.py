@@ -26,10 +26,10 @@ from kernel.constants import TASK_STATUSES
 
 from pipeline import __version__
 from pipeline.campaign import keys as _keys
-from pipeline.campaign.validation import PARAMS
+from pipeline.campaign import PARAMS
 from pipeline.store import provenance
 from pipeline.store.provenance import code_revision, package_versions, utc_now
-from pipeline.store.store import variable_attrs
+from pipeline.store.variables import variable_attrs
 
 CONVENTIONS = "CF-1.8"
 
