@@ -5,7 +5,7 @@ Run from the worktree root:
 
 Each size runs in a fresh child process (so its peak resident memory, VmHWM, is that task's):
 the child loads the Numba caches with a tiny task, reads its resident memory, then runs K seeds
-of the task exactly as a campaign worker does (``pipeline.execute.run.run_task`` with the campaign
+of the task exactly as a campaign worker does (``pipeline.execute.run_task`` with the campaign
 defaults and the paper's parameters) and prints the wall time of each seed and the peak
 resident memory above the warmed-up process. The campaign estimate is the sum over sizes of
 (mean seconds per task x seeds) / workers. Timings on a shared machine are only comparable
@@ -20,7 +20,7 @@ import sys
 CHILD = r"""
 import json, sys, time
 from pipeline.campaign.validation import defaults
-from pipeline.execute.run import run_task
+from pipeline.execute import run_task
 
 def vm(field):
     for line in open("/proc/self/status"):

@@ -15,7 +15,7 @@ keys, or a :class:`pipeline.campaign.validation.Campaign`. Results go to ``resul
 In a script (not a notebook) call these under ``if __name__ == "__main__":``: the local dask
 workers are spawned processes that import the main script again (refused with one message
 otherwise). Messages go through the ``logging`` module (logger ``pipeline``):
-``pipeline.execute.run.configure_logging("INFO")`` shows them; the progress bar is tqdm's.
+``pipeline.execute.configure_logging("INFO")`` shows them; the progress bar is tqdm's.
 
 The runner is ``expand -> drop done -> dask map -> write atomically -> assemble``
 (STYLE.md point 10): a task is done when its record exists, verifies (key and checksum) and is
@@ -40,7 +40,7 @@ from .errors import CampaignInterrupted, ExecutionError, StoreError, TaskFailed
 from pipeline.campaign.expand import Task, expand
 from pipeline.store.provenance import code_revision, package_versions, utc_now
 from pipeline.scenes import SCENES
-from pipeline.store.store import Store
+from pipeline.store import Store
 
 log = logging.getLogger(__name__)
 
@@ -100,9 +100,9 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
     tasks; CampaignInterrupted (a KeyboardInterrupt) after Ctrl-C. Every finished task is
     stored whatever happens, and a rerun computes only the rest.
     """
-    from pipeline.execute.run import in_worker_bootstrap, run_tasks
+    from pipeline.execute import in_worker_bootstrap, run_tasks
     if in_worker_bootstrap():
-        from pipeline.execute.run import GUARD_ADVICE
+        from pipeline.execute import GUARD_ADVICE
         # a spawned worker importing an unguarded script: one line, no second campaign
         raise SystemExit(f"pipeline: not starting a campaign inside a dask worker; "
                          f"{GUARD_ADVICE}")
@@ -183,7 +183,7 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
 
 
 def status(campaign, *, results: str | os.PathLike | None = None) -> dict:
-    """Counts of the campaign's unique tasks by record state (pipeline.store.store.RECORD_STATES:
+    """Counts of the campaign's unique tasks by record state (pipeline.store.RECORD_STATES:
     done, failed, missing, corrupt, unverified), total, and stale (done or failed records
     computed by other kernel code than the current one). Answers from the record index: one
     ``stat`` per task while the index describes the records."""

@@ -247,7 +247,7 @@ def main(argv=None) -> int:
 
 
 def _results_root(results) -> str:
-    from pipeline.store.store import results_dir
+    from pipeline.store import results_dir
     return str(results_dir(results))
 
 
@@ -314,7 +314,7 @@ def _dispatch(args, results) -> int:
                                 force=args.force, results=results, progress=not args.quiet)
         status = [str(s) for s in cube["status"].values.ravel().tolist()]
         n_failed = status.count("failed") + status.count("missing")
-        from pipeline.store.store import Store
+        from pipeline.store import Store
         print(f"{cube.attrs['campaign']}: {len(status)} tasks, "
               f"{len(status) - n_failed} with results, {n_failed} failed/missing -> "
               f"{Store(results).cube_path(cube.attrs['campaign'])}")
@@ -359,7 +359,7 @@ def _load_cube(api, name, results):
     except (FileNotFoundError, CampaignError):
         raise
     except Exception as exc:  # noqa: BLE001 - netCDF/HDF5/xarray raise many types for a bad file
-        from pipeline.store.store import Store
+        from pipeline.store import Store
         raise CubeUnreadable(Store(results).cube_path(_cube_name(name)),
                              f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}") from exc
 
@@ -371,7 +371,7 @@ def _cube_name(name: str) -> str:
 
 def _figure(name, results) -> int:
     from pipeline.figures import make as figures
-    from pipeline.store.store import Store
+    from pipeline.store import Store
     root = Store(results).root
     if figures.clean_name(name) != "all":
         for path in figures.make_figure(name, root):

@@ -14,7 +14,7 @@ import xarray as xr
 from pipeline import api
 from pipeline.campaign import PARAMS
 from pipeline.errors import CampaignError, StoreError
-from pipeline.store.store import VARIABLES, Store
+from pipeline.store import VARIABLES, Store
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@
 - The onset field it stores is that of kernel.onset for the same composite: the case that
   tests/test_onset.py brackets against the quasi-static solver (BCC, tin-foil, ell = 1: a fold,
   converged 0.5 % below and clamped 0.5 % above), so the scene passes the material through.
-- Every stored variable has its own entry in pipeline.store.store.VARIABLES (units and long_name).
+- Every stored variable has its own entry in pipeline.store.VARIABLES (units and long_name).
 - The validator refuses what the scene cannot compute, naming the file and the key.
 """
 import numpy as np
@@ -15,7 +15,7 @@ from numpy.testing import assert_allclose
 
 from kernel import forcefield as ff, lattice, onset
 from pipeline import api
-from pipeline.store import store
+from pipeline import store
 from pipeline.campaign import PARAMS, load_campaign
 from pipeline.errors import CampaignError
 

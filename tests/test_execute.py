@@ -23,9 +23,9 @@ import xarray as xr
 
 from pipeline import api
 from pipeline.campaign import load_campaign
-from pipeline.execute.run import run_task
+from pipeline.execute import run_task
 from pipeline.campaign.expand import expand
-from pipeline.store.store import Store
+from pipeline.store import Store
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -378,7 +378,7 @@ def test_local_cluster_refuses_clients_without_its_credentials():
     import ssl
     from distributed.comm import CommClosedError, connect
     from distributed.security import Security
-    from pipeline.execute.run import start_local_cluster
+    from pipeline.execute import start_local_cluster
 
     async def knock(address, ctx):
         comm = await connect(address, timeout="5s", ssl_context=ctx)
@@ -436,18 +436,18 @@ def test_a_task_that_runs_out_of_memory_leaves_one_complete_failed_record(result
 
 def test_configure_logging_levels(capsys):
     import logging as lg
-    from pipeline.execute.run import configure_logging
+    from pipeline.execute import configure_logging
     logger = lg.getLogger("pipeline")
     saved = (logger.level, logger.propagate, list(logger.handlers))
     try:
         configure_logging("WARNING")
-        lg.getLogger("pipeline.execute.run").info("hidden")
+        lg.getLogger("pipeline.execute").info("hidden")
         lg.getLogger("pipeline.api").warning("shown")
         configure_logging("debug")
-        lg.getLogger("pipeline.store.store").debug("detail")
+        lg.getLogger("pipeline.store").debug("detail")
         err = capsys.readouterr().err
         assert "hidden" not in err and "shown\n" in err
-        assert "DEBUG pipeline.store.store: detail" in err
+        assert "DEBUG pipeline.store: detail" in err
         assert sum(getattr(h, "_pipeline_handler", False) for h in logger.handlers) == 1
         with pytest.raises(ValueError, match="unknown log level 'loud'"):
             configure_logging("loud")

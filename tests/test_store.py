@@ -13,7 +13,7 @@ from pipeline.store import safe_io
 from pipeline.campaign import parse_campaign
 from pipeline.errors import StoreCorrupted, StoreError
 from pipeline.campaign.expand import expand
-from pipeline.store.store import Store, record_checksum, results_dir
+from pipeline.store import Store, record_checksum, results_dir
 
 TEXT = """\
 scene: energy

@@ -21,7 +21,7 @@ from kernel.constants import E_CHARGE, EPS0
 
 from pipeline.figures.tools import locate_extrema, param, replicas, seed_mean, zero_crossings
 from pipeline.store.safe_io import atomic_write_text
-from pipeline.store.store import results_dir
+from pipeline.store import results_dir
 
 LATTICE_ORDER = ("sc", "bcc", "fcc", "random")
 PAPER_SIGN = {"sc": "-", "bcc": "+", "fcc": "+", "random": "-"}

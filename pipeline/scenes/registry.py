@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
-from pipeline.store.variables import add_variables
+from pipeline.store.variables import add_variables, remove_variables
 
 __all__ = ["Scene", "SCENES", "register", "unregister", "DEFAULT_MEMORY"]
 
@@ -71,6 +71,8 @@ class Scene:
 SCENES: dict[str, Scene] = {}
 """Registered scenes by name, in registration order."""
 
+_ADDED_VARIABLES: dict[str, tuple] = {}   # the variables each scene added to the shared table
+
 
 def register(name: str, *, outputs: tuple, params: tuple = (), tiny: Callable | None = None,
              springs: bool = False, particles: bool = True, memory: tuple = DEFAULT_MEMORY,
@@ -81,7 +83,7 @@ def register(name: str, *, outputs: tuple, params: tuple = (), tiny: Callable | 
     def deco(fn):
         if name in SCENES:
             raise ValueError(f"scene {name!r} is registered twice")
-        add_variables(variables or {})
+        _ADDED_VARIABLES[name] = add_variables(variables or {})
         SCENES[name] = Scene(name=name, run=fn, outputs=tuple(outputs), params=tuple(params),
                              tiny=tiny, springs=springs, particles=particles,
                              memory=tuple(memory), check=check,
@@ -92,5 +94,6 @@ def register(name: str, *, outputs: tuple, params: tuple = (), tiny: Callable | 
 
 
 def unregister(name: str) -> None:
-    """Remove a scene (tests that register one of their own)."""
+    """Remove a scene and the variables it added (tests that register one of their own)."""
     SCENES.pop(name, None)
+    remove_variables(_ADDED_VARIABLES.pop(name, ()))

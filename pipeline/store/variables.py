@@ -106,15 +106,17 @@ def variable_attrs(name: str) -> dict:
                                                            "long_name": long_name}
 
 
-def add_variables(table: dict) -> None:
-    """Add ``{name: (units, long_name)}`` to :data:`VARIABLES`; a name already there with
-    another meaning is refused (one name, one quantity)."""
+def add_variables(table: dict) -> tuple:
+    """Add ``{name: (units, long_name)}`` to :data:`VARIABLES`; returns the names that were
+    new. A name already there with another meaning is refused (one name, one quantity)."""
     for name, entry in table.items():
         entry = tuple(entry)
         if name in VARIABLES and VARIABLES[name] != entry:
             raise ValueError(f"variable {name!r} is already defined as {VARIABLES[name]}; "
                              f"got {entry}: choose another name")
+    new = tuple(k for k in table if k not in VARIABLES)
     VARIABLES.update({k: tuple(v) for k, v in table.items()})
+    return new
 
 
 def remove_variables(names) -> None:
