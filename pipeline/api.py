@@ -29,18 +29,16 @@ from __future__ import annotations
 
 import logging
 import os
-import socket
 import time
 from collections.abc import Mapping
 
 import xarray as xr
 
-from pipeline.campaign import Campaign, load_campaign, parse_campaign, validate
-from .errors import CampaignInterrupted, ExecutionError, StoreError, TaskFailed
-from pipeline.campaign.expand import Task, expand
-from pipeline.store.provenance import code_revision, package_versions, utc_now
+from pipeline.campaign import Campaign, Task, expand, load_campaign, parse_campaign, validate
+from pipeline.errors import CampaignInterrupted, ExecutionError, StoreError, TaskFailed
 from pipeline.scenes import SCENES
 from pipeline.store import Store
+from pipeline.store.runlog import RunLog
 
 log = logging.getLogger(__name__)
 
@@ -74,11 +72,17 @@ def plan(campaign: Campaign, store: Store, *, force: bool = False, verify: bool 
     return tasks, todo, states, records
 
 
-def stale_keys(campaign: Campaign, store: Store) -> list[str]:
-    """Keys of the campaign's valid records computed by other kernel code (see
-    pipeline.store.provenance.kernel_hash); ``force=True`` recomputes them."""
-    keys = {t.key for t in expand(campaign)}
-    return sorted(k for k in keys if store.inspect(k)[1])
+def _warn_bad_records(campaign: Campaign, states: dict, records: dict) -> dict:
+    """Warn about the corrupt and unverified records a run recomputes; returns their counts."""
+    bad = {s: sum(v == s for v in states.values()) for s in ("corrupt", "unverified")}
+    if bad["corrupt"]:
+        reasons = sorted({records[k][2] for k, s in states.items() if s == "corrupt"})
+        log.warning("%s: %d corrupt record(s) are recomputed (%s)", campaign.name,
+                    bad["corrupt"], "; ".join(reasons[:3]))
+    if bad["unverified"]:
+        log.warning("%s: %d record(s) without a checksum (written by an older version) are "
+                    "recomputed", campaign.name, bad["unverified"])
+    return bad
 
 
 def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, client=None,
@@ -115,49 +119,18 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
     except KeyboardInterrupt:
         raise CampaignInterrupted(None, campaign.size, campaign.name) from None
     store.prepare([t.key for t in todo])
-    bad = {s: sum(v == s for v in states.values()) for s in ("corrupt", "unverified")}
-    if bad["corrupt"]:
-        reasons = sorted({records[k][2] for k, s in states.items() if s == "corrupt"})
-        log.warning("%s: %d corrupt record(s) are recomputed (%s)", campaign.name,
-                    bad["corrupt"], "; ".join(reasons[:3]))
-    if bad["unverified"]:
-        log.warning("%s: %d record(s) without a checksum (written by an older version) are "
-                    "recomputed", campaign.name, bad["unverified"])
+    bad = _warn_bad_records(campaign, states, records)
     t_start = time.perf_counter()
-    rev = code_revision()
-    run_id = f"{utc_now()}-{os.getpid()}"
-    address = scheduler or (getattr(client, "scheduler", None) and client.scheduler.address)
-    base = {"run_id": run_id, "campaign": campaign.name, "source": str(campaign.source),
-            "scene": campaign.scene, "host": socket.gethostname(), "pid": os.getpid(),
-            "code_revision": rev["revision"], "code_commit": rev["commit"],
-            "code_dirty": rev["dirty"], "electrostriction_version": rev["version"],
-            "workers": None if (scheduler or client) else workers,
-            "scheduler": address, "force": force}
-    store.append_run({**base, "event": "start", "time": utc_now(), "n_tasks": len(tasks),
-                      "n_unique": len(states), "n_todo": len(todo),
-                      "n_done_before": sum(s == "done" for s in states.values()),
-                      "n_corrupt_before": bad["corrupt"],
-                      "n_unverified_before": bad["unverified"],
-                      "package_versions": package_versions()})
-    computed, failed = [], []
+    runlog = RunLog(store, campaign, workers=workers, scheduler=scheduler, client=client,
+                    force=force)
+    runlog.start(n_tasks=len(tasks), states=states, n_todo=len(todo), bad=bad)
 
     def on_result(task, result):
         store.write_record(key=task.key, scene=task.scene, params=task.params, result=result)
         records.pop(task.key, None)  # read back (and verified) by the assembly
-        computed.append(task.key)
+        runlog.computed.append(task.key)
         if result.get("status") == "failed":
-            failed.append(task.key)
-
-    def stopped(event: str, **extra) -> int:
-        done = {k for k, s in states.items() if s == "done"} | set(computed)
-        n_stored = len(done - set(failed))
-        try:
-            store.append_run({**base, "event": event, "time": utc_now(), "computed": computed,
-                              "failed": failed, "n_computed": len(computed),
-                              "n_failed": len(failed), **extra})
-        except StoreError:
-            pass  # the error being raised says what is wrong with the store
-        return n_stored
+            runlog.failed.append(task.key)
 
     try:
         timings = run_tasks(todo, on_result=on_result, workers=workers, scheduler=scheduler,
@@ -167,14 +140,14 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
         cube.attrs["n_corrupt_recomputed"] = bad["corrupt"]
         path_cube = store.write_cube(campaign.name, cube)
     except KeyboardInterrupt:
-        raise CampaignInterrupted(stopped("interrupted"), len(states), campaign.name) from None
+        raise CampaignInterrupted(runlog.stopped("interrupted", states), len(states),
+                                  campaign.name) from None
     except (ExecutionError, StoreError) as exc:
-        stopped("error", error=str(exc))
+        runlog.stopped("error", states, error=str(exc))
         raise
-    store.append_run({**base, "event": "end", "time": utc_now(), "computed": computed,
-                      "failed": failed, "n_computed": len(computed), "n_failed": len(failed),
-                      "cube": str(path_cube), "wall_time": time.perf_counter() - t_start,
-                      **{f"time_{k}": v for k, v in timings.items()}})
+    runlog.end(cube=str(path_cube), wall_time=time.perf_counter() - t_start,
+               **{f"time_{k}": v for k, v in timings.items()})
+    failed, computed = runlog.failed, runlog.computed
     if strict and failed:
         ds = store.read_record(failed[0])
         raise TaskFailed(failed[0], f"{ds.attrs.get('message', '')} ({len(failed)} of "

@@ -15,10 +15,11 @@ from matplotlib.text import Text
 from numpy.testing import assert_allclose
 
 from pipeline import cli
-from pipeline.figures import make as figures
+from pipeline import figures
 from pipeline.campaign import load_campaign
 from pipeline.figures.style import DOUBLE, MIN_FONT_PT, SINGLE, style
-from pipeline.figures.make import locate_extrema, make_figure, seed_mean, zero_crossings
+from pipeline.figures.make import make_figure
+from pipeline.figures.tools import locate_extrema, seed_mean, zero_crossings
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DPI = 50  # small PNGs keep the suite fast; the layout is the same at any dpi

@@ -300,7 +300,7 @@ def _texts(fig):
 def test_figure_renders_from_a_real_cube(real_cubes, name):
     import re
 
-    from pipeline.figures import make as figures
+    from pipeline import figures
     from pipeline.figures.style import DOUBLE, MIN_FONT_PT, style
     results, cubes = real_cubes
     assert set(np.unique(cubes[name]["status"].values.astype(str))) == {"converged"}
@@ -326,7 +326,7 @@ def test_figure_renders_from_a_real_cube(real_cubes, name):
 
 
 def test_disorder_figure_says_when_the_finite_size_cube_is_missing(real_cubes, tmp_path):
-    from pipeline.figures import make as figures
+    from pipeline import figures
     from pipeline.figures.style import style
     results, _ = real_cubes
     import shutil

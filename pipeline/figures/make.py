@@ -13,7 +13,8 @@ cube (``strain_maxwell``, ``strain_pd``, ``psi``, ``E_c``, ``ell_max``/``ell_min
 variable is missing and the overlay is a cheap closed form of stored parameters (eqns 47, A3,
 A5), it is evaluated here and the figure says so.
 
-Modules: the paper's Figs. 6-11 in pipeline.figures.paper, Figs. 4-5 in pipeline.figures.md,
+Modules: the paper's Figs. 6-11 in pipeline.figures.paper_field, paper_disorder and
+paper_distortion, Figs. 4-5 in pipeline.figures.md,
 the convergence, stability and generic figures here; the shared helpers in
 pipeline.figures.tools. Figures are built on ``matplotlib.figure.Figure`` directly (no pyplot,
 no global backend switch), so this works without a screen and does not disturb a notebook.
@@ -23,20 +24,17 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
 import xarray as xr
-from matplotlib.figure import Figure
 
 from pipeline.errors import CubeUnreadable
-from pipeline.figures.style import (DOUBLE, SINGLE, boundary_notes, figure_legend, panel_title, style,
-                           styled, suptitle)
-from pipeline.figures.tools import (BAD_STATUS, LATTICE_STYLE, STATUS_COLOURS,  # noqa: F401
-                           combos, coord_values, first_var, lattice_style, locate_extrema,
-                           param, param_note, sci_y, seed_mean, short, zero_crossings)
+from pipeline.figures.style import style
 from pipeline.figures.clamping import fig_clamping
+from pipeline.figures.generic import fig_convergence, fig_generic, fig_stability
 from pipeline.figures.beyond import fig_design_map, fig_orthorhombic, fig_spring_laws
 from pipeline.figures.md import fig4, fig5
-from pipeline.figures.paper import fig6, fig7, fig8, fig9, fig10, fig11, fig_paper_scale
+from pipeline.figures.paper_disorder import fig8
+from pipeline.figures.paper_distortion import fig9, fig10, fig11
+from pipeline.figures.paper_field import fig6, fig7, fig_paper_scale
 from pipeline.figures.polydispersity import fig_polydispersity
 from pipeline.figures.random_composites import fig_finite_size, fig_finite_size_disorder
 from pipeline.store.safe_io import atomic_path
@@ -44,199 +42,6 @@ from pipeline.store.safe_io import atomic_path
 
 class StoreMissing(FileNotFoundError):
     """The cube a figure needs has not been computed yet (or the name is not a figure)."""
-
-
-@styled
-def fig_convergence(ds):
-    """Convergence campaign: error against run time, log-log.
-
-    Left: RMS force error [N] measured against the tight reference (``force_rms_error``, filled)
-    and the Wang-Holm estimate (``force_rms_error_est``, open) against the time per force
-    evaluation (``time_per_eval``, else ``wall_time``), along the ``accuracy`` axis (points
-    labelled with the target), one series per combination of the other axes. Middle: energy
-    error per particle [J] (``energy_error``). Right (only when the cube has ``strain``, i.e.
-    a solver-settings sweep): |strain - strain of the longest run| against ``wall_time``."""
-    tname = first_var(ds, ("time_per_eval", "wall_time"))
-    if tname is None:
-        raise ValueError("convergence figure needs `time_per_eval` or `wall_time`")
-    acc = "accuracy" if "accuracy" in ds.dims else None
-    has_strain = "strain" in ds
-    fig = Figure(figsize=(DOUBLE, 3.4), layout="constrained")
-    axes = fig.subplots(1, 3 if has_strain else 2)
-    others = [d for d in ds[tname].dims if d not in (acc, "seed")]
-    markers = "osd^v<>*pPX"
-    colours = [f"C{i}" for i in range(10)]
-    for ax, (meas, est, unit, what) in zip(
-            axes[:2], [("force_rms_error", "force_rms_error_est", "N", "RMS force error"),
-                       ("energy_error", None, "J", "energy error per particle")]):
-        if meas not in ds:
-            ax.text(0.5, 0.5, f"no `{meas}` stored", ha="center", va="center")
-            continue
-        for k, (sel, lab) in enumerate(combos(ds, others)):
-            c, mk = colours[k % 10], markers[k % len(markers)]
-            t = ds[tname].sel(sel)
-            t = t.mean("seed") if "seed" in t.dims else t
-            tv = np.ravel(t.values).astype(float)
-            for name, filled in ((meas, True), (est, False)):
-                if name is None or name not in ds:
-                    continue
-                e = ds[name].sel(sel)
-                e = e.mean("seed") if "seed" in e.dims else e
-                ev = np.abs(np.ravel(e.values).astype(float))
-                ok = (tv > 0) & (ev > 0) & np.isfinite(tv) & np.isfinite(ev)
-                ax.loglog(tv[ok], ev[ok], marker=mk, color=c, ls="-" if filled else ":",
-                          mfc=c if filled else "white",
-                          label=(lab or "measured") if filled else None)
-                if filled and acc and t.ndim == 1 and k == 0:
-                    for a, tt, ee in zip(np.ravel(ds[acc].values)[ok], tv[ok], ev[ok]):
-                        ax.annotate(f"{a:.0e}", (tt, ee), textcoords="offset points",
-                                    xytext=(4, 2), fontsize=7)
-        ax.set_xlabel(f"{'time per force evaluation' if tname == 'time_per_eval' else 'wall time'}"
-                      " [s]")
-        ax.set_ylabel(f"{what} [{unit}]")
-        panel_title(ax, list(axes).index(ax), f"{what} (labels: target accuracy)")
-    if has_strain:
-        ax = axes[2]
-        s, t = ds["strain"], ds["wall_time"] if "wall_time" in ds else ds[tname]
-        sv = np.ravel(s.values).astype(float)
-        tv = np.ravel(t.broadcast_like(s).values).astype(float)
-        ok = np.isfinite(sv) & np.isfinite(tv) & (tv > 0)
-        if ok.sum() >= 2:
-            ref = sv[ok][np.argmax(tv[ok])]
-            dev = np.abs(sv - ref)
-            dims = [d for d in s.dims if s.sizes[d] > 1 and d in s.coords]
-            labels = [", ".join(f"{d}={short(s[d].values[i])}" for d, i in zip(dims, ix))
-                      for ix in np.ndindex(*[s.sizes[d] for d in dims])] or [""]
-            pos = ok & (dev > 0)
-            ax.loglog(tv[pos], dev[pos], ls="none", marker="o", color="C0")
-            for lab, tt, dd, pp in zip(labels, tv, dev, pos):
-                if pp:
-                    ax.annotate(lab, (tt, dd), textcoords="offset points", xytext=(4, 2),
-                                fontsize=7)
-        ax.set_xlabel("wall time [s]")
-        ax.set_ylabel(r"|strain - strain$_{ref}$| [1]")
-        panel_title(ax, 2, "solver settings (reference: the longest run)")
-    figure_legend(fig, axes[:1], ncols=3, title="filled: measured, open: Wang-Holm estimate")
-    ref_acc = param(ds, "reference_accuracy")
-    suptitle(fig, "Convergence: error against run time"
-                 + (f" (reference accuracy {float(ref_acc):.0e})" if ref_acc else "")
-                 + f"\n{param_note(ds)}")
-    return fig
-
-
-@styled
-def fig_stability(ds):
-    """Stability campaign: a table of cases (one row per grid point) with their status
-    (cells coloured by status), strain and message. Needs ``status``; uses ``strain``,
-    ``message``."""
-    if "status" not in ds:
-        raise ValueError("stability figure needs `status`")
-    st = ds["status"]
-    dims = [d for d in st.dims]
-    rows = []
-    for ix in np.ndindex(*[st.sizes[d] for d in dims]) if dims else [()]:
-        sel = dict(zip(dims, ix))
-        case = ", ".join(f"{d}={short(ds[d].values[i])}" for d, i in sel.items()
-                         if d in ds.coords and ds.sizes[d] > 1)
-        status = str(st.isel(sel).values)
-        strain = (f"{100 * float(ds['strain'].isel(sel).values):.3g}"
-                  if "strain" in ds and ds["strain"].isel(sel).ndim == 0 else "")
-        msg = str(ds["message"].isel(sel).values) if "message" in ds else ""
-        if len(msg) > 55:
-            # converged: the start says how; otherwise the end says what went wrong.
-            msg = msg[:52] + "..." if status == "converged" else "..." + msg[-52:]
-        rows.append([case or "(single case)", status, strain, msg])
-    n = len(rows)
-    fig = Figure(figsize=(DOUBLE, 0.8 + 0.16 * (n + 1)), layout="constrained")
-    ax = fig.subplots()
-    ax.set_axis_off()
-    table = ax.table(cellText=rows, colLabels=["case", "status", "strain [%]", "message"],
-                     loc="upper center", cellLoc="left", colWidths=[0.32, 0.15, 0.1, 0.43])
-    table.auto_set_font_size(False)
-    table.set_fontsize(7)
-    for i, row in enumerate(rows, start=1):
-        table[i, 1].set_facecolor(STATUS_COLOURS.get(row[1], "white"))
-    counts = {}
-    for row in rows:
-        counts[row[1]] = counts.get(row[1], 0) + 1
-    suptitle(fig, "Stability campaign: outcome per case  ("
-             + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) + ")\n"
-             + param_note(ds))
-    return fig
-
-
-
-
-MAX_FACETS = 12
-"""Most panels the generic figure draws; beyond that it says which values it took."""
-
-
-@styled
-def fig_generic(ds):
-    """Fallback for campaigns without a paper figure: the first of strain / U_el / P_z against
-    the first numeric grid axis, one line per value of the next axis, and one panel per
-    combination of the remaining axes (at most MAX_FACETS; the title says when more were cut
-    and which value each remaining axis was shown at). Seeds are averaged (converged tasks)."""
-    var = first_var(ds, ("strain", "U_el", "P_z"))
-    if var is None:
-        raise ValueError("cube has none of strain, U_el, P_z to plot")
-    da = ds[var]
-    if "status" in ds and set(ds["status"].dims) <= set(da.dims):
-        da = da.where(ds["status"] == "converged")
-    grid = [d for d in da.dims if d not in ("seed", "atom", "xyz", "time", "cycle")]
-    numeric = [d for d in grid if d in ds.coords and np.issubdtype(ds[d].dtype, np.number)]
-    xdim = numeric[0] if numeric else None
-    rest = [d for d in grid if d != xdim]
-    line_dim = rest[0] if rest else None
-    facet_dims = rest[1:]
-    facets = list(combos(ds, facet_dims))
-    cut = len(facets) > MAX_FACETS
-    facets = facets[:MAX_FACETS]
-    ncol = min(3, len(facets))
-    nrow = -(-len(facets) // ncol)
-    fig = Figure(figsize=(SINGLE if ncol == 1 else DOUBLE, 0.8 + 2.2 * nrow),
-                 layout="constrained")
-    axes = fig.subplots(nrow, ncol, squeeze=False).ravel()
-    scale, unit = (100, "%") if var == "strain" else (1, ds[var].attrs.get("units", ""))
-    long_name = ds[var].attrs.get("long_name", var)
-    for k, (ax, (sel, label)) in enumerate(zip(axes, facets)):
-        sub = da.sel(sel) if sel else da
-        if xdim is None:
-            vals = scale * np.ravel(seed_mean(sub)[0].values).astype(float)
-            ax.bar(range(len(vals)), vals)
-            ax.set_xlabel("case")
-        else:
-            x = np.asarray(ds[xdim].values, float)
-            xs, xunit = (1e-6, "MV/m") if xdim == "E" else (1, ds[xdim].attrs.get("units", ""))
-            lines = coord_values(ds, line_dim) if line_dim else [None]
-            for v in lines:
-                line = sub.sel({line_dim: v}) if line_dim else sub
-                m, _ = seed_mean(line)
-                if line_dim == "lattice":
-                    st = {kk: w for kk, w in lattice_style(v).items() if kk != "markersize"}
-                else:
-                    st = {"label": f"{line_dim}={short(v)}" if line_dim else None,
-                          "marker": "o"}
-                ax.plot(x * xs, scale * np.ravel(np.asarray(m.values, float)), ms=3, **st)
-            ax.set_xlabel(f"{xdim} [{xunit}]" if xunit and xunit != "1" else xdim)
-            if line_dim and k == 0:
-                ax.legend(loc="best")
-        ax.set_ylabel(f"{var} [{unit}]" if unit and unit != "1" else var)
-        sci_y(ax)
-        panel_title(ax, k, label)
-    for ax in axes[len(facets):]:
-        ax.set_axis_off()
-    what = f"{var} ({long_name})" + (f" vs {xdim}" if xdim else "")
-    how = ((f", one line per {line_dim}" if line_dim else "")
-           + (f", one panel per {' x '.join(facet_dims)}" if facet_dims else "")
-           + (f" (first {MAX_FACETS} panels)" if cut else ""))
-    name = ds.attrs.get("campaign", ds.attrs.get("name", ""))
-    notes_b = boundary_notes(coord_values(ds, "boundary") if "boundary" in ds.dims
-                             else [param(ds, "boundary")])
-    suptitle(fig, f"{name}: {what}{how}" + ("; seed mean of converged tasks"
-                                             if "seed" in da.dims else "")
-             + f"\n{param_note(ds)}" + (f"\n{notes_b}" if notes_b else ""))
-    return fig
 
 
 FIGURES = {

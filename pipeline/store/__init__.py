@@ -11,9 +11,19 @@ log, and the variable table they share.
   follow a planted link;
 - :mod:`~pipeline.store.provenance`: code revision, kernel hash, versions, host, time.
 """
-from pipeline.store.records import RECORD_STATES, record_checksum
-from pipeline.store.store import ENV_RESULTS, Store, results_dir
-from pipeline.store.variables import VARIABLES, describe_variable, variable_attrs
+import importlib
 
-__all__ = ["Store", "results_dir", "ENV_RESULTS", "RECORD_STATES", "record_checksum",
-           "VARIABLES", "describe_variable", "variable_attrs"]
+_EXPORTS = {"Store": "store", "results_dir": "store", "ENV_RESULTS": "store",
+            "RECORD_STATES": "records", "record_checksum": "records",
+            "VARIABLES": "variables", "describe_variable": "variables",
+            "variable_attrs": "variables"}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    # loaded on first use: the scene registry reads pipeline.store.variables from the command
+    # line's parser, which must not load xarray
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'pipeline.store' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"pipeline.store.{_EXPORTS[name]}"), name)

@@ -4,7 +4,7 @@ The collector builds the full grid from the campaign and fills it from the recor
 point 13): a missing, failed or corrupt task is NaN plus its ``status`` and ``message``.
 
 - dims and dimension coordinates: the campaign's grid axes (units and long_name from
-  :data:`pipeline.campaign.validation.PARAMS`).
+  :data:`pipeline.campaign.params.PARAMS`).
 - every other parameter: a scalar coordinate with units and long_name when all tasks ran it
   with one value, so ``xr.concat`` / ``xr.open_mfdataset`` of two cubes of one scene line up
   without a preprocess step (cubes that differ in a fixed parameter concatenate along it);
@@ -99,17 +99,14 @@ def _fill_string_or_nan(kind: str, shape: tuple):
     return np.full(shape, "", dtype=object) if kind in "OUS" else np.full(shape, np.nan)
 
 
-def assemble(campaign, tasks, records: dict, *, scene_outputs=()) -> xr.Dataset:
-    """The cube of ``campaign`` from ``records`` (key -> (state, dataset or None, reason), as
-    :meth:`pipeline.store.store.Store.load_record` returns them)."""
-    dims, shape = campaign.dims, campaign.shape
-    datasets = {k: r[1] for k, r in records.items() if r[1] is not None and r[0] != "corrupt"}
-    # variables: those the scene declares plus any found in records; extra dims from records
+def _variables(datasets, scene_outputs):
+    """(dims, kind) of every data variable (those the scene declares plus any found in the
+    records), and the union of the records' extra coordinates with their attributes."""
     var_dims: dict[str, tuple] = {v: () for v in scene_outputs}
     var_kind: dict[str, str] = {v: "f" for v in scene_outputs}
     extra_coords: dict[str, list] = {}
     coord_attrs: dict[str, dict] = {}
-    for ds in datasets.values():
+    for ds in datasets:
         for v in ds.data_vars:
             var_dims[v] = tuple(ds[v].dims)
             var_kind[v] = ds[v].dtype.kind
@@ -123,59 +120,58 @@ def assemble(campaign, tasks, records: dict, *, scene_outputs=()) -> xr.Dataset:
             union[d] = first
         else:
             union[d] = np.unique(np.concatenate(arrays))
-    current = provenance.kernel_hash()
-    status = np.full(shape, "missing", dtype=object)
-    message = np.full(shape, "", dtype=object)
-    keys = np.full(shape, "", dtype=object)
-    hashes = np.full(shape, "", dtype=object)
+    return var_dims, var_kind, union, coord_attrs
+
+
+def _fill(tasks, records, shape, var_dims, var_kind, union):
+    """Per task: status, message, key, kernel hash and every variable's values (NaN or "" where
+    a task has none)."""
+    text = {name: np.full(shape, fill, dtype=object)
+            for name, fill in (("status", "missing"), ("message", ""), ("task_key", ""),
+                               ("kernel_hash", ""))}
     data = {v: _fill_string_or_nan(var_kind[v], shape + tuple(len(union[d]) for d in vd))
             for v, vd in var_dims.items()}
     for t in tasks:
-        keys[t.index] = t.key
+        text["task_key"][t.index] = t.key
         state, ds, reason = records[t.key]
         if state == "corrupt":
-            status[t.index] = "corrupt"
-            message[t.index] = f"corrupt record ({reason}): recomputed by the next run"
+            text["status"][t.index] = "corrupt"
+            text["message"][t.index] = f"corrupt record ({reason}): recomputed by the next run"
             continue
         if ds is None:
             continue
-        status[t.index] = ds.attrs.get("status", "failed")
-        message[t.index] = ds.attrs.get("message", "")
-        hashes[t.index] = ds.attrs.get("kernel_hash", "")
+        text["status"][t.index] = ds.attrs.get("status", "failed")
+        text["message"][t.index] = ds.attrs.get("message", "")
+        text["kernel_hash"][t.index] = ds.attrs.get("kernel_hash", "")
         for v, vd in var_dims.items():
             if v not in ds:
                 continue
-            da = ds[v]
-            if vd:
-                da = da.reindex({d: union[d] for d in vd})
+            da = ds[v].reindex({d: union[d] for d in vd}) if vd else ds[v]
             values = da.values
             data[v][t.index] = values.item() if values.ndim == 0 else values
-    cube = xr.Dataset()
-    _parameters(campaign, tasks, cube, dims, shape)
-    for d, values in union.items():
-        cube.coords[d] = xr.Variable((d,), values, coord_attrs.get(d) or variable_attrs(d))
-    for v, vd in var_dims.items():
-        attrs = variable_attrs(v)
-        if var_kind[v] not in "OUS":
-            attrs["ancillary_variables"] = "status_flag"
-        cube[v] = xr.Variable(dims + vd, data[v], attrs)
+    return text, data
+
+
+def _status_flag(status: np.ndarray, dims: tuple) -> xr.Variable:
+    """``status`` as CF flags (flag_values/flag_meanings)."""
     meanings = FLAG_MEANINGS + tuple(sorted(set(status.ravel().tolist()) - set(FLAG_MEANINGS)))
     flags = {s: i for i, s in enumerate(meanings)}
-    cube["status"] = xr.Variable(dims, status, {"long_name": _STRING["status"]})
-    cube["status_flag"] = xr.Variable(
-        dims, np.array([flags[s] for s in status.ravel().tolist()], dtype=np.int8).reshape(shape),
-        {"long_name": "task status flag", "standard_name": "status_flag",
-         "flag_values": np.arange(len(meanings), dtype=np.int8),
-         "flag_meanings": " ".join(meanings)})
-    cube["message"] = xr.Variable(dims, message, {"long_name": _STRING["message"]})
-    cube["task_key"] = xr.Variable(dims, keys, {"long_name": _STRING["task_key"]})
-    cube["kernel_hash"] = xr.Variable(dims, hashes, {"long_name": _STRING["kernel_hash"]})
+    values = np.array([flags[s] for s in status.ravel().tolist()], dtype=np.int8)
+    return xr.Variable(dims, values.reshape(status.shape),
+                       {"long_name": "task status flag", "standard_name": "status_flag",
+                        "flag_values": np.arange(len(meanings), dtype=np.int8),
+                        "flag_meanings": " ".join(meanings)})
+
+
+def _global_attrs(campaign, tasks, status, hashes) -> dict:
+    """CF global attributes and the campaign's provenance."""
+    current = provenance.kernel_hash()
     counts = {s: int(np.sum(status == s)) for s in set(status.ravel().tolist())}
     record_hashes = sorted({h for h in hashes.ravel().tolist() if h})
     n_stale = int(sum(1 for h in hashes.ravel().tolist() if h and h != current))
     rev = code_revision()
     created = utc_now()
-    cube.attrs.update({
+    return {
         "Conventions": CONVENTIONS,
         "title": campaign.description or campaign.name,
         "history": f"{created} cube assembled by electrostriction {__version__} from "
@@ -194,5 +190,28 @@ def assemble(campaign, tasks, records: dict, *, scene_outputs=()) -> xr.Dataset:
         "package_versions": json.dumps(package_versions(), sort_keys=True),
         "schema_version": _keys.SCHEMA_VERSION, "physics_version": _keys.PHYSICS_VERSION,
         "created": created,
-    })
+    }
+
+
+def assemble(campaign, tasks, records: dict, *, scene_outputs=()) -> xr.Dataset:
+    """The cube of ``campaign`` from ``records`` (key -> (state, dataset or None, reason), as
+    :meth:`pipeline.store.Store.load_record` returns them)."""
+    dims, shape = campaign.dims, campaign.shape
+    datasets = [r[1] for r in records.values() if r[1] is not None and r[0] != "corrupt"]
+    var_dims, var_kind, union, coord_attrs = _variables(datasets, scene_outputs)
+    text, data = _fill(tasks, records, shape, var_dims, var_kind, union)
+    cube = xr.Dataset()
+    _parameters(campaign, tasks, cube, dims, shape)
+    for d, values in union.items():
+        cube.coords[d] = xr.Variable((d,), values, coord_attrs.get(d) or variable_attrs(d))
+    for v, vd in var_dims.items():
+        attrs = variable_attrs(v)
+        if var_kind[v] not in "OUS":
+            attrs["ancillary_variables"] = "status_flag"
+        cube[v] = xr.Variable(dims + vd, data[v], attrs)
+    cube["status"] = xr.Variable(dims, text["status"], {"long_name": _STRING["status"]})
+    cube["status_flag"] = _status_flag(text["status"], dims)
+    for name in ("message", "task_key", "kernel_hash"):
+        cube[name] = xr.Variable(dims, text[name], {"long_name": _STRING[name]})
+    cube.attrs.update(_global_attrs(campaign, tasks, text["status"], text["kernel_hash"]))
     return cube
