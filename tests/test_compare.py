@@ -63,7 +63,7 @@ def test_comparison_never_writes_through_a_planted_link(tmp_path):
 def test_a_task_stored_once_per_seed_counts_once():
     # a perfect lattice is one task whatever the seed: 16 replicas of one value with error e
     # are one measurement (standard error e), not 16 (e / 4)
-    from pipeline.figures.tools import replicas
+    from pipeline.analysis.cubes import replicas
     keys = np.array(["a"] * 16)
     assert replicas(keys).sum() == 15 and not replicas(keys)[0]
     one = compare.status_stats(np.full(16, 2e-4), ["converged"] * 16, np.full(16, 1e-6), keys)

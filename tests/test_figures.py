@@ -19,7 +19,7 @@ from pipeline import figures
 from pipeline.campaign import load_campaign
 from pipeline.figures.style import DOUBLE, MIN_FONT_PT, SINGLE, style
 from pipeline.figures.make import make_figure
-from pipeline.figures.tools import locate_extrema, seed_mean, zero_crossings
+from pipeline.analysis.cubes import locate_extrema, seed_mean, zero_crossings
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DPI = 50  # small PNGs keep the suite fast; the layout is the same at any dpi

@@ -74,7 +74,7 @@ def test_excluded_statuses_are_left_out_and_counted():
     assert counts == {"contact": [1, 0, 0], "failed": [1, 0, 0], "missing": [0, 1, 0],
                       "not-converged": [0, 1, 0], "non-finite": [0, 0, 1]}
     assert "excluded: 1 contact, 1 failed, 1 missing, 1 not-converged, 1 non-finite" \
-        in fs._excluded_text(st.sel(boundary="tinfoil"))
+        in fs.excluded_text(st.sel(boundary="tinfoil"))
 
 
 def test_not_a_linear_cube_is_refused():

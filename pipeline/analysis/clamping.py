@@ -22,7 +22,8 @@ import math
 
 import numpy as np
 
-from pipeline.figures.tools import PAPER_DEFAULTS, param
+from pipeline.analysis.cubes import param
+from pipeline.campaign.params import PARAMS
 
 __all__ = ["first_contact_by_size", "contact_fraction", "wilson_interval", "critical_fields",
            "random_rp_reduced", "E_FC_RESOLUTION"]
@@ -136,8 +137,8 @@ def critical_fields(cube=None, **overrides) -> dict:
     def value(name):
         if name in overrides:
             return float(overrides[name])
-        return float(param(cube, name, PAPER_DEFAULTS[name])) if cube is not None \
-            else float(PAPER_DEFAULTS[name])
+        return float(param(cube, name, PARAMS[name].default)) if cube is not None \
+            else float(PARAMS[name].default)
 
     kw = {n: value(n) for n in ("eps_p", "eps_m", "Y")}
     rp = random_rp_reduced(value("eta"))

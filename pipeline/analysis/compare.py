@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from kernel.constants import E_CHARGE, EPS0
+from kernel.constants import E_CHARGE, EPS0, EQUILIBRIUM_STATUSES, LATTICES
 
-from pipeline.figures.tools import locate_extrema, param, replicas, seed_mean, zero_crossings
+from pipeline.analysis.cubes import locate_extrema, param, replicas, seed_mean, zero_crossings
 from pipeline.store.safe_io import atomic_write_text
 from pipeline.store import results_dir
 
-LATTICE_ORDER = ("sc", "bcc", "fcc", "random")
+LATTICE_ORDER = LATTICES
 PAPER_SIGN = {"sc": "-", "bcc": "+", "fcc": "+", "random": "-"}
 PAPER_EXTREMA = {"bcc": (0.7664, 1.6565), "fcc": (0.5637, 1.241)}
 PAPER_U1 = {"fcc": -3.16e-3, "bcc": -1.52e-2, "sc": -3.05e-2}
@@ -42,7 +42,7 @@ def _converged(cube, var="strain"):
     return cube[var].where(cube["status"] == "converged")
 
 
-EQUILIBRIA = ("converged", "contact")
+EQUILIBRIA = EQUILIBRIUM_STATUSES
 """The equilibrium statuses, each averaged on its own: contact-free and with pairs in contact."""
 
 

@@ -31,8 +31,8 @@ with weights 1 / s.e.^2 from the seeds; the parameter covariance (A^T W A)^-1, s
 chi^2/dof when that exceeds 1 (then the sign probability uses Student's t with dof degrees of
 freedom instead of the normal distribution).
 
-Usage: ``python -m pipeline.analysis.finite_size [--results DIR] [--n-min N]`` prints the tables of the
-stored ``finite-size`` and ``finite-size-disorder`` cubes.
+Usage: ``python -m pipeline.analysis.finite_size_report [--results DIR] [--n-min N]`` prints the
+tables of the stored ``finite-size`` and ``finite-size-disorder`` cubes.
 """
 from __future__ import annotations
 
@@ -43,13 +43,11 @@ import numpy as np
 import xarray as xr
 from scipy import stats as _stats
 
-from kernel.constants import EPS0
+from kernel.constants import DEFAULT_BOUNDARY, EPS0
 
-from pipeline.figures.tools import param, zero_crossings
-
-PARTS = {"total": "strain_coefficient", "frozen": "strain_coefficient_frozen",
-         "relaxation": "strain_coefficient_relaxation"}
-"""Part name -> cube variable [m^2/V^2]."""
+from pipeline.analysis.cubes import param, zero_crossings
+from pipeline.analysis.seeds import (PARTS, boundary_groups, excluded_text,  # noqa: F401
+                                     group_label, seed_statistics)  # (the analysis as fs.*)
 
 MODELS = {"1/N": (1.0,), "N^-2/3": (2.0 / 3.0,), "N^-1/3": (1.0 / 3.0,),
           "1/N + 1/N^2": (1.0, 2.0)}
@@ -66,90 +64,6 @@ AIC_EVIDENCE = 2.0
 (a difference below 2 is no evidence either way)."""
 
 
-# --- seed statistics -------------------------------------------------------------------------
-
-def seed_statistics(ds: xr.Dataset, parts=PARTS) -> xr.Dataset:
-    """Mean and standard error over ``seed`` of each part, converged seeds only.
-
-    Parameters
-    ----------
-    ds : a cube of the linear scene (variables of :data:`PARTS`, ``status``; optional
-        ``strain_coefficient_err``).
-
-    Returns
-    -------
-    Dataset with dim ``part`` plus every dim of the variables but ``seed``: ``mean``, ``sem``,
-    ``std`` [m^2/V^2], ``n_used`` (seeds in the mean), ``n_excluded`` (seeds left out),
-    ``excluded`` (counts by ``excluded_status``: each non-converged status present, and
-    ``non-finite`` for converged seeds without a finite value), ``task_err`` (mean per-task
-    error estimate of the total, when stored). A cube without a seed dim gives n_used 1 and a
-    NaN standard error.
-    """
-    missing = [v for v in parts.values() if v not in ds]
-    if missing or "status" not in ds:
-        raise ValueError(f"not a linear-scene cube: missing {', '.join(missing or ['status'])}")
-    status = ds["status"].astype(str)
-    converged = status == "converged"
-    out, excl = {}, []
-    for part, var in parts.items():
-        da = ds[var].astype(float)
-        ok = converged.broadcast_like(da) & np.isfinite(da)
-        good = da.where(ok)
-        if "seed" in da.dims:
-            n = ok.sum("seed")
-            mean = good.mean("seed", skipna=True)
-            std = good.std("seed", ddof=1, skipna=True).where(n > 1)
-        else:
-            n, mean, std = ok.astype(int), good, xr.full_like(good, np.nan)
-        out[part] = xr.Dataset({"mean": mean, "std": std, "sem": std / np.sqrt(n),
-                                "n_used": n, "n_excluded": (~ok).sum("seed") if "seed" in
-                                da.dims else (~ok).astype(int)})
-        if part == "total":
-            st = status.broadcast_like(da)
-            labels = sorted(set(np.unique(st.values)) - {"converged"})
-            for lab in labels:
-                excl.append(((st == lab)).sum("seed") if "seed" in st.dims
-                            else (st == lab).astype(int))
-            nonfinite = converged.broadcast_like(da) & ~np.isfinite(da)
-            labels.append("non-finite")
-            excl.append(nonfinite.sum("seed") if "seed" in da.dims else nonfinite.astype(int))
-            excluded = xr.concat(excl, dim="excluded_status").assign_coords(
-                excluded_status=np.array(labels, dtype=object))
-    res = xr.concat(list(out.values()), dim="part").assign_coords(
-        part=np.array(list(out), dtype=object))
-    res["excluded"] = excluded
-    if "strain_coefficient_err" in ds:
-        e = ds["strain_coefficient_err"].where(converged)
-        res["task_err"] = e.mean("seed", skipna=True) if "seed" in e.dims else e
-    for name in ("mean", "sem", "std", "task_err"):
-        if name in res:
-            res[name].attrs["units"] = "m2 V-2"
-    return res
-
-
-def boundary_groups(ds: xr.Dataset) -> list:
-    """The boundary conventions of a cube grouped by identical values of every part in every
-    task (tinfoil, vacuum-sphere and slab coincide: a fixed sample shape adds no anisotropy,
-    docs/boundaries.md). Returns lists of names, each led by its first convention in the cube."""
-    if "boundary" not in ds.dims:
-        return [[None]]
-    names = [str(b) for b in ds["boundary"].values]
-    groups = []
-    for b in names:
-        for g in groups:
-            if all(np.array_equal(ds[v].sel(boundary=b).values, ds[v].sel(boundary=g[0]).values,
-                                  equal_nan=True) for v in PARTS.values()):
-                g.append(b)
-                break
-        else:
-            groups.append([b])
-    return groups
-
-
-def group_label(group) -> str:
-    """``tinfoil (= vacuum-sphere = slab)`` for a group of :func:`boundary_groups`."""
-    head, *rest = group
-    return f"{head}" + (f" (= {' = '.join(rest)})" if rest else "")
 
 
 # --- fits ------------------------------------------------------------------------------------
@@ -328,7 +242,7 @@ def correlation_hole_coefficient(ds: xr.Dataset) -> float:
 
 # --- disorder --------------------------------------------------------------------------------
 
-def pooled_reference(ds: xr.Dataset, lattice="random", part="total", boundary="tinfoil",
+def pooled_reference(ds: xr.Dataset, lattice="random", part="total", boundary=DEFAULT_BOUNDARY,
                      delta=None):
     """Mean and standard error of one part of ``lattice`` over every converged seed of a
     disorder cube, at one ``delta`` or pooled over all (None). A displaced random structure
@@ -351,7 +265,7 @@ def pooled_reference(ds: xr.Dataset, lattice="random", part="total", boundary="t
     return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)), int(v.size), n_ex
 
 
-def reference_of(ds: xr.Dataset, part="total", boundary="tinfoil"):
+def reference_of(ds: xr.Dataset, part="total", boundary=DEFAULT_BOUNDARY):
     """The random composite of a disorder cube: at delta = 0 when the axis has it (a plain
     random composite), else pooled over delta. Returns (mean, sem, n_used, n_excluded,
     delta or NaN when pooled)."""
@@ -361,7 +275,8 @@ def reference_of(ds: xr.Dataset, part="total", boundary="tinfoil"):
     return (*pooled_reference(ds, part=part, boundary=boundary), float("nan"))
 
 
-def delta_trend(stats: xr.Dataset, lattice="random", part="total", boundary="tinfoil") -> Fit:
+def delta_trend(stats: xr.Dataset, lattice="random", part="total",
+                boundary=DEFAULT_BOUNDARY) -> Fit:
     """Weighted straight line y = c + b delta through the seed means of ``lattice`` (a Fit
     with exponent -1: coefficients (c, b)); its chi2 against a constant tests whether pooling
     over delta is allowed."""
@@ -414,124 +329,3 @@ def approach(x, mean, sem, ref, ref_err, *, z_max: float = 2.0) -> dict:
 
 
 # --- report ----------------------------------------------------------------------------------
-
-def _e(v, e=None, scale=1e21) -> str:
-    if e is None:
-        return f"{v * scale:+.3f}"
-    return f"{v * scale:+.3f} +- {e * scale:.3f}"
-
-
-def _excluded_text(stats) -> str:
-    ex = stats["excluded"].sum([d for d in stats["excluded"].dims if d != "excluded_status"])
-    bad = {str(k): int(v) for k, v in zip(ex["excluded_status"].values, ex.values) if v}
-    return ("excluded: " + ", ".join(f"{v} {k}" for k, v in bad.items())) if bad \
-        else "excluded: none (every seed converged)"
-
-
-def report_finite_size(ds: xr.Dataset, *, n_min: int = 0) -> str:
-    """The finite-size tables (units 1e-21 m^2/V^2): per N and boundary the seed mean +- s.e.
-    of each part, then per boundary and part every model's fit and the chosen one's sign."""
-    st = seed_statistics(ds)
-    groups = boundary_groups(ds)
-    bounds = [g[0] for g in groups]
-    labels = {g[0]: group_label(g) for g in groups}
-    lines = [f"finite-size: Sigma/E^2 [1e-21 m^2/V^2], seed mean +- s.e.; {_excluded_text(st)}"]
-    for b in bounds:
-        lines.append(f"\nboundary {labels[b]}")
-        lines.append(f"{'N':>8} {'n':>4} " + " ".join(f"{p:>18}" for p in PARTS))
-        for n in st["N"].values:
-            s = st.sel(N=n, **({"boundary": b} if b else {}))
-            cells = [_e(float(s["mean"].sel(part=p)), float(s["sem"].sel(part=p)))
-                     for p in PARTS]
-            lines.append(f"{int(n):>8} {int(s['n_used'].sel(part='total')):>4} "
-                         + " ".join(f"{c:>18}" for c in cells))
-    for b in bounds:
-        lines.append(f"\nextrapolation N -> infinity, boundary {labels[b]} (N >= {n_min}; weighted "
-                     "least squares, errors scaled by chi2/dof when > 1)")
-        for p in PARTS:
-            ex = extrapolate(st, p, b, n_min=n_min)
-            for m, f in ex.fits.items():
-                mark = "*" if m == ex.chosen else " "
-                amp = ", ".join(f"a = {_e(a, math.sqrt(f.cov[i + 1, i + 1]))}"
-                                for i, a in enumerate(f.coefficients[1:]))
-                lines.append(f"  {p:>10} {mark} {m:<12} S_inf = {_e(f.S_inf, f.S_inf_err)}  "
-                             f"chi2/dof = {f.chi2:.1f}/{f.dof}  p = {f.p_value:.3g}  {amp}")
-            sg = ex.best.sign()
-            lines.append(f"  {p:>10}   sign: z = {sg['z']:+.1f}, P(>0) = {sg['p_positive']:.4g}, "
-                         f"model spread {model_spread(ex) / 1e-21:.3f}"
-                         + (f"; also acceptable and different: {', '.join(ex.disagree)}"
-                            if ex.disagree else ""))
-    hole = correlation_hole_coefficient(ds)
-    lines.append(f"\ncorrelation-hole mean field (tinfoil frozen part): {_e(hole)}")
-    return "\n".join(lines)
-
-
-def report_disorder(ds: xr.Dataset, *, boundary="tinfoil", limit=None) -> str:
-    """Sigma/E^2 against delta per lattice (tinfoil unless asked), its zero crossings and the
-    approach to the random composite of the same cube and, given ``limit`` (S_inf, error) of
-    the finite-size fit, to the random composite at N -> infinity."""
-    st = seed_statistics(ds)
-    bsel = {"boundary": boundary} if "boundary" in st.dims else {}
-    ref = None
-    lines = [f"disorder ({boundary}): Sigma/E^2 [1e-21 m^2/V^2]; {_excluded_text(st)}"]
-    if "random" in st["lattice"].values:
-        ref = reference_of(ds, boundary=boundary)
-        pooled = pooled_reference(ds, boundary=boundary)
-        lines.append(f"random composite at delta = {ref[4]:g} (n = {ref[2]}): "
-                     f"{_e(ref[0], ref[1])}; pooled over delta (n = {pooled[2]}): "
-                     f"{_e(pooled[0], pooled[1])}")
-        for part in PARTS:
-            t = delta_trend(st, part=part, boundary=boundary)
-            slope = _e(t.coefficients[1], math.sqrt(t.cov[1, 1]))
-            lines.append(f"  displaced random, {part}: slope {slope} per sigma, "
-                         f"chi2/dof = {t.chi2:.1f}/{t.dof}")
-    x = np.asarray(st["delta"].values, float)
-    for lat in [str(v) for v in st["lattice"].values if v != "random"]:
-        s = st.sel(lattice=lat, part="total", **bsel)
-        m, e = np.asarray(s["mean"].values), np.asarray(s["sem"].values)
-        lines.append(f"\n{lat}: " + ", ".join(f"{d:g}: {_e(a, b)}" for d, a, b in zip(x, m, e)))
-        c = crossing(x, m, e)
-        lines.append(f"  zero crossing: mean curve {c['x_mean']:.3g}, bootstrap "
-                     f"{c['x_median']:.3g} +- {c['x_err']:.2g} ({100 * c['fraction']:.0f} % "
-                     "of draws cross)")
-        for what, r in (("the random composite (same N)", ref), ("N -> infinity", limit)):
-            if r:
-                a = approach(x, m, e, r[0], r[1])
-                lines.append(f"  within 2 s.e. of {what} from delta = {a['x_from']:.3g}; at "
-                             f"delta = {x[-1]:g}: difference {_e(m[-1] - r[0])}, "
-                             f"z = {a['z'][-1]:+.1f}")
-    return "\n".join(lines)
-
-
-def main(argv=None) -> int:
-    import argparse
-    from pathlib import Path
-
-    ap = argparse.ArgumentParser(prog="python -m pipeline.analysis.finite_size",
-                                 description="Print the finite-size and disorder analysis of "
-                                             "the stored linear-scene cubes.")
-    ap.add_argument("--results", default="results", help="results directory (default results)")
-    ap.add_argument("--n-min", type=int, default=0, help="smallest N fitted (default all)")
-    args = ap.parse_args(argv)
-    done, limit = False, None
-    for name, fn in (("finite-size", report_finite_size), ("finite-size-disorder",
-                                                           report_disorder)):
-        path = Path(args.results) / f"{name}.nc"
-        if path.exists():
-            with xr.open_dataset(path) as ds:
-                ds.load()
-            if fn is report_finite_size:
-                print(fn(ds, n_min=args.n_min), end="\n\n")
-                f = extrapolate(seed_statistics(ds), "total", "tinfoil", n_min=args.n_min).best
-                limit = (f.S_inf, f.S_inf_err)
-            else:
-                print(fn(ds, limit=limit), end="\n\n")
-            done = True
-    if not done:
-        print(f"no finite-size or finite-size-disorder cube in {args.results}")
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

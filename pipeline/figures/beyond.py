@@ -20,8 +20,9 @@ from kernel.constants import LATTICES
 from kernel.onset import ONSET_MODES
 
 from pipeline.figures.style import DOUBLE, figure_legend, panel_title, styled, suptitle
-from pipeline.figures.tools import (MAXWELL_STYLE, add_mark_legend, lattice_style, param, param_note,
-                           plot_series, strain_pct)
+from pipeline.analysis.cubes import param
+from pipeline.figures.tools import (MAXWELL_STYLE, add_mark_legend, lattice_style, param_note,
+                                    plot_series, strain_pct)
 
 _ETA_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02")
 _BOUNDARY_LS = {"tinfoil": "-", "vacuum-box": "--", "vacuum-box-center": ":"}
@@ -90,41 +91,8 @@ def fig_design_map(ds):
     coef = _converged(ds, "strain_coefficient")
     onset_e = _converged(ds, "E_onset")
     for j, lat in enumerate(lats):
-        ax_s, ax_e = axes[0, j], axes[1, j]
-        unstable_everywhere = True
-        for i, eta in enumerate(etas):
-            colour = _ETA_COLOURS[i % len(_ETA_COLOURS)]
-            for b in bounds:
-                sel = dict(lattice=lat, boundary=b, eta=eta, ell=ell1)
-                c = np.asarray(coef.sel(sel).values, float)
-                ls = _BOUNDARY_LS.get(b, "-.")
-                ax_s.plot(contrast, abs(c), ls=ls, color=colour, lw=0.8)
-                pos, neg = c > 0, c < 0
-                ax_s.plot(contrast[pos], c[pos], ls="none", marker="o", color=colour, ms=3)
-                ax_s.plot(contrast[neg], -c[neg], ls="none", marker="o", mfc="white",
-                          mec=colour, ms=3)
-                e = np.asarray(onset_e.sel(sel).values, float)
-                ok = np.isfinite(e) & (e > 0)
-                unstable_everywhere &= not ok.any()
-                ax_e.plot(contrast[ok], e[ok] / 1e6, ls=ls, marker="o", color=colour, ms=3,
-                          label=(f"$\\eta$ = {eta:g}" if b == bounds[0] else None))
-            m = -np.asarray(ds["strain_coefficient_maxwell"].sel(
-                lattice=lat, boundary=bounds[0], eta=eta, ell=ell1).values, float)
-            ax_s.plot(contrast, m, color=MAXWELL_STYLE["color"], ls=":", lw=0.8)
-        for ax in (ax_s, ax_e):
-            ax.set_xscale("log")
-            if not (ax is ax_e and unstable_everywhere):   # a log axis needs a value > 0
-                ax.set_yscale("log")
-            ax.set_xlabel(r"$\varepsilon_p/\varepsilon_m$")
-        ax_s.set_ylabel(r"$|\Sigma/E^2|$ [m$^2$/V$^2$]")
-        ax_e.set_ylabel(r"$E_{onset}$ [MV/m]")
-        panel_title(ax_s, j, f"{lat.upper()}, $\\ell$ = {ell1:g}")
-        panel_title(ax_e, len(lats) + j, f"{lat.upper()}, onset field")
-        if unstable_everywhere:
-            ax_e.text(0.5, 0.5, "unstable at any field\n(E_onset = 0 on this grid)",
-                      transform=ax_e.transAxes, ha="center", va="center")
-            ax_e.set_xlim(contrast.min(), contrast.max())
-            ax_e.set_yticks([])
+        _design_lattice_panels(ds, axes[0, j], axes[1, j], lat, bounds, etas, contrast, coef,
+                               onset_e, ell1, k=(j, len(lats) + j))
     row_note = _design_over_ell(ds, axes[2], lats, bounds, etas.max(),
                                 float(ds["eps_p"].values.max()), first=2 * len(lats))
     axes[0, 0].plot([], [], color=MAXWELL_STYLE["color"], ls=":", label="Maxwell (eqn 47)")
@@ -146,6 +114,46 @@ def fig_design_map(ds):
         lines.append(f"{n_bad} tasks without a result are left out")
     suptitle(fig, "\n".join(lines))
     return fig
+
+
+def _design_lattice_panels(ds, ax_s, ax_e, lat, bounds, etas, contrast, coef, onset_e, ell1, *,
+                           k):
+    """|Sigma/E^2| (ax_s) and E_onset (ax_e) of one lattice against the contrast at ell1, one
+    colour per eta, one line style per boundary; k: the two panels' letters."""
+    unstable_everywhere = True
+    for i, eta in enumerate(etas):
+        colour = _ETA_COLOURS[i % len(_ETA_COLOURS)]
+        for b in bounds:
+            sel = dict(lattice=lat, boundary=b, eta=eta, ell=ell1)
+            c = np.asarray(coef.sel(sel).values, float)
+            ls = _BOUNDARY_LS.get(b, "-.")
+            ax_s.plot(contrast, abs(c), ls=ls, color=colour, lw=0.8)
+            pos, neg = c > 0, c < 0
+            ax_s.plot(contrast[pos], c[pos], ls="none", marker="o", color=colour, ms=3)
+            ax_s.plot(contrast[neg], -c[neg], ls="none", marker="o", mfc="white",
+                      mec=colour, ms=3)
+            e = np.asarray(onset_e.sel(sel).values, float)
+            ok = np.isfinite(e) & (e > 0)
+            unstable_everywhere &= not ok.any()
+            ax_e.plot(contrast[ok], e[ok] / 1e6, ls=ls, marker="o", color=colour, ms=3,
+                      label=(f"$\\eta$ = {eta:g}" if b == bounds[0] else None))
+        m = -np.asarray(ds["strain_coefficient_maxwell"].sel(
+            lattice=lat, boundary=bounds[0], eta=eta, ell=ell1).values, float)
+        ax_s.plot(contrast, m, color=MAXWELL_STYLE["color"], ls=":", lw=0.8)
+    for ax in (ax_s, ax_e):
+        ax.set_xscale("log")
+        if not (ax is ax_e and unstable_everywhere):   # a log axis needs a value > 0
+            ax.set_yscale("log")
+        ax.set_xlabel(r"$\varepsilon_p/\varepsilon_m$")
+    ax_s.set_ylabel(r"$|\Sigma/E^2|$ [m$^2$/V$^2$]")
+    ax_e.set_ylabel(r"$E_{onset}$ [MV/m]")
+    panel_title(ax_s, k[0], f"{lat.upper()}, $\\ell$ = {ell1:g}")
+    panel_title(ax_e, k[1], f"{lat.upper()}, onset field")
+    if unstable_everywhere:
+        ax_e.text(0.5, 0.5, "unstable at any field\n(E_onset = 0 on this grid)",
+                  transform=ax_e.transAxes, ha="center", va="center")
+        ax_e.set_xlim(contrast.min(), contrast.max())
+        ax_e.set_yticks([])
 
 
 def _design_over_ell(ds, axes, lats, bounds, eta, eps_p, *, first):

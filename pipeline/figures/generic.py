@@ -9,8 +9,9 @@ from matplotlib.figure import Figure
 
 from pipeline.figures.style import (DOUBLE, SINGLE, boundary_notes, figure_legend, panel_title,
                                     styled, suptitle)
-from pipeline.figures.tools import (STATUS_COLOURS, combos, coord_values, first_var, lattice_style,
-                                    param, param_note, sci_y, seed_mean, short)
+from pipeline.analysis.cubes import coord_values, param, seed_mean
+from pipeline.figures.tools import (STATUS_COLOURS, combos, first_var, lattice_style, param_note,
+                                    sci_y, short)
 
 
 @styled

@@ -8,8 +8,11 @@ import math
 import numpy as np
 from matplotlib.figure import Figure
 
+from kernel.space import minimum_image
+
 from pipeline.figures.style import DOUBLE, SINGLE, boundary_notes, panel_title, styled, suptitle
-from pipeline.figures.tools import cut_note, param, param_note, reduce_extra, sci_y
+from pipeline.analysis.cubes import param
+from pipeline.figures.tools import cut_note, param_note, reduce_extra, sci_y
 
 
 @styled
@@ -102,7 +105,8 @@ def fig4(ds, *, max_beads=1200):
     as pink arrows. Displacements from start to final are exaggerated by a stated factor when
     they are too small to see. Needs ``positions_start``/``positions_final`` (dims atom, xyz)
     [m]; uses ``box_start``/``box_final`` [m], ``mu``."""
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection  # noqa: F401 - registers 3d
+    # importing mplot3d registers the 3d projection
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     p0, p1 = _positions(ds, "start"), _positions(ds, "final")
     if p0 is None and p1 is None:
@@ -118,7 +122,7 @@ def fig4(ds, *, max_beads=1200):
     bonds = _bonds(ds, p0, box0, n_neigh)
     # Unwrapped displacement (minimum image in the final box).
     d = p1 - p0
-    d -= box1 * np.round(d / box1)
+    d = minimum_image(d, box1)
     spacing = (np.prod(box0) / len(p0)) ** (1 / 3)
     dmax = float(np.max(np.linalg.norm(d, axis=1))) if len(d) else 0.0
     factor = 1.0
@@ -148,8 +152,6 @@ def fig4(ds, *, max_beads=1200):
         seg = q[bonds]
         # Draw only bonds that do not wrap through the periodic boundary.
         ok = np.linalg.norm(seg[:, 0] - seg[:, 1], axis=1) < 0.5 * np.min(box0) * scale
-        from mpl_toolkits.mplot3d.art3d import Line3DCollection
-
         ax.add_collection3d(Line3DCollection(seg[ok], colors="green", linewidths=0.3,
                                              alpha=0.4))
         sc = ax.scatter(q[sel, 0], q[sel, 1], q[sel, 2], c=q[sel, 2], cmap="viridis",

@@ -6,8 +6,8 @@ import numpy as np
 import xarray as xr
 
 from pipeline.figures.style import MIN_FONT_PT
-from pipeline.figures.tools import (BAD_STATUS, MARKERSIZE, panel_values, param, reduce_extra,
-                                    replicas, seed_mean)
+from pipeline.analysis.cubes import param, replicas, seed_mean
+from pipeline.figures.tools import BAD_STATUS, MARKERSIZE, panel_values, reduce_extra
 
 
 def boundaries(ds):

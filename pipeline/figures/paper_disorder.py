@@ -9,8 +9,9 @@ import xarray as xr
 from matplotlib.figure import Figure
 
 from pipeline.figures.style import DOUBLE, boundary_notes, note_small_error_bars, styled, suptitle
+from pipeline.analysis.cubes import param
 from pipeline.figures.tools import (LATTICE_STYLE, MARKERSIZE, cut_note, lat_sel, lattice_style,
-                                    lattices, param, param_note, sci_y)
+                                    lattices, param_note, sci_y)
 from pipeline.figures.paper_common import (EQUILIBRIA, boundaries, count_rows, mark_legend,
                                             plot_status_series, seeds_differ, status_means)
 

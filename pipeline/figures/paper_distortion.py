@@ -9,12 +9,16 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
+from kernel.constants import GAMMA
+
 from pipeline.figures.style import (DOUBLE, SINGLE, boundary_notes, figure_legend, panel_title,
                                     styled, suptitle)
-from pipeline.figures.tools import (PAPER_DEFAULTS, add_mark_legend, cut_note, energy_rescale,
-                                    lat_sel, lattice_style, lattices, locate_extrema, panel_values,
-                                    param, param_note, plot_series, psi_eqn_a3, reduce_extra,
-                                    sci_y, seed_mean, small_text, strain_pct, zero_crossings)
+from pipeline.analysis.cubes import (locate_extrema, param, param_or_default, seed_mean,
+                                     zero_crossings)
+from pipeline.figures.tools import (add_mark_legend, cut_note, energy_rescale,
+                                    lat_sel, lattice_style, lattices, panel_values, param_note,
+                                    plot_series, psi_eqn_a3, reduce_extra, sci_y, small_text,
+                                    strain_pct)
 from pipeline.figures.paper_common import boundaries, seeds_differ
 
 
@@ -144,9 +148,9 @@ def _pd_curve(ds, sel, notes):
             Y = np.asarray(ym.values, float)
             Y = np.where(np.isfinite(Y) & (Y > 0), Y, float(param(ds, "Y", 1e5)))
         else:
-            Y = float(param(ds, "Y", PAPER_DEFAULTS["Y"]))
-        eta = float(sel.get("eta", param(ds, "eta", PAPER_DEFAULTS["eta"])))
-        sigma = float(param(ds, "sigma", PAPER_DEFAULTS["sigma"]))
+            Y = float(param_or_default(ds, "Y"))
+        eta = float(sel.get("eta", param_or_default(ds, "eta")))
+        sigma = float(param_or_default(ds, "sigma"))
         rho = eta / (math.pi * sigma**3 / 6)
         from kernel import theory
 
@@ -233,7 +237,7 @@ def fig11(ds):
     if "psi" in ds and a_dim and r_dim:
         r = np.asarray(ds[r_dim].values, float)
         if ds[r_dim].attrs.get("units") == "m":
-            r = r / float(param(ds, "sigma", PAPER_DEFAULTS["sigma"]))
+            r = r / float(param_or_default(ds, "sigma"))
         curves = [(A, np.asarray(reduce_extra(ds["psi"].sel({a_dim: A}), {r_dim}).values,
                                  float)) for A in ds[a_dim].values]
         src = "stored psi"
@@ -272,9 +276,9 @@ def fig11(ds):
     else:
         from kernel import theory
 
-        eta = float(param(ds, "eta", PAPER_DEFAULTS["eta"]))
-        kw = {n: float(param(ds, n, PAPER_DEFAULTS[n])) for n in ("eps_p", "eps_m", "Y")}
-        lats = ["sc", "bcc", "fcc"]
+        eta = float(param_or_default(ds, "eta"))
+        kw = {n: float(param_or_default(ds, n)) for n in ("eps_p", "eps_m", "Y")}
+        lats = list(GAMMA)
         vals = [theory.critical_field(rp_reduced=(g * math.pi / 6 / eta) ** (1 / 3), **kw) / 1e6
                 for g in (1, 2, 4)]
         src_b = "closed form"

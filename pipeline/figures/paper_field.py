@@ -8,9 +8,10 @@ from matplotlib.figure import Figure
 from pipeline.figures.style import (DOUBLE, HIDDEN_ERROR_BARS, SINGLE, add_legend_note,
                                     boundary_notes, error_bars_hidden, figure_legend,
                                     note_small_error_bars, panel_title, styled, suptitle)
+from pipeline.analysis.cubes import param
 from pipeline.figures.tools import (MARKERSIZE, MAXWELL_STYLE, cut_note, lat_sel, lattice_style,
                                     lattices, limit_to_values, maxwell_overlay, panel_values,
-                                    param, param_note, sci_y, small_text, strain_pct)
+                                    param_note, sci_y, small_text, strain_pct)
 from pipeline.figures.paper_common import (EQUILIBRIA, boundaries, count_rows, mark_legend,
                                             plot_status_series, seeds_differ, status_means)
 

@@ -22,12 +22,14 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
+from kernel.constants import DEFAULT_BOUNDARY
+
 from pipeline.analysis import finite_size as fs
 from pipeline.figures.style import DOUBLE, boundary_notes, figure_legend, styled, suptitle
 from pipeline.figures.tools import lattice_style, param_note
 from pipeline.figures.random_composites import UNIT, crossing_notes, grid_panel, lattice_curve
 
-MAIN_BOUNDARY = "tinfoil"
+MAIN_BOUNDARY = DEFAULT_BOUNDARY
 ZOOMED = ("bcc", "fcc")
 
 
@@ -137,6 +139,6 @@ def fig_polydispersity(ds):
              f"polydispersity (boundary {main})\n"
              f"{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; {sizes} particles; "
              f"log-normal radii with mean $R^3$ = $(\\sigma/2)^3$; mean and standard error "
-             f"over {counts} converged seeds per point{one_text}; {fs._excluded_text(st)}"
+             f"over {counts} converged seeds per point{one_text}; {fs.excluded_text(st)}"
              + (f"\n{offsets}" if offsets else "") + (f"\n{notes}" if notes else ""))
     return fig

@@ -24,11 +24,13 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
+from kernel.constants import DEFAULT_BOUNDARY
+
 from pipeline.analysis import finite_size as fs
 from pipeline.figures.style import (DOUBLE, boundary_notes, figure_legend, panel_title, styled,
                            suptitle)
-from pipeline.figures.tools import (LATTICE_STYLE, MARKERSIZE, lattice_style, param, param_note,
-                           small_text)
+from pipeline.analysis.cubes import param
+from pipeline.figures.tools import LATTICE_STYLE, MARKERSIZE, lattice_style, param_note, small_text
 
 UNIT = 1e-21
 UNIT_TEXT = r"$10^{-21}$ m$^2$/V$^2$"
@@ -77,7 +79,7 @@ def fig_finite_size(ds):
             ax.errorbar([0], [f.S_inf / UNIT], yerr=[f.S_inf_err / UNIT], color=sty["color"],
                         marker="D", ms=MARKERSIZE + 1, mfc="white", mew=1.0, lw=1.0,
                         label=r"$N\to\infty$ (fit)" if part == "total" else None)
-        if b in (None, "tinfoil"):
+        if b in (None, DEFAULT_BOUNDARY):
             hole = fs.correlation_hole_coefficient(ds) / UNIT
             ax.axhline(hole, label=r"correlation hole $-\rho^2\mu^2/(5\varepsilon_0"
                                    r"\varepsilon_m Y)$", **HOLE_STYLE)
@@ -100,7 +102,7 @@ def fig_finite_size(ds):
     sg = ex_tin["total"].best.sign()
     ex = ex_tin["total"].best
     notes = boundary_notes([b for g in groups for b in g])
-    excluded = fs._excluded_text(st)
+    excluded = fs.excluded_text(st)
     suptitle(fig, "Random composite, linear response: finite-size scaling of $\\Sigma/E^2$\n"
              f"{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; at least {n_seeds} seeds per "
              f"$N$ (mean and standard error), {excluded}; tin-foil $N\\to\\infty$: "
@@ -234,7 +236,7 @@ def fig_finite_size_disorder(ds):
     seed, boundary); the reference lines need ``random`` on the lattice axis and/or the
     finite-size cube beside it."""
     st = fs.seed_statistics(ds)
-    b = "tinfoil" if "boundary" in st.dims else None
+    b = DEFAULT_BOUNDARY if "boundary" in st.dims else None
     bsel = {"boundary": b} if b else {}
     lats = [str(v) for v in st["lattice"].values]
     x = np.asarray(st["delta"].values, float)
@@ -256,7 +258,7 @@ def fig_finite_size_disorder(ds):
             crossings += [c] if c else []
         crossing_notes(ax, crossings, "$\\delta$", top=0.78)
         if "random" in lats:
-            m, e, n, _, d0 = fs.reference_of(ds, part=part, boundary=b or "tinfoil")
+            m, e, n, _, d0 = fs.reference_of(ds, part=part, boundary=b or DEFAULT_BOUNDARY)
             where = f"$\\delta$ = {d0:g}" if np.isfinite(d0) else "pooled over $\\delta$"
             ax.axhline(m / UNIT, color=pink, lw=1.0,
                        label=f"random, same $N$ ({where}, {n} tasks)")
@@ -273,12 +275,12 @@ def fig_finite_size_disorder(ds):
     if "boundary" in ds.dims:
         for g in fs.boundary_groups(ds)[1:]:
             d = (ds["strain_coefficient"].sel(boundary=g[0])
-                 - ds["strain_coefficient"].sel(boundary="tinfoil")) / UNIT
+                 - ds["strain_coefficient"].sel(boundary=DEFAULT_BOUNDARY)) / UNIT
             same = float(d.std()) <= 1e-6 * abs(float(d.mean()))
             offsets.append(f"{fs.group_label(g)} {float(d.mean()):+.2f}"
                            + ("" if same else f" (spread {float(d.std()):.2g})"))
     N = {lat: _size(ds, lat) for lat in lats}
-    excluded = fs._excluded_text(st)
+    excluded = fs.excluded_text(st)
     suptitle(fig, "Disordered lattices, linear response: $\\Sigma/E^2$ against randomness "
              f"(boundary {b or '?'})\n{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; "
              + ", ".join(f"{lt} {n}" for lt, n in N.items() if n) + " particles; "
