@@ -44,8 +44,23 @@ log = logging.getLogger(__name__)
 
 
 def as_campaign(campaign) -> Campaign:
-    """A Campaign from a Campaign, a dict of campaign keys, YAML text (a string with a line
-    break) or a campaign file path (CampaignError when invalid)."""
+    """The validated campaign of ``campaign``.
+
+    Parameters
+    ----------
+    campaign : Campaign, dict, str or path
+        A Campaign; a dict of campaign keys; YAML text (a string with a line break); or a
+        campaign file path (bare names resolve in ``campaigns/``).
+
+    Returns
+    -------
+    Campaign
+
+    Raises
+    ------
+    CampaignError
+        The campaign is invalid (the message names the file, the key and the reason).
+    """
     if isinstance(campaign, Campaign):
         return campaign
     if isinstance(campaign, Mapping):
@@ -90,19 +105,43 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
                  progress: bool = True, strict: bool = False) -> xr.Dataset:
     """Run a campaign (its missing tasks only unless ``force``) and return its cube.
 
-    campaign : a file path (bare names resolve in ``campaigns/``), YAML text, a dict of
-        campaign keys, or a Campaign.
-    workers : local worker processes (LocalCluster, one thread each; ignored with
-        ``scheduler`` or ``client``).
-    scheduler : address of an existing dask scheduler, e.g. ``"tcp://127.0.0.1:8786"``.
-    client : a ``distributed.Client`` you already have (used, never closed).
-    results : results directory (default: $ELECTROSTRICTION_RESULTS, else ./results).
-    strict : raise TaskFailed (after the cube is written) if any task failed.
+    Parameters
+    ----------
+    campaign : Campaign, dict, str or path
+        A file path (bare names resolve in ``campaigns/``), YAML text, a dict of campaign keys,
+        or a Campaign (:func:`as_campaign`).
+    workers : int
+        Local worker processes (a LocalCluster, one thread each); ignored with ``scheduler``
+        or ``client``.
+    scheduler : str, optional
+        Address of an existing dask scheduler, e.g. ``"tcp://127.0.0.1:8786"``.
+    client : distributed.Client, optional
+        A Client you already have (used, never closed).
+    force : bool
+        Recompute tasks already stored.
+    results : path, optional
+        Results directory (default: $ELECTROSTRICTION_RESULTS, else ./results).
+    progress : bool
+        Show a progress bar (tqdm).
+    strict : bool
+        Raise TaskFailed (after the cube is written) if any task failed.
 
-    Raises CampaignError before anything is written if the campaign is invalid; StoreError
-    when the results directory cannot be written; ExecutionError when dask cannot run the
-    tasks; CampaignInterrupted (a KeyboardInterrupt) after Ctrl-C. Every finished task is
-    stored whatever happens, and a rerun computes only the rest.
+    Returns
+    -------
+    xarray.Dataset
+        The campaign's cube, also written to ``results/<name>.nc``.
+
+    Raises
+    ------
+    CampaignError
+        Before anything is written, if the campaign is invalid.
+    StoreError
+        The results directory cannot be written.
+    ExecutionError
+        dask cannot run the tasks.
+    CampaignInterrupted
+        After Ctrl-C (a KeyboardInterrupt). Every finished task is stored whatever happens,
+        and a rerun computes only the rest.
     """
     from pipeline.execute import in_worker_bootstrap, run_tasks
     if in_worker_bootstrap():
@@ -156,10 +195,23 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
 
 
 def status(campaign, *, results: str | os.PathLike | None = None) -> dict:
-    """Counts of the campaign's unique tasks by record state (pipeline.store.RECORD_STATES:
-    done, failed, missing, corrupt, unverified), total, and stale (done or failed records
-    computed by other kernel code than the current one). Answers from the record index: one
-    ``stat`` per task while the index describes the records."""
+    """What the store holds of a campaign, without running anything.
+
+    Parameters
+    ----------
+    campaign : Campaign, dict, str or path
+        As in :func:`run_campaign`.
+    results : path, optional
+        Results directory.
+
+    Returns
+    -------
+    dict
+        Counts of the campaign's unique tasks by record state (done, failed, missing, corrupt,
+        unverified: pipeline.store.RECORD_STATES), ``total``, and ``stale`` (done or failed
+        records computed by other kernel code than the current one). Answers from the record
+        index: one ``stat`` per task while the index describes the records.
+    """
     campaign = as_campaign(campaign)
     store = Store(results)
     for problem in store.layout_problems():
@@ -177,9 +229,21 @@ def status(campaign, *, results: str | os.PathLike | None = None) -> dict:
 
 
 def last_run(campaign, *, results: str | os.PathLike | None = None) -> dict | None:
-    """The run log's last run of this campaign: {'run_id', 'started', 'state'} with state
-    'finished', 'interrupted', 'error' or 'unfinished' (still running, or killed: signac's
-    "aborted"), or None."""
+    """The last run of a campaign in the run log.
+
+    Parameters
+    ----------
+    campaign : Campaign, dict, str or path
+        As in :func:`run_campaign`.
+    results : path, optional
+        Results directory.
+
+    Returns
+    -------
+    dict or None
+        ``{'run_id', 'started', 'state'}`` with state 'finished', 'interrupted', 'error' or
+        'unfinished' (still running, or killed: signac's "aborted"); None if it never ran.
+    """
     campaign = as_campaign(campaign)
     runs = [r for r in Store(results).runs() if r.get("campaign") == campaign.name]
     starts = [r for r in runs if r.get("event") == "start"]
@@ -194,7 +258,25 @@ def last_run(campaign, *, results: str | os.PathLike | None = None) -> dict | No
 
 
 def load(name: str, *, results: str | os.PathLike | None = None) -> xr.Dataset:
-    """The stored cube ``results/<name>.nc`` (a name, or a campaign file's stem)."""
+    """The stored cube of a campaign, loaded in memory.
+
+    Parameters
+    ----------
+    name : str
+        The campaign name, or a campaign file's name (``fig10``, ``fig10.yaml``).
+    results : path, optional
+        Results directory.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``results/<name>.nc``.
+
+    Raises
+    ------
+    FileNotFoundError
+        There is no such cube (the message says which campaign to run).
+    """
     name = os.path.basename(str(name))
     for suffix in (".yaml", ".yml", ".nc"):
         if name.endswith(suffix):
@@ -204,13 +286,40 @@ def load(name: str, *, results: str | os.PathLike | None = None) -> xr.Dataset:
 
 def report(name: str, *, results: str | os.PathLike | None = None,
            max_rows: int | None = None) -> str:
-    """The stored cube ``name`` as a text table (pipeline.analysis.report.table)."""
+    """The stored cube of a campaign as a text table (:func:`pipeline.analysis.report.table`).
+
+    Parameters
+    ----------
+    name : str
+        As in :func:`load`.
+    results : path, optional
+        Results directory.
+    max_rows : int, optional
+        Print at most this many rows.
+
+    Returns
+    -------
+    str
+    """
     from pipeline.analysis.report import table
     return table(load(name, results=results), max_rows=max_rows)
 
 
 def figure(name: str, *, results: str | os.PathLike | None = None):
-    """Make figure ``name`` (or ``"all"``) from stored cubes with
-    ``pipeline.figures.make.make_figure(name, results_dir)``."""
+    """Draw a figure from stored cubes only (:func:`pipeline.figures.make.make_figure`).
+
+    Parameters
+    ----------
+    name : str
+        A figure name (``python -m pipeline figure --help`` lists them), a cube name (its
+        generic figure), or ``"all"``.
+    results : path, optional
+        Results directory; the figures go to its ``figures/``.
+
+    Returns
+    -------
+    list of Path
+        The PNG and PDF files written.
+    """
     from pipeline.figures import make as figures
     return figures.make_figure(name, Store(results).root)
