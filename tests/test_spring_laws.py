@@ -6,17 +6,18 @@ References derived independently of the code under test:
 - the Langevin chain energy as the numerical integral (scipy quad) of the freely-jointed chain
   tension (kT/b) (L^-1(x) - L^-1(x0)), the FENE energy from Warner's closed form;
 - forces = -grad E and virial = -dE/d(strain) by central differences;
-- the Hookean limit with the Taylor coefficient U'''(r0) written out by hand for each law;
+- the Hookean limit with the Taylor coefficient U'''(r0) written out by hand for each law, per
+  pair and per bond of a network;
 - the network modulus from the finite-strain energy (affine on Bravais lattices, L-BFGS relaxed
   otherwise) against the harmonic calibration;
-- the Hookean path against a copy of the kernel as it was before the laws existed (bit for bit).
+- the Hookean network (also graded) against U = sum_b chi w_b (r_b - r0_b)^2 / 2, its gradient
+  and virial written in vectorised NumPy, within bounds on rounding derived term by term.
 """
 import math
 import pickle
 
 import numpy as np
 import pytest
-from numba import njit
 from numpy.testing import assert_allclose
 from scipy.integrate import quad
 from scipy.optimize import brentq
@@ -196,6 +197,34 @@ def test_reduces_to_hookean_at_small_extension(law, lam):
 
 
 @pytest.mark.parametrize("law", NONLINEAR)
+@pytest.mark.parametrize("lam", [1.5, 4.0])
+def test_network_forces_are_hookean_plus_the_cubic_term(law, lam):
+    # Every bond b of the network, with its own rest length: U = chi s^2/2 + U3(r0_b) s^3/6 +
+    # O(s^4), U3 = U'''(r0) by hand (_third_derivative), so F_law - F_hooke is the sum over the
+    # bonds of -U3 s_b^2/2 along d_b/r_b, up to the next order, smaller by O(s/r0): with noise
+    # a = 1e-3 sigma, |s/r0| <= 9e-4 and the remainder measured 0.1-0.45 % of the prediction.
+    s = _structure("bcc", delta=0.6, seed=2)
+    bonds, rest = springs.bond_network(s)
+    chi = 1.3e-3
+    u3 = _third_derivative(law, lam, chi, rest)
+    remainder = []
+    for a in (1e-2, 1e-3):
+        pos = s.positions + a * SIGMA * np.random.default_rng(5).normal(size=s.positions.shape)
+        f_law = springs.springs(pos, s.box, bonds, rest, chi=chi, law=law,
+                                max_extension=lam).forces
+        f_hooke = springs.springs(pos, s.box, bonds, rest, chi=chi).forces
+        d = minimum_image(pos[bonds[:, 0]] - pos[bonds[:, 1]], s.box)
+        r = np.linalg.norm(d, axis=1)
+        f_b = -(0.5 * u3 * (r - rest) ** 2 / r)[:, None] * d
+        cubic = np.zeros_like(pos)
+        np.add.at(cubic, bonds[:, 0], f_b)
+        np.add.at(cubic, bonds[:, 1], -f_b)
+        remainder.append(np.abs(f_law - f_hooke - cubic).max() / np.abs(cubic).max())
+    assert remainder[1] < 0.01
+    assert 0.08 < remainder[1] / remainder[0] < 0.12       # the next order: O(s^3), ratio 1/10
+
+
+@pytest.mark.parametrize("law", NONLINEAR)
 def test_stiffen_in_extension_soften_in_compression(law):
     r0, chi = 1e-6, 1.0
     r = np.linspace(0.2, 3.9, 60) * r0
@@ -225,42 +254,62 @@ def test_tension_diverges_at_contour_length(law, residue):
 
 
 # ---------------------------------------------------------------------------------------------
-# The network: Hookean bit for bit, forces, virial, overstretching
+# The network: Hookean from the formula, forces, virial, overstretching
 
 
-@njit(cache=True)
-def _hookean_reference_kernel(positions, box, bonds, rest, chi, forces, virial, e_bond):
-    # the Hookean system loop as it was before the laws existed (kept verbatim)
-    for a in range(3):
-        for b in range(3):
-            virial[a, b] = 0.0
-    for p in range(positions.shape[0]):
-        for a in range(3):
-            forces[p, a] = 0.0
-    d = np.empty(3)
-    for m in range(bonds.shape[0]):
-        i = bonds[m, 0]
-        j = bonds[m, 1]
-        r2 = 0.0
-        for a in range(3):
-            x = positions[i, a] - positions[j, a]
-            x -= box[a] * np.round(x / box[a])
-            d[a] = x
-            r2 += x * x
-        r = math.sqrt(r2)
-        stretch = r - rest[m]
-        e_bond[m] = 0.5 * chi * stretch * stretch
-        g = -chi * stretch / r
-        for a in range(3):
-            f = g * d[a]
-            forces[i, a] += f
-            forces[j, a] -= f
-            for b in range(3):
-                virial[a, b] += d[a] * g * d[b]
-    total = 0.0
-    for m in range(bonds.shape[0]):
-        total += e_bond[m]
-    return total
+EPS = np.finfo(float).eps
+
+
+def _hookean_from_the_formula(positions, box, bonds, rest, chi, weights=None):
+    """U = sum_b chi w_b (r_b - r0_b)^2 / 2 with its gradient and virial, vectorised NumPy.
+
+    r_b = |d_b|, d_b = x_i - x_j (minimum image); dU/dx_i = chi w_b (r_b - r0_b) d_b / r_b =
+    -dU/dx_j; virial[a, c] = sum_b d_b[a] F_b[c] with F_b = -dU/dx_i the force on i from j
+    (``kernel.efv``). Returns (energy [J], forces (N, 3) [N], virial (3, 3) [J]) and the sizes
+    of the per-bond rounding errors (``_rounding_bounds``).
+    """
+    k = chi * (np.ones(len(rest)) if weights is None else np.asarray(weights, float))
+    d = positions[bonds[:, 0]] - positions[bonds[:, 1]]
+    d -= box * np.round(d / box)
+    r = np.sqrt(np.sum(d * d, axis=1))
+    s = r - rest
+    e_b = 0.5 * k * s ** 2
+    g = -k * s / r
+    f_b = g[:, None] * d
+    forces = np.zeros_like(positions)
+    np.add.at(forces, bonds[:, 0], f_b)
+    np.add.at(forces, bonds[:, 1], -f_b)
+    virial = np.einsum("ba,bc->ac", d, f_b)
+    # d_b is rounded relative to the coordinates it is the difference of, not to r_b
+    lam = r + np.abs(positions).max() + box.max()
+    ad, ag = np.abs(d), np.abs(g)
+    scales = (e_b + k * np.abs(s) * lam,
+              np.abs(f_b) + (lam * (ag + k))[:, None],
+              (ad[:, :, None] * ad[:, None, :] * (ag + k * lam / r)[:, None, None]
+               + lam[:, None, None] * (ad[:, :, None] + ad[:, None, :]) * ag[:, None, None]))
+    return (float(e_b.sum()), forces, virial), scales
+
+
+def _rounding_bounds(positions, bonds, scales):
+    """Bounds [J, N, J] on |kernel - reference| from rounding alone, term by term.
+
+    Each path rounds the components of d_b by <= 2 eps lam_b, lam_b = r_b + max|x| + max L (a
+    difference of coordinates, then the minimum-image shift), hence r_b and s_b = r_b - r0_b
+    by <= 4 eps lam_b, and g_b = -chi w_b s_b / r_b by <= 4 eps chi w_b lam_b / r_b +
+    3 eps |g_b|. So a bond's energy e_b errs by <= 8 eps (e_b + chi w_b |s_b| lam_b), a force
+    component g d by <= 8 eps (|g d| + lam (|g| + chi w)), a virial term g d_a d_c by
+    <= 8 eps (|d_a d_c| (|g| + chi w lam / r) + lam (|d_a| + |d_c|) |g|) (``scales``). A sum
+    of n terms in any order adds <= n eps sum |term| (the kernel sums serially, NumPy
+    pairwise). Both paths err: factor 2.
+    """
+    e_s, f_s, w_s = scales
+    m = len(bonds)
+    per_particle = np.zeros_like(positions)
+    np.add.at(per_particle, bonds[:, 0], f_s)
+    np.add.at(per_particle, bonds[:, 1], f_s)
+    n_at = np.bincount(bonds.reshape(-1), minlength=len(positions))[:, None]
+    return (2 * (8 + m) * EPS * float(e_s.sum()), 2 * (8 + n_at) * EPS * per_particle,
+            2 * (8 + m) * EPS * w_s.sum(axis=0))
 
 
 def _stretched_network(kind="fcc", stretch=1.5, noise=0.1, seed=0, **kw):
@@ -274,16 +323,29 @@ def _stretched_network(kind="fcc", stretch=1.5, noise=0.1, seed=0, **kw):
     return pos, box, bonds, rest
 
 
+@pytest.mark.parametrize("weighted", [False, True])
 @pytest.mark.parametrize("kind,kw", [("fcc", {"ell": 1.3}), ("random", {"seed": 4})])
-def test_hookean_is_bit_identical_to_reference(kind, kw):
+def test_hookean_network_is_the_formula(kind, kw, weighted):
     pos, box, bonds, rest = _stretched_network(kind, **kw)
     chi = 2.7e-3
-    forces, virial, e_bond = np.empty_like(pos), np.empty((3, 3)), np.empty(len(bonds))
-    energy = _hookean_reference_kernel(pos, box, bonds, rest, chi, forces, virial, e_bond)
+    weights = (np.random.default_rng(3).uniform(0.2, 3.0, len(bonds)) if weighted else None)
+    (energy, forces, virial), scales = _hookean_from_the_formula(pos, box, bonds, rest, chi,
+                                                                 weights)
+    tol_e, tol_f, tol_w = _rounding_bounds(pos, bonds, scales)
+    # the bounds are rounding-sized (measured 2e-12 to 3e-11 of the quantities; the kernel's
+    # errors 1e-7 to 2e-4 of the bounds): a relative change of 1e-10 in any term would show
+    assert tol_e < 1e-10 * energy and np.all(tol_f < 1e-10 * np.abs(forces).max())
+    assert np.all(tol_w < 1e-10 * np.abs(virial).max())
     for law_kw in ({}, {"law": "hookean"}, {"law": "hookean", "max_extension": math.inf}):
-        efv = springs.springs(pos, box, bonds, rest, chi=chi, **law_kw)
-        assert efv.energy == energy
-        assert np.array_equal(efv.forces, forces) and np.array_equal(efv.virial, virial)
+        efv = springs.springs(pos, box, bonds, rest, chi=chi, weights=weights, **law_kw)
+        assert abs(efv.energy - energy) <= tol_e
+        assert np.all(np.abs(efv.forces - forces) <= tol_f)
+        assert np.all(np.abs(efv.virial - virial) <= tol_w)
+    # unit weights are no weights: the loop multiplies chi by 1.0 (springs' docstring)
+    plain = springs.springs(pos, box, bonds, rest, chi=chi)
+    ones = springs.springs(pos, box, bonds, rest, chi=chi, weights=np.ones(len(bonds)))
+    assert ones.energy == plain.energy
+    assert np.array_equal(ones.forces, plain.forces) and np.array_equal(ones.virial, plain.virial)
 
 
 def _law_kw(law, lam):
