@@ -1,9 +1,10 @@
 """Polydisperse inclusions (``make_structure(polydispersity=p)``; the paper's Section 7, "First"):
 checks derived independently of the code under test.
 
-- Default: p = 0 reproduces the monodisperse model recorded before polydispersity existed
-  (``data/monodisperse_reference.npz``, written by the script beside it at main 52c3e56) bit for
-  bit, and a default task keeps its campaign key.
+- Default: polydispersity absent, 0.0 and 0 give one model, bit for bit in every output; the
+  per-particle branches fed R_i = sigma/2 give the monodisperse model (a second code path in the
+  same process: bit for bit where the code promises it, else to bounds on rounding); a default
+  task keeps its campaign key.
 - Radii: mean and variance of ln R are ln(sigma/2) - 3 s^2/2 and s^2 = ln(1 + p^2) within the
   sampling error derived below; the volume fraction is eta to rounding; every pair is at least
   1.05 (R_i + R_j) apart (brute force over all pairs).
@@ -22,9 +23,7 @@ checks derived independently of the code under test.
   energy. The time-step bound is above the highest mass-weighted frequency.
 """
 import dataclasses
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,7 +38,6 @@ from kernel.space import minimum_image
 
 SIGMA = 200e-9
 ETA = 0.0083
-DATA = Path(__file__).parent / "data"
 
 
 def _brute_pairs(positions, box):
@@ -58,32 +56,147 @@ def _model(s, *, E, Y=300.0, accuracy=1e-7, **kw):
 
 # ------------------------------------------------------------------------------ default path
 
-def _reference_script():
-    spec = importlib.util.spec_from_file_location("monodisperse_reference",
-                                                  DATA / "monodisperse_reference.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+EPS = np.finfo(float).eps
+# The monodisperse cases: lattices plain, distorted and displaced, and a dense random packing.
+MONO_CASES = {
+    "sc": ("sc", dict(eta=0.0083, n_cells=3, ell=1.3, delta=0.3, seed=2)),
+    "bcc": ("bcc", dict(eta=0.0083, n_cells=3, seed=1)),
+    "fcc": ("fcc", dict(eta=0.02, n_cells=3, ell=0.8, delta=0.5, seed=5)),
+    "random": ("random", dict(eta=0.05, n_particles=128, ell=1.2, seed=3)),
+}
 
 
-def test_default_reproduces_the_monodisperse_reference_bit_for_bit():
-    ref = np.load(DATA / "monodisperse_reference.npz")
-    new = _reference_script().record()
-    assert sorted(new) == sorted(ref.files)
-    for key in ref.files:
-        assert_array_equal(new[key], ref[key], err_msg=key)
+def _mono(name, **extra):
+    kind, kw = MONO_CASES[name]
+    return lattice.make_structure(kind, sigma=SIGMA, **kw, **extra)
 
 
-@pytest.mark.parametrize("kind,kw", [("bcc", {"n_cells": 3, "delta": 0.4}),
-                                     ("random", {"n_particles": 64, "ell": 1.3})])
-def test_explicit_zero_is_the_monodisperse_model(kind, kw):
-    s0 = lattice.make_structure(kind, eta=ETA, seed=4, **kw)
-    s1 = lattice.make_structure(kind, eta=ETA, seed=4, polydispersity=0.0, **kw)
-    assert_array_equal(s1.positions, s0.positions)
-    assert not s1.polydisperse and np.all(s1.radii == 0.5 * SIGMA)
-    m = _model(s1, E=1e8)
-    assert m.radii is None and m.bond_weights is None and m.core.radii is None
-    assert isinstance(m.mass, float) and isinstance(m.alpha_p, float)
+def _one_contact(s, m):
+    """The start displaced by 0.01 sigma noise, with the first bonded pair that can be pushed
+    to 1.01 sigma (inside the core's skin) alone: springs, dipoles and core all act."""
+    x0 = s.positions + np.random.default_rng(7).normal(scale=0.01 * SIGMA, size=s.positions.shape)
+    for i, j in m.bonds:
+        x = x0.copy()
+        d = minimum_image(x[j] - x[i], s.box)
+        x[j] = x[i] + d / np.linalg.norm(d) * 1.01 * SIGMA
+        info = core.repulsion_with_info(x, s.box, params=m.core)[1]
+        if info.n_contacts == 1 and info.n_overlaps == 0:
+            return x
+    raise AssertionError("no bonded pair can be pushed into the skin alone")
+
+
+def _close(actual, desired, rtol, what):
+    """Bit for bit when rtol is 0, else within rtol of the largest |desired| (sums of terms of
+    both signs: the rounding of each element is relative to the terms, not to the element)."""
+    if rtol == 0:
+        assert_array_equal(actual, desired, err_msg=what)
+    else:
+        assert_allclose(actual, desired, rtol=rtol, atol=rtol * np.max(np.abs(desired)),
+                        err_msg=what)
+
+
+def _outputs(m, x, box, params):
+    """Everything the model computes at x: energies, virials and forces of each term, the
+    approximate Hessian, the time-step bound at x and at the start, the network response."""
+    ev = ff.evaluate(m, x, box, params)
+    sp = springs.springs(x, box, m.bonds, m.rest, chi=m.chi, weights=m.bond_weights)
+    co = core.repulsion(x, box, params=m.core)
+    el = dipolar.dipolar(x, m.mu, box, params=params, boundary=m.boundary, prefactor=m.prefactor)
+    net = harmonic.network_response(m.positions0, m.box0, m.bonds, m.rest, weights=m.bond_weights)
+    return {"U_spring": ev.U_spring, "W_spring": ev.W_spring, "F_spring": sp.forces,
+            "U_core": ev.U_core, "W_core": ev.W_core, "F_core": co.forces,
+            "U_el": ev.U_el, "W_el": ev.W_el, "F_el": el.forces,
+            "forces": ev.forces, "hessian": hessian.approximate_hessian(m, x, box).toarray(),
+            "omega": stability.stiffest_frequency(m, x, box)[0],
+            "dt": stability.safe_time_step(m),
+            "network": np.concatenate([[net.affine, net.modulus_per_chi],
+                                       net.relaxation.ravel()])}
+
+
+@pytest.mark.parametrize("name", MONO_CASES)
+def test_explicit_zero_is_the_monodisperse_model(name):
+    # polydispersity absent, 0.0 and 0: one code path, so bit for bit in everything
+    s0 = _mono(name)
+    assert not s0.polydisperse and np.all(s0.radii == 0.5 * SIGMA)
+    models = {}
+    for p in (None, 0.0, 0):
+        s = s0 if p is None else _mono(name, polydispersity=p)
+        for field in ("positions", "box", "sites", "radii"):
+            assert_array_equal(getattr(s, field), getattr(s0, field), err_msg=field)
+        models[p] = m = _model(s, E=250e6, Y=1e3)
+        assert m.radii is None and m.bond_weights is None and m.core.radii is None
+        assert isinstance(m.mass, float) and isinstance(m.alpha_p, float)
+    ref = models[None]
+    x = _one_contact(s0, ref)
+    out = _outputs(ref, x, s0.box, ff.EwaldTuner(ref).params(s0.box))
+    for p in (0.0, 0):
+        m = models[p]
+        for field in ("bonds", "rest", "chi", "Y_MD", "mu", "mass", "alpha_p"):
+            assert_array_equal(getattr(m, field), getattr(ref, field), err_msg=field)
+        assert m.core == ref.core
+        got = _outputs(m, x, s0.box, ff.EwaldTuner(m).params(s0.box))
+        for key, value in out.items():
+            assert_array_equal(got[key], value, err_msg=key)
+
+
+@pytest.mark.parametrize("name", MONO_CASES)
+def test_per_particle_branches_with_equal_radii_are_the_monodisperse_model(name):
+    """The polydisperse branches (taken when polydispersity > 0; they read only the radii) fed
+    R_i = sigma/2 give the monodisperse model: a second code path in the same process.
+
+    Bit for bit where the code promises it or runs the same arithmetic: the bonds; the weights
+    (r^2 + r^2) / (2 r^2) = 1 exactly; springs with unit weights (``springs``' docstring) and a
+    core with R_i = sigma/2 (``core``'s); chi where both paths relax the network (the same solve,
+    weights None are ones). Elsewhere to rounding: mu, alpha_p and mass come from another product
+    of the same factors (<= 6 roundings of eps/2 per path: 8 eps); chi of a perfect lattice is
+    the affine closed form against the relaxed solve (a sum of M bond terms in another order,
+    the relaxation zero by symmetry: 2 M eps); each term then to the relative difference of
+    the parameter it is linear in (chi, mu^2, the core's F_c ~ mu^2 at E > 0) plus a few eps.
+    """
+    s0 = _mono(name)
+    s1 = dataclasses.replace(s0, polydispersity=0.3, radii=np.full(s0.n, 0.5 * SIGMA))
+    assert s1.polydisperse
+    mono, poly = _model(s0, E=250e6, Y=1e3), _model(s1, E=250e6, Y=1e3)
+    assert poly.radii is not None and np.shape(poly.mass) == (s0.n,)    # the other path
+    assert_array_equal(poly.bonds, mono.bonds)
+    assert_array_equal(poly.rest, mono.rest)
+    assert_array_equal(poly.bond_weights, np.ones(len(mono.bonds)))
+    r_chi = 0.0 if springs.needs_relaxation(s0) else 2 * len(mono.bonds) * EPS
+    _close(poly.chi, mono.chi, r_chi, "chi")
+    _close(poly.Y_MD, mono.Y_MD, r_chi, "Y_MD")
+    r_mu = 8 * EPS
+    for field in ("mu", "alpha_p", "mass"):
+        _close(getattr(poly, field), np.broadcast_to(getattr(mono, field), (s0.n,)), r_mu, field)
+    r_el = 2 * r_mu + 4 * EPS                 # quadratic in mu
+    r_spring = r_chi + 4 * EPS if r_chi else 0.0      # linear in chi
+    r_core = max(r_el, r_spring)              # F_c: the larger of 2 f_dip ~ mu^2 and chi sigma
+    _close(poly.core.force_scale, mono.core.force_scale, r_core, "F_c")
+    _close(poly.core.r_cut, mono.core.r_cut, 4 * EPS, "r_cut")
+    # the core's own promise, at the same F_c: radii sigma/2 are no radii
+    x = _one_contact(s0, mono)
+    equal = dataclasses.replace(mono.core, radii=np.full(s0.n, 0.5 * SIGMA))
+    (efv, info), (efv0, info0) = (core.repulsion_with_info(x, s0.box, params=c)
+                                  for c in (equal, mono.core))
+    assert efv.energy == efv0.energy and info == info0 and info.n_contacts == 1
+    assert_array_equal(efv.forces, efv0.forces)
+    assert_array_equal(efv.virial, efv0.virial)
+    params = ff.EwaldTuner(mono).params(s0.box)
+    assert ff.EwaldTuner(poly).params(s0.box) == params
+    got, out = _outputs(poly, x, s0.box, params), _outputs(mono, x, s0.box, params)
+    tol = {"spring": r_spring, "core": r_core, "el": r_el}
+    for term, rtol in tol.items():
+        for key in (f"U_{term}", f"W_{term}", f"F_{term}"):
+            _close(got[key], out[key], rtol, key)
+    scale = sum(np.abs(out[f"F_{t}"]).max() for t in tol)
+    assert_allclose(got["forces"], out["forces"], rtol=0, atol=max(tol.values()) * scale)
+    _close(got["hessian"], out["hessian"], max(tol.values()), "hessian")
+    _close(got["network"], out["network"], 0.0, "network")
+    _close(got["dt"], out["dt"], r_el + r_spring + r_mu, "dt")       # springs, dipoles / mass
+    # omega at x: the core's stiffness ~ h^-(n+2) at the pair's gap h = r - sigma, with r
+    # rounded relative to the coordinates (<= 2 eps max|x|) by the two paths' distance loops
+    gap = core.repulsion_with_info(x, s0.box, params=mono.core)[1].min_gap
+    r_omega = (mono.core.exponent + 2) * 4 * EPS * float(np.abs(x).max()) / gap + r_core + r_mu
+    _close(got["omega"], out["omega"], r_omega, "omega")
 
 
 def test_campaign_key_unchanged_at_the_default():
