@@ -143,7 +143,7 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
         After Ctrl-C (a KeyboardInterrupt). Every finished task is stored whatever happens,
         and a rerun computes only the rest.
     """
-    from pipeline.execute import in_worker_bootstrap, run_tasks
+    from pipeline.execute import in_worker_bootstrap
     if in_worker_bootstrap():
         from pipeline.execute import GUARD_ADVICE
         # a spawned worker importing an unguarded script: one line, no second campaign
@@ -159,10 +159,26 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
         raise CampaignInterrupted(None, campaign.size, campaign.name) from None
     store.prepare([t.key for t in todo])
     bad = _warn_bad_records(campaign, states, records)
-    t_start = time.perf_counter()
     runlog = RunLog(store, campaign, workers=workers, scheduler=scheduler, client=client,
                     force=force)
     runlog.start(n_tasks=len(tasks), states=states, n_todo=len(todo), bad=bad)
+    cube = _run_and_assemble(campaign, store, runlog, tasks, todo, states, records,
+                             n_corrupt=bad["corrupt"], workers=workers, scheduler=scheduler,
+                             client=client, progress=progress)
+    if strict and runlog.failed:
+        failed = runlog.failed
+        ds = store.read_record(failed[0])
+        raise TaskFailed(failed[0], f"{ds.attrs.get('message', '')} ({len(failed)} of "
+                                    f"{len(runlog.computed)} tasks failed; cube written)")
+    return cube
+
+
+def _run_and_assemble(campaign, store, runlog, tasks, todo, states, records, *, n_corrupt,
+                      workers, scheduler, client, progress) -> xr.Dataset:
+    """Compute ``todo`` (each record written as its result arrives), assemble and write the
+    cube; the run log says how the run ended."""
+    from pipeline.execute import run_tasks
+    t_start = time.perf_counter()
 
     def on_result(task, result):
         store.write_record(key=task.key, scene=task.scene, params=task.params, result=result)
@@ -176,7 +192,7 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
                             client=client, progress=progress, label=campaign.name)
         cube = store.assemble(campaign, tasks, scene_outputs=SCENES[campaign.scene].outputs,
                               records=records)
-        cube.attrs["n_corrupt_recomputed"] = bad["corrupt"]
+        cube.attrs["n_corrupt_recomputed"] = n_corrupt
         path_cube = store.write_cube(campaign.name, cube)
     except KeyboardInterrupt:
         raise CampaignInterrupted(runlog.stopped("interrupted", states), len(states),
@@ -186,11 +202,6 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
         raise
     runlog.end(cube=str(path_cube), wall_time=time.perf_counter() - t_start,
                **{f"time_{k}": v for k, v in timings.items()})
-    failed, computed = runlog.failed, runlog.computed
-    if strict and failed:
-        ds = store.read_record(failed[0])
-        raise TaskFailed(failed[0], f"{ds.attrs.get('message', '')} ({len(failed)} of "
-                                    f"{len(computed)} tasks failed; cube written)")
     return cube
 
 
