@@ -13,7 +13,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from kernel import demag, dipolar
 from kernel.constants import BOUNDARIES
-from kernel.dipolar import estimates, kspace, real, spme, surface, tuning
+from kernel.dipolar import cells, estimates, kspace, real, spme, surface, tuning
 
 TERMS = ("real", "recip", "self", "surface")
 METHODS = ("ewald", "pme")
@@ -541,7 +541,7 @@ def test_spme_concurrent_path_with_a_coarse_real_space_layout():
     cells; the concurrent 2-thread path still gives the 1-thread bits."""
     pos, mu, box = _system(150, (13.0, 13.0, 2.2), seed=22)
     rc = 0.5 * 2.2 * 0.98
-    nc, _, _ = real._layout(len(mu), box, rc)
+    nc, _, _ = cells.layout(len(mu), box, rc)
     assert np.prod(nc) < np.prod(np.floor(2 * box / rc))         # coarsened
     params = dipolar.PMEParams(alpha=1.9, r_cut=rc, mesh=(48, 48, 10), order=6, concurrent=True)
     one = _on_threads(lambda: dipolar.dipolar(pos, mu, box, params=params, boundary="tinfoil",

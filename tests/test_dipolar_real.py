@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.special import erfc
 
 from kernel import direct
-from kernel.dipolar import pair, real
+from kernel.dipolar import cells, pair, real
 
 
 def _system(n, box, seed):
@@ -27,7 +27,7 @@ LAYOUTS = [((6.0, 6.0, 6.0), None, "fine z"), ((4.0, 4.0, 9.0), None, "fine z"),
 
 
 def _layout_kind(n, box, rc):
-    nc, _, _ = real._layout(n, box, rc)
+    nc, _, _ = cells.layout(n, box, rc)
     full = np.floor(np.array([2, 2, 4]) * box / rc)
     if np.array_equal(nc, full):
         return "fine z"

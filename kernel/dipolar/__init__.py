@@ -62,14 +62,16 @@ def _check_params(params, box):
 
 def _terms(positions, mu, box, params, prefactor, field):
     """(real EFV, real field, reciprocal EFV, reciprocal field) of checked input; fields None
-    unless ``field``. On >= 2 threads SPME may run its two parts concurrently (``schedule``)."""
+    unless ``field``. On >= 2 threads SPME may run its two parts concurrently (``schedule``).
+    SPME works on the real-space engine's cell-sorted particles (local mesh access)."""
     plan = RowsPlan(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
                     exact=params.exact, field=field)
     kw = dict(alpha=params.alpha, prefactor=prefactor, field=field)
     if isinstance(params, PMEParams):
         def reciprocal():
-            return spme.reciprocal_terms(positions, mu, box, mesh=tuple(params.mesh),
-                                         order=int(params.order), **kw)
+            t, g = spme.reciprocal_sorted(plan.xs, plan.ys, plan.zs, plan.ms, box,
+                                          mesh=tuple(params.mesh), order=int(params.order), **kw)
+            return EFV(t.energy, plan.unsort(t.forces), t.virial), (None if g is None else plan.unsort(g))
         concurrent = (numba.get_num_threads() >= 2
                       and runs_concurrently(params.concurrent, positions.shape[0]))
     else:

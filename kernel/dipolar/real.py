@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..efv import EFV
+from . import cells
 from .common import as_system, check_alpha, check_r_cut, raise_overlap, work_array
 from .pair import BCD_TABLE, TABLE_X_MAX, bcd
 
@@ -36,58 +37,25 @@ __all__ = ["RowsPlan", "real_space", "real_space_field", "CHUNKS"]
 CHUNKS = 8
 """Fixed row ranges of the half list, each with its own reaction buffer (summed in this order)."""
 
-_ROW_ZCELLS = 4  # cells >= r_cut/2 across, >= r_cut/_ROW_ZCELLS along the z-rows
-_MAX_CELLS_PER_PARTICLE = 2.0
-
-
-@njit(cache=True, nogil=True)
-def _row_stencil(nc, csize, rc, q, qz):
-    """Half shell as z-rows of cells: (ox, oy, oz_lo, oz_hi), offsets -q..q in x, y (cells >= r_cut/q)
-    and -qz..qz in z (cells >= r_cut/qz), the home row first (oz from 0: the home cell, then j > i).
-    Rows/ends whose gap to the home cell is >= r_cut are dropped (fine z cells prune each row to
-    the cut sphere). Offsets are unwrapped (each image its own shift): needs >= q (qz) cells along
-    x, y (z) and r_cut <= L/2, so that one image per pair lies inside r_cut."""
-    out = np.zeros(((q + 1) * (2 * q + 1), 4), dtype=np.int64)
-    nr = 0
-    rc2 = rc * rc
-    for ox in range(0, q + 1):
-        gx = max(abs(ox) - 1, 0) * csize[0]
-        for oy in range(-q, q + 1):
-            if ox == 0 and oy < 0:
-                continue
-            gy = max(abs(oy) - 1, 0) * csize[1]
-            lo = qz + 1
-            hi = -qz - 1
-            for oz in range(-qz, qz + 1):
-                if ox == 0 and oy == 0 and oz < 0:
-                    continue
-                gz = max(abs(oz) - 1, 0) * csize[2]
-                if gx * gx + gy * gy + gz * gz < rc2:
-                    lo = min(lo, oz)
-                    hi = max(hi, oz)
-            if hi >= lo:
-                out[nr, 0] = ox
-                out[nr, 1] = oy
-                out[nr, 2] = lo
-                out[nr, 3] = hi
-                nr += 1
-    return out[:nr]
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab, exact, R, es, ws,
-               bad, c0, c1, P):
+def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab, exact, R, win,
+               acc, bad, cap, c0, c1, P):
     """Half-list real space over z-rows of cells, chunks c0 .. c1-1 of the rows; arrays sorted by
     cell (z fastest). A chunk's results do not depend on which call or thread computes it.
 
     Row i collects the pairs with j in its half shell (each pair once): pass 1 tests the contiguous
     particle range of each z-row with the periodic shift of the row known (no minimum-image
-    branches) and compacts the pairs inside r_cut; pass 2 evaluates them (``pair.bcd``).
-    F_i and the reactions -F_ij go to R[chunk], energy/virial to row i of es/ws; with P (None
-    compiles the field away) the potentials sum_j mu_j (B - z^2 C) of both members go to P[chunk].
+    branches) and compacts the pairs inside r_cut (at most ``cap`` - 1 candidates per row);
+    pass 2 evaluates them (``pair.bcd``). F_i and the reactions -F_ij go to chunk ch's window of
+    R: rows win[ch, 1] .. + win[ch, 2] hold particles win[ch, 0] + k (mod N), every particle the
+    chunk's rows can reach (x columns of its rows to +q); energy and virial to acc[ch], the first
+    coincident pair's row (or -1) to bad[ch]; with P (None compiles the field away) the
+    potentials sum_j mu_j (B - z^2 C) of both members go to P (same windows).
     """
     n = xs.shape[0]
-    nch = R.shape[0]
+    nch = win.shape[0]
     n0, n1, n2 = nc[0], nc[1], nc[2]
     Lx, Ly, Lz = L[0], L[1], L[2]
     rc2 = rc * rc
@@ -97,21 +65,32 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab,
     for ch in prange(c0, c1):
         i0 = (ch * n) // nch
         i1 = ((ch + 1) * n) // nch
-        Rc = R[ch]
-        for i in range(n):
-            Rc[i, 0] = 0.0
-            Rc[i, 1] = 0.0
-            Rc[i, 2] = 0.0
+        lo = win[ch, 0]
+        off = win[ch, 1]
+        for k in range(off, off + win[ch, 2]):
+            R[k, 0] = 0.0
+            R[k, 1] = 0.0
+            R[k, 2] = 0.0
             if P is not None:
-                P[ch, i] = 0.0
-        bj = np.empty(n + 1, dtype=np.int64)
-        bx = np.empty(n + 1)
-        by = np.empty(n + 1)
-        bz = np.empty(n + 1)
-        br = np.empty(n + 1)
-        bB = np.empty(n + 1)
-        bC = np.empty(n + 1)
-        bD = np.empty(n + 1)
+                P[k] = 0.0
+        bj = np.empty(cap, dtype=np.int64)
+        bx = np.empty(cap)
+        by = np.empty(cap)
+        bz = np.empty(cap)
+        br = np.empty(cap)
+        bB = np.empty(cap)
+        bC = np.empty(cap)
+        bD = np.empty(cap)
+        e = 0.0
+        wxx = 0.0
+        wyy = 0.0
+        wzz = 0.0
+        wxy = 0.0
+        wxz = 0.0
+        wyz = 0.0
+        wzx = 0.0
+        wzy = 0.0
+        first_bad = -1
         for i in range(i0, i1):
             xi = xs[i]
             yi = ys[i]
@@ -194,48 +173,40 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab,
                         bx[m] = dx
                         by[m] = dy
                         bz[m] = dz
+                        br[m] = r2
                         if r2 < rc2:
                             m += 1
+            # stage A (no gathers, vectorisable): 1/r; short dependency chains in stage B
+            nb = 0
+            for q in range(m):
+                r2 = br[q]
+                if r2 == 0.0:  # coincident dipoles: reported by the wrapper
+                    nb += 1
+                    r2 = rc2  # any finite value; the wrapper raises
+                bD[q] = r2
+                br[q] = 1.0 / math.sqrt(r2)
+            if nb > 0 and first_bad < 0:
+                first_bad = i
+            # stage B: B, C, D (from the table: x = alpha r < alpha r_cut, inside it)
+            for q in range(m):
+                bB[q], bC[q], bD[q] = bcd(bD[q], br[q], alpha, tab, exact)
+            # stage C: pair forces, energy, virial, reactions
             mi = ms[i]
             fx = 0.0
             fy = 0.0
             fz = 0.0
-            e = 0.0
-            wxx = 0.0
-            wyy = 0.0
-            wzz = 0.0
-            wxy = 0.0
-            wxz = 0.0
-            wyz = 0.0
-            wzx = 0.0
-            wzy = 0.0
             phi = 0.0
-            nb = 0
-            # stage A (no gathers, vectorisable): 1/r; short dependency chains in stage B
-            for q in range(m):
-                r2 = bx[q] * bx[q] + by[q] * by[q] + bz[q] * bz[q]
-                if r2 == 0.0:  # coincident dipoles: reported by the wrapper
-                    nb += 1
-                    r2 = rc2  # any finite value; the wrapper raises
-                br[q] = 1.0 / math.sqrt(r2)
-            # stage B: B, C, D (from the table: x = alpha r < alpha r_cut, inside it)
-            for q in range(m):
-                r2 = bx[q] * bx[q] + by[q] * by[q] + bz[q] * bz[q]
-                bB[q], bC[q], bD[q] = bcd(r2, br[q], alpha, tab, exact)
-            # stage C: pair forces, energy, virial, reactions
             for q in range(m):
                 j = bj[q]
                 dx = bx[q]
                 dy = by[q]
                 dz = bz[q]
-                B = bB[q]
                 C = bC[q]
-                D = bD[q]
                 mm = mi * ms[j]
                 z2 = dz * dz
-                pot = B - z2 * C
+                pot = bB[q] - z2 * C
                 e += mm * pot
-                tt = mm * (C - z2 * D)
+                tt = mm * (C - z2 * bD[q])
                 gx_ = tt * dx
                 gy_ = tt * dy
                 gz_ = tt * dz + 2.0 * mm * C * dz
@@ -250,149 +221,73 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab,
                 wyz += dy * gz_
                 wzx += dz * gx_
                 wzy += dz * gy_
-                Rc[j, 0] -= gx_
-                Rc[j, 1] -= gy_
-                Rc[j, 2] -= gz_
+                k = j - lo
+                if k < 0:
+                    k += n
+                R[off + k, 0] -= gx_
+                R[off + k, 1] -= gy_
+                R[off + k, 2] -= gz_
                 if P is not None:
                     phi += ms[j] * pot
-                    P[ch, j] += mi * pot
-            bad[i] = nb
-            Rc[i, 0] += fx
-            Rc[i, 1] += fy
-            Rc[i, 2] += fz
+                    P[off + k] += mi * pot
+            k = i - lo
+            if k < 0:
+                k += n
+            R[off + k, 0] += fx
+            R[off + k, 1] += fy
+            R[off + k, 2] += fz
             if P is not None:
-                P[ch, i] += phi
-            es[i] = e
-            ws[i, 0] = wxx
-            ws[i, 1] = wyy
-            ws[i, 2] = wzz
-            ws[i, 3] = wxy
-            ws[i, 4] = wxz
-            ws[i, 5] = wyz
-            ws[i, 6] = wzx
-            ws[i, 7] = wzy
+                P[off + k] += phi
+        bad[ch] = first_bad
+        acc[ch, 0] = e
+        acc[ch, 1] = wxx
+        acc[ch, 2] = wyy
+        acc[ch, 3] = wzz
+        acc[ch, 4] = wxy
+        acc[ch, 5] = wxz
+        acc[ch, 6] = wyz
+        acc[ch, 7] = wzx
+        acc[ch, 8] = wzy
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _reduce_chunks(R, order, F, P, G):
-    """F[order[i]] = sum_c R[c, i] in chunk order (parallel over particles, own rows); with P,
-    G[order[i]] = -sum_c P[c, i] (the field)."""
-    nch = R.shape[0]
-    for i in prange(R.shape[1]):
+def _reduce_chunks(R, win, order, F, P, G):
+    """F[order[i]] = sum of particle i's entries in the chunk windows, in chunk order (parallel
+    over particles, own rows); with P, G[order[i]] = -the same sum of P (the field)."""
+    n = order.shape[0]
+    nch = win.shape[0]
+    for i in prange(n):
         o = order[i]
-        for a in range(3):
-            f = 0.0
-            for c in range(nch):
-                f += R[c, i, a]
-            F[o, a] = f
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        p = 0.0
+        for c in range(nch):
+            k = i - win[c, 0]
+            if k < 0:
+                k += n
+            if k < win[c, 2]:
+                k += win[c, 1]
+                fx += R[k, 0]
+                fy += R[k, 1]
+                fz += R[k, 2]
+                if P is not None:
+                    p += P[k]
+        F[o, 0] = fx
+        F[o, 1] = fy
+        F[o, 2] = fz
         if P is not None:
-            p = 0.0
-            for c in range(nch):
-                p += P[c, i]
             G[o] = -p
 
 
 @njit(cache=True, nogil=True)
-def _sum_rows(es, ws):
-    """Serial fixed-order energy/virial sums over rows."""
-    e = 0.0
-    w = np.zeros(8)
-    for i in range(es.shape[0]):
-        e += es[i]
-        for a in range(8):
-            w[a] += ws[i, a]
-    return e, w
-
-
-
-@njit(cache=True, nogil=True)
-def _cell_sort(positions, mu, box, nc):
-    """Wrap positions into the box and counting-sort them by cell (z fastest); serial, O(N).
-
-    Returns xs, ys, zs, ms (sorted, wrapped [m]), cell index triples (N, 3), cell offsets
-    cstart (n_cells + 1) and order (sorted -> original index); ties keep the input order.
-    """
-    n = positions.shape[0]
-    n0, n1, n2 = nc[0], nc[1], nc[2]
-    ncell = n0 * n1 * n2
-    cell = np.empty(n, dtype=np.int64)
-    cidx = np.empty((n, 3), dtype=np.int64)
-    wp = np.empty((n, 3))
-    cnt = np.zeros(ncell + 1, dtype=np.int64)
-    for i in range(n):
-        for a in range(3):
-            s = positions[i, a] / box[a]
-            s -= math.floor(s)
-            c = int(s * nc[a])
-            if c >= nc[a]:
-                c = nc[a] - 1
-            cidx[i, a] = c
-            wp[i, a] = s * box[a]
-        c = (cidx[i, 0] * n1 + cidx[i, 1]) * n2 + cidx[i, 2]
-        cell[i] = c
-        cnt[c + 1] += 1
-    for c in range(ncell):
-        cnt[c + 1] += cnt[c]
-    cstart = cnt.copy()
-    order = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        c = cell[i]
-        order[cnt[c]] = i
-        cnt[c] += 1
-    xs = np.empty(n)
-    ys = np.empty(n)
-    zs = np.empty(n)
-    ms = np.empty(n)
-    cs = np.empty((n, 3), dtype=np.int64)
-    for k in range(n):
-        i = order[k]
-        xs[k] = wp[i, 0]
-        ys[k] = wp[i, 1]
-        zs[k] = wp[i, 2]
-        ms[k] = mu[i]
-        cs[k, 0] = cidx[i, 0]
-        cs[k, 1] = cidx[i, 1]
-        cs[k, 2] = cidx[i, 2]
-    return xs, ys, zs, ms, cs, cstart, order
-
-
-_STENCIL_CACHE: dict = {}
-_CAP_HINT: dict = {}
-
-
-
-
-_ROWS_CACHE: dict = {}
-
-
-def _layout(n, box, r_cut):
-    """(cells per axis nc, cell size [m], z-row stencil) of the engine; stencils are cached.
-
-    Cells >= r_cut/2 across and >= r_cut/4 along z (the z-rows are then pruned closer to the cut
-    sphere) when that gives not many more cells than particles, else r_cut/2 along z; a sparse
-    system (still too many cells) gets coarser cells, down to 2 per axis: any cell at least
-    r_cut/2 wide works with the +-2 stencil, which the gap test prunes. Offsets are unwrapped,
-    each with its own periodic shift, and r_cut <= L/2 leaves one image per pair inside r_cut, so
-    offsets reaching the same cell twice are fine; >= 2 cells keep every offset within one wrap.
-    """
-    q = 2
-    for qz in (_ROW_ZCELLS, 2):
-        nc = np.floor(np.array([q, q, qz]) * box / r_cut).astype(np.int64)
-        if (nc[:2].min() >= q and nc[2] >= qz
-                and nc.prod() <= max(_MAX_CELLS_PER_PARTICLE * n, 125 * qz / q)):
-            break
-    else:
-        nc = np.maximum(nc, q)
-        while nc.prod() > max(125, 2 * n) and nc.max() > q:
-            nc = np.where(nc == nc.max(), np.maximum(q, nc // 2), nc)
-    csize = box / nc
-    key = (q, qz, tuple(nc), tuple(np.round(csize, 12)), float(r_cut))
-    rows = _ROWS_CACHE.get(key)
-    if rows is None:
-        if len(_ROWS_CACHE) > 32:
-            _ROWS_CACHE.clear()
-        rows = _ROWS_CACHE[key] = _row_stencil(nc, csize, float(r_cut), q, qz)
-    return nc, csize, rows
+def _sum_chunks(acc):
+    """Serial fixed-order energy/virial sums over chunks."""
+    t = np.zeros(acc.shape[1])
+    for c in range(acc.shape[0]):
+        for a in range(acc.shape[1]):
+            t[a] += acc[c, a]
+    return t
 
 
 class RowsPlan:
@@ -400,40 +295,51 @@ class RowsPlan:
     arrays), computed chunk by chunk by ``run`` (from any threads, each chunk once) and summed in
     a fixed order by ``finish``, so the bits never depend on who ran which chunk.
 
-    Arguments as ``real_space`` (checked there); field: also accumulate the z-field."""
+    Arguments as ``real_space`` (checked there); field: also accumulate the z-field. The sorted
+    particles (xs, ys, zs, ms; ``unsort`` maps arrays in that order back) serve SPME too."""
 
     def __init__(self, positions, mu, box, *, alpha, r_cut, exact=False, field=False):
         n = positions.shape[0]
         self.n, self.box, self.alpha, self.r_cut = n, box, float(alpha), float(r_cut)
         # the table covers x = alpha r < TABLE_X_MAX only
         self.exact = bool(exact) or self.alpha * self.r_cut >= TABLE_X_MAX
-        self.nc, self.csize, self.rows = _layout(n, box, self.r_cut)
-        self.xs, self.ys, self.zs, self.ms, self.cs, self.cstart, self.order = _cell_sort(
+        self.nc, self.csize, self.rows = cells.layout(n, box, self.r_cut)
+        self.xs, self.ys, self.zs, self.ms, self.cs, self.cstart, self.order = cells.cell_sort(
             positions, mu, box, self.nc)
-        self.R = work_array("R", (CHUNKS, n, 3))  # each chunk zeroes its own buffer
-        self.P = work_array("P", (CHUNKS, n)) if field else None
-        self.es = work_array("es", (n,))
-        self.ws = work_array("ws", (n, 8))
-        self.bad = work_array("bad", (n,), np.int64)
+        self.win = cells.reaction_windows(self.cs, self.cstart, self.nc, CHUNKS, cells.Q)
+        self.cap = cells.candidate_bound(self.cstart, self.rows, n)
+        total = int(self.win[-1, 1] + self.win[-1, 2])
+        self.R = work_array("R", (total, 3))  # each chunk zeroes its own window
+        self.P = work_array("P", (total,)) if field else None
+        self.acc = np.empty((CHUNKS, 9))
+        self.bad = np.empty(CHUNKS, dtype=np.int64)
 
     def run(self, c0, c1):
         """Compute chunks c0 .. c1 - 1 (of CHUNKS)."""
         _real_rows(self.xs, self.ys, self.zs, self.ms, self.cs, self.cstart, self.nc, self.csize,
                    self.rows, self.box, self.alpha, self.r_cut, BCD_TABLE, self.exact, self.R,
-                   self.es, self.ws, self.bad, c0, c1, self.P)
+                   self.win, self.acc, self.bad, self.cap, c0, c1, self.P)
+
+    def unsort(self, a):
+        """An array (N, ...) in the sorted order -> the same in the input order (a new array)."""
+        out = np.empty_like(a)
+        out[self.order] = a
+        return out
 
     def finish(self, prefactor):
         """(EFV [J, N, J] times prefactor, Gaussian z-field (N,) or None) once every chunk ran."""
-        if self.bad.any():
-            raise_overlap(int(self.order[int(np.argmax(self.bad > 0))]))
-        F = work_array("F_real", (self.n, 3))  # returned as prefactor * F (a new array)
+        if np.any(self.bad >= 0):
+            raise_overlap(int(self.order[int(self.bad[self.bad >= 0][0])]))
+        F = np.empty((self.n, 3))
         G = np.empty(self.n) if self.P is not None else None
-        _reduce_chunks(self.R, self.order, F, self.P, G)
-        e, w = _sum_rows(self.es, self.ws)
-        W = np.array([[w[0], w[3], w[4]],
-                      [w[3], w[1], w[5]],
-                      [w[6], w[7], w[2]]])
-        return EFV(float(prefactor * e), prefactor * F, prefactor * W), G
+        _reduce_chunks(self.R, self.win, self.order, F, self.P, G)
+        t = _sum_chunks(self.acc)
+        W = np.array([[t[1], t[4], t[5]],
+                      [t[4], t[2], t[6]],
+                      [t[7], t[8], t[3]]])
+        if prefactor != 1.0:
+            F *= prefactor
+        return EFV(float(prefactor * t[0]), F, prefactor * W), G
 
 
 def _plan(positions, mu, box, alpha, r_cut, exact, field):

@@ -20,10 +20,14 @@ coordinates and the moments are fixed in the lab frame), so W_ab = -dE/d(strain_
 differentiating C(k) at fixed mesh charges; it is the Aguado-Madden dipolar formula of
 REFERENCES.md with |S|^2 -> |b|^2 |Q^|^2 (tested against finite differences of the box).
 
-Thread independence: spreading is parallel over mesh x-planes (each thread writes its own planes,
-particles visited in a fixed order), gathering is parallel over particles (each thread writes its
-own rows) and energy/virial are reduced serially over planes, so results are bit-identical for
-any number of Numba threads.
+Memory: one complex mesh (K1, K2, K3 // 2 + 1), kept between calls; the spread writes its real
+view, the FFTs run in place (2-D transforms of groups of planes, then the x axis) and the inverse
+leaves the potential in the same real view; no B-spline weights are stored (``bspline``).
+
+Thread independence: spreading adds each mesh point's contributions in a fixed order (chunks of
+x planes, ``bspline.spread``), gathering is parallel over particles (each thread writes its own
+rows) and energy/virial are reduced serially over planes, so results are bit-identical for any
+number of Numba threads.
 
 Units: positions [m], box [m], mu [C m], alpha [1/m], prefactor [m/F] (1/(4 pi eps0 eps_m));
 energies [J], forces [N], virials [J]; field in Gaussian form [C/m^2] (times the prefactor: V/m).
@@ -38,197 +42,16 @@ import scipy.fft
 from numba import njit, prange
 
 from ..efv import EFV
+from . import bspline
+from .bspline import bspline_moduli, bspline_row as _bspline_row  # noqa: F401 (tests use it)
 from .common import as_system, check_alpha, check_mesh_order, work_array
 
-__all__ = ["reciprocal", "reciprocal_field", "bspline_moduli"]
+__all__ = ["reciprocal", "reciprocal_field", "reciprocal_sorted", "bspline_moduli", "SLAB_BYTES"]
 
-
-# --------------------------------------------------------------------------------------------
-# B-splines
-# --------------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
-def _bspline_row(w, p, theta, dtheta):
-    """Cardinal B-spline weights theta[j] = M_p(w + j) and derivatives, j = 0..p-1, 0 <= w < 1.
-
-    Recursion of Essmann et al. (1995) eqn 4.1: M_n(x) = x/(n-1) M_{n-1}(x) + (n-x)/(n-1) M_{n-1}(x-1).
-    theta[j] multiplies the mesh point floor(u) - j.
-    """
-    # order 2: M_2(w) = 1 - |w - 1| on [0, 2] -> M_2(w) = w, M_2(w + 1) = 1 - w
-    for j in range(p):
-        theta[j] = 0.0
-        dtheta[j] = 0.0
-    theta[0] = w
-    theta[1] = 1.0 - w
-    for n in range(3, p + 1):
-        if n == p:
-            # derivative of M_p(x) = M_{p-1}(x) - M_{p-1}(x - 1), from the order p-1 weights
-            dtheta[0] = theta[0]
-            for j in range(1, p):
-                dtheta[j] = theta[j] - theta[j - 1]
-        # theta_n[j] = M_n(w + j) from theta_{n-1}[j] = M_{n-1}(w + j)
-        inv = 1.0 / (n - 1)
-        for j in range(n - 1, 0, -1):
-            x = w + j
-            theta[j] = inv * (x * theta[j] + (n - x) * theta[j - 1])
-        theta[0] = inv * w * theta[0]
-    if p == 2:
-        dtheta[0] = 1.0
-        dtheta[1] = -1.0
-
-
-
-
-
-_COEF_CACHE: dict = {}
-
-
-def _bspline_coeffs(p):
-    """Polynomial coefficients in w (0 <= w < 1) of the mesh-ordered weights: th[t] =
-    sum_k C[k, t] w^k = M_p(w + p - 1 - t) and dth[t] = sum_k D[k, t] w^k, from the recursion of
-    _bspline_row carried out on polynomials in w (so the coefficients are the Taylor coefficients
-    of M_p at the integers: modest sizes, no cancellation in Horner's rule for w in [0, 1))."""
-    if p in _COEF_CACHE:
-        return _COEF_CACHE[p]
-    P = np.polynomial.polynomial
-    th = [np.array([0.0, 1.0]), np.array([1.0, -1.0])]  # order 2: M_2(w) = w, M_2(w + 1) = 1 - w
-    dth = None
-    for n in range(3, p + 1):
-        if n == p:
-            dth = [th[0]] + [P.polysub(th[j], th[j - 1]) for j in range(1, p - 1)] + [-th[p - 2]]
-        new = []
-        for j in range(n):
-            a = P.polymul([j, 1.0], th[j]) if j < n - 1 else np.zeros(1)
-            b = P.polymul([n - j, -1.0], th[j - 1]) if j >= 1 else np.zeros(1)
-            new.append(P.polyadd(a, b) / (n - 1))
-        th = new
-    C = np.zeros((p, p))
-    D = np.zeros((p, p))
-    for j in range(p):
-        c = th[j]
-        C[: len(c), p - 1 - j] = c
-        d = dth[j]
-        D[: len(d), p - 1 - j] = d
-    _COEF_CACHE[p] = (C, D)
-    return C, D
-
-
-@njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def _weights(pos, box, K, C, D, th, dth, base):
-    """B-spline weights of every particle along the three axes (Horner's rule on the polynomial
-    pieces of _bspline_coeffs; the three axes advance together, 3p independent chains per step);
-    positions wrapped here. th[a, i, t] multiplies mesh point base[a, i] - (p - 1) + t."""
-    n = pos.shape[0]
-    p = C.shape[0]
-    for i in prange(n):
-        w0 = 0.0
-        w1 = 0.0
-        w2 = 0.0
-        for a in range(3):
-            s = pos[i, a] / box[a]
-            s -= math.floor(s)
-            u = s * K[a]
-            b = int(math.floor(u))
-            w = u - b
-            if b >= K[a]:  # s == 1 - tiny rounds up to K
-                b -= K[a]
-            base[a, i] = b
-            if a == 0:
-                w0 = w
-            elif a == 1:
-                w1 = w
-            else:
-                w2 = w
-        for t in range(p):
-            c = C[p - 1, t]
-            th[0, i, t] = c
-            th[1, i, t] = c
-            th[2, i, t] = c
-            d = D[p - 2, t]
-            dth[0, i, t] = d
-            dth[1, i, t] = d
-            dth[2, i, t] = d
-        for k in range(p - 2, -1, -1):
-            for t in range(p):
-                _horner_step(th, i, t, C[k, t], w0, w1, w2)
-        for k in range(p - 3, -1, -1):
-            for t in range(p):
-                _horner_step(dth, i, t, D[k, t], w0, w1, w2)
-
-
-@njit(cache=True, inline="always")
-def _horner_step(out, i, t, c, w0, w1, w2):
-    """One Horner step of the weight polynomials along the three axes at once."""
-    out[0, i, t] = out[0, i, t] * w0 + c
-    out[1, i, t] = out[1, i, t] * w1 + c
-    out[2, i, t] = out[2, i, t] * w2 + c
-
-
-_MODULI_CACHE: dict = {}
-
-
-def bspline_moduli(K: int, p: int) -> np.ndarray:
-    """|b(m)|^2 of Essmann eqn 4.4 for m = 0..K-1 (dimensionless).
-
-    Where the denominator vanishes (odd p at the Nyquist index) the value is replaced by the mean of
-    its neighbours, as mature SPME codes do; exp(-k^2/4alpha^2) is small there in any sane setting.
-    """
-    key = (int(K), int(p))
-    if key in _MODULI_CACHE:
-        return _MODULI_CACHE[key]
-    # M_p at the integers 1..p-1
-    th = np.zeros(p)
-    dth = np.zeros(p)
-    _bspline_row(0.0, p, th, dth)  # th[j] = M_p(j)
-    m = np.arange(K)
-    k = np.arange(p)
-    den = np.abs(np.exp(2j * np.pi * np.outer(m, k) / K) @ th) ** 2
-    out = np.empty(K)
-    small = den < 1e-10
-    out[~small] = 1.0 / den[~small]
-    for i in np.nonzero(small)[0]:
-        out[i] = 0.5 * (out[(i - 1) % K] + out[(i + 1) % K]) if not small[(i - 1) % K] else 0.0
-    out.setflags(write=False)
-    _MODULI_CACHE[key] = out
-    return out
-
-
-# --------------------------------------------------------------------------------------------
-# Spreading, k-space, gathering
-# --------------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q):
-    """Q[m] = sum_j mu_j W(u_j - m), parallel over x-planes (each thread owns its planes).
-
-    th[a, i, t] multiplies mesh point base[a, i] - (p - 1) + t. order_x: particles sorted by their
-    x base index, start_x: bucket offsets (K1 + 1). Within a plane particles are added in that
-    fixed order, so Q does not depend on the thread count. Each plane is accumulated in a buffer
-    padded by p - 1 along z (no wrap in the innermost loop), then folded periodically into Q.
-    """
-    p = th.shape[2]
-    for ix in prange(K1):
-        P = np.zeros((K2, K3 + p - 1))
-        for t in range(p):
-            # particles whose x support contains plane ix at position t: base = ix + p - 1 - t
-            b = (ix + p - 1 - t) % K1
-            for s in range(start_x[b], start_x[b + 1]):
-                i = order_x[s]
-                wx = mu[i] * th[0, i, t]
-                y0 = base[1, i] - (p - 1)
-                z0 = base[2, i]  # padded column of mesh point base - (p - 1)
-                thz = th[2, i]
-                for ty in range(p):
-                    iy = y0 + ty
-                    if iy < 0:
-                        iy += K2
-                    wxy = wx * th[1, i, ty]
-                    row = P[iy, z0:z0 + p]
-                    for tz in range(p):
-                        row[tz] += wxy * thz[tz]
-        for iy in range(K2):
-            for c in range(K3):
-                Q[ix, iy, c] = P[iy, c + p - 1]
-            for c in range(p - 1):
-                Q[ix, iy, (c - p + 1) % K3] += P[iy, c]
+SLAB_BYTES = 32 << 20
+"""Largest transient buffer [bytes] of the plane-by-plane 2-D FFTs (``_fft_forward``): the mesh
+itself is one complex array transformed in place, so the peak memory of an evaluation is about
+one mesh (plus this) instead of three. Any value gives the same results."""
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=True)
@@ -302,83 +125,42 @@ def _kspace(Qh, gx, gy, gz, kx, ky, kz, alpha, c0, scale, K3, acc):
         acc[i, 8] = -sfyz + 2.0 * sizy
 
 
-@njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def _gather(mu, base, th, dth, phi, sx, sy, sz, F, G):
-    """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m), parallel over particles (own rows); with G
-    (None compiles it away) also the field G_i = -sum_m W(u_i - m) phi(m).
-
-    The z support of a particle is a contiguous row slice of phi unless it wraps (base < p - 1,
-    a fraction (p - 1)/K3 of the particles), which takes the indexed loop.
-    """
-    n = mu.shape[0]
-    p = th.shape[2]
-    K1, K2, K3 = phi.shape
-    for i in prange(n):
-        fx = 0.0
-        fy = 0.0
-        fz = 0.0
-        pot = 0.0
-        x0 = base[0, i] - (p - 1)
-        y0 = base[1, i] - (p - 1)
-        z0 = base[2, i] - (p - 1)
-        thz = th[2, i]
-        dthz = dth[2, i]
-        wrap = z0 < 0
-        for tx in range(p):
-            ix = x0 + tx
-            if ix < 0:
-                ix += K1
-            wx = th[0, i, tx]
-            dwx = dth[0, i, tx]
-            for ty in range(p):
-                iy = y0 + ty
-                if iy < 0:
-                    iy += K2
-                ax = 0.0
-                az = 0.0
-                if not wrap:
-                    row = phi[ix, iy, z0:z0 + p]
-                    for tz in range(p):
-                        v = row[tz]
-                        ax += thz[tz] * v
-                        az += dthz[tz] * v
-                else:
-                    for tz in range(p):
-                        c = z0 + tz
-                        if c < 0:
-                            c += K3
-                        v = phi[ix, iy, c]
-                        ax += thz[tz] * v
-                        az += dthz[tz] * v
-                wy = th[1, i, ty]
-                fx += dwx * wy * ax
-                fy += wx * dth[1, i, ty] * ax
-                fz += wx * wy * az
-                if G is not None:
-                    pot += wx * wy * ax
-        F[i, 0] = -mu[i] * sx * fx
-        F[i, 1] = -mu[i] * sy * fy
-        F[i, 2] = -mu[i] * sz * fz
-        if G is not None:
-            G[i] = -pot
+@njit(cache=True, nogil=True, parallel=True)
+def _zero(Q):
+    for i in prange(Q.shape[0]):
+        Q[i] = 0.0
 
 
-@njit(cache=True, nogil=True)
-def _bucket_x(base, K1):
-    """Counting sort of the particles by x base index (stable): (order, offsets (K1 + 1))."""
-    n = base.shape[1]
-    cnt = np.zeros(K1 + 1, dtype=np.int64)
-    for i in range(n):
-        cnt[base[0, i] + 1] += 1
-    for b in range(K1):
-        cnt[b + 1] += cnt[b]
-    start = cnt.copy()
-    order = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        b = base[0, i]
-        order[cnt[b]] = i
-        cnt[b] += 1
-    return order, start
+def _groups(K1, plane_bytes):
+    g = max(1, min(K1, SLAB_BYTES // max(plane_bytes, 1)))
+    return [(a, min(K1, a + g)) for a in range(0, K1, g)]
+
+
+def _fft_forward(A, K3, workers):
+    """In place: the real mesh in A's real view (rows padded to 2 (K3 // 2 + 1)) -> its r2c
+    transform in A. 2-D transforms of groups of x planes (each group's output overwrites only
+    its own planes), then the x axis in place."""
+    R = A.view(np.float64)
+    for a, b in _groups(A.shape[0], A[0].nbytes):
+        A[a:b] = scipy.fft.rfft2(R[a:b, :, :K3], axes=(1, 2), workers=workers)
+    out = scipy.fft.fft(A, axis=0, overwrite_x=True, workers=workers)
+    if not np.shares_memory(out, A):  # an FFT library that ignored overwrite_x
+        A[...] = out
+    return A
+
+
+def _fft_inverse(A, K3, workers):
+    """In place: the inverse of ``_fft_forward`` (normalised by 1 / (K1 K2 K3)); returns the real
+    view of A whose first K3 entries per row hold the mesh. Axis by axis: scipy's irfft2/irfftn
+    took 2.3x the time of their 1-D parts (36^3 and 75^3 meshes, 1 thread)."""
+    out = scipy.fft.ifft(A, axis=0, overwrite_x=True, workers=workers)
+    if not np.shares_memory(out, A):
+        A[...] = out
+    R = A.view(np.float64)
+    for a, b in _groups(A.shape[0], A[0].nbytes):
+        part = scipy.fft.ifft(A[a:b], axis=1, overwrite_x=True, workers=workers)
+        R[a:b, :, :K3] = scipy.fft.irfft(part, n=K3, axis=2, workers=workers)
+    return R
 
 
 @njit(cache=True, nogil=True)
@@ -456,34 +238,44 @@ def reciprocal_field(positions, mu, box, *, alpha, mesh, order) -> np.ndarray:
 
 
 def reciprocal_terms(positions, mu, box, *, alpha, mesh, order, prefactor, field=False):
-    """(EFV, Gaussian field (N,) or None) of checked input (``reciprocal`` checks it)."""
-    n = positions.shape[0]
+    """(EFV, Gaussian field (N,) or None) of checked input (``reciprocal`` checks it); positions
+    in any order and any real values."""
+    pos = np.ascontiguousarray(positions.T)
+    return reciprocal_sorted(pos[0], pos[1], pos[2], mu, box, alpha=alpha, mesh=mesh, order=order,
+                             prefactor=prefactor, field=field)
+
+
+def reciprocal_sorted(xs, ys, zs, ms, box, *, alpha, mesh, order, prefactor, field=False):
+    """``reciprocal_terms`` of particles given as coordinate arrays xs, ys, zs (N,) [m] and
+    moments ms (N,) [C m], forces and field in that order. Any order is right; particles sorted
+    by cell (``real.RowsPlan``) make the mesh kernels local and fast."""
+    n = xs.shape[0]
     if n == 0:
         return EFV(0.0, np.zeros((0, 3)), np.zeros((3, 3))), np.zeros(0) if field else None
     K1, K2, K3 = mesh
     p = order
-    # work arrays, fully overwritten below, reused between calls (common.work_array)
-    th = work_array("th", (3, n, p))
-    dth = work_array("dth", (3, n, p))
-    base = work_array("base", (3, n), np.int64)
-    Cw, Dw = _bspline_coeffs(p)  # [k, t]: coefficient of w^k in weight t
-    _weights(positions, box, np.array(mesh, dtype=np.int64), Cw, Dw, th, dth, base)
-    order_x, start_x = _bucket_x(base, K1)
-    Q = work_array("Q", (K1, K2, K3))
-    _spread(mu, base, th, K1, K2, K3, order_x, start_x, Q)
+    C, D = bspline.bspline_coeffs(p)
+    border, bstart = bspline.x_buckets(xs, box[0], K1)
+    # one complex mesh, reused between calls (common.work_array); spread into its real view
+    A = work_array("mesh", (K1, K2, K3 // 2 + 1), np.complex128)
+    Q = A.view(np.float64)
+    _zero(Q)
+    bspline.spread(xs, ys, zs, ms, box, K1, K2, K3, C, border, bstart,
+                   bspline.spread_chunks(K1, p), Q)
     workers = numba.get_num_threads()  # scipy.fft threads follow the Numba thread count
-    Qh = scipy.fft.rfftn(Q, workers=workers, overwrite_x=True)
+    _fft_forward(A, K3, workers)
     kx, ky, kz, gx, gy, gz = _influence_axes(mesh, box, float(alpha), p)
     V = float(np.prod(box))
     acc = np.empty((K1, 9))
-    _kspace(Qh, gx, gy, gz, kx, ky, kz, float(alpha), 2.0 * np.pi / V, 2.0 * K1 * K2 * K3, K3, acc)
-    phi = scipy.fft.irfftn(Qh, s=mesh, workers=workers, overwrite_x=True)
-    F = work_array("F_rec", (n, 3))  # returned as prefactor * F (a new array)
+    _kspace(A, gx, gy, gz, kx, ky, kz, float(alpha), 2.0 * np.pi / V, 2.0 * K1 * K2 * K3, K3, acc)
+    phi = _fft_inverse(A, K3, workers)
+    F = np.empty((n, 3))
     G = np.empty(n) if field else None
-    _gather(mu, base, th, dth, np.ascontiguousarray(phi), K1 / box[0], K2 / box[1], K3 / box[2], F, G)
+    bspline.gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G)
     tot = _sum_planes(acc)  # serial, fixed-order reduction over planes
     W = np.array([[tot[1], tot[4], tot[5]],
                   [tot[4], tot[2], tot[6]],
                   [tot[7], tot[8], tot[3]]])
-    return EFV(float(prefactor * tot[0]), prefactor * F, prefactor * W), G
-
+    if prefactor != 1.0:
+        F *= prefactor
+    return EFV(float(prefactor * tot[0]), F, prefactor * W), G

@@ -1,0 +1,304 @@
+"""Cardinal B-splines of smooth PME and the two particle-mesh kernels: spreading and gathering.
+
+Weights are computed on the fly from the positions (Horner's rule on the polynomial pieces of
+M_p, ``bspline_coeffs``), once per particle in each kernel: no (3, N, p) weight arrays are kept
+(at N = 2^20 and p = 8 they were 400 MB, more than the mesh of 256^3).
+
+- ``spread``: Q[m] = sum_j mu_j W(u_j - m), particles bucketed by their x base index; the
+  buckets are cut into a fixed even number of chunks at least p - 1 planes wide, and even
+  chunks then odd chunks are spread in parallel (chunks of one parity never write the same
+  plane), so every mesh point gets its contributions in a fixed order whatever the thread count.
+- ``gather``: F_i = -mu_i grad_i sum_m W(u_i - m) phi(m) and the field, parallel over particles.
+
+Both read the mesh as a real array (K1, K2, Kp) of which the first K3 entries of each row are
+used (Kp >= K3: the real view of the complex array that the FFTs work on in place, ``spme``).
+Particles sorted by cell (``real``'s order) make both kernels walk the mesh locally (random
+order cost 3.8 s of gathering at N = 2^20 on a 400^3 mesh, 1 thread).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["bspline_row", "bspline_coeffs", "bspline_moduli", "x_buckets", "spread", "gather"]
+
+
+@njit(cache=True, nogil=True)
+def bspline_row(w, p, theta, dtheta):
+    """Cardinal B-spline weights theta[j] = M_p(w + j) and derivatives, j = 0..p-1, 0 <= w < 1.
+
+    Recursion of Essmann et al. (1995) eqn 4.1: M_n(x) = x/(n-1) M_{n-1}(x) + (n-x)/(n-1) M_{n-1}(x-1).
+    theta[j] multiplies the mesh point floor(u) - j.
+    """
+    # order 2: M_2(w) = 1 - |w - 1| on [0, 2] -> M_2(w) = w, M_2(w + 1) = 1 - w
+    for j in range(p):
+        theta[j] = 0.0
+        dtheta[j] = 0.0
+    theta[0] = w
+    theta[1] = 1.0 - w
+    for n in range(3, p + 1):
+        if n == p:
+            # derivative of M_p(x) = M_{p-1}(x) - M_{p-1}(x - 1), from the order p-1 weights
+            dtheta[0] = theta[0]
+            for j in range(1, p):
+                dtheta[j] = theta[j] - theta[j - 1]
+        # theta_n[j] = M_n(w + j) from theta_{n-1}[j] = M_{n-1}(w + j)
+        inv = 1.0 / (n - 1)
+        for j in range(n - 1, 0, -1):
+            x = w + j
+            theta[j] = inv * (x * theta[j] + (n - x) * theta[j - 1])
+        theta[0] = inv * w * theta[0]
+    if p == 2:
+        dtheta[0] = 1.0
+        dtheta[1] = -1.0
+
+
+_COEF_CACHE: dict = {}
+
+
+def bspline_coeffs(p):
+    """Polynomial coefficients in w (0 <= w < 1) of the mesh-ordered weights: th[t] =
+    sum_k C[k, t] w^k = M_p(w + p - 1 - t) and dth[t] = sum_k D[k, t] w^k, from the recursion of
+    ``bspline_row`` carried out on polynomials in w (so the coefficients are the Taylor
+    coefficients of M_p at the integers: modest sizes, no cancellation in Horner's rule)."""
+    if p in _COEF_CACHE:
+        return _COEF_CACHE[p]
+    P = np.polynomial.polynomial
+    th = [np.array([0.0, 1.0]), np.array([1.0, -1.0])]  # order 2: M_2(w) = w, M_2(w + 1) = 1 - w
+    dth = None
+    for n in range(3, p + 1):
+        if n == p:
+            dth = [th[0]] + [P.polysub(th[j], th[j - 1]) for j in range(1, p - 1)] + [-th[p - 2]]
+        new = []
+        for j in range(n):
+            a = P.polymul([j, 1.0], th[j]) if j < n - 1 else np.zeros(1)
+            b = P.polymul([n - j, -1.0], th[j - 1]) if j >= 1 else np.zeros(1)
+            new.append(P.polyadd(a, b) / (n - 1))
+        th = new
+    C = np.zeros((p, p))
+    D = np.zeros((p, p))
+    for j in range(p):
+        C[: len(th[j]), p - 1 - j] = th[j]
+        D[: len(dth[j]), p - 1 - j] = dth[j]
+    for a in (C, D):
+        a.setflags(write=False)
+    _COEF_CACHE[p] = (C, D)
+    return C, D
+
+
+_MODULI_CACHE: dict = {}
+
+
+def bspline_moduli(K: int, p: int) -> np.ndarray:
+    """|b(m)|^2 of Essmann eqn 4.4 for m = 0..K-1 (dimensionless).
+
+    Where the denominator vanishes (odd p at the Nyquist index) the value is replaced by the mean of
+    its neighbours, as mature SPME codes do; exp(-k^2/4alpha^2) is small there in any sane setting.
+    """
+    key = (int(K), int(p))
+    if key in _MODULI_CACHE:
+        return _MODULI_CACHE[key]
+    th = np.zeros(p)
+    dth = np.zeros(p)
+    bspline_row(0.0, p, th, dth)  # th[j] = M_p(j)
+    m = np.arange(K)
+    k = np.arange(p)
+    den = np.abs(np.exp(2j * np.pi * np.outer(m, k) / K) @ th) ** 2
+    out = np.empty(K)
+    small = den < 1e-10
+    out[~small] = 1.0 / den[~small]
+    for i in np.nonzero(small)[0]:
+        out[i] = 0.5 * (out[(i - 1) % K] + out[(i + 1) % K]) if not small[(i - 1) % K] else 0.0
+    out.setflags(write=False)
+    _MODULI_CACHE[key] = out
+    return out
+
+
+@njit(cache=True, inline="always")
+def _base(x, L, K):
+    """(base index b, fraction w) of coordinate x [m] on a K-point axis of length L: the weights
+    multiply mesh points b - (p - 1) .. b. Wrapped here (any real x)."""
+    s = x / L
+    s -= math.floor(s)
+    u = s * K
+    b = int(math.floor(u))
+    w = u - b
+    if b >= K:  # s == 1 - tiny rounds up to K
+        b -= K
+    return b, w
+
+
+@njit(cache=True, inline="always")
+def _weights(w, C, th):
+    """th[t] = sum_k C[k, t] w^k (Horner), t = 0..p-1."""
+    p = C.shape[1]
+    for t in range(p):
+        th[t] = C[C.shape[0] - 1, t]
+    for k in range(C.shape[0] - 2, -1, -1):
+        c = C[k]
+        for t in range(p):
+            th[t] = th[t] * w + c[t]
+
+
+@njit(cache=True, nogil=True)
+def _x_base(xs, L, K, out):
+    for i in range(xs.shape[0]):
+        out[i] = _base(xs[i], L, K)[0]
+
+
+def x_buckets(xs, L, K):
+    """(order, start): particles sorted by their x base index (stable counting sort), bucket
+    offsets (K + 1)."""
+    b = np.empty(xs.shape[0], dtype=np.int64)
+    _x_base(xs, float(L), int(K), b)
+    return _bucket(b, int(K))
+
+
+@njit(cache=True, nogil=True)
+def _bucket(b, K):
+    n = b.shape[0]
+    cnt = np.zeros(K + 1, dtype=np.int64)
+    for i in range(n):
+        cnt[b[i] + 1] += 1
+    for k in range(K):
+        cnt[k + 1] += cnt[k]
+    start = cnt.copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[cnt[b[i]]] = i
+        cnt[b[i]] += 1
+    return order, start
+
+
+def spread_chunks(K1, p):
+    """Bucket bounds of the spreading chunks: an even number of chunks, each at least p - 1 x
+    planes wide (so chunks of one parity write disjoint planes), or one chunk on a short axis."""
+    nch = 2 * (K1 // (2 * (p - 1)))
+    if nch < 2:
+        nch = 1
+    return np.array([k * K1 // nch for k in range(nch + 1)], dtype=np.int64)
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
+def spread(xs, ys, zs, ms, box, K1, K2, K3, C, order, start, bounds, Q):
+    """Q[:, :, :K3] += sum_j mu_j W(u_j - m) (Q zeroed by the caller); particles in ``order``
+    (``x_buckets``), chunks ``bounds`` (``spread_chunks``): even chunks, then odd ones."""
+    p = C.shape[1]
+    nch = bounds.shape[0] - 1
+    for parity in range(2):
+        for c in prange((nch + 1 - parity) // 2):
+            k = 2 * c + parity
+            if k >= nch:
+                continue
+            thx = np.empty(p)
+            thy = np.empty(p)
+            thz = np.empty(p)
+            for s in range(start[bounds[k]], start[bounds[k + 1]]):
+                i = order[s]
+                bx, wx = _base(xs[i], box[0], K1)
+                by, wy = _base(ys[i], box[1], K2)
+                bz, wz = _base(zs[i], box[2], K3)
+                _weights(wx, C, thx)
+                _weights(wy, C, thy)
+                _weights(wz, C, thz)
+                z0 = bz - (p - 1)
+                m = ms[i]
+                for tx in range(p):
+                    ix = bx - (p - 1) + tx
+                    if ix < 0:
+                        ix += K1
+                    ax = m * thx[tx]
+                    for ty in range(p):
+                        iy = by - (p - 1) + ty
+                        if iy < 0:
+                            iy += K2
+                        axy = ax * thy[ty]
+                        if z0 >= 0:
+                            row = Q[ix, iy, z0:z0 + p]
+                            for tz in range(p):
+                                row[tz] += axy * thz[tz]
+                        else:
+                            for tz in range(p):
+                                iz = z0 + tz
+                                if iz < 0:
+                                    iz += K3
+                                Q[ix, iy, iz] += axy * thz[tz]
+
+
+_GATHER_BLOCK = 256  # particles per work item of ``gather`` (the weight scratch is per item)
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
+def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G):
+    """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m) [phi's unit / m], parallel over particles (own
+    rows); with G (None compiles it away) also G_i = -sum_m W(u_i - m) phi(m). phi (K1, K2, Kp):
+    the first K3 entries of each row are the mesh."""
+    n = xs.shape[0]
+    p = C.shape[1]
+    K1, K2 = phi.shape[0], phi.shape[1]
+    sx, sy, sz = K1 / box[0], K2 / box[1], K3 / box[2]
+    for blk in prange((n + _GATHER_BLOCK - 1) // _GATHER_BLOCK):
+        th = np.empty((3, p))
+        dth = np.empty((3, p))
+        for i in range(blk * _GATHER_BLOCK, min(n, (blk + 1) * _GATHER_BLOCK)):
+            bx, wx = _base(xs[i], box[0], K1)
+            by, wy = _base(ys[i], box[1], K2)
+            bz, wz = _base(zs[i], box[2], K3)
+            _weights(wx, C, th[0])
+            _weights(wy, C, th[1])
+            _weights(wz, C, th[2])
+            _weights(wx, D, dth[0])
+            _weights(wy, D, dth[1])
+            _weights(wz, D, dth[2])
+            fx, fy, fz, pot = _gather_one(bx, by, bz, th, dth, phi, K1, K2, K3, p)
+            F[i, 0] = -ms[i] * sx * fx
+            F[i, 1] = -ms[i] * sy * fy
+            F[i, 2] = -ms[i] * sz * fz
+            if G is not None:
+                G[i] = -pot
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _gather_one(bx, by, bz, th, dth, phi, K1, K2, K3, p):
+    """(grad sum_m W phi along x, y, z in mesh units, sum_m W phi) of one particle."""
+    z0 = bz - (p - 1)
+    thz = th[2]
+    dthz = dth[2]
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    pot = 0.0
+    for tx in range(p):
+        ix = bx - (p - 1) + tx
+        if ix < 0:
+            ix += K1
+        wx = th[0, tx]
+        dwx = dth[0, tx]
+        for ty in range(p):
+            iy = by - (p - 1) + ty
+            if iy < 0:
+                iy += K2
+            a0 = 0.0
+            az = 0.0
+            if z0 >= 0:
+                row = phi[ix, iy, z0:z0 + p]
+                for tz in range(p):
+                    v = row[tz]
+                    a0 += thz[tz] * v
+                    az += dthz[tz] * v
+            else:
+                for tz in range(p):
+                    iz = z0 + tz
+                    if iz < 0:
+                        iz += K3
+                    v = phi[ix, iy, iz]
+                    a0 += thz[tz] * v
+                    az += dthz[tz] * v
+            wy = th[1, ty]
+            fx += dwx * wy * a0
+            fy += wx * dth[1, ty] * a0
+            fz += wx * wy * az
+            pot += wx * wy * a0
+    return fx, fy, fz, pot
