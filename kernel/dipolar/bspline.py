@@ -130,16 +130,43 @@ def _base(x, L, K):
     return b, w
 
 
+_BLOCK = 64  # particles whose weights are computed together (SIMD across particles, L1 scratch)
+
+
 @njit(cache=True, inline="always")
-def _weights(w, C, th):
-    """th[t] = sum_k C[k, t] w^k (Horner), t = 0..p-1."""
+def _block_weights(frac, nb, C, out):
+    """out[a, b, t] = sum_k C[k, t] frac[a, b]^k (Horner), axes a = 0..2, t = 0..p-1, particles
+    b = 0..nb-1; the three axes advance together (3p independent chains per step)."""
     p = C.shape[1]
-    for t in range(p):
-        th[t] = C[C.shape[0] - 1, t]
-    for k in range(C.shape[0] - 2, -1, -1):
-        c = C[k]
+    top = C.shape[0] - 1
+    for b in range(nb):
+        w0 = frac[0, b]
+        w1 = frac[1, b]
+        w2 = frac[2, b]
+        o0 = out[0, b]
+        o1 = out[1, b]
+        o2 = out[2, b]
         for t in range(p):
-            th[t] = th[t] * w + c[t]
+            c = C[top, t]
+            o0[t] = c
+            o1[t] = c
+            o2[t] = c
+        for k in range(top - 1, -1, -1):
+            for t in range(p):
+                c = C[k, t]
+                o0[t] = o0[t] * w0 + c
+                o1[t] = o1[t] * w1 + c
+                o2[t] = o2[t] * w2 + c
+
+
+@njit(cache=True, inline="always")
+def _block_bases(xs, ys, zs, idx, i0, nb, box, K1, K2, K3, base, frac):
+    """Base indices (3, nb) and fractions (3, nb) of particles idx[i0 + b] (idx None: i0 + b)."""
+    for b in range(nb):
+        i = i0 + b if idx is None else idx[i0 + b]
+        base[0, b], frac[0, b] = _base(xs[i], box[0], K1)
+        base[1, b], frac[1, b] = _base(ys[i], box[1], K2)
+        base[2, b], frac[2, b] = _base(zs[i], box[2], K3)
 
 
 @njit(cache=True, nogil=True)
@@ -192,113 +219,107 @@ def spread(xs, ys, zs, ms, box, K1, K2, K3, C, order, start, bounds, Q):
             k = 2 * c + parity
             if k >= nch:
                 continue
-            thx = np.empty(p)
-            thy = np.empty(p)
-            thz = np.empty(p)
-            for s in range(start[bounds[k]], start[bounds[k + 1]]):
-                i = order[s]
-                bx, wx = _base(xs[i], box[0], K1)
-                by, wy = _base(ys[i], box[1], K2)
-                bz, wz = _base(zs[i], box[2], K3)
-                _weights(wx, C, thx)
-                _weights(wy, C, thy)
-                _weights(wz, C, thz)
-                z0 = bz - (p - 1)
-                m = ms[i]
-                for tx in range(p):
-                    ix = bx - (p - 1) + tx
-                    if ix < 0:
-                        ix += K1
-                    ax = m * thx[tx]
-                    for ty in range(p):
-                        iy = by - (p - 1) + ty
-                        if iy < 0:
-                            iy += K2
-                        axy = ax * thy[ty]
-                        if z0 >= 0:
-                            row = Q[ix, iy, z0:z0 + p]
-                            for tz in range(p):
-                                row[tz] += axy * thz[tz]
-                        else:
-                            for tz in range(p):
-                                iz = z0 + tz
-                                if iz < 0:
-                                    iz += K3
-                                Q[ix, iy, iz] += axy * thz[tz]
+            base = np.empty((3, _BLOCK), dtype=np.int64)
+            frac = np.empty((3, _BLOCK))
+            th = np.empty((3, _BLOCK, p))
+            s1 = start[bounds[k + 1]]
+            for s0 in range(start[bounds[k]], s1, _BLOCK):
+                nb = min(_BLOCK, s1 - s0)
+                _block_bases(xs, ys, zs, order, s0, nb, box, K1, K2, K3, base, frac)
+                _block_weights(frac, nb, C, th)
+                for b in range(nb):
+                    _spread_one(ms[order[s0 + b]], base[0, b], base[1, b], base[2, b], th, b,
+                                Q, K1, K2, K3, p)
 
 
-_GATHER_BLOCK = 256  # particles per work item of ``gather`` (the weight scratch is per item)
-
-
-@njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G):
-    """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m) [phi's unit / m], parallel over particles (own
-    rows); with G (None compiles it away) also G_i = -sum_m W(u_i - m) phi(m). phi (K1, K2, Kp):
-    the first K3 entries of each row are the mesh."""
-    n = xs.shape[0]
-    p = C.shape[1]
-    K1, K2 = phi.shape[0], phi.shape[1]
-    sx, sy, sz = K1 / box[0], K2 / box[1], K3 / box[2]
-    for blk in prange((n + _GATHER_BLOCK - 1) // _GATHER_BLOCK):
-        th = np.empty((3, p))
-        dth = np.empty((3, p))
-        for i in range(blk * _GATHER_BLOCK, min(n, (blk + 1) * _GATHER_BLOCK)):
-            bx, wx = _base(xs[i], box[0], K1)
-            by, wy = _base(ys[i], box[1], K2)
-            bz, wz = _base(zs[i], box[2], K3)
-            _weights(wx, C, th[0])
-            _weights(wy, C, th[1])
-            _weights(wz, C, th[2])
-            _weights(wx, D, dth[0])
-            _weights(wy, D, dth[1])
-            _weights(wz, D, dth[2])
-            fx, fy, fz, pot = _gather_one(bx, by, bz, th, dth, phi, K1, K2, K3, p)
-            F[i, 0] = -ms[i] * sx * fx
-            F[i, 1] = -ms[i] * sy * fy
-            F[i, 2] = -ms[i] * sz * fz
-            if G is not None:
-                G[i] = -pot
-
-
-@njit(cache=True, nogil=True, fastmath=True)
-def _gather_one(bx, by, bz, th, dth, phi, K1, K2, K3, p):
-    """(grad sum_m W phi along x, y, z in mesh units, sum_m W phi) of one particle."""
+@njit(cache=True, inline="always")
+def _spread_one(m, bx, by, bz, th, b, Q, K1, K2, K3, p):
     z0 = bz - (p - 1)
-    thz = th[2]
-    dthz = dth[2]
-    fx = 0.0
-    fy = 0.0
-    fz = 0.0
-    pot = 0.0
+    thx, thy, thz = th[0, b], th[1, b], th[2, b]
     for tx in range(p):
         ix = bx - (p - 1) + tx
         if ix < 0:
             ix += K1
-        wx = th[0, tx]
-        dwx = dth[0, tx]
+        ax = m * thx[tx]
         for ty in range(p):
             iy = by - (p - 1) + ty
             if iy < 0:
                 iy += K2
-            a0 = 0.0
-            az = 0.0
+            axy = ax * thy[ty]
             if z0 >= 0:
-                row = phi[ix, iy, z0:z0 + p]
+                row = Q[ix, iy, z0:z0 + p]
                 for tz in range(p):
-                    v = row[tz]
-                    a0 += thz[tz] * v
-                    az += dthz[tz] * v
+                    row[tz] += axy * thz[tz]
             else:
                 for tz in range(p):
                     iz = z0 + tz
                     if iz < 0:
                         iz += K3
-                    v = phi[ix, iy, iz]
-                    a0 += thz[tz] * v
-                    az += dthz[tz] * v
-            wy = th[1, ty]
-            fx += dwx * wy * a0
-            fy += wx * dth[1, ty] * a0
-            fz += wx * wy * az
-            pot += wx * wy * a0
-    return fx, fy, fz, pot
+                    Q[ix, iy, iz] += axy * thz[tz]
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=True)
+def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G):
+    """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m) [phi's unit / m], parallel over blocks of
+    particles (own rows); with G (None compiles it away) also G_i = -sum_m W(u_i - m) phi(m).
+    phi (K1, K2, Kp): the first K3 entries of each row are the mesh."""
+    n = xs.shape[0]
+    p = C.shape[1]
+    K1, K2 = phi.shape[0], phi.shape[1]
+    sx, sy, sz = K1 / box[0], K2 / box[1], K3 / box[2]
+    for blk in prange((n + _BLOCK - 1) // _BLOCK):
+        i0 = blk * _BLOCK
+        nb = min(_BLOCK, n - i0)
+        base = np.empty((3, _BLOCK), dtype=np.int64)
+        frac = np.empty((3, _BLOCK))
+        th = np.empty((3, _BLOCK, p))
+        dth = np.empty((3, _BLOCK, p))
+        _block_bases(xs, ys, zs, None, i0, nb, box, K1, K2, K3, base, frac)
+        _block_weights(frac, nb, C, th)
+        _block_weights(frac, nb, D, dth)
+        for b in range(nb):
+            i = i0 + b
+            z0 = base[2, b] - (p - 1)
+            thx, thy, thz = th[0, b], th[1, b], th[2, b]
+            dthx, dthy, dthz = dth[0, b], dth[1, b], dth[2, b]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            pot = 0.0
+            for tx in range(p):
+                ix = base[0, b] - (p - 1) + tx
+                if ix < 0:
+                    ix += K1
+                wx = thx[tx]
+                dwx = dthx[tx]
+                for ty in range(p):
+                    iy = base[1, b] - (p - 1) + ty
+                    if iy < 0:
+                        iy += K2
+                    a0 = 0.0
+                    az = 0.0
+                    if z0 >= 0:
+                        row = phi[ix, iy, z0:z0 + p]
+                        for tz in range(p):
+                            v = row[tz]
+                            a0 += thz[tz] * v
+                            az += dthz[tz] * v
+                    else:
+                        for tz in range(p):
+                            iz = z0 + tz
+                            if iz < 0:
+                                iz += K3
+                            v = phi[ix, iy, iz]
+                            a0 += thz[tz] * v
+                            az += dthz[tz] * v
+                    wy = thy[ty]
+                    fx += dwx * wy * a0
+                    fy += wx * dthy[ty] * a0
+                    fz += wx * wy * az
+                    if G is not None:
+                        pot += wx * wy * a0
+            F[i, 0] = -ms[i] * sx * fx
+            F[i, 1] = -ms[i] * sy * fy
+            F[i, 2] = -ms[i] * sz * fz
+            if G is not None:
+                G[i] = -pot
