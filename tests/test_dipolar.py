@@ -13,7 +13,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from kernel import demag, dipolar
 from kernel.constants import BOUNDARIES
-from kernel.dipolar import cells, estimates, kspace, real, spme, surface, tuning
+from kernel.dipolar import cells, estimates, kspace, real, schedule, spme, surface, tuning
 
 TERMS = ("real", "recip", "self", "surface")
 METHODS = ("ewald", "pme")
@@ -512,10 +512,10 @@ def _on_threads(fn, threads):
         numba.set_num_threads(old)
 
 
-def test_spme_concurrent_and_stagewise_two_thread_paths_identical(monkeypatch):
-    """SPME on 2 threads: real/reciprocal run concurrently (small N) or each stage in parallel
-    (large N); both give the bits of the 1-thread evaluation, field included."""
-    from kernel.dipolar import schedule
+def test_spme_every_way_to_use_two_threads_gives_the_one_thread_bits():
+    """SPME on 2 threads: real/reciprocal concurrently, each stage in parallel, or one thread
+    (forced, or each taken in turn by the measured choice with concurrent=None): all give the
+    bits of the 1-thread evaluation, field included."""
     pos, mu, box = _system(400, (7.5, 7.5, 9.0), seed=15)
     params = dipolar.PMEParams(alpha=1.4, r_cut=2.4, mesh=(24, 24, 27), order=7)
 
@@ -523,17 +523,30 @@ def test_spme_concurrent_and_stagewise_two_thread_paths_identical(monkeypatch):
         return (dipolar.dipolar(pos, mu, box, params=p, boundary="vacuum-box", prefactor=1.0),
                 dipolar.field_z(pos, mu, box, params=p, boundary="vacuum-box"))
     out = [_on_threads(run, 1)]
-    for limit in (10**6, 0):
-        monkeypatch.setattr(schedule, "TASK_SPLIT_MAX_N", limit)
-        out.append(_on_threads(run, 2))
-    for mode in (True, False):  # explicit choice, overriding the rule by N
-        monkeypatch.setattr(schedule, "TASK_SPLIT_MAX_N", 0 if mode else 10**6)
+    for mode in (True, False):
         out.append(_on_threads(lambda: run(dataclasses.replace(params, concurrent=mode)), 2))
+    for _ in range(len(schedule.MODES) * schedule.TRIALS + 1):  # every way, then the pick
+        out.append(_on_threads(run, 2))
     for o, g in out[1:]:
         assert o.energy == out[0][0].energy
         assert_array_equal(o.forces, out[0][0].forces)
         assert_array_equal(o.virial, out[0][0].virial)
         assert_array_equal(g, out[0][1])
+
+
+def test_schedule_chooser_tries_every_way_then_keeps_the_fastest():
+    ch = schedule.Chooser(modes=("a", "b", "c"), trials=2)
+    fake = {"a": 3.0, "b": 1.0, "c": 2.0}
+    seen = []
+    for _ in range(6):
+        m = ch.mode("k")
+        seen.append(m)
+        ch.record("k", m, fake[m])
+    assert sorted(seen) == ["a", "a", "b", "b", "c", "c"]
+    assert ch.mode("k") == "b" and ch.picks() == {"k": "b"}
+    assert ch.mode("other") == "a"                      # another key starts its own trials
+    with pytest.raises(ValueError, match="unknown schedule mode 'x'; allowed: concurrent"):
+        schedule.run_terms(None, None, mode="x")
 
 
 def test_spme_concurrent_path_with_a_coarse_real_space_layout():

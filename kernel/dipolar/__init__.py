@@ -40,7 +40,7 @@ from .common import as_system, check_alpha, check_boundary, check_k_max, check_m
 from .estimates import force_scale, moment_spread
 from .params import EwaldParams, PMEParams
 from .real import RowsPlan
-from .schedule import run_terms, runs_concurrently
+from .schedule import CHOOSER, run_terms, timed
 from .surface import depolarisation_factor, self_energy, self_field, surface_field
 from .tuning import choose_method, tune
 
@@ -62,7 +62,8 @@ def _check_params(params, box):
 
 def _terms(positions, mu, box, params, prefactor, field):
     """(real EFV, real field, reciprocal EFV, reciprocal field) of checked input; fields None
-    unless ``field``. On >= 2 threads SPME may run its two parts concurrently (``schedule``).
+    unless ``field``. On >= 2 threads SPME uses them the way ``params.concurrent`` says or, when
+    None, the way measured fastest for this size and parameters (``schedule``).
     SPME works on the real-space engine's cell-sorted particles (local mesh access)."""
     plan = RowsPlan(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
                     exact=params.exact, field=field)
@@ -72,13 +73,19 @@ def _terms(positions, mu, box, params, prefactor, field):
             t, g = spme.reciprocal_sorted(plan.xs, plan.ys, plan.zs, plan.ms, box,
                                           mesh=tuple(params.mesh), order=int(params.order), **kw)
             return EFV(t.energy, plan.unsort(t.forces), t.virial), (None if g is None else plan.unsort(g))
-        concurrent = (numba.get_num_threads() >= 2
-                      and runs_concurrently(params.concurrent, positions.shape[0]))
+        threads = numba.get_num_threads()
+        if threads < 2 or params.concurrent is not None:
+            mode = "concurrent" if threads >= 2 and params.concurrent else "stagewise"
+            t_rec, g_rec = run_terms(plan, reciprocal, mode=mode)
+        else:  # measured choice (schedule.Chooser): same bits every way
+            key = (positions.shape[0], tuple(params.mesh), int(params.order), params.r_cut,
+                   params.alpha, threads, field)
+            t_rec, g_rec = timed(CHOOSER, key, plan, reciprocal)
     else:
         def reciprocal():
             return kspace.reciprocal_terms(positions, mu, box, k_max=check_k_max(params.k_max), **kw)
-        concurrent = False  # the k-sum kernels hold the GIL; stage-wise on every thread count
-    t_rec, g_rec = run_terms(plan, reciprocal, concurrent=concurrent)
+        # the k-sum kernels hold the GIL: stage-wise on every thread count
+        t_rec, g_rec = run_terms(plan, reciprocal, mode="stagewise")
     t_real, g_real = plan.finish(prefactor)
     return t_real, g_real, t_rec, g_rec
 

@@ -48,8 +48,9 @@ class PMEParams(_SplitParams):
     mesh (3 ints), order (B-spline order); accuracy [1] the relative target the parameters were
     tuned for. concurrent: how ``dipolar`` uses >= 2 Numba threads: True runs real space and
     reciprocal concurrently (one thread each), False runs each stage data-parallel, None (default)
-    decides by N (``schedule.TASK_SPLIT_MAX_N``). Both give the bits of a 1-thread evaluation;
-    ``tune(threads=2)`` picks the cheaper one.
+    takes the way measured fastest on the first evaluations (``schedule.Chooser``; one thread is
+    one of the ways). All give the bits of a 1-thread evaluation; ``tune(threads=2)`` picks True
+    or False by the cost model.
     """
 
     mesh: tuple

@@ -1,30 +1,43 @@
 """The 2-thread scheduler: how one evaluation uses two (or more) Numba threads.
 
-Two ways, with the same bits as one thread (every kernel is thread-count independent and the
-real-space chunks are summed in a fixed order whoever computed them):
+Three ways, with the same bits (every kernel is thread-count independent and the real-space
+chunks are summed in a fixed order whoever computed them):
 
-- stage-wise: real space, then the reciprocal part, each data-parallel over all threads;
-- concurrent: a helper thread takes real-space chunks while the calling thread computes the
+- ``"stagewise"``: real space, then the reciprocal part, each data-parallel over all threads;
+- ``"concurrent"``: a helper thread takes real-space chunks while the calling thread computes the
   reciprocal part, then takes the chunks left; one Numba thread each (the kernels release the
   GIL). Per-stage data parallelism scales poorly for small systems (short parallel regions,
-  thread wake-ups, FFTs of a few 10^4 points), so this wins there.
+  thread wake-ups, FFTs of a few 10^4 points), so this wins there;
+- ``"serial"``: everything on one thread (so 2 threads are never slower than 1, e.g. when the
+  other core is busy).
+
+``PMEParams.concurrent`` True or False fixes the first two; None (the default) lets ``Chooser``
+pick by measurement, as the tuner picks parameters: the first ``TRIALS`` evaluations of a given
+system size and parameter set on a given thread count run each way in turn (real evaluations,
+nothing is computed twice) and the fastest way is kept for that key from then on.
 """
 from __future__ import annotations
 
 import itertools
 import os
+import threading
+import time
 
 import numba
 
 from .real import CHUNKS
 
-__all__ = ["TASK_SPLIT_MAX_N", "PARALLEL_2_FRACTION", "runs_concurrently", "run_terms"]
+__all__ = ["MODES", "TRIALS", "PARALLEL_2_FRACTION", "TASK_SPLIT_MAX_N", "Chooser", "CHOOSER",
+           "runs_concurrently", "run_terms"]
 
-# With params.concurrent None: up to this many particles real space and reciprocal run
-# concurrently on >= 2 threads; measured on the 2-core machine (the force-field benchmark,
-# BCC N = 1024). Above it the better way depends on the balance of the two parts (concurrent
-# 19.2 vs stage-wise 20.7 ms at N = 8192 mesh 75^3, but 36.5 vs 31.3 ms at mesh 90^3 order 10):
-# ``tuning.tune_spme(threads=2)`` decides with the cost model.
+MODES = ("concurrent", "stagewise", "serial")
+
+TRIALS = 2
+"""Evaluations timed per way before the measured choice is made (the minimum counts)."""
+
+# The cost model's rule for tune_spme on >= 2 threads: up to this many particles real space and
+# reciprocal run concurrently; measured on the 2-core machine (BCC N = 1024). Above it the better
+# way depends on the balance of the two parts: ``tuning.tune_spme(threads=2)`` costs both.
 TASK_SPLIT_MAX_N = 3000
 
 # 2-thread time of the stage-wise path as a fraction of the 1-thread time: measured 0.63-0.82
@@ -36,8 +49,49 @@ _POOL = None
 
 
 def runs_concurrently(concurrent, n) -> bool:
-    """PMEParams.concurrent resolved: None means concurrent up to TASK_SPLIT_MAX_N particles."""
+    """The cost model's rule (``tuning.cost_ms``): concurrent up to TASK_SPLIT_MAX_N particles
+    unless ``concurrent`` says."""
     return (n <= TASK_SPLIT_MAX_N) if concurrent is None else bool(concurrent)
+
+
+class Chooser:
+    """Measured choice of the way to use >= 2 threads, per key (system size, parameters, thread
+    count). ``mode(key)`` gives the way for the next evaluation, ``record(key, mode, seconds)``
+    its wall time; after TRIALS timings of every way the fastest is fixed."""
+
+    def __init__(self, modes=MODES, trials=TRIALS):
+        self.modes, self.trials = tuple(modes), int(trials)
+        self._times: dict = {}
+        self._pick: dict = {}
+        self._lock = threading.Lock()
+
+    def mode(self, key):
+        with self._lock:
+            pick = self._pick.get(key)
+            if pick is not None:
+                return pick
+            times = self._times.setdefault(key, {m: [] for m in self.modes})
+            return min(self.modes, key=lambda m: len(times[m]))  # round robin
+
+    def record(self, key, mode, seconds):
+        with self._lock:
+            if key in self._pick:
+                return
+            times = self._times.setdefault(key, {m: [] for m in self.modes})
+            times[mode].append(float(seconds))
+            if all(len(t) >= self.trials for t in times.values()):
+                self._pick[key] = min(self.modes, key=lambda m: min(times[m]))
+                if len(self._pick) > 256:  # many boxes/parameter sets: start afresh
+                    self._pick.clear()
+                    self._times.clear()
+
+    def picks(self) -> dict:
+        """{key: chosen way} of the keys decided so far."""
+        with self._lock:
+            return dict(self._pick)
+
+
+CHOOSER = Chooser()
 
 
 def _pool():
@@ -48,13 +102,7 @@ def _pool():
     return _POOL[1]
 
 
-def run_terms(plan, reciprocal, *, concurrent):
-    """Run every chunk of the real-space ``plan`` (``real.RowsPlan``) and ``reciprocal()``; return
-    what ``reciprocal`` returns (the caller then calls ``plan.finish``). concurrent: the second way
-    above (needs >= 2 Numba threads to help); the thread count is restored afterwards."""
-    if not concurrent:
-        plan.run(0, CHUNKS)
-        return reciprocal()
+def _concurrent(plan, reciprocal):
     chunks = itertools.count()  # next() is atomic under the GIL: each chunk is taken once
 
     def take_chunks():
@@ -77,3 +125,30 @@ def run_terms(plan, reciprocal, *, concurrent):
         numba.set_num_threads(old)
         fut.result()  # waits; re-raises the helper's exception
     return rec
+
+
+def run_terms(plan, reciprocal, *, mode):
+    """Run every chunk of the real-space ``plan`` (``real.RowsPlan``) and ``reciprocal()`` the way
+    ``mode`` (one of MODES) says; return what ``reciprocal`` returns (the caller then calls
+    ``plan.finish``). The thread count is restored afterwards."""
+    if mode == "concurrent":
+        return _concurrent(plan, reciprocal)
+    if mode not in MODES:
+        raise ValueError(f"unknown schedule mode {mode!r}; allowed: {', '.join(MODES)}")
+    old = numba.get_num_threads()
+    if mode == "serial":
+        numba.set_num_threads(1)
+    try:
+        plan.run(0, CHUNKS)
+        return reciprocal()
+    finally:
+        numba.set_num_threads(old)
+
+
+def timed(chooser, key, plan, reciprocal):
+    """run_terms in the way ``chooser`` gives for ``key``, its wall time recorded."""
+    mode = chooser.mode(key)
+    t0 = time.perf_counter()
+    out = run_terms(plan, reciprocal, mode=mode)
+    chooser.record(key, mode, time.perf_counter() - t0)
+    return out
