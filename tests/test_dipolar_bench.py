@@ -1,13 +1,18 @@
-"""The force-field benchmark script (benchmarks/bench_forcefield.py): it loads without side effects
-and builds the systems its tables claim."""
+"""The force-field benchmark (pipeline/bench/): it loads without side effects, builds the systems
+its tables claim, caches LAMMPS scans by version, and the README table comes from the JSON."""
+import argparse
+import json
 import os
 import runpy
 from pathlib import Path
 
 import numpy as np
+import pytest
 from numpy.testing import assert_allclose
 
-BENCH = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_forcefield.py"
+from pipeline.bench import calibration, forcefield, lammps, readme, systems
+
+SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_forcefield.py"
 
 
 def test_loading_the_benchmark_changes_nothing(monkeypatch):
@@ -16,15 +21,21 @@ def test_loading_the_benchmark_changes_nothing(monkeypatch):
     calls = []
     import ctypes
     monkeypatch.setattr(ctypes, "CDLL", lambda *a, **k: calls.append(a))
-    runpy.run_path(str(BENCH))
+    runpy.run_path(str(SCRIPT))
     assert "OMP_WAIT_POLICY" not in os.environ and not calls
+
+
+def test_bench_options_parse_on_a_caller_parser():
+    args = forcefield.add_arguments(argparse.ArgumentParser()).parse_args(
+        ["--quick", "--threads", "1", "--no-lammps", "--lammps-cache", "/tmp/x.json"])
+    assert args.quick and args.threads == [1] and args.no_lammps and args.lammps_cache == "/tmp/x.json"
+    assert args.systems == ["bcc1024", "bcc8192"]
 
 
 def test_bench_systems_have_the_issue_geometry():
     """BCC with a^2 c = 1 (volume 1/2 per site), each site moved by 0.05."""
-    bench = runpy.run_path(str(BENCH))
     for ca in (1.0, 2.0):
-        pos, mu, box = bench["bcc_system"](3, c_over_a=ca, seed=1)
+        pos, mu, box = systems.bcc_system(3, c_over_a=ca, seed=1)
         assert pos.shape == (54, 3) and np.all(mu == 1.0)
         assert_allclose(np.prod(box), 54 / 2, rtol=1e-12)
         assert_allclose(box[2] / box[0], ca, rtol=1e-12)
@@ -35,20 +46,69 @@ def test_bench_systems_have_the_issue_geometry():
         d = pos - sites
         d -= box * np.rint(d / box)
         assert_allclose(np.linalg.norm(d, axis=1), 0.05, rtol=1e-9)
-    assert bench["anchor_ms"]("bcc1024", 1e-4, 1) == [("lammps pppm/dipole order 7", 9.98)]
+    assert [systems.SYSTEMS[s][0] for s in systems.MAIN_SYSTEMS] == [8, 16]  # N = 1024, 8192
 
 
 def test_safety_systems_have_unit_density_and_the_displacement():
-    bench = runpy.run_path(str(BENCH))
     rng = np.random.default_rng(0)
     for kind, cells, disp in (("bcc", 3, 0.05), ("fcc", 2, 0.2), ("sc", 4, 0.01)):
         for shape in (1.0, 2.5):
-            pos, box = bench["safety_system"](kind, cells, shape, disp, rng)
+            pos, box = calibration.safety_system(kind, cells, shape, disp, rng)
             assert_allclose(np.prod(box), len(pos), rtol=1e-12)
             assert_allclose(box[2] / box[0], shape, rtol=1e-12)
             assert np.all((pos >= 0) & (pos < box))
-    pos, box = bench["safety_system"]("random", 0, 1.0, 0.0, rng)
+    pos, box = calibration.safety_system("random", 0, 1.0, 0.0, rng)
     d = pos[:, None] - pos[None]
     d -= box * np.round(d / box)
     r = np.sqrt(np.sum(d * d, axis=-1)) + 9 * np.eye(len(pos))
     assert len(pos) == 250 and r.min() >= 0.5
+
+
+def test_lammps_scan_is_cached_per_version_system_and_target(tmp_path, monkeypatch):
+    """The second scan of the same system and target reads the cache; another LAMMPS version,
+    target or system scans again; rescan replaces the entry."""
+    runs = []
+
+    def fake_run(self, pos, box, ref, target, ranks, extra, timeout=3600):
+        runs.append((self.version, target, extra[0]))
+        return {"tried": [{"cutoff": 3.0, "accuracy": 5 * target, "error": target / 2,
+                           "ms_short": 1.0}], "passing": [{"cutoff": 3.0, "accuracy": 5 * target,
+                                                           "error": target / 2, "ms_short": 1.0}]}
+    monkeypatch.setattr(lammps.LammpsSide, "_run", fake_run)
+    pos, mu, box = systems.bcc_system(2)
+    cache = tmp_path / "scans.json"
+    a = lammps.LammpsSide("20250722", cache=cache)
+    assert a.scan("bcc16", pos, box, pos, 1e-4)[1] is False
+    assert a.scan("bcc16", pos, box, pos, 1e-4)[1] is True
+    assert lammps.LammpsSide("20250722", cache=cache).scan("bcc16", pos, box, pos, 1e-4)[1] is True
+    assert lammps.LammpsSide("20240207", cache=cache).scan("bcc16", pos, box, pos, 1e-4)[1] is False
+    assert a.scan("bcc16", pos, box, pos, 1e-6)[1] is False
+    assert a.scan("bcc16", pos + 0.01, box, pos, 1e-4)[1] is False         # another system
+    assert lammps.LammpsSide("20250722", cache=cache, rescan=True).scan(
+        "bcc16", pos, box, pos, 1e-4)[1] is False
+    assert len(runs) == 5 and all(r[2] == "--scan" for r in runs)
+    assert len(json.loads(cache.read_text())) == 4
+
+
+def _run_json():
+    rec = {"system": "bcc1024", "n": 1024, "engine": "pme", "target": 1e-4, "threads": 1,
+           "median_ms": 2.5, "error": 6.1e-5, "ratio": 7.25, "cpu_ratio": 7.5,
+           "lammps": {"median_ms": 18.0, "error": 8.4e-5},
+           "stages_ms": {"total": 2.5, "real-space pairs": 1.2, "spreading": 0.3, "FFTs": 0.5,
+                         "influence": 0.1, "gathering": 0.3, "cell sort": 0.05, "other": 0.05}}
+    two = {**rec, "threads": 2, "median_ms": 1.5, "ratio": 6.5, "stages_ms": None, "cpu_ratio": None}
+    meta = {"date": "2026-12-30T10:00:00+00:00", "machine": {"node": "vm", "processor": "x86_64",
+            "cpus": 2}, "revision": {"revision": "abc1234"}, "lammps": "20250722",
+            "load_end": [1.0, 1.1, 1.2], "seconds": 300}
+    return {"meta": meta, "records": [rec, two, {"system": "scaling-bcc16", "engine": "pme"}]}
+
+
+def test_readme_table_is_the_json_of_one_run():
+    text = readme.table(_run_json())
+    assert "2026-12-30T10:00:00+00:00" in text and "abc1234" in text and "20250722" in text
+    rows = [ln for ln in text.splitlines() if ln.startswith("| bcc1024 (N = 1024)")]
+    assert rows == ["| bcc1024 (N = 1024) | 1e-04 | 1 | 2.50 | 6.10e-05 | 18.00 | 8.40e-05 | 7.25 | 7.50 |",
+                    "| bcc1024 (N = 1024) | 1e-04 | 2 | 1.50 | 6.10e-05 | 18.00 | 8.40e-05 | 6.50 | n/a |"]
+    assert "| bcc1024 | 1e-04 | 2.50 | 1.20 | 0.30 | 0.50 | 0.10 | 0.30 | 0.05 | 0.05 |" in text
+    with pytest.raises(ValueError, match="no main-table records"):
+        readme.table({"meta": {}, "records": []})

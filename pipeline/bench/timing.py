@@ -1,0 +1,176 @@
+"""Timing of the force field: process settings, repeated timings, the parameter refinement
+against the reference, and the per-stage breakdown of one evaluation."""
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import math
+import os
+import time
+
+import numba
+import numpy as np
+
+from kernel import dipolar
+from kernel.dipolar import bspline, estimates, real, spme, tuning
+
+from .systems import rel_error, rms
+
+
+def passive_threads():
+    """Numba's OpenMP layer spins idle threads by default; on a machine shared with other
+    processes a spinning thread holds a core while the thread it waits for is descheduled, and
+    2 threads ran 5-10x slower than 1 (96 ms vs 16 ms median, BCC N=1024); with passive waiting
+    2 threads were faster than 1. Set before the first parallel region runs; an explicit user
+    setting wins."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
+def retain_heap() -> bool:
+    """Ask glibc to keep freed memory in the process (no heap trimming; mmap only above 32 MiB):
+    MB-sized arrays allocated per call (scipy.fft's outputs, pocketfft's scratch) otherwise
+    page-fault again on every evaluation. True if glibc accepted it."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc malloc.h
+    return bool(libc.mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1 and libc.mallopt(M_MMAP_THRESHOLD, 32 << 20) == 1)
+
+
+def timeit(fn, *, repeats, warmup=2):
+    """Wall-clock ms of fn(): (list of ``repeats`` times, median CPU ms of the process)."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        fn()
+        wall.append(1e3 * (time.perf_counter() - t0))
+        cpu.append(1e3 * (time.process_time() - c0))
+    return wall, float(np.median(cpu))
+
+
+def dipolar_sum(pos, mu, box, params):
+    """Energy, forces and virial with the method of ``params`` (tin-foil, prefactor 1)."""
+    return dipolar.dipolar(pos, mu, box, params=params, boundary="tinfoil", prefactor=1.0)
+
+
+def pme_settings(p):
+    return {"alpha": round(p.alpha, 6), "r_cut": round(p.r_cut, 6), "mesh": list(p.mesh),
+            "order": p.order, "est_force_error": p.est_force_error, "tune_accuracy": p.accuracy,
+            "concurrent": p.concurrent}
+
+
+# refinement grid of tune_for_target: tune accuracy factors, reciprocal-estimate scales, and how
+# many of the candidates (cheapest by the cost model first) are timed
+REFINE_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
+REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2)
+REFINE_TIMED = 6
+PASS_FRACTION = 0.9  # a candidate passes at a measured error <= this x target
+
+
+def tune_for_target(pos, mu, box, target, ref, *, extra=()):
+    """tuning.tune_spme at the target converted to the force_scale unit; then the fastest by
+    measured time (min of 5, current thread count) of the REFINE_TIMED candidates cheapest by the
+    cost model among accuracy x f (f in REFINE_FACTORS) and rec_scale (REFINE_REC_SCALES) whose
+    measured error is <= PASS_FRACTION x target (tune's reciprocal estimate is calibrated on
+    random positions and 2-5x pessimistic for perturbed lattices), plus ``extra`` candidates
+    (params, error, factors); on >= 2 threads each is timed concurrent and stage-wise.
+    Returns (params, error, (f, rec_scale), first pick, its error)."""
+    n = len(mu)
+    mu_rms = float(np.sqrt(np.mean(mu**2)))
+    acc0 = target * rms(ref.forces) / estimates.force_scale(box, n, mu_rms, prefactor=1.0)
+
+    def trial(f, rs):
+        p = tuning.tune_spme(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0, rec_scale=rs,
+                             threads=numba.get_num_threads())
+        return p, rel_error(dipolar_sum(pos, mu, box, p), ref)
+
+    def speed(p):  # warm-up call: first use of a mesh/order fills caches (moduli, k-space factors)
+        return min(timeit(lambda: dipolar_sum(pos, mu, box, p), repeats=5, warmup=1)[0])
+
+    first, e_first = trial(1.0, 1.0)
+    cands = [(first, e_first, (1.0, 1.0))] if e_first <= PASS_FRACTION * target else []
+    seen = {(first.alpha, first.r_cut, first.mesh, first.order)}
+    for rs in REFINE_REC_SCALES:
+        for f in REFINE_FACTORS:
+            p, e = trial(f, rs)
+            key = (p.alpha, p.r_cut, p.mesh, p.order)
+            if e <= PASS_FRACTION * target and key not in seen:
+                cands.append((p, e, (f, rs)))
+            seen.add(key)
+    if not cands:  # nothing met the target: tighten until it does
+        f = 0.5
+        while True:
+            f /= 2
+            p, e = trial(f, 1.0)
+            if e <= PASS_FRACTION * target or f < 1e-3:
+                return p, e, (f, 1.0), first, e_first
+    cands.sort(key=lambda c: c[0].est_time_ms)
+    chosen = cands[:REFINE_TIMED] + [e for e in extra if e[1] <= PASS_FRACTION * target]
+    if numba.get_num_threads() >= 2:  # both ways of using the threads (same bits, so same error)
+        chosen = [(dataclasses.replace(c[0], concurrent=m), c[1], c[2]) for c in chosen
+                  for m in (True, False)]
+        chosen.append((dataclasses.replace(chosen[0][0], concurrent=None), *chosen[0][1:]))
+    timed = [(speed(c[0]), c) for c in chosen]
+    best = min(timed, key=lambda t: t[0])[1]
+    return best[0], best[1], best[2], first, e_first
+
+
+def _least_ms(fn, repeats):
+    """Least ms of ``repeats`` calls: CPU time on one thread (a loaded machine preempts long
+    calls more often than short ones, so least wall times of the stages would not add up to the
+    least wall time of a whole call), wall time on more."""
+    clock = time.process_time if numba.get_num_threads() == 1 else time.perf_counter
+    fn()
+    best = math.inf
+    for _ in range(repeats):
+        t0 = clock()
+        fn()
+        best = min(best, 1e3 * (clock() - t0))
+    return best
+
+
+STAGES = ("cell sort", "real-space pairs", "spreading", "FFTs", "influence", "gathering")
+
+
+def stage_ms(pos, mu, box, p, *, repeats=7):
+    """Least ms (``_least_ms``: CPU on one thread) of each stage of one SPME evaluation with params ``p`` on the current
+    thread count, stage by stage (the stages as ``dipolar.dipolar`` runs them stage-wise):
+    {stage: ms} for STAGES plus 'total' (one whole evaluation) and 'other' (total minus the
+    stages: checks, reductions, permutations, Python)."""
+    K1, K2, K3 = p.mesh
+    C, D = bspline.bspline_coeffs(p.order)
+    plan = real.RowsPlan(pos, mu, box, alpha=p.alpha, r_cut=p.r_cut, exact=p.exact)
+    xs, ys, zs, ms = plan.xs, plan.ys, plan.zs, plan.ms
+    A = np.zeros((K1, K2, K3 // 2 + 1), complex)
+    Q = A.view(np.float64)
+    kx, ky, kz, gx, gy, gz = spme._influence_axes(tuple(p.mesh), box, float(p.alpha), p.order)
+    acc = np.empty((K1, 9))
+    F = np.empty((len(mu), 3))
+    w = numba.get_num_threads()
+
+    def spread():
+        order, start = bspline.x_buckets(xs, box[0], K1)
+        spme._zero(Q)
+        bspline.spread(xs, ys, zs, ms, box, K1, K2, K3, C, order, start,
+                       bspline.spread_chunks(K1, p.order), Q)
+
+    def ffts():
+        spme._fft_forward(A, K3, w)
+        spme._fft_inverse(A, K3, w)
+
+    def influence():
+        spme._kspace(A, gx, gy, gz, kx, ky, kz, float(p.alpha), 2 * np.pi / np.prod(box),
+                     2.0 * K1 * K2 * K3, K3, acc)
+
+    fns = {"cell sort": lambda: real.RowsPlan(pos, mu, box, alpha=p.alpha, r_cut=p.r_cut),
+           "real-space pairs": lambda: plan.run(0, real.CHUNKS),
+           "spreading": spread, "FFTs": ffts, "influence": influence,
+           "gathering": lambda: bspline.gather(xs, ys, zs, ms, box, K3, C, D, Q, F, None),
+           "total": lambda: dipolar_sum(pos, mu, box, p)}
+    out = {k: _least_ms(f, repeats) for k, f in fns.items()}
+    out["other"] = out["total"] - sum(out[k] for k in STAGES)
+    return out
