@@ -8,7 +8,8 @@ System: N uniformly random unit z-dipoles at unit density (or BCC with 0.05 disp
 tin-foil, parameters from ``dipolar.tune`` at the accuracy (relative to ``force_scale``), the
 package's defaults (the Numba cache warm from an earlier run: compile time is not counted).
 Reported per N: the first evaluation's wall time, the median of the warm ones, peak RSS of the
-process (``ru_maxrss``) and the RSS after the evaluations; then the fit peak = a + b N over the
+process (``ru_maxrss``) and the RSS after the evaluations, and the CPU times of the calls (robust
+to other load on a shared machine; on one thread they are the compute time); then the fit peak = a + b N over the
 sizes run and the largest N whose peak fits 16 GiB by that fit.
 """
 from __future__ import annotations
@@ -40,14 +41,17 @@ p = dipolar.tune(box, n, 1.0, accuracy={accuracy}, prefactor=1.0)
 def rss():
     return int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**30
 before = rss()
-times = []
+times, cpu = [], []
 for k in range({calls}):
+    c0 = time.process_time()
     t0 = time.perf_counter()
     r = dipolar.dipolar(pos, mu, box, params=p, boundary="tinfoil", prefactor=1.0)
     times.append(time.perf_counter() - t0)
+    cpu.append(time.process_time() - c0)
     del r
 print(json.dumps(dict(n=n, lattice=lattice, threads={threads}, first_s=times[0],
-                      warm_s=float(np.median(times[1:])), warm_all_s=times[1:],
+                      warm_s=float(np.median(times[1:])), warm_all_s=times[1:], first_cpu_s=cpu[0],
+                      warm_cpu_s=float(np.median(cpu[1:])),
                       peak_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
                       rss_before_gib=before, rss_after_gib=rss(), load=list(os.getloadavg()),
                       params=dict(alpha=p.alpha, r_cut=p.r_cut, mesh=list(p.mesh), order=p.order))))
@@ -77,7 +81,9 @@ def main(argv=None) -> int:
         r = run(n, threads=a.threads, accuracy=a.accuracy, lattice=a.lattice, calls=a.calls)
         out.append(r)
         print(f"N = {r['n']:9d} {r['lattice']}, {r['threads']} thread(s): first {r['first_s']:.2f} s, "
-              f"warm {r['warm_s']:.2f} s (first / warm {r['first_s'] / r['warm_s']:.2f}), peak RSS "
+              f"warm {r['warm_s']:.2f} s (first / warm {r['first_s'] / r['warm_s']:.2f}); CPU first "
+              f"{r['first_cpu_s']:.2f} s, warm {r['warm_cpu_s']:.2f} s (first / warm "
+              f"{r['first_cpu_s'] / r['warm_cpu_s']:.2f}); peak RSS "
               f"{r['peak_rss_gib']:.3f} GiB, after {r['rss_after_gib']:.3f} GiB; {r['params']}; "
               f"load {[round(x, 2) for x in r['load']]}", flush=True)
     if len(out) >= 2:

@@ -148,3 +148,21 @@ def test_rejects_long_cutoff():
     ref, _ = direct.ewald_real_pairs(pos, mu, box, alpha=1.0, r_cut=2.0)
     assert_allclose(res.forces, ref.forces, atol=1e-12 * np.abs(ref.forces).max())
     assert math.isfinite(res.energy)
+
+
+def test_reaction_windows_cover_every_reachable_particle_in_a_long_box():
+    """A box long in x (many cell columns): each chunk's reaction window is a part of the
+    particles (the memory saving) and the engine still equals the all-pairs reference
+    (tolerance as in test_real_space_matches_all_pairs_reference)."""
+    pos, mu, box = _system(600, (30.0, 5.0, 5.0), seed=31)
+    alpha, rc = 1.3, 2.4
+    plan = real.RowsPlan(pos, mu, box, alpha=alpha, r_cut=rc)
+    assert plan.nc[0] >= 20 and np.all(plan.win[:, 2] < len(mu) / 2)
+    assert plan.win[:, 2].sum() < 3 * len(mu)                       # instead of CHUNKS x N
+    ref, g_ref = direct.ewald_real_pairs(pos, mu, box, alpha=alpha, r_cut=rc, prefactor=1.0)
+    res = real.real_space(pos, mu, box, alpha=alpha, r_cut=rc, prefactor=1.0)
+    g = real.real_space_field(pos, mu, box, alpha=alpha, r_cut=rc)
+    assert_allclose(res.energy, ref.energy, rtol=1e-9)
+    assert_allclose(res.forces, ref.forces, atol=1e-9 * np.abs(ref.forces).max())
+    assert_allclose(res.virial, ref.virial, atol=1e-9 * np.abs(ref.virial).max())
+    assert_allclose(g, g_ref, atol=1e-9 * np.abs(g_ref).max())

@@ -167,3 +167,21 @@ def test_reciprocal_rejects_bad_input(kwargs, match):
     kw.update(kwargs)
     with pytest.raises(ValueError, match=match):
         spme.reciprocal(pos, mu, box, **kw)
+
+
+def test_plane_groups_and_particle_order_do_not_change_the_result(monkeypatch):
+    """Two code paths in one process: the FFTs in many small plane groups (SLAB_BYTES of one
+    plane) against one group, and particles in cell order (as dipolar sends them) against the
+    input order. Same arithmetic per mesh point up to the order of additions: 1e-12."""
+    pos, mu, box = _system(300, (6.0, 6.5, 7.0), seed=32)
+    kw = dict(alpha=1.2, mesh=(24, 25, 27), order=6, prefactor=1.0)
+    one = spme.reciprocal(pos, mu, box, **kw)
+    monkeypatch.setattr(spme, "SLAB_BYTES", 1)
+    many = spme.reciprocal(pos, mu, box, **kw)
+    perm = np.random.default_rng(3).permutation(len(mu))
+    shuffled = spme.reciprocal(pos[perm], mu[perm], box, **kw)
+    for r in (many, shuffled):
+        assert_allclose(r.energy, one.energy, rtol=1e-12)
+        assert_allclose(r.virial, one.virial, atol=1e-12 * np.abs(one.virial).max())
+    assert_allclose(many.forces, one.forces, atol=1e-12 * np.abs(one.forces).max())
+    assert_allclose(shuffled.forces, one.forces[perm], atol=1e-12 * np.abs(one.forces).max())
