@@ -20,11 +20,14 @@ sum (``kspace``), ``PMEParams`` smooth PME (``spme``). One module per part:
 
 - ``pair``: B, C, D of one pair (the real-space pair function, table or exact erfc);
 - ``real``: the real-space engine (cell-list half list over z-rows; energy, forces, virial and
-  the field; exact-erfc mode for tight references);
-- ``kspace``: the plain-Ewald reciprocal sum; ``spme``: smooth PME;
+  the field; exact-erfc mode for tight references); ``cells``: its cell list (layout, sort by
+  cell, stencil, per-chunk buffer sizes); SPME reuses its cell-sorted particles;
+- ``kspace``: the plain-Ewald reciprocal sum; ``spme``: smooth PME (one complex mesh, FFTs in
+  place); ``bspline``: its B-splines, spreading and gathering;
 - ``surface``: the self and surface terms with the depolarisation factors of the boundaries;
 - ``estimates``: error estimates (one real-space safety factor), cutoff biases;
-- ``tuning``: the tuners, the cost models, the method choice; ``schedule``: the 2-thread scheduler;
+- ``tuning``: the tuners, the cost models, the method choice; ``schedule``: the 2-thread
+  scheduler (the way to use two threads chosen by measurement);
 - ``params``: the parameter types; ``common``: input checks and work arrays.
 
 The slow trusted references (image-block sums, all-pairs NumPy real space) are in ``kernel.direct``.

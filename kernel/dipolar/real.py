@@ -7,8 +7,9 @@ half shell of its cell as z-rows of cells whose periodic shift is known (no mini
 per pair), each row cut to the particle's own window of the cut sphere; the pairs inside r_cut
 are compacted and then evaluated in short vectorisable stages. Each pair is computed once, by the
 row of its first member: the reaction goes to a per-chunk buffer (chunks are fixed row ranges,
-not threads) and the buffers are summed in chunk order, energies and virials are summed serially
-over rows, so the bits never depend on the number of threads or on which thread ran a chunk
+not threads; each buffer covers only the particles its rows can reach, ``cells.reaction_windows``)
+and the buffers are summed in chunk order, energies and virials are summed per chunk and then in
+chunk order, so the bits never depend on the number of threads or on which thread ran a chunk
 (the 2-thread scheduler, ``schedule``, relies on that).
 
 Besides energy, forces and virial it returns, when asked, the Gaussian z-field at every dipole,
