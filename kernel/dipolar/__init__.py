@@ -20,11 +20,14 @@ sum (``kspace``), ``PMEParams`` smooth PME (``spme``). One module per part:
 
 - ``pair``: B, C, D of one pair (the real-space pair function, table or exact erfc);
 - ``real``: the real-space engine (cell-list half list over z-rows; energy, forces, virial and
-  the field; exact-erfc mode for tight references);
-- ``kspace``: the plain-Ewald reciprocal sum; ``spme``: smooth PME;
+  the field; exact-erfc mode for tight references); ``cells``: its cell list (layout, sort by
+  cell, stencil, per-chunk buffer sizes); SPME reuses its cell-sorted particles;
+- ``kspace``: the plain-Ewald reciprocal sum; ``spme``: smooth PME (one complex mesh, FFTs in
+  place); ``bspline``: its B-splines, spreading and gathering;
 - ``surface``: the self and surface terms with the depolarisation factors of the boundaries;
 - ``estimates``: error estimates (one real-space safety factor), cutoff biases;
-- ``tuning``: the tuners, the cost models, the method choice; ``schedule``: the 2-thread scheduler;
+- ``tuning``: the tuners, the cost models, the method choice; ``schedule``: the 2-thread
+  scheduler (the way to use two threads chosen by measurement);
 - ``params``: the parameter types; ``common``: input checks and work arrays.
 
 The slow trusted references (image-block sums, all-pairs NumPy real space) are in ``kernel.direct``.
@@ -40,7 +43,7 @@ from .common import as_system, check_alpha, check_boundary, check_k_max, check_m
 from .estimates import force_scale, moment_spread
 from .params import EwaldParams, PMEParams
 from .real import RowsPlan
-from .schedule import run_terms, runs_concurrently
+from .schedule import CHOOSER, run_terms, timed
 from .surface import depolarisation_factor, self_energy, self_field, surface_field
 from .tuning import choose_method, tune
 
@@ -62,21 +65,30 @@ def _check_params(params, box):
 
 def _terms(positions, mu, box, params, prefactor, field):
     """(real EFV, real field, reciprocal EFV, reciprocal field) of checked input; fields None
-    unless ``field``. On >= 2 threads SPME may run its two parts concurrently (``schedule``)."""
+    unless ``field``. On >= 2 threads SPME uses them the way ``params.concurrent`` says or, when
+    None, the way measured fastest for this size and parameters (``schedule``).
+    SPME works on the real-space engine's cell-sorted particles (local mesh access)."""
     plan = RowsPlan(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
                     exact=params.exact, field=field)
     kw = dict(alpha=params.alpha, prefactor=prefactor, field=field)
     if isinstance(params, PMEParams):
         def reciprocal():
-            return spme.reciprocal_terms(positions, mu, box, mesh=tuple(params.mesh),
-                                         order=int(params.order), **kw)
-        concurrent = (numba.get_num_threads() >= 2
-                      and runs_concurrently(params.concurrent, positions.shape[0]))
+            t, g = spme.reciprocal_sorted(plan.xs, plan.ys, plan.zs, plan.ms, box,
+                                          mesh=tuple(params.mesh), order=int(params.order), **kw)
+            return EFV(t.energy, plan.unsort(t.forces), t.virial), (None if g is None else plan.unsort(g))
+        threads = numba.get_num_threads()
+        if threads < 2 or params.concurrent is not None:
+            mode = "concurrent" if threads >= 2 and params.concurrent else "stagewise"
+            t_rec, g_rec = run_terms(plan, reciprocal, mode=mode)
+        else:  # measured choice (schedule.Chooser): same bits every way
+            key = (positions.shape[0], tuple(params.mesh), int(params.order), params.r_cut,
+                   params.alpha, threads, field)
+            t_rec, g_rec = timed(CHOOSER, key, plan, reciprocal)
     else:
         def reciprocal():
             return kspace.reciprocal_terms(positions, mu, box, k_max=check_k_max(params.k_max), **kw)
-        concurrent = False  # the k-sum kernels hold the GIL; stage-wise on every thread count
-    t_rec, g_rec = run_terms(plan, reciprocal, concurrent=concurrent)
+        # the k-sum kernels hold the GIL: stage-wise on every thread count
+        t_rec, g_rec = run_terms(plan, reciprocal, mode="stagewise")
     t_real, g_real = plan.finish(prefactor)
     return t_real, g_real, t_rec, g_rec
 
