@@ -19,7 +19,7 @@ import sys
 
 CHILD = r"""
 import json, sys, time
-from pipeline.campaign.validation import defaults
+from pipeline.campaign import defaults
 from pipeline.execute import run_task
 
 def vm(field):

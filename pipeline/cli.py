@@ -151,7 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
                                "table and write results/comparison.md and .json.")
 
     p = sub.add_parser("bench", help="force-field speed and accuracy benchmark",
-                       description="Run benchmarks/bench_forcefield.py; options are passed on.",
+                       description="The force-field benchmark (pipeline.bench); options are "
+                                   "passed on.",
                        add_help=False)
     p.add_argument("bench_args", nargs="*",
                    help="arguments of the benchmark, e.g. --json PATH (try bench --help)")
@@ -162,23 +163,11 @@ def _err(msg: str) -> None:
     print(f"error: {msg}", file=sys.stderr)
 
 
-def bench_script():
-    """The force-field benchmark, benchmarks/bench_forcefield.py: a script of the repository
-    (not part of the installed package), found next to the package in a clone or an editable
-    install."""
-    from pathlib import Path
-    return Path(__file__).resolve().parent.parent / "benchmarks" / "bench_forcefield.py"
-
-
 def _bench(argv) -> int:
-    import runpy
-    script = bench_script()
-    if not script.is_file():
-        _err(f"the benchmark script {script} is not there: it ships with a clone of the "
-             "repository (pip install -e .), not with an installed package")
-        return 1
-    bench = runpy.run_path(str(script))  # defines main(); nothing runs at import
-    return int(bench["main"](list(argv)) or 0)
+    """The force-field benchmark (:mod:`pipeline.bench.forcefield`, part of the installed
+    package); it parses its own arguments (``bench --help``)."""
+    from pipeline.bench.forcefield import cli as bench_cli
+    return int(bench_cli(list(argv)) or 0)
 
 
 def _log_level(args) -> str:

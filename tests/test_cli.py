@@ -97,9 +97,9 @@ def test_campaign_with_a_failed_task_exits_1(write_campaign, results):
 
 
 def test_bench_is_passed_through(capsys):
-    """`python -m pipeline bench ARGS` runs benchmarks/bench_forcefield.py with ARGS (its own
-    argparse answers --help, and refuses a bad thread count with exit 2 before any work)."""
-    assert cli.bench_script().is_file()
+    """`python -m pipeline bench ARGS` runs the installed package's benchmark
+    (pipeline.bench.forcefield) with ARGS: its own argparse answers --help, and it refuses a bad
+    thread count with exit 2 before any work. Nothing outside the package is read."""
     with pytest.raises(SystemExit) as exc:
         cli.main(["bench", "--help"])
     assert exc.value.code == 0

@@ -112,3 +112,11 @@ def test_readme_table_is_the_json_of_one_run():
     assert "| bcc1024 | 1e-04 | 2.50 | 1.20 | 0.30 | 0.50 | 0.10 | 0.30 | 0.05 | 0.05 |" in text
     with pytest.raises(ValueError, match="no main-table records"):
         readme.table({"meta": {}, "records": []})
+
+
+def test_run_meta_names_date_machine_revision_and_versions():
+    args = forcefield.add_arguments(argparse.ArgumentParser()).parse_args(["--threads", "1"])
+    meta = forcefield._meta(args, "20250722", 0.0)
+    assert meta["date"].endswith("+00:00") and meta["machine"]["cpus"] >= 1
+    assert {"revision", "commit"} <= set(meta["revision"]) and "numpy" in meta["versions"]
+    assert meta["lammps"] == "20250722" and meta["threads"] == [1]

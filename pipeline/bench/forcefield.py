@@ -232,7 +232,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 
 def _meta(args, lammps_version, t0):
-    from pipeline import provenance
+    from pipeline.store import provenance
     return {"date": provenance.utc_now(), "machine": {"node": platform.node(),
             "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count()},
             "revision": provenance.code_revision(), "versions": provenance.package_versions(),
