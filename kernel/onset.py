@@ -37,11 +37,8 @@ stiffness), so it first fails at E^2 = 1/max_k(largest eigenvalue mu of -(D1 + c
 mu K0 e): a generalised eigenvalue problem, exact as E -> 0 but off by a relative amount of
 order Sigma at the onset.
 
-Lattice sums: ``kernel.lattice_sums`` (Ewald; the dipolar energy per particle and Bloch blocks
-D(k) of the infinite lattice). Springs: each bond of one site (both d and -d, half of each per
-particle) with its law's U, U', U'' (``kernel.spring_laws``); Bloch block K_b = [U'' n n^T +
-(U'/r)(I - n n^T)] (1 - cos k.d). The vacuum conventions add the surface energy 2 pi p D_z / v
-per particle (D_z of the box: ``kernel.dipolar.depolarisation_factor``; p = prefactor mu^2).
+The composite along the path (one site's bonds, the lattice sums, the energy per particle and
+the Bloch blocks of the Hessian): ``kernel.lattice_network``.
 
 Units: SI; k in 1/m; force constants in N/m; energies per particle in J.
 """
@@ -54,16 +51,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq, minimize
 
-from kernel.constants import GAMMA
-from kernel.dipolar import depolarisation_factor
 from kernel.lattice import lattice_min_distance
-from kernel.lattice_sums import dipolar_blocks, dipole_sum_zz, primitive_cell, reciprocal_cell
-from kernel.space import distortion_scale, minimum_image
-from kernel.spring_laws import pair_energy_force
+from kernel.lattice_network import (FLOPPY_TOL, PATH_RANGE, LatticeNetwork, box_k_points,
+                                    lattice_network, softening_ratio, spring_blocks, stretch)
+from kernel.lattice_sums import dipolar_blocks, reciprocal_cell
 
 __all__ = ["OnsetResult", "LatticeNetwork", "spring_blocks", "softening_ratio", "box_k_points",
            "lattice_network", "onset_field", "linear_onset", "ONSET_MODES", "PATH_RANGE",
            "K_GRID", "LONG_WAVELENGTH", "FLOPPY_TOL", "N_CANDIDATES"]
+
 
 ONSET_MODES = ("none", "bloch", "shear", "fold", "contact")
 """How the branch ends (module docstring)."""
@@ -77,70 +73,12 @@ LONG_WAVELENGTH = 1e-3
 limit depends on the direction of k (the G = 0 term); the k^2 corrections are 1e-6 relative
 and the cancellation in T(0) - T(k) costs 1e-10."""
 
-FLOPPY_TOL = 1e-10
-"""A spring block with an eigenvalue below this fraction of its largest is singular (a floppy
-mode: SC's network has chain-sliding modes of zero stiffness at the M points of its zone)."""
-
-PATH_RANGE = (0.1, 4.0)
-"""The lam range searched at most: 90 % compression to 300 % extension (far beyond the
-validity of any spring law here)."""
-
 N_CANDIDATES = 24
 """Wavevectors followed along the branch (the softest of the scan at small strain; the
 softest of a new scan are added when the scan at the onset finds a softer one)."""
 
 _N_DIRECTIONS = 200
-_PATH_STEP = 2e-3          # finite-difference step in lam of the dipolar path derivatives
 _N_SAMPLES = 32            # geometric samples of the strain along the branch
-
-
-def spring_blocks(kvecs, bonds, rest, *, chi, law="hookean", max_extension=None):
-    """Bloch blocks K(k) [N/m] of a spring network whose site has the bond vectors ``bonds``
-    (m, 3) [m] (both d and -d) with rest lengths ``rest`` (m,) [m]: sum_b [U'' n n^T +
-    (U'/r)(I - n n^T)] (1 - cos k.d_b) with the law's tension U' and stiffness U'' (chi, law,
-    max_extension as ``kernel.spring_laws.pair_energy_force``); (nk, 3, 3)."""
-    bonds = np.asarray(bonds, float)
-    r = np.linalg.norm(bonds, axis=1)
-    _, du, d2u = pair_energy_force(r, rest, chi=chi, law=law, max_extension=max_extension)
-    n = bonds / r[:, None]
-    nn = n[:, :, None] * n[:, None, :]
-    block = (d2u - du / r)[:, None, None] * nn + (du / r)[:, None, None] * np.eye(3)
-    w = 2.0 * np.sin(0.5 * np.atleast_2d(kvecs) @ bonds.T) ** 2      # 1 - cos, exact at small k
-    return np.einsum("kb,bac->kac", w, block)
-
-
-def softening_ratio(k_blocks, d_blocks):
-    """Largest eigenvalue mu (nk,) of -D e = mu K e for positive semi-definite K, and its
-    eigenvector e (nk, 3) (unit norm). Where K is singular (eigenvalue below FLOPPY_TOL of its
-    largest: a floppy mode) mu is inf if D is negative somewhere on the null space of K (any
-    field destabilises it) and the largest ratio on the rest otherwise."""
-    kv, kw = np.linalg.eigh(np.asarray(k_blocks, float))
-    rigid = kv > FLOPPY_TOL * np.maximum(kv[:, -1:], 0.0)
-    back = kw * np.where(rigid, 1.0 / np.sqrt(np.where(rigid, kv, 1.0)), 0.0)[:, None, :]
-    a = -np.swapaxes(back, -1, -2) @ np.asarray(d_blocks, float) @ back
-    vals, vecs = np.linalg.eigh(0.5 * (a + np.swapaxes(a, -1, -2)))
-    mu = vals[:, -1].copy()
-    e = np.einsum("kab,kb->ka", back, vecs[:, :, -1])
-    for i in np.flatnonzero(~np.all(rigid, axis=1)):
-        null = kw[i][:, ~rigid[i]]
-        dv, dw = np.linalg.eigh(null.T @ d_blocks[i] @ null)
-        if dv[0] < 0.0:
-            mu[i] = math.inf
-            e[i] = null @ dw[:, 0]
-    norm = np.linalg.norm(e, axis=1)
-    return mu, e / np.where(norm > 0.0, norm, 1.0)[:, None]
-
-
-def box_k_points(kind, n_cells, box):
-    """The Bloch wavevectors (nk, 3) [1/m] of a periodic box of n_cells^3 conventional cells:
-    k_a = 2 pi m_a / L_a on the grid of the sites (SC: n_cells values per axis, BCC and FCC
-    2 n_cells); k = 0 excluded, vectors equal to a reciprocal lattice vector (translations) are
-    dropped by the onset search."""
-    per_axis = n_cells * (1 if kind == "sc" else 2)
-    m = np.arange(per_axis)
-    grid = np.stack(np.meshgrid(m, m, m, indexing="ij"), axis=-1).reshape(-1, 3)[1:]
-    grid = grid - per_axis * (grid > per_axis // 2)
-    return 2.0 * math.pi * grid / np.asarray(box, float)[None, :]
 
 
 def _fibonacci_directions(n):
@@ -149,147 +87,6 @@ def _fibonacci_directions(n):
     phi = math.pi * (3.0 - math.sqrt(5.0)) * i
     s = np.sqrt(1.0 - z * z)
     return np.stack([s * np.cos(phi), s * np.sin(phi), z], axis=1)
-
-
-# --- the lattice composite along the path -----------------------------------------------------
-
-def _stretch(lam):
-    return np.array([lam ** -0.5, lam ** -0.5, lam])
-
-
-@dataclass(frozen=True, eq=False)
-class LatticeNetwork:
-    """A perfect lattice composite as the onset needs it (SI): kind, cell (3, 3) primitive
-    vectors [m], box (3,) the periodic box (its shape sets D_z of the vacuum conventions),
-    bonds (m, 3) [m] and rest (m,) [m] one site's bonds, chi [N/m], law, max_extension,
-    pair = prefactor mu^2 [J m^3] at the field E [V/m], boundary, r_core [m] the core's range,
-    r_p [m], ell. ``lattice_network(model)`` builds it from a ``forcefield.Model``."""
-
-    kind: str
-    cell: np.ndarray
-    box: np.ndarray
-    bonds: np.ndarray
-    rest: np.ndarray
-    chi: float
-    law: str
-    max_extension: float
-    pair: float
-    E: float
-    boundary: str
-    r_core: float
-    r_p: float
-    ell: float
-
-    @property
-    def volume(self) -> float:
-        """Volume per particle v [m^3]."""
-        return abs(float(np.linalg.det(self.cell)))
-
-    def springs_path(self, lam):
-        """(U_s', U_s'') [J] per particle along the path at lam (analytic)."""
-        d = self.bonds
-        rho2 = d[:, 0] ** 2 + d[:, 1] ** 2
-        z2 = d[:, 2] ** 2
-        r = np.sqrt(rho2 / lam + z2 * lam * lam)
-        dr2 = -rho2 / lam ** 2 + 2.0 * z2 * lam
-        d2r2 = 2.0 * rho2 / lam ** 3 + 2.0 * z2
-        r1 = dr2 / (2.0 * r)
-        r2 = (d2r2 - 2.0 * r1 * r1) / (2.0 * r)
-        _, du, d2u = pair_energy_force(r, self.rest, chi=self.chi, law=self.law,
-                                       max_extension=self._ext)
-        return 0.5 * float(np.sum(du * r1)), 0.5 * float(np.sum(d2u * r1 * r1 + du * r2))
-
-    def dipoles_path(self, lam, step=_PATH_STEP):
-        """(U_d, U_d', U_d'') [J] per particle at the field E along the path at lam: the lattice
-        sum plus the boundary's surface term, five-point differences in lam (truncation
-        ~step^4, rounding ~1e-16/step^2 of U_d; near ell = 1 U_d' is ~100 times smaller than
-        U_d, which a three-point stencil would resolve only to 1e-4)."""
-        lams = lam * (1.0 + step * np.arange(-2.0, 3.0))
-        u = np.array([self._dipole_energy(x) for x in lams])
-        h = lam * step
-        d1 = (u[0] - 8.0 * u[1] + 8.0 * u[3] - u[4]) / (12.0 * h)
-        d2 = (-u[0] + 16.0 * u[1] - 30.0 * u[2] + 16.0 * u[3] - u[4]) / (12.0 * h * h)
-        return float(u[2]), float(d1), float(d2)
-
-    def _dipole_energy(self, lam):
-        s = _stretch(lam)
-        u = -0.5 * self.pair * dipole_sum_zz(self.cell * s[None, :])
-        if self.boundary != "tinfoil":
-            dz = depolarisation_factor(self.box * s, self.boundary)[0]
-            u += 2.0 * math.pi * self.pair * dz / self.volume
-        return u
-
-    @property
-    def _ext(self):
-        return None if self.law == "hookean" else self.max_extension
-
-    def hessian_blocks(self, kvecs, lam, field2):
-        """Bloch blocks of the full Hessian at lam and (E'/E)^2 = field2, (nk, 3, 3) [N/m]."""
-        s = _stretch(lam)
-        return (spring_blocks(kvecs, self.bonds * s[None, :], self.rest, chi=self.chi,
-                              law=self.law, max_extension=self._ext)
-                + field2 * dipolar_blocks(kvecs, self.cell * s[None, :], pair=self.pair))
-
-    def lowest_curvature(self, kfrac, lam, field2):
-        """Lowest eigenvalue of the Hessian blocks over chi * sum_b (1 - cos k.d_b) (a positive
-        weight with the same k^2 behaviour: the value stays finite as k -> 0), at wavevectors
-        given in reciprocal-cell coordinates of the unstrained lattice (they stretch with the
-        box), (nk,) and the eigenvectors (nk, 3)."""
-        s = _stretch(lam)
-        kvecs = (np.atleast_2d(kfrac) @ reciprocal_cell(self.cell)) / s[None, :]
-        vals, vecs = np.linalg.eigh(self.hessian_blocks(kvecs, lam, field2))
-        weight = self.chi * np.sum(2.0 * np.sin(0.5 * kvecs @ (self.bonds * s[None, :]).T) ** 2,
-                                   axis=1)
-        return vals[:, 0] / weight, vecs[:, :, 0]
-
-    def path_limits(self):
-        """(lam_lo, lam_hi) within PATH_RANGE: where the affinely strained lattice keeps every
-        pair beyond the core's range and every finitely extensible bond below its contour
-        length."""
-        def ok(lam):
-            d = lattice_min_distance(self.kind, r_p=self.r_p, ell=self.ell * lam ** 1.5)
-            if not d > self.r_core:
-                return False
-            if self.law == "hookean":
-                return True
-            r = np.linalg.norm(self.bonds * _stretch(lam)[None, :], axis=1)
-            return bool(np.all(r < self.max_extension * self.rest * (1.0 - 1e-9)))
-        lims = []
-        for far in PATH_RANGE:
-            near = 1.0
-            if ok(far):
-                lims.append(far)
-                continue
-            for _ in range(50):
-                mid = math.sqrt(near * far)
-                near, far = (mid, far) if ok(mid) else (near, mid)
-            lims.append(near)
-        return lims[0], lims[1]
-
-
-def lattice_network(model, *, boundary=None) -> LatticeNetwork:
-    """The ``LatticeNetwork`` of a ``forcefield.Model`` of a perfect lattice (its bonds from
-    particle 0, its chi, spring law, bare dipoles at its E, core range); ``boundary`` defaults
-    to the model's. ValueError for random or displaced structures, E = 0 or induction."""
-    if model.kind not in GAMMA or model.delta != 0.0:
-        raise ValueError(f"the onset is computed for perfect lattices (sc, bcc, fcc with "
-                         f"delta = 0), got {model.kind!r} with delta = {model.delta!r}")
-    if not model.electrostatics:
-        raise ValueError("the onset needs dipoles: E > 0 and eps_p != eps_m")
-    if model.induction:
-        raise ValueError("the onset is computed for the bare dipoles of eqn 15 (induction off)")
-    n_cells = round((model.n / GAMMA[model.kind]) ** (1.0 / 3.0))
-    r_p = float(model.box0[0]) / n_cells / distortion_scale(model.ell)[0]
-    x, box, bonds = model.positions0, model.box0, np.asarray(model.bonds)
-    mine = (bonds[:, 0] == 0) | (bonds[:, 1] == 0)
-    other = np.where(bonds[mine, 0] == 0, bonds[mine, 1], bonds[mine, 0])
-    return LatticeNetwork(
-        kind=model.kind, cell=primitive_cell(model.kind, r_p=r_p, ell=model.ell),
-        box=np.asarray(box, float), bonds=minimum_image(x[other] - x[0], box),
-        rest=np.asarray(model.rest)[mine], chi=model.chi, law=model.spring_law,
-        max_extension=model.max_extension, pair=model.prefactor * float(model.mu[0]) ** 2,
-        E=model.E, boundary=boundary or model.boundary, r_core=model.core.r_cut, r_p=r_p,
-        ell=model.ell)
 
 
 # --- the onset --------------------------------------------------------------------------------
@@ -451,7 +248,7 @@ def onset_field(net: LatticeNetwork, *, k_points=None, refine=True) -> OnsetResu
         vals, vecs = branch.curvature(max(t_on, t_first), frac[cand])
         i = int(np.argmin(vals))
         kf = frac[cand][i]
-        k_soft = (kf @ reciprocal_cell(net.cell)) / _stretch(branch.lam(t_on))
+        k_soft = (kf @ reciprocal_cell(net.cell)) / stretch(branch.lam(t_on))
         pol = vecs[i]
         mode = "shear" if probe[cand][i] or np.linalg.norm(kf) < 2e-2 else "bloch"
     else:
@@ -514,7 +311,7 @@ def linear_onset(net: LatticeNetwork, coefficient, *, k_points=None) -> float:
     frac, _ = _scan_points(net, k_points)
     kvecs = frac @ reciprocal_cell(net.cell)
     h = 1e-4
-    blocks = [spring_blocks(kvecs / _stretch(lam)[None, :], net.bonds * _stretch(lam)[None, :],
+    blocks = [spring_blocks(kvecs / stretch(lam)[None, :], net.bonds * stretch(lam)[None, :],
                             net.rest, chi=net.chi, law=net.law, max_extension=net._ext)
               for lam in (1.0 - h, 1.0, 1.0 + h)]
     k_prime = (blocks[2] - blocks[0]) / (2.0 * h)

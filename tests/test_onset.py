@@ -28,6 +28,7 @@ from scipy.optimize import brentq
 from scipy.special import zeta
 
 from kernel import dipolar, dipoles, forcefield as ff, lattice, linear, onset, theory
+from kernel.lattice_network import stretch
 from kernel.lattice_sums import (dipolar_blocks, dipole_sum_zz, dipole_tensor_sum,
                                  primitive_cell, reciprocal_cell)
 from kernel.solvers import solve_quasistatic
@@ -123,7 +124,7 @@ def test_bloch_blocks_at_a_strained_balance_match_finite_differences(kind, ell, 
     box = stretched_box(m.box0, lam)
     x = wrap(m.positions0 * (box / m.box0), box)
     kvecs = onset.box_k_points(kind, 3, box)
-    frac = kvecs @ (net.cell * onset._stretch(lam)[None, :]).T / (2.0 * math.pi)
+    frac = kvecs @ (net.cell * stretch(lam)[None, :]).T / (2.0 * math.pi)
     kvecs = kvecs[np.max(np.abs(frac - np.round(frac)), axis=1) > 1e-9]
     mine = net.hessian_blocks(kvecs, lam, 1.0)
     theirs = _production_blocks(m, x, box, kvecs)
