@@ -52,17 +52,23 @@ import numpy as np
 from scipy.optimize import brentq, minimize
 
 from kernel.lattice import lattice_min_distance
-from kernel.lattice_network import (FLOPPY_TOL, PATH_RANGE, LatticeNetwork, box_k_points,
-                                    lattice_network, softening_ratio, spring_blocks, stretch)
+from kernel.lattice_network import (FLOPPY_TOL, PATH_RANGE, PATH_STEP, LatticeNetwork,
+                                    box_k_points, lattice_network, softening_ratio,
+                                    spring_blocks, stretch)
 from kernel.lattice_sums import dipolar_blocks, reciprocal_cell
 
 __all__ = ["OnsetResult", "LatticeNetwork", "spring_blocks", "softening_ratio", "box_k_points",
-           "lattice_network", "onset_field", "linear_onset", "ONSET_MODES", "PATH_RANGE",
+           "lattice_network", "onset_field", "linear_onset", "strain_coefficient",
+           "ONSET_STATUSES", "ONSET_MODES", "PATH_RANGE",
            "K_GRID", "LONG_WAVELENGTH", "FLOPPY_TOL", "N_CANDIDATES"]
 
 
 ONSET_MODES = ("none", "bloch", "shear", "fold", "contact")
 """How the branch ends (module docstring)."""
+
+ONSET_STATUSES = ("converged", "unstable")
+"""``OnsetResult.status``: the stress-free start is stable for small fields, or unstable at any
+field (E_onset = 0)."""
 
 K_GRID = 8
 """Points per reciprocal axis of the Brillouin-zone scan (plus long-wavelength probes and a
@@ -100,8 +106,20 @@ class OnsetResult:
     soft Bloch mode at the onset (NaN for fold, contact, none); E_fold [V/m] where the branch
     itself ends (inf if it does not before the path's end; the quasi-static solver clamps there
     when nothing else came first); E_linear [V/m] the small-strain Bloch onset
-    (``linear_onset``); strain_coefficient [m^2/V^2] Sigma/E^2 at E -> 0 from the lattice sums;
-    boundary; n_k wavevectors evaluated; wall_time [s]; details: branch samples and the like.
+    (``linear_onset``); strain_coefficient [m^2/V^2] Sigma/E^2 at E -> 0 from the lattice sums
+    and strain_coefficient_err [m^2/V^2] its error (``strain_coefficient``); boundary; n_k
+    wavevectors evaluated; wall_time [s].
+
+    status : "converged" when the stress-free start is a stable minimum for small fields (the
+        onset, if any, is at E_onset > 0); "unstable" when it is unstable at any field E > 0
+        (E_onset = 0: the dipoles soften a floppy mode of the spring network, or the start is
+        already at the end of the path); message says which and why.
+    spring_curvature, dipolar_curvature [N/m] : the soft mode's curvatures at the stress-free
+        start (lam = 1): e.K0(k).e of the springs and e.D(k).e of the dipoles at the field E
+        (it scales as E^2), e = polarisation, k = k_soft mapped back to the unstrained lattice
+        (NaN for fold, contact, none). An unstable start has spring_curvature ~ 0 (a floppy
+        mode) and dipolar_curvature < 0.
+    details : branch samples and the like.
     """
 
     E_onset: float
@@ -112,9 +130,14 @@ class OnsetResult:
     E_fold: float
     E_linear: float
     strain_coefficient: float
+    strain_coefficient_err: float
     boundary: str
     n_k: int
     wall_time: float
+    status: str
+    message: str
+    spring_curvature: float
+    dipolar_curvature: float
     details: dict = field(default_factory=dict)
 
 
@@ -259,17 +282,52 @@ def onset_field(net: LatticeNetwork, *, k_points=None, refine=True) -> OnsetResu
             mode = "contact" if t_on == branch.t_max and branch.limit == "contact" else "none"
     f2_on = branch.state(t_on)[0] if t_on > 0.0 else 0.0
     e_fold = net.E * math.sqrt(branch.state(fold_t)[0]) if math.isfinite(fold_t) else math.inf
-    coef = _strain_coefficient(net)
+    coef, coef_err = strain_coefficient(net)
+    e_on = net.E * math.sqrt(f2_on)
+    ks, kd = _start_curvatures(net, k_soft, pol, branch.lam(t_on))
+    status, message = _verdict(net, e_on, branch.direction * t_on + 0.0, mode, k_soft, pol,
+                               ks, kd)
     return OnsetResult(
-        E_onset=net.E * math.sqrt(f2_on), strain_onset=branch.direction * t_on, mode=mode,
+        E_onset=e_on, strain_onset=branch.direction * t_on + 0.0, mode=mode,
         k_soft=k_soft, polarisation=pol, E_fold=e_fold,
         E_linear=linear_onset(net, coef, k_points=k_points), strain_coefficient=coef,
-        boundary=net.boundary, n_k=branch.n_k, wall_time=time.perf_counter() - t0,
+        strain_coefficient_err=coef_err, boundary=net.boundary, n_k=branch.n_k,
+        wall_time=time.perf_counter() - t0, status=status, message=message,
+        spring_curvature=ks, dipolar_curvature=kd,
         details={"strain_samples": branch.direction * ts,
                  "field_samples": net.E * np.sqrt([st[0] for st in states]),
                  "direction": branch.direction, "t_max": branch.t_max})
 
 
+def _start_curvatures(net, k_soft, pol, lam):
+    """(e.K0(k).e, e.D(k).e) [N/m] at the stress-free start for the soft mode (k_soft [1/m] at
+    the onset's box lam, polarisation e); NaN without a soft mode."""
+    if not np.all(np.isfinite(k_soft)):
+        return math.nan, math.nan
+    k0 = (np.asarray(k_soft, float) * stretch(lam))[None, :]     # the same mode at lam = 1
+    e = np.asarray(pol, float)
+    ks = spring_blocks(k0, net.bonds, net.rest, chi=net.chi, law=net.law,
+                       max_extension=net._ext)[0]
+    kd = dipolar_blocks(k0, net.cell, pair=net.pair)[0]
+    return float(e @ ks @ e), float(e @ kd @ e)
+
+
+def _verdict(net, e_on, strain_on, mode, k_soft, pol, ks, kd):
+    """(status, message) of an onset search."""
+    if e_on > 0.0:
+        where = ("stable to the end of the path" if not math.isfinite(e_on) else
+                 f"onset ({mode}) at E = {e_on:.4g} V/m, strain {strain_on:+.4g}")
+        return "converged", f"the stress-free lattice is stable for small fields; {where}"
+    if mode in ("bloch", "shear"):
+        kind = ("a floppy mode of the spring network (no stiffness at the start)"
+                if abs(ks) <= FLOPPY_TOL * net.chi else f"spring stiffness {ks:.3e} N/m")
+        why = (f"the {mode} mode at k = ({', '.join(f'{v:.4g}' for v in k_soft)}) 1/m, "
+               f"polarisation ({', '.join(f'{v:+.3f}' for v in pol)}): {kind}, dipolar "
+               f"curvature {kd:.3e} N/m at E = {net.E:.4g} V/m (scales as E^2)")
+    else:
+        why = f"the branch ends at the start ({mode})"
+    return "unstable", (f"the stress-free lattice is unstable at any field E > 0 (E_onset = 0): "
+                        f"{why}; its Sigma/E^2 is that of a saddle, not of a stable balance")
 def _fold(branch, ts, states):
     """The strain t where the box-mode stiffness of the branch first reaches zero (inf if it
     does not along the samples)."""
@@ -296,11 +354,28 @@ def _crossing(fn, lo, hi):
     return brentq(fn, lo, hi, xtol=1e-10 * max(hi, 1e-6), rtol=1e-10)
 
 
-def _strain_coefficient(net):
-    """Sigma/E^2 [m^2/V^2] as E -> 0: -U_d'(1) / (U_s''(1) E^2)."""
+def strain_coefficient(net: LatticeNetwork) -> tuple[float, float]:
+    """Sigma/E^2 [m^2/V^2] as E -> 0, -U_d'(1) / (U_s''(1) E^2), and its error [m^2/V^2].
+
+    U_s'' is analytic; U_d' is the five-point difference of the lattice sums with step h =
+    PATH_STEP, whose truncation error is O(h^4): the Richardson estimate |c(h) - c(2h)| / 15
+    (measured: it predicts the difference to a step of h/4 and to kernel.linear at accuracy
+    1e-11 within 2 % on SC, BCC, FCC at ell 0.5 .. 2, where it is 1e-10 .. 4e-9 relative),
+    plus the rounding of the energies, bounded by 1e-15 |U_d| per energy (measured below
+    1e-16 |U_d|: the differences at h / 2 and h / 4 agree to their h^4 terms) through the
+    stencil's weights (18 / 12 per step).
+    """
     _, s2 = net.springs_path(1.0)
-    _, d1, _ = net.dipoles_path(1.0)
-    return -d1 / s2 / net.E ** 2
+    u, d1, _ = net.dipoles_path(1.0)
+    _, d1_wide, _ = net.dipoles_path(1.0, step=2.0 * PATH_STEP)
+    scale = 1.0 / (s2 * net.E ** 2)
+    rounding = 1.5 * 1e-15 * abs(u) / PATH_STEP
+    return -d1 * scale, (abs(d1 - d1_wide) / 15.0 + rounding) * abs(scale)
+
+
+def _strain_coefficient(net):
+    """Sigma/E^2 [m^2/V^2] as E -> 0 (``strain_coefficient`` without its error)."""
+    return strain_coefficient(net)[0]
 
 
 def linear_onset(net: LatticeNetwork, coefficient, *, k_points=None) -> float:

@@ -17,6 +17,12 @@ independently of their code.
   to sqrt(Y~ eps_m) / (eta beta); independent of the reference field.
 - The SC network's floppy chain-sliding modes at the M points; the floppy branch of
   softening_ratio.
+- Status: SC at ell = 1 is unstable at any field (status "unstable", E_onset = 0), its soft mode's
+  curvatures at the start equal those of the production force field's Hessian at that wavevector
+  (central differences in a 4^3 box, springs zero: floppy); a distorted SC with E_onset > 0 is
+  "converged".
+- The lattice-sum Sigma/E^2 error bounds the difference to kernel.linear at accuracy 1e-11 (an
+  independent Ewald code path), and is within 10x of it (a per-point estimate, not a floor).
 """
 import dataclasses
 import math
@@ -247,3 +253,47 @@ def test_refuses_what_it_cannot_compute():
         onset.lattice_network(m)
     with pytest.raises(ValueError, match="E > 0"):
         onset.lattice_network(_model("bcc", E=0.0))
+
+
+# --- status and the error of the lattice-sum coefficient ---------------------------------------
+
+def test_sc_at_ell_1_is_unstable_at_any_field_and_says_why():
+    m = _model("sc", n_cells=4, accuracy=1e-9)
+    net = onset.lattice_network(m)
+    res = onset.onset_field(net)
+    assert res.status == "unstable" and res.E_onset == 0.0 and res.strain_onset == 0.0
+    assert res.mode == "bloch" and "unstable at any field" in res.message
+    assert "floppy" in res.message
+    # the M point (pi/a, pi/a, 0) with chains sliding along z (test above)
+    a = m.box0[0] / 4
+    assert_allclose(np.abs(res.k_soft), [math.pi / a, math.pi / a, 0.0], atol=1e-6 / a)
+    assert_allclose(np.abs(res.polarisation), [0.0, 0.0, 1.0], atol=1e-9)
+    # the production force field's Hessian at that mode, by central differences of the forces
+    # in a periodic box that holds it (4 cells per side): springs give nothing (floppy), the
+    # dipoles a negative curvature; the FD's own error is ~1e-5 chi (the Bloch-block test)
+    theirs = _production_blocks(m, m.positions0, m.box0, res.k_soft[None, :])[0]
+    e = res.polarisation
+    assert abs(res.spring_curvature) < 1e-12 * m.chi
+    assert res.dipolar_curvature < -1e-3 * m.chi
+    assert_allclose(e @ theirs @ e, res.spring_curvature + res.dipolar_curvature,
+                    rtol=1e-4, atol=2e-5 * m.chi)
+
+
+def test_a_stable_start_is_converged():
+    res = onset.onset_field(onset.lattice_network(_model("sc", ell=0.7)))
+    assert res.status == "converged" and res.E_onset > 0.0 and "stable for small fields" in \
+        res.message
+    assert res.spring_curvature > 0.0 > res.dipolar_curvature
+
+
+@pytest.mark.parametrize("kind,ell", [("sc", 1.0), ("bcc", 0.6), ("fcc", 1.0), ("fcc", 2.0)])
+def test_lattice_sum_coefficient_error_bounds_an_independent_evaluation(kind, ell):
+    m = _model(kind, ell=ell, accuracy=1e-11)
+    coef, err = onset.strain_coefficient(onset.lattice_network(m))
+    tight = linear.linear_strain(m, displacements=False)
+    # kernel.linear at accuracy 1e-11 is good to its own error estimate (~1e-11 relative), at
+    # or below the five-point stencil's 1e-10 .. 4e-9 truncation
+    actual = abs(coef - tight.strain_coefficient)
+    assert actual <= err + tight.strain_coefficient_err
+    assert err <= 10.0 * actual + tight.strain_coefficient_err
+    assert err < 1e-8 * abs(coef)
