@@ -32,18 +32,26 @@ The split into two parts (both over the same relaxed modulus, so they add up to 
   particles within the network (u_F = K^+ F), through the network's coupling of displacements
   to the strain. Zero by symmetry on a Bravais lattice (f = 0 there).
 
-Error estimate (``strain_err``): the Ewald errors and the CG error, propagated.
-- Ewald: the truncated sums bias both dipolar terms by an intensive stress, measured against
-  accuracy-1e-7/1e-8 references: W / V by up to 6.4 and x_f.F / V by up to 0.14 units of
-  accuracy x prefactor mu_rms^2 / d^6 (d = (V/N)^(1/3); random N = 128 .. 32768 and SC/BCC/FCC
-  at ell 0.7 .. 1.6, delta 0 and 0.5, accuracy 1e-3 .. 1e-5, SPME and plain Ewald). The errors
-  are systematic, not independent per particle: an independent-error model (dF |x_f| / sqrt 3)
-  fell short by 11x at N = 32768. The estimates are ``VIRIAL_ERROR_FACTOR`` and
-  ``RELAXATION_ERROR_FACTOR`` times that unit (tests/test_linear.py checks them).
+Error estimate (``strain_err``, ``strain_coefficient_err``): per point, from the Ewald
+parameters actually used, the displacement field and the CG solves (``kernel.linear_error``).
+- Ewald, W: the truncated sums bias W by an intensive stress (the errors of all pairs add with
+  one sign). Its mean for uncorrelated positions follows from alpha, r_cut and the k-cut or mesh
+  (real-space tail at uniform density; the exact discrete k-sum of one dipole's truncation or
+  mesh error times sum mu_i^2); the estimate is ``linear_error.VIRIAL_SAFETY`` times the sum of
+  the two magnitudes. Measured (benchmarks/bench_linear_error.py, accuracy 1e-3 .. 1e-6 against
+  1e-10, 180 points): actual / estimate up to 0.27 on random structures (the mean field is the
+  error), 0.44 on perturbed and 0.67 on perfect lattices, where shells and Bragg peaks scatter
+  around the mean field. On a perfect lattice the lattice sums (``kernel.onset``) are an
+  independent value: the estimate covers the difference (tests/test_linear.py).
+- Ewald, x_f.F: |x_f.dF| <= |x_f| sqrt(N) dF with dF the parameters' estimated RMS force error
+  (Cauchy-Schwarz: no assumption on how the force errors correlate; an independent-error model
+  fell short by 11x at N = 32768); zero on a perfect lattice (x_f = 0). Measured up to 0.40 of
+  the bound.
 - CG: the squared energy-norm error of x_f (Hestenes-Stiefel tail) is the error of f.x_f
   (modulus); |e_f.F| <= |e_f|_K |F|_K^+ (Cauchy-Schwarz) for the relaxation term, with
   |F|^2_K^+ = F.K^+.F from the displacement solve (or bounded by F.M^-1.F over the lowest Ritz
   value of the preconditioned K when that solve is skipped).
+The boundary conventions' surface terms are exact (no error of their own).
 """
 from __future__ import annotations
 
@@ -58,17 +66,9 @@ from kernel.constants import BOUNDARIES
 from kernel.dipolar import depolarisation_factor
 from kernel.forcefield import EwaldTuner, Model, evaluate
 from kernel.harmonic import network_response
+from kernel.linear_error import VIRIAL_SAFETY, relaxation_error, virial_bias
 
-__all__ = ["LinearResult", "linear_strain", "linear_strain_boundaries", "warm_start",
-           "VIRIAL_ERROR_FACTOR", "RELAXATION_ERROR_FACTOR"]
-
-VIRIAL_ERROR_FACTOR = 15.0
-"""Estimated error of the dipolar W / V = -(P_z - P_xy)_dip in units of accuracy x prefactor
-mu_rms^2 / d^6 (module docstring: measured up to 6.4)."""
-
-RELAXATION_ERROR_FACTOR = 0.5
-"""Estimated error of the dipolar relaxation term x_f.F / V in the same unit (measured up to
-0.14)."""
+__all__ = ["LinearResult", "linear_strain", "linear_strain_boundaries", "warm_start"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -211,16 +211,16 @@ def _linear(model, boundaries, displacements):
     m_z = float(np.sum(ev.mu))
     surface = 2.0 * math.pi * model.prefactor * m_z ** 2 / volume
     w_tinfoil = w_model - surface * _surface_strain_derivative(box, model.boundary)
-    xf = net.relaxation
-    coupling_term = float(np.sum(xf * f_dip))                  # f.K^+.F [J]
+    coupling_term = float(np.sum(net.relaxation * f_dip))      # f.K^+.F [J]
 
-    # error budget (module docstring)
+    # error budget (module docstring, kernel.linear_error)
     n = model.n
     d = (volume / n) ** (1.0 / 3.0)
     dF = float(getattr(params, "est_force_error", math.nan))
-    stress_unit = model.accuracy * model.prefactor * model.mu_rms ** 2 / d ** 6     # [Pa]
-    err_w_ewald = VIRIAL_ERROR_FACTOR * stress_unit * volume
-    err_relax_ewald = RELAXATION_ERROR_FACTOR * stress_unit * volume
+    bias_real, bias_recip = virial_bias(box, params, mu=ev.mu, prefactor=model.prefactor)
+    err_w_ewald = VIRIAL_SAFETY * (abs(bias_real) + abs(bias_recip))
+    xf = net.relaxation
+    err_relax_ewald = relaxation_error(xf, dF)
     err_modulus = chi * net.cg_error2                          # error of V Y_relaxed [J]
     u_f = None
     if displacements:
@@ -253,6 +253,7 @@ def _linear(model, boundaries, displacements):
                    "U_el": (ev.U_el + surface * (depolarisation_factor(box, b)[0]
                                                  - depolarisation_factor(box, model.boundary)[0])) / n,
                    "err_virial_ewald": err_w_ewald / vy, "err_relax_ewald": err_relax_ewald / vy,
+                   "virial_bias_real": bias_real / vy, "virial_bias_recip": bias_recip / vy,
                    "err_relax_cg": err_relax_cg / vy, "err_modulus_rel": err_modulus / vy,
                    "cg_iterations_relaxation": net.cg_iterations,
                    "cg_iterations_displacements": it_f, "ritz_min": net.ritz_min,

@@ -13,7 +13,11 @@
 - Signs: a perfect SC lattice at ell = 1 contracts under every boundary.
 - All boundaries from one evaluation equal the per-boundary results (whose surface term comes
   from the force field's own boundary code).
-- The error estimate covers the measured Ewald error (accuracy 1e-3, 1e-4 against 1e-7).
+- The error estimate covers the measured Ewald error (accuracy 1e-3, 1e-4 against 1e-7); on
+  perfect lattices it covers the difference to the lattice sums of kernel.onset at every point
+  and changes from point to point; the reciprocal mean-field bias of kernel.linear_error equals
+  one dipole's error of the production SPME and plain-Ewald codes averaged over its place; on a
+  random structure the signed mean-field biases are the actual error of W.
 - One CG solve per call: the relaxation solve is the chi calibration's.
 """
 import dataclasses
@@ -24,7 +28,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import minimize
 
-from kernel import forcefield as ff, harmonic, lattice, linear, solvers, theory
+from kernel import forcefield as ff, harmonic, lattice, linear, linear_error, solvers, theory
 from kernel.constants import BOUNDARIES
 from kernel.space import minimum_image, stretched_box
 
@@ -228,3 +232,78 @@ def test_bad_input():
         linear.linear_strain_boundaries(m, boundaries=("tinfoil", "conducting"))
     with pytest.raises(ValueError, match="mutual induction"):
         linear.linear_strain_boundaries(dataclasses.replace(m, induction=True))
+
+
+# ------------------------------------------------------------------------ the error budget
+
+def _aniso(w):
+    return float(w[2, 2] - 0.5 * (w[0, 0] + w[1, 1]))
+
+
+@pytest.mark.parametrize("method", ["ewald", "pme"])
+def test_reciprocal_bias_is_one_dipoles_error_averaged_over_its_place(method):
+    # the k-sum of linear_error against the production reciprocal codes: one dipole's energy and
+    # dE/d eps (= -aniso of the virial) minus those of a converged plain-Ewald sum, averaged
+    # over a 4^3 grid of places in one mesh cell (SPME: the error is periodic in the cell, and
+    # the trapezoid rule on a periodic function converges fast) or any places (plain Ewald: no
+    # dependence on the place). Measured agreement: 5 digits.
+    from kernel import dipolar
+    from kernel.dipolar import kspace, spme
+    box = np.array([8.0, 9.0, 11.0])
+    p = dipolar.tune(box, 200, 1.0, accuracy=1e-4, prefactor=1.0, method=method)
+    e_bias, w_bias = linear_error.reciprocal_bias(box, p, mu2_sum=1.0, prefactor=1.0)
+    k_big = tuple(int(math.ceil(12.0 * p.alpha * L / (2 * math.pi))) for L in box)  # e^-36
+    one, mu = 0.37 * box[None, :], np.ones(1)
+    # the converged sum of one dipole does not depend on its place (|S(k)|^2 = mu^2)
+    exact = kspace.reciprocal(one, mu, box, alpha=p.alpha, k_max=k_big, prefactor=1.0)
+    cell = box / np.array(p.mesh) if method == "pme" else box / 3
+    g = (np.arange(4) + 0.5) / 4
+    places = one + np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) * cell
+    de, dw = [], []
+    for x in places:
+        if method == "pme":
+            got = spme.reciprocal(x[None, :], mu, box, alpha=p.alpha, mesh=p.mesh,
+                                  order=p.order, prefactor=1.0)
+        else:
+            got = kspace.reciprocal(x[None, :], mu, box, alpha=p.alpha, k_max=p.k_max,
+                                    prefactor=1.0)
+        de.append(got.energy - exact.energy)
+        dw.append(-(_aniso(got.virial) - _aniso(exact.virial)))
+    assert_allclose(e_bias, np.mean(de), rtol=1e-3)
+    assert_allclose(w_bias, np.mean(dw), rtol=1e-3)
+    assert abs(w_bias) > 1e-8         # not vacuous: a real bias at this accuracy
+
+
+def test_virial_bias_predicts_the_error_of_a_random_structure():
+    # uncorrelated positions are what the mean-field biases assume: the actual error of W
+    # against accuracy 1e-10 is their signed sum (measured within 3 % at N = 1024)
+    s = _structure("random", n_particles=1024, seed=5)
+    ref = linear.linear_strain(_model(s, E=1e8, accuracy=1e-10), displacements=False)
+    r = linear.linear_strain(_model(s, E=1e8, accuracy=1e-4), displacements=False)
+    vy = r.details["V_Y_relaxed"]
+    actual = (r.details["W_dip"] - ref.details["W_dip"]) / vy
+    predicted = r.details["virial_bias_real"] + r.details["virial_bias_recip"]
+    assert_allclose(actual, predicted, rtol=0.1)
+
+
+def test_error_estimate_of_perfect_lattices_per_point():
+    # the lattice sums (kernel.onset, converged to ~1e-9 relative) are an independent value of
+    # Sigma/E^2; the estimate covers the difference at every point and follows the point: at one
+    # accuracy and eta the constant estimate was one number for every lattice and ell (Y_relaxed
+    # is calibrated to the same Y~, the unit prefactor mu^2 / d^6 depends on eta alone); no
+    # relaxation error on a Bravais lattice (x_f = 0 by symmetry)
+    from kernel import onset
+    for acc in (1e-4, 1e-5):
+        est, actual = [], []
+        for kind in ("sc", "bcc", "fcc"):
+            for ell in (0.6, 1.0, 1.5):
+                m = _model(_structure(kind, ell=ell), E=1e8, accuracy=acc)
+                r = linear.linear_strain(m, displacements=False)
+                exact, exact_err = onset.strain_coefficient(onset.lattice_network(m))
+                actual.append(abs(r.strain_coefficient - exact))
+                est.append(r.strain_coefficient_err)
+                assert actual[-1] <= est[-1] + exact_err, (kind, ell, acc)
+                assert r.details["err_relax_ewald"] < 1e-6 * r.details["err_virial_ewald"]
+        est, actual = np.array(est), np.array(actual)
+        assert est.max() > 2.0 * est.min()
+        assert np.median(est / actual) < 50.0     # an upper-ish bound, not a floor far above
