@@ -188,6 +188,19 @@ def _zero_field(model, boundaries, t0, displacements):
     return out
 
 
+def _displacement_solve(model, net, f_dip, displacements):
+    """(K1^+ F [m N] or None, CG iterations, |F|^2 in K1^+ [m N^2] or its bound)."""
+    if not displacements:
+        # |F|^2 in K1^+ bounded by F.M^-1.F / (lowest Ritz value of M^-1 K1)
+        return None, 0, (net.jacobi_norm2(f_dip) / net.ritz_min if net.ritz_min > 0 else 0.0)
+    # floor: 1e-13 of the head-to-tail force at the mean spacing per particle (a perfect
+    # lattice has F = 0 by symmetry up to rounding)
+    d = (model.volume / model.n) ** (1.0 / 3.0)
+    floor = 1e-13 * math.sqrt(model.n) * 6.0 * model.prefactor * model.mu_rms ** 2 / d ** 4
+    u_f, it_f, _ = net.solve(f_dip, atol=floor)            # K1^+ F [m N]
+    return u_f, it_f, float(np.sum(u_f * f_dip))
+
+
 def _linear(model, boundaries, displacements):
     t0 = time.perf_counter()
     if not model.electrostatics:
@@ -215,24 +228,13 @@ def _linear(model, boundaries, displacements):
 
     # error budget (module docstring, kernel.linear_error)
     n = model.n
-    d = (volume / n) ** (1.0 / 3.0)
     dF = float(getattr(params, "est_force_error", math.nan))
     bias_real, bias_recip = virial_bias(box, params, mu=ev.mu, prefactor=model.prefactor)
     err_w_ewald = VIRIAL_SAFETY * (abs(bias_real) + abs(bias_recip))
     xf = net.relaxation
     err_relax_ewald = relaxation_error(xf, dF)
     err_modulus = chi * net.cg_error2                          # error of V Y_relaxed [J]
-    u_f = None
-    if displacements:
-        # floor: 1e-13 of the head-to-tail force at the mean spacing per particle (a perfect
-        # lattice has F = 0 by symmetry up to rounding)
-        floor = 1e-13 * math.sqrt(n) * 6.0 * model.prefactor * model.mu_rms ** 2 / d ** 4
-        u_f, it_f, _ = net.solve(f_dip, atol=floor)            # K1^+ F [m N]
-        f_norm2 = float(np.sum(u_f * f_dip))
-    else:
-        # |F|^2 in K1^+ bounded by F.M^-1.F / (lowest Ritz value of M^-1 K1)
-        f_norm2 = net.jacobi_norm2(f_dip) / net.ritz_min if net.ritz_min > 0 else 0.0
-        it_f = 0
+    u_f, it_f, f_norm2 = _displacement_solve(model, net, f_dip, displacements)
     err_relax_cg = math.sqrt(max(net.cg_error2, 0.0) * f_norm2)
 
     out = {}
