@@ -145,7 +145,8 @@ def test_branch_strain_is_the_quasistatic_strain(kind, boundary):
     net = onset.lattice_network(m)
     res = solve_quasistatic(m, strain_tol=1e-9, stability_check=False)
     assert res.status == "converged"
-    # the solver's dipolar stress carries the Ewald bias: up to 15 x accuracy (kernel.linear)
+    # the solver's dipolar stress carries the Ewald cut-off bias of the virial, a few times the
+    # accuracy relative (kernel.linear_error); 15 x accuracy covers it
     assert_allclose(_balance(net, 1.0) - 1.0, res.strain, rtol=15 * m.accuracy, atol=1e-9)
 
 
