@@ -161,3 +161,29 @@ def test_existing_scenes_keep_their_default_keys(scene):
     from pipeline.campaign.expand import expand
     (task,) = expand(parse_campaign(f"scene: {scene}\nname: g\n"))
     assert task.key == GOLDEN_DEFAULT_KEYS[scene]
+
+
+def _design_task(**kw):
+    from pipeline.campaign import defaults
+    from pipeline.campaign.expand import resolve_size
+    from pipeline.scenes import SCENES
+    return SCENES["design"].run(resolve_size({**defaults("design"), **MATERIAL, **kw}))
+
+
+def test_a_lattice_unstable_at_every_field_is_stored_unstable_without_a_coefficient():
+    """SC at ell = 1 (tin-foil): the dipoles soften a floppy chain-sliding mode of its springs,
+    so E_onset = 0 (kernel.onset): status unstable, Sigma/E^2 NaN, the message says why."""
+    out = _design_task(lattice="sc", ell=1.0)
+    assert out["status"] == "unstable" and "unstable" in out["message"]
+    o = out["outputs"]
+    assert o["E_onset"] == 0.0 and np.isnan(o["strain_coefficient"])
+    assert np.isnan(o["strain_coefficient_err"])
+    assert abs(o["spring_curvature"]) < 1e-6 * o["chi"] and o["dipolar_curvature"] < 0
+
+
+def test_the_coefficient_error_is_a_per_point_estimate():
+    """Not one floor for every point: the error of Sigma/E^2 follows each structure (two
+    lattices and two distortions at one accuracy differ by more than a factor 1.2)."""
+    errs = [_design_task(lattice=lat, ell=ell)["outputs"]["strain_coefficient_err"]
+            for lat in LATTICES for ell in ELLS]
+    assert all(np.isfinite(errs)) and max(errs) / min(errs) > 1.2

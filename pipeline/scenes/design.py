@@ -15,7 +15,15 @@ from pipeline.scenes.registry import register
 
 OUTPUTS = ("strain_coefficient", "strain_coefficient_err", "strain_coefficient_maxwell",
            "E_onset", "strain_onset", "onset_mode", "E_fold", "E_onset_linear",
-           "strain_maxwell_onset", "E_c", "chi", "Y_MD", "n_force_evals")
+           "strain_maxwell_onset", "E_c", "chi", "Y_MD", "n_force_evals", "spring_curvature",
+           "dipolar_curvature")
+
+VARIABLES = {
+    "spring_curvature": ("N m-1", "spring curvature of the soft lattice mode at the stress-free "
+                                "start (0: a floppy mode of the network)"),
+    "dipolar_curvature": ("N m-1", "dipolar curvature of the soft lattice mode at the stress-free "
+                                 "start, at the task's field (negative: it softens the mode)"),
+}
 
 MIN_CELLS = 3
 """The spring network's minimum image needs 3 cells per edge (kernel.onset)."""
@@ -50,7 +58,7 @@ def check(p: dict):
 
 
 @register("design", outputs=OUTPUTS, params=("boundary", "springs", "max_extension"),
-          tiny=tiny_size, check=check, check_params=CHECKED)
+          tiny=tiny_size, check=check, check_params=CHECKED, variables=VARIABLES)
 def design_scene(params: dict) -> dict:
     """What a composite maker reads off a perfect lattice (``kernel.onset``): the strain
     coefficient Sigma/E^2 [m^2/V^2] (``kernel.linear``, the task's boundary) beside the Maxwell
@@ -60,7 +68,12 @@ def design_scene(params: dict) -> dict:
     estimate E_onset_linear and eqn A5's E_c. The onset is that of the infinite lattice (the
     whole Brillouin zone): the task's N sets only the box of the strain coefficient, which is
     the same for every N on a perfect lattice. The E of the task is a reference: every output
-    is independent of it (the dipolar terms scale as E^2)."""
+    is independent of it (the dipolar terms scale as E^2), the dipolar curvature excepted.
+
+    Status ``unstable`` where the stress-free lattice is unstable at any field (E_onset = 0:
+    the dipoles soften a floppy mode of the springs, ``kernel.onset``): its balance is not a
+    stable minimum, so Sigma/E^2 and its error are NaN (the formal value is in the message),
+    like every strain without a stable equilibrium."""
     from kernel import linear, onset, theory
     t0 = time.perf_counter()
     s = structure(params)
@@ -83,12 +96,17 @@ def design_scene(params: dict) -> dict:
                "n_force_evals": float(lin.n_force_evals),
                "onset_wavevector": np.asarray(res.k_soft, float),
                "onset_polarisation": np.asarray(res.polarisation, float),
+               "spring_curvature": res.spring_curvature,
+               "dipolar_curvature": res.dipolar_curvature,
                "wall_time": time.perf_counter() - t0}
     message = (f"onset: {res.mode} at E = {res.E_onset:.4g} V/m (strain {res.strain_onset:+.4g}); "
                f"branch ends (fold) at {res.E_fold:.4g} V/m; small-strain Bloch onset "
                f"{res.E_linear:.4g} V/m; Sigma/E^2 = {lin.strain_coefficient:.4e} m^2/V^2 "
                f"(lattice sums agree to {check:.1e}); {res.n_k} wavevectors")
+    if res.status != "converged":
+        outputs["strain_coefficient"] = outputs["strain_coefficient_err"] = float("nan")
+        message = f"{res.message}; {message}"
     return {"outputs": outputs,
             "dims": {"onset_wavevector": ("xyz",), "onset_polarisation": ("xyz",)},
             "coords": {"xyz": np.array(["x", "y", "z"], dtype=object)},
-            "status": "converged", "message": message}
+            "status": res.status, "message": message}
