@@ -40,20 +40,12 @@ from kernel.lattice import close_pairs
 from kernel.space import wrap
 
 __all__ = ["ContactStructure", "contact_structure", "core_structure", "contact_bonds",
-           "STRUCTURE_VARIABLES"]
+           "STRUCTURE_SCALARS"]
 
-STRUCTURE_VARIABLES = {
-    "n_contacts": ("1", "pairs in contact (inside the core's skin)"),
-    "n_clusters": ("1", "clusters of particles in contact (two or more particles)"),
-    "largest_cluster": ("1", "particles in the largest cluster"),
-    "cluster_fraction": ("1", "fraction of particles in clusters"),
-    "mean_cluster_size": ("1", "mean number of particles per cluster"),
-    "mean_extent_z": ("1", "mean height of the clusters that do not span along z, in sigma"),
-    "spans_z": ("1", "a cluster spans the periodic box along z (1) or none does (0)"),
-    "n_spanning_z": ("1", "clusters that span the periodic box along z"),
-    "contact_cos2": ("1", "mean squared cosine of contact bonds against the field (z)"),
-}
-"""Scalar outputs of ``ContactStructure.scalars()``: name -> (units, long name)."""
+STRUCTURE_SCALARS = ("n_contacts", "n_clusters", "largest_cluster", "cluster_fraction",
+                     "mean_cluster_size", "mean_extent_z", "spans_z", "n_spanning_z",
+                     "contact_cos2")
+"""The scalar outputs of ``ContactStructure.scalars()`` (all dimensionless)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,8 +79,8 @@ class ContactStructure:
     wraps: np.ndarray = field(repr=False)
 
     def scalars(self) -> dict:
-        """The scalar outputs as floats, keyed as ``STRUCTURE_VARIABLES``."""
-        return {name: float(getattr(self, name)) for name in STRUCTURE_VARIABLES}
+        """The scalar outputs as floats, keyed as ``STRUCTURE_SCALARS``."""
+        return {name: float(getattr(self, name)) for name in STRUCTURE_SCALARS}
 
 
 def contact_bonds(positions, box, *, sigma, skin, radii=None):

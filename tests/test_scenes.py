@@ -92,3 +92,24 @@ def test_orthorhombic_relaxation_reaches_the_solver_and_stores_the_box():
     assert abs(out["strain"] - tet["strain"]) <= out["strain_err"] + tet["strain_err"]
     l0 = out["L_z"] / (1 + out["strain"])       # the cubic start's edge
     assert_allclose(out["L_x"] * out["L_y"] * out["L_z"], l0 ** 3, rtol=1e-9)   # constant volume
+
+
+def test_strain_tasks_store_the_contact_structure_where_the_solve_ended():
+    """The structure variables are those of kernel.structure at the result's positions (the
+    solver's own n_contacts beside them): none at E = 0; the linear method has no final
+    configuration (NaN)."""
+    from kernel import lattice
+    from kernel.structure import contact_structure
+    from pipeline.scenes.strain import STRUCTURE_OUTPUTS
+    cold = scenes.SCENES["strain"].run(_params("strain", lattice="random", N=64, E=0.0))
+    out = cold["outputs"]
+    assert out["n_contacts"] == 0 and out["n_clusters"] == 0 and out["cluster_fraction"] == 0
+    assert out["spans_z"] == 0 and math.isnan(out["contact_cos2"])
+    p = _params("strain", lattice="random", N=64, E=0.0, seed=1)
+    s = lattice.make_structure("random", n_particles=64, eta=p["eta"], sigma=p["sigma"],
+                               seed=1)
+    ref = contact_structure(s.positions, s.box, sigma=p["sigma"], skin=0.01)
+    assert scenes.SCENES["strain"].run(p)["outputs"]["n_clusters"] == ref.n_clusters == 0
+    lin = scenes.SCENES["strain"].run(_params("strain", lattice="random", N=64, E=1e8,
+                                              method="linear"))["outputs"]
+    assert all(math.isnan(lin.get(n, math.nan)) for n in STRUCTURE_OUTPUTS)

@@ -9,7 +9,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from kernel import core
-from kernel.structure import (STRUCTURE_VARIABLES, contact_bonds, contact_structure,
+from kernel.structure import (STRUCTURE_SCALARS, contact_bonds, contact_structure,
                               core_structure)
 
 SIGMA = 200e-9
@@ -151,7 +151,7 @@ def test_no_contact():
     assert s.cluster_fraction == 0.0 and not s.spans_z
     assert math.isnan(s.contact_cos2) and math.isnan(s.mean_extent_z)
     assert math.isnan(s.mean_cluster_size) and s.sizes.size == 0
-    assert set(s.scalars()) == set(STRUCTURE_VARIABLES)
+    assert set(s.scalars()) == set(STRUCTURE_SCALARS)
 
 
 def test_polydisperse_contact_distance_is_the_sum_of_radii():

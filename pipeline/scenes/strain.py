@@ -27,6 +27,10 @@ STRAIN_OUTPUTS = ("strain", "strain_err", "P_z", "P_xy", "U_el", "chi", "Y_MD", 
                   "force_rms_error", "n_force_evals", "n_contacts", "E_first_contact",
                   "strain_maxwell")
 
+STRUCTURE_OUTPUTS = ("n_clusters", "largest_cluster", "cluster_fraction", "mean_cluster_size",
+                     "mean_extent_z", "spans_z", "n_spanning_z", "contact_cos2")
+"""What the structure did (kernel.structure), at the task's end (n_contacts is the solver's)."""
+
 QUASISTATIC_MAX_FORCE_EVALS = 2000
 """The quasi-static solver's own limit (``solve_quasistatic``): a task budget above it does not
 let a stuck root search run on."""
@@ -54,6 +58,17 @@ def _solver_options(params: dict, *, record: bool) -> dict:
 
 def _strain_outputs(res) -> dict:
     return {name: float(getattr(res, name)) for name in STRAIN_OUTPUTS[:-1]}
+
+
+def structure_outputs(m, res) -> dict:
+    """The contact structure of the particles where the solve ended (kernel.structure, with the
+    core's own contact criterion); NaN when the solve left no positions."""
+    from kernel import structure as contacts
+    positions = np.asarray(res.positions, float)
+    if positions.ndim != 2 or not np.all(np.isfinite(positions)):
+        return {name: float("nan") for name in STRUCTURE_OUTPUTS}
+    scalars = contacts.core_structure(positions, np.asarray(res.box, float), m.core).scalars()
+    return {name: scalars[name] for name in STRUCTURE_OUTPUTS}
 
 
 _LINEAR_PARTS = ("strain_coefficient", "strain_coefficient_err", "strain_frozen",
@@ -89,6 +104,7 @@ def solve(params: dict, s, *, record: bool):
         relax = params.get("relax", DEFAULT_RELAXATION)
         res = solvers.solve_strain(m, method=params["method"], relax=relax, **options)
         outputs = _strain_outputs(res)
+        outputs.update(structure_outputs(m, res))
         if relax == "orthorhombic":   # only then: cubes of the tetragonal default stay as they were
             outputs.update(lateral_ratio=float(res.lateral_ratio),
                            lateral_ratio_err=float(res.lateral_ratio_err),
@@ -121,7 +137,8 @@ def tiny_strain(params: dict) -> dict:
     return p
 
 
-@register("strain", outputs=STRAIN_OUTPUTS, params=STRAIN_PARAMS, tiny=tiny_strain,
+@register("strain", outputs=STRAIN_OUTPUTS + STRUCTURE_OUTPUTS, params=STRAIN_PARAMS,
+          tiny=tiny_strain,
           springs=True, memory=(0.0, 3.5e4))
 def strain(params: dict) -> dict:
     """Strain at the balance point P_z = P_xy (eqn 46) with the task's method, plus the start and

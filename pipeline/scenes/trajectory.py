@@ -7,7 +7,8 @@ import numpy as np
 
 from pipeline.scenes.common import structure
 from pipeline.scenes.registry import register
-from pipeline.scenes.strain import SOLVER_PARAMS, STRAIN_OUTPUTS, solve, tiny_strain
+from pipeline.scenes.strain import (SOLVER_PARAMS, STRAIN_OUTPUTS, STRUCTURE_OUTPUTS, solve,
+                                    tiny_strain)
 
 MAX_TIME_POINTS = 4000
 """Per-step series longer than this are averaged in contiguous blocks (display resolution;
@@ -20,7 +21,8 @@ def _blocks(x: np.ndarray, m: int) -> np.ndarray:
     return np.concatenate([head, [x[n:].mean()]]) if n < len(x) else head
 
 
-@register("trajectory", outputs=STRAIN_OUTPUTS, params=SOLVER_PARAMS, tiny=tiny_strain,
+@register("trajectory", outputs=STRAIN_OUTPUTS + STRUCTURE_OUTPUTS, params=SOLVER_PARAMS,
+          tiny=tiny_strain,
           springs=True, memory=(0.0, 3.5e4))
 def trajectory(params: dict) -> dict:
     """The md protocol with its time series: P_z_t, P_xy_t, strain_t (dim ``time``, block

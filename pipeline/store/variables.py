@@ -91,6 +91,17 @@ VARIABLES = {
     "onset_wavevector": ("m-1", "wavevector of the soft lattice mode at the onset"),
     "onset_polarisation": ("1", "unit displacement of the soft lattice mode at the onset"),
     "worker": (None, "worker that computed the task (host:pid)"),
+    # what the structure did (kernel.structure, at the end of a strain or trajectory task)
+    "n_clusters": ("1", "clusters of particles in contact (two or more particles)"),
+    "largest_cluster": ("1", "particles in the largest cluster"),
+    "cluster_fraction": ("1", "fraction of the particles in clusters"),
+    "mean_cluster_size": ("1", "mean number of particles per cluster"),
+    "mean_extent_z": ("1", "mean height along z of the clusters that do not span the box, in "
+                           "units of sigma"),
+    "spans_z": ("1", "a cluster spans the periodic box along z (1) or none does (0)"),
+    "n_spanning_z": ("1", "clusters that span the periodic box along z"),
+    "contact_cos2": ("1", "mean squared cosine of the contact bonds against the field (1/3: "
+                          "isotropic, 1: all along z)"),
 }
 
 
