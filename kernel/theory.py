@@ -82,6 +82,33 @@ def coupling_random(*, mu, eps_m, r_p, temperature):
     return mu ** 2 / (8.0 * math.pi * EPS0 * eps_m * KB * temperature * r_p ** 3)
 
 
+def dipolar_coupling(*, E, eta, eps_p, eps_m, Y, sigma=200e-9):
+    """The coupling of the electro-elastic balance: the dipolar stress scale over the modulus,
+
+        g = rho^2 mu^2 / (4 pi eps0 eps_m Y) = (9 / (4 pi)) eps0 beta^2 eta^2 E^2 / (eps_m Y)  [1],
+
+    with rho = eta / V_p the number density and mu = 4 pi eps0 R^3 beta E the bare dipole of
+    eqn 15 (slab host). Dipolar forces scale as mu^2 / (eps0 eps_m sigma^4) and spring forces as
+    Y sigma (chi ~ Y sigma), with every length in units of sigma, so at a given structure (eta,
+    lattice, ell, delta) the temperature-zero balance, strain included, depends on the
+    materials and the field only through g (sigma cancels; it is a keyword for the check).
+
+    Parameters
+    ----------
+    E : applied field [V/m]; eta : volume fraction [1]; eps_p, eps_m : relative permittivities
+        [1]; Y : Young's modulus of the host [Pa]; sigma : particle diameter [m].
+
+    Returns
+    -------
+    g [1] (0 at E = 0 or eps_p = eps_m).
+    """
+    _pos("Y", Y)
+    _eta(eta)
+    rho = eta / (math.pi * sigma ** 3 / 6.0)
+    mu = dipole_moment(E, sigma=sigma, eps_p=eps_p, eps_m=eps_m)
+    return rho ** 2 * mu ** 2 * prefactor(eps_m) / Y
+
+
 def mean_abs_angular_factor():
     """<|1 - 3 cos^2 theta|> over the unit sphere = 4 / (3 sqrt 3) (= 0.7698)."""
     return 4.0 / (3.0 * math.sqrt(3.0))

@@ -319,3 +319,19 @@ def test_bad_input():
         theory.chain_chain_energy(1.0, 0.0, mu=1.0, eps_m=2.0, r_p=1.0, form="exact")
     with pytest.raises(ValueError, match="temperature must be > 0"):
         theory.coupling_lattice(mu=1.0, eps_m=2.0, r_p=1.0, temperature=0.0)
+
+
+def test_dipolar_coupling_is_the_stress_scale_over_the_modulus():
+    """g = rho^2 mu^2 / (4 pi eps0 eps_m Y) with mu of eqn 15 equals the closed form
+    (9/4pi) eps0 beta^2 eta^2 E^2 / (eps_m Y), independent of sigma, quadratic in E, and 0
+    without contrast."""
+    E, eta, eps_p, eps_m, Y = 2.5e8, 0.0083, 100.0, 2.0, 1e5
+    beta = (eps_p - eps_m) / (eps_p + 2 * eps_m)
+    closed = 9 / (4 * math.pi) * EPS0 * beta ** 2 * eta ** 2 * E ** 2 / (eps_m * Y)
+    g = theory.dipolar_coupling(E=E, eta=eta, eps_p=eps_p, eps_m=eps_m, Y=Y)
+    assert g == pytest.approx(closed, rel=1e-13)
+    assert theory.dipolar_coupling(E=E, eta=eta, eps_p=eps_p, eps_m=eps_m, Y=Y,
+                                   sigma=1e-6) == pytest.approx(g, rel=1e-13)
+    assert theory.dipolar_coupling(E=E / 2, eta=eta, eps_p=eps_p, eps_m=eps_m,
+                                   Y=Y / 4) == pytest.approx(g, rel=1e-13)
+    assert theory.dipolar_coupling(E=E, eta=eta, eps_p=eps_m, eps_m=eps_m, Y=Y) == 0.0

@@ -11,7 +11,8 @@ import numpy as np
 from kernel.constants import DEFAULT_SPRING_LAW, GAMMA
 
 __all__ = ["structure", "dipoles_of", "no_dipoles", "tuned", "parameter_outputs",
-           "PARAMETER_OUTPUTS", "model", "MODEL_PARAMS", "maxwell_strain", "tiny_size"]
+           "PARAMETER_OUTPUTS", "model", "MODEL_PARAMS", "coupling", "maxwell_strain",
+           "tiny_size"]
 
 MODEL_PARAMS = {"E": "E", "Y": "Y", "eps_p": "eps_p", "eps_m": "eps_m", "boundary": "boundary",
                 "accuracy": "accuracy", "induction": "induction", "density": "density",
@@ -94,6 +95,16 @@ def model(params: dict, s, *, boundary=None):
     if boundary is not None:
         options["boundary"] = boundary
     return forcefield.build_model(s, **options)
+
+
+def coupling(params: dict) -> float:
+    """The dipolar coupling g of the task (kernel.theory.dipolar_coupling) [1]: at a given
+    structure the temperature-zero strain depends on the materials and the field only through
+    it."""
+    from kernel import theory
+    return float(theory.dipolar_coupling(E=params["E"], eta=params["eta"],
+                                         eps_p=params["eps_p"], eps_m=params["eps_m"],
+                                         Y=params["Y"], sigma=params["sigma"]))
 
 
 def maxwell_strain(params: dict) -> float:

@@ -11,7 +11,7 @@ import numpy as np
 
 from kernel.constants import DEFAULT_RELAXATION
 
-from pipeline.scenes.common import maxwell_strain, model, structure, tiny_size
+from pipeline.scenes.common import coupling, maxwell_strain, model, structure, tiny_size
 from pipeline.scenes.registry import register
 
 MD_PARAMS = ("s", "t_equil", "t_gather", "max_cycles", "refine_s")
@@ -25,7 +25,7 @@ STRAIN_PARAMS = SOLVER_PARAMS + ("keep_positions", "relax")
 
 STRAIN_OUTPUTS = ("strain", "strain_err", "P_z", "P_xy", "U_el", "chi", "Y_MD", "mu",
                   "force_rms_error", "n_force_evals", "n_contacts", "E_first_contact",
-                  "strain_maxwell")
+                  "strain_maxwell", "coupling")
 
 STRUCTURE_OUTPUTS = ("n_clusters", "largest_cluster", "cluster_fraction", "mean_cluster_size",
                      "mean_extent_z", "spans_z", "n_spanning_z", "contact_cos2")
@@ -57,7 +57,7 @@ def _solver_options(params: dict, *, record: bool) -> dict:
 
 
 def _strain_outputs(res) -> dict:
-    return {name: float(getattr(res, name)) for name in STRAIN_OUTPUTS[:-1]}
+    return {name: float(getattr(res, name)) for name in STRAIN_OUTPUTS[:-2]}
 
 
 def structure_outputs(m, res) -> dict:
@@ -110,6 +110,7 @@ def solve(params: dict, s, *, record: bool):
                            lateral_ratio_err=float(res.lateral_ratio_err),
                            L_x=float(res.box[0]), L_y=float(res.box[1]), L_z=float(res.box[2]))
     outputs["strain_maxwell"] = maxwell_strain(params)
+    outputs["coupling"] = coupling(params)
     outputs["wall_time"] = time.perf_counter() - t0    # the model build (chi calibration) too
     return res, outputs
 

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import math
 
-from pipeline.scenes.common import maxwell_strain, no_dipoles
+from pipeline.scenes.common import coupling, maxwell_strain, no_dipoles
 from pipeline.scenes.registry import register
 
-OUTPUTS = ("strain_maxwell", "eps_eff", "Y_eff", "r_p", "mu", "A", "E_c", "Gamma")
+OUTPUTS = ("strain_maxwell", "eps_eff", "Y_eff", "r_p", "mu", "A", "E_c", "Gamma", "coupling")
 
 
 @register("theory", outputs=OUTPUTS, params=("boundary", "method"), particles=False,
@@ -14,7 +14,8 @@ OUTPUTS = ("strain_maxwell", "eps_eff", "Y_eff", "r_p", "mu", "A", "E_c", "Gamma
 def theory_scene(params: dict) -> dict:
     """Closed forms: Maxwell strain (eqn 47), eps~ (eqn 30), Y~ (eqn 31), lattice constant r_p,
     dipole moment (eqn 15), stability coefficient A (eqn A4), critical field E_c (eqn A5) and
-    coupling Gamma (eqn 22). No particles, no Ewald."""
+    coupling Gamma (eqn 22), and the dipolar coupling g of the electro-elastic balance
+    (kernel.theory.dipolar_coupling). No particles, no Ewald."""
     from kernel import dipoles, lattice, theory
     kind = params["lattice"]
     r_p = float(lattice.lattice_constant(kind, eta=params["eta"], sigma=params["sigma"]))
@@ -44,6 +45,7 @@ def theory_scene(params: dict) -> dict:
         "E_c": float(theory.critical_field(Y=params["Y"], rp_reduced=r_p / params["sigma"],
                                            **common)),
         "Gamma": gamma,
+        "coupling": coupling(params),
         "n_force_evals": 0.0,
     }
     return {"outputs": out, "status": "converged", "message": "; ".join(notes)}

@@ -60,7 +60,9 @@ VARIABLES = {
     "r_p": ("m", "lattice constant"),
     "A": ("1", "stability coefficient of psi (eqn A4)"),
     "E_c": ("V m-1", "critical clamping field (eqn A5)"),
-    "Gamma": ("1", "dipolar coupling parameter (eqn 22)"),
+    "Gamma": ("1", "dipolar coupling parameter (eqn 22): pair energy over k_B T"),
+    "coupling": ("1", "dipolar coupling g = rho^2 mu^2 / (4 pi eps0 eps_m Y): the dipolar "
+                      "stress scale over the host modulus"),
     "positions_start": ("m", "particle positions of the starting structure"),
     "positions_final": ("m", "particle positions at the result"),
     "box_start": ("m", "box edges of the starting structure"),
