@@ -104,6 +104,11 @@ BAD = [
      r"grid\.eta\[1\]: expected a number greater than zero and less than 1, got 0"),
     ("unknown lattice", BASE + "grid:\n  lattice: [sc, bbc]\n",
      r"grid\.lattice\[1\]: expected one of sc, bcc, fcc, random, got 'bbc' \(did you mean 'bcc'\?\)"),
+    ("lattice in capitals", BASE + "grid:\n  lattice: [sc, BCC]\n",
+     r"grid\.lattice\[1\]: expected one of sc, bcc, fcc, random, got 'BCC' \(did you mean 'bcc'\?\)"),
+    ("key in capitals", BASE + "GRID:\n  E: [1.0]\n", r"GRID: unknown key \(did you mean 'grid'\?\)"),
+    ("tab-indented", BASE + "grid:\n\tE: [1.0]\n",
+     r"not valid YAML \(line 4 is indented with a tab: YAML indents with spaces only"),
     ("unknown boundary", BASE + "params:\n  boundary: tin-foil\n",
      r"params\.boundary: expected one of tinfoil, vacuum-box, .*\(did you mean 'tinfoil'\?\)"),
     ("max_extension without a chain law", "scene: strain\nname: bad\nparams:\n  max_extension: 3\n",
@@ -165,6 +170,19 @@ def test_bad_campaigns_are_refused(label, text, match, write_campaign, results, 
     err = capsys.readouterr().err
     assert re.search(match, err) and err.count("\n") == 1
     assert cli.main(["status", str(path)]) == 2
+    assert not results.exists()
+
+
+def test_a_directory_given_as_the_campaign_file(tmp_path, results, capsys):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "sweep.yaml").write_text("scene: energy\n")
+    with pytest.raises(CampaignError, match=r"mine: is a directory, not a campaign file; it "
+                                            r"holds sweep\.yaml: give one of them, e\.g\. .*"
+                                            r"mine/sweep\.yaml$"):
+        load_campaign(tmp_path / "mine")
+    (tmp_path / "empty").mkdir()
+    assert cli.main(["status", str(tmp_path / "empty")]) == 2
+    assert "is a directory, not a campaign file" in capsys.readouterr().err
     assert not results.exists()
 
 

@@ -41,8 +41,32 @@ def resolve_path(path: str | os.PathLike) -> Path:
     for c in candidates:
         if c.is_file():
             return c
+    if p.is_dir():
+        raise CampaignError(_directory_message(path, p))
     raise CampaignError(f"{path}: no such campaign file (looked in ., "
                         f"{root / 'campaigns' if root else 'campaigns'})")
+
+
+def _directory_message(path, p: Path) -> str:
+    """A directory given where a campaign file belongs: say so, with the files it holds."""
+    try:
+        found = sorted(q.name for q in p.iterdir() if q.suffix in (".yaml", ".yml"))
+    except OSError:
+        found = []
+    shown = ", ".join(found[:5]) + (", ..." if len(found) > 5 else "")
+    inside = (f"; it holds {shown}: give one of them, e.g. {Path(path) / found[0]}" if found
+              else "; give a campaign .yaml file")
+    return f"{path}: is a directory, not a campaign file{inside}"
+
+
+def _tab_hint(text: str) -> str:
+    """' (line N is indented with a tab: ...)' when a line's indentation holds a tab."""
+    for n, line in enumerate(text.splitlines(), 1):
+        indent = line[: len(line) - len(line.lstrip(" \t"))]
+        if "\t" in indent:
+            return (f" (line {n} is indented with a tab: YAML indents with spaces only; "
+                    "replace the tabs by spaces)")
+    return ""
 
 
 def load_campaign(path: str | os.PathLike, *, limits: Limits | None = None) -> Campaign:
@@ -71,5 +95,5 @@ def parse_campaign(text: str, *, source: str = "<string>", default_name: str | N
         reason = " ".join(str(exc).split())  # one line: PyYAML's message spans several
         if len(reason) > 300:
             reason = reason[:297] + "..."
-        raise CampaignError(f"{source}: not valid YAML: {reason}") from None
+        raise CampaignError(f"{source}: not valid YAML{_tab_hint(text)}: {reason}") from None
     return validate(doc, source=source, text=text, default_name=default_name, limits=limits)

@@ -139,9 +139,9 @@ def _choice(options) -> Callable:
         if not isinstance(value, str) or value not in options:
             hint = ""
             if isinstance(value, str) and len(value) < 100:
-                close = difflib.get_close_matches(value, options, n=1)
+                close = _closest(value, options)
                 if close:
-                    hint = f" (did you mean {close[0]!r}?)"
+                    hint = f" (did you mean {close!r}?)"
             raise _Invalid(f"expected {expected}, got {_describe(value)}{hint}")
         return value
 
@@ -158,11 +158,20 @@ def _boolean(value):
 _boolean.expected = "true or false"
 
 
+def _closest(text: str, options, cutoff: float = 0.6) -> str | None:
+    """The option ``text`` most likely meant: the one equal to it but for case (``BCC`` ->
+    ``bcc``: difflib's ratio is case-sensitive and finds nothing there), else difflib's closest."""
+    folded = [o for o in options if str(o).casefold() == text.casefold()]
+    if folded:
+        return folded[0]
+    close = difflib.get_close_matches(text, [str(o) for o in options], n=1, cutoff=cutoff)
+    return close[0] if close else None
+
+
 def _unknown_key(key, valid) -> str:
     """The reason for an unknown key: the valid ones and the closest (difflib) as a hint."""
-    close = (difflib.get_close_matches(str(key), list(valid), n=1, cutoff=0.6)
-             if len(str(key)) < 100 else [])
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    close = _closest(str(key), list(valid)) if len(str(key)) < 100 else None
+    hint = f" (did you mean {close!r}?)" if close else ""
     return f"unknown key{hint}; valid keys are: " + ", ".join(valid)
 
 
