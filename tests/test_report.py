@@ -84,3 +84,36 @@ def test_cli_report_formats_and_bad_status(tmp_path, capsys):
     assert len(lines) == 2 and lines[1].startswith("bcc,250000000.0,clamped")
     assert cli.main(["report", "rep", "--results", str(tmp_path), "--status", "clampd"]) == 2
     assert "unknown status 'clampd' (did you mean 'clamped'?)" in capsys.readouterr().err
+
+
+def test_text_table_fits_100_columns_with_every_message_whole():
+    # a fig10-like cube: three grid axes, the longest boundary name, a long worker name, long
+    # messages on converged and clamped tasks (224-character lines before)
+    lat = np.array(["bcc", "fcc"], dtype=object)
+    bnd = np.array(["tinfoil", "vacuum-box-center"], dtype=object)
+    ell = np.array([0.4, 0.5])
+    shape = (2, 2, 2)
+    status = np.full(shape, "converged", dtype=object)
+    status[1, 1, 1] = "clamped"
+    message = np.full(shape, "", dtype=object)
+    message[0, 1, 0] = "converged after 412 steps; two pairs in contact at 1.01 sigma " * 2
+    message[1, 1, 1] = LONG
+    dims = ("lattice", "boundary", "ell")
+    var = {"strain": np.full(shape, -1.0734567e-3), "strain_err": np.full(shape, 1.234e-9),
+           "wall_time": np.full(shape, 12.25), "cpu_time": np.full(shape, 11.5),
+           "n_force_evals": np.full(shape, 123456.0)}
+    ds = xr.Dataset({k: (dims, v, {"units": "s" if "time" in k else "1"})
+                     for k, v in var.items()}, coords={"lattice": lat, "boundary": bnd,
+                                                       "ell": ell},
+                    attrs={"campaign": "fig10-like", "code_revision": "v0.1.0-123-gabcdef0-dirty"})
+    ds["status"] = (dims, status)
+    ds["message"] = (dims, message)
+    ds["worker"] = (dims, np.full(shape, "compute-node-017.cluster.example.org:1234567",
+                                  dtype=object))
+    out = table(ds)
+    assert max(len(line) for line in out.splitlines()) <= 100
+    flat = " ".join(out.split())
+    assert LONG in flat and " ".join(message[0, 1, 0].split()) in flat
+    assert "-0.001073" in out and "1.234e-09" in out    # the results are never cut
+    assert "fig10-like: 8 tasks, clamped 1, converged 7" in out
+    assert "left out to fit 100 columns: worker, n_force_evals" in out

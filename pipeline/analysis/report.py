@@ -34,6 +34,11 @@ _MAIN = (("strain", "strain_err"), ("U_el", "energy_error"), ("force_rms_error",
 _COST = ("wall_time", "cpu_time", "worker", "n_force_evals")
 _SKIP = {"status", "message", "task_key", *_COST}
 MESSAGE_WIDTH = 60
+"""Widest message column of the text table [characters]."""
+MIN_MESSAGE_WIDTH = 16
+"""Narrowest message column worth showing; with less room messages go under the table."""
+WIDTH = 100
+"""Longest line of the text table [characters]: readable in a 100-column terminal."""
 
 
 def _fmt(v) -> str:
@@ -96,50 +101,83 @@ def _cell(val) -> str:
 
 
 def table(cube: xr.Dataset, *, max_rows: int | None = None, status=None,
-          fmt: str = "text") -> str:
+          fmt: str = "text", width: int = WIDTH) -> str:
     """The cube as a table in ``fmt`` (text, csv or markdown); ``status``: a status or a tuple
-    of statuses to keep (None: every task); ``max_rows``: the first rows only."""
+    of statuses to keep (None: every task); ``max_rows``: the first rows only; ``width``: the
+    longest line of the text table [characters] (columns of cost left out, then messages
+    moved under the table, until a row fits)."""
     if fmt not in FORMATS:
         raise ValueError(f"fmt must be one of {', '.join(FORMATS)}, got {fmt!r}")
     statuses = (status,) if isinstance(status, str) else status
     if fmt != "text":
         return _dataframe_table(cube, statuses=statuses, max_rows=max_rows, fmt=fmt)
     dims, shown = columns(cube)
-    cols = dims + ["status"] + shown + ["message"]
+    cols = dims + ["status"] + shown
     stacked = _rows(cube, statuses)
     n = stacked.sizes["__task__"]
-    rows, notes = [], []
+    rows, messages = [], []
     for i in range(n if max_rows is None else min(n, max_rows)):
         row = stacked.isel(__task__=i)
-        cells = [_fmt(row[c].values.item()) if c in dims else _cell(row[c]) for c in cols]
-        msg = cells[-1]
-        if row["status"].item() not in EQUILIBRIUM_STATUSES and msg:
-            notes.append((len(rows) + 1, ", ".join(f"{d}={cells[k]}" for k, d in
-                                                    enumerate(dims)), row["status"].item(), msg))
-            cells[-1] = f"[{len(rows) + 1}] {msg}"
-        if len(cells[-1]) > MESSAGE_WIDTH:
-            cells[-1] = cells[-1][:MESSAGE_WIDTH - 3] + "..."
-        rows.append(cells)
-    units = []
-    for c in cols:
-        u = cube[c].attrs.get("units", "") if c in cube.variables else ""
-        units.append(f"[{u}]" if u and u != "1" else "")
-    widths = [max(len(str(c)), len(u), *(len(r[j]) for r in rows)) if rows else len(c)
-              for j, (c, u) in enumerate(zip(cols, units))]
+        rows.append([_fmt(row[c].values.item()) if c in dims else _cell(row[c]) for c in cols])
+        messages.append((_fmt(row["message"].values.item()) if "message" in row else "",
+                         str(row["status"].item())))
+    units = [_units(cube, c) for c in cols]
+    keep = _fit(cols, units, rows, width)
+    left_out = [c for j, c in enumerate(cols) if j not in keep]
+    cols, units = [cols[j] for j in keep], [units[j] for j in keep]
+    rows = [[r[j] for j in keep] for r in rows]
+    widths = [max(len(c), len(u), *(len(r[j]) for r in rows)) for j, (c, u) in
+              enumerate(zip(cols, units))]
+    room = width - sum(widths) - 2 * len(widths)
+    msg_width = min(MESSAGE_WIDTH, room) if room >= MIN_MESSAGE_WIDTH else 0
+    notes = []
+    for k, (r, (msg, st)) in enumerate(zip(rows, messages), 1):
+        whole = msg_width and len(msg) <= msg_width and st in EQUILIBRIUM_STATUSES
+        if msg and not whole:
+            notes.append((k, ", ".join(f"{d}={r[j]}" for j, d in enumerate(dims)), st, msg))
+            msg = f"[{k}] {msg}"
+        if msg_width:
+            r.append(msg if len(msg) <= msg_width else msg[:msg_width - 3] + "...")
+    if msg_width:
+        cols, units, widths = cols + ["message"], units + [""], widths + [msg_width]
 
     def line(cells):
         return "  ".join(str(c)[:w].ljust(w) for c, w in zip(cells, widths)).rstrip()
     out = [line(cols), line(units), line(["-" * w for w in widths])]
     out += [line(r) for r in rows]
     if notes:
-        out += ["", "tasks without an equilibrium, whole message:"]
+        out += ["", "whole messages (tasks without an equilibrium, and messages cut above):"]
         for k, where, st, msg in notes:
-            out += textwrap.wrap(f"[{k}] {where} ({st}): {msg}", 100,
+            out += textwrap.wrap(f"[{k}] {where} ({st}): {msg}", width,
                                  subsequent_indent="    ")
-    out += ["", summary(cube, shown=n, statuses=statuses)]
+    out.append("")
+    for part in summary(cube, shown=n, statuses=statuses).split("; "):  # one phrase a line
+        out += textwrap.wrap(part, width, subsequent_indent="    ")
+    if left_out:
+        out.append(f"(left out to fit {width} columns: {', '.join(left_out)}; --format csv "
+                   "has every column)")
     if max_rows is not None and n > max_rows:
         out.append(f"(first {max_rows} of {n} rows)")
     return "\n".join(out)
+
+
+def _units(cube, c) -> str:
+    u = cube[c].attrs.get("units", "") if c in cube.variables else ""
+    return f"[{u}]" if u and u != "1" else ""
+
+
+def _fit(cols, units, rows, width) -> list:
+    """Indices of the columns kept so that a row fits in ``width``: cost columns are left out
+    from the last (worker first) while it does not."""
+    widths = [max(len(c), len(u), *(len(r[j]) for r in rows)) for j, (c, u) in
+              enumerate(zip(cols, units))]
+    keep = list(range(len(cols)))
+    for c in reversed(_COST):
+        if sum(widths[j] + 2 for j in keep) - 2 <= width:
+            break
+        if c in cols:
+            keep.remove(cols.index(c))
+    return keep
 
 
 def summary(cube: xr.Dataset, *, shown=None, statuses=None) -> str:
