@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -392,6 +393,34 @@ def test_stale_temporary_files_are_swept_and_live_ones_kept(results):
     assert not killed.exists() and not abandoned.exists() and not cube_tmp.exists()
     assert just_now.exists() and running.exists()
     assert link.is_symlink() and victim.read_text() == "keep"
+
+
+def test_a_temporary_file_of_a_writer_killed_a_moment_ago_is_swept_at_once(results):
+    # a writer killed with SIGKILL halfway through a record (as kill -9 or the OOM killer do):
+    # its pid is not running on this machine, so the next run removes the file at once
+    import signal
+    import subprocess
+    import sys
+    store = Store()
+    store.prepare()
+    script = ("import sys, time\nfrom pipeline.store import safe_io\n"
+              "with safe_io.atomic_path(sys.argv[1]) as tmp:\n"
+              "    open(tmp, 'wb').write(b'half a record')\n    print(tmp, flush=True)\n"
+              "    time.sleep(60)\n")
+    writer = subprocess.Popen([sys.executable, "-c", script, str(store.tasks_dir / "k.nc")],
+                              stdout=subprocess.PIPE, text=True)
+    tmp = Path(writer.stdout.readline().strip())
+    other = store.tasks_dir / f".j.nc.0badf00d-{writer.pid}.12345678.tmp"  # another machine
+    other.write_bytes(b"")
+    assert tmp.exists()
+    store.prepare()
+    assert tmp.exists()            # the writer still runs: never touched
+    writer.send_signal(signal.SIGKILL)
+    writer.wait()
+    writer.stdout.close()
+    assert time.time() - tmp.stat().st_mtime < 30
+    store.prepare()
+    assert not tmp.exists() and other.exists()
 
 
 def test_a_directory_where_a_record_belongs(filled):

@@ -6,8 +6,9 @@ through these: the content is written to a new temporary file in the target's di
 with ``os.replace``, which replaces a symlink itself rather than the file it points to. The run
 log is appended with ``O_NOFOLLOW``.
 
-Temporary files are named ``.<target>.<pid>.<8 hex>.tmp``; :func:`sweep_stale_tmp` removes
-those a killed writer left behind (never a live writer's: see its rules).
+Temporary files are named ``.<target>.<machine>-<pid>.<8 hex>.tmp`` (``machine``:
+:func:`pipeline.store.machine.machine_tag`); :func:`sweep_stale_tmp` removes those a killed
+writer left behind (never a live writer's: see its rules).
 """
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ import time
 import uuid
 from pathlib import Path
 
+from pipeline.store.machine import is_dead_here, machine_tag, pid_running
+
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_path", "append_line",
            "read_lines", "sweep_stale_tmp"]
 
@@ -26,7 +29,8 @@ TMP_SUFFIX = ".tmp"
 
 
 def _tmp_name(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}{TMP_SUFFIX}")
+    return path.with_name(f".{path.name}.{machine_tag()}-{os.getpid()}.{uuid.uuid4().hex[:8]}"
+                          f"{TMP_SUFFIX}")
 
 
 @contextlib.contextmanager
@@ -95,33 +99,35 @@ def read_lines(path) -> list[str]:
     return [line for line in out if line.strip()]
 
 
-_TMP_NAME = re.compile(r"^\..+\.(?P<pid>\d+)\.[0-9a-f]{8}" + re.escape(TMP_SUFFIX) + "$")
+_TMP_NAME = re.compile(r"^\..+\.(?:(?P<tag>[0-9a-f]{8})-)?(?P<pid>\d+)\.[0-9a-f]{8}"
+                       + re.escape(TMP_SUFFIX) + "$")
 
 STALE_TMP_AGE = 60.0
-"""Seconds after which a temporary file whose writer's pid is not running here is stale (a
-margin for writers on other hosts of a shared filesystem, whose pids mean nothing here)."""
+"""Seconds after which a temporary file named without a machine tag (written by an older
+version) whose pid is not running here is stale: a margin for writers on other hosts."""
 
 ABANDONED_TMP_AGE = 24 * 3600.0
 """Seconds after which any temporary file is stale, whoever wrote it."""
 
 
-def _pid_running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's live process
+def _stale(m: re.Match, age: float) -> bool:
+    if age > ABANDONED_TMP_AGE:
         return True
-    return True
+    pid = int(m.group("pid"))
+    if m.group("tag"):  # this machine's writer is dead now; another machine's: wait
+        return is_dead_here(m.group("tag"), pid)
+    return age > STALE_TMP_AGE and not pid_running(pid)
 
 
 def sweep_stale_tmp(directory, *, now: float | None = None) -> list[Path]:
     """Remove the temporary files a killed writer left in ``directory``; returns them.
 
-    A file is stale when its name is one of ours and either it is older than
-    :data:`STALE_TMP_AGE` and its writer's pid is not running, or it is older than
-    :data:`ABANDONED_TMP_AGE`. A live writer's file is never touched; links and directories
-    are never followed or removed."""
+    A file is stale when its name is one of ours and either its machine tag is this
+    machine's and its writer's pid is not running (a writer killed a moment ago is dead now),
+    or it is older than :data:`ABANDONED_TMP_AGE` (a writer on another host of a shared file
+    system: its pid means nothing here). Names without a tag (older versions) are stale after
+    :data:`STALE_TMP_AGE` when their pid is not running here. A live writer's file is never
+    touched; links and directories are never followed or removed."""
     now = time.time() if now is None else now
     removed = []
     try:
@@ -138,9 +144,7 @@ def sweep_stale_tmp(directory, *, now: float | None = None) -> list[Path]:
             continue
         if not entry.is_file(follow_symlinks=False):
             continue
-        age = now - st.st_mtime
-        if age > ABANDONED_TMP_AGE or (age > STALE_TMP_AGE
-                                       and not _pid_running(int(m.group("pid")))):
+        if _stale(m, now - st.st_mtime):
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(entry.path)
                 removed.append(Path(entry.path))
