@@ -1,6 +1,7 @@
 """The store: record round trip, re-check on load, atomic writes, the assembled cube."""
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -343,7 +344,8 @@ def test_status_of_10000_tasks_opens_no_record(results, count_verifications):
     for t in tasks[1:]:
         path = store.record_path(t.key)
         path.write_bytes(template)
-        store.index.put(t.key, os.lstat(path), state="done", kernel_hash=kernel_hash())
+        store.index.put(t.key, os.lstat(path), hashlib.sha256(template).hexdigest(),
+                        state="done", kernel_hash=kernel_hash())
     calls = count_verifications
     assert api.status(c) == {"done": 10000, "failed": 0, "missing": 0, "corrupt": 0,
                              "unverified": 0, "total": 10000, "stale": 0}
@@ -354,6 +356,41 @@ def test_status_of_10000_tasks_opens_no_record(results, count_verifications):
         os.utime(store.record_path(t.key), ns=(later, later))
     counts = api.status(c)
     assert counts["done"] == 9995 and counts["corrupt"] == 5 and len(calls) == 5
+
+
+def _flip_in_place(path, value: float) -> None:
+    """Overwrite the stored float ``value`` in ``path`` in place (same size, same inode) with
+    another number, and put the file's timestamps back as they were."""
+    import struct
+    st = os.stat(path)
+    data = path.read_bytes()
+    at = data.find(struct.pack("<d", value))
+    assert at > 0
+    with open(path, "r+b") as fh:
+        fh.seek(at)
+        fh.write(struct.pack("<d", value * 2))
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert os.stat(path).st_size == st.st_size and os.stat(path).st_ino == st.st_ino
+
+
+def test_status_never_reports_done_for_a_record_a_campaign_would_recompute(filled):
+    from pipeline import api
+    store, c, tasks = filled
+    assert api.status(c)["done"] == 2
+    path = store.record_path(tasks[0].key)
+    _flip_in_place(path, -1.0)
+    assert os.stat(path).st_mtime_ns == Store().index._load()[tasks[0].key]["mtime_ns"]
+    counts = api.status(c)
+    assert counts["done"] == 1 and counts["corrupt"] == 1
+    assert Store().load_record(tasks[0].key)[0] == "corrupt"   # what a campaign run sees
+    # the bytes decide, not the metadata: an index entry naming this very stat (as on a file
+    # system without ctime, or after bit rot) but other bytes is not believed either
+    path2 = store.record_path(tasks[1].key)
+    before = hashlib.sha256(path2.read_bytes()).hexdigest()
+    _flip_in_place(path2, -2.0)
+    Store().index.put(tasks[1].key, os.lstat(path2), before, state="done", kernel_hash="x")
+    counts = api.status(c)
+    assert counts["done"] == 0 and counts["corrupt"] == 2
 
 
 # --- housekeeping and hostile layouts ----------------------------------------------------------

@@ -11,7 +11,24 @@ import xarray as xr
 from pipeline.errors import StoreError
 from pipeline.store import safe_io
 
-__all__ = ["write_netcdf", "write_advice"]
+__all__ = ["write_netcdf", "write_advice", "open_bytes", "RAW"]
+
+RAW = {"mask_and_scale": False, "decode_times": False, "decode_timedelta": False}
+"""Decoding options of a verification: the values as stored (no fill masking, no time units
+applied), so a checksum does not depend on how a version of xarray decodes them."""
+
+
+def open_bytes(data: bytes, **decode) -> xr.Dataset:
+    """The netCDF file held in ``data`` as a Dataset loaded in memory (the bytes that were
+    hashed are the bytes that are decoded: no second read of a file that may change)."""
+    import netCDF4
+    nc = netCDF4.Dataset("in-memory.nc", mode="r", memory=bytes(data))
+    try:
+        with xr.open_dataset(xr.backends.NetCDF4DataStore(nc), **decode) as ds:
+            return ds.load()
+    finally:
+        if nc.isopen():
+            nc.close()
 
 
 def write_advice(path) -> str:

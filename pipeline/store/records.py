@@ -24,6 +24,7 @@ from pipeline.campaign import keys as _keys
 from pipeline.campaign.keys import key_params
 from pipeline.store import provenance
 from pipeline.store.provenance import utc_now
+from pipeline.store.netcdf import RAW, open_bytes
 from pipeline.store.variables import variable_attrs
 
 __all__ = ["RECORD_FORMAT", "RECORD_STATES", "record_checksum", "build_record", "verify_record"]
@@ -116,13 +117,15 @@ def build_record(*, key: str, scene: str, params: dict, result: dict) -> xr.Data
     return ds
 
 
-def verify_record(key: str, path: Path) -> tuple[str, xr.Dataset | None, str]:
-    """(state, dataset, reason) of the record file ``path`` of ``key``: read, its key and
-    checksum checked (module docstring)."""
+def verify_record(key: str, source: Path | bytes) -> tuple[str, xr.Dataset | None, str]:
+    """(state, dataset, reason) of the record of ``key`` (a file path, or the file's bytes):
+    read, its key and checksum checked (module docstring)."""
     try:
-        with xr.open_dataset(path, engine="netcdf4", cache=False, mask_and_scale=False,
-                             decode_times=False, decode_timedelta=False) as ds:
-            ds = ds.load()
+        if isinstance(source, (bytes, bytearray, memoryview)):
+            ds = open_bytes(source, **RAW)
+        else:
+            with xr.open_dataset(source, engine="netcdf4", cache=False, **RAW) as ds:
+                ds = ds.load()
     except Exception as exc:  # truncated, garbage, half-written: never complete
         return "corrupt", None, f"unreadable ({type(exc).__name__})"
     text = str(ds.attrs.get("task_json", ""))

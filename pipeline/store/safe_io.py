@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import stat
 import time
 import uuid
 from pathlib import Path
@@ -22,7 +23,7 @@ from pathlib import Path
 from pipeline.store.machine import is_dead_here, machine_tag, pid_running
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_path", "append_line",
-           "read_lines", "sweep_stale_tmp"]
+           "read_lines", "read_file", "sweep_stale_tmp"]
 
 TMP_SUFFIX = ".tmp"
 """Suffix of every temporary file (swept by the store's housekeeping)."""
@@ -79,6 +80,29 @@ def append_line(path, line: str, *, fsync: bool = False) -> None:
         os.write(fd, data)
         if fsync:
             os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def read_file(path) -> tuple[os.stat_result, bytes]:
+    """(stat, bytes) of the regular file ``path``, read through one descriptor opened without
+    following a link (OSError ELOOP for a link; IsADirectoryError or ValueError for anything
+    but a regular file); the stat is the descriptor's, so it describes the bytes returned."""
+    fd = os.open(Path(path), os.O_RDONLY | os.O_NOFOLLOW | getattr(os, "O_NONBLOCK", 0))
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(21, "Is a directory", str(path))
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"{path}: not a regular file")
+        chunks, size = [], 0
+        while True:
+            chunk = os.read(fd, max(st.st_size - size, 0) + 65536)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+        return st, b"".join(chunks)
     finally:
         os.close(fd)
 

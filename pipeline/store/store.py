@@ -16,6 +16,7 @@ killed run leaves either the complete record or none.
 from __future__ import annotations
 
 import errno
+import hashlib
 import json
 import logging
 import os
@@ -32,6 +33,10 @@ from pipeline.store.netcdf import write_advice, write_netcdf
 from pipeline.store.records import build_record, verify_record
 
 log = logging.getLogger("pipeline.store")
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
 
 ENV_RESULTS = "ELECTROSTRICTION_RESULTS"
 """Environment variable naming the results directory (``--results`` / ``results=`` override)."""
@@ -135,7 +140,8 @@ class Store:
         write_netcdf(ds, path, {v: {"_FillValue": None} for v in ds.variables
                                  if ds.variables[v].dtype.kind == "f"})
         state = "failed" if ds.attrs["status"] == "failed" else "done"
-        self.index.put(key, os.lstat(path), state=state, kernel_hash=ds.attrs["kernel_hash"])
+        st, data = safe_io.read_file(path)
+        self.index.put(key, st, _digest(data), state=state, kernel_hash=ds.attrs["kernel_hash"])
         return path
 
     # --- reading -------------------------------------------------------------------------
@@ -144,25 +150,36 @@ class Store:
 
         ``state`` is one of :data:`RECORD_STATES`; ``dataset`` is None when missing or
         corrupt; ``reason`` says why a record is corrupt or unverified ("" otherwise)."""
-        path = self.record_path(key)
+        got = self._read(key)
+        if isinstance(got[0], str):
+            return got
+        return self._verified(key, *got)
+
+    def _read(self, key: str):
+        """(stat, bytes) of the record file of ``key``, or the (state, None, reason) of a file
+        that is missing or not a regular file (a link is never read through)."""
         try:
-            st = os.lstat(path)
+            return safe_io.read_file(os.path.join(self.tasks_dir, key + ".nc"))
         except (FileNotFoundError, NotADirectoryError):
             return "missing", None, ""
-        if stat.S_ISLNK(st.st_mode):
-            return "corrupt", None, "a symbolic link where a record belongs"
-        if stat.S_ISDIR(st.st_mode):
+        except IsADirectoryError:
             return "corrupt", None, "a directory where a record belongs"
-        if not stat.S_ISREG(st.st_mode):
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                return "corrupt", None, "a symbolic link where a record belongs"
+            return "corrupt", None, f"unreadable ({exc.strerror or exc})"
+        except ValueError:
             return "corrupt", None, "not a regular file"
-        state, ds, reason = self._verify(key, path)
-        self.index.put(key, st, state=state,
+
+    def _verified(self, key: str, st, data: bytes) -> tuple[str, xr.Dataset | None, str]:
+        state, ds, reason = self._verify(key, data)
+        self.index.put(key, st, _digest(data), state=state,
                        kernel_hash=ds.attrs.get("kernel_hash", "") if ds is not None else "")
         return state, (ds if state != "corrupt" else None), reason
 
     @staticmethod
-    def _verify(key: str, path: Path) -> tuple[str, xr.Dataset | None, str]:
-        return verify_record(key, path)
+    def _verify(key: str, data: bytes) -> tuple[str, xr.Dataset | None, str]:
+        return verify_record(key, data)
 
     def read_record(self, key: str) -> xr.Dataset | None:
         """The record of ``key`` loaded in memory, or None if absent.
@@ -179,14 +196,15 @@ class Store:
 
     def inspect(self, key: str) -> tuple[str, bool]:
         """(state, stale): stale when a done or failed record was computed by other kernel
-        code than this process runs. One ``stat`` when the index describes the file."""
-        try:  # os.path: Path objects cost more than the stat itself here
-            st = os.lstat(os.path.join(self.tasks_dir, key + ".nc"))
-        except (FileNotFoundError, NotADirectoryError):
-            return "missing", False
-        entry = self.index.lookup(key, st) if stat.S_ISREG(st.st_mode) else None
+        code than this process runs. One read and SHA-256 of the file when the index holds an
+        entry for these bytes (pipeline.store.index); otherwise the record is verified."""
+        got = self._read(key)
+        if isinstance(got[0], str):
+            return got[0], False
+        st, data = got
+        entry = self.index.lookup(key, st, _digest(data))
         if entry is None:
-            state, ds, _ = self.load_record(key)
+            state, ds, _ = self._verified(key, st, data)
             record_hash = ds.attrs.get("kernel_hash") if ds is not None else None
         else:
             state, record_hash = entry["state"], entry["kernel_hash"]
