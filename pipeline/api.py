@@ -21,9 +21,11 @@ The runner is ``expand -> drop done -> dask map -> write atomically -> assemble`
 (STYLE.md point 10): a task is done when its record exists, verifies (key and checksum) and is
 not failed. Failed, corrupt and unverified records are recomputed by the next run (corrupt
 ones are reported); ``force=True`` recomputes all. Records computed by other kernel code are
-reused but counted as ``stale`` (status, cube attrs). Two campaigns running at once on one
-store may both compute a shared missing task; both writes are atomic and identical, so the
-store stays consistent.
+reused but counted as ``stale`` (status, cube attrs). Runs sharing a store (at once, on one
+machine or on hosts of a shared file system) claim each task before computing it and leave a
+task claimed by a live run to that run, waiting for its record (pipeline.store.claims); every
+reader verifies the cube's checksum and rebuilds a failing cube from its verified records
+(pipeline.store.rebuild).
 """
 from __future__ import annotations
 
@@ -38,9 +40,13 @@ from pipeline.campaign import Campaign, Task, expand, load_campaign, parse_campa
 from pipeline.errors import CampaignInterrupted, ExecutionError, StoreError, TaskFailed
 from pipeline.scenes import SCENES
 from pipeline.store import Store
+from pipeline.store.claims import CLAIM_TIMEOUT, LOCK_TIMEOUT
+from pipeline.store.rebuild import assemble_and_write, verified_cube
+from pipeline.store.sharing import claim_tasks, note_in_progress, wait_for_others
 from pipeline.store.runlog import RunLog
 
 log = logging.getLogger(__name__)
+
 
 
 def as_campaign(campaign) -> Campaign:
@@ -102,7 +108,9 @@ def _warn_bad_records(campaign: Campaign, states: dict, records: dict) -> dict:
 
 def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, client=None,
                  force: bool = False, results: str | os.PathLike | None = None,
-                 progress: bool = True, strict: bool = False) -> xr.Dataset:
+                 progress: bool = True, strict: bool = False, wait: bool = True,
+                 claim_timeout: float = CLAIM_TIMEOUT,
+                 lock_timeout: float = LOCK_TIMEOUT) -> xr.Dataset:
     """Run a campaign (its missing tasks only unless ``force``) and return its cube.
 
     Parameters
@@ -125,11 +133,19 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
         Show a progress bar (tqdm).
     strict : bool
         Raise TaskFailed (after the cube is written) if any task failed.
+    wait : bool
+        Wait for the tasks another live run is computing (their records go into this cube);
+        False: leave them missing in the cube, with a message naming that run.
+    claim_timeout : float
+        Seconds without a heartbeat after which another machine's claim of a task is stale and
+        taken over [s] (a claim of a dead process of this machine is stale at once).
+    lock_timeout : float
+        Seconds to wait for the store or cube lock before a StoreError [s].
 
     Returns
     -------
     xarray.Dataset
-        The campaign's cube, also written to ``results/<name>.nc``.
+        The campaign's cube, also written to ``results/<name>.nc`` with its checksum.
 
     Raises
     ------
@@ -143,16 +159,11 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
         After Ctrl-C (a KeyboardInterrupt). Every finished task is stored whatever happens,
         and a rerun computes only the rest.
     """
-    from pipeline.execute import in_worker_bootstrap
-    if in_worker_bootstrap():
-        from pipeline.execute import GUARD_ADVICE
-        # a spawned worker importing an unguarded script: one line, no second campaign
-        raise SystemExit(f"pipeline: not starting a campaign inside a dask worker; "
-                         f"{GUARD_ADVICE}")
+    _refuse_in_worker()
     if scheduler is not None and client is not None:
         raise ValueError("give scheduler= or client=, not both")
     campaign = as_campaign(campaign)
-    store = Store(results)
+    store = Store(results, lock_timeout=lock_timeout)
     try:
         tasks, todo, states, records = plan(campaign, store, force=force, verify=True)
     except KeyboardInterrupt:
@@ -162,45 +173,77 @@ def run_campaign(campaign, *, workers: int = 2, scheduler: str | None = None, cl
     runlog = RunLog(store, campaign, workers=workers, scheduler=scheduler, client=client,
                     force=force)
     runlog.start(n_tasks=len(tasks), states=states, n_todo=len(todo), bad=bad)
-    cube = _run_and_assemble(campaign, store, runlog, tasks, todo, states, records,
-                             n_corrupt=bad["corrupt"], workers=workers, scheduler=scheduler,
-                             client=client, progress=progress)
+    claims = store.claims(run_id=runlog.base["run_id"], campaign=campaign.name,
+                          timeout=claim_timeout)
+    try:
+        with claims.heartbeat():
+            cube = _run_and_assemble(campaign, store, runlog, tasks, todo, states, records,
+                                     claims=claims, wait=wait, force=force,
+                                     n_corrupt=bad["corrupt"], workers=workers,
+                                     scheduler=scheduler, client=client, progress=progress)
+    finally:
+        claims.release_all()
     if strict and runlog.failed:
-        failed = runlog.failed
-        ds = store.read_record(failed[0])
-        raise TaskFailed(failed[0], f"{ds.attrs.get('message', '')} ({len(failed)} of "
-                                    f"{len(runlog.computed)} tasks failed; cube written)")
+        _raise_failed(store, runlog)
     return cube
 
 
-def _run_and_assemble(campaign, store, runlog, tasks, todo, states, records, *, n_corrupt,
-                      workers, scheduler, client, progress) -> xr.Dataset:
-    """Compute ``todo`` (each record written as its result arrives), assemble and write the
-    cube; the run log says how the run ended."""
+def _refuse_in_worker() -> None:
+    from pipeline.execute import in_worker_bootstrap
+    if in_worker_bootstrap():
+        from pipeline.execute import GUARD_ADVICE
+        # a spawned worker importing an unguarded script: one line, no second campaign
+        raise SystemExit(f"pipeline: not starting a campaign inside a dask worker; "
+                         f"{GUARD_ADVICE}")
+
+
+def _raise_failed(store, runlog):
+    failed = runlog.failed
+    ds = store.read_record(failed[0])
+    raise TaskFailed(failed[0], f"{ds.attrs.get('message', '')} ({len(failed)} of "
+                                f"{len(runlog.computed)} tasks failed; cube written)")
+
+
+def _run_and_assemble(campaign, store, runlog, tasks, todo, states, records, *, claims, wait,
+                      force, n_corrupt, workers, scheduler, client, progress) -> xr.Dataset:
+    """Compute the tasks of ``todo`` this run claims (each record written as its result
+    arrives, its claim released), wait for those other runs compute (or take over their stale
+    claims), assemble and write the cube under its lock; the run log says how it ended."""
     from pipeline.execute import run_tasks
     t_start = time.perf_counter()
+    by_key = {t.key: t for t in todo}
 
     def on_result(task, result):
         store.write_record(key=task.key, scene=task.scene, params=task.params, result=result)
+        claims.release([task.key])
         records.pop(task.key, None)  # read back (and verified) by the assembly
         runlog.computed.append(task.key)
         if result.get("status") == "failed":
             runlog.failed.append(task.key)
 
     try:
-        timings = run_tasks(todo, on_result=on_result, workers=workers, scheduler=scheduler,
-                            client=client, progress=progress, label=campaign.name)
-        cube = store.assemble(campaign, tasks, scene_outputs=SCENES[campaign.scene].outputs,
-                              records=records)
-        cube.attrs["n_corrupt_recomputed"] = n_corrupt
-        path_cube = store.write_cube(campaign.name, cube)
+        mine, others = claim_tasks(store, claims, list(by_key), records, force)
+        timings: dict = {}
+        while True:
+            got = run_tasks([by_key[k] for k in mine], on_result=on_result, workers=workers,
+                            scheduler=scheduler, client=client, progress=progress,
+                            label=campaign.name)
+            timings = {k: timings.get(k, 0.0) + v for k, v in got.items()}
+            if not (wait and others):
+                break
+            mine = wait_for_others(store, claims, others, records, campaign.name)
+        cube, path_cube = assemble_and_write(
+            store, campaign, tasks, scene_outputs=SCENES[campaign.scene].outputs,
+            records=records, attrs={"n_corrupt_recomputed": n_corrupt})
+        note_in_progress(cube, others)
     except KeyboardInterrupt:
         raise CampaignInterrupted(runlog.stopped("interrupted", states), len(states),
                                   campaign.name) from None
     except (ExecutionError, StoreError) as exc:
         runlog.stopped("error", states, error=str(exc))
         raise
-    runlog.end(cube=str(path_cube), wall_time=time.perf_counter() - t_start,
+    runlog.end(cube=str(path_cube), cube_checksum=cube.attrs.get("checksum"),
+               wall_time=time.perf_counter() - t_start, n_left_to_others=len(others),
                **{f"time_{k}": v for k, v in timings.items()})
     return cube
 
@@ -219,24 +262,41 @@ def status(campaign, *, results: str | os.PathLike | None = None) -> dict:
     -------
     dict
         Counts of the campaign's unique tasks by record state (done, failed, missing, corrupt,
-        unverified: pipeline.store.RECORD_STATES), ``total``, and ``stale`` (done or failed
-        records computed by other kernel code than the current one). Answers from the record
-        index: one ``stat`` per task while the index describes the records.
+        unverified: pipeline.store.RECORD_STATES), ``running`` (no done record yet, claimed by
+        a live run: in progress), ``total``, and ``stale`` (done or failed records computed
+        by other kernel code than the current one). Every record's bytes are hashed against
+        the record index (a record is ``done`` only for bytes that verified); a record the
+        index does not vouch for is verified.
     """
     campaign = as_campaign(campaign)
     store = Store(results)
     for problem in store.layout_problems():
         log.warning("%s", problem)
-    counts = {"done": 0, "failed": 0, "missing": 0, "corrupt": 0, "unverified": 0}
+    counts = {"done": 0, "failed": 0, "missing": 0, "corrupt": 0, "unverified": 0,
+              "running": 0}
     keys = {t.key for t in expand(campaign)}
+    live = store.claims(run_id="status").live(keys)
     n_stale = 0
     for k in keys:
         state, stale = store.inspect(k)
-        counts[state] += 1
+        counts["running" if state != "done" and k in live else state] += 1
         n_stale += stale
     counts["total"] = len(keys)
     counts["stale"] = n_stale
     return counts
+
+
+def in_progress(campaign, *, results: str | os.PathLike | None = None) -> dict:
+    """{run id: {"host", "pid", "n_tasks"}} of the live runs computing tasks of ``campaign``
+    (their claims, pipeline.store.claims)."""
+    campaign = as_campaign(campaign)
+    store = Store(results)
+    out: dict = {}
+    for owner in store.claims(run_id="status").live({t.key for t in expand(campaign)}).values():
+        run = out.setdefault(str(owner.get("run_id")), {"host": owner.get("host"),
+                                                        "pid": owner.get("pid"), "n_tasks": 0})
+        run["n_tasks"] += 1
+    return out
 
 
 def last_run(campaign, *, results: str | os.PathLike | None = None) -> dict | None:
@@ -268,8 +328,9 @@ def last_run(campaign, *, results: str | os.PathLike | None = None) -> dict | No
     return {"run_id": last["run_id"], "started": last.get("time"), "state": state}
 
 
-def load(name: str, *, results: str | os.PathLike | None = None) -> xr.Dataset:
-    """The stored cube of a campaign, loaded in memory.
+def load(name: str, *, results: str | os.PathLike | None = None,
+         rebuild: bool = True) -> xr.Dataset:
+    """The stored cube of a campaign, loaded in memory, its checksum verified.
 
     Parameters
     ----------
@@ -277,22 +338,49 @@ def load(name: str, *, results: str | os.PathLike | None = None) -> xr.Dataset:
         The campaign name, or a campaign file's name (``fig10``, ``fig10.yaml``).
     results : path, optional
         Results directory.
+    rebuild : bool
+        A cube that fails its checksum (or cannot be read, or has none) is assembled again
+        from its verified task records, with a warning, when the run log names its campaign;
+        False: refuse it.
 
     Returns
     -------
     xarray.Dataset
-        ``results/<name>.nc``.
+        ``results/<name>.nc`` as ``xarray.open_dataset`` decodes it.
 
     Raises
     ------
     FileNotFoundError
         There is no such cube (the message says which campaign to run).
+    CubeUnreadable
+        The cube fails and is not rebuilt (the message says how to rebuild it).
     """
+    return verified_cube(Store(results), _cube_name(name), outputs_of=_outputs, rebuild=rebuild)
+
+
+def _cube_name(name) -> str:
     name = os.path.basename(str(name))
     for suffix in (".yaml", ".yml", ".nc"):
         if name.endswith(suffix):
             name = name[: -len(suffix)]
-    return Store(results).load_cube(name)
+    return name
+
+
+def _outputs(scene: str) -> tuple:
+    return SCENES[scene].outputs if scene in SCENES else ()
+
+
+def verify_cubes(names=None, *, results: str | os.PathLike | None = None,
+                 rebuild: bool = True) -> dict:
+    """Verify stored cubes (every cube of the results directory by default), rebuilding those
+    that fail where their campaign is known (:func:`load`); {name: "verified"}. Raises
+    CubeUnreadable for the first that fails and is not rebuilt. ``figure`` and ``compare``
+    call this first: a figure function may read other cubes than its own (fig8 reads fig6)."""
+    store = Store(results)
+    names = store.cube_names() if names is None else [_cube_name(n) for n in names]
+    for n in names:
+        verified_cube(store, n, outputs_of=_outputs, rebuild=rebuild, decode=False)
+    return {n: "verified" for n in names}
 
 
 def report(name: str, *, results: str | os.PathLike | None = None,
@@ -333,4 +421,5 @@ def figure(name: str, *, results: str | os.PathLike | None = None):
         The PNG and PDF files written.
     """
     from pipeline.figures import make as figures
+    verify_cubes(results=results)
     return figures.make_figure(name, Store(results).root)

@@ -13,7 +13,7 @@ import xarray as xr
 
 from pipeline import api
 from pipeline.campaign import PARAMS
-from pipeline.errors import CampaignError, StoreError
+from pipeline.errors import CampaignError, CubeUnreadable, StoreError
 from pipeline.store import VARIABLES, Store
 
 
@@ -103,17 +103,25 @@ def test_units_read_as_meant_by_cf_xarray_and_pint():
     assert PARAMS["delta"].units == "1"
 
 
-def test_status_last_run_and_a_corrupt_cube(tmp_path, client):
+def test_status_last_run_and_a_corrupt_cube(tmp_path, client, caplog):
     doc = theory("st", grid={"E": [1.0e8, 2.0e8]})
     assert api.status(doc, results=tmp_path)["missing"] == 2
     assert api.last_run(doc, results=tmp_path) is None
     api.run_campaign(doc, client=client, results=tmp_path, progress=False)
     assert api.status(doc, results=tmp_path) == {"done": 2, "failed": 0, "missing": 0,
-                                                  "corrupt": 0, "unverified": 0, "total": 2,
-                                                  "stale": 0}
+                                                  "corrupt": 0, "unverified": 0, "running": 0,
+                                                  "total": 2, "stale": 0}
     assert api.last_run(doc, results=tmp_path)["state"] == "finished"
+    good = api.load("st", results=tmp_path)
     (tmp_path / "st.nc").write_bytes(b"\x89HDF\r\n\x1a\n cut short")
-    with pytest.raises(StoreError, match="st.nc: not a readable cube.*rerun"):
-        api.load("st", results=tmp_path)
+    with pytest.raises(CubeUnreadable, match="st.nc: cannot read the cube .*not a readable "
+                                             "netCDF file.*rerun `python -m pipeline campaign"):
+        api.load("st", results=tmp_path, rebuild=False)
+    # rebuilt from the verified records (the campaign text is in the run log), with a warning
+    with caplog.at_level("WARNING", logger="pipeline"):
+        again = api.load("st", results=tmp_path)
+    assert "not a readable netCDF file (OSError); rebuilt from its verified task records (2 " \
+           "tasks, the campaign text of run" in caplog.text
+    xr.testing.assert_identical(again.drop_attrs(), good.drop_attrs())
     with pytest.raises(FileNotFoundError, match="no cube"):
         Store(tmp_path).load_cube("absent")

@@ -348,7 +348,7 @@ def test_status_of_10000_tasks_opens_no_record(results, count_verifications):
                         state="done", kernel_hash=kernel_hash())
     calls = count_verifications
     assert api.status(c) == {"done": 10000, "failed": 0, "missing": 0, "corrupt": 0,
-                             "unverified": 0, "total": 10000, "stale": 0}
+                             "unverified": 0, "running": 0, "total": 10000, "stale": 0}
     assert calls == []
     # files changed since they were indexed are verified: copies under other keys are corrupt
     later = time.time_ns() + 10**9

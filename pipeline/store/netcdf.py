@@ -37,12 +37,17 @@ def write_advice(path) -> str:
             "written before is kept")
 
 
-def write_netcdf(ds: xr.Dataset, path: Path, encoding: dict | None = None) -> None:
-    """``ds`` to ``path`` atomically; any failure as StoreError naming the file."""
+def write_netcdf(ds: xr.Dataset, path: Path, encoding: dict | None = None, *,
+                 finish=None) -> None:
+    """``ds`` to ``path`` atomically; any failure as StoreError naming the file.
+
+    ``finish(tmp)``: called on the complete temporary file before it replaces ``path``."""
     import dask
     try:
         with dask.config.set(scheduler="synchronous"), safe_io.atomic_path(path) as tmp:
             ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
+            if finish is not None:
+                finish(tmp)
     except (OSError, RuntimeError) as exc:  # netCDF4 says "NetCDF: HDF error" on a full disk
         reason = str(exc) or type(exc).__name__
         if "HDF error" in reason:

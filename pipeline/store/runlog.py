@@ -8,6 +8,7 @@ import socket
 
 from pipeline.errors import StoreError
 from pipeline.store.provenance import code_revision, package_versions, utc_now
+from pipeline.store.rebuild import text_digest
 
 __all__ = ["RunLog"]
 
@@ -29,6 +30,8 @@ class RunLog:
                      "code_dirty": rev["dirty"], "electrostriction_version": rev["version"],
                      "workers": None if (scheduler or client) else workers,
                      "scheduler": address, "force": force}
+        # the campaign as it ran, so a cube that fails its checksum can be rebuilt from it
+        self.text = campaign.text or ""
 
     def start(self, *, n_tasks: int, states: dict, n_todo: int, bad: dict) -> None:
         self.store.append_run({**self.base, "event": "start", "time": utc_now(),
@@ -36,7 +39,9 @@ class RunLog:
                                "n_done_before": sum(s == "done" for s in states.values()),
                                "n_corrupt_before": bad["corrupt"],
                                "n_unverified_before": bad["unverified"],
-                               "package_versions": package_versions()})
+                               "package_versions": package_versions(),
+                               "campaign_text": self.text,
+                               "campaign_sha256": text_digest(self.text)})
 
     def _entry(self, event: str, **extra) -> dict:
         return {**self.base, "event": event, "time": utc_now(), "computed": self.computed,

@@ -20,14 +20,15 @@ import hashlib
 import json
 import logging
 import os
-import stat
 import tempfile
 from pathlib import Path
 
 import xarray as xr
 
-from pipeline.errors import StoreCorrupted, StoreError
+from pipeline.errors import CubeUnreadable, StoreCorrupted, StoreError
 from pipeline.store import provenance, safe_io
+from pipeline.store.claims import CLAIM_TIMEOUT, LOCK_TIMEOUT, Claims, cube_lock
+from pipeline.store.cubefile import read_cube_file, write_cube_file
 from pipeline.store.index import INDEX_NAME, RecordIndex
 from pipeline.store.netcdf import write_advice, write_netcdf
 from pipeline.store.records import build_record, verify_record
@@ -55,8 +56,10 @@ def results_dir(path: str | os.PathLike | None = None) -> Path:
 class Store:
     """The results directory: task records, their index, cubes and the run log."""
 
-    def __init__(self, root: str | os.PathLike | None = None):
+    def __init__(self, root: str | os.PathLike | None = None, *,
+                 lock_timeout: float = LOCK_TIMEOUT):
         self.root = results_dir(root)
+        self.lock_timeout = float(lock_timeout)
         self.tasks_dir = self.root / "tasks"
         self.index = RecordIndex(self.root / INDEX_NAME)
 
@@ -222,31 +225,72 @@ class Store:
         return assemble(campaign, tasks, loaded, scene_outputs=scene_outputs)
 
     def write_cube(self, name: str, cube: xr.Dataset) -> Path:
-        """Write the cube atomically to ``<root>/<name>.nc`` (StoreError when it cannot)."""
+        """Write the cube atomically to ``<root>/<name>.nc`` with its checksum (set in
+        ``cube.attrs`` too); StoreError when it cannot. Callers that assemble from records hold
+        :meth:`cube_lock` around assembling and writing."""
         try:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise StoreError(self.root, f"cannot create: {exc.strerror or exc}",
                              write_advice(self.root / "x")) from None
         path = self.cube_path(name)
-        write_netcdf(cube, path)
+        cube.attrs["checksum"] = write_cube_file(cube, path)
+        st, data = safe_io.read_file(path)
+        self.index.put(f"cube:{name}", st, _digest(data), state="verified", kernel_hash="")
         return path
 
-    def load_cube(self, name: str) -> xr.Dataset:
-        """The stored cube ``<root>/<name>.nc`` loaded in memory.
-
-        FileNotFoundError when there is none; StoreError when it cannot be read."""
+    def check_cube(self, name: str, *, decode: bool = False):
+        """(state, dataset, reason) of the stored cube ``name`` (one of
+        :data:`pipeline.store.cubefile.CUBE_STATES`), its checksum verified; ``dataset`` the
+        cube as ``xarray.open_dataset`` decodes it when ``decode`` and the cube is verified.
+        The index remembers the SHA-256 of the bytes of a verified cube: the same bytes again
+        are not verified again."""
+        from pipeline.store.netcdf import open_bytes
         path = self.cube_path(name)
-        if not path.exists():
-            raise FileNotFoundError(f"no cube {path}: run `python -m pipeline campaign "
-                                    f"{name}.yaml` first")
         try:
-            with xr.open_dataset(path, engine="netcdf4", cache=False) as ds:
-                return ds.load()
-        except Exception as exc:
-            raise StoreError(path, f"not a readable cube ({type(exc).__name__}: {exc})",
-                             f"rerun `python -m pipeline campaign {name}.yaml` to rebuild it "
-                             "from the task records") from None
+            st, data = safe_io.read_file(path)
+        except (OSError, ValueError):
+            st = data = None
+        if data is not None and self.index.lookup(f"cube:{name}", st, _digest(data)):
+            return "verified", (open_bytes(data) if decode else None), ""
+        state, raw, reason, data = read_cube_file(path)
+        if state == "verified":
+            self.index.put(f"cube:{name}", safe_io.read_file(path)[0] if st is None else st,
+                           _digest(data), state="verified", kernel_hash="")
+            return state, (xr.decode_cf(raw) if decode else None), ""
+        return state, None, reason
+
+    def load_cube(self, name: str) -> xr.Dataset:
+        """The stored cube ``<root>/<name>.nc`` loaded in memory, its checksum verified.
+
+        FileNotFoundError when there is none; CubeUnreadable (the reason, and how to rebuild)
+        when it fails its checksum, cannot be read or was written before cubes carried one
+        (:func:`pipeline.api.load` rebuilds such a cube from its records instead)."""
+        state, ds, reason = self.check_cube(name, decode=True)
+        if state == "missing":
+            raise FileNotFoundError(f"no cube {self.cube_path(name)}: run `python -m pipeline "
+                                    f"campaign {name}.yaml` first")
+        if state != "verified":
+            raise CubeUnreadable(self.cube_path(name), reason)
+        return ds
+
+    def cube_names(self) -> list[str]:
+        """Names of the cubes stored in the results directory (files and links ``*.nc``)."""
+        try:
+            return sorted(e.name[:-3] for e in os.scandir(self.root)
+                          if e.name.endswith(".nc") and not e.name.startswith("."))
+        except (FileNotFoundError, NotADirectoryError):
+            return []
+
+    # --- sharing the store ---------------------------------------------------------------
+    def claims(self, *, run_id: str, campaign: str = "", timeout: float = CLAIM_TIMEOUT):
+        """The task claims of run ``run_id`` (:class:`pipeline.store.claims.Claims`)."""
+        return Claims(self.root, run_id=run_id, campaign=campaign, timeout=timeout,
+                      lock_timeout=self.lock_timeout)
+
+    def cube_lock(self, name: str):
+        """Context manager: the lock of cube ``name`` (pipeline.store.claims)."""
+        return cube_lock(self.root, name, self.lock_timeout)
 
     # --- run log -------------------------------------------------------------------------
     def append_run(self, entry: dict) -> None:
