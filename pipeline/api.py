@@ -41,9 +41,10 @@ from pipeline.errors import CampaignInterrupted, ExecutionError, StoreError, Tas
 from pipeline.scenes import SCENES
 from pipeline.store import Store
 from pipeline.store.claims import CLAIM_TIMEOUT, LOCK_TIMEOUT
-from pipeline.store.rebuild import assemble_and_write, verified_cube
+from pipeline.store.rebuild import assemble_and_write
 from pipeline.store.sharing import claim_tasks, note_in_progress, wait_for_others
 from pipeline.store.runlog import RunLog
+from pipeline.readers import figure, figure_all, load, verify_cubes  # noqa: F401 - the API
 
 log = logging.getLogger(__name__)
 
@@ -328,61 +329,6 @@ def last_run(campaign, *, results: str | os.PathLike | None = None) -> dict | No
     return {"run_id": last["run_id"], "started": last.get("time"), "state": state}
 
 
-def load(name: str, *, results: str | os.PathLike | None = None,
-         rebuild: bool = True) -> xr.Dataset:
-    """The stored cube of a campaign, loaded in memory, its checksum verified.
-
-    Parameters
-    ----------
-    name : str
-        The campaign name, or a campaign file's name (``fig10``, ``fig10.yaml``).
-    results : path, optional
-        Results directory.
-    rebuild : bool
-        A cube that fails its checksum (or cannot be read, or has none) is assembled again
-        from its verified task records, with a warning, when the run log names its campaign;
-        False: refuse it.
-
-    Returns
-    -------
-    xarray.Dataset
-        ``results/<name>.nc`` as ``xarray.open_dataset`` decodes it.
-
-    Raises
-    ------
-    FileNotFoundError
-        There is no such cube (the message says which campaign to run).
-    CubeUnreadable
-        The cube fails and is not rebuilt (the message says how to rebuild it).
-    """
-    return verified_cube(Store(results), _cube_name(name), outputs_of=_outputs, rebuild=rebuild)
-
-
-def _cube_name(name) -> str:
-    name = os.path.basename(str(name))
-    for suffix in (".yaml", ".yml", ".nc"):
-        if name.endswith(suffix):
-            name = name[: -len(suffix)]
-    return name
-
-
-def _outputs(scene: str) -> tuple:
-    return SCENES[scene].outputs if scene in SCENES else ()
-
-
-def verify_cubes(names=None, *, results: str | os.PathLike | None = None,
-                 rebuild: bool = True) -> dict:
-    """Verify stored cubes (every cube of the results directory by default), rebuilding those
-    that fail where their campaign is known (:func:`load`); {name: "verified"}. Raises
-    CubeUnreadable for the first that fails and is not rebuilt. ``figure`` and ``compare``
-    call this first: a figure function may read other cubes than its own (fig8 reads fig6)."""
-    store = Store(results)
-    names = store.cube_names() if names is None else [_cube_name(n) for n in names]
-    for n in names:
-        verified_cube(store, n, outputs_of=_outputs, rebuild=rebuild, decode=False)
-    return {n: "verified" for n in names}
-
-
 def report(name: str, *, results: str | os.PathLike | None = None,
            max_rows: int | None = None) -> str:
     """The stored cube of a campaign as a text table (:func:`pipeline.analysis.report.table`).
@@ -402,24 +348,3 @@ def report(name: str, *, results: str | os.PathLike | None = None,
     """
     from pipeline.analysis.report import table
     return table(load(name, results=results), max_rows=max_rows)
-
-
-def figure(name: str, *, results: str | os.PathLike | None = None):
-    """Draw a figure from stored cubes only (:func:`pipeline.figures.make.make_figure`).
-
-    Parameters
-    ----------
-    name : str
-        A figure name (``python -m pipeline figure --help`` lists them), a cube name (its
-        generic figure), or ``"all"``.
-    results : path, optional
-        Results directory; the figures go to its ``figures/``.
-
-    Returns
-    -------
-    list of Path
-        The PNG and PDF files written.
-    """
-    from pipeline.figures import make as figures
-    verify_cubes(results=results)
-    return figures.make_figure(name, Store(results).root)

@@ -85,6 +85,18 @@ def _limit_options(p) -> None:
                         f"or ${ENV['memory_gb']})")
 
 
+def _store_options(p) -> None:
+    from pipeline.store.claims import CLAIM_TIMEOUT, LOCK_TIMEOUT
+    p.add_argument("--no-wait", action="store_true",
+                   help="do not wait for tasks another live run is computing (they stay "
+                        "missing in this cube)")
+    p.add_argument("--claim-timeout", type=_positive, metavar="S", default=CLAIM_TIMEOUT,
+                   help="seconds without a heartbeat after which another machine's claim of a "
+                        f"task is stale and taken over (default {CLAIM_TIMEOUT:g})")
+    p.add_argument("--lock-timeout", type=_positive, metavar="S", default=LOCK_TIMEOUT,
+                   help=f"seconds to wait for the store or cube lock (default {LOCK_TIMEOUT:g})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m pipeline",
@@ -114,6 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run on an existing dask cluster, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--force", action="store_true", help="recompute tasks already stored")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _store_options(p)
     _limit_options(p)
 
     p = sub.add_parser("status", help="done/missing/failed counts of a campaign", parents=common,
@@ -300,7 +313,9 @@ def _dispatch(args, results) -> int:
         campaign = load_campaign(args.file, limits=_limits(args))
         from . import api
         cube = api.run_campaign(campaign, workers=args.workers, scheduler=args.scheduler,
-                                force=args.force, results=results, progress=not args.quiet)
+                                force=args.force, results=results, progress=not args.quiet,
+                                wait=not args.no_wait, claim_timeout=args.claim_timeout,
+                                lock_timeout=args.lock_timeout)
         status = [str(s) for s in cube["status"].values.ravel().tolist()]
         n_failed = status.count("failed") + status.count("missing")
         from pipeline.store import Store
@@ -313,6 +328,8 @@ def _dispatch(args, results) -> int:
                  "current one (see `status`); --force recomputes them")
         return 1 if n_failed else 0
     if args.command == "compare":
+        from . import api
+        api.verify_cubes(results=results)  # compare reads the cubes itself
         from pipeline.analysis import compare
         return compare.main([] if results is None else ["--results", str(results)])
     if args.command == "status":
@@ -321,6 +338,10 @@ def _dispatch(args, results) -> int:
         from . import api
         counts = api.status(campaign, results=results)
         print(" ".join(f"{k} {v}" for k, v in counts.items()))
+        for run_id, run in api.in_progress(campaign, results=results).items():
+            print(f"in progress: {run['n_tasks']} task(s) in run {run_id} ({run['host']}:"
+                  f"{run['pid']})")
+        print(f"cube: {_cube_state(api, campaign.name, results)}")
         last = api.last_run(campaign, results=results)
         if last is not None:
             note = ("" if last["state"] == "finished"
@@ -341,11 +362,20 @@ def _dispatch(args, results) -> int:
     return 2
 
 
+def _cube_state(api, name, results) -> str:
+    """The cube's state for ``status``: verified (or rebuilt, warned about), or missing."""
+    try:
+        api.verify_cubes([name], results=results)
+    except FileNotFoundError:
+        return "missing"
+    return "verified"
+
+
 def _load_cube(api, name, results):
     """The stored cube; CubeUnreadable (naming the file) when it exists but cannot be read."""
     try:
         return api.load(name, results=results)
-    except (FileNotFoundError, CampaignError):
+    except (FileNotFoundError, CampaignError, CubeUnreadable):
         raise
     except Exception as exc:  # noqa: BLE001 - netCDF/HDF5/xarray raise many types for a bad file
         from pipeline.store import Store
@@ -360,13 +390,12 @@ def _cube_name(name: str) -> str:
 
 def _figure(name, results) -> int:
     from pipeline.figures import make as figures
-    from pipeline.store import Store
-    root = Store(results).root
+    from . import api
     if figures.clean_name(name) != "all":
-        for path in figures.make_figure(name, root):
+        for path in api.figure(name, results=results):
             print(path)
         return 0
-    written, failed, skipped = figures.make_all(root)
+    written, failed, skipped = api.figure_all(results=results)
     for path in written:
         print(path)
     if skipped:

@@ -54,8 +54,9 @@ def test_campaign_status_report_end_to_end(write_campaign, results, capsys):
     path = write_campaign(TINY, name="tiny")
     assert cli.main(["status", str(path)]) == 0
     assert capsys.readouterr().out.split() == ["done", "0", "failed", "0", "missing", "4",
-                                               "corrupt", "0", "unverified", "0", "total",
-                                               "4", "stale", "0"]
+                                               "corrupt", "0", "unverified", "0", "running",
+                                               "0", "total", "4", "stale", "0", "cube:",
+                                               "missing"]
     env = dict(os.environ, ELECTROSTRICTION_RESULTS=str(results),
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     run = subprocess.run([sys.executable, "-m", "pipeline", "campaign", str(path),
@@ -66,7 +67,8 @@ def test_campaign_status_report_end_to_end(write_campaign, results, capsys):
     assert "4/4 done, 0 failed" in run.stderr  # the progress line
 
     assert cli.main(["status", str(path)]) == 0
-    assert capsys.readouterr().out.split()[:2] == ["done", "4"]
+    out = capsys.readouterr().out
+    assert out.split()[:2] == ["done", "4"] and "cube: verified" in out
     assert cli.main(["report", "tiny"]) == 0
     table = capsys.readouterr().out
     assert "lattice" in table and "U_el" in table and "wall_time" in table

@@ -28,6 +28,7 @@ from pipeline import __version__
 from pipeline.campaign import keys as _keys
 from pipeline.campaign import PARAMS
 from pipeline.store import provenance
+from pipeline.store.cubefile import CUBE_FORMAT
 from pipeline.store.provenance import code_revision, package_versions, utc_now
 from pipeline.store.variables import variable_attrs
 
@@ -189,7 +190,7 @@ def _global_attrs(campaign, tasks, status, hashes) -> dict:
         "code_dirty": int(rev["dirty"]),
         "package_versions": json.dumps(package_versions(), sort_keys=True),
         "schema_version": _keys.SCHEMA_VERSION, "physics_version": _keys.PHYSICS_VERSION,
-        "created": created,
+        "cube_format": CUBE_FORMAT, "created": created,
     }
 
 

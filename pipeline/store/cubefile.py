@@ -8,8 +8,11 @@ depend on how an xarray version decodes) and added to that file before it replac
 A reader verifies the same sum on the bytes it decodes (one read: the netCDF is opened from
 memory), so a changed value, attribute or coordinate, or a file that no longer parses, is
 caught; bytes that no reader decodes (free space inside the HDF5 file) change nothing a reader
-gets. A cube is ``verified``, ``corrupt`` (the reason says what), ``unverified`` (written
-before cubes carried a checksum) or ``missing``.
+gets. A cube is ``verified``, ``corrupt`` (the reason says what: also a cube whose
+``cube_format`` says it has a checksum but has none), ``unverified`` (a cube of an older
+version: ``schema_version`` but no checksum), ``foreign`` (a netCDF file the pipeline did not
+write: none of these attributes; used as it is, with a warning) or ``missing``. One flipped
+byte cannot make a cube look unverified or foreign: it would have to remove two attributes.
 """
 from __future__ import annotations
 
@@ -24,7 +27,10 @@ from pipeline.store.records import record_checksum
 
 __all__ = ["CUBE_STATES", "write_cube_file", "read_cube_file"]
 
-CUBE_STATES = ("verified", "corrupt", "unverified", "missing")
+CUBE_STATES = ("verified", "corrupt", "unverified", "foreign", "missing")
+
+CUBE_FORMAT = 2
+"""Layout version of a cube: 2 adds ``checksum`` (``cube_format`` itself is in the sum)."""
 
 
 def _add_checksum(tmp: Path) -> str:
@@ -69,7 +75,11 @@ def read_cube_file(path: Path) -> tuple[str, xr.Dataset | None, str, bytes | Non
         return "corrupt", None, f"not a readable netCDF file ({type(exc).__name__})", data
     stored = raw.attrs.get("checksum")
     if stored is None:
-        return "unverified", raw, "written before cubes carried a checksum", data
+        if "cube_format" in raw.attrs:
+            return "corrupt", raw, "its checksum attribute is missing", data
+        if "schema_version" in raw.attrs:
+            return "unverified", raw, "written before cubes carried a checksum", data
+        return "foreign", raw, "not written by the pipeline (no checksum)", data
     if str(stored) != record_checksum(raw):
         return "corrupt", raw, "checksum mismatch: its contents changed after it was written", data
     return "verified", raw, "", data

@@ -72,6 +72,9 @@ def verified_cube(store, name: str, *, outputs_of, rebuild: bool = True, decode:
     state, ds, reason = store.check_cube(name, decode=decode)
     if state == "verified":
         return ds
+    if state == "foreign":
+        log.warning("%s: %s: used as it is", store.cube_path(name), reason)
+        return ds
     if state == "missing":
         return store.load_cube(name)  # its FileNotFoundError says which campaign to run
     found = campaign_for_rebuild(store, name) if rebuild else None

@@ -254,10 +254,10 @@ class Store:
         if data is not None and self.index.lookup(f"cube:{name}", st, _digest(data)):
             return "verified", (open_bytes(data) if decode else None), ""
         state, raw, reason, data = read_cube_file(path)
-        if state == "verified":
-            self.index.put(f"cube:{name}", safe_io.read_file(path)[0] if st is None else st,
-                           _digest(data), state="verified", kernel_hash="")
-            return state, (xr.decode_cf(raw) if decode else None), ""
+        if state == "verified" and st is not None:
+            self.index.put(f"cube:{name}", st, _digest(data), state="verified", kernel_hash="")
+        if state in ("verified", "foreign"):
+            return state, (xr.decode_cf(raw) if decode else None), reason
         return state, None, reason
 
     def load_cube(self, name: str) -> xr.Dataset:
@@ -270,7 +270,7 @@ class Store:
         if state == "missing":
             raise FileNotFoundError(f"no cube {self.cube_path(name)}: run `python -m pipeline "
                                     f"campaign {name}.yaml` first")
-        if state != "verified":
+        if state not in ("verified", "foreign"):
             raise CubeUnreadable(self.cube_path(name), reason)
         return ds
 
