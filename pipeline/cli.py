@@ -389,7 +389,7 @@ def _cube_name(name: str) -> str:
 
 
 def _figure(name, results) -> int:
-    from pipeline.figures import make as figures
+    import pipeline.figures.make as figures
     from . import api
     if figures.clean_name(name) != "all":
         for path in api.figure(name, results=results):

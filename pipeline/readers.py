@@ -76,7 +76,7 @@ pipeline.figures.random_composites); verified with it."""
 
 
 def _reads(name: str) -> tuple:
-    from pipeline.figures import make as figures
+    import pipeline.figures.make as figures
     fn = figures.figure_function(name)
     return (name, *(c for f, cubes in FIGURE_READS.items() if figures.FIGURES.get(f) is fn
                     for c in cubes))
@@ -106,7 +106,7 @@ def figure(name: str, *, results: str | os.PathLike | None = None):
     RuntimeError
         ``"all"``: naming the figures not drawn (after drawing the rest).
     """
-    from pipeline.figures import make as figures
+    import pipeline.figures.make as figures
     store = Store(results)
     name = figures.clean_name(name)
     if name != "all":
@@ -130,7 +130,7 @@ def figure_all(*, results: str | os.PathLike | None = None):
         (written paths, {name: reason} of the figures not drawn, names of the known figures
         skipped because their cube is missing).
     """
-    from pipeline.figures import make as figures
+    import pipeline.figures.make as figures
     store = Store(results)
     bad = {}
     for n in store.cube_names():

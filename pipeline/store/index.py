@@ -75,6 +75,10 @@ class RecordIndex:
             return None
         return e
 
+    def known(self, key: str) -> bool:
+        """Whether the index holds an entry for ``key`` (whatever file it described)."""
+        return key in self._load()
+
     def put(self, key: str, st: os.stat_result, sha256: str, *, state: str,
             kernel_hash: str) -> None:
         """Record that the file of ``key`` with stat ``st`` and bytes of digest ``sha256`` was

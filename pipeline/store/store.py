@@ -242,19 +242,26 @@ class Store:
     def check_cube(self, name: str, *, decode: bool = False):
         """(state, dataset, reason) of the stored cube ``name`` (one of
         :data:`pipeline.store.cubefile.CUBE_STATES`), its checksum verified; ``dataset`` the
-        cube as ``xarray.open_dataset`` decodes it when ``decode`` and the cube is verified.
-        The index remembers the SHA-256 of the bytes of a verified cube: the same bytes again
-        are not verified again."""
+        cube as ``xarray.open_dataset`` decodes it when ``decode`` and the cube is verified (or
+        foreign). The index remembers the SHA-256 of the bytes of a cube verified (or written)
+        here: the same bytes are not verified again, and other bytes are named in ``reason``
+        even when what a reader decodes verifies (bytes no reader decodes were changed)."""
         from pipeline.store.netcdf import open_bytes
         path = self.cube_path(name)
         try:
             st, data = safe_io.read_file(path)
         except (OSError, ValueError):
             st = data = None
+        known = self.index.known(f"cube:{name}")
         if data is not None and self.index.lookup(f"cube:{name}", st, _digest(data)):
             return "verified", (open_bytes(data) if decode else None), ""
         state, raw, reason, data = read_cube_file(path)
         if state == "verified" and st is not None:
+            if known:
+                reason = ("its bytes are not those indexed when it was last written or "
+                          "verified here, and its data verify (bytes no reader decodes "
+                          "changed, or another writer's index line was lost)")
+                log.info("%s: %s", path, reason)
             self.index.put(f"cube:{name}", st, _digest(data), state="verified", kernel_hash="")
         if state in ("verified", "foreign"):
             return state, (xr.decode_cf(raw) if decode else None), reason
