@@ -271,7 +271,7 @@ def status(campaign, *, results: str | os.PathLike | None = None) -> dict:
     """
     campaign = as_campaign(campaign)
     store = Store(results)
-    for problem in store.layout_problems():
+    for problem in store.layout_problems(("tasks", "claims", "locks", "figures")):
         log.warning("%s", problem)
     counts = {"done": 0, "failed": 0, "missing": 0, "corrupt": 0, "unverified": 0,
               "running": 0}

@@ -393,6 +393,53 @@ def test_status_never_reports_done_for_a_record_a_campaign_would_recompute(fille
     assert counts["done"] == 0 and counts["corrupt"] == 2
 
 
+# --- one symlink rule for every path under results/ (docs/campaigns.md) --------------------
+
+def test_no_link_under_results_is_followed_and_a_directory_link_is_refused(results, tmp_path):
+    from pipeline import api
+    c = parse_campaign(TEXT)
+    tasks = expand(c)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    # the results directory itself may be a link: it is the place the user chose
+    real = tmp_path / "real-results"
+    real.mkdir()
+    results.symlink_to(real)
+    Store().write_record(key=tasks[0].key, scene="energy", params=tasks[0].params,
+                         result=_result(-1.0))
+    assert (real / "tasks" / f"{tasks[0].key}.nc").is_file()
+    # a link where a directory belongs: refused for writing, and nothing read through it
+    for name in ("tasks", "claims", "locks"):
+        moved = real / f"{name}.bak"
+        if (real / name).exists():
+            (real / name).rename(moved)
+        (real / name).symlink_to(elsewhere)
+        before = sorted(elsewhere.iterdir())
+        with pytest.raises(StoreError, match=f"{name}: a symbolic link where the directory "
+                                             "of .* belongs: nothing under the results "
+                                             "directory is followed"):
+            api.run_campaign(c, workers=1, progress=False)
+        assert sorted(elsewhere.iterdir()) == before
+        (real / name).unlink()
+        if moved.exists():
+            moved.rename(real / name)
+    (real / "tasks").rename(real / "tasks.bak")
+    (real / "tasks").symlink_to(real / "tasks.bak")
+    assert api.status(c)["done"] == 0            # the record behind the link is not read
+    (real / "tasks").unlink()
+    (real / "tasks.bak").rename(real / "tasks")
+    assert api.status(c)["done"] == 1
+    # a link where a file belongs: not read through (a cube there is corrupt), and replaced
+    victim = tmp_path / "victim.nc"
+    Store().write_cube("other", Store().assemble(c, tasks))
+    (real / "other.nc").rename(victim)
+    (real / "cube.nc").symlink_to(victim)
+    assert Store().check_cube("cube")[:1] == ("corrupt",)
+    assert "symbolic link where a cube belongs" in Store().check_cube("cube")[2]
+    Store().write_cube("cube", Store().assemble(c, tasks))
+    assert not (real / "cube.nc").is_symlink() and Store().check_cube("cube")[0] == "verified"
+
+
 # --- housekeeping and hostile layouts ----------------------------------------------------------
 
 def _dead_pid() -> int:
@@ -528,8 +575,9 @@ def test_no_write_follows_a_planted_link(results, tmp_path):
     store.write_record(key=tasks[0].key, scene="energy", params=tasks[0].params,
                        result=_result(-1.0))
     store.write_cube("cube", store.assemble(c, tasks))
-    with pytest.raises(StoreError, match="symbolic link"):
-        store.append_run({"event": "start"})
+    assert store.runs() == []                     # a link is never read through either
+    store.append_run({"event": "start"})          # replaced, as every file link is
+    assert [e["event"] for e in store.runs()] == ["start"] and not store.run_log.is_symlink()
     assert all(v.read_text() == "keep me" for v in victims.values())
     assert not store.record_path(tasks[0].key).is_symlink()
     assert not store.cube_path("cube").is_symlink()

@@ -39,6 +39,10 @@ log = logging.getLogger("pipeline.store")
 def _digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
+STORE_DIRS = {"tasks": "the directory of task records", "claims": "the directory of task "
+              "claims", "locks": "the directory of locks", "figures": "the directory of figures"}
+"""The directories of a store (a symbolic link in their place is refused)."""
+
 ENV_RESULTS = "ELECTROSTRICTION_RESULTS"
 """Environment variable naming the results directory (``--results`` / ``results=`` override)."""
 
@@ -75,16 +79,25 @@ class Store:
         return self.root / "runs.jsonl"
 
     # --- layout and housekeeping ---------------------------------------------------------
-    def layout_problems(self) -> list[StoreError]:
+    def layout_problems(self, dirs=("tasks", "claims", "locks")) -> list[StoreError]:
         """Entries that stop the store from working: the results directory or ``tasks/``
-        being something other than a directory."""
+        being something other than a directory, or a symbolic link where one of ``dirs`` of
+        :data:`STORE_DIRS` belongs (nothing under results/ is followed; figures/ matters only
+        to figures)."""
         out = []
         for d, what in ((self.root, "the results directory"),
                         (self.tasks_dir, "the directory of task records")):
             if d.exists() and not d.is_dir():
                 out.append(StoreError(d, f"a file where {what} belongs",
                                       f"move it away (e.g. mv {d} {d}.bak), then rerun"))
-                break
+                return out
+        for name in dirs:
+            d, what = self.root / name, STORE_DIRS[name]
+            if d.is_symlink():
+                out.append(StoreError(d, f"a symbolic link where {what} belongs: nothing under "
+                                         "the results directory is followed, for reading or "
+                                         "writing", f"replace it by a directory (e.g. rm {d}; "
+                                         f"mkdir {d}), or give the real place as --results"))
         return out
 
     def prepare(self, keys=()) -> None:
@@ -158,9 +171,15 @@ class Store:
             return got
         return self._verified(key, *got)
 
+    def _tasks_linked(self) -> bool:
+        return os.path.islink(self.tasks_dir)
+
     def _read(self, key: str):
         """(stat, bytes) of the record file of ``key``, or the (state, None, reason) of a file
-        that is missing or not a regular file (a link is never read through)."""
+        that is missing or not a regular file (a link is never read through, nor a linked
+        tasks/ directory: its records count as missing, and a run refuses it)."""
+        if self._tasks_linked():
+            return "missing", None, ""
         try:
             return safe_io.read_file(os.path.join(self.tasks_dir, key + ".nc"))
         except (FileNotFoundError, NotADirectoryError):
@@ -301,22 +320,29 @@ class Store:
 
     # --- run log -------------------------------------------------------------------------
     def append_run(self, entry: dict) -> None:
-        """Append one JSON line to runs.jsonl (append-only provenance; never through a link)."""
+        """Append one JSON line to runs.jsonl (append-only provenance). A link there is never
+        written through: it is replaced by a new run log (its target left as it was)."""
+        line = json.dumps(entry, sort_keys=True, default=str)
         try:
             self.root.mkdir(parents=True, exist_ok=True)
-            safe_io.append_line(self.run_log, json.dumps(entry, sort_keys=True, default=str),
-                                fsync=True)
+            try:
+                safe_io.append_line(self.run_log, line, fsync=True)
+            except OSError as exc:
+                if exc.errno != errno.ELOOP:
+                    raise
+                log.warning("%s was a symbolic link: replaced by a new run log (the file it "
+                            "pointed to is left as it was)", self.run_log)
+                safe_io.atomic_write_text(self.run_log, line + "\n")
         except OSError as exc:
-            if exc.errno == errno.ELOOP:
-                raise StoreError(self.run_log, "a symbolic link: the run log is never "
-                                 "written through one", "remove the link, then rerun") from None
             raise StoreError(self.run_log, f"cannot append: {exc.strerror or exc}",
                              write_advice(self.run_log)) from None
 
     def runs(self) -> list[dict]:
         """All entries of the run log (lines that are not UTF-8 JSON objects, e.g. one cut by
-        a kill, are skipped)."""
+        a kill, are skipped; a link there is not read: no entries)."""
         out = []
+        if self.run_log.is_symlink():
+            return out
         for line in safe_io.read_lines(self.run_log):
             try:
                 entry = json.loads(line)
