@@ -44,7 +44,8 @@ from pipeline.store.claims import CLAIM_TIMEOUT, LOCK_TIMEOUT
 from pipeline.store.rebuild import assemble_and_write
 from pipeline.store.sharing import claim_tasks, note_in_progress, wait_for_others
 from pipeline.store.runlog import RunLog
-from pipeline.readers import figure, figure_all, load, verify_cubes  # noqa: F401 - the API
+from pipeline.readers import (figure, figure_all, load, open_cubes,  # noqa: F401 - the API
+                              verify_cubes)
 
 log = logging.getLogger(__name__)
 

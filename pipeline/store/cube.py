@@ -5,11 +5,14 @@ point 13): a missing, failed or corrupt task is NaN plus its ``status`` and ``me
 
 - dims and dimension coordinates: the campaign's grid axes (units and long_name from
   :data:`pipeline.campaign.params.PARAMS`).
-- every other parameter: a scalar coordinate with units and long_name when all tasks ran it
-  with one value, so ``xr.concat`` / ``xr.open_mfdataset`` of two cubes of one scene line up
-  without a preprocess step (cubes that differ in a fixed parameter concatenate along it);
-  a variable on the grid when tasks resolved it to different values (N from n_cells per
-  lattice); ``<axis>_resolved`` when a grid axis was resolved to other values than it lists.
+- every other parameter: a coordinate in every cube, with units and long_name: a scalar
+  coordinate when all tasks ran it with one value, a coordinate on the grid when tasks
+  resolved it to different values (N from n_cells per lattice), ``<axis>_resolved`` (a
+  coordinate on the grid) when a grid axis was resolved to other values than it lists. So
+  ``xr.open_mfdataset`` / ``xr.combine_by_coords`` of cubes of one scene whose grids tile
+  without overlap line up, and :func:`pipeline.store.combine.expand_fixed` turns scalar
+  parameters into length-1 dimensions for cubes that differ in a fixed parameter. A parameter
+  left at None (n_cells when N is given) is not stored.
 - data variables from the records (numbers NaN-filled, strings ""-filled), per-task
   ``cpu_time``, ``worker`` and ``kernel_hash``; ``status`` as text and ``status_flag`` as CF
   flags (flag_values/flag_meanings, named in each data variable's ``ancillary_variables``).
@@ -93,7 +96,7 @@ def _parameters(campaign, tasks, cube: xr.Dataset, dims: tuple, shape: tuple) ->
             grid[t.index] = v
         attrs = _param_attrs(name, per_task)
         attrs["long_name"] += " (as resolved for each task)"
-        cube[target] = xr.Variable(dims, grid, attrs)
+        cube.coords[target] = xr.Variable(dims, grid, attrs)
 
 
 def _fill_string_or_nan(kind: str, shape: tuple):

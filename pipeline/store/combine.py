@@ -1,0 +1,79 @@
+"""Cubes combined the way xarray users combine files, each cube's provenance kept.
+
+Every parameter is a coordinate in every cube of a scene (pipeline.store.cube), so cubes whose
+grids tile without overlap combine with ``xr.open_mfdataset(paths, combine="by_coords")``.
+Cubes that differ in a fixed parameter (a scalar coordinate) need it as a dimension first::
+
+    xr.open_mfdataset(paths, preprocess=expand_fixed, combine="by_coords",
+                      combine_attrs=combine_provenance)
+
+:func:`pipeline.api.open_cubes` does this for stored cubes, verified, turning into length-1
+dimensions only the fixed parameters that vary among the cubes or are dimensions of another.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["expand_fixed", "combine_provenance", "fixed_parameters", "RESOLVED"]
+
+RESOLVED = ("N", "n_cells")
+"""Parameters the expansion resolves per lattice (pipeline.campaign.expand): a coordinate on
+the grid of any cube with several lattices, so :func:`expand_fixed` leaves them scalar by
+default (as dimensions they would clash with those coordinates; combining broadcasts them)."""
+
+
+def fixed_parameters(ds: xr.Dataset) -> list[str]:
+    """The campaign parameters stored as scalar coordinates of ``ds`` (its fixed ones)."""
+    from pipeline.campaign.params import PARAMS
+    return [n for n in ds.coords if ds[n].ndim == 0 and n in PARAMS]
+
+
+def expand_fixed(ds: xr.Dataset, names=None) -> xr.Dataset:
+    """``ds`` with the fixed parameters ``names`` (default: all of :func:`fixed_parameters`
+    but :data:`RESOLVED`) made into length-1 dimensions (dimension coordinates with their
+    units), every data variable gaining them; usable as ``preprocess=`` of
+    ``xr.open_mfdataset``."""
+    names = ([n for n in fixed_parameters(ds) if n not in RESOLVED] if names is None
+             else [n for n in names if n in ds.coords and ds[n].ndim == 0])
+    return ds.expand_dims(names) if names else ds
+
+
+def _same(a, b) -> bool:
+    try:
+        return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+    except (TypeError, ValueError):
+        return a == b
+
+
+def _plain(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def combine_provenance(attrs_list, context=None) -> dict:
+    """``combine_attrs`` for xarray's combine functions: the attributes all inputs share, and
+    for cubes (global attributes with ``campaign``) ``provenance``: a JSON list of every input
+    cube's own global attributes (nested combinations flattened). The combination is no stored
+    cube, so it carries no ``checksum``."""
+    attrs_list = [dict(a) for a in attrs_list]
+    if not attrs_list:
+        return {}
+    first = attrs_list[0]
+    out = {k: v for k, v in first.items()
+           if all(k in a and _same(a[k], v) for a in attrs_list[1:])}
+    if not any("campaign" in a or "provenance" in a for a in attrs_list):
+        return out
+    sources = []
+    for a in attrs_list:
+        if "provenance" in a:
+            sources += json.loads(a["provenance"])
+        else:
+            sources.append({k: _plain(v) for k, v in a.items()})
+    out["provenance"] = json.dumps(sources, sort_keys=True, default=str)
+    out["n_cubes"] = len(sources)
+    out.pop("checksum", None)
+    return out
