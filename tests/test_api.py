@@ -73,7 +73,7 @@ def test_two_cubes_of_one_scene_combine_without_preprocess(tmp_path, client):
     # cubes that split a grid axis join along it
     with xr.open_mfdataset([res / "eta0.nc", res / "more-E.nc"], combine="by_coords") as e:
         np.testing.assert_array_equal(e["E"].values, [1e8, 2e8, 3e8, 4e8])
-        assert float(e["eta"]) == 0.0083 and e["E"].attrs["units"] == "V m-1"
+        assert float(e["eta"]) == 0.0083 and e["E"].attrs["units"] == "V/m"
     a, b = (xr.open_dataset(res / f"eta{i}.nc") for i in range(2))
     with a, b:
         assert xr.concat([a, b], dim="eta").sizes["eta"] == 2

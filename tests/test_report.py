@@ -28,7 +28,7 @@ def _cube(with_cost=True):
          "wall_time": (("lattice", "E"), np.array([[1.5, 2.5], [3.5, 87.0]]), {"units": "s"}),
          "status": (("lattice", "E"), status), "message": (("lattice", "E"), message),
          "P_z_t": (("lattice", "E", "time"), np.arange(12.0).reshape(2, 2, 3), {"units": "Pa"})},
-        coords={"lattice": lat, "E": ("E", E, {"units": "V m-1"}), "time": [0.0, 1.0, 2.0]},
+        coords={"lattice": lat, "E": ("E", E, {"units": "V/m"}), "time": [0.0, 1.0, 2.0]},
         attrs={"campaign": "rep", "code_revision": "abc"})
     if with_cost:
         ds["cpu_time"] = (("lattice", "E"), np.array([[1.4, 2.4], [3.4, 0.76]]), {"units": "s"})
@@ -72,7 +72,7 @@ def test_csv_round_trip():
 
 def test_markdown_table():
     out = table(_cube(), fmt="markdown", status=("converged",)).splitlines()
-    assert out[0].startswith("| lattice | E [V m-1] | status |") and "wall_time [s]" in out[0]
+    assert out[0].startswith("| lattice | E [V/m] | status |") and "wall_time [s]" in out[0]
     assert out[1].startswith("|---|") and len(out) == 2 + 3
 
 

@@ -148,7 +148,7 @@ def test_cube_file_opens_and_selects(filled):
             # units on every quantity, none on text or flags (CF)
             quantity = var.dtype.kind not in "OUS" and "flag_meanings" not in var.attrs
             assert ("units" in var.attrs) == quantity, name
-        assert ds["E"].attrs["units"] == "V m-1"
+        assert ds["E"].attrs["units"] == "V/m"
         assert ds.attrs["campaign_text"] == TEXT
         # fixed parameters: scalar coordinates with units, not attributes
         assert ds["eta"].item() == 0.0083 and ds["eta"].attrs["units"] == "1"

@@ -52,7 +52,7 @@ _PRECISION_FLOOR = 1e-12
 PARAMS: dict[str, ParamSpec] = _specs(
     ParamSpec("lattice", "bcc", _choice(LATTICES), "1", "particle arrangement",
               "paper Fig. 4: the BCC composite with N = 1024 is its showcase"),
-    ParamSpec("E", 250e6, _number(ge=0, le=1e11, why=_BEYOND_BREAKDOWN), "V m-1",
+    ParamSpec("E", 250e6, _number(ge=0, le=1e11, why=_BEYOND_BREAKDOWN), "V/m",
               "applied electric field along z",
               "paper section 5: 250 MV/m, the largest field used"),
     ParamSpec("eta", 0.0083, _number(gt=0, lt=1), "1", "particle volume fraction",
@@ -104,7 +104,7 @@ PARAMS: dict[str, ParamSpec] = _specs(
               "paper section 5: h = 380 ps; auto: the largest safe step, at most 380 ps"),
     ParamSpec("density", 6020.0, _number(gt=0, le=1e5, why="denser than any material "
                                                          "(osmium: 22,590 kg/m^3)"),
-              "kg m-3", "particle mass density",
+              "kg/m^3", "particle mass density",
               "not in the paper; BaTiO3 (a typical high-permittivity filler), 6020 kg/m^3"),
     ParamSpec("seed", 0, _integer(ge=0, le=2**53, why="seeds are hashed as floating-point "
                                                     "numbers, exact up to 2^53"), "1",

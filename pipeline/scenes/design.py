@@ -19,9 +19,9 @@ OUTPUTS = ("strain_coefficient", "strain_coefficient_err", "strain_coefficient_m
            "dipolar_curvature")
 
 VARIABLES = {
-    "spring_curvature": ("N m-1", "spring curvature of the soft lattice mode at the stress-free "
+    "spring_curvature": ("N/m", "spring curvature of the soft lattice mode at the stress-free "
                                 "start (0: a floppy mode of the network)"),
-    "dipolar_curvature": ("N m-1", "dipolar curvature of the soft lattice mode at the stress-free "
+    "dipolar_curvature": ("N/m", "dipolar curvature of the soft lattice mode at the stress-free "
                                  "start, at the task's field (negative: it softens the mode)"),
 }
 

@@ -1,11 +1,14 @@
 """Names, units and long names of every variable a cube or record holds: one table.
 
-Units are UDUNITS-2 strings that pint and cf_xarray read the same way ("coulomb m": cf_xarray
-reads the symbol "C" as degree Celsius); None: a string variable, which carries no units. A
+Units are strings of the one unit table :data:`pipeline.store.units.UNITS` (read the same way
+by UDUNITS-2/cf_xarray and plain pint); None: a string variable, which carries no units. A
 scene whose outputs are not in the table declares them when it registers
-(:func:`add_variables`, called by :func:`pipeline.scenes.registry.register`).
+(:func:`add_variables`, called by :func:`pipeline.scenes.registry.register`), in units of that
+table.
 """
 from __future__ import annotations
+
+from pipeline.store.units import check_units
 
 __all__ = ["VARIABLES", "describe_variable", "variable_attrs", "add_variables",
            "remove_variables"]
@@ -16,7 +19,7 @@ VARIABLES = {
     "U_el": ("J", "electrostatic energy per particle"),
     "P_z": ("Pa", "pressure tensor component zz"),
     "P_xy": ("Pa", "lateral pressure (P_xx + P_yy)/2"),
-    "chi": ("N m-1", "spring constant"),
+    "chi": ("N/m", "spring constant"),
     "Y_MD": ("Pa", "modulus of the spring network (uniaxial, constant volume)"),
     "mu": ("coulomb m", "dipole moment per particle (RMS)"),
     "force_rms_error": ("N", "RMS error of the dipolar forces"),
@@ -27,11 +30,11 @@ VARIABLES = {
     "n_contacts": ("1", "pairs held by the repulsive core at the equilibrium"),
     "E_first_contact": ("V/m", "smallest field at which relaxation pulls a pair into the core "
                                "(NaN without contact)"),
-    "strain_coefficient": ("m2 V-2", "linear-response strain coefficient Sigma/E^2"),
-    "strain_coefficient_err": ("m2 V-2", "error estimate of the strain coefficient"),
-    "strain_coefficient_frozen": ("m2 V-2", "frozen-structure part of Sigma/E^2 (dipolar "
+    "strain_coefficient": ("m^2/V^2", "linear-response strain coefficient Sigma/E^2"),
+    "strain_coefficient_err": ("m^2/V^2", "error estimate of the strain coefficient"),
+    "strain_coefficient_frozen": ("m^2/V^2", "frozen-structure part of Sigma/E^2 (dipolar "
                                             "stress of the start)"),
-    "strain_coefficient_relaxation": ("m2 V-2", "relaxation part of Sigma/E^2 (dipolar forces "
+    "strain_coefficient_relaxation": ("m^2/V^2", "relaxation part of Sigma/E^2 (dipolar forces "
                                                 "moving the particles)"),
     "strain_frozen": ("1", "frozen-structure part of the linear-response strain"),
     "strain_frozen_err": ("1", "error estimate of the frozen-structure part"),
@@ -41,7 +44,7 @@ VARIABLES = {
     "Y_relaxed": ("Pa", "relaxed modulus of the spring network (uniaxial, constant volume)"),
     "cg_iterations": ("1", "conjugate-gradient iterations of the linear-response solves"),
     "time_per_eval": ("s", "wall-clock time per force evaluation"),
-    "alpha": ("m-1", "Ewald splitting parameter"),
+    "alpha": ("1/m", "Ewald splitting parameter"),
     "r_cut": ("m", "Ewald real-space cutoff"),
     "k_max": ("1", "largest reciprocal-space index (max over axes)"),
     "mesh": ("1", "SPME mesh points per axis (max over axes)"),
@@ -59,7 +62,7 @@ VARIABLES = {
     "Y_eff": ("Pa", "composite modulus (eqn 31)"),
     "r_p": ("m", "lattice constant"),
     "A": ("1", "stability coefficient of psi (eqn A4)"),
-    "E_c": ("V m-1", "critical clamping field (eqn A5)"),
+    "E_c": ("V/m", "critical clamping field (eqn A5)"),
     "Gamma": ("1", "dipolar coupling parameter (eqn 22)"),
     "positions_start": ("m", "particle positions of the starting structure"),
     "positions_final": ("m", "particle positions at the result"),
@@ -75,20 +78,20 @@ VARIABLES = {
     "xyz": ("1", "Cartesian component"),
     "cycle": ("1", "protocol cycle (Appendix B)"),
     "cpu_time": ("s", "CPU time of the worker process spent on the task"),
-    "strain_coefficient_maxwell": ("m2 V-2", "Maxwell strain coefficient Sigma_M/E^2 of the "
+    "strain_coefficient_maxwell": ("m^2/V^2", "Maxwell strain coefficient Sigma_M/E^2 of the "
                                              "composite (eqn 47; negative: a contraction)"),
-    "E_onset": ("V m-1", "field at which the quasi-static balance of the perfect lattice stops "
+    "E_onset": ("V/m", "field at which the quasi-static balance of the perfect lattice stops "
                          "being a stable minimum (0: at any field; inf: never)"),
     "strain_onset": ("1", "strain along the field at the onset field"),
     "onset_mode": ("1", "how the branch of balances ends: 0 none, 1 bloch (a lattice mode), "
                         "2 shear (a long-wavelength shear), 3 fold (the strain runs away), "
                         "4 contact (pairs reach the core)"),
-    "E_fold": ("V m-1", "field at which the branch of balances on the tetragonal path ends "
+    "E_fold": ("V/m", "field at which the branch of balances on the tetragonal path ends "
                         "(clamping; inf: it does not)"),
-    "E_onset_linear": ("V m-1", "small-strain estimate of the Bloch onset field (generalised "
+    "E_onset_linear": ("V/m", "small-strain estimate of the Bloch onset field (generalised "
                                 "eigenvalue problem at the start)"),
     "strain_maxwell_onset": ("1", "Maxwell strain of the composite at the onset field (eqn 47)"),
-    "onset_wavevector": ("m-1", "wavevector of the soft lattice mode at the onset"),
+    "onset_wavevector": ("1/m", "wavevector of the soft lattice mode at the onset"),
     "onset_polarisation": ("1", "unit displacement of the soft lattice mode at the onset"),
     "worker": (None, "worker that computed the task (host:pid)"),
     # what the structure did (kernel.structure, at the end of a strain or trajectory task)
@@ -122,6 +125,7 @@ def add_variables(table: dict) -> tuple:
     new. A name already there with another meaning is refused (one name, one quantity)."""
     for name, entry in table.items():
         entry = tuple(entry)
+        check_units(entry[0], f"variable {name!r}")
         if name in VARIABLES and VARIABLES[name] != entry:
             raise ValueError(f"variable {name!r} is already defined as {VARIABLES[name]}; "
                              f"got {entry}: choose another name")
