@@ -140,3 +140,22 @@ def test_two_campaigns_started_at_once_compute_each_task_once(tmp_path, results)
     cube = api.load("shared", results=results, rebuild=False)
     assert (cube["status"].values == "converged").all()
     assert not list((results / "claims").glob("*.claim"))   # every claim released
+
+
+def test_a_run_takes_over_a_dead_runs_claims_and_leaves_a_live_runs_to_it(results):
+    c = parse_campaign("scene: theory\nname: takeover\ngrid:\n  E: [1.0e8, 2.0e8, 3.0e8]\n")
+    keys = [t.key for t in expand(c)]
+    Store().prepare()
+    planted = Claims(results, run_id="planted")
+    _plant(planted, keys[0], machine=machine_tag(), pid=_dead_pid())   # killed with -9 here
+    _plant(planted, keys[1], machine="0badf00d", pid=1)                # alive on another host
+    cube = api.run_campaign(c, workers=1, progress=False, wait=False)
+    status = dict(zip(cube["task_key"].values.tolist(), cube["status"].values.tolist()))
+    assert status[keys[0]] == "converged" and status[keys[2]] == "converged"
+    assert status[keys[1]] == "missing"
+    message = cube["message"].values[keys.index(keys[1])]
+    assert message.startswith("in progress in run other (elsewhere:1)")
+    end = [e for e in Store().runs() if e["event"] == "end"][-1]
+    assert sorted(end["computed"]) == sorted([keys[0], keys[2]]) and end["n_left_to_others"] == 1
+    assert api.status(c)["running"] == 1                   # the other host's task, in progress
+    assert Claims(results, run_id="x").read(keys[1])[0]["run_id"] == "other"
