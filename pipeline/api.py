@@ -4,7 +4,8 @@
     cube = api.run_campaign("quickstart.yaml", workers=2)   # -> xarray.Dataset
     cube = api.run_campaign({"name": "t", "scene": "energy", "grid": {"E": [1e8, 2e8]}})
     cube = api.run_campaign("fig10", client=my_dask_client) # a Client you already have
-    cube = api.load("quickstart")                            # the stored cube
+    cube = api.load("quickstart")                            # the stored cube, verified
+    both = api.open_cubes(["fig10", "my-fig10-extension"])  # cubes of one scene combined
     api.status("quickstart.yaml")                            # {'done': .., 'missing': .., ...}
     api.figure("fig10")
 

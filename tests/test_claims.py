@@ -52,6 +52,10 @@ def test_claims_are_exclusive_and_released(tmp_path):
     b.release_all()
     a.release_all()
     assert not any(p.suffix == ".claim" for p in a.dir.iterdir())
+    left = a.dir / f".clock-{machine_tag()}-{_dead_pid()}-0badf00d"   # a killed run's clock
+    left.write_text("")
+    Claims(tmp_path, run_id="C").acquire(["k9"])
+    assert not left.exists()
 
 
 def test_the_stale_claim_rule(tmp_path):
@@ -98,8 +102,11 @@ def test_status_shows_tasks_in_progress(results, capsys, write_campaign):
     assert cli.main(["status", str(path)]) == 0
     out = capsys.readouterr().out
     assert "running 2" in out and "in progress: 2 task(s) in run run-7" in out
+    clocks = [p.name for p in other.dir.iterdir() if p.name.startswith(".clock")]
+    assert clocks == [other._clock.name]                    # the claiming run's clock only
     other.release_all()
     assert api.status(c)["running"] == 0
+    assert not list(other.dir.iterdir())
 
 
 CAMPAIGN = """\

@@ -6,6 +6,15 @@ log, and the variable table they share.
 - :mod:`~pipeline.store.records`: one record per task, its checksum and verification;
 - :mod:`~pipeline.store.index`: what each record was when last checked (fast ``status``);
 - :mod:`~pipeline.store.cube`: the campaign's cube from its records;
+- :mod:`~pipeline.store.cubefile`: cube files written with a checksum and verified on read;
+  :mod:`~pipeline.store.rebuild`: every reader's verification, a failing cube rebuilt from its
+  verified records;
+- :mod:`~pipeline.store.claims`, :mod:`~pipeline.store.sharing`: several runs on one store
+  (per-task claims, the stale-claim rule, the store and cube locks, waiting for another run);
+  :mod:`~pipeline.store.machine`: which machine wrote a file and whether its pid runs;
+- :mod:`~pipeline.store.combine`: cubes combined as xarray users combine files (fixed
+  parameters as length-1 dimensions, every cube's provenance kept);
+- :mod:`~pipeline.store.units`: the one table of unit strings;
 - :mod:`~pipeline.store.variables`: names, units and long names of every stored variable;
 - :mod:`~pipeline.store.netcdf`, :mod:`~pipeline.store.safe_io`: atomic writes that never
   follow a planted link;

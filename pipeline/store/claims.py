@@ -36,6 +36,7 @@ import os
 import socket
 import threading
 import time
+import uuid
 from pathlib import Path
 
 from pipeline.errors import StoreError
@@ -108,6 +109,8 @@ class Claims:
                       "machine": machine_tag(), "pid": os.getpid(), "since": utc_now()}
         self.held: set[str] = set()
         self._mutex = threading.Lock()
+        self._clock = self.dir / f".clock-{machine_tag()}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self._swept = False
 
     # --- files -----------------------------------------------------------------------------
     def path(self, key: str) -> Path:
@@ -120,12 +123,23 @@ class Claims:
                              "remove the link, then rerun")
         self.dir.mkdir(parents=True, exist_ok=True)
 
+    def _sweep_clocks(self) -> None:
+        """Remove the clock files runs killed on this machine left behind (once per run)."""
+        if self._swept:
+            return
+        self._swept = True
+        for e in os.scandir(self.dir):
+            parts = e.name.split("-")
+            if (e.name.startswith(".clock-") and len(parts) == 4 and parts[2].isdigit()
+                    and is_dead_here(parts[1], int(parts[2]))):
+                with contextlib.suppress(OSError):
+                    os.unlink(e.path)
+
     def _now(self) -> float:
         """The file system's clock: the mtime of a file of ours touched now (this host's
         clock when the directory cannot be written, e.g. a read-only status)."""
-        clock = self.dir / f".clock-{self.owner['machine']}-{self.owner['pid']}"
         try:
-            fd = os.open(clock, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+            fd = os.open(self._clock, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW, 0o644)
         except OSError:
             return time.time()
         try:
@@ -185,6 +199,7 @@ class Claims:
         mine, others = [], {}
         self._prepare_dir()
         with store_lock(self.root, self.lock_timeout):
+            self._sweep_clocks()
             now = self._now()
             for key in keys:
                 if self._write_new(key):
@@ -219,7 +234,7 @@ class Claims:
     def release_all(self) -> None:
         self.release(list(self.held))
         with contextlib.suppress(OSError):
-            os.unlink(self.dir / f".clock-{self.owner['machine']}-{self.owner['pid']}")
+            os.unlink(self._clock)
 
     def refresh(self) -> None:
         """The heartbeat: touch every claim still ours; warn about one taken over."""
@@ -278,4 +293,7 @@ class Claims:
             now = self._now() if now is None else now
             if not self.stale(owner, mtime, now):
                 out[key] = owner
+        if now is not None and not self.held:  # a look only (status): leave no clock behind
+            with contextlib.suppress(OSError):
+                os.unlink(self._clock)
         return out
