@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import errno
 import logging
+import os
 import sys
 import textwrap
 import traceback
@@ -28,6 +29,9 @@ from .errors import (CampaignError, CampaignInterrupted, CubeUnreadable, Executi
                      StoreCorrupted, StoreError, TaskFailed)
 
 LOG_LEVELS = ("debug", "info", "warning", "error")
+
+COMPARE_READS = ("fig6", "fig8", "fig9", "fig10", "fig11", "paper-scale")
+"""The cubes ``compare`` reads (verified first)."""
 LOG = logging.getLogger("pipeline")
 
 
@@ -329,7 +333,11 @@ def _dispatch(args, results) -> int:
         return 1 if n_failed else 0
     if args.command == "compare":
         from . import api
-        api.verify_cubes(results=results)  # compare reads the cubes itself
+        from pipeline.store import Store
+        store = Store(results)
+        # compare reads these cubes itself (pipeline.analysis.compare.build)
+        api.verify_cubes([n for n in COMPARE_READS if os.path.lexists(store.cube_path(n))],
+                         results=results)
         from pipeline.analysis import compare
         return compare.main([] if results is None else ["--results", str(results)])
     if args.command == "status":

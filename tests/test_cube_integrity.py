@@ -84,10 +84,12 @@ def test_a_changed_value_is_refused_by_every_reader_without_a_campaign(results, 
         with pytest.raises(CubeUnreadable, match="checksum mismatch.*rerun `python -m "
                                                  "pipeline campaign flip.yaml`"):
             call()
-    for argv in (["report", "flip"], ["figure", "flip"], ["compare"]):
+    (results / "fig10.nc").write_bytes(path.read_bytes())     # a cube compare reads
+    for argv in (["report", "flip"], ["figure", "flip"], ["compare"], ["figure", "fig10"]):
         assert cli.main(argv + ["--results", str(results)]) == 1
         assert "checksum mismatch" in capsys.readouterr().err
     assert not (results / "figures" / "flip.png").exists()
+    assert not (results / "comparison.md").exists()
 
 
 def test_a_failing_cube_is_rebuilt_from_its_verified_records(results, caplog):
