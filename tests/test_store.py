@@ -1,9 +1,11 @@
 """The store: record round trip, re-check on load, atomic writes, the assembled cube."""
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -146,7 +148,7 @@ def test_cube_file_opens_and_selects(filled):
             # units on every quantity, none on text or flags (CF)
             quantity = var.dtype.kind not in "OUS" and "flag_meanings" not in var.attrs
             assert ("units" in var.attrs) == quantity, name
-        assert ds["E"].attrs["units"] == "V m-1"
+        assert ds["E"].attrs["units"] == "V/m"
         assert ds.attrs["campaign_text"] == TEXT
         # fixed parameters: scalar coordinates with units, not attributes
         assert ds["eta"].item() == 0.0083 and ds["eta"].attrs["units"] == "1"
@@ -342,10 +344,11 @@ def test_status_of_10000_tasks_opens_no_record(results, count_verifications):
     for t in tasks[1:]:
         path = store.record_path(t.key)
         path.write_bytes(template)
-        store.index.put(t.key, os.lstat(path), state="done", kernel_hash=kernel_hash())
+        store.index.put(t.key, os.lstat(path), hashlib.sha256(template).hexdigest(),
+                        state="done", kernel_hash=kernel_hash())
     calls = count_verifications
     assert api.status(c) == {"done": 10000, "failed": 0, "missing": 0, "corrupt": 0,
-                             "unverified": 0, "total": 10000, "stale": 0}
+                             "unverified": 0, "running": 0, "total": 10000, "stale": 0}
     assert calls == []
     # files changed since they were indexed are verified: copies under other keys are corrupt
     later = time.time_ns() + 10**9
@@ -353,6 +356,88 @@ def test_status_of_10000_tasks_opens_no_record(results, count_verifications):
         os.utime(store.record_path(t.key), ns=(later, later))
     counts = api.status(c)
     assert counts["done"] == 9995 and counts["corrupt"] == 5 and len(calls) == 5
+
+
+def _flip_in_place(path, value: float) -> None:
+    """Overwrite the stored float ``value`` in ``path`` in place (same size, same inode) with
+    another number, and put the file's timestamps back as they were."""
+    import struct
+    st = os.stat(path)
+    data = path.read_bytes()
+    at = data.find(struct.pack("<d", value))
+    assert at > 0
+    with open(path, "r+b") as fh:
+        fh.seek(at)
+        fh.write(struct.pack("<d", value * 2))
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert os.stat(path).st_size == st.st_size and os.stat(path).st_ino == st.st_ino
+
+
+def test_status_never_reports_done_for_a_record_a_campaign_would_recompute(filled):
+    from pipeline import api
+    store, c, tasks = filled
+    assert api.status(c)["done"] == 2
+    path = store.record_path(tasks[0].key)
+    _flip_in_place(path, -1.0)
+    assert os.stat(path).st_mtime_ns == Store().index._load()[tasks[0].key]["mtime_ns"]
+    counts = api.status(c)
+    assert counts["done"] == 1 and counts["corrupt"] == 1
+    assert Store().load_record(tasks[0].key)[0] == "corrupt"   # what a campaign run sees
+    # the bytes decide, not the metadata: an index entry naming this very stat (as on a file
+    # system without ctime, or after bit rot) but other bytes is not believed either
+    path2 = store.record_path(tasks[1].key)
+    before = hashlib.sha256(path2.read_bytes()).hexdigest()
+    _flip_in_place(path2, -2.0)
+    Store().index.put(tasks[1].key, os.lstat(path2), before, state="done", kernel_hash="x")
+    counts = api.status(c)
+    assert counts["done"] == 0 and counts["corrupt"] == 2
+
+
+# --- one symlink rule for every path under results/ (docs/campaigns.md) --------------------
+
+def test_no_link_under_results_is_followed_and_a_directory_link_is_refused(results, tmp_path):
+    from pipeline import api
+    c = parse_campaign(TEXT)
+    tasks = expand(c)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    # the results directory itself may be a link: it is the place the user chose
+    real = tmp_path / "real-results"
+    real.mkdir()
+    results.symlink_to(real)
+    Store().write_record(key=tasks[0].key, scene="energy", params=tasks[0].params,
+                         result=_result(-1.0))
+    assert (real / "tasks" / f"{tasks[0].key}.nc").is_file()
+    # a link where a directory belongs: refused for writing, and nothing read through it
+    for name in ("tasks", "claims", "locks"):
+        moved = real / f"{name}.bak"
+        if (real / name).exists():
+            (real / name).rename(moved)
+        (real / name).symlink_to(elsewhere)
+        before = sorted(elsewhere.iterdir())
+        with pytest.raises(StoreError, match=f"{name}: a symbolic link where the directory "
+                                             "of .* belongs: nothing under the results "
+                                             "directory is followed"):
+            api.run_campaign(c, workers=1, progress=False)
+        assert sorted(elsewhere.iterdir()) == before
+        (real / name).unlink()
+        if moved.exists():
+            moved.rename(real / name)
+    (real / "tasks").rename(real / "tasks.bak")
+    (real / "tasks").symlink_to(real / "tasks.bak")
+    assert api.status(c)["done"] == 0            # the record behind the link is not read
+    (real / "tasks").unlink()
+    (real / "tasks.bak").rename(real / "tasks")
+    assert api.status(c)["done"] == 1
+    # a link where a file belongs: not read through (a cube there is corrupt), and replaced
+    victim = tmp_path / "victim.nc"
+    Store().write_cube("other", Store().assemble(c, tasks))
+    (real / "other.nc").rename(victim)
+    (real / "cube.nc").symlink_to(victim)
+    assert Store().check_cube("cube")[:1] == ("corrupt",)
+    assert "symbolic link where a cube belongs" in Store().check_cube("cube")[2]
+    Store().write_cube("cube", Store().assemble(c, tasks))
+    assert not (real / "cube.nc").is_symlink() and Store().check_cube("cube")[0] == "verified"
 
 
 # --- housekeeping and hostile layouts ----------------------------------------------------------
@@ -392,6 +477,34 @@ def test_stale_temporary_files_are_swept_and_live_ones_kept(results):
     assert not killed.exists() and not abandoned.exists() and not cube_tmp.exists()
     assert just_now.exists() and running.exists()
     assert link.is_symlink() and victim.read_text() == "keep"
+
+
+def test_a_temporary_file_of_a_writer_killed_a_moment_ago_is_swept_at_once(results):
+    # a writer killed with SIGKILL halfway through a record (as kill -9 or the OOM killer do):
+    # its pid is not running on this machine, so the next run removes the file at once
+    import signal
+    import subprocess
+    import sys
+    store = Store()
+    store.prepare()
+    script = ("import sys, time\nfrom pipeline.store import safe_io\n"
+              "with safe_io.atomic_path(sys.argv[1]) as tmp:\n"
+              "    open(tmp, 'wb').write(b'half a record')\n    print(tmp, flush=True)\n"
+              "    time.sleep(60)\n")
+    writer = subprocess.Popen([sys.executable, "-c", script, str(store.tasks_dir / "k.nc")],
+                              stdout=subprocess.PIPE, text=True)
+    tmp = Path(writer.stdout.readline().strip())
+    other = store.tasks_dir / f".j.nc.0badf00d-{writer.pid}.12345678.tmp"  # another machine
+    other.write_bytes(b"")
+    assert tmp.exists()
+    store.prepare()
+    assert tmp.exists()            # the writer still runs: never touched
+    writer.send_signal(signal.SIGKILL)
+    writer.wait()
+    writer.stdout.close()
+    assert time.time() - tmp.stat().st_mtime < 30
+    store.prepare()
+    assert not tmp.exists() and other.exists()
 
 
 def test_a_directory_where_a_record_belongs(filled):
@@ -462,8 +575,9 @@ def test_no_write_follows_a_planted_link(results, tmp_path):
     store.write_record(key=tasks[0].key, scene="energy", params=tasks[0].params,
                        result=_result(-1.0))
     store.write_cube("cube", store.assemble(c, tasks))
-    with pytest.raises(StoreError, match="symbolic link"):
-        store.append_run({"event": "start"})
+    assert store.runs() == []                     # a link is never read through either
+    store.append_run({"event": "start"})          # replaced, as every file link is
+    assert [e["event"] for e in store.runs()] == ["start"] and not store.run_log.is_symlink()
     assert all(v.read_text() == "keep me" for v in victims.values())
     assert not store.record_path(tasks[0].key).is_symlink()
     assert not store.cube_path("cube").is_symlink()

@@ -16,22 +16,32 @@ killed run leaves either the complete record or none.
 from __future__ import annotations
 
 import errno
+import hashlib
 import json
 import logging
 import os
-import stat
 import tempfile
 from pathlib import Path
 
 import xarray as xr
 
-from pipeline.errors import StoreCorrupted, StoreError
+from pipeline.errors import CubeUnreadable, StoreCorrupted, StoreError
 from pipeline.store import provenance, safe_io
+from pipeline.store.claims import CLAIM_TIMEOUT, LOCK_TIMEOUT, Claims, cube_lock
+from pipeline.store.cubefile import read_cube_file, write_cube_file
 from pipeline.store.index import INDEX_NAME, RecordIndex
 from pipeline.store.netcdf import write_advice, write_netcdf
 from pipeline.store.records import build_record, verify_record
 
 log = logging.getLogger("pipeline.store")
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+STORE_DIRS = {"tasks": "the directory of task records", "claims": "the directory of task "
+              "claims", "locks": "the directory of locks", "figures": "the directory of figures"}
+"""The directories of a store (a symbolic link in their place is refused)."""
 
 ENV_RESULTS = "ELECTROSTRICTION_RESULTS"
 """Environment variable naming the results directory (``--results`` / ``results=`` override)."""
@@ -50,8 +60,10 @@ def results_dir(path: str | os.PathLike | None = None) -> Path:
 class Store:
     """The results directory: task records, their index, cubes and the run log."""
 
-    def __init__(self, root: str | os.PathLike | None = None):
+    def __init__(self, root: str | os.PathLike | None = None, *,
+                 lock_timeout: float = LOCK_TIMEOUT):
         self.root = results_dir(root)
+        self.lock_timeout = float(lock_timeout)
         self.tasks_dir = self.root / "tasks"
         self.index = RecordIndex(self.root / INDEX_NAME)
 
@@ -67,16 +79,25 @@ class Store:
         return self.root / "runs.jsonl"
 
     # --- layout and housekeeping ---------------------------------------------------------
-    def layout_problems(self) -> list[StoreError]:
+    def layout_problems(self, dirs=("tasks", "claims", "locks")) -> list[StoreError]:
         """Entries that stop the store from working: the results directory or ``tasks/``
-        being something other than a directory."""
+        being something other than a directory, or a symbolic link where one of ``dirs`` of
+        :data:`STORE_DIRS` belongs (nothing under results/ is followed; figures/ matters only
+        to figures)."""
         out = []
         for d, what in ((self.root, "the results directory"),
                         (self.tasks_dir, "the directory of task records")):
             if d.exists() and not d.is_dir():
                 out.append(StoreError(d, f"a file where {what} belongs",
                                       f"move it away (e.g. mv {d} {d}.bak), then rerun"))
-                break
+                return out
+        for name in dirs:
+            d, what = self.root / name, STORE_DIRS[name]
+            if d.is_symlink():
+                out.append(StoreError(d, f"a symbolic link where {what} belongs: nothing under "
+                                         "the results directory is followed, for reading or "
+                                         "writing", f"replace it by a directory (e.g. rm {d}; "
+                                         f"mkdir {d}), or give the real place as --results"))
         return out
 
     def prepare(self, keys=()) -> None:
@@ -135,7 +156,8 @@ class Store:
         write_netcdf(ds, path, {v: {"_FillValue": None} for v in ds.variables
                                  if ds.variables[v].dtype.kind == "f"})
         state = "failed" if ds.attrs["status"] == "failed" else "done"
-        self.index.put(key, os.lstat(path), state=state, kernel_hash=ds.attrs["kernel_hash"])
+        st, data = safe_io.read_file(path)
+        self.index.put(key, st, _digest(data), state=state, kernel_hash=ds.attrs["kernel_hash"])
         return path
 
     # --- reading -------------------------------------------------------------------------
@@ -144,25 +166,42 @@ class Store:
 
         ``state`` is one of :data:`RECORD_STATES`; ``dataset`` is None when missing or
         corrupt; ``reason`` says why a record is corrupt or unverified ("" otherwise)."""
-        path = self.record_path(key)
+        got = self._read(key)
+        if isinstance(got[0], str):
+            return got
+        return self._verified(key, *got)
+
+    def _tasks_linked(self) -> bool:
+        return os.path.islink(self.tasks_dir)
+
+    def _read(self, key: str):
+        """(stat, bytes) of the record file of ``key``, or the (state, None, reason) of a file
+        that is missing or not a regular file (a link is never read through, nor a linked
+        tasks/ directory: its records count as missing, and a run refuses it)."""
+        if self._tasks_linked():
+            return "missing", None, ""
         try:
-            st = os.lstat(path)
+            return safe_io.read_file(os.path.join(self.tasks_dir, key + ".nc"))
         except (FileNotFoundError, NotADirectoryError):
             return "missing", None, ""
-        if stat.S_ISLNK(st.st_mode):
-            return "corrupt", None, "a symbolic link where a record belongs"
-        if stat.S_ISDIR(st.st_mode):
+        except IsADirectoryError:
             return "corrupt", None, "a directory where a record belongs"
-        if not stat.S_ISREG(st.st_mode):
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                return "corrupt", None, "a symbolic link where a record belongs"
+            return "corrupt", None, f"unreadable ({exc.strerror or exc})"
+        except ValueError:
             return "corrupt", None, "not a regular file"
-        state, ds, reason = self._verify(key, path)
-        self.index.put(key, st, state=state,
+
+    def _verified(self, key: str, st, data: bytes) -> tuple[str, xr.Dataset | None, str]:
+        state, ds, reason = self._verify(key, data)
+        self.index.put(key, st, _digest(data), state=state,
                        kernel_hash=ds.attrs.get("kernel_hash", "") if ds is not None else "")
         return state, (ds if state != "corrupt" else None), reason
 
     @staticmethod
-    def _verify(key: str, path: Path) -> tuple[str, xr.Dataset | None, str]:
-        return verify_record(key, path)
+    def _verify(key: str, data: bytes) -> tuple[str, xr.Dataset | None, str]:
+        return verify_record(key, data)
 
     def read_record(self, key: str) -> xr.Dataset | None:
         """The record of ``key`` loaded in memory, or None if absent.
@@ -179,14 +218,15 @@ class Store:
 
     def inspect(self, key: str) -> tuple[str, bool]:
         """(state, stale): stale when a done or failed record was computed by other kernel
-        code than this process runs. One ``stat`` when the index describes the file."""
-        try:  # os.path: Path objects cost more than the stat itself here
-            st = os.lstat(os.path.join(self.tasks_dir, key + ".nc"))
-        except (FileNotFoundError, NotADirectoryError):
-            return "missing", False
-        entry = self.index.lookup(key, st) if stat.S_ISREG(st.st_mode) else None
+        code than this process runs. One read and SHA-256 of the file when the index holds an
+        entry for these bytes (pipeline.store.index); otherwise the record is verified."""
+        got = self._read(key)
+        if isinstance(got[0], str):
+            return got[0], False
+        st, data = got
+        entry = self.index.lookup(key, st, _digest(data))
         if entry is None:
-            state, ds, _ = self.load_record(key)
+            state, ds, _ = self._verified(key, st, data)
             record_hash = ds.attrs.get("kernel_hash") if ds is not None else None
         else:
             state, record_hash = entry["state"], entry["kernel_hash"]
@@ -204,50 +244,105 @@ class Store:
         return assemble(campaign, tasks, loaded, scene_outputs=scene_outputs)
 
     def write_cube(self, name: str, cube: xr.Dataset) -> Path:
-        """Write the cube atomically to ``<root>/<name>.nc`` (StoreError when it cannot)."""
+        """Write the cube atomically to ``<root>/<name>.nc`` with its checksum (set in
+        ``cube.attrs`` too); StoreError when it cannot. Callers that assemble from records hold
+        :meth:`cube_lock` around assembling and writing."""
         try:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise StoreError(self.root, f"cannot create: {exc.strerror or exc}",
                              write_advice(self.root / "x")) from None
         path = self.cube_path(name)
-        write_netcdf(cube, path)
+        cube.attrs["checksum"] = write_cube_file(cube, path)
+        st, data = safe_io.read_file(path)
+        self.index.put(f"cube:{name}", st, _digest(data), state="verified", kernel_hash="")
         return path
 
-    def load_cube(self, name: str) -> xr.Dataset:
-        """The stored cube ``<root>/<name>.nc`` loaded in memory.
-
-        FileNotFoundError when there is none; StoreError when it cannot be read."""
+    def check_cube(self, name: str, *, decode: bool = False):
+        """(state, dataset, reason) of the stored cube ``name`` (one of
+        :data:`pipeline.store.cubefile.CUBE_STATES`), its checksum verified; ``dataset`` the
+        cube as ``xarray.open_dataset`` decodes it when ``decode`` and the cube is verified (or
+        foreign). The index remembers the SHA-256 of the bytes of a cube verified (or written)
+        here: the same bytes are not verified again, and other bytes are named in ``reason``
+        even when what a reader decodes verifies (bytes no reader decodes were changed)."""
+        from pipeline.store.netcdf import open_bytes
         path = self.cube_path(name)
-        if not path.exists():
-            raise FileNotFoundError(f"no cube {path}: run `python -m pipeline campaign "
-                                    f"{name}.yaml` first")
         try:
-            with xr.open_dataset(path, engine="netcdf4", cache=False) as ds:
-                return ds.load()
-        except Exception as exc:
-            raise StoreError(path, f"not a readable cube ({type(exc).__name__}: {exc})",
-                             f"rerun `python -m pipeline campaign {name}.yaml` to rebuild it "
-                             "from the task records") from None
+            st, data = safe_io.read_file(path)
+        except (OSError, ValueError):
+            st = data = None
+        known = self.index.known(f"cube:{name}")
+        if data is not None and self.index.lookup(f"cube:{name}", st, _digest(data)):
+            return "verified", (open_bytes(data) if decode else None), ""
+        state, raw, reason, data = read_cube_file(path)
+        if state == "verified" and st is not None:
+            if known:
+                reason = ("its bytes are not those indexed when it was last written or "
+                          "verified here, and its data verify (bytes no reader decodes "
+                          "changed, or another writer's index line was lost)")
+                log.info("%s: %s", path, reason)
+            self.index.put(f"cube:{name}", st, _digest(data), state="verified", kernel_hash="")
+        if state in ("verified", "foreign"):
+            return state, (xr.decode_cf(raw) if decode else None), reason
+        return state, None, reason
+
+    def load_cube(self, name: str) -> xr.Dataset:
+        """The stored cube ``<root>/<name>.nc`` loaded in memory, its checksum verified.
+
+        FileNotFoundError when there is none; CubeUnreadable (the reason, and how to rebuild)
+        when it fails its checksum, cannot be read or was written before cubes carried one
+        (:func:`pipeline.api.load` rebuilds such a cube from its records instead)."""
+        state, ds, reason = self.check_cube(name, decode=True)
+        if state == "missing":
+            raise FileNotFoundError(f"no cube {self.cube_path(name)}: run `python -m pipeline "
+                                    f"campaign {name}.yaml` first")
+        if state not in ("verified", "foreign"):
+            raise CubeUnreadable(self.cube_path(name), reason)
+        return ds
+
+    def cube_names(self) -> list[str]:
+        """Names of the cubes stored in the results directory (files and links ``*.nc``)."""
+        try:
+            return sorted(e.name[:-3] for e in os.scandir(self.root)
+                          if e.name.endswith(".nc") and not e.name.startswith("."))
+        except (FileNotFoundError, NotADirectoryError):
+            return []
+
+    # --- sharing the store ---------------------------------------------------------------
+    def claims(self, *, run_id: str, campaign: str = "", timeout: float = CLAIM_TIMEOUT):
+        """The task claims of run ``run_id`` (:class:`pipeline.store.claims.Claims`)."""
+        return Claims(self.root, run_id=run_id, campaign=campaign, timeout=timeout,
+                      lock_timeout=self.lock_timeout)
+
+    def cube_lock(self, name: str):
+        """Context manager: the lock of cube ``name`` (pipeline.store.claims)."""
+        return cube_lock(self.root, name, self.lock_timeout)
 
     # --- run log -------------------------------------------------------------------------
     def append_run(self, entry: dict) -> None:
-        """Append one JSON line to runs.jsonl (append-only provenance; never through a link)."""
+        """Append one JSON line to runs.jsonl (append-only provenance). A link there is never
+        written through: it is replaced by a new run log (its target left as it was)."""
+        line = json.dumps(entry, sort_keys=True, default=str)
         try:
             self.root.mkdir(parents=True, exist_ok=True)
-            safe_io.append_line(self.run_log, json.dumps(entry, sort_keys=True, default=str),
-                                fsync=True)
+            try:
+                safe_io.append_line(self.run_log, line, fsync=True)
+            except OSError as exc:
+                if exc.errno != errno.ELOOP:
+                    raise
+                log.warning("%s was a symbolic link: replaced by a new run log (the file it "
+                            "pointed to is left as it was)", self.run_log)
+                safe_io.atomic_write_text(self.run_log, line + "\n")
         except OSError as exc:
-            if exc.errno == errno.ELOOP:
-                raise StoreError(self.run_log, "a symbolic link: the run log is never "
-                                 "written through one", "remove the link, then rerun") from None
             raise StoreError(self.run_log, f"cannot append: {exc.strerror or exc}",
                              write_advice(self.run_log)) from None
 
     def runs(self) -> list[dict]:
         """All entries of the run log (lines that are not UTF-8 JSON objects, e.g. one cut by
-        a kill, are skipped)."""
+        a kill, are skipped; a link there is not read: no entries)."""
         out = []
+        if self.run_log.is_symlink():
+            return out
         for line in safe_io.read_lines(self.run_log):
             try:
                 entry = json.loads(line)
