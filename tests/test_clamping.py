@@ -99,4 +99,4 @@ def test_clamping_figure_from_a_synthetic_cube(tmp_path):
     vals[0, 3] = np.nan
     _cube(vals).to_netcdf(tmp_path / "clamping.nc")
     paths = make_figure("clamping", tmp_path, dpi=60)
-    assert {p.suffix for p in paths} == {".png", ".pdf"}
+    assert {p.suffix for p in paths} == {".png", ".pdf", ".md"}

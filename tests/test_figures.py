@@ -17,9 +17,12 @@ from numpy.testing import assert_allclose
 from pipeline import cli
 from pipeline import figures
 from pipeline.campaign import load_campaign
-from pipeline.figures.style import DOUBLE, MIN_FONT_PT, SINGLE, style
+from pipeline.figures.style import DOUBLE, MIN_FONT_PT, SINGLE, caption_lines, style
 from pipeline.figures.make import make_figure
 from pipeline.analysis.cubes import locate_extrema, seed_mean, zero_crossings
+
+from figure_cubes import (BND, CUBES, _ds, cube_fig4, cube_fig6, cube_fig7, cube_fig8, cube_fig10,
+                          cube_fig11, cube_solver_convergence)
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DPI = 50  # small PNGs keep the suite fast; the layout is the same at any dpi
@@ -96,175 +99,10 @@ def test_seed_mean_standard_error():
 
 
 # ------------------------------------------------------------------------------ cubes
-def _ds(coords, data_vars, **attrs):
-    """Dataset from {dim: (values, units, long_name)} and {var: (dims, array, units)}."""
-    c = {d: xr.DataArray(np.asarray(v), dims=(d,), attrs={"units": u, "long_name": ln})
-         for d, (v, u, ln) in coords.items()}
-    dv = {k: xr.DataArray(a, dims=dims, attrs={"units": u}) for k, (dims, a, u) in
-          data_vars.items()}
-    base = dict(eps_m=2.0, eps_p=100.0, sigma=200e-9, Y=1e5, eta=0.0083, boundary="vacuum-box")
-    base.update(attrs)
-    return xr.Dataset(dv, coords=c, attrs=base)
-
-
-LAT = (["sc", "bcc", "fcc", "random"], "", "lattice")
-BND = (["tinfoil", "vacuum-box"], "", "boundary")
-
-
-def _status(shape, bad_index=None):
-    s = np.full(shape, "converged", dtype=object)
-    if bad_index is not None:
-        s[bad_index] = "clamped"
-    return s
-
-
-def cube_fig6(name="fig6"):
-    E = np.array([0, 50e6, 100e6, 150e6, 200e6, 250e6])
-    seeds = np.arange(2)
-    sign = np.array([-1.0, 2.0, 1.0, -1.5])[:, None, None, None]
-    b = np.array([1.0, 0.5])[None, :, None, None]
-    strain = 1e-4 * sign * b * (E[None, None, :, None] / 250e6) ** 2 * (1 + 0.05 * seeds)
-    strain = np.broadcast_to(strain, (4, 2, 6, 2)).copy()
-    return _ds({"lattice": LAT, "boundary": BND, "E": (E, "V/m", "applied field"),
-                "seed": (seeds, "", "seed")},
-               {"strain": (("lattice", "boundary", "E", "seed"), strain, "1"),
-                "strain_err": (("lattice", "boundary", "E", "seed"), 1e-6 + 0 * strain, "1"),
-                "status": (("lattice", "boundary", "E", "seed"),
-                           _status(strain.shape, (0, 0, 5, 1)), ""),
-                "strain_maxwell": (("E",), -4.42e-17 * E**2, "1")}, name=name)
-
-
-def cube_fig7():
-    E = np.linspace(0, 250e6, 6)
-    eta = np.array([0.0083, 0.064])
-    s = 1e-4 * (eta[:, None] / 0.0083) * (E[None] / 250e6) ** 2
-    return _ds({"eta": (eta, "", "volume fraction"), "E": (E, "V/m", "field")},
-               {"strain": (("eta", "E"), s, "1"), "strain_err": (("eta", "E"), 0.1 * s, "1")},
-               lattice="bcc")
-
-
-def cube_fig8():
-    delta = np.linspace(0, 1.4, 8)
-    seeds = np.arange(3)
-    base = np.array([-1.0, 1.0, 0.5, -2.0])[:, None, None]
-    s = 1e-4 * (base * np.cos(delta)[None, :, None] + 0.01 * seeds[None, None, :])
-    return _ds({"lattice": LAT, "delta": (delta, "sigma", "randomness"),
-                "seed": (seeds, "", "seed")},
-               {"strain": (("lattice", "delta", "seed"), s, "1"),
-                "strain_err": (("lattice", "delta", "seed"), 1e-6 + 0 * s, "1")}, E=250e6)
-
-
-def cube_fig9():
-    ell = np.linspace(0.4, 2.5, 43)
-    seeds = np.arange(2)
-    shapes = np.stack([-(1 / ell**3) + 0.5 * np.sqrt(ell),
-                       (ell - 0.8) * (ell - 1.6) * (ell - 2.0),
-                       (ell - 0.6) * (ell - 1.2) * (ell - 2.2),
-                       -0.2 + 0.1 * ell])
-    U = 1e-22 * np.broadcast_to(shapes[:, None, :, None], (4, 3, 43, 2)).copy()
-    return _ds({"lattice": LAT, "boundary": (["tinfoil", "vacuum-box", "vacuum-box-center"], "",
-                                             "boundary"),
-                "ell": (ell, "", "c/a"), "seed": (seeds, "", "seed")},
-               {"U_el": (("lattice", "boundary", "ell", "seed"), U, "J")}, E=1e6)
-
-
-def cube_fig10(with_pd=True):
-    ell = np.linspace(0.4, 2.5, 22)
-    lat = (["sc", "bcc", "fcc"], "", "lattice")
-    U = np.stack([-(1 / ell**3) + 0.5 * np.sqrt(ell),
-                  (ell - 0.8) * (ell - 1.6) * (ell - 2.0),
-                  (ell - 0.6) * (ell - 1.2) * (ell - 2.2)])
-    pd = -np.gradient(U, ell, axis=1)
-    s = 1e-4 * pd[:, None, :] * np.ones((1, 2, 1))
-    dv = {"strain": (("lattice", "boundary", "ell"), s, "1"),
-          "strain_err": (("lattice", "boundary", "ell"), 1e-6 + 0 * s, "1")}
-    if with_pd:
-        dv["strain_pd"] = (("lattice", "boundary", "ell"), 1.1 * s, "1")
-    else:
-        dv["U_el"] = (("lattice", "boundary", "ell"), 1e-22 * U[:, None, :] * np.ones((1, 2, 1)),
-                      "J")
-    return _ds({"lattice": lat, "boundary": BND, "ell": (ell, "", "c/a")}, dv, E=250e6)
-
-
-def cube_fig11():
-    return _ds({"lattice": (["sc", "bcc", "fcc"], "", "lattice")},
-               {"E_c": (("lattice",), np.array([480e6, 520e6, 600e6]), "V/m")})
-
-
-def cube_fig5():
-    t = np.linspace(0, 1e-4, 200)
-    s = 0.12 * (1 - np.exp(-t / 2e-5))
-    return _ds({"time": (t, "s", "time")},
-               {"P_z": (("time",), 10 * np.exp(-t / 2e-5), "Pa"),
-                "P_xy": (("time",), -10 * np.exp(-t / 2e-5), "Pa"),
-                "strain_t": (("time",), s, "1"), "strain": ((), s[-1], "1")},
-               lattice="fcc", E=200e6)
-
-
-def cube_fig4():
-    # A small BCC block, final = start stretched by 1e-4 along z at constant volume.
-    n, rp = 3, 1e-6
-    g = np.arange(n) * rp
-    sc = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    p0 = np.concatenate([sc, sc + rp / 2]) + rp / 4
-    box0 = np.full(3, n * rp)
-    lam = 1 + 1e-4
-    f = np.array([lam ** -0.5, lam ** -0.5, lam])
-    p1 = p0 * f
-    return _ds({"atom": (np.arange(len(p0)), "", "particle"), "xyz": (["x", "y", "z"], "", "axis")},
-               {"positions_start": (("atom", "xyz"), p0, "m"),
-                "positions_final": (("atom", "xyz"), p1, "m"),
-                "box_start": (("xyz",), box0, "m"), "box_final": (("xyz",), box0 * f, "m"),
-                "mu": ((), 1e-25, "C m"), "strain": ((), 1e-4, "1")},
-               lattice="bcc", E=250e6)
-
-
-def cube_convergence():
-    # The convergence scene's variables: error falls as the target accuracy, time grows as log.
-    acc = np.array([1e-3, 1e-4, 1e-5, 1e-6, 1e-7])
-    lat = (["bcc", "random"], "", "lattice")
-    t = np.array([1.0, 3.0])[:, None] * 1e-3 * (1 + np.log10(1 / acc))[None]
-    err = np.array([1.0, 2.0])[:, None] * acc[None] * 1e-12
-    return _ds({"lattice": lat, "accuracy": (acc, "1", "target relative accuracy")},
-               {"time_per_eval": (("lattice", "accuracy"), t, "s"),
-                "wall_time": (("lattice", "accuracy"), 5 * t, "s"),
-                "force_rms_error": (("lattice", "accuracy"), err, "N"),
-                "force_rms_error_est": (("lattice", "accuracy"), 1.5 * err, "N"),
-                "energy_error": (("lattice", "accuracy"), 1e-3 * err, "J")},
-               reference_accuracy=1e-9)
-
-
-def cube_solver_convergence():
-    method = (["quasistatic", "md"], "", "solver")
-    acc = np.array([1e-3, 1e-5])
-    t = np.array([[1.0, 2.0], [10.0, 20.0]])
-    s = 1e-4 + np.array([[1e-7, 1e-9], [1e-6, 1e-8]])
-    return _ds({"method": method, "accuracy": (acc, "1", "accuracy")},
-               {"wall_time": (("method", "accuracy"), t, "s"),
-                "strain": (("method", "accuracy"), s, "1")})
-
-
-def cube_stability():
-    Y = np.array([1e5, 3e9])
-    E = np.array([250e6, 600e6])
-    st = np.array([["converged", "clamped"], ["converged", "not-converged"]], dtype=object)
-    msg = np.array([["", "dipoles touched at t=3 ns"], ["", "max iterations"]], dtype=object)
-    return _ds({"Y": (Y, "Pa", "modulus"), "E": (E, "V/m", "field")},
-               {"status": (("Y", "E"), st, ""), "message": (("Y", "E"), msg, ""),
-                "strain": (("Y", "E"), np.array([[1e-4, np.nan], [1e-8, 2e-8]]), "1")})
-
-
-CUBES = {
-    "fig4": cube_fig4, "fig5": cube_fig5, "fig6": cube_fig6, "fig7": cube_fig7,
-    "fig8": cube_fig8, "fig9": cube_fig9, "fig10": cube_fig10, "fig11": cube_fig11,
-    "paper-scale": lambda: cube_fig6("paper-scale"), "convergence": cube_convergence,
-    "stability": cube_stability,
-}
-
-
 def _check_outputs(paths, results, name):
     assert {Path(p) for p in paths} == {results / "figures" / f"{name}.png",
-                                        results / "figures" / f"{name}.pdf"}
+                                        results / "figures" / f"{name}.pdf",
+                                        results / "figures" / f"{name}.caption.md"}
     png = (results / "figures" / f"{name}.png").read_bytes()
     pdf = (results / "figures" / f"{name}.pdf").read_bytes()
     assert png.startswith(PNG_MAGIC) and len(png) > 2000
@@ -290,16 +128,21 @@ def test_fig10_from_stored_energy_when_no_strain_pd(tmp_path):
 def test_fig6_labels_and_legend():
     fig = figures.fig6(cube_fig6())
     ax = fig.axes[0]
-    assert ax.get_xlabel() == "$E$ [MV/m]" and "[%]" in ax.get_ylabel()
+    # strain in % or, for strains under 0.01 %, in a power of ten (one scaling, no offset)
+    assert ax.get_xlabel() == "$E$ [MV/m]"
+    assert re.fullmatch(r"strain \$\\Sigma_z\$ \[(%|\$10\^\{-\d+\}\$)\]", ax.get_ylabel())
     labels = [t.get_text() for t in fig.legends[0].get_texts()]  # one legend under the panels
     assert labels[:4] == ["SC", "BCC", "FCC", "random"]
-    assert any("Maxwell" in t for t in labels)
+    # the Maxwell strain: a line when comparable, else its value (tests/test_figure_rules.py)
+    assert "Maxwell" in fig.legends[0].get_title().get_text() + " ".join(labels)
     assert any("no equilibrium" in t for t in labels)  # the clamped point is flagged
 
 
 def test_fig4_states_exaggeration():
     fig = figures.fig4(cube_fig4())
-    assert any("exaggerated x" in ax.get_title(loc="left") for ax in fig.axes)
+    # the factor beside the panel, the word in the caption
+    assert any("displacements \u00d7" in ax.get_title(loc="left") for ax in fig.axes)
+    assert any("exaggerated" in line for line in caption_lines(fig))
 
 
 def test_missing_store_message(tmp_path):
@@ -313,8 +156,8 @@ def test_all_skips_missing(tmp_path, capsys):
     cube_fig7().to_netcdf(tmp_path / "fig7.nc")
     cube_fig11().to_netcdf(tmp_path / "fig11.nc")
     paths = make_figure("all", tmp_path, dpi=DPI)
-    assert sorted(Path(p).name for p in paths) == ["fig11.pdf", "fig11.png", "fig7.pdf",
-                                                   "fig7.png"]
+    assert sorted(Path(p).name for p in paths) == ["fig11.caption.md", "fig11.pdf", "fig11.png",
+                                                   "fig7.caption.md", "fig7.pdf", "fig7.png"]
     err = capsys.readouterr().err
     assert "skipped" in err and "fig10" in err and "fig6" in err
 
@@ -373,8 +216,8 @@ def test_fig10_letters_run_over_every_panel():
 
 
 def _all_text(fig):
-    return " ".join([fig._suptitle.get_text() if fig._suptitle else ""]
-                    + [ax.get_title(loc="left") for ax in fig.axes])
+    """The caption (where the old in-figure title went) and the panel titles."""
+    return " ".join(caption_lines(fig) + [ax.get_title(loc="left") for ax in fig.axes])
 
 
 @pytest.mark.parametrize("name", ["fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10",
@@ -458,7 +301,7 @@ def test_all_draws_the_rest_past_a_cube_it_cannot_draw(tmp_path, capsys):
     (tmp_path / "fig8.nc").write_bytes(b"not a netCDF file")          # unreadable
     xr.Dataset({"x": ("i", [1.0])}).to_netcdf(tmp_path / "odd.nc")    # nothing to plot
     written, failed, skipped = figures.make_all(tmp_path, dpi=DPI)
-    assert sorted(p.name for p in written) == ["fig7.pdf", "fig7.png"]
+    assert sorted(p.name for p in written) == ["fig7.caption.md", "fig7.pdf", "fig7.png"]
     assert set(failed) == {"fig8", "odd"}
     assert "cannot read the cube" in failed["fig8"] and "fig6" in skipped
     assert cli.main(["figure", "all", "--results", str(tmp_path)]) == 1
@@ -508,10 +351,11 @@ def test_generic_figure_facets_every_remaining_dim():
     fig = figures.fig_generic(cube)
     titles = [ax.get_title(loc="left") for ax in fig.axes if ax.get_title(loc="left")]
     assert len(titles) == 2 * 3  # one panel per boundary x ell, lines per lattice
-    assert titles[0] == "(a) tinfoil, ell=0.8" and titles[-1] == "(f) vacuum-box, ell=1.25"
-    sup = fig._suptitle.get_text()
-    assert "U_el" in sup and "one line per lattice" in sup and "boundary x ell" in " ".join(
-        sup.split())
+    assert titles[0] == r"(a) tinfoil, $\ell$ = 0.8"
+    assert titles[-1] == r"(f) vacuum-box, $\ell$ = 1.25"
+    cap = " ".join(caption_lines(fig))
+    assert "electrostatic energy per particle" in cap and "one line per lattice" in cap
+    assert r"boundary x $\ell$" in cap
 
 
 # ------------------------------------------------------------------------------ symlinks

@@ -23,9 +23,11 @@ from matplotlib.text import Text
 from numpy.testing import assert_allclose
 
 from kernel import forcefield as ff, lattice, linear
-from pipeline.figures.style import DOUBLE, MIN_FONT_PT
+from pipeline.figures.style import DOUBLE, MIN_FONT_PT, caption_lines
 from pipeline.figures.make import make_figure
 from pipeline.figures.polydispersity import boundary_offsets, fig_polydispersity, poly_statistics
+
+from figure_rules import problems
 
 BOUNDS = ["tinfoil", "vacuum-sphere", "slab", "vacuum-box", "vacuum-box-center"]
 OFFSET = {"vacuum-box": 4e-21, "vacuum-box-center": 6.5e-21}
@@ -100,7 +102,7 @@ def test_boundary_offsets_are_read_from_the_cube():
     ds["strain_coefficient"].loc[{"boundary": "vacuum-box", "lattice": "bcc"}] += 1e-21
     (label, mean, spread, _), = [r for r in boundary_offsets(ds) if r[0] == "vacuum-box"]
     assert_allclose(spread, 1e-21, rtol=1e-6)
-    title = fig_polydispersity(ds)._suptitle.get_text()
+    title = " ".join(caption_lines(fig_polydispersity(ds)))
     assert "spread 1" in title
 
 
@@ -109,12 +111,12 @@ def test_figure_draws_with_its_convention_and_counts(tmp_path):
     ds.to_netcdf(tmp_path / "polydispersity.nc")
     paths = make_figure("polydispersity", tmp_path, dpi=50)
     assert sorted(str(p) for p in paths) == [str(tmp_path / "figures" / f"polydispersity.{e}")
-                                             for e in ("pdf", "png")]
+                                             for e in ("caption.md", "pdf", "png")]
     png = (tmp_path / "figures" / "polydispersity.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 2000
     fig = fig_polydispersity(ds)
     assert fig.get_figwidth() == DOUBLE
-    title = " ".join(fig._suptitle.get_text().split())
+    title = " ".join(" ".join(caption_lines(fig)).split())
     assert "boundary tinfoil (= vacuum-sphere = slab)" in title
     assert "vacuum-box +4.000" in title and "vacuum-box-center +6.500" in title
     assert "2-3 converged seeds per point" in title and "1 failed" in title
@@ -122,6 +124,7 @@ def test_figure_draws_with_its_convention_and_counts(tmp_path):
     assert "not the stress of any real sample" in title    # vacuum-box-center's warning
     letters = [ax.get_title(loc="left")[:3] for ax in fig.axes if ax.get_title(loc="left")]
     assert letters == ["(a)", "(b)", "(c)", "(d)"]
+    assert problems(fig) == []      # the journal rules (tests/figure_rules.py)
     small = [t.get_text()[:30] for t in fig.findobj(Text)
              if t.get_visible() and t.get_text().strip() and t.get_fontsize() < MIN_FONT_PT]
     assert not small

@@ -305,8 +305,8 @@ def test_figure_renders_from_a_real_cube(real_cubes, name):
     results, cubes = real_cubes
     assert set(np.unique(cubes[name]["status"].values.astype(str))) == {"converged"}
     paths = figures.make_figure(name, results, dpi=50)
-    assert sorted(p.suffix for p in paths) == [".pdf", ".png"]
-    assert all(p.stat().st_size > 2000 for p in paths)
+    assert sorted(p.name for p in paths) == [f"{name}.caption.md", f"{name}.pdf", f"{name}.png"]
+    assert all(p.stat().st_size > 2000 for p in paths if p.suffix != ".md")
     with xr.open_dataset(results / f"{name}.nc") as ds:
         ds.load()
     with style():
@@ -316,6 +316,8 @@ def test_figure_renders_from_a_real_cube(real_cubes, name):
     letters = [m.group(1) for ax in fig.axes
                for m in [re.match(r"\((\w)\) ", ax.get_title(loc="left"))] if m]
     assert letters == sorted(set(letters)) and letters
+    from figure_rules import problems
+    assert problems(fig) == []      # the journal rules (tests/figure_rules.py)
     legend = " ".join(t.get_text() for lg in fig.legends for t in lg.get_texts())
     if name == "finite-size":
         assert "correlation hole" in legend and "frozen structure" in legend
@@ -335,7 +337,8 @@ def test_disorder_figure_says_when_the_finite_size_cube_is_missing(real_cubes, t
         ds.load()
     with style():
         fig = figures.fig_finite_size_disorder(ds)
-    assert "no finite-size cube beside this one" in fig._suptitle.get_text()
+    from pipeline.figures.style import caption_lines
+    assert any("no finite-size cube beside this one" in line for line in caption_lines(fig))
 
 
 def test_boundary_groups_of_a_real_cube(real_cubes):

@@ -17,8 +17,14 @@ a figure function is first asked for.
 
 def __getattr__(name):
     # the figure functions load matplotlib: only when one is asked for (the CLI's parser reads
-    # pipeline.figures.names without it)
-    from pipeline.figures import make
+    # pipeline.figures.names without it). import_module, not ``from pipeline.figures import
+    # make``: the latter asks this very function for ``make`` before the submodule is loaded
+    # and recursed without end.
+    import importlib
+
+    make = importlib.import_module("pipeline.figures.make")
+    if name == "make":
+        return make
     try:
         return getattr(make, name)
     except AttributeError:

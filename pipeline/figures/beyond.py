@@ -19,10 +19,10 @@ from matplotlib.figure import Figure
 from kernel.constants import LATTICES
 from kernel.onset import ONSET_MODES
 
-from pipeline.figures.style import DOUBLE, figure_legend, panel_title, styled, suptitle
+from pipeline.figures.style import DOUBLE, caption, figure_legend, panel_title, sci_text, styled
 from pipeline.analysis.cubes import param
-from pipeline.figures.tools import (MAXWELL_STYLE, add_mark_legend, lattice_style, param_note,
-                                    plot_series, strain_pct)
+from pipeline.figures.tools import (MAXWELL_STYLE, add_mark_legend, cut_note, lattice_style,
+                                    param_note, plot_series, strain_pct)
 
 _ETA_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02")
 _BOUNDARY_LS = {"tinfoil": "-", "vacuum-box": "--", "vacuum-box-center": ":"}
@@ -101,9 +101,7 @@ def fig_design_map(ds):
     for b in bounds:
         axes[0, 0].plot([], [], color="0.3", ls=_BOUNDARY_LS.get(b, "-."), label=b)
     figure_legend(fig, [axes[0, 0], axes[1, 0], axes[2, 0]], ncols=6)
-    lines = ["Design map: strain per $E^2$ and the field up to which the balance is stable "
-             "(perfect lattices, kernel.onset)",
-             param_note(ds, ("Y", "eps_m", "sigma", "N"))]
+    lines = [param_note(ds, ("Y", "eps_m", "sigma", "N"))]
     for b in bounds:
         best = best_composite(ds.sel(boundary=[b]))
         if best is not None:
@@ -112,7 +110,8 @@ def fig_design_map(ds):
     n_bad = int((ds["status"] != "converged").sum())
     if n_bad:
         lines.append(f"{n_bad} tasks without a result are left out")
-    suptitle(fig, "\n".join(lines))
+    caption(fig, "Design map: strain per $E^2$ and the field up to which the balance is stable "
+            "(perfect lattices, kernel.onset)", *lines)
     return fig
 
 
@@ -150,7 +149,7 @@ def _design_lattice_panels(ds, ax_s, ax_e, lat, bounds, etas, contrast, coef, on
     panel_title(ax_s, k[0], f"{lat.upper()}, $\\ell$ = {ell1:g}")
     panel_title(ax_e, k[1], f"{lat.upper()}, onset field")
     if unstable_everywhere:
-        ax_e.text(0.5, 0.5, "unstable at any field\n(E_onset = 0 on this grid)",
+        ax_e.text(0.5, 0.5, "unstable at any field\n($E_{onset}$ = 0 on this grid)",
                   transform=ax_e.transAxes, ha="center", va="center")
         ax_e.set_xlim(contrast.min(), contrast.max())
         ax_e.set_yticks([])
@@ -175,7 +174,7 @@ def _design_over_ell(ds, axes, lats, bounds, eta, eps_p, *, first):
     # the Maxwell term (independent of ell) would flatten the lattice curves: it is written
     maxwell = float(ds["strain_coefficient_maxwell"].isel(lattice=0, boundary=0, ell=0).sel(
         eta=eta, eps_p=eps_p))
-    axes[0].text(0.97, 0.3, f"Maxwell (eqn 47):\n{maxwell:.3g} m$^2$/V$^2$", ha="right",
+    axes[0].text(0.97, 0.3, f"Maxwell (eqn 47):\n{sci_text(maxwell)} m$^2$/V$^2$", ha="right",
                  transform=axes[0].transAxes, color=MAXWELL_STYLE["color"])
     axes[0].set_ylabel(r"$\Sigma/E^2$ [m$^2$/V$^2$]")
     axes[0].ticklabel_format(axis="y", style="sci", scilimits=(-2, 3), useMathText=True)
@@ -232,20 +231,20 @@ def fig_orthorhombic(ds):
             ax.set_ylabel("$L_x/L_y - 1$")
             panel_title(ax, k, " ".join(t for t in ((lat or "").upper(), b or "") if t))
             k += 1
-    axes[0, 0].plot([], [], color="0.3", ls="--", label="displaced (delta > 0)")
+    axes[0, 0].plot([], [], color="0.3", ls="--", label=r"displaced ($\delta$ > 0)")
     axes[0, 0].plot([], [], ls="none", marker="x", color="grey", label="no equilibrium")
     figure_legend(fig, [axes[0, 0]], ncols=5)
     n_found, n_ok = int(found.sum()), int(ok.sum())
     worst = float(abs(ratio).max()) if n_ok else float("nan")
     per_delta = ""
     if "delta" in ds.dims:
-        per_delta = "; ".join(f"delta = {d:g}: largest {float(abs(ratio.sel(delta=d)).max()):.3g}"
-                              for d in deltas) + "\n"
-    suptitle(fig, "Orthorhombic relaxation: does a BCO/FCO box appear?\n"
-             f"orthorhombic (|L_x/L_y - 1| > 1e-3 and > 3 x its error) at {n_found} of {n_ok} "
-             f"equilibria; largest |L_x/L_y - 1| = {worst:.3g}; "
-             f"{int(ds['status'].size - n_ok)} tasks without an equilibrium\n" + per_delta
-             + param_note(ds, ("Y", "eta", "eps_p", "eps_m", "N")))
+        per_delta = "; ".join(f"$\\delta$ = {d:g}: largest "
+                              f"{float(abs(ratio.sel(delta=d)).max()):.3g}" for d in deltas)
+    caption(fig, "Orthorhombic relaxation: does a BCO/FCO box appear?",
+            f"orthorhombic ($|L_x/L_y - 1|$ > 1e-3 and > 3 x its error) at {n_found} of {n_ok} "
+            f"equilibria; largest $|L_x/L_y - 1|$ = {worst:.3g}; "
+            f"{int(ds['status'].size - n_ok)} tasks without an equilibrium", per_delta,
+            param_note(ds, ("Y", "eta", "eps_p", "eps_m", "N")))
     return fig
 
 
@@ -271,13 +270,13 @@ def fig_spring_laws(ds):
             style = dict(color=st.get("color", "0.3"), marker=st.get("marker", "o"), label=law)
             kinds |= plot_series(ax, E / 1e6, y, e, marks, style, ls=law_ls.get(law, ":"))
         ax.set_xlabel("$E$ [MV/m]")
-        ax.set_ylabel("strain [%]")
-        panel_title(ax, k, (lat or "").upper())
+        ax.set_ylabel(r"strain $\Sigma_z$ [%]")
+        panel_title(ax, k if len(lats) > 1 else None, (lat or "").upper())
     add_mark_legend(axes[0], kinds)
     figure_legend(fig, [axes[0]], ncols=5)
     ext = param(ds, "max_extension")
-    suptitle(fig, "Strain against field for each spring law (same small-strain modulus)\n"
-             + param_note(ds, ("Y", "eta", "eps_p", "eps_m", "N", "boundary"))
-             + (f", max_extension = {ext}" if ext is not None else ", max_extension default 4")
-             + (f"; {', '.join(notes)}" if notes else ""))
+    caption(fig, "Strain against field for each spring law (same small-strain modulus)",
+            param_note(ds, ("Y", "eta", "eps_p", "eps_m", "N", "boundary"))
+            + (f", max_extension = {ext}" if ext is not None else ", max_extension default 4"),
+            cut_note(notes))
     return fig

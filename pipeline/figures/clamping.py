@@ -9,7 +9,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from pipeline.analysis.clamping import contact_fraction, critical_fields, first_contact_by_size
-from pipeline.figures.style import DOUBLE, panel_title, styled, suptitle
+from pipeline.figures.finish import axes_legend
+from pipeline.figures.style import DOUBLE, caption, panel_title, styled
 from pipeline.figures.tools import param_note, small_text
 
 __all__ = ["fig_clamping"]
@@ -53,7 +54,7 @@ def fig_clamping(ds):
     ax.minorticks_off()
     ax.set_xlabel("$N$ (random composite)")
     ax.set_ylabel(r"$E_{first\ contact}$ [MV/m]")
-    ax.legend(loc="upper right")
+    axes_legend(ax, loc="upper right")
     counts = ", ".join(f"{n}: {r['n_values']}" + (f" (+{r['n_censored']} above "
                                                     f"{E_task / 1e6:g} MV/m)"
                                                     if r["n_censored"] else "")
@@ -76,11 +77,11 @@ def fig_clamping(ds):
     axf.set_ylim(-0.02, 1.02)
     axf.set_xlabel("$E$ [MV/m]")
     axf.set_ylabel(r"fraction of seeds with $E_{first\ contact} < E$")
-    axf.legend(loc="lower right", title="band: Wilson 68 % interval",
+    axes_legend(axf, loc="lower right", title="band: Wilson 68 % interval",
                frameon=True, framealpha=0.9, edgecolor="none")
     panel_title(axf, 1, "seeds with pairs in contact vs field")
-    suptitle(fig, "Clamping of random composites: first contact in the start box "
-             "(bisection to 1 % in E)\n"
-             + param_note(ds, ("Y", "eta", "eps_p", "eps_m", "boundary"))
-             + f"; random $r_p^*$ = {ec['rp_reduced']:.3f} for eqn A5")
+    caption(fig, "Clamping of random composites: first contact in the start box "
+            "(bisection to 1 % in E)",
+            param_note(ds, ("Y", "eta", "eps_p", "eps_m", "boundary"))
+            + f"; random $r_p^*$ = {ec['rp_reduced']:.3f} for eqn A5")
     return fig

@@ -7,8 +7,10 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from pipeline.figures.style import (DOUBLE, SINGLE, boundary_notes, figure_legend, panel_title,
-                                    styled, suptitle)
+from pipeline.figures.finish import axes_legend
+from pipeline.figures.style import (DOUBLE, SINGLE, boundary_notes, caption, figure_legend,
+                                    panel_title, styled)
+from pipeline.figures.symbols import axis_label, symbol, value_text, variable_label
 from pipeline.analysis.cubes import coord_values, param, seed_mean
 from pipeline.figures.tools import (STATUS_COLOURS, combos, first_var, lattice_style, param_note,
                                     sci_y, short)
@@ -62,7 +64,7 @@ def fig_convergence(ds):
         ax.set_xlabel(f"{'time per force evaluation' if tname == 'time_per_eval' else 'wall time'}"
                       " [s]")
         ax.set_ylabel(f"{what} [{unit}]")
-        panel_title(ax, list(axes).index(ax), f"{what} (labels: target accuracy)")
+        panel_title(ax, list(axes).index(ax), what)
     if has_strain:
         ax = axes[2]
         s, t = ds["strain"], ds["wall_time"] if "wall_time" in ds else ds[tname]
@@ -83,12 +85,14 @@ def fig_convergence(ds):
                                 fontsize=7)
         ax.set_xlabel("wall time [s]")
         ax.set_ylabel(r"|strain - strain$_{ref}$| [1]")
-        panel_title(ax, 2, "solver settings (reference: the longest run)")
+        panel_title(ax, 2, "solver settings")
     figure_legend(fig, axes[:1], ncols=3, title="filled: measured, open: Wang-Holm estimate")
     ref_acc = param(ds, "reference_accuracy")
-    suptitle(fig, "Convergence: error against run time"
-                 + (f" (reference accuracy {float(ref_acc):.0e})" if ref_acc else "")
-                 + f"\n{param_note(ds)}")
+    caption(fig, "Convergence: error against run time"
+            + (f" (reference accuracy {float(ref_acc):.0e})" if ref_acc else ""),
+            "points labelled with their target accuracy"
+            + ("; (c) the deviation from the longest run's strain" if has_strain else ""),
+            param_note(ds))
     return fig
 
 
@@ -104,7 +108,7 @@ def fig_stability(ds):
     rows = []
     for ix in np.ndindex(*[st.sizes[d] for d in dims]) if dims else [()]:
         sel = dict(zip(dims, ix))
-        case = ", ".join(f"{d}={short(ds[d].values[i])}" for d, i in sel.items()
+        case = ", ".join(value_text(d, ds[d].values[i]) for d, i in sel.items()
                          if d in ds.coords and ds.sizes[d] > 1)
         status = str(st.isel(sel).values)
         strain = (f"{100 * float(ds['strain'].isel(sel).values):.3g}"
@@ -127,9 +131,8 @@ def fig_stability(ds):
     counts = {}
     for row in rows:
         counts[row[1]] = counts.get(row[1], 0) + 1
-    suptitle(fig, "Stability campaign: outcome per case  ("
-             + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) + ")\n"
-             + param_note(ds))
+    caption(fig, "Stability campaign: outcome per case ("
+            + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) + ")", param_note(ds))
     return fig
 
 
@@ -143,8 +146,9 @@ MAX_FACETS = 12
 def fig_generic(ds):
     """Fallback for campaigns without a paper figure: the first of strain / U_el / P_z against
     the first numeric grid axis, one line per value of the next axis, and one panel per
-    combination of the remaining axes (at most MAX_FACETS; the title says when more were cut
-    and which value each remaining axis was shown at). Seeds are averaged (converged tasks)."""
+    combination of the remaining axes (at most MAX_FACETS; the caption says when more were
+    cut). Seeds are averaged (converged tasks). Symbols and display units from
+    :mod:`pipeline.figures.symbols`; a single panel carries no letter."""
     var = first_var(ds, ("strain", "U_el", "P_z"))
     if var is None:
         raise ValueError("cube has none of strain, U_el, P_z to plot")
@@ -165,43 +169,45 @@ def fig_generic(ds):
     fig = Figure(figsize=(SINGLE if ncol == 1 else DOUBLE, 0.8 + 2.2 * nrow),
                  layout="constrained")
     axes = fig.subplots(nrow, ncol, squeeze=False).ravel()
-    scale, unit = (100, "%") if var == "strain" else (1, ds[var].attrs.get("units", ""))
-    long_name = ds[var].attrs.get("long_name", var)
+    scale, ylabel, what = variable_label(var, ds[var].attrs.get("units"),
+                                         ds[var].attrs.get("long_name"))
     for k, (ax, (sel, label)) in enumerate(zip(axes, facets)):
-        sub = da.sel(sel) if sel else da
-        if xdim is None:
-            vals = scale * np.ravel(seed_mean(sub)[0].values).astype(float)
-            ax.bar(range(len(vals)), vals)
-            ax.set_xlabel("case")
-        else:
-            x = np.asarray(ds[xdim].values, float)
-            xs, xunit = (1e-6, "MV/m") if xdim == "E" else (1, ds[xdim].attrs.get("units", ""))
-            lines = coord_values(ds, line_dim) if line_dim else [None]
-            for v in lines:
-                line = sub.sel({line_dim: v}) if line_dim else sub
-                m, _ = seed_mean(line)
-                if line_dim == "lattice":
-                    st = {kk: w for kk, w in lattice_style(v).items() if kk != "markersize"}
-                else:
-                    st = {"label": f"{line_dim}={short(v)}" if line_dim else None,
-                          "marker": "o"}
-                ax.plot(x * xs, scale * np.ravel(np.asarray(m.values, float)), ms=3, **st)
-            ax.set_xlabel(f"{xdim} [{xunit}]" if xunit and xunit != "1" else xdim)
-            if line_dim and k == 0:
-                ax.legend(loc="best")
-        ax.set_ylabel(f"{var} [{unit}]" if unit and unit != "1" else var)
+        _generic_panel(ds, ax, da.sel(sel) if sel else da, xdim, line_dim, scale)
+        if line_dim and k == 0:
+            axes_legend(ax, loc="best")
+        ax.set_ylabel(ylabel)
         sci_y(ax)
-        panel_title(ax, k, label)
+        panel_title(ax, k if len(facets) > 1 else None, label)
     for ax in axes[len(facets):]:
         ax.set_axis_off()
-    what = f"{var} ({long_name})" + (f" vs {xdim}" if xdim else "")
-    how = ((f", one line per {line_dim}" if line_dim else "")
-           + (f", one panel per {' x '.join(facet_dims)}" if facet_dims else "")
+    how = ((f", one line per {symbol(line_dim)}" if line_dim else "")
+           + (f", one panel per {' x '.join(symbol(d) for d in facet_dims)}"
+              if facet_dims else "")
            + (f" (first {MAX_FACETS} panels)" if cut else ""))
     name = ds.attrs.get("campaign", ds.attrs.get("name", ""))
-    notes_b = boundary_notes(coord_values(ds, "boundary") if "boundary" in ds.dims
-                             else [param(ds, "boundary")])
-    suptitle(fig, f"{name}: {what}{how}" + ("; seed mean of converged tasks"
-                                             if "seed" in da.dims else "")
-             + f"\n{param_note(ds)}" + (f"\n{notes_b}" if notes_b else ""))
+    caption(fig, f"{name}: {what}" + (f" against {symbol(xdim)}" if xdim else "") + how
+            + ("; seed mean of converged tasks" if "seed" in da.dims else ""),
+            param_note(ds),
+            boundary_notes(coord_values(ds, "boundary") if "boundary" in ds.dims
+                           else [param(ds, "boundary")]))
     return fig
+
+
+def _generic_panel(ds, ax, sub, xdim, line_dim, scale):
+    """One panel of the generic figure: the seed mean of ``sub`` (times ``scale``) against
+    ``xdim``, one line per value of ``line_dim``; bars over the cases without a numeric axis."""
+    if xdim is None:
+        vals = scale * np.ravel(seed_mean(sub)[0].values).astype(float)
+        ax.bar(range(len(vals)), vals)
+        ax.set_xlabel("case")
+        return
+    xs, xlabel = axis_label(xdim, ds[xdim].attrs.get("units"))
+    x = np.asarray(ds[xdim].values, float) * xs
+    for v in coord_values(ds, line_dim) if line_dim else [None]:
+        m, _ = seed_mean(sub.sel({line_dim: v}) if line_dim else sub)
+        if line_dim == "lattice":
+            st = {kk: w for kk, w in lattice_style(v).items() if kk != "markersize"}
+        else:
+            st = {"label": value_text(line_dim, v) if line_dim else None, "marker": "o"}
+        ax.plot(x, scale * np.ravel(np.asarray(m.values, float)), ms=3, **st)
+    ax.set_xlabel(xlabel)

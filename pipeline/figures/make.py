@@ -5,7 +5,7 @@ schema of the results store: grid axes as dims, ``seed`` for replicas, ``time`` 
 trajectories, ``atom``/``xyz`` for stored positions) and returns a ``matplotlib.figure.Figure``
 at print size (journal column widths, fonts >= 7 pt, TrueType in PDFs: pipeline.figures.style).
 ``make_figure(name, results_dir)`` opens ``results_dir/<name>.nc`` and writes
-``results_dir/figures/<name>.png`` and ``.pdf`` (atomically, never through a planted link:
+``results_dir/figures/<name>.png``, ``.pdf`` and the caption ``<name>.caption.md`` (atomically, never through a planted link:
 pipeline.store.safe_io); ``make_all`` draws every stored cube and reports the ones it could not draw.
 
 Nothing here runs a simulation. Theory overlays come from variables the campaign stored in the
@@ -27,7 +27,7 @@ from pathlib import Path
 import xarray as xr
 
 from pipeline.errors import CubeUnreadable
-from pipeline.figures.style import style
+from pipeline.figures.style import caption_lines, caption_markdown, style
 from pipeline.figures.clamping import fig_clamping
 from pipeline.figures.generic import fig_convergence, fig_generic, fig_stability
 from pipeline.figures.beyond import fig_design_map, fig_orthorhombic, fig_spring_laws
@@ -37,7 +37,7 @@ from pipeline.figures.paper_distortion import fig9, fig10, fig11
 from pipeline.figures.paper_field import fig6, fig7, fig_paper_scale
 from pipeline.figures.polydispersity import fig_polydispersity
 from pipeline.figures.random_composites import fig_finite_size, fig_finite_size_disorder
-from pipeline.store.safe_io import atomic_path
+from pipeline.store.safe_io import atomic_path, atomic_write_text
 
 
 class StoreMissing(FileNotFoundError):
@@ -113,8 +113,10 @@ def _figures_dir(results_dir: Path) -> Path:
 def make_figure(name, results_dir="results", *, formats=("png", "pdf"), dpi=300):
     """Make the figure of campaign ``name`` from ``results_dir/<name>.nc`` only.
 
-    Writes ``results_dir/figures/<name>.<fmt>`` for each format (atomically; a planted link
-    at the target is replaced, never followed) and returns the written paths. ``name="all"``
+    Writes ``results_dir/figures/<name>.<fmt>`` for each format and the caption
+    ``results_dir/figures/<name>.caption.md`` (the figure's title and notes, which the image
+    does not carry; also in the PDF/PNG metadata), each atomically (a planted link at the
+    target is replaced, never followed), and returns the written paths (the caption last). ``name="all"``
     draws every stored cube (:func:`make_all`), returns the written paths and raises
     RuntimeError naming the ones it could not draw, after drawing the rest.
 
@@ -150,9 +152,23 @@ def make_figure(name, results_dir="results", *, formats=("png", "pdf"), dpi=300)
         for fmt in formats:
             out = out_dir / f"{name}.{fmt}"
             with atomic_path(out) as tmp:
-                fig.savefig(tmp, format=fmt, dpi=dpi)
+                fig.savefig(tmp, format=fmt, dpi=dpi, metadata=_metadata(name, fig, fmt))
             written.append(out)
+    written.append(atomic_write_text(out_dir / f"{name}.caption.md", caption_markdown(name, fig)))
     return written
+
+
+def _metadata(name, fig, fmt) -> dict:
+    """The caption in the image's metadata: PDF Title and Subject, PNG Title and Description
+    (the keys each format defines)."""
+    lines = caption_lines(fig)
+    title = f"{name}: {lines[0]}" if lines else name
+    text = " ".join(lines)
+    if fmt == "pdf":
+        return {"Title": title, "Subject": text}
+    if fmt == "png":
+        return {"Title": title, "Description": text}
+    return {}
 
 
 def make_all(results_dir="results", *, formats=("png", "pdf"), dpi=300):

@@ -10,7 +10,9 @@ from matplotlib.figure import Figure
 
 from kernel.space import minimum_image
 
-from pipeline.figures.style import DOUBLE, SINGLE, boundary_notes, panel_title, styled, suptitle
+from pipeline.figures.finish import axes_legend
+from pipeline.figures.style import (DOUBLE, SINGLE, boundary_notes, caption, panel_title,
+                                    sci_text, styled)
 from pipeline.analysis.cubes import param
 from pipeline.figures.tools import cut_note, param_note, reduce_extra, sci_y
 
@@ -42,23 +44,22 @@ def fig5(ds):
         top.plot(t, pz, color="blue", ls="--", lw=0.8, label=r"$P_z$")
     top.set_ylabel("pressure [Pa]")
     sci_y(top)
-    top.legend(loc="best")
+    axes_legend(top, loc="best")
     panel_title(top, 0, "pressures")
     if s is not None:
         bot.plot(t, 100 * s, color="black", lw=0.8)
         if "strain" in ds and "time" not in ds["strain"].dims and ds["strain"].size:
             fin = float(np.ravel(ds["strain"].values)[0])
             if np.isfinite(fin):
-                bot.axhline(100 * fin, color="0.5", ls=":", label=f"final {100 * fin:.3g} %")
-                bot.legend(loc="best")
+                bot.axhline(100 * fin, color="0.5", ls=":", label=f"final {sci_text(fin)}")
+                axes_legend(bot, loc="best")
     bot.set_ylabel(r"strain $\Sigma_z$ [%]")
     sci_y(bot)
     bot.set_xlabel(f"time [{unit}]")
     panel_title(bot, 1, "strain")
-    notes_b = boundary_notes([param(ds, "boundary")])
-    suptitle(fig, "Fig. 5: pressures and strain along the Appendix B protocol\n"
-             f"{str(param(ds, 'lattice', '?')).upper()}, {param_note(ds)}"
-             + (f"\n{notes_b}" if notes_b else "") + cut_note(notes))
+    caption(fig, "Fig. 5: pressures and strain along the Appendix B protocol",
+            f"{str(param(ds, 'lattice', '?')).upper()}, {param_note(ds)}",
+            boundary_notes([param(ds, "boundary")]), cut_note(notes))
     return fig
 
 
@@ -143,8 +144,7 @@ def fig4(ds, *, max_beads=1200):
         sel = np.random.default_rng(0).choice(len(p0), max_beads, replace=False)
     fig = Figure(figsize=(DOUBLE, 3.4), layout="constrained")
     zmin, zmax = min(p0[:, 2].min(), p1s[:, 2].min()), max(p0[:, 2].max(), p1s[:, 2].max())
-    titles = ["start", "final" + (f" (displacements exaggerated x{factor:g})"
-                                  if factor != 1 else "")]
+    titles = ["start", "final" + (f" (displacements \u00d7{factor:g})" if factor != 1 else "")]
     for k, (p, title) in enumerate(zip((p0, p1s), titles)):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
         scale = 1e6  # display in µm
@@ -172,11 +172,13 @@ def fig4(ds, *, max_beads=1200):
         if k == 1:
             fig.colorbar(sc, ax=ax, shrink=0.6, label="height z [µm]")
     strain = float(np.ravel(ds["strain"].values)[0]) if "strain" in ds else float("nan")
-    notes_b = boundary_notes([param(ds, "boundary")])
-    suptitle(fig, f"Fig. 4: {lat.upper()} bead-spring model, $N$ = {len(p0)}, "
-             f"{param_note(ds, ('E', 'Y', 'eta', 'boundary'))}; strain {100 * strain:.3g} %"
-             "\nbeads coloured by height, springs green, dipoles pink"
-             + (f"\n{notes_b}" if notes_b else ""))
+    caption(fig, f"Fig. 4: {lat.upper()} bead-spring model, start and final configurations",
+            f"$N$ = {len(p0)}, {param_note(ds, ('E', 'Y', 'eta', 'boundary'))}; strain "
+            f"{100 * strain:.3g} %",
+            "beads coloured by height, springs green, dipoles pink"
+            + (f"; displacements from start to final exaggerated {factor:g} times"
+               if factor != 1 else ""),
+            boundary_notes([param(ds, "boundary")]))
     return fig
 
 

@@ -8,9 +8,10 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from pipeline.figures.style import DOUBLE, boundary_notes, note_small_error_bars, styled, suptitle
+from pipeline.figures.finish import axes_legend
+from pipeline.figures.style import DOUBLE, boundary_notes, caption, styled
 from pipeline.analysis.cubes import param
-from pipeline.figures.tools import (LATTICE_STYLE, MARKERSIZE, cut_note, lat_sel, lattice_style,
+from pipeline.figures.tools import (LATTICE_STYLE, cut_note, lat_sel, lattice_style,
                                     lattices, param_note, sci_y)
 from pipeline.figures.paper_common import (EQUILIBRIA, boundaries, count_rows, mark_legend,
                                             plot_status_series, seeds_differ, status_means)
@@ -100,7 +101,7 @@ def fig8(ds):
                                 height_ratios=[5, 0.5 + 0.5 * len(tabled)])
     else:
         ax, ax_n = fig.subplots(), None
-    notes, kinds, series, counts = [], set(), [], []
+    notes, kinds, counts = [], set(), []
     lats = lattices(ds)
     x = np.asarray(ds["delta"].values, float)
     for lat in lats:
@@ -108,9 +109,6 @@ def fig8(ds):
             continue
         ser = status_means(ds, lat_sel(ds, lat), {"delta"}, notes)
         kinds |= plot_status_series(ax, x, ser, lattice_style(lat))
-        for status, _ in EQUILIBRIA:
-            y, err, cnt = ser[status]
-            series.append((x, np.where(cnt > 0, y, np.nan), err))
         if lat in tabled:
             st = lattice_style(lat)
             counts.append((st["label"], st["color"], ser))
@@ -121,7 +119,7 @@ def fig8(ds):
             continue
         m, e, k = ref[status]
         ls = "-" if status == "converged" else "--"
-        ax.axhline(m, color=c, lw=1.0, ls=ls, label=f"random composite, {what} ({k} seeds)")
+        ax.axhline(m, color=c, lw=1.0, ls=ls, label=f"random composite, {what} ({k} seed{'s' if k != 1 else ''})")
         if e > 0:
             ax.axhspan(m - e, m + e, color=c, alpha=0.15 if status == "converged" else 0.08,
                        lw=0)
@@ -130,14 +128,12 @@ def fig8(ds):
     ax.set_xlabel(r"randomness $\delta$ [$\sigma$]")
     ax.set_ylabel(r"strain $\Sigma_z$ [%]")
     sci_y(ax)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes_legend(ax, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.tick_params(labelbottom=True)
-    note_small_error_bars(ax, series, markersize=MARKERSIZE)
     if counts:
-        count_rows(ax_n, x, counts, "per delta")
+        count_rows(ax_n, x, counts, r"per $\delta$")
     nseed = ds.sizes.get("seed", 1)
-    notes_b = boundary_notes(boundaries(ds))
-    suptitle(fig, f"Fig. 8: strain vs randomness ({nseed} seeds; mean and standard error of "
-             f"each status)\n{param_note(ds)}" + (f"\n{notes_b}" if notes_b else "")
-             + (f"\n{ref_note}" if ref_note else "") + cut_note(notes))
+    caption(fig, f"Fig. 8: strain vs randomness ({nseed} seeds; mean and standard error of "
+            "each status)", param_note(ds), boundary_notes(boundaries(ds)), ref_note,
+            cut_note(notes))
     return fig

@@ -11,8 +11,9 @@ from matplotlib.figure import Figure
 
 from kernel.constants import GAMMA
 
-from pipeline.figures.style import (DOUBLE, SINGLE, boundary_notes, figure_legend, panel_title,
-                                    styled, suptitle)
+from pipeline.figures.finish import axes_legend
+from pipeline.figures.style import (DOUBLE, SINGLE, boundary_notes, caption, figure_legend,
+                                    panel_title, styled)
 from pipeline.analysis.cubes import (locate_extrema, param, param_or_default, seed_mean,
                                      zero_crossings)
 from pipeline.figures.tools import (add_mark_legend, cut_note, energy_rescale,
@@ -115,9 +116,9 @@ def fig9(ds):
                        ha="right", va="bottom")
     figure_legend(fig, axes, title=r"open $\triangledown$: $\ell_{max}$, "
                                    r"open $\triangle$: $\ell_{min}$")
-    notes_b = boundary_notes(boundaries(ds))
-    suptitle(fig, "Fig. 9: electrostatic energy per particle vs initial distortion\n"
-             f"{param_note(ds, ('eta', 'eps_p', 'eps_m', 'sigma', 'E', 'N', 'boundary'))}" + (f"\n{notes_b}" if notes_b else "") + cut_note(notes))
+    caption(fig, "Fig. 9: electrostatic energy per particle vs initial distortion",
+            param_note(ds, ("eta", "eps_p", "eps_m", "sigma", "E", "N", "boundary")),
+            boundary_notes(boundaries(ds)), cut_note(notes))
     return fig
 
 
@@ -155,7 +156,8 @@ def _pd_curve(ds, sel, notes):
         from kernel import theory
 
         pd = theory.polarization_driven_strain(ell=x, dU_dell=dudl, rho=rho, Y=Y)
-        return 100 * np.asarray(pd, float), f"from stored {name}"
+        return 100 * np.asarray(pd, float), "from the stored " + (
+            "$U_{el}$" if name == "U_el" else rf"$U_{{el}}$ of the start ({name})")
     return None
 
 
@@ -175,7 +177,7 @@ def fig10(ds):
     fig = Figure(figsize=(DOUBLE if len(order) > 1 else SINGLE, 0.6 + 2.0 * len(rows)),
                  layout="constrained")
     axes = fig.subplots(len(rows), len(order), squeeze=False, sharex=True)
-    notes = []
+    notes, legend_kinds = [], set()
     x = np.asarray(ds["ell"].values, float)
     for r, b in enumerate(rows):
         bsel = {"boundary": b} if b is not None else {}
@@ -184,8 +186,7 @@ def fig10(ds):
             sel = {**bsel, **lat_sel(ds, lat)}
             y, err, marks = strain_pct(ds, sel, {"ell"}, notes)
             st = lattice_style(lat)
-            name = st["label"]
-            st["label"] = r"simulation $\Sigma_z$"
+            name = st.pop("label")
             st["markersize"] = 2.5
             kinds = plot_series(ax, x, y, err, marks, st)
             zc = zero_crossings(x, y)
@@ -196,7 +197,8 @@ def fig10(ds):
                     ax.axvspan(lo, hi, color=st["color"], alpha=0.08, lw=0)
             if len(zc):
                 ax.plot(zc, np.zeros_like(zc), ls="none", marker="o", mfc="white",
-                        mec=st["color"], ms=4, zorder=6, label="zero crossings")
+                        mec=st["color"], ms=4, zorder=6)
+                legend_kinds.add("crossings")
                 # the crossings as one list in a corner: labels at the points overlapped
                 small_text(ax, 0.98, 0.03, r"$\Sigma_z = 0$ at $\ell$ = "
                            + ", ".join(f"{z:.3f}" for z in zc), ha="right", va="bottom",
@@ -204,22 +206,36 @@ def fig10(ds):
                            bbox=dict(fc="white", ec="none", alpha=0.8, pad=0.5))
             pd = _pd_curve(ds, sel, notes)
             if pd is not None:
-                ax.plot(x, pd[0], color=st["color"], lw=1.6, alpha=0.45,
-                        label=r"$\Sigma_{PD}$, eqn 55 (" + pd[1] + ")")
+                ax.plot(x, pd[0], color=st["color"], lw=1.6, alpha=0.45)
+                legend_kinds.add(r"$\Sigma_{PD}$, eqn 55 (" + pd[1] + ")")
             ax.axhline(0, color="0.6", lw=0.5)
-            add_mark_legend(ax, kinds)
+            legend_kinds |= kinds
             if r == len(rows) - 1:
                 ax.set_xlabel(r"$\ell = c/a$")
             if c == 0:
                 ax.set_ylabel(r"strain $\Sigma_z$ [%]")
             sci_y(ax)
             panel_title(ax, r * len(order) + c, f"{name}" + (f", {b}" if b is not None else ""))
-    figure_legend(fig, axes.ravel())
-    notes_b = boundary_notes(boundaries(ds))
+    _fig10_legend(fig, axes[0, 0], legend_kinds)
     rows_note = "; rows: boundary conventions" if len(rows) > 1 else ""
-    suptitle(fig, f"Fig. 10: strain vs initial distortion, elongation windows shaded{rows_note}\n"
-             f"{param_note(ds)}" + (f"\n{notes_b}" if notes_b else "") + cut_note(notes))
+    caption(fig, "Fig. 10: strain vs initial distortion, elongation windows shaded; columns: "
+            f"lattices{rows_note}", param_note(ds), boundary_notes(boundaries(ds)),
+            cut_note(notes))
     return fig
+
+
+def _fig10_legend(fig, ax, kinds):
+    """One legend for every panel of fig10, in grey: the colours are the lattices, which the
+    panel titles name."""
+    grey = "0.35"
+    ax.plot([], [], color=grey, marker="o", ms=2.5, lw=1.0, label=r"simulation $\Sigma_z$")
+    for kind in sorted(k for k in kinds if k.startswith("$")):
+        ax.plot([], [], color=grey, lw=1.6, alpha=0.45, label=kind)
+    if "crossings" in kinds:
+        ax.plot([], [], ls="none", marker="o", mfc="white", mec=grey, ms=4,
+                label=r"zero crossings ($\Sigma_z = 0$)")
+    add_mark_legend(ax, kinds)
+    figure_legend(fig, [ax])
 
 
 @styled
@@ -240,7 +256,7 @@ def fig11(ds):
             r = r / float(param_or_default(ds, "sigma"))
         curves = [(A, np.asarray(reduce_extra(ds["psi"].sel({a_dim: A}), {r_dim}).values,
                                  float)) for A in ds[a_dim].values]
-        src = "stored psi"
+        src = "the stored values"
     else:
         r = np.linspace(1.0, rp, 400)
         curves = [(A, psi_eqn_a3(r, A=A, rp_over_sigma=rp))
@@ -263,8 +279,8 @@ def fig11(ds):
     ax.set_ylabel(r"stability function $\psi(r)$")
     top = max(float(np.nanmax(pv)) for _, pv in curves) if curves else 1.0
     ax.set_ylim(top=1.6 * top)  # room for the legend above the curves
-    ax.legend(loc="upper center", ncols=3, title="filled: right crossing, open: left")
-    panel_title(ax, 0, rf"$\psi(r)$ at $r_p = {rp:g}\,\sigma$ ({src})")
+    axes_legend(ax, loc="upper center", ncols=3, title="filled: right crossing, open: left")
+    panel_title(ax, 0, rf"$\psi(r)$ at $r_p = {rp:g}\,\sigma$")
     if "E_c" in ds:
         ec = ds["E_c"]
         if "lattice" in ec.dims:
@@ -272,7 +288,7 @@ def fig11(ds):
             vals = [float(reduce_extra(ec.sel(lattice=lt), set()).values) / 1e6 for lt in lats]
         else:
             lats, vals = [str(param(ds, "lattice", "?"))], [float(ec.values.ravel()[0]) / 1e6]
-        src_b = "stored"
+        src_b = "as stored"
     else:
         from kernel import theory
 
@@ -281,7 +297,7 @@ def fig11(ds):
         lats = list(GAMMA)
         vals = [theory.critical_field(rp_reduced=(g * math.pi / 6 / eta) ** (1 / 3), **kw) / 1e6
                 for g in (1, 2, 4)]
-        src_b = "closed form"
+        src_b = "from the closed form"
     bars = axb.bar([lattice_style(lt)["label"] for lt in lats], vals,
                    color=[lattice_style(lt)["color"] for lt in lats], alpha=0.7)
     for bar, v in zip(bars, vals):
@@ -289,7 +305,9 @@ def fig11(ds):
                      va="bottom", fontsize=7)
     axb.set_ylabel(r"critical field $E_c$ [MV/m]")
     axb.margins(y=0.15)
-    panel_title(axb, 1, f"$E_c$, eqn A5 as printed ({src_b})")
-    suptitle(fig, "Fig. 11: clamping stability function and critical field\n"
-             + param_note(ds, ("Y", "eta", "eps_p", "eps_m")))
+    panel_title(axb, 1, "$E_c$, eqn A5 as printed")
+    caption(fig, "Fig. 11: clamping stability function and critical field",
+            param_note(ds, ("Y", "eta", "eps_p", "eps_m")),
+            rf"(a) $\psi$ from {src}, (b) $E_c$ {src_b}; the closed forms need no boundary "
+            "convention")
     return fig

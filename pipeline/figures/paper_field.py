@@ -5,15 +5,19 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from pipeline.figures.style import (DOUBLE, HIDDEN_ERROR_BARS, SINGLE, add_legend_note,
-                                    boundary_notes, error_bars_hidden, figure_legend,
-                                    note_small_error_bars, panel_title, styled, suptitle)
+from pipeline.figures.style import (DOUBLE, SINGLE, add_legend_note, boundary_notes, caption,
+                                    figure_legend, panel_title, styled)
 from pipeline.analysis.cubes import param
 from pipeline.figures.tools import (MARKERSIZE, MAXWELL_STYLE, cut_note, lat_sel, lattice_style,
                                     lattices, limit_to_values, maxwell_overlay, panel_values,
-                                    param_note, sci_y, small_text, strain_pct)
+                                    param_note, sci_y, strain_pct)
 from pipeline.figures.paper_common import (EQUILIBRIA, boundaries, count_rows, mark_legend,
                                             plot_status_series, seeds_differ, status_means)
+
+
+MAXWELL_FACTOR = 20.0
+"""The Maxwell strain is drawn on the strain axis when at most this many times the largest
+strain shown; beyond, it would flatten every curve, and the legend gives its value instead."""
 
 
 def _strain_vs_field(ds, title):
@@ -28,43 +32,27 @@ def _strain_vs_field(ds, title):
     grid = fig.subplots(2 if tabled else 1, n, squeeze=False, sharex="col", sharey="row",
                         height_ratios=[5, 0.5 + 0.5 * len(tabled)] if tabled else None)
     axes = grid[0]
-    maxwell = maxwell_overlay(ds)
-    notes, twins, hidden = [], [], []
+    notes, clipped_in, ymax = [], [], 0.0
     x = np.asarray(ds["E"].values, float) / 1e6
     for k, (ax, b) in enumerate(zip(axes, panels)):
         bsel = {"boundary": b} if b is not None else {}
-        drawn, kinds, ymax, counts = [], set(), 0.0, []
+        drawn, kinds, counts = [], set(), []
         for lat in lattices(ds):
             ser = status_means(ds, {**bsel, **lat_sel(ds, lat)}, {"E"}, notes)
             kinds |= plot_status_series(ax, x, ser, lattice_style(lat))
             for status, _ in EQUILIBRIA:
                 y, err, cnt = ser[status]
                 y = np.where(cnt > 0, y, np.nan)
-                drawn.append((x, y, err))
+                drawn.append((y, err))
                 if np.any(np.isfinite(y)):
                     ymax = max(ymax, np.nanmax(np.abs(y)))
             if lat in tabled:
                 st = lattice_style(lat)
                 counts.append((st["label"], st["color"], ser))
-        if maxwell is not None:
-            xm, ym = maxwell[0] / 1e6, 100 * maxwell[1]
-            mmax = np.nanmax(np.abs(ym)) if np.any(np.isfinite(ym)) else 0
-            if ymax > 0 and mmax > 20 * ymax:
-                # The SI Maxwell strain dwarfs the electrostriction (docs/physics.md,
-                # "Magnitudes"): a twin axis keeps both readable.
-                ax2 = ax.twinx()
-                ax2.plot(xm, ym, **MAXWELL_STYLE)
-                twins.append((ax, ax2, ym))
-                ax2.tick_params(axis="y", colors="green")
-                if k == n - 1:
-                    ax2.set_ylabel(r"Maxwell strain $\Sigma_M$ [%]", color="green")
-                ax.plot([], [], label=r"Maxwell $\Sigma_M$ (eqn 47, right axis)",
-                        **MAXWELL_STYLE)
-            else:
-                ax.plot(xm, ym, label=r"Maxwell $\Sigma_M$ (eqn 47)", **MAXWELL_STYLE)
         ax.axhline(0, color="0.6", lw=0.5)
         mark_legend(ax, kinds)
-        clipped = limit_to_values(ax, [y for _, y, _ in drawn], [(y, e) for _, y, e in drawn])
+        if limit_to_values(ax, [y for y, _ in drawn], drawn):
+            clipped_in.append(k)
         if counts:
             count_rows(grid[1][k], x, counts, "per E", labels=k == 0)
         ax.set_xlabel("$E$ [MV/m]")
@@ -73,26 +61,42 @@ def _strain_vs_field(ds, title):
             ax.set_ylabel(r"strain $\Sigma_z$ [%]")
         sci_y(ax)
         panel_title(ax, k if n > 1 else None,
-                    f"boundary: {b if b is not None else param(ds, 'boundary', '?')}"
-                    + (" (error bars clipped)" if clipped else ""))
-        hidden.append(drawn)
-    for ax, ax2, ym in twins:
-        # Align the zero of the Maxwell axis with the strain axis' zero.
-        lo, hi = ax.get_ylim()
-        m = float(np.nanmin(ym))
-        if lo < 0 < hi and m < 0:
-            r = m / lo
-            ax2.set_ylim(lo * r, hi * r)
-        if ax2 is not twins[-1][1]:
-            ax2.tick_params(labelright=False)  # the same scale in every panel: label it once
+                    f"boundary: {b if b is not None else param(ds, 'boundary', '?')}")
+    maxwell_note = _maxwell(ds, axes, ymax)
     legend = figure_legend(fig, axes,
                            first=[lattice_style(lt)["label"] for lt in lattices(ds)])
-    if all(error_bars_hidden(ax, d, markersize=MARKERSIZE) for ax, d in zip(axes, hidden)):
-        add_legend_note(legend, HIDDEN_ERROR_BARS)
-    notes_b = boundary_notes(boundaries(ds))
-    suptitle(fig, f"{title}\n{param_note(ds)}" + (f"\n{notes_b}" if notes_b else "")
-             + cut_note(notes))
+    if maxwell_note[0]:
+        add_legend_note(legend, maxwell_note[0], axes[-1])
+    letters = ", ".join(f"({'abcdefghijklmnopqrstuvwxyz'[k]})" for k in clipped_in)
+    caption(fig, title, param_note(ds), boundary_notes(boundaries(ds)), maxwell_note[1],
+            (f"error bars clipped to the range of the central values in "
+             f"{'panel ' + letters if n > 1 else 'the panel'}" if clipped_in else ""),
+            cut_note(notes))
     return fig
+
+
+def _maxwell(ds, axes, ymax):
+    """The Maxwell strain of eqn 47 on every panel when it is comparable with the data
+    (MAXWELL_FACTOR), else its value in the legend; returns (legend note, caption note)."""
+    maxwell = maxwell_overlay(ds)
+    if maxwell is None:
+        return "", ""
+    xm, ym = maxwell[0] / 1e6, 100 * maxwell[1]
+    ok = np.isfinite(ym)
+    if not ok.any():
+        return "", ""
+    mmax = float(np.max(np.abs(ym[ok])))
+    if ymax == 0 or mmax <= MAXWELL_FACTOR * ymax:
+        for ax in axes:
+            ax.plot(xm, ym, **MAXWELL_STYLE)
+        axes[0].plot([], [], label=r"Maxwell $\Sigma_M$ (eqn 47)", **MAXWELL_STYLE)
+        return "", ""
+    i = int(np.argmax(np.where(ok, np.abs(ym), -1)))
+    value = f"{ym[i]:.3g}".replace("-", "\u2212")
+    return (rf"Maxwell $\Sigma_M$ (eqn 47), off scale: {value} % at {xm[i]:g} MV/m",
+            f"the Maxwell strain of eqn 47 ({ym[i]:.3g} % at {xm[i]:g} MV/m) is "
+            f"{mmax / ymax:.3g} times the largest strain drawn: not drawn, its value is in "
+            "the legend")
 
 
 @styled
@@ -127,7 +131,7 @@ def fig7(ds):
               dict(color="black", marker="^"), dict(color="#e7298a", marker="*")]
     E = np.asarray(ds["E"].values, float) / 1e6
     pos = E > 0
-    kinds, series, guide = set(), [], None
+    kinds, guide = set(), None
     for k, eta in enumerate(panel_values(ds, "eta")):
         sel = dict(lsel, **({"eta": eta} if eta is not None else {}))
         y, err, marks = strain_pct(ds, sel, {"E"}, notes)
@@ -143,7 +147,6 @@ def fig7(ds):
         ax.plot(E[ok], np.abs(y[ok]), color=st["color"], lw=0.8)
         ax.plot([], [], color=st["color"], lw=0.8, marker=st["marker"], ms=MARKERSIZE,
                 label=rf"$\eta$ = {eta_text}")
-        series.append((E[ok], np.abs(y[ok]), None if err is None else err[ok]))
         kinds |= {kd for kd, (mask, _) in marks.items() if np.any(mask)}
         if guide is None and ok.any():
             guide = (E[ok][-1], abs(y[ok][-1]))
@@ -158,15 +161,10 @@ def fig7(ds):
     ax.minorticks_off()
     ax.set_xlabel("$E$ [MV/m]")
     ax.set_ylabel(r"$|\Sigma_z|$ [%]")
-    if kinds:
-        small_text(ax, 0.98, 0.02, "some tasks without an equilibrium are left out",
-                   ha="right", va="bottom")
-    fig.legend(loc="outside lower center", ncols=3,
-               title="filled: elongation, open: contraction")
-    note_small_error_bars(ax, series, markersize=MARKERSIZE, legend=fig.legends[0])
-    notes_b = boundary_notes(boundaries(ds))
-    suptitle(fig, "Fig. 7: BCC strain vs field at two volume fractions\n"
-             + param_note(ds, ("Y", "eps_p", "eps_m", "N", "boundary"))
-             + "; $E$ = 0 (strain 0) is off the log axes"
-             + (f"\n{notes_b}" if notes_b else "") + cut_note(notes))
+    figure_legend(fig, [ax], ncols=3, title="filled: elongation, open: contraction")
+    caption(fig, "Fig. 7: BCC strain vs field at two volume fractions",
+            param_note(ds, ("Y", "eps_p", "eps_m", "N", "boundary"))
+            + "; $E$ = 0 (strain 0) is off the log axes",
+            "some tasks without an equilibrium are left out" if kinds else "",
+            boundary_notes(boundaries(ds)), cut_note(notes))
     return fig

@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 from kernel.constants import DEFAULT_BOUNDARY
 
 from pipeline.analysis import finite_size as fs
-from pipeline.figures.style import DOUBLE, boundary_notes, figure_legend, styled, suptitle
+from pipeline.figures.style import DOUBLE, boundary_notes, caption, figure_legend, styled
 from pipeline.figures.tools import lattice_style, param_note
 from pipeline.figures.random_composites import UNIT, crossing_notes, grid_panel, lattice_curve
 
@@ -135,10 +135,10 @@ def fig_polydispersity(ds):
                 "structure, error bar its task estimate)" if single else "")
     offsets = _offset_text(boundary_offsets(ds))
     notes = boundary_notes([b for g in groups for b in g]) if offsets else ""
-    suptitle(fig, "Polydisperse inclusions in linear response: $\\Sigma/E^2$ against "
-             f"polydispersity (boundary {main})\n"
-             f"{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; {sizes} particles; "
-             f"log-normal radii with mean $R^3$ = $(\\sigma/2)^3$; mean and standard error "
-             f"over {counts} converged seeds per point{one_text}; {fs.excluded_text(st)}"
-             + (f"\n{offsets}" if offsets else "") + (f"\n{notes}" if notes else ""))
+    caption(fig, "Polydisperse inclusions in linear response: $\\Sigma/E^2$ against "
+            f"polydispersity (boundary {main})",
+            f"{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; {sizes} particles; "
+            f"log-normal radii with mean $R^3$ = $(\\sigma/2)^3$; mean and standard error "
+            f"over {counts} converged seeds per point{one_text}; {fs.excluded_text(st)}",
+            offsets, notes)
     return fig

@@ -27,8 +27,8 @@ from matplotlib.figure import Figure
 from kernel.constants import DEFAULT_BOUNDARY
 
 from pipeline.analysis import finite_size as fs
-from pipeline.figures.style import (DOUBLE, boundary_notes, figure_legend, panel_title, styled,
-                           suptitle)
+from pipeline.figures.style import (DOUBLE, boundary_notes, caption, figure_legend, panel_title,
+                                    styled)
 from pipeline.analysis.cubes import param
 from pipeline.figures.tools import LATTICE_STYLE, MARKERSIZE, lattice_style, param_note, small_text
 
@@ -88,8 +88,8 @@ def fig_finite_size(ds):
         ax.set_xlim(-0.04 * x.max(), 1.05 * x.max())
         if k == 0:
             ax.set_ylabel(rf"$\Sigma/E^2$ [{UNIT_TEXT}]")
-        head, *rest = group
-        panel_title(ax, k, head + (f"\n(= {' = '.join(rest)})" if rest else ""))
+        panel_title(ax, k, " = ".join(str(g) for g in group if g)
+                    or str(param(ds, "boundary", "")))
         k += 1
     for ax in axes[0][len(groups):]:
         ax.set_axis_off()
@@ -103,13 +103,23 @@ def fig_finite_size(ds):
     ex = ex_tin["total"].best
     notes = boundary_notes([b for g in groups for b in g])
     excluded = fs.excluded_text(st)
-    suptitle(fig, "Random composite, linear response: finite-size scaling of $\\Sigma/E^2$\n"
-             f"{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; at least {n_seeds} seeds per "
-             f"$N$ (mean and standard error), {excluded}; tin-foil $N\\to\\infty$: "
-             f"{ex.S_inf / UNIT:.3f} $\\pm$ {ex.S_inf_err / UNIT:.3f} ({model}, $\\chi^2$/dof = "
-             f"{ex.chi2:.1f}/{ex.dof}), {sg['z']:+.0f} standard errors from 0"
-             + (f"\n{notes}" if notes else ""))
+    caption(fig, "Random composite, linear response: finite-size scaling of $\\Sigma/E^2$",
+            f"{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; at least {n_seeds} seeds per "
+            f"$N$ (mean and standard error), {excluded}; tin-foil $N\\to\\infty$: "
+            f"{ex.S_inf / UNIT:.3f} $\\pm$ {ex.S_inf_err / UNIT:.3f} ({model}, $\\chi^2$/dof = "
+            f"{ex.chi2:.1f}/{ex.dof}), {sg['z']:+.0f} standard errors from 0",
+            _finite_size_panels(k), notes)
     return fig
+
+
+def _finite_size_panels(k: int) -> str:
+    """The caption's reading of the panels; ``k``: the number of top-row panels."""
+    a = "abcdefghijklmnopqrstuvwxyz"
+    top = f"(a-{a[k - 1]})" if k > 1 else "(a)"
+    return (f"{top}: the boundary conventions with equal values share a panel; ({a[k]}) the "
+            "bands are the extrapolated values $N\\to\\infty$ $\\pm$ their standard error; "
+            f"({a[k + 1]}) the seed spread times $\\sqrt{{N}}$ is flat for a self-averaging "
+            f"quantity; ({a[k + 2]}) filled: the chosen model")
 
 
 def _against_n(ax, st, b, N, k):
@@ -133,7 +143,7 @@ def _against_n(ax, st, b, N, k):
     ax.axhline(0, color="0.6", lw=0.5)
     ax.set_xlabel("$N$")
     ax.set_ylabel(rf"$\Sigma/E^2$ [{UNIT_TEXT}]")
-    panel_title(ax, k, f"{b} against $N$\nbands: $N\\to\\infty$ $\\pm$ s.e.")
+    panel_title(ax, k, f"{b} against $N$")
 
 
 def _spread(ax, st, b, N, k):
@@ -148,7 +158,7 @@ def _spread(ax, st, b, N, k):
     ax.set_ylim(bottom=0)
     ax.set_xlabel("$N$")
     ax.set_ylabel(rf"seed std $\times\sqrt{{N}}$ [{UNIT_TEXT}]")
-    panel_title(ax, k, "seed spread $\\times\\sqrt{N}$\n(flat: self-averaging)")
+    panel_title(ax, k, "seed spread $\\times\\sqrt{N}$")
 
 
 def _models(ax, ex_by_part, k):
@@ -176,7 +186,7 @@ def _models(ax, ex_by_part, k):
     ax.set_ylim(y - 0.6, -1.1)
     ax.axvline(0, color="0.6", lw=0.5)
     ax.set_xlabel(rf"limit $-$ chosen [{UNIT_TEXT}]")
-    panel_title(ax, k, "limit per model ($\\chi^2$/dof)\nfilled: chosen")
+    panel_title(ax, k, "limit per model ($\\chi^2$/dof)")
 
 
 def _finite_size_reference(ds):
@@ -281,15 +291,16 @@ def fig_finite_size_disorder(ds):
                            + ("" if same else f" (spread {float(d.std()):.2g})"))
     N = {lat: _size(ds, lat) for lat in lats}
     excluded = fs.excluded_text(st)
-    suptitle(fig, "Disordered lattices, linear response: $\\Sigma/E^2$ against randomness "
-             f"(boundary {b or '?'})\n{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; "
-             + ", ".join(f"{lt} {n}" for lt, n in N.items() if n) + " particles; "
-             f"{ds.sizes.get('seed', 1)} seeds (mean and standard error), {excluded}; "
-             "springs: the bonds of the undisplaced sites (docs/random-composites.md)"
-             + (f"\nother conventions add the same constant to every task: "
-                f"{'; '.join(offsets)}" if offsets else "")
-             + ("" if ref_st is not None else "\nno finite-size cube beside this one: "
-                "no $N\\to\\infty$ band"))
+    caption(fig, "Disordered lattices, linear response: $\\Sigma/E^2$ against randomness "
+            f"(boundary {b or '?'})",
+            f"{param_note(ds, ('Y', 'eta', 'eps_p', 'eps_m'))}; "
+            + ", ".join(f"{lt} {n}" for lt, n in N.items() if n) + " particles; "
+            f"{ds.sizes.get('seed', 1)} seeds (mean and standard error), {excluded}; "
+            "springs: the bonds of the undisplaced sites (docs/random-composites.md)",
+            ("other conventions add the same constant to every task: " + "; ".join(offsets)
+             if offsets else ""),
+            "" if ref_st is not None else ("no finite-size cube beside this one: no "
+                                           "$N\\to\\infty$ band"))
     return fig
 
 

@@ -4,10 +4,15 @@ letters, parameters in math text, the boundary convention, and notes a reader ne
 - Widths are the journals' columns (:data:`SINGLE` 3.4 in, :data:`DOUBLE` 7.0 in); figures are
   drawn at print size, so the font sizes below are what the page shows (>= 7 pt everywhere).
 - PDFs embed TrueType (Type 42) fonts, never Type 3 (``pdf.fonttype: 42``), as publishers ask.
-- Panel letters (a), (b), ... are unique within a figure and start each panel's title.
+- Panel letters (a), (b), ... are unique within a figure and start each panel's title; a
+  figure of one panel has none. Panel titles are labels (:data:`LABEL_MAX` characters at most).
+- No title or prose inside a figure: :func:`caption` attaches the title and the notes (the
+  parameters, the conventions, what was cut), which ``make_figure`` writes beside the image as
+  ``<name>.caption.md`` and into the PNG/PDF metadata.
 - :func:`param_text` writes the fixed parameters in math text ($\\eta$, $\\varepsilon_p$,
   $Y$ = 0.1 MPa) and names the boundary convention, which decides signs (docs/boundaries.md).
-- :func:`note_small_error_bars` says where the error bars are hidden behind the symbols.
+- :func:`styled` finishes every figure (:mod:`pipeline.figures.finish`): one scaling per axis,
+  error bars hidden behind their symbols said in the legend.
 
 :func:`style` is the context every figure is drawn and saved in (``make_figure`` uses it; call
 ``with style(): fig.savefig(...)`` when saving a figure yourself).
@@ -17,10 +22,10 @@ from __future__ import annotations
 import contextlib
 import math
 import re
-import textwrap
 
 import matplotlib
-import numpy as np
+
+from pipeline.figures.finish import finish, legend_handles
 
 SINGLE = 3.4
 """Single-column width [in]."""
@@ -53,13 +58,14 @@ def style():
 
 
 def styled(fn):
-    """Decorator: draw the figure function inside :func:`style`."""
+    """Decorator: draw the figure function inside :func:`style` and :func:`finish` it (one
+    scaling per axis, hidden error bars said)."""
     import functools
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         with style():
-            return fn(*args, **kwargs)
+            return finish(fn(*args, **kwargs))
     return wrapper
 
 
@@ -73,40 +79,39 @@ def panel_title(ax, k: int | None, text: str = "") -> None:
     ax.set_title(f"{letter} {text}".rstrip(), loc="left")
 
 
-def _visible(text: str) -> int:
+LABEL_MAX = 40
+"""Most printed characters of a panel title: a label, not a sentence (the caption says more)."""
+
+
+def printed_length(text: str) -> int:
     """Roughly the printed length of a text with math markup ($\\eta$ prints as one glyph)."""
     return len(re.sub(r"\\[A-Za-z]+|[${}_^]", lambda m: "x" if len(m.group()) > 1 else "",
                       text))
 
 
-def wrap(text: str, width: int) -> list:
-    """Lines of at most ``width`` printed characters, broken after ", " or "; " only (never
-    inside an item such as "$\\varepsilon_m$ = 2"); an item longer than a line is split at
-    spaces outside math."""
-    items = re.split(r"(?<=[,;]) ", text)
-    lines, cur = [], ""
-    for item in items:
-        cand = f"{cur} {item}" if cur else item
-        if _visible(cand) <= width or not cur:
-            cur = cand
-        else:
-            lines.append(cur)
-            cur = item
-    lines.append(cur)
-    out = []
-    for line in lines:
-        if _visible(line) <= width or "$" in line:
-            out.append(line)
-        else:
-            out += textwrap.wrap(line, width) or [""]
-    return out
+def caption(fig, title: str, *notes: str) -> None:
+    """Attach the caption of ``fig``: its title (one sentence) and notes (the parameters, the
+    conventions, what was cut), written beside the image as ``<name>.caption.md`` and into
+    its metadata by ``make_figure``, never drawn inside the figure. Empty notes are dropped;
+    a note may hold several lines."""
+    lines = [str(title).strip()] + [ln.strip() for n in notes if n
+                                    for ln in str(n).split("\n") if ln.strip()]
+    fig._pipeline_caption = lines
 
 
-def suptitle(fig, text: str) -> None:
-    """Figure title (first line) and notes (further lines), wrapped to the figure's width."""
-    width = max(40, int(fig.get_figwidth() * 15))   # printed characters per line at 8 pt
-    lines = [w for line in str(text).split("\n") for w in wrap(line, width)]
-    fig.suptitle("\n".join(lines))
+def caption_lines(fig) -> list:
+    """The caption of ``fig`` as a list of lines (title first); [] when it has none."""
+    return list(getattr(fig, "_pipeline_caption", []))
+
+
+def caption_markdown(name: str, fig) -> str:
+    """The sidecar ``<name>.caption.md``: the figure's name and title, then one paragraph per
+    note (math in $...$ as in the figure)."""
+    lines = caption_lines(fig)
+    if not lines:
+        return f"**{name}.**\n"
+    head = f"**{name}.** {lines[0]}"
+    return "\n\n".join([head] + lines[1:]) + "\n"
 
 
 def si_text(value: float, unit: str) -> str:
@@ -120,6 +125,19 @@ def si_text(value: float, unit: str) -> str:
         if abs(v) >= factor:
             return f"{v / factor:.3g} {p}{unit}"
     return f"{v:.3g} {unit}"
+
+
+def sci_text(value: float) -> str:
+    """``$1.15 \\times 10^{-4}$``: a dimensionless number in math text, 3 significant digits
+    (plain below 10^3 and above 10^-2)."""
+    v = float(value)
+    if v == 0 or not math.isfinite(v) or 1e-2 <= abs(v) < 1e3:
+        return f"{v:.3g}".replace("-", "\u2212")
+    e = math.floor(math.log10(abs(v)))
+    m = v / 10**e
+    if round(abs(m), 2) >= 10:
+        m, e = m / 10, e + 1
+    return rf"${m:.3g} \times 10^{{{e}}}$"
 
 
 def _number_text(v) -> str:
@@ -173,38 +191,6 @@ def boundary_notes(boundaries) -> str:
                      if b in BOUNDARY_NOTE)
 
 
-def error_bars_hidden(ax, series, *, markersize: float) -> bool:
-    """Whether every error bar of ``series`` (a list of (x, y, err) in data units) is shorter
-    than the symbols (``markersize`` [pt]); False when there is no error bar. Call after the
-    axis limits are final."""
-    ax.get_ylim()  # make the autoscaled limits final
-    longest, any_err = 0.0, False
-    for x, y, err in series:
-        if err is None:
-            continue
-        x, y, err = (np.ravel(np.asarray(a, float)) for a in (x, y, err))
-        ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(err) & (err > 0)
-        if not ok.any():
-            continue
-        any_err = True
-        lo = ax.transData.transform(np.column_stack([x[ok], y[ok] - err[ok]]))
-        hi = ax.transData.transform(np.column_stack([x[ok], y[ok] + err[ok]]))
-        longest = max(longest, float(np.max(np.abs(hi[:, 1] - lo[:, 1]))))
-    return any_err and longest < markersize * ax.figure.dpi / 72.0
-
-
-HIDDEN_ERROR_BARS = "error bars smaller than the symbols"
-
-
-def note_small_error_bars(ax, series, *, markersize: float, legend=None) -> bool:
-    """Say in the legend's title (``legend``, default the axes') when every error bar of
-    ``series`` is hidden behind its symbol (:func:`error_bars_hidden`); returns whether."""
-    if not error_bars_hidden(ax, series, markersize=markersize):
-        return False
-    add_legend_note(legend if legend is not None else ax.get_legend(), HIDDEN_ERROR_BARS, ax)
-    return True
-
-
 def add_legend_note(legend, text: str, ax=None) -> None:
     """Append a line to a legend's title (or, without a legend, a note in the axes corner)."""
     if legend is not None:
@@ -227,7 +213,7 @@ def figure_legend(fig, axes, *, ncols: int | None = None, title: str | None = No
                 labels.append(lab)
     rank = {lab: i for i, lab in enumerate(first)}
     order = sorted(range(len(labels)), key=lambda i: (rank.get(labels[i], len(rank)), i))
-    handles, labels = [handles[i] for i in order], [labels[i] for i in order]
+    handles, labels = legend_handles([handles[i] for i in order]), [labels[i] for i in order]
     if not handles:
         return None
     if ncols is None:  # what fits the width at 7 pt

@@ -18,6 +18,7 @@ from kernel.constants import E_CHARGE, EPS0, EQUILIBRIUM_STATUSES, SOLVER_STATUS
 
 from pipeline.analysis.cubes import coord_values, param, param_or_default, seed_mean
 from pipeline.figures.style import MIN_FONT_PT, param_text
+from pipeline.figures.symbols import value_text
 
 # Paper legends (Fig. 6 caption): BCC red squares, FCC blue circles, SC black triangles,
 # random pink stars, Maxwell green dashed.
@@ -164,7 +165,7 @@ def add_mark_legend(ax, kinds):
 def limit_to_values(ax, ys, errs):
     """Set the y range from the central values (10 % margin, 0 included), not from the error
     bars, so one huge stored error bar cannot flatten every curve; return True when some error
-    bar is clipped (the caller says so in the title)."""
+    bar is clipped (the caller says so in the caption)."""
     ys = np.concatenate([np.ravel(y) for y in ys]) if ys else np.array([])
     ys = ys[np.isfinite(ys)]
     if ys.size == 0:
@@ -195,7 +196,7 @@ def panel_values(ds, dim):
 
 def cut_note(notes) -> str:
     """The note of the dims a figure drew at one value only."""
-    return ("\nshown at the first value of: " + ", ".join(notes)) if notes else ""
+    return ("shown at the first value of: " + ", ".join(notes)) if notes else ""
 
 
 def first_var(ds, names):
@@ -211,14 +212,8 @@ def combos(ds, dims):
         return
     for combo in itertools.product(*[ds[d].values for d in dims]):
         sel = dict(zip(dims, combo))
-        # names (lattice, boundary) speak for themselves; numbers need their axis
-        yield sel, ", ".join(short(v) if isinstance(short(v), str) and not _is_number(v)
-                             else f"{k}={short(v)}" for k, v in sel.items())
-
-
-def _is_number(v) -> bool:
-    v = v.item() if hasattr(v, "item") else v
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+        # names (lattice, boundary) speak for themselves; numbers need their symbol
+        yield sel, ", ".join(value_text(k, v) for k, v in sel.items())
 
 
 def small_text(ax, x, y, text, **kw):
