@@ -103,8 +103,8 @@ def test_fig6_maxwell_off_scale_is_written_not_drawn_on_a_second_axis():
     assert "off scale" in title and "\u2212276 % at 250 MV/m" in title
     biggest = float(abs(cube["strain"].where(cube["status"] == "converged")
                         .mean("seed")).max())
-    factor = 2.7625 / biggest
-    assert any(f"{factor:.3g} times the largest strain" in line for line in caption_lines(fig))
+    factor = float(f"{2.7625 / biggest:.3g}")            # 3 significant digits: 13,500
+    assert any(f"{factor:,.0f} times the largest strain" in line for line in caption_lines(fig))
 
 
 def test_fig6_maxwell_comparable_shares_the_strain_axis():

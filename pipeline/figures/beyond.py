@@ -267,11 +267,13 @@ def fig_spring_laws(ds):
         for law in [str(v) for v in ds["springs"].values]:
             sel = {"springs": law, **({"lattice": lat} if lat else {})}
             y, e, marks = strain_pct(ds, sel, ("E",), notes)
-            style = dict(color=st.get("color", "0.3"), marker=st.get("marker", "o"), label=law)
+            style = dict(color=st.get("color", "0.3"), marker=st.get("marker", "o"))
             kinds |= plot_series(ax, E / 1e6, y, e, marks, style, ls=law_ls.get(law, ":"))
         ax.set_xlabel("$E$ [MV/m]")
         ax.set_ylabel(r"strain $\Sigma_z$ [%]")
         panel_title(ax, k if len(lats) > 1 else None, (lat or "").upper())
+    for law in [str(v) for v in ds["springs"].values]:   # the law is the line style
+        axes[0].plot([], [], color="0.3", ls=law_ls.get(law, ":"), label=law)
     add_mark_legend(axes[0], kinds)
     figure_legend(fig, [axes[0]], ncols=5)
     ext = param(ds, "max_extension")

@@ -111,19 +111,20 @@ def fig_stability(ds):
         case = ", ".join(value_text(d, ds[d].values[i]) for d, i in sel.items()
                          if d in ds.coords and ds.sizes[d] > 1)
         status = str(st.isel(sel).values)
-        strain = (f"{100 * float(ds['strain'].isel(sel).values):.3g}"
-                  if "strain" in ds and ds["strain"].isel(sel).ndim == 0 else "")
+        value = (float(ds["strain"].isel(sel).values)
+                 if "strain" in ds and ds["strain"].isel(sel).ndim == 0 else float("nan"))
+        strain = f"{100 * value:.3g}" if np.isfinite(value) else ""
         msg = str(ds["message"].isel(sel).values) if "message" in ds else ""
-        if len(msg) > 55:
+        if len(msg) > 46:
             # converged: the start says how; otherwise the end says what went wrong.
-            msg = msg[:52] + "..." if status == "converged" else "..." + msg[-52:]
+            msg = msg[:43] + "..." if status == "converged" else "..." + msg[-43:]
         rows.append([case or "(single case)", status, strain, msg])
     n = len(rows)
     fig = Figure(figsize=(DOUBLE, 0.8 + 0.16 * (n + 1)), layout="constrained")
     ax = fig.subplots()
     ax.set_axis_off()
     table = ax.table(cellText=rows, colLabels=["case", "status", "strain [%]", "message"],
-                     loc="upper center", cellLoc="left", colWidths=[0.32, 0.15, 0.1, 0.43])
+                     loc="upper center", cellLoc="left", colWidths=[0.44, 0.12, 0.1, 0.34])
     table.auto_set_font_size(False)
     table.set_fontsize(7)
     for i, row in enumerate(rows, start=1):

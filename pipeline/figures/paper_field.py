@@ -6,7 +6,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from pipeline.figures.style import (DOUBLE, SINGLE, add_legend_note, boundary_notes, caption,
-                                    figure_legend, panel_title, styled)
+                                    figure_legend, panel_title, sci_text, styled)
 from pipeline.analysis.cubes import param
 from pipeline.figures.tools import (MARKERSIZE, MAXWELL_STYLE, cut_note, lat_sel, lattice_style,
                                     lattices, limit_to_values, maxwell_overlay, panel_values,
@@ -92,11 +92,10 @@ def _maxwell(ds, axes, ymax):
         axes[0].plot([], [], label=r"Maxwell $\Sigma_M$ (eqn 47)", **MAXWELL_STYLE)
         return "", ""
     i = int(np.argmax(np.where(ok, np.abs(ym), -1)))
-    value = f"{ym[i]:.3g}".replace("-", "\u2212")
+    value, times = sci_text(ym[i]), f"{float(f'{mmax / ymax:.3g}'):,.0f}"
     return (rf"Maxwell $\Sigma_M$ (eqn 47), off scale: {value} % at {xm[i]:g} MV/m",
-            f"the Maxwell strain of eqn 47 ({ym[i]:.3g} % at {xm[i]:g} MV/m) is "
-            f"{mmax / ymax:.3g} times the largest strain drawn: not drawn, its value is in "
-            "the legend")
+            f"the Maxwell strain of eqn 47 ({value} % at {xm[i]:g} MV/m) is {times} times "
+            "the largest strain drawn: not drawn, its value is in the legend")
 
 
 @styled

@@ -42,6 +42,9 @@ PART_STYLE = {
 SCALING_TEXT = {"1/N": "$1/N$", "N^-2/3": "$N^{-2/3}$", "N^-1/3": "$N^{-1/3}$",
                 "1/N + 1/N^2": "$1/N$"}
 MODEL_STYLE = {"1/N": "-", "N^-2/3": "--", "N^-1/3": ":", "1/N + 1/N^2": "-."}
+MODEL_TEXT = {"1/N": "$1/N$", "N^-2/3": "$N^{-2/3}$", "N^-1/3": "$N^{-1/3}$",
+              "1/N + 1/N^2": "$1/N + 1/N^2$"}
+"""The fit models of pipeline.analysis.finite_size in math text."""
 HOLE_STYLE = dict(color="tab:cyan", ls=(0, (1, 1.2)), lw=1.6, zorder=0)
 
 
@@ -84,7 +87,7 @@ def fig_finite_size(ds):
             ax.axhline(hole, label=r"correlation hole $-\rho^2\mu^2/(5\varepsilon_0"
                                    r"\varepsilon_m Y)$", **HOLE_STYLE)
         ax.axhline(0, color="0.6", lw=0.5)
-        ax.set_xlabel(f"{SCALING_TEXT[model]}  (fit: {model})")
+        ax.set_xlabel(f"{SCALING_TEXT[model]}  (fit: {MODEL_TEXT.get(model, model)})")
         ax.set_xlim(-0.04 * x.max(), 1.05 * x.max())
         if k == 0:
             ax.set_ylabel(rf"$\Sigma/E^2$ [{UNIT_TEXT}]")
@@ -136,7 +139,7 @@ def _against_n(ax, st, b, N, k):
         nn = np.geomspace(N.min(), N.max(), 100)
         for name, g in ex.fits.items():
             ax.plot(nn, g.predict(nn) / UNIT, color=sty["color"], lw=0.7, ls=MODEL_STYLE[name],
-                    label=f"fit {name}" if part == "total" else None)
+                    label=f"fit {MODEL_TEXT.get(name, name)}" if part == "total" else None)
     ax.set_xscale("log", base=2)
     ax.set_xticks(N[::2], [f"{int(n)}" for n in N[::2]], rotation=30)
     ax.minorticks_off()
@@ -176,7 +179,7 @@ def _models(ax, ex_by_part, k):
                         color=sty["color"], marker=sty["marker"], ms=MARKERSIZE - 1, lw=0.8,
                         mfc=sty["color"] if name == ex.chosen else "white")
             ticks.append(y)
-            labels.append(f"{name}  {f.chi2:.1f}/{f.dof}")
+            labels.append(f"{MODEL_TEXT.get(name, name)}  {f.chi2:.1f}/{f.dof}")
             colours.append(sty["color"])
             y += 1
         y += 0.9

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import re
 
+from pipeline.figures.style import param_text
+
 SYMBOLS = {
     "ell": r"$\ell$", "E": "$E$", "eta": r"$\eta$", "eps_p": r"$\varepsilon_p$",
     "eps_m": r"$\varepsilon_m$", "delta": r"$\delta$", "Y": "$Y$", "N": "$N$",
@@ -69,9 +71,11 @@ def value_text(name: str, value) -> str:
     if isinstance(v, bytes):
         v = v.decode("utf-8", "replace")
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        return str(v)
+        return str(v).upper() if name == "lattice" else str(v)   # BCC, as the paper writes
+    if name == "Y":                      # 300 Pa, 0.1 MPa, 3 GPa: as the parameter notes
+        return param_text(lambda _: v, ["Y"])
     factor, unit = DISPLAY.get(name, (1.0, ""))
-    return f"{symbol(name)} = {v * factor:.3g}" + (f" {unit}" if unit else "")
+    return f"{symbol(name)} = {v * factor:.4g}" + (f" {unit}" if unit else "")
 
 
 def variable_label(name: str, units=None, long_name=None) -> tuple[float, str, str]:
