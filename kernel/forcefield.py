@@ -28,8 +28,9 @@ from kernel import core, dipolar, dipoles, induction, springs, theory
 from kernel.constants import BOUNDARIES
 from kernel.efv import EFV
 
-__all__ = ["Model", "Evaluation", "build_model", "evaluate", "EwaldTuner", "force_function",
-           "pressure_tensor", "DEFAULT_DENSITY", "DEFAULT_ACCURACY"]
+__all__ = ["Model", "Evaluation", "SlowTerms", "build_model", "evaluate", "slow_terms", "combine",
+           "EwaldTuner", "force_function", "slow_force_function", "pressure_tensor",
+           "DEFAULT_DENSITY", "DEFAULT_ACCURACY"]
 
 DEFAULT_DENSITY = 6020.0
 """Particle mass density [kg/m^3] (BaTiO3, a typical high-permittivity filler)."""
@@ -264,19 +265,39 @@ class EwaldTuner:
         return self._params
 
 
-def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
-    """Springs + dipolar Ewald + core at ``positions`` (N,3) [m] in ``box`` (3,) [m].
-
-    ewald_params : ``dipolar.EwaldParams`` or ``dipolar.PMEParams`` for this box (``EwaldTuner``);
-    ignored (and may be None) when the model has no electrostatics (E = 0): then no dipolar
-    function is called.
+@dataclass(frozen=True, eq=False)
+class SlowTerms:
+    """The springs and the dipoles of one configuration, the slow forces of multiple time
+    stepping (``kernel.respa``): spring and el (``EFV``: energy [J], forces (N,3) [N], virial
+    [J]; el includes the polarisation term with induction), mu (N,) [C m] the dipoles used,
+    params the dipolar parameters (None without electrostatics), induction_info (dict or None).
     """
+
+    spring: EFV
+    el: EFV
+    mu: np.ndarray
+    params: object = None
+    induction_info: dict | None = None
+
+    @property
+    def energy(self) -> float:
+        """U_spring + U_el [J]."""
+        return self.spring.energy + self.el.energy
+
+    @property
+    def forces(self) -> np.ndarray:
+        """Spring + dipolar forces (N,3) [N]."""
+        return self.spring.forces + self.el.forces
+
+
+def slow_terms(model: Model, positions, box, ewald_params=None) -> SlowTerms:
+    """Springs + dipolar Ewald (no core) at ``positions`` (N,3) [m] in ``box`` (3,) [m];
+    ewald_params as ``evaluate``."""
     positions = np.asarray(positions, float)
     box = np.asarray(box, float)
     sp = springs.springs(positions, box, model.bonds, model.rest, chi=model.chi,
                          law=model.spring_law, max_extension=model.max_extension,
                          weights=model.bond_weights)
-    co, info = core.repulsion_with_info(positions, box, params=model.core)
     mu = model.mu
     ind_info = None
     if model.electrostatics:
@@ -301,10 +322,29 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
         el = EFV(el.energy + u_pol, el.forces, el.virial)
     else:
         el = EFV(0.0, np.zeros_like(positions), np.zeros((3, 3)))
+    return SlowTerms(sp, el, mu, ewald_params, ind_info)
+
+
+def combine(slow: SlowTerms, co: EFV, info: core.CoreInfo) -> Evaluation:
+    """The ``Evaluation`` of slow terms and the core's energy, forces, virial and info."""
+    sp, el = slow.spring, slow.el
     return Evaluation(forces=sp.forces + el.forces + co.forces, U_spring=float(sp.energy),
                       U_el=float(el.energy), U_core=float(co.energy), W_spring=sp.virial,
-                      W_el=el.virial, W_core=co.virial, core_info=info, mu=mu,
-                      params=ewald_params, induction_info=ind_info)
+                      W_el=el.virial, W_core=co.virial, core_info=info, mu=slow.mu,
+                      params=slow.params, induction_info=slow.induction_info)
+
+
+def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
+    """Springs + dipolar Ewald + core at ``positions`` (N,3) [m] in ``box`` (3,) [m].
+
+    ewald_params : ``dipolar.EwaldParams`` or ``dipolar.PMEParams`` for this box (``EwaldTuner``);
+    ignored (and may be None) when the model has no electrostatics (E = 0): then no dipolar
+    function is called.
+    """
+    slow = slow_terms(model, positions, box, ewald_params)
+    co, info = core.repulsion_with_info(np.asarray(positions, float), np.asarray(box, float),
+                                        params=model.core)
+    return combine(slow, co, info)
 
 
 def force_function(model: Model, box, ewald_params=None, counter=None):
@@ -319,6 +359,21 @@ def force_function(model: Model, box, ewald_params=None, counter=None):
         return ev.energy, ev.forces, ev
 
     return force_fn
+
+
+def slow_force_function(model: Model, box, ewald_params=None, counter=None):
+    """``slow_fn(positions) -> (U_spring + U_el [J], spring + dipolar forces [N], SlowTerms)``
+    at a fixed box: the slow part of ``kernel.respa`` (the core is the fast part). ``counter``
+    as ``force_function``."""
+    box = np.asarray(box, float)
+
+    def slow_fn(x):
+        if counter is not None:
+            counter[0] += 1
+        st = slow_terms(model, x, box, ewald_params)
+        return st.energy, st.forces, st
+
+    return slow_fn
 
 
 def pressure_tensor(evaluation: Evaluation, box, kinetic=None) -> np.ndarray:

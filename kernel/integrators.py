@@ -208,13 +208,38 @@ def _chain_kernel(xi, vx, Q, kT, nf, ke2, dt, n_chain_steps, weights, G):
     return scale
 
 
+CHAIN_SUBSTEP = 0.05
+"""Largest rate x sub-step of the chain propagator: a half step dt/2 is split into
+n_c = max(chain_steps, ceil(rate dt / (2 CHAIN_SUBSTEP))) sub-steps, rate the fastest of the
+chain's own rates |v_xi_j| and sqrt(|G_j|) (``_chain_rate``). At thermal equilibrium rate dt is
+of order 1e-3 and n_c = chain_steps; when chains form, the kinetic energy jumps to 100-1000 times
+its thermal value, G_1 = (2K / (N_f kT) - 1) / tau^2 with it, and two fixed sub-steps let the
+extended energy drift by 27 % of the released energy within 40 ns (random N = 128, 250 MV/m,
+dt 380 ps, tau 100 dt); eight sub-steps bring it to 0.1 %."""
+
+
+@njit(cache=True)
+def _chain_rate(vx, Q, kT, nf, ke2):
+    """The fastest rate [1/s] of the chain at particle kinetic energy ke2 / 2 [J]: max over j
+    of |v_xi_j| and sqrt(|G_j|) (G_1 = (2K - N_f kT)/Q_1, G_j = (Q_{j-1} v_{j-1}^2 - kT)/Q_j)."""
+    rate = math.sqrt(abs(ke2 - nf * kT) / Q[0])
+    for j in range(vx.shape[0]):
+        rate = max(rate, abs(vx[j]))
+        if j > 0:
+            rate = max(rate, math.sqrt(abs(Q[j - 1] * vx[j - 1] ** 2 - kT) / Q[j]))
+    return rate
+
+
 def _chain_half_step(v, chain, masses, dt, n_chain_steps, weights):
     """Thermostat half step: returns scaled velocities and the new chain state."""
     xi = chain.xi.copy()
     vx = chain.v_xi.copy()
     ke2 = float(np.sum(masses * v * v))
-    scale = _chain_kernel(xi, vx, chain.Q, float(chain.kT), float(chain.n_dof), ke2, float(dt),
-                          int(n_chain_steps), weights, np.empty(len(vx)))
+    kT, nf = float(chain.kT), float(chain.n_dof)
+    rate = _chain_rate(vx, chain.Q, kT, nf, ke2)
+    n_c = max(int(n_chain_steps), math.ceil(rate * dt / (2.0 * CHAIN_SUBSTEP)))
+    scale = _chain_kernel(xi, vx, chain.Q, kT, nf, ke2, float(dt), n_c, weights,
+                          np.empty(len(vx)))
     return v * scale, dataclasses.replace(chain, xi=xi, v_xi=vx)
 
 

@@ -12,7 +12,8 @@
 - md (Appendix B protocol, short stages, refined s) and quasistatic agree within their errors.
 - NVE energy conservation at the paper's step with the model's forces, for each lattice.
 - Refusals and statuses: a too-large dt is refused with the largest safe step; dt="auto"
-  reduces it; a field far beyond clamping gives status clamped.
+  reduces it; a field far beyond clamping gives status clamped (quasistatic); md holds the
+  contacts until its box step would push pairs through the core.
 """
 import math
 
@@ -21,6 +22,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from kernel import dipolar, forcefield as ff, integrators, lattice, solvers
+from kernel.solvers import stability
 from kernel.constants import BOUNDARIES, KB
 from kernel.space import wrap
 
@@ -215,8 +217,10 @@ def test_nve_springs_and_core_10k_steps(kind):
 
 def test_too_large_step_is_refused_and_auto_reduces_it():
     m = _model("bcc", E=250e6, Y=3e9)
-    dt_safe = solvers.safe_time_step(m)
+    # md's bound: the springs and the dipoles at contact (the core has its own sub-steps)
+    dt_safe = solvers.SAFE_OMEGA_DT / stability.slow_frequency(m, m.positions0, m.box0)[0]
     assert dt_safe < solvers.DEFAULT_DT
+    assert dt_safe <= solvers.safe_time_step(m)     # never above the start's own bound
     # the bound is above the true fastest mode: check against the spring network's Hessian
     # eigenvalues of a perfect lattice (omega^2 = eigenvalues of K/m)
     r = solvers.solve_md(m)
@@ -232,10 +236,16 @@ def test_field_far_beyond_clamping_is_reported():
     # attraction wins; the quasistatic solver must say so instead of returning a number
     r = solvers.solve_quasistatic(_model("sc", E=250e6, Y=10.0, accuracy=1e-3))
     assert r.status == "clamped" and math.isnan(r.strain), r.message
+    # md goes on through contacts instead of stopping at the first one: the box contracts
+    # until the z-columns nearly touch (sigma / r_p - 1 = -0.749 for SC at eta 0.0083); the
+    # next box step of s = 0.1 would push their pairs through the core, which the protocol
+    # refuses: no strain, and the message says to lower s
     r = solvers.solve_md(_model("sc", E=250e6, Y=10.0, accuracy=1e-3), dt="auto",
                          temperature=5.0, t_equil=10 * 380e-12, t_gather=5 * 380e-12, s=0.1,
                          max_cycles=20)
-    assert r.status == "clamped", r.message
+    assert r.status == "unstable" and math.isnan(r.strain), r.message
+    assert "through the core" in r.message and "lower s" in r.message
+    assert -0.749 < r.details["strain_at_stop"] < -0.6
 
 
 def test_lattice_saddle_beyond_clamping_collapses_into_contact():

@@ -26,8 +26,8 @@ from kernel.forcefield import Model
 
 from .hessian import close_pairs
 
-__all__ = ["SAFE_OMEGA_DT", "stiffest_frequency", "safe_time_step", "lowest_curvature",
-           "lattice_lowest_curvature"]
+__all__ = ["SAFE_OMEGA_DT", "stiffest_frequency", "safe_time_step", "slow_frequency",
+           "DIPOLAR_CONTACT_COORDINATION", "lowest_curvature", "lattice_lowest_curvature"]
 
 SAFE_OMEGA_DT = 0.5
 """Largest omega_max dt accepted (velocity Verlet is stable below 2; 0.5 keeps the energy error
@@ -85,6 +85,35 @@ def safe_time_step(model: Model, positions=None, box=None) -> float:
     positions = model.positions0 if positions is None else positions
     box = model.box0 if box is None else box
     return SAFE_OMEGA_DT / stiffest_frequency(model, positions, box)[0]
+
+
+DIPOLAR_CONTACT_COORDINATION = 17.0
+"""Gershgorin row sum of a close-packed cluster at contact in units of its nearest neighbour's
+term: sum_j (sigma / r_j)^5 over an FCC lattice of nearest-neighbour distance sigma is
+12 + 6 / 2^2.5 + 24 / 3^2.5 + 12 / 4^2.5 + ... = 16.89 (summed to |r| <= 8.5 sigma), rounded
+up: the densest arrangement particles held at the core can take."""
+
+
+def slow_frequency(model: Model, positions, box) -> tuple[float, dict]:
+    """Upper bound omega_slow [rad/s] of the fastest mode of the slow forces of MD through
+    contacts (springs and dipoles; the core is resolved by its own sub-steps,
+    ``kernel.fast_pairs``), and its parts.
+
+    Springs as ``stiffest_frequency`` at this configuration. Dipoles at contact, whatever the
+    start: pairs pulled into the core sit at r ~ sigma, so the bound is the Gershgorin row of a
+    close-packed cluster at contact, omega^2 = 2 x DIPOLAR_CONTACT_COORDINATION x 24 prefactor
+    max(mu)^2 / (d^5 m) (24 prefactor mu^2 / r^5: the head-to-tail curvature, the largest of a
+    pair; d the smallest contact distance, sigma or 2 min R_i; m the smallest mass).
+    """
+    omega, parts = stiffest_frequency(model, positions, box)
+    w2 = {"springs": parts["springs"] ** 2, "dipoles": 0.0}
+    if model.electrostatics:
+        d = model.sigma if model.radii is None else 2.0 * float(np.min(model.radii))
+        m = float(np.min(model.mass))
+        w2["dipoles"] = (2.0 * DIPOLAR_CONTACT_COORDINATION * 24.0 * model.prefactor
+                         * float(np.max(model.mu ** 2)) / d ** 5 / m)
+    omega = math.sqrt(sum(w2.values()))
+    return omega, {k: math.sqrt(v) for k, v in w2.items()}
 
 
 def lowest_curvature(ffn, x, f0, model, tol=1e-3):
