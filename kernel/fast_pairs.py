@@ -86,7 +86,9 @@ class FastStep:
     """The fast forces at the end of an outer step: U_core, U_near [J], W_core (3,3) [J] (at the
     end), virial_mean (3,3) [J] (core + near field, time average over the step's sub-steps),
     info (``core.CoreInfo``), n_inner (sub-steps), omega [1/s] (largest rate seen), n_rejected
-    (redone attempts), n_pairs (listed pairs)."""
+    (redone attempts), n_pairs (listed pairs), n_close (pairs closer than two skin widths: a
+    count of the pairs at the core that does not flicker with the thermal motion of lightly
+    loaded pairs across the skin's edge)."""
 
     U_core: float
     U_near: float
@@ -97,6 +99,7 @@ class FastStep:
     omega: float
     n_rejected: int = 0
     n_pairs: int = 0
+    n_close: int = 0
 
 
 @njit(cache=True)
@@ -127,14 +130,15 @@ def _pair_forces(x, box, radii, w, fc, n_exp, mu, pref, width, pairs, n_pairs, a
     """Core forces into f, near-field forces into fnear (the same array or not) for the listed
     pairs (rows of active particles are zeroed first; others are never touched). Returns the
     Gershgorin bound omega^2 [1/s^2] (inf with an overlap). out = U_core, W_core (9), contacts,
-    overlaps, min distance, min gap, max core force, U_near, W_near (9)."""
+    overlaps, min distance, min gap, max core force, U_near, W_near (9), pairs closer than two
+    skin widths."""
     for q in range(n_active):
         a = active[q]
         ksum[a] = 0.0
         for c in range(3):
             f[a, c] = 0.0
             fnear[a, c] = 0.0
-    for c in range(25):
+    for c in range(26):
         out[c] = 0.0
     out[12] = np.inf
     out[13] = np.inf
@@ -161,8 +165,11 @@ def _pair_forces(x, box, radii, w, fc, n_exp, mu, pref, width, pairs, n_pairs, a
             out[12] = min(out[12], r)
             out[13] = min(out[13], h)
             out[14] = np.inf
+            out[25] += 1.0
             continue
         k = 0.0
+        if h < 2.0 * w:
+            out[25] += 1.0
         if h < w:
             e, fp, k = _core_pair(h, w, fc, n_exp)
             fr = fp / r
@@ -309,7 +316,7 @@ def propagator(params: CoreParams, masses, box, *, mu=None, prefactor=0.0,
         mu, width = None, w
     buffer = DEFAULT_BUFFER * params.sigma if buffer is None else float(buffer)
     fc, n_exp, pref = float(params.force_scale), int(params.exponent), float(prefactor)
-    st = {"n": 1, "out": np.empty(25), "vsum": np.empty(9)}
+    st = {"n": 1, "out": np.empty(26), "vsum": np.empty(9)}
 
     def setup(n):
         st["radii"] = (np.full(n, 0.5 * float(params.sigma)) if params.radii is None
@@ -333,7 +340,7 @@ def propagator(params: CoreParams, masses, box, *, mu=None, prefactor=0.0,
         st["w_end"] = o[1:10] + o[16:25]
         step = FastStep(float(o[0]), float(o[15]), o[1:10].reshape(3, 3).copy(),
                         w_mean.reshape(3, 3), info, n_inner, math.sqrt(w2), n_rejected,
-                        int(st["list"].counts[0]))
+                        int(st["list"].counts[0]), int(o[25]))
         return float(o[0]) + float(o[15]), f, step
 
     def init(x):
@@ -393,13 +400,15 @@ def propagator(params: CoreParams, masses, box, *, mu=None, prefactor=0.0,
 
     def near(x):
         x = np.ascontiguousarray(x, dtype=np.float64)
-        scratch, fnear = np.zeros_like(x), np.zeros_like(x)
         pl = st["list"]
+        if pl.counts[0] == 0 or not st["mu"].any():
+            return 0.0, np.zeros_like(x), np.zeros((3, 3))
+        scratch, fnear = np.zeros_like(x), np.zeros_like(x)
         _pair_forces(x, box, st["radii"], w, fc, n_exp, st["mu"], pref, width, pl.pairs,
                      pl.counts[0], pl.active, pl.counts[1], st["inv_m"], st["sq_inv_m"],
                      scratch, fnear, st["ksum"], st["scratch_out"])
         o = st["scratch_out"]
         return float(o[15]), fnear, o[16:25].reshape(3, 3).copy()
 
-    st["scratch_out"] = np.empty(25)
+    st["scratch_out"] = np.empty(26)
     return init, propagate, near

@@ -325,3 +325,47 @@ def test_the_limits_of_the_run_are_named():
         solve_md(m, energy_tol=0.0, **short)
     with pytest.raises(ValueError, match="max_inner_steps"):
         solve_md(m, max_inner_steps=0, **short)
+
+
+def _quasistatic_contact(E, seed=0, n=64):
+    from kernel import linear
+    m = _random(n, E=E, seed=seed)
+    qs = solve_quasistatic(m, initial_displacement=linear.warm_start(m), max_force_evals=20000)
+    assert qs.status == "contact", qs.message
+    return m, qs
+
+
+def test_md_at_the_quasistatic_contact_equilibrium_holds_it_and_balances():
+    # random N = 64 at 50 MV/m: quasistatic holds 12 pairs at the core (strain about +1 %);
+    # NVT at its balance box from its positions, 5 K, 76 ns: the same pairs stay at the core
+    # and the time average of P_z - P_xy is the quasistatic balance within its noise
+    m, qs = _quasistatic_contact(50e6)
+    box = qs.box
+    p = ff.EwaldTuner(m).params(box)
+    init, step = md_cycle.integrator(m, box, p, Recorder(m, "md"), dt=380e-12, kT=KB * 5.0,
+                                     tau=38e-9, chain_length=3, max_inner_steps=4096)
+    st = init(qs.positions, seed=1)
+    dP, close = [], []
+    for _ in range(200):
+        st = step(st)
+        P = md_cycle._pressure(st, box, m.mass)
+        dP.append(P[2, 2] - 0.5 * (P[0, 0] + P[1, 1]))
+        close.append(st.fast_aux.n_close)
+    assert min(close) == max(close) == qs.n_contacts
+    sem = np.std(dP) / math.sqrt(len(dP))          # steps are correlated: a lower bound ...
+    assert abs(np.mean(dP) - (qs.P_z - qs.P_xy)) <= 4 * sem      # ... hence 4 of them
+    # and that bound is a fraction of the stress that sets the strain, Y_MD |strain| (3 Pa;
+    # the noise is mostly the contacts' ringing at the outer step, 0.35 Pa per step)
+    assert 4 * sem < 0.05 * m.Y_MD * abs(qs.strain)
+
+
+def test_md_protocol_from_the_quasistatic_contact_state_finds_its_strain():
+    # random N = 64 at 25 MV/m (quasistatic: 3 pairs held, strain +0.39 %), 30 K, 38 ns
+    # cycles, refined s: md balances at the quasistatic strain within its own error
+    m, qs = _quasistatic_contact(25e6)
+    r = solve_md(m, start=(qs.positions, qs.box), temperature=30.0, t_equil=38e-9,
+                 t_gather=19e-9, s=1e-3, refine_s=True, s_min=2e-5, max_cycles=200, seed=1)
+    assert r.status == "contact", r.message
+    assert r.details["n_contacts_window_mean"] > 0
+    assert abs(r.strain - qs.strain) <= 2 * (r.strain_err + qs.strain_err)
+    assert r.strain_err < 0.25 * qs.strain

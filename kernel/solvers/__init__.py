@@ -10,7 +10,9 @@ spring + dipolar + core virial over V (eqns 43-45).
 
 Modules, one concern each:
 
-- ``md``: ``solve_md``, the Appendix B cycle, blow-up classification, bounce convergence;
+- ``md``: ``solve_md``, the Appendix B protocol through contacts, bounce convergence, box
+  steps; ``md_cycle``: one cycle (r-RESPA NVT with the core in sub-steps, the extended-energy
+  check);
 - ``quasistatic``: ``solve_quasistatic``, bracketing, Brent's root, equilibrium and saddle
   checks, contact equilibria;
 - ``orthorhombic``: ``solve_orthorhombic``, the tetragonal balance, its lateral stability

@@ -18,8 +18,9 @@ around the balance point every cycle or two). Strain = mean over those cycles; s
 the range they span (the balance point lies inside the bounce) combined in quadrature with the
 statistical error of Delta P (block averages within each gather, then over the window) divided by
 the modulus Y_MD. ``refine_s=True`` halves s at each sign change and stops when s < s_min
-(resolves strains far below the faithful s). A balance with pairs inside the core's skin at the
-end is status ``contact`` (the count, the mean over the window's gathers, and the time of the
+(resolves strains far below the faithful s); a pair joining or leaving the core restarts the
+refinement at s (``_steady``). A balance with pairs inside the core's skin at the end is status
+``contact`` (the count, the mean over the window's gathers, and the time of the
 first contact in the message and details).
 
 Stops without a balance point: a dt above the slow forces' bound
@@ -62,18 +63,19 @@ cycles and bounces by 0.1 % at the balance point, the resolution of the faithful
 @dataclass
 class _History:
     """Per-cycle averages: strain, Delta P [Pa], its block s.e.m. [Pa], mean pressure tensor,
-    mean pairs at the core over the gather, sign of Delta P, and the index of the cycle before
-    its first sign change."""
+    mean pairs at the core and closer than two skin widths over the gather, sign of Delta P, and
+    the index of the cycle before its first sign change."""
 
     strain: list = field(default_factory=list)
     dP: list = field(default_factory=list)
     sem: list = field(default_factory=list)
     P: list = field(default_factory=list)
     contacts: list = field(default_factory=list)
+    close: list = field(default_factory=list)
     signs: list = field(default_factory=list)
     first_change: int | None = None
 
-    def add(self, lam, gathered, contacts) -> tuple[float, bool]:
+    def add(self, lam, gathered, counts) -> tuple[float, bool]:
         """Append one cycle; returns the sign of its Delta P and whether it changed."""
         G = np.array(gathered)
         dps = G[:, 2, 2] - 0.5 * (G[:, 0, 0] + G[:, 1, 1])
@@ -81,7 +83,8 @@ class _History:
         self.dP.append(float(dps.mean()))
         self.sem.append(_block_sem(dps))
         self.P.append(G.mean(axis=0))
-        self.contacts.append(float(contacts))
+        self.contacts.append(float(counts[0]))
+        self.close.append(float(counts[1]))
         sgn = 1.0 if self.dP[-1] > 0 else -1.0
         changed = bool(self.signs) and sgn != self.signs[-1]
         if changed and self.first_change is None:
@@ -165,7 +168,9 @@ def _converged(model, proto, hist, state, changed, cycle) -> Stop | None:
     """Bounce convergence (faithful s) or refinement below s_min (refine_s); updates state.s."""
     n_window = proto.n_window
     if proto.refine_s:
-        if changed:
+        if not _steady(hist, 2):     # a pair joined or left the core: the balance moved
+            state.s = proto.s
+        elif changed:
             state.s *= 0.5
         if state.s < proto.s_min:
             strain = 0.5 * (hist.strain[-1] + hist.strain[-2])
@@ -188,15 +193,34 @@ def _converged(model, proto, hist, state, changed, cycle) -> Stop | None:
     return None
 
 
+def _steady(hist, window) -> bool:
+    """The pairs at the core did not change over the last ``window`` cycles: the range of the
+    cycles' mean counts of pairs closer than two skin widths is below half a pair (or 1 % of
+    them); the count in the skin itself flickers with lightly loaded pairs at its edge, at 30 K
+    already (``FastStep.n_close``). While pairs still fall into the core, for microseconds at
+    25-50 MV/m on random N = 64-128, the balance point moves with them, and the refinement,
+    which ends after a few halvings, would stop on a passing state (random N = 128, 25 MV/m,
+    30 K, 19 ns cycles: 1 pair held and strain -2e-5, where 38 ns cycles reach 6 pairs and
+    +2.2e-3, quasistatic 7 pairs and +2.17e-3)."""
+    c = hist.close[-window:]
+    return len(c) < 2 or float(np.ptp(c)) < max(0.5, 0.01 * float(np.mean(c)))
+
+
 def _balance(state, hist, window, stop: Stop) -> Stop:
-    """A balance point: status contact when pairs are held at the core at the end."""
+    """A balance point: status contact when pairs are held at the core (at the end, or on
+    average over the window's gathers: a lightly loaded pair may be just outside the skin at
+    the last step)."""
     n_end = state.ev.core_info.n_contacts
+    c = hist.close[-window:]
     mean = float(np.mean(hist.contacts[-window:]))
-    stop.details.update(n_contacts_window_mean=mean)
-    if n_end > 0:
+    # pairs still joining at the end (a slow coarsening): the balance belongs to that window
+    stop.details.update(n_contacts_window_mean=mean, n_close_window_change=c[-1] - c[0])
+    if n_end > 0 or mean > 0:
         stop.status = "contact"
         stop.message += (f"; {n_end} pair(s) held at the core at the end ({mean:.1f} on "
-                         f"average over the last {window} gathers), first contact at t = "
+                         f"average over the last {window} gathers; pairs within two skin "
+                         f"widths {c[-1] - c[0]:+.1f} from the first to the last), first "
+                         f"contact at t = "
                          f"{state.t_first_contact:.3e} s (strain "
                          f"{state.strain_first_contact:.4e})")
     return stop
@@ -248,6 +272,7 @@ def _series(proto, hist, state):
     series["cycle_strain"] = np.array(hist.strain)
     series["cycle_dP"] = np.array(hist.dP)
     series["cycle_n_contacts"] = np.array(hist.contacts)
+    series["cycle_n_close"] = np.array(hist.close)
     series["cycle_time"] = (np.arange(1, len(hist.strain) + 1)
                             * (proto.n_equil + proto.n_gather) * proto.dt)
     return series
@@ -262,7 +287,8 @@ def _record(rec, proto, hist, state, tuner, stop: Stop) -> StrainResult:
            "s_final": state.s, "n_equil": proto.n_equil, "n_gather": proto.n_gather,
            "tau": proto.tau, "n_tunes": tuner.n_tunes, "cycle_strain": np.array(hist.strain),
            "cycle_dP": np.array(hist.dP), "cycle_dP_sem": np.array(hist.sem),
-           "cycle_n_contacts": np.array(hist.contacts), "t_sim": state.t_sim,
+           "cycle_n_contacts": np.array(hist.contacts), "cycle_n_close": np.array(hist.close),
+           "t_sim": state.t_sim,
            "t_first_contact": state.t_first_contact,
            "strain_first_contact": state.strain_first_contact,
            "inner_steps_mean": state.n_inner / n_steps, "inner_steps_max": state.max_inner,
@@ -286,10 +312,10 @@ def _record(rec, proto, hist, state, tuner, stop: Stop) -> StrainResult:
 def _cycles(model, proto, hist, state, tuner, rec) -> Stop:
     """The Appendix-B loop: cycles, convergence test, box steps, until a stop."""
     for cycle in range(proto.max_cycles):
-        gathered, contacts, stop = run_cycle(model, proto, state, tuner, rec, cycle)
+        gathered, counts, stop = run_cycle(model, proto, state, tuner, rec, cycle)
         if stop is not None:
             return stop
-        sgn, changed = hist.add(state.lam, gathered, contacts)
+        sgn, changed = hist.add(state.lam, gathered, counts)
         stop = (_converged(model, proto, hist, state, changed, cycle)
                 or _box_step(model, proto, hist, state, sgn))
         if stop is not None:

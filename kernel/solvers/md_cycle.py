@@ -180,8 +180,9 @@ def _record_step(ser, st, P, state, n_contacts):
 
 
 def run_cycle(model, proto: Protocol, state: State, tuner, rec, cycle):
-    """One cycle at the current box: (gathered pressure tensors, mean contacts over the gather,
-    None), or (None, nan, Stop) when the integration fails its checks. Updates ``state``."""
+    """One cycle at the current box: (gathered pressure tensors, mean (pairs at the core, pairs
+    closer than two skin widths) over the gather, None), or (None, None, Stop) when the
+    integration fails its checks. Updates ``state``."""
     box = stretched_box(model.box0, state.lam)
     state.params = tuner.params(box)
     init, step = integrator(model, box, state.params, rec, dt=proto.dt, kT=proto.kT,
@@ -189,12 +190,12 @@ def run_cycle(model, proto: Protocol, state: State, tuner, rec, cycle):
                             max_inner_steps=proto.max_inner_steps)
     st = init(state.x, velocities=state.v, seed=proto.seed, chain=state.chain)
     mon = _Monitor(st, model.n, proto.kT, proto.energy_tol)
-    gathered, contacts = [], 0
+    gathered, contacts, close = [], 0, 0
     for k in range(proto.n_equil + proto.n_gather):
         try:
             st = step(st)
         except fast_pairs.InnerStepsExceeded as exc:
-            return None, math.nan, _unstable(state, st, str(exc), cycle, mon, hint="")
+            return None, None, _unstable(state, st, str(exc), cycle, mon, hint="")
         state.t_sim += proto.dt
         cs = st.fast_aux
         state.n_inner += cs.n_inner
@@ -205,18 +206,19 @@ def run_cycle(model, proto: Protocol, state: State, tuner, rec, cycle):
             state.t_first_contact, state.strain_first_contact = state.t_sim, state.lam - 1.0
         why = mon.check(st)
         if why is not None:
-            return None, math.nan, _unstable(state, st, why, cycle, mon)
+            return None, None, _unstable(state, st, why, cycle, mon)
         if k >= proto.n_equil or proto.record:
             P = _pressure(st, box, model.mass)
             if k >= proto.n_equil:
                 gathered.append(P)
                 contacts += n_c
+                close += cs.n_close
             if proto.record:
                 _record_step(state.series, st, P, state, n_c)
     state.x, state.v, state.chain = st.positions, st.velocities, st.chain
     state.ev = evaluation(st)
     state.max_drift = max(state.max_drift, mon.worst)
-    return gathered, contacts / proto.n_gather, None
+    return gathered, (contacts / proto.n_gather, close / proto.n_gather), None
 
 
 def _unstable(state, st, why, cycle, mon, hint=": lower dt") -> Stop:
