@@ -237,7 +237,9 @@ def _chain_half_step(v, chain, masses, dt, n_chain_steps, weights):
     ke2 = float(np.sum(masses * v * v))
     kT, nf = float(chain.kT), float(chain.n_dof)
     rate = _chain_rate(vx, chain.Q, kT, nf, ke2)
-    n_c = max(int(n_chain_steps), math.ceil(rate * dt / (2.0 * CHAIN_SUBSTEP)))
+    n_c = int(n_chain_steps)
+    if math.isfinite(rate):         # a non-finite state is left to the caller's checks
+        n_c = max(n_c, math.ceil(rate * dt / (2.0 * CHAIN_SUBSTEP)))
     scale = _chain_kernel(xi, vx, chain.Q, kT, nf, ke2, float(dt), n_c, weights,
                           np.empty(len(vx)))
     return v * scale, dataclasses.replace(chain, xi=xi, v_xi=vx)

@@ -163,6 +163,27 @@ def test_nose_hoover_conserved_energy_for_each_suzuki_yoshida_order(sy_order):
     assert np.ptp(np.array(hs)) < 0.02 * s.chain.n_dof * kT / 2
 
 
+def test_nose_hoover_conserves_the_extended_energy_from_a_hot_start():
+    # the soft-sphere fluid started at 1000 kT per degree of freedom (what chain formation
+    # releases at 250 MV/m): G_1 = (2K / (N_f kT) - 1) / tau^2 makes the chain's own rate
+    # sqrt(G_1) ~ 45 / tau; the propagator must sub-step it (integrators.CHAIN_SUBSTEP), or
+    # the extended energy drifts by a sizeable fraction of the energy the chain removes
+    x0, box, force_fn, omega, eps = _soft_sphere_fluid()
+    kT = 0.1 * eps
+    dt = 0.05 / omega
+    init, step = it.nvt_nose_hoover(force_fn, dt=dt, kT=kT, masses=MASS, tau=20 * dt,
+                                    shift_fn=lambda x: np.mod(x, box))
+    v = np.random.default_rng(4).normal(size=x0.shape) * math.sqrt(1000 * kT / MASS)
+    s = init(x0, velocities=v - v.mean(axis=0))
+    h0, k0 = s.conserved_energy, s.kinetic
+    hs = []
+    for _ in range(400):
+        s = step(s)
+        hs.append(s.conserved_energy - h0)
+    assert s.kinetic < 0.1 * k0                   # the chain took the energy out ...
+    assert np.max(np.abs(hs)) < 1e-3 * k0         # ... keeping the extended energy
+
+
 def test_nose_hoover_tau_sets_the_heating_time():
     # start cold (small displacements, zero velocities): tau = 10 dt heats to about kT within a
     # few tau; tau = 1000 dt scales velocities by only exp(t^2 / (2 tau^2)) ~ 1.05 in 300 steps
