@@ -21,7 +21,8 @@ of the outer step: n force evaluations per 380 ps instead of one md step).
 task: one md task with the paper's Appendix B settings (dt 380 ps, t_equil 380 ns, t_gather
 38 ns, s 1e-3, 300 K) on that random N = 1024: one line per cycle, then status, strain, force
 calls and wall time.
-Timings on a shared machine are noisy: compare the ratios measured in one run.
+Timings on a shared machine are noisy: compare the ratios measured in one run; the CPU times
+(process time, both threads) are less sensitive to other processes than the wall times.
 """
 from __future__ import annotations
 
@@ -78,11 +79,12 @@ def _compare(m, st, step, repeats, old=None):
     box, p = m.box0, ff.EwaldTuner(m).params(m.box0)
     inside = step.inside
     times = {"eval": [], "md": [], "old": []}
+    cpu = {"eval": [], "md": [], "old": []}
     outside, n_inner = [], []
     state = {"md": st, "old": old[1] if old else None}
 
     def run(name):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         if name == "eval":
             ff.evaluate(m, state["md"].positions, box, p)
         elif name == "md":
@@ -93,6 +95,7 @@ def _compare(m, st, step, repeats, old=None):
         else:
             state["old"] = old[0](state["old"])
         times[name].append(time.perf_counter() - t)
+        cpu[name].append(time.process_time() - c)
 
     names = ["eval", "md"] + (["old"] if old else [])
     for r in range(repeats):
@@ -102,7 +105,9 @@ def _compare(m, st, step, repeats, old=None):
     out = {"eval_ms": 1e3 * statistics.median(e), "md_ms": 1e3 * statistics.median(times["md"]),
            "md_per_eval": float(np.median(np.array(times["md"]) / e)),
            "outside_slow_ms": 1e3 * statistics.median(outside),
-           "inner_median": statistics.median(n_inner)}
+           "inner_median": statistics.median(n_inner),
+           "eval_cpu_ms": 1e3 * statistics.median(cpu["eval"]),
+           "md_cpu_ms": 1e3 * statistics.median(cpu["md"])}
     if old:
         out["old_ms"] = 1e3 * statistics.median(times["old"])
         out["old_per_eval"] = float(np.median(np.array(times["old"]) / e))
@@ -134,7 +139,8 @@ def step_section(repeats):
     print(f"BCC N = {m.n}, {m.el_method}, paper's parameters (no pair near the core):")
     print(f"  force evaluation {res['eval_ms']:.2f} ms; md step {res['md_ms']:.2f} ms = "
           f"{res['md_per_eval']:.3f} evaluations (outside its slow force call "
-          f"{res['outside_slow_ms']:.3f} ms); velocity Verlet + Nose-Hoover step {res['old_ms']:.2f}"
+          f"{res['outside_slow_ms']:.3f} ms; CPU time {res['eval_cpu_ms']:.2f} and "
+          f"{res['md_cpu_ms']:.2f} ms); velocity Verlet + Nose-Hoover step {res['old_ms']:.2f}"
           f" ms = {res['old_per_eval']:.3f} evaluations (medians of {repeats})")
 
 
@@ -155,7 +161,8 @@ def contacts_section(repeats, warmup, E, seed):
           f"{fa.info.n_contacts} pairs at the core, {fa.n_pairs} listed, sub-steps {n}")
     print(f"  force evaluation {res['eval_ms']:.2f} ms; md step {res['md_ms']:.2f} ms = "
           f"{res['md_per_eval']:.3f} evaluations (outside its slow force call "
-          f"{res['outside_slow_ms']:.3f} ms); plain velocity Verlet at the core's step "
+          f"{res['outside_slow_ms']:.3f} ms); CPU time {res['eval_cpu_ms']:.2f} and "
+          f"{res['md_cpu_ms']:.2f} ms; plain velocity Verlet at the core's step "
           f"(dt / {n}) would cost {n:.0f} evaluations per 380 ps: "
           f"{n / res['md_per_eval']:.1f} x md (medians of {repeats})")
 

@@ -267,6 +267,20 @@ def _drift(x, v, dt):
             x[i, c] += dt * v[i, c]
 
 
+@njit(cache=True)
+def _wrap(x, box):
+    """x into [0, L) in place, the same numbers as ``kernel.space.wrap`` (np.mod is fmod with
+    the divisor's sign, then L itself folded to 0)."""
+    for i in range(x.shape[0]):
+        for c in range(3):
+            r = np.fmod(x[i, c], box[c])
+            if r < 0.0:
+                r += box[c]
+            if r >= box[c]:
+                r -= box[c]
+            x[i, c] = r
+
+
 def _pow2_at_least(r):
     return 1 if r <= 1.0 else 1 << int(math.ceil(math.log2(r)))
 
@@ -296,7 +310,8 @@ def propagator(params: CoreParams, masses, box, *, mu=None, prefactor=0.0,
     init(x) -> (energy [J], forces (N,3) [N], FastStep) at positions x [m];
     propagate(x, v, f, dt) -> (x, v, energy, forces, FastStep): the fast dynamics of one outer
     step dt [s] from x, velocities v [m/s] (after the slow half kick) and the fast forces f at
-    x (new arrays, x not wrapped);
+    x (new arrays; x wrapped into the box as ``kernel.space.wrap`` does, so the integrator
+    needs no shift_fn);
     near(x) -> (energy [J], forces (N,3) [N], virial (3,3) [J]) of the near field alone at the
     positions of the last init or propagate (wrapped or not): what the slow part subtracts.
     """
@@ -359,6 +374,7 @@ def propagator(params: CoreParams, masses, box, *, mu=None, prefactor=0.0,
             forces(x, f, f)
         if pl.counts[0] == 0:               # nothing within reach during the whole step
             _drift(x, v, dt)
+            _wrap(x, box)
             forces(x, f, f)
             st["n"] = 1
             e, f, step = result(f, np.zeros(9), 1, 0.0, 0)
@@ -396,6 +412,7 @@ def propagator(params: CoreParams, masses, box, *, mu=None, prefactor=0.0,
         o = st["out"]
         w_mean = (st["vsum"] + 0.5 * (w_start - o[1:10] - o[16:25])) / n   # trapezoid
         e, f, step = result(f, w_mean, n, w2, rejected)
+        _wrap(x, box)
         return x, v, e, f, step
 
     def near(x):

@@ -230,11 +230,20 @@ def _chain_rate(vx, Q, kT, nf, ke2):
     return rate
 
 
+@njit(cache=True)
+def _twice_kinetic(v, masses):
+    """sum_i m_i |v_i|^2 [J] (masses (N,1))."""
+    s = 0.0
+    for i in range(v.shape[0]):
+        s += masses[i, 0] * (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+    return s
+
+
 def _chain_half_step(v, chain, masses, dt, n_chain_steps, weights):
     """Thermostat half step: returns scaled velocities and the new chain state."""
     xi = chain.xi.copy()
     vx = chain.v_xi.copy()
-    ke2 = float(np.sum(masses * v * v))
+    ke2 = float(_twice_kinetic(v, np.ascontiguousarray(masses, dtype=np.float64)))
     kT, nf = float(chain.kT), float(chain.n_dof)
     rate = _chain_rate(vx, chain.Q, kT, nf, ke2)
     n_c = int(n_chain_steps)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kernel import fast_pairs, forcefield, integrators, respa
-from kernel.space import stretched_box, wrap
+from kernel.space import stretched_box
 
 from .stability import SAFE_OMEGA_DT
 
@@ -111,6 +111,8 @@ def _slow_function(rec, box, params, near):
             rec.budget.check(rec.counter[0], rec.elapsed())
         e, f, terms = ffn(x)
         e_near, f_near, w_near = near(x)
+        if e_near == 0.0 and not f_near.any():     # nothing near: the forces as they are
+            return e, f, (terms, w_near)
         return e - e_near, f - f_near, (terms, w_near)
 
     return slow_fn
@@ -123,8 +125,7 @@ def integrator(model, box, params, rec, *, dt, kT, tau, chain_length, max_inner_
         model.core, model.mass, box, mu=model.mu, prefactor=model.prefactor,
         safe_omega_dt=SAFE_OMEGA_DT, max_inner_steps=max_inner_steps)
     return respa.nvt_respa(_slow_function(rec, box, params, near), (init_f, propagate), dt=dt,
-                           kT=kT, masses=model.mass, tau=tau, chain_length=chain_length,
-                           shift_fn=lambda p: wrap(p, box))
+                           kT=kT, masses=model.mass, tau=tau, chain_length=chain_length)
 
 
 def evaluation(st) -> forcefield.Evaluation:
