@@ -102,18 +102,34 @@ def slow_frequency(model: Model, positions, box) -> tuple[float, dict]:
     Springs as ``stiffest_frequency`` at this configuration. Dipoles at contact, whatever the
     start: pairs pulled into the core sit at r ~ sigma, so the bound is the Gershgorin row of a
     close-packed cluster at contact, omega^2 = 2 x DIPOLAR_CONTACT_COORDINATION x 24 prefactor
-    max(mu)^2 / (d^5 m) (24 prefactor mu^2 / r^5: the head-to-tail curvature, the largest of a
-    pair; d the smallest contact distance, sigma or 2 min R_i; m the smallest mass).
+    mu^2 / (sigma^5 m) (24 prefactor mu^2 / r^5: the head-to-tail curvature, the largest of a
+    pair). Polydisperse: the largest over particles i of DIPOLAR_CONTACT_COORDINATION times
+    the worst neighbour j at contact, 24 prefactor |mu_i mu_j| / (R_i + R_j)^5 (1/m_i +
+    1/sqrt(m_i m_j)) (the mass-weighted Gershgorin row).
     """
     omega, parts = stiffest_frequency(model, positions, box)
     w2 = {"springs": parts["springs"] ** 2, "dipoles": 0.0}
     if model.electrostatics:
-        d = model.sigma if model.radii is None else 2.0 * float(np.min(model.radii))
-        m = float(np.min(model.mass))
-        w2["dipoles"] = (2.0 * DIPOLAR_CONTACT_COORDINATION * 24.0 * model.prefactor
-                         * float(np.max(model.mu ** 2)) / d ** 5 / m)
+        w2["dipoles"] = DIPOLAR_CONTACT_COORDINATION * 24.0 * model.prefactor * (
+            2.0 * float(np.max(model.mu ** 2)) / model.sigma ** 5 / model.mass
+            if model.radii is None else _worst_contact_pair(model))
     omega = math.sqrt(sum(w2.values()))
     return omega, {k: math.sqrt(v) for k, v in w2.items()}
+
+
+def _worst_contact_pair(model, chunk=512):
+    """max_i max_j |mu_i mu_j| / (R_i + R_j)^5 (1/m_i + 1/sqrt(m_i m_j)) [C^2 m^-3 kg^-1]
+    over all pairs (any two particles may meet at the core), in row chunks."""
+    mu = np.abs(model.mu)
+    r = np.asarray(model.radii, float)
+    m = np.broadcast_to(np.asarray(model.mass, float), mu.shape)
+    worst = 0.0
+    for a in range(0, len(mu), chunk):
+        i = slice(a, a + chunk)
+        w = (mu[i, None] * mu[None, :] / (r[i, None] + r[None, :]) ** 5
+             * (1.0 / m[i, None] + 1.0 / np.sqrt(m[i, None] * m[None, :])))
+        worst = max(worst, float(w.max()))
+    return worst
 
 
 def lowest_curvature(ffn, x, f0, model, tol=1e-3):
