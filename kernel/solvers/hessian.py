@@ -12,6 +12,8 @@ that factor or better per step.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from kernel import core
@@ -20,10 +22,26 @@ from kernel.spring_laws import pair_energy_force
 from kernel.springs import pair_stiffness_matrix
 from kernel.space import minimum_image, wrap
 
-__all__ = ["approximate_hessian", "close_pairs", "R_NEAR"]
+__all__ = ["approximate_hessian", "newton_hessian", "dipole_range", "close_pairs", "Near",
+           "near_pairs", "R_NEAR"]
 
 R_NEAR = 3.0
-"""Range [sigma] of the dipolar pairs in the approximate Hessian."""
+"""Range [sigma] of the dipolar pairs in the approximate Hessian, the smallest range of the
+Newton model's."""
+
+OMITTED_CURVATURE = 3.0
+"""Fit of the soft-space norm of the dipolar curvature left out beyond r, in units of
+A (sigma / r)^3 / sigma^5 (A = prefactor mu^2): 2.7-3.1 for r = 4-9.5 sigma, measured on a
+relaxed contact state of random N = 128 at Y = 300 Pa, 250 MV/m against the finite-difference
+Hessian of the full forces (projected on its modes below 100 chi)."""
+
+RANGE_TOLERANCE = 0.25
+"""Omitted curvature allowed in the Newton model, in units of chi: the Newton iteration then
+contracts its error by about this factor per step on the softest modes (the softest modes of a
+relaxed network are about chi)."""
+
+RANGE_BOX_FRACTION = 0.45
+"""The dipole range stays below this fraction of the shortest box side (minimum image)."""
 
 
 def _central_blocks(d, u2, u1_over_r):
@@ -52,10 +70,8 @@ def dipole_pair_blocks(d, a):
     return a[:, None, None] * h
 
 
-def approximate_hessian(model, positions, box):
-    """Sparse symmetric (3N,3N) approximate Hessian [N/m] at ``positions`` (see module doc)."""
-    n = model.n
-    x = wrap(positions, box)
+def _spring_blocks(model, x, box):
+    """(bonds, blocks) of the spring network at x: any law, graded weights, tension included."""
     bonds = np.asarray(model.bonds, np.int64)
     d = minimum_image(x[bonds[:, 0]] - x[bonds[:, 1]], box)
     r = np.sqrt(np.sum(d * d, axis=1))
@@ -67,8 +83,23 @@ def approximate_hessian(model, positions, box):
                                                   max_extension=model.max_extension)
     if model.bond_weights is not None:     # every law is linear in its spring constant
         stiffness, tension = stiffness * model.bond_weights, tension * model.bond_weights
-    H = pair_stiffness_matrix(bonds, _central_blocks(d, stiffness, tension / r), n)
-    pairs, dp = close_pairs(x, box, max(R_NEAR * model.sigma, model.core.r_cut))
+    return bonds, _central_blocks(d, stiffness, tension / r)
+
+
+def _dipole_blocks(model, pairs, d):
+    return dipole_pair_blocks(d, model.prefactor * model.mu[pairs[:, 0]] * model.mu[pairs[:, 1]])
+
+
+def approximate_hessian(model, positions, box, *, r_near=None):
+    """Sparse symmetric (3N,3N) approximate Hessian [N/m] at ``positions`` (see module doc):
+    springs and core exact, dipoles of the pairs closer than ``r_near`` [m] (default
+    R_NEAR sigma)."""
+    n = model.n
+    x = wrap(positions, box)
+    r_near = R_NEAR * model.sigma if r_near is None else r_near
+    bonds, sb = _spring_blocks(model, x, box)
+    H = pair_stiffness_matrix(bonds, sb, n)
+    pairs, dp = close_pairs(x, box, max(r_near, model.core.r_cut))
     if len(pairs):
         rp = np.sqrt(np.sum(dp * dp, axis=1))
         inner = rp < model.core.pair_r_cut(pairs)
@@ -79,6 +110,54 @@ def approximate_hessian(model, positions, box):
             f = core.pair_force(rc, params=model.core, contact=contact)          # -U'
             H = H + pair_stiffness_matrix(pairs[inner], _central_blocks(dp[inner], k, -f / rc), n)
         if model.electrostatics:
-            a = model.prefactor * model.mu[pairs[:, 0]] * model.mu[pairs[:, 1]]
-            H = H + pair_stiffness_matrix(pairs, dipole_pair_blocks(dp, a), n)
+            if r_near < model.core.r_cut:      # the pair search went out to the core's range
+                pairs, dp = pairs[rp < r_near], dp[rp < r_near]
+            H = H + pair_stiffness_matrix(pairs, _dipole_blocks(model, pairs, dp), n)
     return H.tocsr()
+
+
+def dipole_range(model, box):
+    """Range [m] of the dipolar pairs in the Newton model: R_NEAR sigma, or the distance
+    sigma (OMITTED_CURVATURE A / (RANGE_TOLERANCE chi sigma^5))^(1/3) beyond which the omitted
+    curvature stays below RANGE_TOLERANCE chi (A = prefactor max(mu)^2, chi the weakest bond's
+    constant), whichever is larger; never beyond RANGE_BOX_FRACTION of the shortest side
+    (minimum images)."""
+    if not model.electrostatics:
+        return R_NEAR * model.sigma
+    a = model.prefactor * float(np.max(np.abs(model.mu))) ** 2
+    chi = model.chi * (1.0 if model.bond_weights is None else float(np.min(model.bond_weights)))
+    reach = (OMITTED_CURVATURE * a / (RANGE_TOLERANCE * chi * model.sigma ** 5)) ** (1 / 3)
+    return min(max(R_NEAR, reach) * model.sigma, RANGE_BOX_FRACTION * float(np.min(box)))
+
+
+class Near(NamedTuple):
+    """The pairs (M, 2) closer than ``radius`` [m] and their vectors d = x_i - x_j (M, 3) [m]."""
+
+    pairs: np.ndarray
+    d: np.ndarray
+    radius: float
+
+
+def near_pairs(x, box, radius) -> Near:
+    """``Near`` of positions x (N, 3) [m] within ``radius`` [m] (minimum image)."""
+    pairs, d = close_pairs(x, box, radius)
+    return Near(pairs, d, float(radius))
+
+
+def newton_hessian(model, x, box, near, act, *, radial="target"):
+    """Sparse (3N,3N) [N/m] model of the Newton relaxation (``newton``, ``active``): springs,
+    the dipoles of ``near`` (``Near``) and the active pairs of ``act`` with the multipliers'
+    tangential term -nu/r (I - n n^T) and the radial stiffness at the target gap (``radial``
+    "target") or at the present one ("core"); the core of released pairs left out."""
+    n = model.n
+    bonds, sb = _spring_blocks(model, x, box)
+    pairs, blocks = [bonds], [sb]
+    if model.electrostatics and len(near[0]):
+        pairs.append(near[0])
+        blocks.append(_dipole_blocks(model, near[0], near[1]))
+    if act.m:
+        k = act.stiffness if radial == "target" else core.contact_stiffness(
+            act.r, params=model.core, contact=None if model.core.radii is None else act.contact)
+        pairs.append(act.pairs)
+        blocks.append(_central_blocks(act.d, k, -act.nu / act.r))
+    return pair_stiffness_matrix(np.concatenate(pairs), np.concatenate(blocks), n).tocsr()

@@ -33,6 +33,7 @@ from kernel.forcefield import pressure_tensor
 from kernel.space import stretched_box, wrap
 from kernel.spring_laws import BondOverstretched
 
+from .active import CORE_FORCE_LIMIT
 from .hessian import close_pairs
 from .newton import gap_scale, newton_minimize
 from .path import stretch
@@ -40,12 +41,6 @@ from .result import pressure_difference
 
 __all__ = ["RelaxedState", "RelaxedPath", "AffineOverlap", "RelaxedIntoContact",
            "RelaxationFailed", "contact_stop", "contact_pairs", "CORE_FORCE_LIMIT"]
-
-CORE_FORCE_LIMIT = 10.0
-"""Largest pair force the core holds, in units of its force scale F_c: ``forcefield.build_model``
-chooses F_c so that pairs pressed by up to 10 F_c keep a gap above 0.83 of the skin. A pair
-pressed harder is beyond what the model's hard spheres are built for: the collapse runs away."""
-
 
 UNRELAXED_LIMIT = 10.0
 """A relaxation that stops above f_tol (at the force field's precision floor, say) still gives
