@@ -24,7 +24,7 @@ K = U''(h*) there, so one step puts it at its balance however far the power law 
 tangent. The model of an active pair's core is U ~ -nu (r - r*) + K (r - r*)^2 / 2.
 
 Every cluster of particles connected by active pairs moves as one body in the step control
-(``cluster_min``) and is one block of the preconditioner (``block_preconditioner``): the core's
+(``cluster_min``) and is one block of the preconditioner (``pair_operator.BlockInverse``): the core's
 stiffness (10^5-10^6 chi) lives inside the clusters, so inverting their blocks leaves the
 conjugate gradients only the soft couplings between clusters.
 """
@@ -34,14 +34,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sparse
-import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from kernel import core
 from kernel.space import minimum_image
 
-__all__ = ["ActiveSet", "active_set", "jacobian", "project", "cluster_min",
-           "block_preconditioner", "hold_gap", "CORE_FORCE_LIMIT"]
+from .pair_jacobian import PairJacobian
+
+__all__ = ["ActiveSet", "active_set", "jacobian", "project", "cluster_min", "hold_gap",
+           "CORE_FORCE_LIMIT"]
 
 CORE_FORCE_LIMIT = 10.0
 """Largest pair force the core holds, in units of its force scale F_c: ``forcefield.build_model``
@@ -59,7 +60,7 @@ class ActiveSet:
 
     pairs (M, 2), d (M, 3) [m] = x_i - x_j (minimum image), r (M,) [m], contact (M,) [m] the
     contact distances, f_core (M,) [N] their core forces, nu (M,) [N] the multipliers, target
-    (M,) [m] = contact + h*(nu), stiffness (M,) [N/m] = U''(h*), J (M, 3N) sparse, labels (N,)
+    (M,) [m] = contact + h*(nu), stiffness (M,) [N/m] = U''(h*), J the ``PairJacobian``, labels (N,)
     the cluster of each particle, released: pairs in the skin left out (nu <= 0).
     """
 
@@ -84,21 +85,14 @@ class ActiveSet:
         return self.pairs[:, 0] * n + self.pairs[:, 1]
 
 
-def jacobian(pairs, unit, n):
-    """Sparse (M, 3N) gradients of the pair distances: +unit at i, -unit at j."""
-    m = len(pairs)
-    rows = np.repeat(np.arange(m), 6)
-    cols = np.concatenate([3 * pairs[:, :1] + np.arange(3), 3 * pairs[:, 1:] + np.arange(3)],
-                          axis=1).reshape(-1)
-    vals = np.concatenate([unit, -unit], axis=1).reshape(-1)
-    return sparse.csr_matrix((vals, (rows, cols)), shape=(m, 3 * n))
+def jacobian(pairs, unit, n) -> PairJacobian:
+    """The (M, 3N) gradients of the pair distances: +unit at i, -unit at j."""
+    return PairJacobian(pairs, unit, n)
 
 
 def _least_squares(J, rhs):
     """(J J^T + reg) y = rhs."""
-    m = J.shape[0]
-    a = (J @ J.T + _REG * sparse.identity(m)).tocsc()
-    return np.atleast_1d(spla.spsolve(a, rhs))
+    return J.gram_solve(rhs, _REG)
 
 
 def _labels(n, pairs):
@@ -167,35 +161,3 @@ def cluster_min(labels, values):
     low = np.full(int(labels.max()) + 1, np.inf)
     np.minimum.at(low, labels, values)
     return low[labels]
-
-
-def block_preconditioner(A, labels):
-    """Sparse inverse of the cluster-diagonal blocks of A (3N, 3N) (3x3 blocks for particles
-    in no cluster): the exact inverse of everything inside a cluster, the core's stiffness
-    included."""
-    n = len(labels)
-    A = A.tocoo()
-    sizes = np.bincount(labels)
-    order = np.argsort(labels, kind="stable")
-    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    local = np.empty(n, np.int64)
-    local[order] = np.arange(n) - first[labels[order]]
-    pi, pj = A.row // 3, A.col // 3
-    same = labels[pi] == labels[pj]
-    rows, cols, vals = [], [], []
-    for s in np.unique(sizes):
-        cl = np.flatnonzero(sizes == s)
-        slot = np.full(len(sizes), -1)
-        slot[cl] = np.arange(len(cl))
-        sel = same & (sizes[labels[pi]] == s)
-        blocks = np.zeros((len(cl), 3 * s, 3 * s))
-        np.add.at(blocks, (slot[labels[pi[sel]]], 3 * local[pi[sel]] + A.row[sel] % 3,
-                           3 * local[pj[sel]] + A.col[sel] % 3), A.data[sel])
-        inv = np.linalg.inv(blocks)
-        members = order[first[cl][:, None] + np.arange(s)]
-        g = (3 * members[:, :, None] + np.arange(3)).reshape(len(cl), 3 * s)
-        rows.append(np.repeat(g, 3 * s, axis=1).reshape(-1))
-        cols.append(np.tile(g, (1, 3 * s)).reshape(-1))
-        vals.append(inv.reshape(-1))
-    return sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                             shape=A.shape)

@@ -8,7 +8,8 @@ Ewald error does not depend on mu).
 
 Search: bisection in E^2 on [0, E] (no pair is in contact at E' = 0: the starting structures
 keep every pair beyond the core), to a relative width ``rtol`` in E (default 1 %: about 7
-relaxations). Each trial starts from the relaxed state of the largest contact-free field found so
+relaxations; no count of its own: the solve's budget bounds it). Each trial starts from the
+relaxed state of the largest contact-free field found so
 far (a continuation in the field, so the contact-free branch is followed up to its end) and stops
 as soon as a pair reaches the core. Cost: a few Newton steps per contact-free trial, fewer per
 contact trial; measured in ``details["first_contact_evals"]``.
@@ -31,10 +32,17 @@ from .relaxed import contact_stop
 __all__ = ["first_contact_field"]
 
 
-def first_contact_field(path, *, rtol=1e-2, max_trials=30):
+MIN_FIELD_FRACTION = 1e-8
+"""The bisection ends when even E' = 1e-8 E still pulls a pair in: the dipolar forces there are
+1e-16 of the task's, below what double precision resolves next to them (and the starting
+structures keep every pair beyond the core at E' = 0)."""
+
+
+def first_contact_field(path, *, rtol=1e-2):
     """E_first_contact [V/m] of ``path.model`` (see module docstring) and the number of force
     calls it took. path : a RelaxedPath of the solve (its origin's start, tuner, recorder and
-    tolerances are used)."""
+    tolerances are used). The bisection runs until its width is rtol E_first_contact (or E'
+    reaches MIN_FIELD_FRACTION E); every trial's force calls count in the solve's budget."""
     path = path.origin
     model = path.model
     rec = path.rec
@@ -46,8 +54,8 @@ def first_contact_field(path, *, rtol=1e-2, max_trials=30):
     lo2, hi2 = 0.0, E * E
     x_lo = path.x_start
     warm = path._warm(box)
-    for _ in range(max_trials):
-        if math.sqrt(hi2) - math.sqrt(lo2) <= rtol * math.sqrt(hi2):
+    while math.sqrt(hi2) - math.sqrt(lo2) > rtol * math.sqrt(hi2):
+        if math.sqrt(hi2) < MIN_FIELD_FRACTION * E:
             break
         e2 = 0.5 * (lo2 + hi2)
         et = math.sqrt(e2)

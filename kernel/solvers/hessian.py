@@ -12,15 +12,20 @@ that factor or better per step.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from kernel import core
 from kernel.lattice import close_pairs
 from kernel.spring_laws import pair_energy_force
 from kernel.springs import pair_stiffness_matrix
 from kernel.space import minimum_image, wrap
+
+from . import neighbours
+from .pair_operator import PairOperator
 
 __all__ = ["approximate_hessian", "newton_hessian", "dipole_range", "close_pairs", "Near",
            "near_pairs", "R_NEAR"]
@@ -70,7 +75,51 @@ def dipole_pair_blocks(d, a):
     return a[:, None, None] * h
 
 
-def _spring_blocks(model, x, box):
+@njit(cache=True)
+def _dipole_blocks_loop(d, a):
+    """``dipole_pair_blocks`` as one loop (the Newton model's many pairs: no temporaries)."""
+    m = d.shape[0]
+    out = np.empty((m, 3, 3))
+    for k in range(m):
+        x, y, z = d[k, 0], d[k, 1], d[k, 2]
+        r2 = x * x + y * y + z * z
+        r = math.sqrt(r2)
+        r5 = r2 * r2 * r
+        r7 = r5 * r2
+        c0 = (-3.0 + 15.0 * z * z / r2) / r5
+        c1 = (15.0 - 105.0 * z * z / r2) / r7
+        c3 = 30.0 * z / r7
+        v = (x, y, z)
+        for i in range(3):
+            for j in range(3):
+                h = c1 * v[i] * v[j]
+                if i == j:
+                    h += c0
+                if i == 2:
+                    h += c3 * v[j]
+                if j == 2:
+                    h += c3 * v[i]
+                if i == 2 and j == 2:
+                    h -= 6.0 / r5
+                out[k, i, j] = a[k] * h
+    return out
+
+
+@njit(cache=True)
+def _central_blocks_loop(d, u2, u1_over_r):
+    """``_central_blocks`` as one loop."""
+    m = d.shape[0]
+    out = np.empty((m, 3, 3))
+    for k in range(m):
+        r = math.sqrt(d[k, 0] ** 2 + d[k, 1] ** 2 + d[k, 2] ** 2)
+        for i in range(3):
+            for j in range(3):
+                nn = d[k, i] * d[k, j] / (r * r)
+                out[k, i, j] = u2[k] * nn + u1_over_r[k] * ((1.0 if i == j else 0.0) - nn)
+    return out
+
+
+def _spring_blocks(model, x, box, blocks=_central_blocks):
     """(bonds, blocks) of the spring network at x: any law, graded weights, tension included."""
     bonds = np.asarray(model.bonds, np.int64)
     d = minimum_image(x[bonds[:, 0]] - x[bonds[:, 1]], box)
@@ -83,11 +132,12 @@ def _spring_blocks(model, x, box):
                                                   max_extension=model.max_extension)
     if model.bond_weights is not None:     # every law is linear in its spring constant
         stiffness, tension = stiffness * model.bond_weights, tension * model.bond_weights
-    return bonds, _central_blocks(d, stiffness, tension / r)
+    return bonds, blocks(d, stiffness, tension / r)
 
 
-def _dipole_blocks(model, pairs, d):
-    return dipole_pair_blocks(d, model.prefactor * model.mu[pairs[:, 0]] * model.mu[pairs[:, 1]])
+def _dipole_blocks(model, pairs, d, blocks=dipole_pair_blocks):
+    return blocks(np.ascontiguousarray(d),
+                  model.prefactor * model.mu[pairs[:, 0]] * model.mu[pairs[:, 1]])
 
 
 def approximate_hessian(model, positions, box, *, r_near=None):
@@ -139,8 +189,9 @@ class Near(NamedTuple):
 
 
 def near_pairs(x, box, radius) -> Near:
-    """``Near`` of positions x (N, 3) [m] within ``radius`` [m] (minimum image)."""
-    pairs, d = close_pairs(x, box, radius)
+    """``Near`` of positions x (N, 3) [m] within ``radius`` [m] (minimum image; the cell list
+    of ``neighbours``)."""
+    pairs, d = neighbours.close_pairs(x, box, radius)
     return Near(pairs, d, float(radius))
 
 
@@ -148,16 +199,21 @@ def newton_hessian(model, x, box, near, act, *, radial="target"):
     """Sparse (3N,3N) [N/m] model of the Newton relaxation (``newton``, ``active``): springs,
     the dipoles of ``near`` (``Near``) and the active pairs of ``act`` with the multipliers'
     tangential term -nu/r (I - n n^T) and the radial stiffness at the target gap (``radial``
-    "target") or at the present one ("core"); the core of released pairs left out."""
+    "target") or at the present one ("core"); the core of released pairs left out. Returns
+    a ``PairOperator`` whose first part is the springs (``bonds`` order), then the dipoles
+    (``near`` order) if any, then the active pairs."""
     n = model.n
-    bonds, sb = _spring_blocks(model, x, box)
+    bonds, sb = _spring_blocks(model, x, box, _central_blocks_loop)
     pairs, blocks = [bonds], [sb]
-    if model.electrostatics and len(near[0]):
-        pairs.append(near[0])
-        blocks.append(_dipole_blocks(model, near[0], near[1]))
+    if model.electrostatics and len(near.pairs):
+        pairs.append(near.pairs)
+        blocks.append(_dipole_blocks(model, near.pairs, near.d, _dipole_blocks_loop))
     if act.m:
         k = act.stiffness if radial == "target" else core.contact_stiffness(
             act.r, params=model.core, contact=None if model.core.radii is None else act.contact)
         pairs.append(act.pairs)
-        blocks.append(_central_blocks(act.d, k, -act.nu / act.r))
-    return pair_stiffness_matrix(np.concatenate(pairs), np.concatenate(blocks), n).tocsr()
+        blocks.append(_central_blocks_loop(np.ascontiguousarray(act.d), k, -act.nu / act.r))
+    op = PairOperator(pairs[0], blocks[0], n)     # parts: springs, dipoles, active pairs
+    for pp, bb in zip(pairs[1:], blocks[1:]):
+        op = op.plus(pp, bb)
+    return op

@@ -28,18 +28,16 @@ from kernel.forcefield import EwaldTuner, Model, pressure_tensor
 
 from .lateral import generalised_forces, lateral_factors, lateral_limits, lateral_model
 from .path import stretch
-from .quasistatic import _search, _Stop
+from .bracket import Stop as _Stop
+from .quasistatic import SearchLimits, _brent_iterations, _search
 from .relaxed import AffineOverlap, RelaxedIntoContact, RelaxedPath
 from .result import Recorder
 
 __all__ = ["Balance", "Balances", "Unbalanced", "Outcome", "search_lateral",
-           "FIRST_UNSTABLE_STEP", "MAX_LATERAL_STEPS", "NEWTON_STEPS"]
+           "FIRST_UNSTABLE_STEP", "NEWTON_STEPS"]
 
 FIRST_UNSTABLE_STEP = 1e-2
 """First step in w from a soft or unstable tetragonal balance [1] (then doubled)."""
-
-MAX_LATERAL_STEPS = 30
-"""Balances of the search in w before it gives up."""
 
 NEWTON_STEPS = 3
 """Newton steps with a fixed stiffness (in u for ``balance_near``, in (u, w) for the
@@ -87,7 +85,7 @@ class Balances:
     f_tol: float
     max_steps: int
     strain_tol: float
-    max_expansions: int
+    limits: SearchLimits
     stability_check: object
     paths: list = field(default_factory=list)
 
@@ -103,8 +101,8 @@ class Balances:
         Unbalanced when there is none (touching, clamping, budget, tolerance)."""
         path = self.new_path(r, lam, x, warm)
         try:
-            stop, path, notes = _search(path, path.model, lam, self.strain_tol,
-                                        self.max_expansions, self.stability_check)
+            stop, path, notes = _search(path, path.model, lam, self.strain_tol, self.limits,
+                                        self.stability_check)
         except AffineOverlap:
             raise Unbalanced(r, None, path) from None
         if path not in self.paths:       # a saddle restart built a new path
@@ -244,7 +242,8 @@ class Outcome:
 
 def search_lateral(bals, first, *, d, first_step, first_ok, kuu, tol, tol_u) -> Outcome:
     """The lateral balance from ``first`` along d (module docstring). Raises Unbalanced when a
-    balance ends without one (budget, tolerance) or after MAX_LATERAL_STEPS. first_step:
+    balance ends without one (budget, tolerance) or after limits.max_expansions steps out
+    (the option of the tetragonal bracket: this is the lateral one). first_step:
     (du, dw) of the first step; kuu: K_uu [Pa]; tol, tol_u: tolerances in w and u."""
     srch = _Search(d, first, first_ok, bals.model)
     du, dw = first_step
@@ -261,7 +260,7 @@ def search_lateral(bals, first, *, d, first_step, first_ok, kuu, tol, tol_u) -> 
     def touching(why):
         return Outcome(None, math.nan, math.nan, len(srch.pts), why)
 
-    for _ in range(MAX_LATERAL_STEPS):
+    for _ in range(bals.limits.max_expansions):
         try:
             bal = evaluate(s_new, lam_new)
         except Unbalanced as exc:
@@ -290,7 +289,8 @@ def search_lateral(bals, first, *, d, first_step, first_ok, kuu, tol, tol_u) -> 
         lam_new = srch.lam_at(s_new)
     else:
         raise Unbalanced(srch.pts[-1].r, _Stop(
-            "not-converged", f"no sign change of P_xx - P_yy after {MAX_LATERAL_STEPS} steps "
+            "not-converged", f"no sign change of P_xx - P_yy after {bals.limits.max_expansions} "
+            f"steps (raise max_expansions) "
             f"in L_x / L_y", srch.pts[-1].lam, np.nan), srch.pts[-1].path)
     cache = {srch.s(p): p for p in srch.pts}
 
@@ -310,7 +310,8 @@ def search_lateral(bals, first, *, d, first_step, first_ok, kuu, tol, tol_u) -> 
         if srch.lo is first and not first_ok:
             raise _Accepted(srch.hi)
         root = brentq(F, srch.s(srch.lo), srch.s(srch.hi), xtol=tol,
-                      rtol=4 * np.finfo(float).eps, maxiter=MAX_LATERAL_STEPS)
+                      rtol=4 * np.finfo(float).eps,
+                      maxiter=_brent_iterations(srch.s(srch.lo), srch.s(srch.hi), tol))
         F(root)
         best = cache[root]
     except _Accepted as acc:

@@ -16,8 +16,9 @@ the skin than the load the core holds; the pairs of the active set are put back 
 distance the linear step predicts (``active.project``, the second-order correction of turning
 pairs). Then the step is halved until the energy decreases (Armijo) or the largest force does;
 first the step scaled particle by particle (when it is a descent direction), then the whole
-step scaled uniformly. Halving ends when the step moves no particle by more than the rounding
-of its coordinates. Levenberg-Marquardt shift: from the last iteration's, a quarter after every
+step scaled uniformly. The halving starts from twice the last accepted fraction (at most 1:
+a model that keeps overestimating the step saves its halvings) and ends when the step moves no
+particle by more than the rounding of its coordinates. Levenberg-Marquardt shift: from the last iteration's, a quarter after every
 full step.
 
 Measured on random N = 128, Y = 300 Pa, 250 MV/m, vacuum-box-center at accuracy 1e-5 (the
@@ -46,6 +47,15 @@ __all__ = ["NewtonResult", "newton_minimize", "gap_scale", "saddle_free_correcti
 ARMIJO = 1e-4
 """Sufficient decrease of the energy along the step, in units of s F.dx."""
 
+ENERGY_ROUNDING = 1e3
+"""A step that lowers the largest force is accepted without an energy decrease only if the
+energy rises by at most this many eps times the sum of |energy terms|: the rounding of a sum
+over N pair terms and an FFT (sqrt(N) eps ~ 30 eps at N = 1024, times a margin). Near the
+minimum the decrease itself is below rounding (f^2 / chi ~ 1e-28 J against energies of
+1e-13 J); a step that climbs towards a saddle raises the energy far above it (1e-18 J for
+a curvature of -77 chi at 1e-9 m: the displaced BCC saddle of tests/test_solvers.py, which
+the largest-force rule alone let the relaxation converge to)."""
+
 
 @dataclass(frozen=True)
 class NewtonResult:
@@ -70,18 +80,27 @@ def _fmax(f) -> float:
 
 def _targets(model, step, cand, s):
     """Distances [m] the active pairs are put at after the step s cand: the linear prediction,
-    never below the gap of the load the core holds."""
+    never closer than the gap of the load the core holds (``active.hold_gap``) nor than the
+    pair is now, whichever is smaller (a pair pressed deeper only moves out, by s J cand)."""
     act = step.act
     lin = act.r + s * (act.J @ cand.reshape(-1))
-    return np.maximum(lin, act.contact + hold_gap(model))
+    return np.maximum(lin, np.minimum(act.r, act.contact + hold_gap(model)))
 
 
-def _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax):
-    """Halve s from 1 along cand: ((positions, energy, forces, aux, s) or None, force calls)."""
+def _energy_noise(aux, e) -> float:
+    """ENERGY_ROUNDING eps (|U_spring| + |U_el| + |U_core|) [J]."""
+    parts = [getattr(aux, k, None) for k in ("U_spring", "U_el", "U_core")]
+    scale = sum(abs(v) for v in parts if v is not None and math.isfinite(v)) or abs(e)
+    return ENERGY_ROUNDING * float(np.finfo(float).eps) * scale
+
+
+def _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax, s, noise):
+    """Halve s from the given start along cand: ((positions, energy, forces, aux, s) or None,
+    force calls)."""
     slope = float(np.sum(f * cand))
     big = float(np.sqrt(np.max(np.sum(cand * cand, axis=1))))
     tiny = resolution(box)
-    s, calls = 1.0, 0
+    calls = 0
     while s * big > tiny:
         xn = x + s * cand
         if step.act.m:
@@ -95,22 +114,35 @@ def _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax):
         calls += 1
         fmn = _fmax(fn)
         if math.isfinite(en) and math.isfinite(fmn) and (
-                en <= e - ARMIJO * s * slope or fmn < fmax):
+                en <= e - ARMIJO * s * slope or (fmn < fmax and en <= e + noise)):
             return (xn, en, fn, auxn, s), calls
         s *= 0.5
     return None, calls
 
 
-def _line_search(force_fn, shift_fn, x, box, model, step, max_step, near, e, f, fmax):
-    """The accepted move (module docstring): (found or None, force calls)."""
+def _descent(model, x, box, step, f, near, max_step):
+    """The steepest-descent candidate: F / (the model's Gershgorin bound, at least lam),
+    clipped like the Newton step (``steps.step_factors``)."""
+    fc = f - f.mean(axis=0)
+    scale = max(step.bound, step.lam, model.chi)
+    dx = fc / scale
+    return dx * step_factors(model, x, box, dx, step.act, near, max_step)[:, None]
+
+
+def _line_search(force_fn, shift_fn, x, box, model, step, max_step, near, e, f, fmax, s0,
+                 noise):
+    """The accepted move (module docstring), halving from s0: (found or None, force calls)."""
     fac = step_factors(model, x, box, step.dx, step.act, near, max_step)
     local = step.dx * fac[:, None]
     cands = [local] if float(np.sum(f * local)) > 0.0 else []
     if float(np.min(fac)) < 1.0 or not cands:
         cands.append(step.dx * float(np.min(fac)))
+    cands.append(None)               # the steepest-descent fallback, built if needed
     calls = 0
     for cand in cands:
-        found, n = _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax)
+        if cand is None:
+            cand, s0 = _descent(model, x, box, step, f, near, max_step), 1.0
+        found, n = _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax, s0, noise)
         calls += n
         if found is not None:
             return found, calls
@@ -128,7 +160,7 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=None, shift_fn=
     shift_fn = (lambda p: p) if shift_fn is None else shift_fn
     x = np.array(x0, float)
     e, f, aux = force_fn(x)
-    evals, lam, it = 1, 0.0, 0
+    evals, lam, it, s = 1, 0.0, 0, 1.0
     r_near = dipole_range(model, box)
     stats = {"n_cg": 0, "n_corrected": 0, "n_shifted": 0, "n_core_radial": 0,
              "dipole_range": r_near}
@@ -156,7 +188,8 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=None, shift_fn=
         stats["n_shifted"] += step.lam > 0.0
         stats["n_core_radial"] += step.radial == "core"
         found, n_ev = _line_search(force_fn, shift_fn, wrap(x, box), box, model, step,
-                                   max_step, near, e, f, fmax)
+                                   max_step, near, e, f, fmax, min(1.0, 2.0 * s),
+                                   _energy_noise(aux, e))
         evals += n_ev
         if found is None:
             return result(False, f"line search failed after {it} Newton steps (max force "

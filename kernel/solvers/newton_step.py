@@ -4,7 +4,7 @@ The model is ``hessian.newton_hessian`` with the contacts as an active set (``ac
 b = F + J^T (nu - K (r - r*) - f_core(r)) (the active pairs pulled to their target gaps r*,
 the other forces as they are; b = F exactly with the core's own radial law, ``radial="core"``),
 the step solves (H + lam I) dx = b by conjugate gradients preconditioned with the inverse of the
-cluster blocks (``active.block_preconditioner``). Safeguards, in this order:
+cluster blocks (``pair_operator.BlockInverse``). Safeguards, in this order:
 
 1. CG meets negative curvature (a head-to-tail pair outside the core, about to snap into
    contact): the near dipole pair blocks of the pairs that are not active are replaced by their
@@ -27,14 +27,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sparse
 
 from kernel.springs import pair_stiffness_matrix
 
-from .active import ActiveSet, active_set, block_preconditioner
+from .active import ActiveSet, active_set
 from .hessian import R_NEAR, close_pairs, dipole_pair_blocks, newton_hessian
+from .pair_operator import BlockInverse
 
-__all__ = ["Step", "model_step", "saddle_free_correction"]
+__all__ = ["Step", "model_step", "saddle_free_correction", "saddle_free_blocks"]
 
 _REG = 1e-10
 """Diagonal added to the model, in units of chi: the translations are its null space (b has no
@@ -44,26 +44,33 @@ translation part); 1e-10 chi moves no physical mode."""
 @dataclass(frozen=True)
 class Step:
     """dx (N, 3) [m] (mean removed), the active set, the shift lam [N/m] it took, CG
-    iterations, whether the saddle-free correction was needed, the radial model used."""
+    iterations, the correction level it needed (0: none), the radial model used, the model's
+    Gershgorin bound [N/m]."""
 
     dx: np.ndarray
     act: ActiveSet
     lam: float
     n_cg: int
-    corrected: bool
+    corrected: int
     radial: str
+    bound: float
 
 
-def saddle_free_correction(model, x, box, exclude=None):
-    """Sparse (3N,3N) [N/m] that turns each near dipole pair block (pairs within R_NEAR sigma,
-    those with keys i N + j in ``exclude`` left out) into its absolute value: + 2 |l| v v^T for
-    every negative eigenvalue l (eigenvector v) of the pair block; None if there is none. A
-    head-to-tail pair outside the core has a negative curvature along its axis (it is about to
-    snap into contact); with the block made positive Newton moves it along its force by
-    (force / |curvature|) instead of damping every particle's step."""
+def saddle_free_blocks(model, x, box, exclude=None, near=None):
+    """(pairs, blocks) of the terms that turn each near dipole pair block (pairs within
+    R_NEAR sigma, those with keys i N + j in ``exclude`` left out) into its absolute value:
+    + 2 |l| v v^T for every negative eigenvalue l (eigenvector v) of the pair block; None if
+    there is none. A head-to-tail pair outside the core has a negative curvature along its
+    axis (it is about to snap into contact); with the block made positive Newton moves it along
+    its force by (force / |curvature|) instead of damping every particle's step. ``near``: the
+    ``hessian.Near`` pairs of x, if their range covers R_NEAR sigma (saves the search)."""
     if not model.electrostatics:
         return None
-    pairs, d = close_pairs(x, box, R_NEAR * model.sigma)
+    if near is not None and near.radius >= R_NEAR * model.sigma:
+        inside = np.sum(near.d * near.d, axis=1) < (R_NEAR * model.sigma) ** 2
+        pairs, d = near.pairs[inside], near.d[inside]
+    else:
+        pairs, d = close_pairs(x, box, R_NEAR * model.sigma)
     if exclude is not None and len(exclude) and len(pairs):
         keep = ~np.isin(pairs[:, 0] * model.n + pairs[:, 1], exclude)
         pairs, d = pairs[keep], d[keep]
@@ -72,10 +79,58 @@ def saddle_free_correction(model, x, box, exclude=None):
     blocks = dipole_pair_blocks(d, model.prefactor * model.mu[pairs[:, 0]] * model.mu[pairs[:, 1]])
     lam, vec = np.linalg.eigh(blocks)
     neg = np.minimum(lam, 0.0)
-    if not np.any(neg < 0):
+    hit = np.any(neg < 0, axis=1)
+    if not np.any(hit):
         return None
-    fix = -2.0 * np.einsum("mak,mk,mbk->mab", vec, neg, vec)
-    return pair_stiffness_matrix(pairs, fix, model.n)
+    fix = -2.0 * np.einsum("mak,mk,mbk->mab", vec[hit], neg[hit], vec[hit])
+    return pairs[hit], fix
+
+
+def pair_mode_blocks(model, H, near, exclude):
+    """(pairs, blocks) that make the model H (``PairOperator`` of ``hessian.newton_hessian``)
+    convex along the mode of every near pair that is not active (keys ``exclude``) and whose
+    dipole block has a negative eigenvalue l (vector v): along u = (v, -v) / sqrt(2) the model's
+    curvature is c = (v.D_i.v + v.D_j.v) / 2 + v.B_ij.v (D the diagonal blocks, B_ij the pair's
+    dipole and spring blocks); where c < 0 the term |c| v v^T makes it +|c|, so Newton moves
+    that pair along its force by force / |c| (about its distance from the saddle, doubling
+    every step: a pair leaving a saddle needs a few steps, not a few tens). None if no pair
+    needs it."""
+    if not model.electrostatics or len(H.parts) < 2:
+        return None
+    pairs, blocks = H.parts[1]
+    r2 = np.sum(near.d * near.d, axis=1)
+    cand = r2 < (R_NEAR * model.sigma) ** 2
+    if exclude is not None and len(exclude):
+        cand &= ~np.isin(pairs[:, 0] * model.n + pairs[:, 1], exclude)
+    if not np.any(cand):
+        return None
+    pairs, blocks = pairs[cand], blocks[cand]
+    lam, vec = np.linalg.eigh(blocks)
+    total = blocks.copy()
+    bonds = np.sort(np.asarray(model.bonds, np.int64), axis=1)
+    bkeys = bonds[:, 0] * model.n + bonds[:, 1]
+    order = np.argsort(bkeys)
+    keys = pairs[:, 0] * model.n + pairs[:, 1]
+    at = np.clip(np.searchsorted(bkeys[order], keys), 0, len(bkeys) - 1)
+    bonded = bkeys[order][at] == keys
+    total[bonded] += H.parts[0][1][order[at[bonded]]]
+    diag = H.diagonal_blocks()
+    di, dj = diag[pairs[:, 0]], diag[pairs[:, 1]]
+    c = (0.5 * (np.einsum("mak,mab,mbk->mk", vec, di, vec) + np.einsum("mak,mab,mbk->mk", vec, dj, vec))
+         + np.einsum("mak,mab,mbk->mk", vec, total, vec))
+    need = (lam < 0.0) & (c < 0.0)
+    hit = np.any(need, axis=1)
+    if not np.any(hit):
+        return None
+    w = np.where(need, -c, 0.0)[hit]
+    fix = np.einsum("mak,mk,mbk->mab", vec[hit], w, vec[hit])
+    return pairs[hit], fix
+
+
+def saddle_free_correction(model, x, box, exclude=None):
+    """``saddle_free_blocks`` as a sparse (3N,3N) matrix [N/m], or None."""
+    found = saddle_free_blocks(model, x, box, exclude)
+    return None if found is None else pair_stiffness_matrix(*found, model.n)
 
 
 def _pcg(A, b, M, rtol, maxiter):
@@ -113,25 +168,24 @@ def _rhs(model, f, act, radial):
     return (b - b.mean(axis=0)).reshape(-1)
 
 
-def _solve(model, x, box, H, b, act, lam, cg_rtol):
-    """(dx, lam, CG iterations, corrected) of the safeguarded solve (module docstring)."""
-    n3 = H.shape[0]
-    eye = sparse.identity(n3, format="csr")
-    corrected, bound, n_cg = False, None, 0
+def _solve(model, x, box, H, b, act, lam, cg_rtol, fixes):
+    """(dx, lam, CG iterations, level) of the safeguarded solve (module docstring); H a
+    ``PairOperator``; fixes: the corrections to try in turn (None entries skipped); level 0
+    for the exact model, k for the k-th correction. The preconditioner is built from the most
+    corrected model and kept until lam changes."""
+    n3 = 3 * model.n
+    ops = [H] + [H.plus(*fx) for fx in fixes if fx is not None]
+    bound, n_cg, first = None, 0, 0
     while True:
-        A = (H + (lam + _REG * model.chi) * eye).tocsr()
-        dx, ok, k = _pcg(A, b, block_preconditioner(A, act.labels), cg_rtol, n3)
-        n_cg += k
-        if ok and float(b @ dx) > 0.0:
-            return dx, lam, n_cg, corrected
-        if not corrected:
-            corrected = True
-            fix = saddle_free_correction(model, x, box, act.keys(model.n) if act.m else None)
-            if fix is not None:
-                H = (H + fix).tocsr()
-                continue
+        M = BlockInverse(ops[-1].shifted(lam + _REG * model.chi), act.labels)
+        for level in range(first, len(ops)):
+            dx, ok, k = _pcg(ops[level].shifted(lam + _REG * model.chi), b, M, cg_rtol, n3)
+            n_cg += k
+            if ok and float(b @ dx) > 0.0:
+                return dx, lam, n_cg, level
+        first = len(ops) - 1
         if bound is None:
-            bound = float(abs(H).sum(axis=1).max())
+            bound = ops[-1].gershgorin()
         if lam > 2.0 * bound:       # A diagonally dominant, hence positive definite
             raise FloatingPointError(f"conjugate gradients failed on a positive definite "
                                      f"model (shift {lam:.3e} N/m above twice its Gershgorin "
@@ -147,10 +201,13 @@ def model_step(model, x, box, f, near, lam, cg_rtol) -> Step:
     act = active_set(model, pairs, d, r, f)
     for radial in ("target", "core"):
         H = newton_hessian(model, x, box, near, act, radial=radial)
+        keys = act.keys(model.n) if act.m else None
+        fixes = (pair_mode_blocks(model, H, near, keys),
+                 saddle_free_blocks(model, x, box, keys, near))
         b = _rhs(model, f, act, radial)
-        dx, lam, n_cg, corrected = _solve(model, x, box, H, b, act, lam, cg_rtol)
+        dx, lam, n_cg, corrected = _solve(model, x, box, H, b, act, lam, cg_rtol, fixes)
         dx = dx.reshape(-1, 3)
         dx = dx - dx.mean(axis=0)
         if float(np.sum(f * dx)) > 0.0 or not act.m:
             break
-    return Step(dx, act, lam, n_cg, corrected, radial)
+    return Step(dx, act, lam, n_cg, corrected, radial, H.gershgorin())

@@ -54,8 +54,10 @@ from .contact import first_contact_field
 from .lateral import orthorhombic_start
 from .lateral_search import (FIRST_UNSTABLE_STEP, NEWTON_STEPS, Balance, Balances, Unbalanced,
                              search_lateral)
-from .quasistatic import (_equilibrium_check, _record, _saddle_check, _Stop,
-                          begin_solve, checked_displacement)
+from .balance import equilibrium_check as _equilibrium_check
+from .bracket import Stop as _Stop
+from .quasistatic import _record, begin_solve, checked_displacement, resolved_f_tol
+from .saddle import saddle_check as _saddle_check
 from .relaxed import AffineOverlap, RelaxedIntoContact
 from .result import StrainResult, zero_field_result
 
@@ -306,9 +308,10 @@ def _run(bals, lam0, r0, x0, warm, record, first_contact):
         lateral_err=bal.r * out.step, extra=extra, **done)
 
 
-def solve_orthorhombic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_steps=200,
-                       max_expansions=40, record=False, start=None, stability_check="auto",
-                       initial_displacement=None, first_contact=True, max_force_evals=2000,
+def solve_orthorhombic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_steps=None,
+                       max_expansions=40, max_saddle_restarts=2, max_branch_restarts=4,
+                       record=False, start=None, stability_check="auto",
+                       initial_displacement=None, first_contact=True, max_force_evals=20_000,
                        max_seconds=None) -> StrainResult:
     """Temperature-zero balance P_xx = P_yy = P_zz with L_x, L_y, L_z free at constant volume
     (see module docstring). The options are ``solve_quasistatic``'s, with these differences:
@@ -316,6 +319,7 @@ def solve_orthorhombic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_s
     start : (positions, box) or a StrainResult with any constant-volume orthorhombic box
         (L_x L_y L_z = V; e.g. L_x / L_y = 1.02 with positions mapped affinely).
     strain_tol : also the absolute tolerance of ln(L_x / L_y).
+    max_expansions : also the steps out of the search in L_x / L_y (``lateral_search``).
     initial_displacement : the warm start of the first (tetragonal) balance only.
     record : ``series`` with every relaxed state visited: lam, r, strain, lateral_ratio, dP
         (P_zz - P_xy), dP_lateral (P_xx - P_yy) [Pa].
@@ -328,17 +332,19 @@ def solve_orthorhombic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_s
     calls after the tetragonal solve), P_xx, P_yy, P_zz [Pa], residual_dP_lateral
     (P_xx - P_yy) [Pa], r.
     """
-    rec, strain_tol, max_relax_steps, max_expansions = begin_solve(
+    rec, strain_tol, max_relax_steps, limits = begin_solve(
         model, max_force_evals=max_force_evals, max_seconds=max_seconds, strain_tol=strain_tol,
         f_tol=f_tol, max_relax_steps=max_relax_steps, max_expansions=max_expansions,
-        stability_check=stability_check)
+        stability_check=stability_check, max_saddle_restarts=max_saddle_restarts,
+        max_branch_restarts=max_branch_restarts)
     if not model.electrostatics and start is None:
         return dataclasses.replace(zero_field_result(rec), details={"relax": "orthorhombic"})
     lam0, r0, x0 = orthorhombic_start(model, start)
     initial_displacement = checked_displacement(initial_displacement, x0.shape)
-    f_tol = strain_tol * model.chi * float(np.median(model.rest)) if f_tol is None else f_tol
-    bals = Balances(model, rec, EwaldTuner(model), f_tol, max_relax_steps, strain_tol,
-                    max_expansions, stability_check)
+    tuner = EwaldTuner(model)
+    f_tol = resolved_f_tol(model, f_tol, strain_tol, tuner, lam0)
+    bals = Balances(model, rec, tuner, f_tol, max_relax_steps, strain_tol, limits,
+                    stability_check)
     try:
         return _run(bals, lam0, r0, x0, initial_displacement, record, first_contact)
     except Exception as exc:   # kernel errors: failed; the budget: not-converged

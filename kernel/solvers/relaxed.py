@@ -108,7 +108,8 @@ class RelaxedPath:
 
     lam_start, x_start : the start (positions [m] at the box lam_start); tuner : EwaldTuner;
     rec : the solve's Recorder (counted, budget-checked force functions); f_tol [N],
-    max_steps : Newton steps per relaxation; initial_displacement : the warm start (module doc).
+    max_steps : Newton steps per relaxation (None: no limit of its own, the recorder's budget
+    bounds it); initial_displacement : the warm start (module doc).
     ``states`` lam -> RelaxedState; ``visited`` (lam, dP, n_contacts) in the order computed;
     ``n_relax`` Newton steps in all; ``last_relax`` the last relaxation (None if none ran);
     ``unrelaxed`` lam -> the relaxation that failed there (RelaxationFailed).

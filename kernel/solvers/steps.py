@@ -52,9 +52,11 @@ def gap_scale(x, dx, box, sigma, reach, floor=np.inf, radii=None):
 def _gap_pairs(model, x, box, near, reach, active_keys):
     """(pairs, d) of the pairs that are not active and within contact + reach."""
     radius = model.core.r_cut - model.core.width + reach
-    pairs, d = near.pairs, near.d
     if radius > near.radius:
         pairs, d = close_pairs(x, box, radius)
+    else:
+        inside = np.sum(near.d * near.d, axis=1) < radius * radius
+        pairs, d = near.pairs[inside], near.d[inside]
     if len(pairs) and len(active_keys):
         keep = ~np.isin(pairs[:, 0] * model.n + pairs[:, 1], active_keys)
         pairs, d = pairs[keep], d[keep]

@@ -1,0 +1,98 @@
+"""The balance search along the tetragonal path: the bracket of the sign change of g.
+
+From lam_start + step, secant steps (at least doubling) never past the box where the affinely
+stretched start touches (``path.contact_limits``, moved where a probe overlaps), until
+g = P_z - P_xy changes sign; at most ``max_expansions`` steps (a ``solve_quasistatic`` option;
+the message names it). ``Stop`` is how a solve ends (status, message, the box reported, the
+strain error).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .relaxed import AffineOverlap, RelaxationFailed
+
+__all__ = ["Stop", "Bracket", "bracket", "touching"]
+
+
+@dataclass
+class Stop:
+    """How a solve ends: status, message, lam of the reported box, strain_err [1]."""
+
+    status: str
+    message: str
+    lam: float
+    strain_err: float
+
+
+@dataclass
+class Bracket:
+    lo: float
+    hi: float
+
+
+def _probe(path, frm, cand, limits, strain_tol, lam_start):
+    """g at cand; a box whose affine start overlaps moves the contact limit there and the probe
+    halves back towards frm; so does a box whose relaxation fails (a long step into a
+    collapse: shorter steps follow it). Returns (cand, g) or None at the contact limit;
+    RelaxationFailed when even a step of the tolerance fails."""
+    while True:
+        try:
+            return cand, path.g(cand)
+        except AffineOverlap:
+            limits["hi" if cand > frm else "lo"] = cand
+            cand = 0.5 * (frm + cand)
+            if abs(cand - frm) < max(strain_tol, 1e-3 * abs(cand - lam_start)):
+                return None
+        except RelaxationFailed:
+            cand = 0.5 * (frm + cand)
+            if abs(cand - frm) < max(strain_tol, 1e-3 * abs(cand - lam_start)):
+                raise
+
+
+def touching(b, lim) -> Stop:
+    return Stop("clamped", f"no balance of P_z and P_xy before the structure touches (lam -> "
+                 f"{lim:.4f}): the dipolar attraction wins over the springs (E beyond the "
+                 f"clamping field)", b, np.nan)
+
+
+def bracket(path, lam_start, g0, step, limits, strain_tol, max_expansions):
+    """A sign change of g around the balance point, searched from lam_start + step: Bracket,
+    or a _Stop when the structure touches first or max_expansions is exceeded. limits: the
+    contact limits {"lo", "hi"} of lam (moved when a probe overlaps)."""
+    if abs(step) < strain_tol:
+        step = math.copysign(strain_tol, step)
+    a, ga = lam_start, g0
+    pr = _probe(path, a, lam_start + step, limits, strain_tol, lam_start)
+    if pr is None:
+        return touching(a, lam_start + step)
+    b, gb = pr
+    n_exp = 0
+    while np.sign(gb) == np.sign(ga):
+        # secant extrapolation, at least doubling the step, never past contact
+        n_exp += 1
+        if n_exp > max_expansions:
+            return Stop("not-converged", f"no sign change of P_z - P_xy found after "
+                         f"{max_expansions} bracket expansions (raise max_expansions)", b,
+                        abs(b - a))
+        d = b - a
+        est = b - gb * d / (gb - ga) if gb != ga else math.inf
+        if math.isfinite(est) and (est - b) * d > 0:
+            nxt = b + math.copysign(max(2.0 * abs(est - b), strain_tol), d)
+        else:            # secant points back (non-linear, or softening): double the step
+            nxt = b + 2.0 * d
+        lim = limits["hi"] if d > 0 else limits["lo"]
+        if (nxt - lim) * np.sign(d) >= 0:
+            nxt = 0.5 * (b + lim)
+            # within 0.1 % of the touching box (or the tolerance): no balance before contact
+            if abs(lim - b) < max(strain_tol, 1e-3 * abs(lim - lam_start)):
+                return touching(b, lim)
+        pr = _probe(path, b, nxt, limits, strain_tol, lam_start)
+        if pr is None:
+            return touching(b, limits["hi"] if d > 0 else limits["lo"])
+        a, ga = b, gb
+        b, gb = pr
+    return Bracket(*((a, b) if a < b else (b, a)))
