@@ -49,12 +49,13 @@ ARMIJO = 1e-4
 
 ENERGY_ROUNDING = 1e3
 """A step that lowers the largest force is accepted without an energy decrease only if the
-energy rises by at most this many eps times the sum of |energy terms|: the rounding of a sum
-over N pair terms and an FFT (sqrt(N) eps ~ 30 eps at N = 1024, times a margin). Near the
-minimum the decrease itself is below rounding (f^2 / chi ~ 1e-28 J against energies of
-1e-13 J); a step that climbs towards a saddle raises the energy far above it (1e-18 J for
-a curvature of -77 chi at 1e-9 m: the displaced BCC saddle of tests/test_solvers.py, which
-the largest-force rule alone let the relaxation converge to)."""
+energy rises by no more than its own noise (``_energy_noise``): this many eps times the sum of
+|energy terms| (the rounding of a sum over N pair terms and an FFT, sqrt(N) eps ~ 30 eps at
+N = 1024, times a margin), or a cut-off crossing (est_force_error r_cut, 6e-22 J at
+Y = 300 Pa, 250 MV/m, accuracy 1e-5). Near the minimum the decrease itself is below that
+(f^2 / chi ~ 1e-28 J); a step that climbs towards a saddle from afar raises the energy far
+above it (1e-18 J for a curvature of -77 chi at 1e-9 m: the displaced BCC saddle of
+tests/test_solvers.py, which the largest-force rule alone let the relaxation converge to)."""
 
 
 @dataclass(frozen=True)
@@ -88,10 +89,15 @@ def _targets(model, step, cand, s):
 
 
 def _energy_noise(aux, e) -> float:
-    """ENERGY_ROUNDING eps (|U_spring| + |U_el| + |U_core|) [J]."""
+    """The energy's own noise [J]: ENERGY_ROUNDING eps (|U_spring| + |U_el| + |U_core|), or the
+    jump of a pair crossing the real-space cut-off, bounded by the RMS force error estimate
+    times r_cut, whichever is larger."""
     parts = [getattr(aux, k, None) for k in ("U_spring", "U_el", "U_core")]
     scale = sum(abs(v) for v in parts if v is not None and math.isfinite(v)) or abs(e)
-    return ENERGY_ROUNDING * float(np.finfo(float).eps) * scale
+    params = getattr(aux, "params", None)
+    cut = (float(getattr(params, "est_force_error", 0.0) or 0.0)
+           * float(getattr(params, "r_cut", 0.0) or 0.0))
+    return max(ENERGY_ROUNDING * float(np.finfo(float).eps) * scale, cut)
 
 
 def _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax, s, noise):
@@ -124,7 +130,7 @@ def _descent(model, x, box, step, f, near, max_step):
     """The steepest-descent candidate: F / (the model's Gershgorin bound, at least lam),
     clipped like the Newton step (``steps.step_factors``)."""
     fc = f - f.mean(axis=0)
-    scale = max(step.bound, step.lam, model.chi)
+    scale = max(step.H.gershgorin(), step.lam, model.chi)
     dx = fc / scale
     return dx * step_factors(model, x, box, dx, step.act, near, max_step)[:, None]
 

@@ -44,8 +44,8 @@ translation part); 1e-10 chi moves no physical mode."""
 @dataclass(frozen=True)
 class Step:
     """dx (N, 3) [m] (mean removed), the active set, the shift lam [N/m] it took, CG
-    iterations, the correction level it needed (0: none), the radial model used, the model's
-    Gershgorin bound [N/m]."""
+    iterations, the correction level it needed (0: none), the radial model used, the model
+    (a ``PairOperator``)."""
 
     dx: np.ndarray
     act: ActiveSet
@@ -53,7 +53,7 @@ class Step:
     n_cg: int
     corrected: int
     radial: str
-    bound: float
+    H: object
 
 
 def saddle_free_blocks(model, x, box, exclude=None, near=None):
@@ -86,45 +86,62 @@ def saddle_free_blocks(model, x, box, exclude=None, near=None):
     return pairs[hit], fix
 
 
-def pair_mode_blocks(model, H, near, exclude):
-    """(pairs, blocks) that make the model H (``PairOperator`` of ``hessian.newton_hessian``)
-    convex along the mode of every near pair that is not active (keys ``exclude``) and whose
-    dipole block has a negative eigenvalue l (vector v): along u = (v, -v) / sqrt(2) the model's
-    curvature is c = (v.D_i.v + v.D_j.v) / 2 + v.B_ij.v (D the diagonal blocks, B_ij the pair's
-    dipole and spring blocks); where c < 0 the term |c| v v^T makes it +|c|, so Newton moves
-    that pair along its force by force / |c| (about its distance from the saddle, doubling
-    every step: a pair leaving a saddle needs a few steps, not a few tens). None if no pair
-    needs it."""
+def near_pair_corrections(model, H, near, exclude):
+    """(pair-mode terms, absolute-value terms): the two corrections of the near dipole pairs
+    that are not active (keys ``exclude``), each (pairs, blocks) or None. H: the model
+    (``PairOperator`` of ``hessian.newton_hessian``, its second part the dipole pairs of
+    ``near``).
+
+    For a pair whose dipole block B has a negative eigenvalue l (vector v), the mode
+    u = (v, -v) / sqrt(2) has model curvature c = (v.D_i.v + v.D_j.v) / 2 + v.B_ij.v (D the
+    diagonal blocks, B_ij the pair's dipole and spring blocks). The pair-mode term |c| v v^T
+    (where c < 0) makes it +|c|: Newton then moves that pair along its force by force / |c|,
+    about its distance from the saddle, doubling every step (a pair leaving a saddle needs a
+    few steps, not a few tens). The absolute-value term 2 |l| v v^T turns every such B into
+    |B| (``saddle_free_blocks``), which also removes negative curvature shared by several
+    pairs."""
     if not model.electrostatics or len(H.parts) < 2:
-        return None
+        return None, None
     pairs, blocks = H.parts[1]
-    r2 = np.sum(near.d * near.d, axis=1)
-    cand = r2 < (R_NEAR * model.sigma) ** 2
+    cand = np.sum(near.d * near.d, axis=1) < (R_NEAR * model.sigma) ** 2
     if exclude is not None and len(exclude):
         cand &= ~np.isin(pairs[:, 0] * model.n + pairs[:, 1], exclude)
     if not np.any(cand):
-        return None
+        return None, None
     pairs, blocks = pairs[cand], blocks[cand]
     lam, vec = np.linalg.eigh(blocks)
-    total = blocks.copy()
+    neg = lam < 0.0
+    hit = np.any(neg, axis=1)
+    if not np.any(hit):
+        return None, None
+    pairs, blocks, lam, vec, neg = pairs[hit], blocks[hit], lam[hit], vec[hit], neg[hit]
+    absolute = -2.0 * np.einsum("mak,mk,mbk->mab", vec, np.minimum(lam, 0.0), vec)
+    total = blocks + _bond_blocks(model, H, pairs)
+    diag = H.diagonal_blocks()
+    c = (0.5 * (np.einsum("mak,mab,mbk->mk", vec, diag[pairs[:, 0]], vec)
+                + np.einsum("mak,mab,mbk->mk", vec, diag[pairs[:, 1]], vec))
+         + np.einsum("mak,mab,mbk->mk", vec, total, vec))
+    need = neg & (c < 0.0)
+    mode = None
+    if np.any(need):
+        rows = np.any(need, axis=1)
+        w = np.where(need, -c, 0.0)[rows]
+        mode = (pairs[rows], np.einsum("mak,mk,mbk->mab", vec[rows], w, vec[rows]))
+    return mode, (pairs, absolute)
+
+
+def _bond_blocks(model, H, pairs):
+    """The spring blocks (M, 3, 3) of ``pairs`` that are bonds (zero for the others); H's
+    first part holds the springs in ``model.bonds`` order."""
     bonds = np.sort(np.asarray(model.bonds, np.int64), axis=1)
     bkeys = bonds[:, 0] * model.n + bonds[:, 1]
     order = np.argsort(bkeys)
     keys = pairs[:, 0] * model.n + pairs[:, 1]
     at = np.clip(np.searchsorted(bkeys[order], keys), 0, len(bkeys) - 1)
     bonded = bkeys[order][at] == keys
-    total[bonded] += H.parts[0][1][order[at[bonded]]]
-    diag = H.diagonal_blocks()
-    di, dj = diag[pairs[:, 0]], diag[pairs[:, 1]]
-    c = (0.5 * (np.einsum("mak,mab,mbk->mk", vec, di, vec) + np.einsum("mak,mab,mbk->mk", vec, dj, vec))
-         + np.einsum("mak,mab,mbk->mk", vec, total, vec))
-    need = (lam < 0.0) & (c < 0.0)
-    hit = np.any(need, axis=1)
-    if not np.any(hit):
-        return None
-    w = np.where(need, -c, 0.0)[hit]
-    fix = np.einsum("mak,mk,mbk->mab", vec[hit], w, vec[hit])
-    return pairs[hit], fix
+    out = np.zeros((len(pairs), 3, 3))
+    out[bonded] = H.parts[0][1][order[at[bonded]]]
+    return out
 
 
 def saddle_free_correction(model, x, box, exclude=None):
@@ -168,18 +185,20 @@ def _rhs(model, f, act, radial):
     return (b - b.mean(axis=0)).reshape(-1)
 
 
-def _solve(model, x, box, H, b, act, lam, cg_rtol, fixes):
+def _solve(model, H, b, act, lam, cg_rtol, fixes):
     """(dx, lam, CG iterations, level) of the safeguarded solve (module docstring); H a
     ``PairOperator``; fixes: the corrections to try in turn (None entries skipped); level 0
     for the exact model, k for the k-th correction. The preconditioner is built from the most
-    corrected model and kept until lam changes."""
+    corrected model (measured: fewer Newton steps than one from the exact model, 97 against
+    176 on random N = 128 at 250 MV/m, Y = 300 Pa) and kept until lam changes."""
     n3 = 3 * model.n
+    reg = _REG * model.chi
     ops = [H] + [H.plus(*fx) for fx in fixes if fx is not None]
     bound, n_cg, first = None, 0, 0
     while True:
-        M = BlockInverse(ops[-1].shifted(lam + _REG * model.chi), act.labels)
+        M = BlockInverse(ops[-1].shifted(lam + reg), act.labels)
         for level in range(first, len(ops)):
-            dx, ok, k = _pcg(ops[level].shifted(lam + _REG * model.chi), b, M, cg_rtol, n3)
+            dx, ok, k = _pcg(ops[level].shifted(lam + reg), b, M, cg_rtol, n3)
             n_cg += k
             if ok and float(b @ dx) > 0.0:
                 return dx, lam, n_cg, level
@@ -199,15 +218,14 @@ def model_step(model, x, box, f, near, lam, cg_rtol) -> Step:
     pairs, d = near.pairs, near.d
     r = np.sqrt(np.sum(d * d, axis=1))
     act = active_set(model, pairs, d, r, f)
+    keys = act.keys(model.n) if act.m else None
     for radial in ("target", "core"):
         H = newton_hessian(model, x, box, near, act, radial=radial)
-        keys = act.keys(model.n) if act.m else None
-        fixes = (pair_mode_blocks(model, H, near, keys),
-                 saddle_free_blocks(model, x, box, keys, near))
         b = _rhs(model, f, act, radial)
-        dx, lam, n_cg, corrected = _solve(model, x, box, H, b, act, lam, cg_rtol, fixes)
+        dx, lam, n_cg, corrected = _solve(model, H, b, act, lam, cg_rtol,
+                                          near_pair_corrections(model, H, near, keys))
         dx = dx.reshape(-1, 3)
         dx = dx - dx.mean(axis=0)
         if float(np.sum(f * dx)) > 0.0 or not act.m:
             break
-    return Step(dx, act, lam, n_cg, corrected, radial, H.gershgorin())
+    return Step(dx, act, lam, n_cg, corrected, radial, H)

@@ -150,6 +150,8 @@ def _solve(path, model, lam_start, strain_tol, limits, stability_check, fixed_to
         return Stop("not-converged", f"no balance found: inside the bracket [{br.lo - 1:.6e}, "
                     f"{br.hi - 1:.6e}] {exc}", path.visited[-1][0], np.nan), None
     except RuntimeError as exc:    # beyond Brent's own bound: g is not continuous there
+        if isinstance(exc, RelaxationFailed):
+            raise
         return Stop("not-converged", f"no balance found: Brent's method in [{br.lo - 1:.6e}, "
                     f"{br.hi - 1:.6e}]: {exc}", path.visited[-1][0], np.nan), None
     # report the visited box closest to the root (its relaxed state is the one returned)
