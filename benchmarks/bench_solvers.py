@@ -230,4 +230,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # this checkout's kernel
     raise SystemExit(main())

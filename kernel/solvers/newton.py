@@ -16,10 +16,10 @@ the skin than the load the core holds; the pairs of the active set are put back 
 distance the linear step predicts (``active.project``, the second-order correction of turning
 pairs). Then the step is halved until the energy decreases (Armijo) or the largest force does;
 first the step scaled particle by particle (when it is a descent direction), then the whole
-step scaled uniformly. The halving starts from twice the last accepted fraction (at most 1:
+step scaled uniformly, then steepest descent. The halving starts from twice the last accepted fraction (at most 1:
 a model that keeps overestimating the step saves its halvings) and ends when the step moves no
-particle by more than the rounding of its coordinates. Levenberg-Marquardt shift: from the last iteration's, a quarter after every
-full step.
+particle by more than the rounding of its coordinates. Levenberg-Marquardt shift: from the
+last iteration's (``_next_shift``): a quarter after every full step, larger after a cut one.
 
 Measured on random N = 128, Y = 300 Pa, 250 MV/m, vacuum-box-center at accuracy 1e-5 (the
 case that ended "max force 7e-9 N still above 1.6e-16 N after 200 Newton steps" with the
@@ -155,6 +155,19 @@ def _line_search(force_fn, shift_fn, x, box, model, step, max_step, near, e, f, 
     return None, calls
 
 
+def _next_shift(lam, s, chi) -> float:
+    """The Levenberg-Marquardt shift [N/m] after a step accepted at the fraction s: a quarter
+    after a full step (0 below chi); (the larger of lam and chi) / s after a cut one: the shift
+    that would have made the model's step about as long as the accepted one (a mode of
+    curvature k << lam moves by g / (k + lam)), so a model that keeps proposing a far move
+    along a nearly flat mode is damped along it instead of cut to nothing every step
+    (measured: random N = 128 at 25 MV/m, Y = 300 Pa took 4198 steps at s = 1e-11..1e-5
+    without it)."""
+    if s == 1.0:
+        return 0.25 * lam if lam >= 4.0 * chi else 0.0
+    return max(lam, chi) / s
+
+
 def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=None, shift_fn=None,
                     max_step=None, cg_rtol=1e-3, stop_fn=None) -> NewtonResult:
     """Minimise the energy of ``force_fn`` (positions -> (energy, forces, aux)) from x0 (N,3) [m]
@@ -202,7 +215,5 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=None, shift_fn=
                                  f"{fmax:.3e} N): no decrease down to steps at the rounding "
                                  f"of the positions")
         x, e, f, aux, s = found
-        lam = step.lam
-        if s == 1.0:
-            lam = 0.25 * lam if lam >= 4.0 * model.chi else 0.0
+        lam = _next_shift(step.lam, s, model.chi)
         it += 1

@@ -10,8 +10,9 @@ cluster blocks (``pair_operator.BlockInverse``). Safeguards, in this order:
    contact): the near dipole pair blocks of the pairs that are not active are replaced by their
    absolute values (``saddle_free_correction``: that pair moves along its force by
    force / |curvature|, the others keep their Newton step);
-2. then a Levenberg-Marquardt shift lam I [N/m], from chi up by factors of 4: it damps only the
-   modes softer than lam, so a local problem does not throttle the stiff contact corrections.
+2. then a Levenberg-Marquardt shift lam I [N/m], from chi up by factors of 4 (also when a
+   cluster's block is singular): it damps only the modes softer than lam, so a local problem
+   does not throttle the stiff contact corrections.
    It ends at the latest above twice the Gershgorin bound of H, where H + lam I is positive
    definite (diagonally dominant) and CG cannot fail;
 3. the step with target gaps is a descent direction of the model, not always of the true
@@ -196,8 +197,11 @@ def _solve(model, H, b, act, lam, cg_rtol, fixes):
     ops = [H] + [H.plus(*fx) for fx in fixes if fx is not None]
     bound, n_cg, first = None, 0, 0
     while True:
-        M = BlockInverse(ops[-1].shifted(lam + reg), act.labels)
-        for level in range(first, len(ops)):
+        try:
+            M = BlockInverse(ops[-1].shifted(lam + reg), act.labels)
+        except np.linalg.LinAlgError:   # a cluster's block is singular: shift it
+            M = None
+        for level in range(first, len(ops)) if M is not None else ():
             dx, ok, k = _pcg(ops[level].shifted(lam + reg), b, M, cg_rtol, n3)
             n_cg += k
             if ok and float(b @ dx) > 0.0:

@@ -69,7 +69,7 @@ def saddle_check(path, model, root, state, msg):
     path.check_calls += path.rec.n_force_evals - n0
     limit = saddle_threshold(model, params)
     msg += (f"; lowest curvature {kmin:.3e} N/m ({how}, {path.rec.n_force_evals - n0} force "
-            f"calls; a saddle below {limit:.3e} N/m)")
+            f"calls; threshold {limit:.3e} N/m)")
     if not kmin < limit:
         return Stop("converged", msg, root, np.nan), None
     amp = 0.05 * model.sigma * math.sqrt(model.n)     # 0.05 sigma per particle (RMS)
