@@ -13,7 +13,7 @@ def test_key_is_sha256_of_the_documented_canonical_json():
     # written out by hand: sorted keys, no spaces, every number a float, schema + physics tags
     params = {"lattice": "bcc", "E": 250000000, "induction": False, "n_cells": None}
     text = ('{"params":{"E":250000000.0,"induction":false,"lattice":"bcc","n_cells":null},'
-            '"physics":"physics-1","scene":"energy","schema":"electrostriction-task-1"}')
+            '"physics":"physics-2","scene":"energy","schema":"electrostriction-task-1"}')
     assert canonical_json("energy", params) == text
     assert task_key("energy", params) == hashlib.sha256(text.encode()).hexdigest()
 
@@ -23,13 +23,14 @@ def test_golden_hash_of_a_full_default_task():
     from pipeline.campaign.expand import expand
     (task,) = expand(parse_campaign("scene: energy\nname: g\n"))
     # pinned: changing any default, the key recipe or a version tag changes this on purpose
-    assert (SCHEMA_VERSION, PHYSICS_VERSION) == ("electrostriction-task-1", "physics-1")
+    assert (SCHEMA_VERSION, PHYSICS_VERSION) == ("electrostriction-task-1", "physics-2")
     assert task.key == GOLDEN_DEFAULT_ENERGY_KEY
 
 
-# default boundary tinfoil (docs/boundaries.md); with boundary: vacuum-box it is the former
-# 2b3873f1ae3c01859e6ce167fa54a38db906e71378262d901c0634cafec4b632
-GOLDEN_DEFAULT_ENERGY_KEY = "c006a9e2152d92015ba4c44321adf40935dc924a48e6bbaf0052c5f0d9010d5e"
+# physics-2 (the quasi-static solver through contacts, md through contacts: 2026-12-22); under
+# physics-1 it was c006a9e2152d92015ba4c44321adf40935dc924a48e6bbaf0052c5f0d9010d5e (default
+# boundary tinfoil; with boundary: vacuum-box 2b3873f1ae3c01859e6ce167fa54a38db906e71378262d901c0634cafec4b632)
+GOLDEN_DEFAULT_ENERGY_KEY = "b4c50d184fd478b49ff641b61ac29fff450c9ee07c31342b3952e5c0ce2880cf"
 
 
 def test_key_order_and_number_types_do_not_matter():

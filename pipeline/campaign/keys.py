@@ -26,7 +26,9 @@ from kernel.constants import GAMMA
 from pipeline.campaign.params import PARAMS
 
 SCHEMA_VERSION = "electrostriction-task-1"
-PHYSICS_VERSION = "physics-1"
+PHYSICS_VERSION = "physics-2"
+"""physics-2 (2026-12-22): the quasi-static solver through contacts (active set, f_tol from the
+force field's error estimate, noise-aware saddle threshold) and md through contacts (r-RESPA)."""
 
 
 def _number(value) -> float:
