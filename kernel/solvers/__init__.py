@@ -33,14 +33,14 @@ Modules, one concern each:
 
 Selection: ``solve_strain(model, method=..., relax=...)``. ``relax`` (which box lengths are
 free: "tetragonal", the default, or "orthorhombic") is its own axis beside ``method`` (how the
-balance is found: "quasistatic" or "md"), as in a campaign; ``RELAXATIONS[relax][method]`` is
-the solver, ``SOLVERS`` the tetragonal ones. md has no orthorhombic variant (its Appendix B
+balance is found: "quasistatic" or "md"), as in a campaign;
+``SOLVERS_BY_RELAXATION[relax][method]`` is the solver, ``SOLVERS`` the tetragonal ones. md has no orthorhombic variant (its Appendix B
 cycle moves the box along the tetragonal path only) and is refused with relax="orthorhombic".
 
 A new solver (``linear``, an md orthorhombic cycle) is a module with a
 ``solve_<name>(model, **options) -> StrainResult`` that uses ``Recorder`` (counted,
 budget-checked force functions; the result), the shared pieces, and one entry in ``SOLVERS``
-(or in ``RELAXATIONS``).
+(or in ``SOLVERS_BY_RELAXATION``).
 
 Never a silent NaN or overlap: every outcome has a status from ``STATUSES``
 (``kernel.constants.SOLVER_STATUSES``) and a message that says what happened; exceptions from the
@@ -54,15 +54,16 @@ from .quasistatic import solve_quasistatic
 from .result import StrainResult
 from .stability import SAFE_OMEGA_DT, safe_time_step, stiffest_frequency
 
-__all__ = ["StrainResult", "STATUSES", "SOLVERS", "RELAXATIONS", "solve_md",
+__all__ = ["StrainResult", "STATUSES", "SOLVERS", "SOLVERS_BY_RELAXATION", "solve_md",
            "solve_quasistatic", "solve_orthorhombic", "solve_strain", "stiffest_frequency",
            "safe_time_step", "DEFAULT_DT", "DEFAULT_S", "SAFE_OMEGA_DT"]
 
 SOLVERS = {"quasistatic": solve_quasistatic, "md": solve_md}
 """Strain methods by name (tetragonal path): each ``solve(model, **options) -> StrainResult``."""
 
-RELAXATIONS = {"tetragonal": SOLVERS, "orthorhombic": {"quasistatic": solve_orthorhombic}}
-"""Box relaxations by name: the solvers of each, by method."""
+SOLVERS_BY_RELAXATION = {"tetragonal": SOLVERS,
+                         "orthorhombic": {"quasistatic": solve_orthorhombic}}
+"""The solvers of each box relaxation (``kernel.constants.RELAXATIONS`` names them), by method."""
 
 
 def solve_strain(model, *, method="quasistatic", relax="tetragonal", **options) -> StrainResult:
@@ -71,10 +72,10 @@ def solve_strain(model, *, method="quasistatic", relax="tetragonal", **options) 
     (L_x, L_y, L_z free at constant volume; quasistatic only); options go to the solver
     (``solve_quasistatic`` / ``solve_md`` / ``solve_orthorhombic``)."""
     try:
-        solvers = RELAXATIONS[relax]
+        solvers = SOLVERS_BY_RELAXATION[relax]
     except (KeyError, TypeError):
         raise ValueError(f"unknown relax {relax!r}: allowed are "
-                         f"{', '.join(repr(k) for k in RELAXATIONS)}") from None
+                         f"{', '.join(repr(k) for k in SOLVERS_BY_RELAXATION)}") from None
     try:
         solve = solvers[method]
     except (KeyError, TypeError):
