@@ -34,8 +34,9 @@ Modules, one concern each:
 Selection: ``solve_strain(model, method=..., relax=...)``. ``relax`` (which box lengths are
 free: "tetragonal", the default, or "orthorhombic") is its own axis beside ``method`` (how the
 balance is found: "quasistatic" or "md"), as in a campaign;
-``SOLVERS_BY_RELAXATION[relax][method]`` is the solver, ``SOLVERS`` the tetragonal ones. md has no orthorhombic variant (its Appendix B
-cycle moves the box along the tetragonal path only) and is refused with relax="orthorhombic".
+``SOLVERS_BY_RELAXATION[relax][method]`` is the solver, ``SOLVERS`` the tetragonal ones. md
+has no orthorhombic variant (its Appendix B cycle moves the box along the tetragonal path only)
+and is refused with relax="orthorhombic".
 
 A new solver (``linear``, an md orthorhombic cycle) is a module with a
 ``solve_<name>(model, **options) -> StrainResult`` that uses ``Recorder`` (counted,
