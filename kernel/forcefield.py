@@ -186,6 +186,31 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     6 prefactor mu_a mu_b / (R_a + R_b)^4 of the two largest particles (it grows with both
     radii), and the spring force chi max(w_b) sigma.
     """
+    _check_model_args(E=E, Y=Y, boundary=boundary, accuracy=accuracy, density=density,
+                      el_method=el_method)
+    if el_method == "auto":
+        el_method = dipolar.choose_method(structure.n)
+    net = _spring_network(structure, Y=Y, chi=chi, spring_law=spring_law,
+                          max_extension=max_extension)
+    sigma = float(structure.sigma)
+    mu, alpha_p = dipoles.structure_dipoles(structure, E=E, eps_p=eps_p, eps_m=eps_m, host=host)
+    pref = dipoles.prefactor(float(eps_m))
+    radii, f_c, mass = _core_scale_and_mass(structure, mu=mu, prefactor=pref, chi=net.chi,
+                                            weights=net.weights, density=density)
+    return Model(positions0=np.array(structure.positions, float), box0=np.array(structure.box, float),
+                 bonds=net.bonds, rest=net.rest, chi=float(net.chi), Y_MD=float(net.Y_MD),
+                 Y_target=float(net.Y_target), E=float(E), mu=mu, prefactor=pref,
+                 boundary=boundary, accuracy=float(accuracy), sigma=sigma, mass=mass,
+                 core=core.CoreParams(sigma=sigma, force_scale=f_c, skin=core_skin, radii=radii),
+                 induction=bool(induction), alpha_p=alpha_p, eps_m=float(eps_m),
+                 kind=structure.kind, eta=float(structure.eta), ell=float(structure.ell),
+                 delta=float(structure.delta), el_method=el_method, spring_law=spring_law,
+                 max_extension=net.max_extension, polydispersity=float(structure.polydispersity),
+                 radii=radii, bond_weights=net.weights)
+
+
+def _check_model_args(*, E, Y, boundary, accuracy, density, el_method):
+    """Refuse bad scalar arguments of ``build_model`` with a message naming the allowed values."""
     if boundary not in BOUNDARIES:
         raise ValueError(f"unknown boundary {boundary!r}; allowed: {', '.join(BOUNDARIES)}")
     for name, v in (("E", E), ("Y", Y), ("density", density)):
@@ -197,8 +222,24 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
         raise ValueError(f"accuracy must be a relative force error in (0, 1), got {accuracy!r}")
     if el_method not in ("auto", "ewald", "pme"):
         raise ValueError(f"unknown el_method {el_method!r}; allowed: 'auto', 'ewald', 'pme'")
-    if el_method == "auto":
-        el_method = dipolar.choose_method(structure.n)
+
+
+@dataclass(frozen=True)
+class _SpringNetwork:
+    """The bonds of a structure with their calibrated (or given) spring constant chi [N/m]."""
+
+    bonds: np.ndarray
+    rest: np.ndarray
+    weights: np.ndarray | None
+    max_extension: float
+    chi: float
+    Y_MD: float
+    Y_target: float
+
+
+def _spring_network(structure, *, Y, chi, spring_law, max_extension):
+    """Bond network, bond weights and chi calibrated to the eqn 31 composite modulus (or, for a
+    given chi, the network modulus Y_MD measured at it)."""
     bonds, rest = springs.bond_network(structure)
     weights = springs.bond_weights(structure, bonds)
     max_extension = springs.resolve_max_extension(spring_law, max_extension)
@@ -209,30 +250,24 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     else:
         Y_MD = springs.network_modulus(structure.positions, structure.box, bonds, rest, chi=chi,
                                        relax=springs.needs_relaxation(structure), weights=weights)
+    return _SpringNetwork(bonds, rest, weights, max_extension, chi, Y_MD, Y_target)
+
+
+def _core_scale_and_mass(structure, *, mu, prefactor, chi, weights, density):
+    """(radii or None, core force scale F_c [N], mass [kg]) as ``build_model`` documents: F_c is
+    twice the largest head-to-tail contact force or the largest spring force chi w_b sigma."""
     sigma = float(structure.sigma)
-    mu, alpha_p = dipoles.structure_dipoles(structure, E=E, eps_p=eps_p, eps_m=eps_m, host=host)
-    pref = dipoles.prefactor(float(eps_m))
-    radii = None
     if structure.polydisperse:
         radii = np.array(structure.radii, float)
         a, b = np.argsort(radii)[-2:]
-        f_dip = 6.0 * pref * abs(mu[a] * mu[b]) / (radii[a] + radii[b]) ** 4
+        f_dip = 6.0 * prefactor * abs(mu[a] * mu[b]) / (radii[a] + radii[b]) ** 4
         f_c = max(2.0 * f_dip, chi * float(np.max(weights)) * sigma)
         mass = density * (4.0 / 3.0) * math.pi * radii ** 3
-    else:
-        f_dip = 6.0 * pref * float(mu[0]) ** 2 / sigma ** 4
-        f_c = max(2.0 * f_dip, chi * sigma)
-        mass = density * math.pi * sigma ** 3 / 6.0
-    return Model(positions0=np.array(structure.positions, float), box0=np.array(structure.box, float),
-                 bonds=bonds, rest=rest, chi=float(chi), Y_MD=float(Y_MD), Y_target=float(Y_target),
-                 E=float(E), mu=mu, prefactor=pref, boundary=boundary,
-                 accuracy=float(accuracy), sigma=sigma, mass=mass,
-                 core=core.CoreParams(sigma=sigma, force_scale=f_c, skin=core_skin, radii=radii),
-                 induction=bool(induction), alpha_p=alpha_p, eps_m=float(eps_m),
-                 kind=structure.kind, eta=float(structure.eta), ell=float(structure.ell),
-                 delta=float(structure.delta), el_method=el_method, spring_law=spring_law,
-                 max_extension=max_extension, polydispersity=float(structure.polydispersity),
-                 radii=radii, bond_weights=weights)
+        return radii, f_c, mass
+    f_dip = 6.0 * prefactor * float(mu[0]) ** 2 / sigma ** 4
+    f_c = max(2.0 * f_dip, chi * sigma)
+    mass = density * math.pi * sigma ** 3 / 6.0
+    return None, f_c, mass
 
 
 @dataclass

@@ -223,15 +223,15 @@ def _overlaps(p, scale_p, placed, scale, head, nxt, nc, box, s2):
     particle that can overlap it (with fewer than 3 cells along an axis some are visited twice:
     the answer is the same). The answer is that of checking every particle, so structures do
     not depend on it."""
-    c0 = np.empty(3, np.int64)
+    home_cell = np.empty(3, np.int64)
     for a in range(3):
-        c0[a] = int(math.floor(p[a] / box[a] * nc[a])) % nc[a]
+        home_cell[a] = int(math.floor(p[a] / box[a] * nc[a])) % nc[a]
     for dx in range(-1, 2):
-        cx = (c0[0] + dx) % nc[0]
+        cx = (home_cell[0] + dx) % nc[0]
         for dy in range(-1, 2):
-            cy = (c0[1] + dy) % nc[1]
+            cy = (home_cell[1] + dy) % nc[1]
             for dz in range(-1, 2):
-                cz = (c0[2] + dz) % nc[2]
+                cz = (home_cell[2] + dz) % nc[2]
                 j = head[(cx * nc[1] + cy) * nc[2] + cz]
                 while j >= 0:
                     r2 = 0.0
@@ -383,30 +383,81 @@ def lattice_sites(kind, *, n_cells, r_p, ell=1.0):
 
 def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles=None, ell=1.0,
                    delta=0.0, seed=0, polydispersity=0.0):
-    """Build a starting structure.
+    """Build a starting structure: lattice or random insertion, distortion, displacements, radii.
 
     Parameters
     ----------
-    kind : "sc", "bcc", "fcc" or "random".
-    eta : volume fraction of the spheres [1].
-    sigma : sphere diameter [m] (default 200 nm, the paper's).
-    n_cells : lattices: conventional cells per side, N = gamma n_cells^3 (n_particles may be given
+    kind : str
+        ``"sc"``, ``"bcc"``, ``"fcc"`` or ``"random"`` (one of ``LATTICES``).
+    eta : float
+        Volume fraction of the spheres [1].
+    sigma : float, optional
+        Sphere diameter [m] (default 200 nm, the paper's).
+    n_cells : int, optional
+        Lattices: conventional cells per side, N = gamma n_cells^3 (``n_particles`` may be given
         too if it agrees). Not used for random.
-    n_particles : random: the number of spheres N. Lattices: alternative to n_cells if gamma n^3.
-    ell : c/a distortion at constant volume [1] (Section 5.3); for random the inserted cubic
+    n_particles : int, optional
+        Random: the number of spheres N. Lattices: alternative to ``n_cells`` if gamma n^3.
+    ell : float, optional
+        c/a distortion at constant volume [1] (Section 5.3); for random the inserted cubic
         configuration is distorted affinely the same way.
-    delta : randomness (eqn 54) [sigma]: every particle ends exactly delta*sigma from its site.
-    seed : int seed of ``numpy.random.default_rng``.
-    polydispersity : relative standard deviation of the radius [1], 0 <= p <= MAX_POLYDISPERSITY
+    delta : float, optional
+        Randomness (eqn 54) [sigma]: every particle ends exactly delta*sigma from its site.
+    seed : int, optional
+        Seed of ``numpy.random.default_rng``.
+    polydispersity : float, optional
+        Relative standard deviation of the radius [1], 0 <= p <= MAX_POLYDISPERSITY
         (log-normal, ``lognormal_radii``; module docstring). 0 (default): every diameter sigma.
+
+    Returns
+    -------
+    Structure
+        Read-only arrays; ``bonds`` is None (``springs.bond_network`` builds them).
 
     Raises
     ------
-    ValueError for unknown kinds, non-positive sizes, eta beyond close packing (lattices) or beyond
-    what random insertion reaches (random), overlapping distorted lattices, a delta whose
-    displacements cannot avoid overlaps, a polydispersity out of range, or polydisperse lattice
-    radii that put a pair closer than CONTACT_GAP (R_i + R_j).
+    ValueError
+        For unknown kinds, non-positive sizes, eta beyond close packing (lattices) or beyond
+        what random insertion reaches (random), overlapping distorted lattices, a delta whose
+        displacements cannot avoid overlaps, a polydispersity out of range, or polydisperse
+        lattice radii that put a pair closer than CONTACT_GAP (R_i + R_j).
     """
+    _check_structure_args(kind, eta=eta, sigma=sigma, ell=ell, delta=delta, seed=seed,
+                          polydispersity=polydispersity)
+    rng = np.random.default_rng(int(seed))
+    eta, sigma, ell, delta = float(eta), float(sigma), float(ell), float(delta)
+    polydispersity = float(polydispersity)
+    radii = None
+    if polydispersity > 0.0:
+        radii = _draw_radii(_particle_count(kind, n_cells, n_particles), sigma=sigma,
+                            polydispersity=polydispersity, seed=seed)
+    sizes = np.ones(1) if radii is None else radii / (0.5 * sigma)   # diameters / sigma
+
+    if kind == "random":
+        sites, box = _random_sites(n_cells, n_particles, eta=eta, sigma=sigma, ell=ell, rng=rng,
+                                   sizes=sizes)
+        n_cells_out = None
+    else:
+        sites, box, n_cells_out = _checked_lattice_sites(kind, n_cells, n_particles, eta=eta,
+                                                         sigma=sigma, ell=ell)
+        if radii is not None and delta == 0.0:
+            _check_lattice_radii(kind, sites, box, radii, eta, polydispersity, seed)
+
+    if delta > 0.0:
+        positions = _displace_sites(sites, box, sigma, delta, rng,
+                                    np.broadcast_to(sizes, (sites.shape[0],)))
+    else:
+        positions = sites.copy()
+    positions = wrap(positions, box)
+    for arr in (positions, sites, box) + (() if radii is None else (radii,)):
+        arr.flags.writeable = False
+    return Structure(kind=kind, positions=positions, box=box, sites=sites, bonds=None,
+                     sigma=sigma, eta=eta, ell=ell, delta=delta, seed=int(seed),
+                     n_cells=n_cells_out, polydispersity=polydispersity, radii=radii)
+
+
+def _check_structure_args(kind, *, eta, sigma, ell, delta, seed, polydispersity):
+    """Refuse bad scalar arguments of ``make_structure`` (the sizes N are checked later)."""
     _check_kind(kind)
     _check_positive("eta", eta)
     _check_positive("sigma", sigma)
@@ -420,80 +471,69 @@ def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles
             and 0.0 <= polydispersity <= MAX_POLYDISPERSITY):
         raise ValueError(f"polydispersity (relative standard deviation of the radius) must be a "
                          f"number in [0, {MAX_POLYDISPERSITY}], got {polydispersity!r}")
-    rng = np.random.default_rng(int(seed))
-    eta = float(eta)
-    sigma = float(sigma)
-    ell = float(ell)
-    delta = float(delta)
-    polydispersity = float(polydispersity)
-    # the radii have their own stream of the seed: the positions' draws start as without them
-    radii = None
-    if polydispersity > 0.0:
-        n_total = _particle_count(kind, n_cells, n_particles)
-        radii = lognormal_radii(n_total, sigma=sigma, polydispersity=polydispersity,
-                                rng=np.random.default_rng(
-                                    np.random.SeedSequence(int(seed), spawn_key=(_RADII_STREAM,))))
-    sizes = np.ones(1) if radii is None else radii / (0.5 * sigma)   # diameters / sigma
 
-    if kind == "random":
-        if n_cells is not None:
-            raise ValueError("random structures take n_particles, not n_cells")
-        if n_particles is None or not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
-            raise ValueError(f"random structures need an integer n_particles >= 2, got {n_particles!r}")
-        if eta > RANDOM_ETA_MAX:
-            raise ValueError(
-                f"eta = {eta} is too high for random insertion: random sequential addition of hard "
-                f"spheres jams near 0.38 and becomes impractically slow before; allowed is "
-                f"eta <= {RANDOM_ETA_MAX}")
-        n = int(n_particles)
-        side = (n * particle_volume(sigma) / eta) ** (1.0 / 3.0)
-        cube = np.full(3, side)
-        sites0 = _random_insertion(n, cube, sigma, rng, np.broadcast_to(sizes, (n,)))
-        scale = distortion_scale(ell)
-        sites = sites0 * scale
-        box = cube * scale
-        n_cells_out = None
-    else:
-        if eta >= CLOSE_PACKING[kind] * (1.0 + 1e-12):
-            raise ValueError(
-                f"eta = {eta} exceeds the close packing of {kind} ({CLOSE_PACKING[kind]:.6f}); "
-                f"allowed is 0 < eta <= {CLOSE_PACKING[kind]:.6f}")
-        gamma = GAMMA[kind]
-        if n_cells is None:
-            if n_particles is None:
-                raise ValueError(f"{kind} needs n_cells (N = {gamma} n_cells^3) or n_particles")
-            n_cells = round((n_particles / gamma) ** (1.0 / 3.0))
-            if gamma * n_cells ** 3 != n_particles:
-                raise ValueError(f"n_particles = {n_particles} is not {gamma} n^3 for {kind}; "
-                                 f"nearest allowed: {gamma * n_cells ** 3}")
-        if not isinstance(n_cells, (int, np.integer)) or isinstance(n_cells, bool) or n_cells < 1:
-            raise ValueError(f"n_cells must be an integer >= 1, got {n_cells!r}")
-        if n_particles is not None and n_particles != gamma * n_cells ** 3:
-            raise ValueError(f"n_particles = {n_particles} disagrees with n_cells = {n_cells} "
-                             f"({kind}: N = {gamma} n_cells^3 = {gamma * n_cells ** 3})")
-        r_p = lattice_constant(kind, eta=eta, sigma=sigma)
-        d_min = lattice_min_distance(kind, r_p=r_p, ell=ell)
-        if d_min < sigma * (1.0 - 1e-12):
-            raise ValueError(
-                f"{kind} at eta = {eta} with ell = {ell} puts spheres closer than sigma "
-                f"(closest pair {d_min / sigma:.4f} sigma); lower eta or bring ell closer to 1")
-        sites, box = lattice_sites(kind, n_cells=int(n_cells), r_p=r_p, ell=ell)
-        n_cells_out = int(n_cells)
-        if radii is not None and delta == 0.0:
-            _check_lattice_radii(kind, sites, box, radii, eta, polydispersity, seed)
 
-    if delta > 0.0:
-        positions = _displace_sites(sites, box, sigma, delta, rng,
-                                    np.broadcast_to(sizes, (sites.shape[0],)))
-    else:
-        positions = sites.copy()
-    positions = wrap(positions, box)
-    for arr in (positions, sites) + (() if radii is None else (radii,)):
-        arr.flags.writeable = False
-    box.flags.writeable = False
-    return Structure(kind=kind, positions=positions, box=box, sites=sites, bonds=None,
-                     sigma=sigma, eta=eta, ell=ell, delta=delta, seed=int(seed),
-                     n_cells=n_cells_out, polydispersity=polydispersity, radii=radii)
+def _draw_radii(n, *, sigma, polydispersity, seed):
+    """Log-normal radii from their own stream of the seed, so the positions' draws start as
+    without them."""
+    stream = np.random.SeedSequence(int(seed), spawn_key=(_RADII_STREAM,))
+    return lognormal_radii(n, sigma=sigma, polydispersity=polydispersity,
+                           rng=np.random.default_rng(stream))
+
+
+def _random_sites(n_cells, n_particles, *, eta, sigma, ell, rng, sizes):
+    """(sites, box) of random insertion into the cube of N spheres at eta, then distorted."""
+    if n_cells is not None:
+        raise ValueError("random structures take n_particles, not n_cells")
+    if n_particles is None or not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
+        raise ValueError(f"random structures need an integer n_particles >= 2, got {n_particles!r}")
+    if eta > RANDOM_ETA_MAX:
+        raise ValueError(
+            f"eta = {eta} is too high for random insertion: random sequential addition of hard "
+            f"spheres jams near 0.38 and becomes impractically slow before; allowed is "
+            f"eta <= {RANDOM_ETA_MAX}")
+    n = int(n_particles)
+    side = (n * particle_volume(sigma) / eta) ** (1.0 / 3.0)
+    cube = np.full(3, side)
+    inserted = _random_insertion(n, cube, sigma, rng, np.broadcast_to(sizes, (n,)))
+    scale = distortion_scale(ell)
+    return inserted * scale, cube * scale
+
+
+def _checked_cell_count(kind, n_cells, n_particles):
+    """Cells per side of a lattice from n_cells or n_particles = gamma n_cells^3, checked."""
+    gamma = GAMMA[kind]
+    if n_cells is None:
+        if n_particles is None:
+            raise ValueError(f"{kind} needs n_cells (N = {gamma} n_cells^3) or n_particles")
+        n_cells = round((n_particles / gamma) ** (1.0 / 3.0))
+        if gamma * n_cells ** 3 != n_particles:
+            raise ValueError(f"n_particles = {n_particles} is not {gamma} n^3 for {kind}; "
+                             f"nearest allowed: {gamma * n_cells ** 3}")
+    if not isinstance(n_cells, (int, np.integer)) or isinstance(n_cells, bool) or n_cells < 1:
+        raise ValueError(f"n_cells must be an integer >= 1, got {n_cells!r}")
+    if n_particles is not None and n_particles != gamma * n_cells ** 3:
+        raise ValueError(f"n_particles = {n_particles} disagrees with n_cells = {n_cells} "
+                         f"({kind}: N = {gamma} n_cells^3 = {gamma * n_cells ** 3})")
+    return int(n_cells)
+
+
+def _checked_lattice_sites(kind, n_cells, n_particles, *, eta, sigma, ell):
+    """(sites, box, n_cells) of a distorted lattice, refused beyond close packing, for a bad
+    size, or when the distortion brings two sites closer than sigma."""
+    if eta >= CLOSE_PACKING[kind] * (1.0 + 1e-12):
+        raise ValueError(
+            f"eta = {eta} exceeds the close packing of {kind} ({CLOSE_PACKING[kind]:.6f}); "
+            f"allowed is 0 < eta <= {CLOSE_PACKING[kind]:.6f}")
+    n_cells = _checked_cell_count(kind, n_cells, n_particles)
+    r_p = lattice_constant(kind, eta=eta, sigma=sigma)
+    d_min = lattice_min_distance(kind, r_p=r_p, ell=ell)
+    if d_min < sigma * (1.0 - 1e-12):
+        raise ValueError(
+            f"{kind} at eta = {eta} with ell = {ell} puts spheres closer than sigma "
+            f"(closest pair {d_min / sigma:.4f} sigma); lower eta or bring ell closer to 1")
+    sites, box = lattice_sites(kind, n_cells=n_cells, r_p=r_p, ell=ell)
+    return sites, box, n_cells
 
 
 def _particle_count(kind, n_cells, n_particles):
