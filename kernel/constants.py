@@ -2,6 +2,48 @@
 
 One owner for every fixed name the kernel and the pipeline share: the pipeline imports these
 instead of keeping copies (campaign validation, store flags, figures).
+
+Constants
+---------
+EPS0 : float
+    Vacuum permittivity [F/m].
+KB : float
+    Boltzmann constant [J/K].
+E_CHARGE : float
+    Elementary charge [C].
+
+Structures
+----------
+LATTICES : tuple of str
+    Particle arrangements ``sc``, ``bcc``, ``fcc``, ``random``.
+GAMMA : dict
+    Particles per conventional cubic cell of each lattice.
+CLOSE_PACKING : dict
+    Close-packing volume fraction of each undistorted lattice [1].
+RANDOM_ETA_MAX : float
+    Largest volume fraction accepted for random insertion [1].
+MAX_POLYDISPERSITY : float
+    Largest relative standard deviation of the particle radius [1].
+
+Springs
+-------
+SPRING_LAWS, DEFAULT_SPRING_LAW : tuple of str, str
+    Bond force laws (``kernel.spring_laws``) and the paper's (``hookean``).
+DEFAULT_MAX_EXTENSION : float
+    Contour length over rest length of fene/langevin bonds [1].
+
+Solvers and outcomes
+--------------------
+RELAXATIONS, DEFAULT_RELAXATION : tuple of str, str
+    Which box lengths a strain solve relaxes at constant volume.
+STRAIN_METHODS, DEFAULT_STRAIN_METHOD : tuple of str, str
+    How a strain is found (quasi-static, MD, linear response).
+BOUNDARIES, DEFAULT_BOUNDARY : tuple of str, str
+    Boundary conventions of the dipole sum, and the default (``tinfoil``).
+SOLVER_STATUSES, TASK_STATUSES, EQUILIBRIUM_STATUSES : tuple of str
+    Outcomes of a strain solve, of a task, and those that carry an equilibrium strain.
+
+Each constant's own docstring below gives its meaning, source and the measurement behind it.
 """
 import math
 

@@ -14,7 +14,17 @@ import numpy as np
 
 
 class EFV(NamedTuple):
-    """Energy [J], forces (N, 3) [N] and virial (3, 3) [J] of one interaction term."""
+    """Energy, forces and virial of one interaction term.
+
+    Attributes
+    ----------
+    energy : float
+        Potential energy [J].
+    forces : ndarray, shape (N, 3)
+        Force on each particle [N].
+    virial : ndarray, shape (3, 3)
+        Virial [J], ``sum over pairs r_ij[a] F_ij[b]`` (module docstring); pressure = virial / V.
+    """
 
     energy: float
     forces: np.ndarray

@@ -21,16 +21,44 @@ from .constants import BOUNDARIES, EPS0
 
 
 def induce(positions, box, *, mu0, alpha_p, eps_m, params, boundary, tol=1e-10, max_iter=200):
-    """Self-consistent z-dipoles of paper eqn 14.
+    """Self-consistent z-dipoles of paper eqn 14 (fixed point, GMRES fallback).
 
-    positions (N, 3) [m]; box (3,) [m]; mu0 (N,) bare moments alpha_p E [C m]; alpha_p
-    polarisability [C m^2 / V], one for all or (N,) per particle; eps_m matrix relative
-    permittivity [1] (enters only through the
-    definition of E_loc: eps_m E_loc = Gaussian field / (4 pi EPS0)); params dipolar.EwaldParams or
-    dipolar.PMEParams (``dipolar.tune``); boundary one of BOUNDARIES; tol relative change of mu
-    between iterations (max norm).
-    Returns (mu (N,) [C m], info) with info = {"iterations", "max_rel_change" (max |mu-mu0|/|mu0|),
-    "converged", "method" ("fixed-point" or "gmres"), "residual" (max |mu - mu0 - c G(mu)| / max|mu0|)}.
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 3)
+        Positions [m].
+    box : ndarray, shape (3,)
+        Box [m].
+    mu0 : array_like, shape (N,)
+        Bare moments alpha_p E [C m].
+    alpha_p : float or array_like, shape (N,)
+        Polarisability [C m^2 / V], one for all or one per particle.
+    eps_m : float
+        Matrix relative permittivity [1] (enters only through the definition of E_loc:
+        eps_m E_loc = Gaussian field / (4 pi EPS0)).
+    params : dipolar.EwaldParams or dipolar.PMEParams
+        Dipolar parameters for this box (``dipolar.tune``).
+    boundary : str
+        One of ``BOUNDARIES``.
+    tol : float, optional
+        Relative change of mu between iterations (max norm) at which the fixed point stops; the
+        GMRES tolerance too.
+    max_iter : int, optional
+        Iteration cap of the fixed point and of GMRES.
+
+    Returns
+    -------
+    mu : ndarray, shape (N,)
+        Induced dipoles [C m].
+    info : dict
+        ``iterations``, ``max_rel_change`` (max |mu-mu0|/|mu0|), ``converged``, ``method``
+        ("fixed-point" or "gmres"), ``residual`` (max |mu - mu0 - c G(mu)| / max|mu0|).
+
+    Raises
+    ------
+    ValueError
+        For polarisabilities of the wrong shape or sign, a non-positive eps_m, an unknown boundary
+        or max_iter < 1.
     """
     mu0 = np.asarray(mu0, dtype=float)
     alpha_p = np.asarray(alpha_p, dtype=float) if np.ndim(alpha_p) else alpha_p
