@@ -53,8 +53,20 @@ def _center(a, b, c):
 def prism_demag_z(Lx: float, Ly: float, Lz: float) -> float:
     """Volume-averaged demagnetising factor D_z of a rectangular prism (Aharoni 1998, eqn 1).
 
-    Parameters: full edge lengths Lx, Ly, Lz [m] (or any common unit). Returns D_z [1], in (0, 1);
-    1/3 for a cube, and D_x + D_y + D_z = 1 by permutation of the edges.
+    Parameters
+    ----------
+    Lx, Ly, Lz : float
+        Full edge lengths [m] (or any common unit: the factor is scale invariant), finite and > 0.
+
+    Returns
+    -------
+    float
+        D_z [1], in (0, 1); 1/3 for a cube, and D_x + D_y + D_z = 1 by permutation of the edges.
+
+    Raises
+    ------
+    ValueError
+        For an edge that is not a finite positive length.
     """
     _check_edges(Lx, Ly, Lz)
     return float(np.real(_aharoni(0.5 * Lx, 0.5 * Ly, 0.5 * Lz)))
@@ -64,7 +76,22 @@ def prism_center_depol_z(Lx: float, Ly: float, Lz: float) -> float:
     """Depolarising factor along z at the centre of a uniformly polarised prism.
 
     D_c = (2/pi) arctan(a b / (c sqrt(a^2 + b^2 + c^2))) with half-edges a, b, c [m]; the field of
-    the two face charges +-P at z = +-c is -4 pi D_c P (Gaussian).  1/3 for a cube.
+    the two face charges +-P at z = +-c is -4 pi D_c P (Gaussian).
+
+    Parameters
+    ----------
+    Lx, Ly, Lz : float
+        Full edge lengths [m] (or any common unit: the factor is scale invariant), finite and > 0.
+
+    Returns
+    -------
+    float
+        D_c [1]; 1/3 for a cube.
+
+    Raises
+    ------
+    ValueError
+        For an edge that is not a finite positive length.
     """
     _check_edges(Lx, Ly, Lz)
     return float(_center(0.5 * Lx, 0.5 * Ly, 0.5 * Lz))
@@ -82,22 +109,70 @@ def _complex_step_grad(f, Lx, Ly, Lz):
 
 
 def prism_demag_z_grad(Lx: float, Ly: float, Lz: float) -> np.ndarray:
-    """Gradient (dD_z/dLx, dD_z/dLy, dD_z/dLz) [1/m] of ``prism_demag_z`` (complex step, exact)."""
+    """Gradient of ``prism_demag_z`` with respect to the edges (complex step, exact to rounding).
+
+    Parameters
+    ----------
+    Lx, Ly, Lz : float
+        Full edge lengths [m] (or any common unit: the factor is scale invariant), finite and > 0.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        (dD_z/dLx, dD_z/dLy, dD_z/dLz) [1/m].
+
+    Raises
+    ------
+    ValueError
+        For an edge that is not a finite positive length.
+    """
     _check_edges(Lx, Ly, Lz)
     return _complex_step_grad(_aharoni, Lx, Ly, Lz)
 
 
 def prism_center_depol_z_grad(Lx: float, Ly: float, Lz: float) -> np.ndarray:
-    """Gradient (dD_c/dLx, dD_c/dLy, dD_c/dLz) [1/m] of ``prism_center_depol_z``."""
+    """Gradient of ``prism_center_depol_z`` with respect to the edges (complex step, exact to rounding).
+
+    Parameters
+    ----------
+    Lx, Ly, Lz : float
+        Full edge lengths [m] (or any common unit: the factor is scale invariant), finite and > 0.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        (dD_c/dLx, dD_c/dLy, dD_c/dLz) [1/m].
+
+    Raises
+    ------
+    ValueError
+        For an edge that is not a finite positive length.
+    """
     _check_edges(Lx, Ly, Lz)
     return _complex_step_grad(_center, Lx, Ly, Lz)
 
 
 def spheroid_demag_z(m: float) -> float:
-    """Demagnetising factor along the symmetry axis z of a spheroid with aspect ratio m = c/a [1].
+    """Demagnetising factor along the symmetry axis z of a spheroid.
 
     Prolate (m > 1): N_z = [m/sqrt(m^2-1) ln(m + sqrt(m^2-1)) - 1]/(m^2-1);
-    oblate (m < 1):  N_z = [1 - m/sqrt(1-m^2) arccos m]/(1-m^2); sphere 1/3 (series near m = 1).
+    oblate (m < 1):  N_z = [1 - m/sqrt(1-m^2) arccos m]/(1-m^2); sphere 1/3 (series
+    1/3 - (4/15)(m - 1) within 1e-4 of m = 1, where the closed forms cancel catastrophically).
+
+    Parameters
+    ----------
+    m : float
+        Aspect ratio c/a [1], > 0.
+
+    Returns
+    -------
+    float
+        N_z [1].
+
+    Raises
+    ------
+    ValueError
+        For a non-finite or non-positive m.
     """
     if not np.isfinite(m) or m <= 0:
         raise ValueError(f"spheroid aspect ratio m = c/a must be positive, got {m!r}")

@@ -49,9 +49,34 @@ def _pair_phi(dr):
 
 
 def central_cell_energy(positions, mu, box, *, K, prefactor=1.0) -> float:
-    """Energy [J] of the central cell in a block of (2K+1)^3 cells in vacuum:
-    1/2 sum_{i in cell} sum_{j in block, j != i} phi_ij.  Converges (as K grows) to the Ewald energy
-    with boundary ``vacuum-box-center`` (the field at the centre of a box-shaped sample)."""
+    """Energy of the central cell in a block of (2K+1)^3 image cells in vacuum.
+
+    1/2 sum_{i in cell} sum_{j in block, j != i} phi_ij. Converges (as K grows) to the Ewald energy
+    with boundary ``vacuum-box-center`` (the field at the centre of a box-shaped sample).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m], finite.
+    mu : array_like, shape (N,)
+        z-dipoles [C m], finite.
+    box : array_like, shape (3,)
+        Periodic box [m], finite and > 0.
+    K : int
+        Image cells n in [-K, K]^3 around the central cell (K >= 0).
+    prefactor : float, optional
+        1 / (4 pi eps0 eps_m) [m/F]; 1 gives the Gaussian form.
+
+    Returns
+    -------
+    float
+        Energy [J] (Gaussian units when prefactor = 1).
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shape, non-finite values, a non-positive box or a bad K.
+    """
     positions, mu, box, K = _check(positions, mu, box, K)
     _, shifts = _offsets(K, box)
     dr = positions[:, None, :] - positions[None, :, :]          # (N, N, 3)
@@ -63,11 +88,35 @@ def central_cell_energy(positions, mu, box, *, K, prefactor=1.0) -> float:
 
 
 def block_energy_per_particle(positions, mu, box, *, K, prefactor=1.0) -> float:
-    """Total energy of a finite block of (2K+1)^3 cells divided by its (2K+1)^3 N particles [J].
+    """Total energy of a finite block of (2K+1)^3 cells divided by its (2K+1)^3 N particles.
 
     Cells at offsets n and n' interact through n - n'; offset m occurs prod_a (2K+1-|m_a|) times, so
-    E = 1/2 sum_{m in [-2K,2K]^3} w(m) sum_{i,j} phi(r_i - r_j + m L).  Converges to the Ewald energy
-    per particle with ``vacuum-box`` (volume-averaged Aharoni factor), slowly (~1/K)."""
+    E = 1/2 sum_{m in [-2K,2K]^3} w(m) sum_{i,j} phi(r_i - r_j + m L). Converges to the Ewald energy
+    per particle with ``vacuum-box`` (volume-averaged Aharoni factor), slowly (~1/K).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m], finite.
+    mu : array_like, shape (N,)
+        z-dipoles [C m], finite.
+    box : array_like, shape (3,)
+        Periodic box [m], finite and > 0.
+    K : int
+        Image cells n in [-K, K]^3 around the central cell (K >= 0).
+    prefactor : float, optional
+        1 / (4 pi eps0 eps_m) [m/F]; 1 gives the Gaussian form.
+
+    Returns
+    -------
+    float
+        Energy per particle [J].
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shape, non-finite values, a non-positive box or a bad K.
+    """
     positions, mu, box, K = _check(positions, mu, box, K)
     n, shifts = _offsets(2 * K, box)
     w = np.prod(2 * K + 1 - np.abs(n), axis=1).astype(float)
@@ -80,9 +129,34 @@ def block_energy_per_particle(positions, mu, box, *, K, prefactor=1.0) -> float:
 
 
 def central_cell_forces(positions, mu, box, *, K, prefactor=1.0) -> np.ndarray:
-    """Forces (N, 3) [N] on the central-cell particles from every other dipole of the block
-    (its own images included).  With images moving rigidly along with their originals this is
-    -grad of ``central_cell_energy`` (each image pair enters the energy twice with weight 1/2)."""
+    """Forces on the central-cell particles from every other dipole of the block (images included).
+
+    With images moving rigidly along with their originals this is -grad of ``central_cell_energy``
+    (each image pair enters the energy twice with weight 1/2).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m], finite.
+    mu : array_like, shape (N,)
+        z-dipoles [C m], finite.
+    box : array_like, shape (3,)
+        Periodic box [m], finite and > 0.
+    K : int
+        Image cells n in [-K, K]^3 around the central cell (K >= 0).
+    prefactor : float, optional
+        1 / (4 pi eps0 eps_m) [m/F]; 1 gives the Gaussian form.
+
+    Returns
+    -------
+    ndarray, shape (N, 3)
+        Forces [N].
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shape, non-finite values, a non-positive box or a bad K.
+    """
     positions, mu, box, K = _check(positions, mu, box, K)
     _, shifts = _offsets(K, box)
     dr0 = positions[:, None, :] - positions[None, :, :]
@@ -102,9 +176,38 @@ def central_cell_forces(positions, mu, box, *, K, prefactor=1.0) -> np.ndarray:
 
 
 def ewald_real_pairs(positions, mu, box, *, alpha, r_cut, prefactor=1.0):
-    """Real-space Ewald term of z-dipoles over all minimum-image pairs with r < r_cut:
-    (EFV, Gaussian field (N,)). U = 1/2 sum_{i != j} mu_i mu_j (B - z^2 C) with B, C, D of
-    ``kernel.dipolar.pair`` (written here with scipy's erfc); W_ab = 1/2 sum r_a F_b."""
+    """Real-space Ewald term of z-dipoles over all minimum-image pairs with r < r_cut.
+
+    U = 1/2 sum_{i != j} mu_i mu_j (B - z^2 C) with B, C, D of ``kernel.dipolar.pair`` (written here
+    with scipy's erfc); W_ab = 1/2 sum r_a F_b.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m], finite.
+    mu : array_like, shape (N,)
+        z-dipoles [C m], finite.
+    box : array_like, shape (3,)
+        Periodic box [m], finite and > 0.
+    alpha : float
+        Ewald splitting parameter [1/m].
+    r_cut : float
+        Real-space cutoff [m].
+    prefactor : float, optional
+        1 / (4 pi eps0 eps_m) [m/F]; 1 gives the Gaussian form.
+
+    Returns
+    -------
+    efv : EFV
+        Energy [J], forces (N, 3) [N], virial (3, 3) [J].
+    field : ndarray, shape (N,)
+        Gaussian-form z-field at each particle [C/m^2] (not multiplied by prefactor).
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shape, non-finite values, a non-positive box or a bad K.
+    """
     positions, mu, box, _ = _check(positions, mu, box, 0)
     d = positions[:, None, :] - positions[None, :, :]
     d = minimum_image(d, box)
@@ -128,9 +231,40 @@ def ewald_real_pairs(positions, mu, box, *, alpha, r_cut, prefactor=1.0):
 
 
 def ewald_kspace(positions, mu, box, *, alpha, k_max, prefactor=1.0):
-    """Reciprocal Ewald term (2 pi/V) sum_{k != 0} e^{-k^2/4 alpha^2} k_z^2/k^2 |S(k)|^2 over every
-    k = 2 pi n / L with |n_a| <= k_max_a (a box, not the ellipsoid): (energy [J], forces [N],
-    Gaussian field (N,))."""
+    """Reciprocal Ewald term summed over every k-vector of a box of integer cutoffs.
+
+    (2 pi/V) sum_{k != 0} e^{-k^2/4 alpha^2} k_z^2/k^2 |S(k)|^2 over every k = 2 pi n / L with
+    |n_a| <= k_max_a (a box, not the ellipsoid).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m], finite.
+    mu : array_like, shape (N,)
+        z-dipoles [C m], finite.
+    box : array_like, shape (3,)
+        Periodic box [m], finite and > 0.
+    alpha : float
+        Ewald splitting parameter [1/m].
+    k_max : sequence of 3 int
+        Largest |n_a| per axis.
+    prefactor : float, optional
+        1 / (4 pi eps0 eps_m) [m/F]; 1 gives the Gaussian form.
+
+    Returns
+    -------
+    energy : float
+        Reciprocal energy [J].
+    forces : ndarray, shape (N, 3)
+        Forces [N].
+    field : ndarray, shape (N,)
+        Gaussian-form z-field [C/m^2] (not multiplied by prefactor).
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shape, non-finite values, a non-positive box or a bad K.
+    """
     positions, mu, box, _ = _check(positions, mu, box, 0)
     V = np.prod(box)
     grids = np.meshgrid(*[np.arange(-k, k + 1) for k in k_max], indexing="ij")
