@@ -16,7 +16,7 @@ import numpy as np
 class EFV(NamedTuple):
     """Energy, forces and virial of one interaction term.
 
-    Attributes
+    Parameters
     ----------
     energy : float
         Potential energy [J].

@@ -194,17 +194,39 @@ class NetworkResponse:
     """Harmonic small-strain response of a spring network per unit spring constant.
 
     The spring energy around the start is ``chi [u.K1.u / 2 + eps u.f1 + eps^2 affine / 2]``
-    (module docstring; K = chi K1, f = chi f1). Everything here is chi-independent:
+    (module docstring; K = chi K1, f = chi f1). Everything here is chi-independent. The first six
+    fields are in the solver's particle order (solver index k is particle order[k]: sorted by cell,
+    so the bond loop touches nearby memory); the others in the particles' own order.
 
-    order (N,): the solver's particle order (solver index k is particle order[k]: sorted by
-    cell, so the bond loop touches nearby memory); in that order: bonds (M, 2), unit (M, 3) bond
-    unit vectors, tension (M,) (r - r0)/r [1], weights (M,) the bonds' spring-constant weights
-    w_b [1] (ones without grading), dinv (N, 3, 3) the inverse diagonal blocks of K1
-    (preconditioner). In the particles' own order: coupling f1 (N, 3) [m]; affine a + p per chi
-    [m^2]; volume [m^3]; relaxation ``K1^+ f1`` (N, 3) [m]: the non-affine displacement field per
-    unit strain is minus this; cg_iterations, cg_error2 (estimated squared K1-norm error of
-    relaxation [m^2], = the error of f1.relaxation), ritz_min (lowest Ritz value of the
-    preconditioned K1 from the CG's Lanczos coefficients [1], ~ its lowest eigenvalue).
+    Parameters
+    ----------
+    order : ndarray, shape (N,)
+        The solver's particle order.
+    bonds : ndarray, shape (M, 2)
+        Bonds renumbered to the solver order.
+    unit : ndarray, shape (M, 3)
+        Bond unit vectors [1].
+    tension : ndarray, shape (M,)
+        Tension ratio (r - r0)/r [1].
+    weights : ndarray, shape (M,)
+        The bonds' spring-constant weights w_b [1] (ones without grading).
+    dinv : ndarray, shape (N, 3, 3)
+        Inverse diagonal blocks of K1 (the preconditioner) [1].
+    coupling : ndarray, shape (N, 3)
+        Force coupling f1 [m].
+    affine : float
+        Affine term a + p per chi [m^2].
+    volume : float
+        Box volume [m^3].
+    relaxation : ndarray, shape (N, 3)
+        ``K1^+ f1`` [m]: the non-affine displacement field per unit strain is minus this.
+    cg_iterations : int
+        CG iterations of the relaxation solve.
+    cg_error2 : float
+        Estimated squared K1-norm error of relaxation [m^2] (= the error of f1.relaxation).
+    ritz_min : float
+        Lowest Ritz value of the preconditioned K1 from the CG's Lanczos coefficients [1], ~ its
+        lowest eigenvalue.
     """
 
     order: np.ndarray
@@ -232,14 +254,36 @@ class NetworkResponse:
         return self.affine / self.volume
 
     def apply(self, x):
-        """K1 x for a displacement field x (N, 3) [m] -> (N, 3) [m]."""
+        """Matrix-free product K1 x (chi = 1).
+
+        Parameters
+        ----------
+        x : array_like, shape (N, 3)
+            Displacement field [m], in the particles' own order.
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            K1 x [m].
+        """
         xs = np.ascontiguousarray(np.asarray(x, dtype=np.float64)[self.order])
         out = np.empty_like(xs)
         _stiffness_apply(self.bonds, self.unit, self.tension, self.weights, xs, out)
         return self._unsort(out)
 
     def jacobi_norm2(self, rhs):
-        """rhs.M^-1.rhs with M the block diagonal of K1 (rhs (N, 3), rhs units squared)."""
+        """Squared norm rhs.M^-1.rhs with M the block diagonal of K1.
+
+        Parameters
+        ----------
+        rhs : array_like, shape (N, 3)
+            A force-like field (any unit).
+
+        Returns
+        -------
+        float
+            rhs.M^-1.rhs (rhs units squared).
+        """
         b = np.asarray(rhs, dtype=np.float64)[self.order]
         return float(np.einsum("ia,iab,ib->", b, self.dinv, b))
 
@@ -249,12 +293,32 @@ class NetworkResponse:
         return x
 
     def solve(self, rhs, *, rtol=CG_RTOL, atol=0.0):
-        """K1^+ rhs for a force field rhs (N, 3) (its translation part removed first).
+        """Pseudo-inverse solve K1^+ rhs by preconditioned CG (the translation part of rhs removed first).
 
-        rtol: relative energy-norm error; atol: residual norm (rhs units) below which the solve
-        stops (a rhs that vanishes by symmetry up to rounding has nothing to solve).
-        Returns (x (N, 3) with zero mean, iterations, estimated squared K1-norm error of x).
-        Raises RuntimeError when CG does not converge."""
+        Parameters
+        ----------
+        rhs : array_like, shape (N, 3)
+            Force field (any unit).
+        rtol : float, optional
+            Relative energy-norm error at which CG stops (default ``CG_RTOL``).
+        atol : float, optional
+            Residual norm (rhs units) below which the solve stops (a rhs that vanishes by symmetry up
+            to rounding has nothing to solve).
+
+        Returns
+        -------
+        x : ndarray, shape (N, 3)
+            Solution with zero mean.
+        iterations : int
+            CG iterations.
+        error2 : float
+            Estimated squared K1-norm error of x.
+
+        Raises
+        ------
+        RuntimeError
+            When CG does not converge within 3N + 100 iterations.
+        """
         x, it, err2, _, _ = self._solve(rhs, rtol=rtol, atol=atol)
         return x, it, err2
 
@@ -324,12 +388,32 @@ def _solver_order(positions, box, bonds, rest, weights):
 def network_response(positions, box, bonds, rest, *, weights=None) -> NetworkResponse:
     """The network's harmonic response per unit chi (see ``NetworkResponse``), one CG solve.
 
-    positions (N, 3) [m], box (3,) [m], bonds (M, 2), rest (M,) [m], weights (M,) [1] the bonds'
-    spring-constant weights (``springs.bond_weights``; None: all 1). The last result is kept
-    (keyed by a hash of the arrays): the chi calibration of ``forcefield.build_model`` and
-    ``kernel.linear`` on the same model then share one solve. Raises ValueError for a particle
-    without bonds or a weight that is not a positive number, RuntimeError when CG does not
-    converge.
+    The last result is kept (keyed by a hash of the arrays): the chi calibration of
+    ``forcefield.build_model`` and ``kernel.linear`` on the same model then share one solve.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Force-free start [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    bonds : array_like, shape (M, 2)
+        Bonded particle pairs.
+    rest : array_like, shape (M,)
+        Rest lengths [m].
+    weights : array_like, shape (M,), optional
+        The bonds' spring-constant weights [1] (``springs.bond_weights``; None: all 1).
+
+    Returns
+    -------
+    NetworkResponse
+
+    Raises
+    ------
+    ValueError
+        For a particle without bonds or a weight that is not a positive number.
+    RuntimeError
+        When CG does not converge.
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     box = np.ascontiguousarray(box, dtype=np.float64)
