@@ -47,9 +47,28 @@ _SQRT_PI = math.sqrt(math.pi)
 
 
 def primitive_cell(kind, *, r_p, ell=1.0):
-    """Primitive vectors (rows, (3, 3) [m]) of the lattice with cubic constant ``r_p`` [m],
-    distorted at constant volume to c/a = ``ell`` (x, y scaled by ell^-1/3, z by ell^2/3, as
-    ``kernel.lattice``)."""
+    """Primitive vectors of a (distorted) Bravais lattice.
+
+    Parameters
+    ----------
+    kind : {"sc", "bcc", "fcc"}
+        Bravais lattice.
+    r_p : float
+        Cubic lattice constant [m].
+    ell : float, optional
+        Constant-volume distortion c/a [1] (x, y scaled by ell^-1/3, z by ell^2/3, as
+        ``kernel.lattice``).
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Primitive vectors as rows [m].
+
+    Raises
+    ------
+    ValueError
+        For a kind that is not a Bravais lattice (random).
+    """
     if kind not in _PRIMITIVE:
         raise ValueError(f"the onset needs a Bravais lattice: kind must be one of "
                          f"{', '.join(_PRIMITIVE)}, got {kind!r}")
@@ -57,7 +76,18 @@ def primitive_cell(kind, *, r_p, ell=1.0):
 
 
 def reciprocal_cell(cell):
-    """Reciprocal vectors (rows) b_i with a_i . b_j = 2 pi delta_ij [1/m]."""
+    """Reciprocal vectors of a cell.
+
+    Parameters
+    ----------
+    cell : array_like, shape (3, 3)
+        Lattice vectors a_i as rows [m].
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Reciprocal vectors b_i as rows, a_i . b_j = 2 pi delta_ij [1/m].
+    """
     return 2.0 * math.pi * np.linalg.inv(np.asarray(cell, float)).T
 
 
@@ -114,9 +144,20 @@ def _fourth_derivative_zz(vec, b2, b3, b4):
 
 
 def dipole_tensor_sum(kvecs, cell):
-    """T(k) = sum_{R != 0} d_a d_b d_z d_z (1/|R|) exp(i k.R) [1/m^5] over the Bravais lattice
-    ``cell`` (rows [m]) at wavevectors ``kvecs`` (nk, 3) [1/m]; real (inversion symmetry), by
-    Ewald (module docstring); (nk, 3, 3)."""
+    """Lattice sum T(k) = sum_{R != 0} d_a d_b d_z d_z (1/|R|) exp(i k.R) by Ewald (module docstring).
+
+    Parameters
+    ----------
+    kvecs : array_like, shape (nk, 3) or (3,)
+        Wavevectors [1/m].
+    cell : array_like, shape (3, 3)
+        Bravais lattice vectors as rows [m].
+
+    Returns
+    -------
+    ndarray, shape (nk, 3, 3)
+        T(k) [1/m^5], real (inversion symmetry), traceless.
+    """
     kvecs = np.atleast_2d(np.asarray(kvecs, float))
     cell = np.asarray(cell, float)
     alpha = _alpha(cell)
@@ -140,9 +181,20 @@ def dipole_tensor_sum(kvecs, cell):
 
 
 def dipole_sum_zz(cell):
-    """S = sum_{R != 0} d_z^2 (1/|R|) [1/m^3] in tin-foil surroundings (G = 0 term omitted):
-    the energy per particle of the lattice of equal z-dipoles is -prefactor mu^2 S / 2;
-    4 pi / (3 v) on every cubic lattice."""
+    """Tin-foil lattice sum S = sum_{R != 0} d_z^2 (1/|R|) (G = 0 term omitted).
+
+    The energy per particle of the lattice of equal z-dipoles is -prefactor mu^2 S / 2.
+
+    Parameters
+    ----------
+    cell : array_like, shape (3, 3)
+        Bravais lattice vectors as rows [m].
+
+    Returns
+    -------
+    float
+        S [1/m^3]; 4 pi / (3 v) on every cubic lattice (v the volume per site).
+    """
     cell = np.asarray(cell, float)
     alpha = _alpha(cell)
     volume = abs(float(np.linalg.det(cell)))
@@ -158,8 +210,22 @@ def dipole_sum_zz(cell):
 
 
 def dipolar_blocks(kvecs, cell, *, pair):
-    """Bloch blocks D(k) = -pair [T(0) - T(k)] [N/m] of the dipolar Hessian, (nk, 3, 3).
-    pair = prefactor mu^2 [J m^3] (the z-dipoles' pair-energy constant of eqn 21)."""
+    """Bloch blocks D(k) = -pair [T(0) - T(k)] of the dipolar Hessian of the lattice.
+
+    Parameters
+    ----------
+    kvecs : array_like, shape (nk, 3) or (3,)
+        Wavevectors [1/m].
+    cell : array_like, shape (3, 3)
+        Bravais lattice vectors as rows [m].
+    pair : float
+        prefactor mu^2 [J m^3] (the z-dipoles' pair-energy constant of eqn 21).
+
+    Returns
+    -------
+    ndarray, shape (nk, 3, 3)
+        D(k) [N/m].
+    """
     kvecs = np.atleast_2d(np.asarray(kvecs, float))
     t = dipole_tensor_sum(np.concatenate([np.zeros((1, 3)), kvecs]), cell)
     return -pair * (t[:1] - t[1:])

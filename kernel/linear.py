@@ -75,15 +75,41 @@ __all__ = ["LinearResult", "linear_strain", "linear_strain_boundaries", "warm_st
 class LinearResult:
     """Linear-response strain of one model and boundary (SI).
 
-    strain_coefficient Sigma/E^2 [m^2/V^2] and its error; strain [1] at the model's E, its parts
-    strain_frozen and strain_relaxation [1] (module docstring) with their errors and strain_err
-    [1] (all parts combined); dP_dip [Pa] the dipolar P_z - P_xy of the start; Y_relaxed and
-    Y_affine [Pa] the network's relaxed and affine constant-volume uniaxial moduli;
-    displacements (N, 3) [m] at the model's E and the strain (from the affine image of the start;
-    None when not asked for); force_rms_error [N] (Ewald estimate); n_force_evals (1, or 0 at
-    E = 0); cg_iterations (the relaxation solve shared with the chi calibration plus the
-    displacement solve); wall_time [s] of this call (the shared calibration solve is timed by
-    the model build); status ("converged"; a CG solve that does not converge raises RuntimeError) and message; details: the error budget and the CG data.
+    Parameters
+    ----------
+    boundary : str
+        Boundary convention (one of ``BOUNDARIES``).
+    E : float
+        The model's field [V/m].
+    strain_coefficient, strain_coefficient_err : float
+        Sigma / E^2 and its error [m^2/V^2] (NaN at E = 0: the coefficient needs a field).
+    strain, strain_err : float
+        Strain at the model's E and its error, all parts combined [1].
+    strain_frozen, strain_frozen_err : float
+        Frozen-structure part -W / (V Y_relaxed) and its error [1] (module docstring).
+    strain_relaxation, strain_relaxation_err : float
+        Relaxation part -x_f.F / (V Y_relaxed) and its error [1].
+    dP_dip : float
+        Dipolar P_z - P_xy of the start [Pa].
+    Y_relaxed, Y_affine : float
+        The network's relaxed and affine constant-volume uniaxial moduli [Pa].
+    displacements : ndarray, shape (N, 3), or None
+        Displacements at the model's E and the strain, from the affine image of the start [m];
+        None when not asked for.
+    force_rms_error : float
+        Ewald estimate of the RMS force error [N].
+    n_force_evals : int
+        1, or 0 at E = 0.
+    cg_iterations : int
+        The relaxation solve shared with the chi calibration plus the displacement solve.
+    wall_time : float
+        Wall time of this call [s] (the shared calibration solve is timed by the model build).
+    status : str
+        "converged" (a CG solve that does not converge raises RuntimeError).
+    message : str
+        What was computed, in words.
+    details : dict
+        The error budget and the CG data.
     """
 
     boundary: str
@@ -110,13 +136,30 @@ class LinearResult:
 
 
 def linear_strain(model: Model, *, displacements=True) -> LinearResult:
-    """Linear-response strain of ``model`` (its E, boundary, dipoles): one dipolar evaluation and,
-    with ``displacements``, one CG solve for the displacement field (module docstring).
+    """Linear-response strain of ``model`` (its E, boundary, dipoles).
 
-    E = 0 gives exactly 0 with no dipolar call (the coefficient is then NaN: it needs a field).
-    Mutual induction is allowed: the forces and the virial at the self-consistent dipoles are the
-    first derivatives of the variational energy. Raises ValueError when the start is not a valid
-    expansion point (pairs inside the core's range).
+    One dipolar evaluation and, with ``displacements``, one CG solve for the displacement field
+    (module docstring). E = 0 gives exactly 0 with no dipolar call (the coefficient is then NaN: it
+    needs a field). Mutual induction is allowed: the forces and the virial at the self-consistent
+    dipoles are the first derivatives of the variational energy.
+
+    Parameters
+    ----------
+    model : forcefield.Model
+        The model; its start must be force-free.
+    displacements : bool, optional
+        Also solve for the displacement field (default True).
+
+    Returns
+    -------
+    LinearResult
+
+    Raises
+    ------
+    ValueError
+        When the start is not a valid expansion point (pairs inside the core's range).
+    RuntimeError
+        When a CG solve does not converge.
     """
     return _linear(model, (model.boundary,), displacements)[model.boundary]
 
@@ -126,10 +169,29 @@ def linear_strain_boundaries(model: Model, *, boundaries=BOUNDARIES,
     """``linear_strain`` for several boundary conventions from ONE dipolar evaluation and one CG.
 
     The surface term (2 pi / V) D_z M_z^2 (times the prefactor) does not depend on the positions
-    (M_z = sum of the fixed dipoles), so F is the same for every boundary and only
-    W changes, by (2 pi prefactor M_z^2 / V) dD_z/d eps (zero for the fixed shapes sphere and
-    slab); u = K^+ F - eps x_f needs the one solve for K^+ F. Returns {boundary: LinearResult}.
-    Mutual induction is refused (the induced dipoles depend on the boundary).
+    (M_z = sum of the fixed dipoles), so F is the same for every boundary and only W changes, by
+    (2 pi prefactor M_z^2 / V) dD_z/d eps (zero for the fixed shapes sphere and slab);
+    u = K^+ F - eps x_f needs the one solve for K^+ F.
+
+    Parameters
+    ----------
+    model : forcefield.Model
+        The model (its own boundary is one of those computed when listed).
+    boundaries : sequence of str, optional
+        Boundary conventions (default all ``BOUNDARIES``).
+    displacements : bool, optional
+        Also solve for the displacement field (default True).
+
+    Returns
+    -------
+    dict of str to LinearResult
+        {boundary: LinearResult}.
+
+    Raises
+    ------
+    ValueError
+        For an empty or unknown boundary list, or a model with mutual induction (the induced
+        dipoles depend on the boundary), or a start that is no expansion point.
     """
     boundaries = tuple(boundaries)
     unknown = [b for b in boundaries if b not in BOUNDARIES]
@@ -143,10 +205,21 @@ def linear_strain_boundaries(model: Model, *, boundaries=BOUNDARIES,
 
 
 def warm_start(model: Model):
-    """The linear-response displacement field as a function of the box on the tetragonal path,
-    ``u(box) = K^+ F - eps(box) x_f`` [m] with eps = L_z / L_z0 - 1 (u measured from the affine
-    image of the start, as ``solvers.solve_quasistatic(initial_displacement=...)`` takes it), or
-    None when there is nothing to relax (no dipoles) or the start is no expansion point."""
+    """The linear-response displacement field as a function of the box on the tetragonal path.
+
+    Parameters
+    ----------
+    model : forcefield.Model
+        The model.
+
+    Returns
+    -------
+    callable or None
+        ``u(box) = K^+ F - eps(box) x_f`` [m], (N, 3), with eps = L_z / L_z0 - 1 (u measured from
+        the affine image of the start, as ``solvers.solve_quasistatic(initial_displacement=...)``
+        takes it); None when there is nothing to relax (no dipoles) or the start is no expansion
+        point.
+    """
     if not model.electrostatics:
         return None
     try:
