@@ -128,12 +128,28 @@ def _bias_sums(box, alpha, span, rax, kmax):
 
 
 def reciprocal_bias(box, params, *, mu2_sum, prefactor):
-    """Mean bias of the reciprocal sum for uncorrelated positions (module docstring, item 1):
-    (energy [J], dE/d eps [J]) of the truncated (plain Ewald) or meshed (SPME) sum minus the
-    exact one.
+    """Mean bias of the reciprocal sum for uncorrelated positions (module docstring, item 1).
 
-    box (3,) [m]; params: ``dipolar.EwaldParams`` or ``dipolar.PMEParams``; mu2_sum = sum_i
-    mu_i^2 [C^2 m^2]; prefactor [m/F]. The k-sum runs over |k| <= 2 alpha sqrt(K_GAUSS_CUT).
+    The truncated (plain Ewald) or meshed (SPME) sum minus the exact one; the k-sum runs over
+    |k| <= 2 alpha sqrt(K_GAUSS_CUT).
+
+    Parameters
+    ----------
+    box : array_like, shape (3,)
+        Periodic box [m].
+    params : dipolar.EwaldParams or dipolar.PMEParams
+        The parameters actually used.
+    mu2_sum : float
+        sum_i mu_i^2 [C^2 m^2].
+    prefactor : float
+        1 / (4 pi eps0 eps_m) [m/F].
+
+    Returns
+    -------
+    energy_bias : float
+        Bias of the energy [J].
+    strain_derivative_bias : float
+        Bias of dE/d eps along the constant-volume path [J].
     """
     box = np.asarray(box, dtype=np.float64)
     alpha = float(params.alpha)
@@ -146,13 +162,32 @@ def reciprocal_bias(box, params, *, mu2_sum, prefactor):
 
 
 def virial_bias(box, params, *, mu, prefactor):
-    """(real, reciprocal) mean-field biases of W = dE_dip/d eps [J] (truncated minus exact) for
-    uncorrelated positions of the moments ``mu`` (N,) [C m]: ``cutoff_bias``'s real-space
-    pressure anisotropy (W = -V (P_z - P_xy)) and ``reciprocal_bias``.
+    """Real and reciprocal mean-field biases of W = dE_dip/d eps (truncated minus exact).
 
-    The real-space tail is a sum over pairs, sum_{i != j} mu_i mu_j ~ (sum_i mu_i)^2: its moment
-    is the mean |<mu>| (for unequal moments below mu_rms; equal moments: the same); the
-    reciprocal bias is a sum over particles of mu_i^2."""
+    For uncorrelated positions of the moments ``mu``: ``cutoff_bias``'s real-space pressure
+    anisotropy (W = -V (P_z - P_xy)) and ``reciprocal_bias``. The real-space tail is a sum over
+    pairs, sum_{i != j} mu_i mu_j ~ (sum_i mu_i)^2: its moment is the mean |<mu>| (for unequal
+    moments below mu_rms; equal moments: the same); the reciprocal bias is a sum over particles of
+    mu_i^2.
+
+    Parameters
+    ----------
+    box : array_like, shape (3,)
+        Periodic box [m].
+    params : dipolar.EwaldParams or dipolar.PMEParams
+        The parameters actually used.
+    mu : array_like, shape (N,)
+        z-dipoles [C m].
+    prefactor : float
+        1 / (4 pi eps0 eps_m) [m/F].
+
+    Returns
+    -------
+    real : float
+        Real-space bias of W [J].
+    reciprocal : float
+        Reciprocal-space (or mesh) bias of W [J].
+    """
     box = np.asarray(box, dtype=np.float64)
     mu = np.asarray(mu, dtype=np.float64)
     n = len(mu)
@@ -166,8 +201,20 @@ def virial_bias(box, params, *, mu, prefactor):
 
 
 def relaxation_error(relaxation, force_rms_error):
-    """Bound [J] on the Ewald error of x_f.F (module docstring, item 2): |x_f| sqrt(N) dF with
-    x_f = ``relaxation`` (N, 3) [m] and dF the estimated RMS force error [N] per particle."""
+    """Bound on the Ewald error of x_f.F (module docstring, item 2): |x_f| sqrt(N) dF.
+
+    Parameters
+    ----------
+    relaxation : array_like, shape (N, 3)
+        x_f = K1^+ f1 [m] (``harmonic.NetworkResponse.relaxation``).
+    force_rms_error : float
+        Estimated RMS force error dF per particle [N].
+
+    Returns
+    -------
+    float
+        The bound [J]; inf when dF is not finite.
+    """
     x = np.asarray(relaxation, dtype=np.float64)
     if not math.isfinite(force_rms_error):
         return math.inf
