@@ -49,13 +49,20 @@ __all__ = ["CoreParams", "CoreInfo", "repulsion", "repulsion_with_info", "pair_f
 class CoreParams:
     """Parameters of the repulsive core.
 
-    sigma : inclusion diameter [m] (contact distance); with ``radii``, the nominal diameter that
-        sets the skin width.
-    skin : range of the core beyond contact, as a fraction of sigma [1] (default 0.01).
-    force_scale : F_c [N]; the force at which the gap has shrunk to w 2^(-1/(n+1)).
-    exponent : n [1] of the power law (default 12).
-    radii : (N,) [m] per-particle radii of polydisperse inclusions (contact at R_i + R_j), or
-        None: every pair at sigma.
+    Parameters
+    ----------
+    sigma : float
+        Inclusion diameter [m] (contact distance); with ``radii``, the nominal diameter that sets
+        the skin width.
+    force_scale : float
+        F_c [N]; the force at which the gap has shrunk to w 2^(-1/(n+1)).
+    skin : float, optional
+        Range of the core beyond contact, as a fraction of sigma [1] (default 0.01).
+    exponent : int, optional
+        n [1] of the power law (default 12).
+    radii : ndarray, shape (N,), optional
+        Per-particle radii of polydisperse inclusions [m] (contact at R_i + R_j), or None: every
+        pair at sigma.
     """
 
     sigma: float
@@ -77,16 +84,36 @@ class CoreParams:
         return float(np.sum(np.sort(self.radii)[-2:])) + self.width
 
     def contact(self, pairs):
-        """Contact distances [m] of ``pairs`` (M, 2): sigma (a float) without radii, else
-        R_i + R_j (M,)."""
+        """Contact distances of pairs.
+
+        Parameters
+        ----------
+        pairs : array_like, shape (M, 2)
+            Particle index pairs.
+
+        Returns
+        -------
+        float or ndarray, shape (M,)
+            sigma (a float) without radii, else R_i + R_j [m].
+        """
         if self.radii is None:
             return self.sigma
         pairs = np.asarray(pairs)
         return self.radii[pairs[:, 0]] + self.radii[pairs[:, 1]]
 
     def pair_r_cut(self, pairs):
-        """Range [m] of the core for ``pairs`` (M, 2): r_cut without radii, else
-        R_i + R_j + w (M,)."""
+        """Range of the core for pairs.
+
+        Parameters
+        ----------
+        pairs : array_like, shape (M, 2)
+            Particle index pairs.
+
+        Returns
+        -------
+        float or ndarray, shape (M,)
+            ``r_cut`` without radii, else R_i + R_j + w [m].
+        """
         if self.radii is None:
             return self.r_cut
         return self.contact(pairs) + self.width
@@ -96,12 +123,19 @@ class CoreParams:
 class CoreInfo:
     """What the core saw in one evaluation.
 
-    n_contacts : pairs inside the skin (r < contact + w; monodisperse: r < sigma (1 + skin)).
-    n_overlaps : pairs at or inside contact (never happens in a stable run; energy is then inf).
-    min_distance : the smallest pair distance among pairs in range [m] (inf if none).
-    min_gap : the smallest gap r - contact among pairs in range [m] (inf if none).
-    max_force : the largest core force of any pair [N] (0 if none; inf with an overlap); for
-        polydisperse particles the pair at min_distance need not be the most loaded one.
+    Parameters
+    ----------
+    n_contacts : int
+        Pairs inside the skin (r < contact + w; monodisperse: r < sigma (1 + skin)).
+    n_overlaps : int
+        Pairs at or inside contact (never happens in a stable run; energy is then inf).
+    min_distance : float
+        The smallest pair distance among pairs in range [m] (inf if none).
+    min_gap : float, optional
+        The smallest gap r - contact among pairs in range [m] (inf if none).
+    max_force : float, optional
+        The largest core force of any pair [N] (0 if none; inf with an overlap); for polydisperse
+        particles the pair at min_distance need not be the most loaded one.
     """
 
     n_contacts: int
@@ -127,8 +161,22 @@ def _inside(h, w, value):
 
 
 def pair_energy(r, *, params: CoreParams, contact=None):
-    """U(r) [J] of one pair at distance r [m] (inf at or inside contact, 0 beyond the skin);
-    contact [m]: the pair's contact distance (default sigma), e.g. ``params.contact(pairs)``."""
+    """Core energy U(r) of one pair.
+
+    Parameters
+    ----------
+    r : float or array_like
+        Pair distance(s) [m].
+    params : CoreParams
+        The core.
+    contact : float or array_like, optional
+        The pairs' contact distance [m] (default sigma), e.g. ``params.contact(pairs)``.
+
+    Returns
+    -------
+    float or ndarray
+        U [J]: inf at or inside contact, 0 beyond the skin.
+    """
     h, w, n = _skin(r, params, contact)
     eps = params.force_scale * w / n
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -136,23 +184,64 @@ def pair_energy(r, *, params: CoreParams, contact=None):
 
 
 def pair_force(r, *, params: CoreParams, contact=None):
-    """f(r) = -dU/dr [N] (positive = repulsive) of one pair at distance r [m] (contact as
-    ``pair_energy``)."""
+    """Core force f(r) = -dU/dr of one pair (positive = repulsive).
+
+    Parameters
+    ----------
+    r : float or array_like
+        Pair distance(s) [m].
+    params : CoreParams
+        The core.
+    contact : float or array_like, optional
+        The pairs' contact distance [m] (default sigma), e.g. ``params.contact(pairs)``.
+
+    Returns
+    -------
+    float or ndarray
+        f [N]: inf at or inside contact, 0 beyond the skin.
+    """
     h, w, n = _skin(r, params, contact)
     with np.errstate(divide="ignore", invalid="ignore"):
         return _inside(h, w, params.force_scale * ((w / h) ** (n + 1) - 1.0))
 
 
 def contact_stiffness(r, *, params: CoreParams, contact=None):
-    """d^2U/dr^2 [N/m] of the core at distance r [m] (0 beyond the skin; contact as
-    ``pair_energy``)."""
+    """Core curvature d^2U/dr^2 of one pair, k(h) = F_c (n+1)/w (w/h)^(n+2).
+
+    Parameters
+    ----------
+    r : float or array_like
+        Pair distance(s) [m].
+    params : CoreParams
+        The core.
+    contact : float or array_like, optional
+        The pairs' contact distance [m] (default sigma), e.g. ``params.contact(pairs)``.
+
+    Returns
+    -------
+    float or ndarray
+        Stiffness [N/m]: 0 beyond the skin, inf at or inside contact.
+    """
     h, w, n = _skin(r, params, contact)
     with np.errstate(divide="ignore", invalid="ignore"):
         return _inside(h, w, params.force_scale * (n + 1) / w * (w / h) ** (n + 2))
 
 
 def gap_at_force(f, *, params: CoreParams):
-    """Surface gap h [m] at which the core pushes back with force f [N] (f >= 0)."""
+    """Surface gap at which the core pushes back with a given force, h(f) = w (1 + f/F_c)^(-1/(n+1)).
+
+    Parameters
+    ----------
+    f : float or array_like
+        Compressive force [N], f >= 0.
+    params : CoreParams
+        The core.
+
+    Returns
+    -------
+    float or ndarray
+        Gap h [m].
+    """
     return params.skin * params.sigma * (1.0 + np.asarray(f, float) / params.force_scale) ** (
         -1.0 / (params.exponent + 1))
 
@@ -261,10 +350,30 @@ def _n_side(box, r_cut, n):
 
 
 def repulsion_with_info(positions, box, *, params: CoreParams) -> tuple[EFV, CoreInfo]:
-    """Core energy [J], forces [N], virial [J] and a contact summary.
+    """Core energy, forces and virial, and a contact summary.
 
-    positions : (N, 3) [m]; box : (3,) [m] orthorhombic, periodic (minimum image; requires
-    r_cut = sigma (1 + skin) below half the shortest side).
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Orthorhombic periodic box [m] (minimum image; the core's range must be below half the
+        shortest side).
+    params : CoreParams
+        The core.
+
+    Returns
+    -------
+    efv : EFV
+        Energy [J], forces (N, 3) [N], virial (3, 3) [J].
+    info : CoreInfo
+        Contacts, overlaps, closest distance and gap, largest force.
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shape, a non-positive box or core parameter, radii of the wrong
+        shape, or a core range not below half the shortest box side.
     """
     pos = np.ascontiguousarray(positions, dtype=np.float64)
     box = np.ascontiguousarray(box, dtype=np.float64)
@@ -305,8 +414,23 @@ def _radii(params, npart):
 
 
 def outside_range(positions, box, *, params: CoreParams) -> bool:
-    """True when no pair of ``positions`` (N, 3) [m] in ``box`` (3,) [m] is inside the core's
-    range (r < R_i + R_j + w; monodisperse: the closest pair beyond r_cut)."""
+    """Whether no pair is inside the core's range.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Orthorhombic periodic box [m] (minimum image; the core's range must be below half the
+        shortest side).
+    params : CoreParams
+        The core.
+
+    Returns
+    -------
+    bool
+        True when every pair has r > R_i + R_j + w (monodisperse: the closest pair beyond r_cut).
+    """
     if params.radii is None:
         return min_distance(positions, box) > params.r_cut
     pairs, d = close_pairs(positions, box, params.r_cut)
@@ -315,5 +439,27 @@ def outside_range(positions, box, *, params: CoreParams) -> bool:
 
 
 def repulsion(positions, box, *, params: CoreParams) -> EFV:
-    """Core term as an EFV (energy [J], forces (N,3) [N], virial (3,3) [J]); see module doc."""
+    """Core term as an EFV (module docstring).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Orthorhombic periodic box [m] (minimum image; the core's range must be below half the
+        shortest side).
+    params : CoreParams
+        The core.
+
+    Returns
+    -------
+    EFV
+        Energy [J], forces (N, 3) [N], virial (3, 3) [J].
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shape, a non-positive box or core parameter, radii of the wrong
+        shape, or a core range not below half the shortest box side.
+    """
     return repulsion_with_info(positions, box, params=params)[0]
