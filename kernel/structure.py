@@ -52,16 +52,32 @@ STRUCTURE_SCALARS = ("n_contacts", "n_clusters", "largest_cluster", "cluster_fra
 class ContactStructure:
     """The contact structure of one configuration (module docstring for the definitions).
 
-    n_particles, n_contacts : particles and pairs in contact.
-    n_clusters : clusters (components of two or more particles); largest_cluster : particles in
-        the largest (0 when there is none); cluster_fraction [1] : particles in clusters over N;
-        mean_cluster_size [1] : their number mean (NaN when there are none).
-    mean_extent_z [1] : mean height in sigma of the clusters that do not span along z (NaN when
-        there are none); spans_z : some cluster spans along z; n_spanning_z : how many.
-    contact_cos2 [1] : <cos^2 theta> of the contact bonds against z (NaN without contact).
-    sizes (n_clusters,) : cluster sizes, largest first; extents_z (n_clusters,) [1] : their
-        heights in sigma in the same order (inf for a cluster that spans along z);
-    wraps (n_clusters, 3) : whether each cluster spans along x, y, z.
+    Parameters
+    ----------
+    n_particles, n_contacts : int
+        Particles, and pairs in contact.
+    n_clusters : int
+        Clusters (components of two or more particles).
+    largest_cluster : int
+        Particles in the largest cluster (0 when there is none).
+    cluster_fraction : float
+        Particles in clusters over N [1].
+    mean_cluster_size : float
+        Number mean of the cluster sizes [1] (NaN when there are none).
+    mean_extent_z : float
+        Mean height in sigma of the clusters that do not span along z [1] (NaN when there are none).
+    spans_z : bool
+        Some cluster spans along z.
+    n_spanning_z : int
+        How many clusters span along z.
+    contact_cos2 : float
+        <cos^2 theta> of the contact bonds against z [1] (NaN without contact).
+    sizes : ndarray, shape (n_clusters,)
+        Cluster sizes, largest first.
+    extents_z : ndarray, shape (n_clusters,)
+        Their heights in sigma in the same order [1] (inf for a cluster that spans along z).
+    wraps : ndarray, shape (n_clusters, 3)
+        Whether each cluster spans along x, y, z.
     """
 
     n_particles: int
@@ -79,7 +95,13 @@ class ContactStructure:
     wraps: np.ndarray = field(repr=False)
 
     def scalars(self) -> dict:
-        """The scalar outputs as floats, keyed as ``STRUCTURE_SCALARS``."""
+        """The scalar outputs as floats.
+
+        Returns
+        -------
+        dict of str to float
+            Keyed as ``STRUCTURE_SCALARS``.
+        """
         return {name: float(getattr(self, name)) for name in STRUCTURE_SCALARS}
 
 
@@ -88,16 +110,33 @@ def contact_bonds(positions, box, *, sigma, skin, radii=None):
 
     Parameters
     ----------
-    positions : (N, 3) [m], any real values (wrapped here).
-    box : (3,) [m] orthorhombic periodic box.
-    sigma : nominal diameter [m]: the contact distance without ``radii`` and the unit of the skin.
-    skin : the core's skin as a fraction of sigma [1] (``CoreParams.skin``).
-    radii : (N,) [m] per-particle radii (contact at R_i + R_j), or None.
+    positions : array_like, shape (N, 3)
+        Positions [m], any real values (wrapped here).
+    box : array_like, shape (3,)
+        Orthorhombic periodic box [m].
+    sigma : float
+        Nominal diameter [m]: the contact distance without ``radii`` and the unit of the skin.
+    skin : float
+        The core's skin as a fraction of sigma [1] (``CoreParams.skin``).
+    radii : array_like, shape (N,), optional
+        Per-particle radii [m] (contact at R_i + R_j), or None.
 
     Returns
     -------
-    (pairs (M, 2) int, i < j; d (M, 3) [m] = x_i - x_j minimum image; x (N, 3) [m] the wrapped
-    positions; radii (N,) [m]).
+    pairs : ndarray, shape (M, 2), int
+        Pairs in contact, i < j.
+    d : ndarray, shape (M, 3)
+        x_i - x_j, minimum image [m].
+    x : ndarray, shape (N, 3)
+        The wrapped positions [m].
+    radii : ndarray, shape (N,)
+        Radii used [m] (sigma / 2 for every particle without ``radii``).
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shape, a non-positive box, sigma, skin or radius, or a contact
+        range not below half the shortest box side (one minimum image per pair, as for the core).
     """
     x, box, radii = _checked(positions, box, sigma, skin, radii)
     width = skin * sigma
@@ -132,8 +171,31 @@ def _checked(positions, box, sigma, skin, radii):
 
 
 def contact_structure(positions, box, *, sigma, skin, radii=None) -> ContactStructure:
-    """Pairs at the core, their clusters, the clusters' extent along z, spanning and the bond
-    orientation of one configuration (module docstring). Arguments as ``contact_bonds``."""
+    """Pairs at the core, their clusters, the clusters' extent along z, spanning and bond orientation.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m], any real values (wrapped here).
+    box : array_like, shape (3,)
+        Orthorhombic periodic box [m].
+    sigma : float
+        Nominal diameter [m]: the contact distance without ``radii`` and the unit of the skin.
+    skin : float
+        The core's skin as a fraction of sigma [1] (``CoreParams.skin``).
+    radii : array_like, shape (N,), optional
+        Per-particle radii [m] (contact at R_i + R_j), or None.
+
+    Returns
+    -------
+    ContactStructure
+
+    Raises
+    ------
+    ValueError
+        For arrays of the wrong shape, a non-positive box, sigma, skin or radius, or a contact
+        range not below half the shortest box side (one minimum image per pair, as for the core).
+    """
     pairs, d, x, radii = contact_bonds(positions, box, sigma=sigma, skin=skin, radii=radii)
     box = np.asarray(box, dtype=np.float64)
     n = len(x)
@@ -168,8 +230,22 @@ def contact_structure(positions, box, *, sigma, skin, radii=None) -> ContactStru
 
 
 def core_structure(positions, box, params) -> ContactStructure:
-    """``contact_structure`` with the contact criterion of a ``kernel.core.CoreParams`` (its
-    sigma, skin and radii): the pairs counted by ``CoreInfo.n_contacts``."""
+    """``contact_structure`` with the contact criterion of a core: the pairs ``CoreInfo.n_contacts``
+    counts.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Orthorhombic periodic box [m].
+    params : core.CoreParams
+        Its sigma, skin and radii set the criterion.
+
+    Returns
+    -------
+    ContactStructure
+    """
     return contact_structure(positions, box, sigma=params.sigma, skin=params.skin,
                              radii=params.radii)
 
