@@ -43,10 +43,31 @@ PATH_STEP = 2e-3
 
 
 def spring_blocks(kvecs, bonds, rest, *, chi, law="hookean", max_extension=None):
-    """Bloch blocks K(k) [N/m] of a spring network whose site has the bond vectors ``bonds``
-    (m, 3) [m] (both d and -d) with rest lengths ``rest`` (m,) [m]: sum_b [U'' n n^T +
-    (U'/r)(I - n n^T)] (1 - cos k.d_b) with the law's tension U' and stiffness U'' (chi, law,
-    max_extension as ``kernel.spring_laws.pair_energy_force``); (nk, 3, 3)."""
+    """Bloch blocks K(k) of a spring network given by one site's bonds.
+
+    K(k) = sum_b [U'' n n^T + (U'/r)(I - n n^T)] (1 - cos k.d_b) with the law's tension U' and
+    stiffness U''.
+
+    Parameters
+    ----------
+    kvecs : array_like, shape (nk, 3) or (3,)
+        Wavevectors [1/m].
+    bonds : array_like, shape (m, 3)
+        The site's bond vectors [m] (both d and -d).
+    rest : array_like, shape (m,)
+        Rest lengths [m].
+    chi : float
+        Spring constant [N/m].
+    law : str, optional
+        Spring law (``kernel.spring_laws.pair_energy_force``).
+    max_extension : float or None, optional
+        Contour length / rest length [1] of fene and langevin bonds.
+
+    Returns
+    -------
+    ndarray, shape (nk, 3, 3)
+        K(k) [N/m].
+    """
     bonds = np.asarray(bonds, float)
     r = np.linalg.norm(bonds, axis=1)
     _, du, d2u = pair_energy_force(r, rest, chi=chi, law=law, max_extension=max_extension)
@@ -58,10 +79,26 @@ def spring_blocks(kvecs, bonds, rest, *, chi, law="hookean", max_extension=None)
 
 
 def softening_ratio(k_blocks, d_blocks):
-    """Largest eigenvalue mu (nk,) of -D e = mu K e for positive semi-definite K, and its
-    eigenvector e (nk, 3) (unit norm). Where K is singular (eigenvalue below FLOPPY_TOL of its
-    largest: a floppy mode) mu is inf if D is negative somewhere on the null space of K (any
-    field destabilises it) and the largest ratio on the rest otherwise."""
+    """Largest ratio mu of dipolar softening to spring stiffness, -D e = mu K e, per wavevector.
+
+    Where K is singular (eigenvalue below FLOPPY_TOL of its largest: a floppy mode) mu is inf if D
+    is negative somewhere on the null space of K (any field destabilises it) and the largest ratio
+    on the rest otherwise.
+
+    Parameters
+    ----------
+    k_blocks : array_like, shape (nk, 3, 3)
+        Spring blocks K(k), positive semi-definite [N/m].
+    d_blocks : array_like, shape (nk, 3, 3)
+        Dipolar blocks D(k) [N/m].
+
+    Returns
+    -------
+    mu : ndarray, shape (nk,)
+        Largest eigenvalue [1] (inf for a destabilised floppy mode).
+    e : ndarray, shape (nk, 3)
+        Its eigenvector, unit norm.
+    """
     kv, kw = np.linalg.eigh(np.asarray(k_blocks, float))
     rigid = kv > FLOPPY_TOL * np.maximum(kv[:, -1:], 0.0)
     back = kw * np.where(rigid, 1.0 / np.sqrt(np.where(rigid, kv, 1.0)), 0.0)[:, None, :]
@@ -80,10 +117,26 @@ def softening_ratio(k_blocks, d_blocks):
 
 
 def box_k_points(kind, n_cells, box):
-    """The Bloch wavevectors (nk, 3) [1/m] of a periodic box of n_cells^3 conventional cells:
+    """The Bloch wavevectors of a periodic box of n_cells^3 conventional cells.
+
     k_a = 2 pi m_a / L_a on the grid of the sites (SC: n_cells values per axis, BCC and FCC
-    2 n_cells); k = 0 excluded, vectors equal to a reciprocal lattice vector (translations) are
-    dropped by the onset search."""
+    2 n_cells); k = 0 excluded; vectors equal to a reciprocal lattice vector (translations) are
+    dropped by the onset search.
+
+    Parameters
+    ----------
+    kind : {"sc", "bcc", "fcc"}
+        Lattice.
+    n_cells : int
+        Conventional cells per side.
+    box : array_like, shape (3,)
+        Periodic box [m].
+
+    Returns
+    -------
+    ndarray, shape (nk, 3)
+        Wavevectors [1/m].
+    """
     per_axis = n_cells * (1 if kind == "sc" else 2)
     m = np.arange(per_axis)
     grid = np.stack(np.meshgrid(m, m, m, indexing="ij"), axis=-1).reshape(-1, 3)[1:]
@@ -92,17 +145,58 @@ def box_k_points(kind, n_cells, box):
 
 
 def stretch(lam):
-    """Axis factors (lam^-1/2, lam^-1/2, lam) of the constant-volume tetragonal path."""
+    """Axis factors of the constant-volume tetragonal path.
+
+    Parameters
+    ----------
+    lam : float
+        Stretch L_z / L_z0 along the tetragonal path [1].
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        (lam^-1/2, lam^-1/2, lam) [1].
+    """
     return np.array([lam ** -0.5, lam ** -0.5, lam])
 
 
 @dataclass(frozen=True, eq=False)
 class LatticeNetwork:
-    """A perfect lattice composite as the onset needs it (SI): kind, cell (3, 3) primitive
-    vectors [m], box (3,) the periodic box (its shape sets D_z of the vacuum conventions),
-    bonds (m, 3) [m] and rest (m,) [m] one site's bonds, chi [N/m], law, max_extension,
-    pair = prefactor mu^2 [J m^3] at the field E [V/m], boundary, r_core [m] the core's range,
-    r_p [m], ell. ``lattice_network(model)`` builds it from a ``forcefield.Model``."""
+    """A perfect lattice composite as the onset needs it (SI).
+
+    ``lattice_network(model)`` builds it from a ``forcefield.Model``.
+
+    Parameters
+    ----------
+    kind : str
+        "sc", "bcc" or "fcc".
+    cell : ndarray, shape (3, 3)
+        Primitive vectors as rows [m].
+    box : ndarray, shape (3,)
+        The periodic box [m] (its shape sets D_z of the vacuum conventions).
+    bonds : ndarray, shape (m, 3)
+        One site's bond vectors [m].
+    rest : ndarray, shape (m,)
+        Their rest lengths [m].
+    chi : float
+        Spring constant [N/m].
+    law : str
+        Spring law.
+    max_extension : float
+        Contour length / rest length [1].
+    pair : float
+        prefactor mu^2 [J m^3] at the field E.
+    E : float
+        Field [V/m].
+    boundary : str
+        Boundary convention.
+    r_core : float
+        The core's range [m].
+    r_p : float
+        Cubic lattice constant [m].
+    ell : float
+        Distortion c/a [1].
+    """
 
     kind: str
     cell: np.ndarray
@@ -125,7 +219,18 @@ class LatticeNetwork:
         return abs(float(np.linalg.det(self.cell)))
 
     def springs_path(self, lam):
-        """(U_s', U_s'') [J] per particle along the path at lam (analytic)."""
+        """Spring energy derivatives per particle along the path (analytic).
+
+        Parameters
+        ----------
+        lam : float
+            Stretch L_z / L_z0 along the tetragonal path [1].
+
+        Returns
+        -------
+        (float, float)
+            (dU_s/dlam, d^2U_s/dlam^2) [J] per particle.
+        """
         d = self.bonds
         rho2 = d[:, 0] ** 2 + d[:, 1] ** 2
         z2 = d[:, 2] ** 2
@@ -139,10 +244,24 @@ class LatticeNetwork:
         return 0.5 * float(np.sum(du * r1)), 0.5 * float(np.sum(d2u * r1 * r1 + du * r2))
 
     def dipoles_path(self, lam, step=PATH_STEP):
-        """(U_d, U_d', U_d'') [J] per particle at the field E along the path at lam: the lattice
-        sum plus the boundary's surface term, five-point differences in lam (truncation
-        ~step^4, rounding ~1e-16/step^2 of U_d; near ell = 1 U_d' is ~100 times smaller than
-        U_d, which a three-point stencil would resolve only to 1e-4)."""
+        """Dipolar energy per particle and its lam derivatives at the field E along the path.
+
+        The lattice sum plus the boundary's surface term, five-point differences in lam (truncation
+        ~step^4, rounding ~1e-16/step^2 of U_d; near ell = 1 U_d' is ~100 times smaller than U_d,
+        which a three-point stencil would resolve only to 1e-4).
+
+        Parameters
+        ----------
+        lam : float
+            Stretch L_z / L_z0 along the tetragonal path [1].
+        step : float, optional
+            Relative finite-difference step in lam (default ``PATH_STEP``).
+
+        Returns
+        -------
+        (float, float, float)
+            (U_d, dU_d/dlam, d^2U_d/dlam^2) [J] per particle.
+        """
         lams = lam * (1.0 + step * np.arange(-2.0, 3.0))
         u = np.array([self._dipole_energy(x) for x in lams])
         h = lam * step
@@ -163,17 +282,49 @@ class LatticeNetwork:
         return None if self.law == "hookean" else self.max_extension
 
     def hessian_blocks(self, kvecs, lam, field2):
-        """Bloch blocks of the full Hessian at lam and (E'/E)^2 = field2, (nk, 3, 3) [N/m]."""
+        """Bloch blocks of the full Hessian (springs + field2 times dipoles) at lam.
+
+        Parameters
+        ----------
+        kvecs : array_like, shape (nk, 3)
+            Wavevectors in the strained lattice [1/m].
+        lam : float
+            Stretch L_z / L_z0 along the tetragonal path [1].
+        field2 : float
+            (E'/E)^2 [1], the dipolar blocks' scale.
+
+        Returns
+        -------
+        ndarray, shape (nk, 3, 3)
+            Hessian blocks [N/m].
+        """
         s = stretch(lam)
         return (spring_blocks(kvecs, self.bonds * s[None, :], self.rest, chi=self.chi,
                               law=self.law, max_extension=self._ext)
                 + field2 * dipolar_blocks(kvecs, self.cell * s[None, :], pair=self.pair))
 
     def lowest_curvature(self, kfrac, lam, field2):
-        """Lowest eigenvalue of the Hessian blocks over chi * sum_b (1 - cos k.d_b) (a positive
-        weight with the same k^2 behaviour: the value stays finite as k -> 0), at wavevectors
-        given in reciprocal-cell coordinates of the unstrained lattice (they stretch with the
-        box), (nk,) and the eigenvectors (nk, 3)."""
+        """Lowest Hessian eigenvalue per wavevector, normalised by chi * sum_b (1 - cos k.d_b).
+
+        The weight is positive with the same k^2 behaviour, so the value stays finite as k -> 0.
+
+        Parameters
+        ----------
+        kfrac : array_like, shape (nk, 3)
+            Wavevectors in reciprocal-cell coordinates of the unstrained lattice (they stretch with the
+            box) [1].
+        lam : float
+            Stretch L_z / L_z0 along the tetragonal path [1].
+        field2 : float
+            (E'/E)^2 [1].
+
+        Returns
+        -------
+        values : ndarray, shape (nk,)
+            Normalised lowest eigenvalues [1].
+        vectors : ndarray, shape (nk, 3)
+            Their eigenvectors.
+        """
         s = stretch(lam)
         kvecs = (np.atleast_2d(kfrac) @ reciprocal_cell(self.cell)) / s[None, :]
         vals, vecs = np.linalg.eigh(self.hessian_blocks(kvecs, lam, field2))
@@ -182,9 +333,16 @@ class LatticeNetwork:
         return vals[:, 0] / weight, vecs[:, :, 0]
 
     def path_limits(self):
-        """(lam_lo, lam_hi) within PATH_RANGE: where the affinely strained lattice keeps every
-        pair beyond the core's range and every finitely extensible bond below its contour
-        length."""
+        """The lam range within PATH_RANGE where the affinely strained lattice stays valid.
+
+        Valid: every pair beyond the core's range and every finitely extensible bond below its contour
+        length (bisection in log lam towards each end).
+
+        Returns
+        -------
+        (float, float)
+            (lam_lo, lam_hi) [1].
+        """
         def ok(lam):
             d = lattice_min_distance(self.kind, r_p=self.r_p, ell=self.ell * lam ** 1.5)
             if not d > self.r_core:
@@ -207,9 +365,26 @@ class LatticeNetwork:
 
 
 def lattice_network(model, *, boundary=None) -> LatticeNetwork:
-    """The ``LatticeNetwork`` of a ``forcefield.Model`` of a perfect lattice (its bonds from
-    particle 0, its chi, spring law, bare dipoles at its E, core range); ``boundary`` defaults
-    to the model's. ValueError for random or displaced structures, E = 0 or induction."""
+    """The ``LatticeNetwork`` of a ``forcefield.Model`` of a perfect lattice.
+
+    Its bonds from particle 0, its chi, spring law, bare dipoles at its E, core range.
+
+    Parameters
+    ----------
+    model : forcefield.Model
+        A perfect SC/BCC/FCC lattice (delta = 0) with E > 0 and no induction.
+    boundary : str, optional
+        Boundary convention (default the model's).
+
+    Returns
+    -------
+    LatticeNetwork
+
+    Raises
+    ------
+    ValueError
+        For random or displaced structures, E = 0 (no dipoles) or mutual induction.
+    """
     if model.kind not in GAMMA or model.delta != 0.0:
         raise ValueError(f"the onset is computed for perfect lattices (sc, bcc, fcc with "
                          f"delta = 0), got {model.kind!r} with delta = {model.delta!r}")
