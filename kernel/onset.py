@@ -101,25 +101,45 @@ def _fibonacci_directions(n):
 class OnsetResult:
     """Where the branch of balances of a perfect lattice loses stability (SI; module docstring).
 
-    E_onset [V/m] (0: unstable at any field; inf: stable to the end of the path); strain_onset
-    [1] the strain there; mode in ONSET_MODES; k_soft (3,) [1/m] and polarisation (3,) of the
-    soft Bloch mode at the onset (NaN for fold, contact, none); E_fold [V/m] where the branch
-    itself ends (inf if it does not before the path's end; the quasi-static solver clamps there
-    when nothing else came first); E_linear [V/m] the small-strain Bloch onset
-    (``linear_onset``); strain_coefficient [m^2/V^2] Sigma/E^2 at E -> 0 from the lattice sums
-    and strain_coefficient_err [m^2/V^2] its error (``strain_coefficient``); boundary; n_k
-    wavevectors evaluated; wall_time [s].
-
-    status : "converged" when the stress-free start is a stable minimum for small fields (the
-        onset, if any, is at E_onset > 0); "unstable" when it is unstable at any field E > 0
-        (E_onset = 0: the dipoles soften a floppy mode of the spring network, or the start is
-        already at the end of the path); message says which and why.
-    spring_curvature, dipolar_curvature [N/m] : the soft mode's curvatures at the stress-free
-        start (lam = 1): e.K0(k).e of the springs and e.D(k).e of the dipoles at the field E
-        (it scales as E^2), e = polarisation, k = k_soft mapped back to the unstrained lattice
-        (NaN for fold, contact, none). An unstable start has spring_curvature ~ 0 (a floppy
-        mode) and dipolar_curvature < 0.
-    details : branch samples and the like.
+    Parameters
+    ----------
+    E_onset : float
+        Onset field [V/m] (0: unstable at any field; inf: stable to the end of the path).
+    strain_onset : float
+        The strain there [1].
+    mode : str
+        One of ``ONSET_MODES``.
+    k_soft : ndarray, shape (3,)
+        Wavevector of the soft Bloch mode at the onset [1/m] (NaN for fold, contact, none).
+    polarisation : ndarray, shape (3,)
+        Its polarisation (NaN for fold, contact, none).
+    E_fold : float
+        Where the branch itself ends [V/m] (inf if it does not before the path's end; the
+        quasi-static solver clamps there when nothing else came first).
+    E_linear : float
+        The small-strain Bloch onset [V/m] (``linear_onset``).
+    strain_coefficient, strain_coefficient_err : float
+        Sigma/E^2 at E -> 0 from the lattice sums and its error [m^2/V^2] (``strain_coefficient``).
+    boundary : str
+        Boundary convention.
+    n_k : int
+        Wavevectors evaluated.
+    wall_time : float
+        Wall time [s].
+    status : str
+        "converged" when the stress-free start is a stable minimum for small fields (the onset, if
+        any, is at E_onset > 0); "unstable" when it is unstable at any field E > 0 (E_onset = 0:
+        the dipoles soften a floppy mode of the spring network, or the start is already at the end
+        of the path).
+    message : str
+        Says which status and why.
+    spring_curvature, dipolar_curvature : float
+        The soft mode's curvatures at the stress-free start (lam = 1) [N/m]: e.K0(k).e of the
+        springs and e.D(k).e of the dipoles at the field E (it scales as E^2), e = polarisation,
+        k = k_soft mapped back to the unstrained lattice (NaN for fold, contact, none). An unstable
+        start has spring_curvature ~ 0 (a floppy mode) and dipolar_curvature < 0.
+    details : dict
+        Branch samples and the like.
     """
 
     E_onset: float
@@ -219,15 +239,27 @@ def _refine(branch, t, start, is_probe):
 
 
 def onset_field(net: LatticeNetwork, *, k_points=None, refine=True) -> OnsetResult:
-    """The onset of instability along the branch of balances of ``net`` (module docstring):
-    the Brillouin zone of the infinite lattice, or only ``k_points`` (nk, 3) [1/m] (a finite
-    box: ``box_k_points``); ``refine``: a local search for the softest wavevector at the onset.
+    """The onset of instability along the branch of balances of ``net`` (module docstring).
 
     The branch is sampled at _N_SAMPLES strains (geometric, from 1e-4 to the path's end); the
     Bloch modes followed are the N_CANDIDATES softest of the scan. At the first sample that is
     unstable the full scan is repeated at the last stable one (a softer point restarts the
     sampling with it among the candidates), the softest wavevector is refined, and the crossing
     is found by Brent's method on the strain.
+
+    Parameters
+    ----------
+    net : LatticeNetwork
+        The perfect lattice (``lattice_network``).
+    k_points : array_like, shape (nk, 3), optional
+        Only these wavevectors [1/m] (a finite box: ``box_k_points``); default: the Brillouin zone
+        of the infinite lattice plus long-wavelength probes.
+    refine : bool, optional
+        A local search for the softest wavevector at the onset (default True).
+
+    Returns
+    -------
+    OnsetResult
     """
     t0 = time.perf_counter()
     branch = _Branch(net)
@@ -355,7 +387,7 @@ def _crossing(fn, lo, hi):
 
 
 def strain_coefficient(net: LatticeNetwork) -> tuple[float, float]:
-    """Sigma/E^2 [m^2/V^2] as E -> 0, -U_d'(1) / (U_s''(1) E^2), and its error [m^2/V^2].
+    """Sigma/E^2 as E -> 0 from the lattice sums, -U_d'(1) / (U_s''(1) E^2), and its error.
 
     U_s'' is analytic; U_d' is the five-point difference of the lattice sums with step h =
     PATH_STEP, whose truncation error is O(h^4): the Richardson estimate |c(h) - c(2h)| / 15
@@ -364,6 +396,18 @@ def strain_coefficient(net: LatticeNetwork) -> tuple[float, float]:
     plus the rounding of the energies, bounded by 1e-15 |U_d| per energy (measured below
     1e-16 |U_d|: the differences at h / 2 and h / 4 agree to their h^4 terms) through the
     stencil's weights (18 / 12 per step).
+
+    Parameters
+    ----------
+    net : LatticeNetwork
+        The perfect lattice at field E > 0.
+
+    Returns
+    -------
+    coefficient : float
+        Sigma/E^2 [m^2/V^2].
+    error : float
+        Its error estimate [m^2/V^2].
     """
     _, s2 = net.springs_path(1.0)
     u, d1, _ = net.dipoles_path(1.0)
@@ -379,10 +423,27 @@ def _strain_coefficient(net):
 
 
 def linear_onset(net: LatticeNetwork, coefficient, *, k_points=None) -> float:
-    """Small-strain Bloch onset [V/m]: E^2 = E_net^2 / max_k mu(k), mu the largest eigenvalue
-    of -(D(k) + c E_net^2 K'(k)) e = mu K0(k) e over the zone scan (or ``k_points``), c the
-    strain coefficient [m^2/V^2]; K' = dK/dlam at lam = 1 by central differences. 0 when the
-    dipoles and the pre-strain soften a floppy mode of the network."""
+    """Small-strain Bloch onset field.
+
+    E^2 = E_net^2 / max_k mu(k), mu the largest eigenvalue of -(D(k) + c E_net^2 K'(k)) e =
+    mu K0(k) e over the zone scan (or ``k_points``), c the strain coefficient; K' = dK/dlam at
+    lam = 1 by central differences.
+
+    Parameters
+    ----------
+    net : LatticeNetwork
+        The perfect lattice at field E_net > 0.
+    coefficient : float
+        Strain coefficient c [m^2/V^2] (``strain_coefficient``).
+    k_points : array_like, shape (nk, 3), optional
+        Only these wavevectors [1/m]; default the zone scan.
+
+    Returns
+    -------
+    float
+        Onset field [V/m]: 0 when the dipoles and the pre-strain soften a floppy mode of the
+        network, inf when no mode softens.
+    """
     frac, _ = _scan_points(net, k_points)
     kvecs = frac @ reciprocal_cell(net.cell)
     h = 1e-4
