@@ -83,7 +83,18 @@ HOOKEAN, FENE, LANGEVIN = 0, 1, 2
 class BondOverstretched(ValueError):
     """A FENE or Langevin bond at or beyond its maximum extension (contour length L_c).
 
-    Attributes: bond (row of the bond list), particles (i, j), length [m], max_length [m], law.
+    Parameters
+    ----------
+    bond : int
+        Row of the bond list.
+    particles : (int, int)
+        The bonded particles (i, j).
+    length : float
+        The bond's length [m].
+    max_length : float
+        Its contour length L_c [m].
+    law : str
+        The spring law.
     """
 
     def __init__(self, *, bond, particles, length, max_length, law):
@@ -109,7 +120,23 @@ def _rebuild_overstretched(bond, particles, length, max_length, law):
 
 
 def law_code(law) -> int:
-    """Integer code of a law name; ValueError listing the allowed names otherwise."""
+    """Integer code of a spring-law name for the Numba loops.
+
+    Parameters
+    ----------
+    law : str
+        One of ``SPRING_LAWS``.
+
+    Returns
+    -------
+    int
+        Its index in ``SPRING_LAWS`` (HOOKEAN, FENE, LANGEVIN).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, listing the allowed ones.
+    """
     try:
         return SPRING_LAWS.index(law)
     except ValueError:
@@ -118,9 +145,26 @@ def law_code(law) -> int:
 
 
 def resolve_max_extension(law, max_extension=None) -> float:
-    """Maximum extension L_c / r0 [1] for ``law``: the default (None) is DEFAULT_MAX_EXTENSION
-    for fene and langevin and inf for hookean (no limit). A finite value for hookean is refused
-    (it would be ignored), as is a value <= 1 (the contour length must exceed the rest length)."""
+    """Maximum extension L_c / r0 for a law, with its default.
+
+    Parameters
+    ----------
+    law : str
+        One of ``SPRING_LAWS``.
+    max_extension : float or None, optional
+        L_c / r0 [1]; None: DEFAULT_MAX_EXTENSION for fene and langevin, inf for hookean.
+
+    Returns
+    -------
+    float
+        L_c / r0 [1] (inf for hookean: no limit).
+
+    Raises
+    ------
+    ValueError
+        For an unknown law, a finite value for hookean (it would be ignored), or a value <= 1 or
+        not finite (the contour length must exceed the rest length).
+    """
     code = law_code(law)
     if code == HOOKEAN:
         if max_extension is not None and max_extension != math.inf:
@@ -163,7 +207,18 @@ def _horner(coefficients, z):
 
 @njit(cache=True)
 def langevin(b):
-    """L(b) = coth(b) - 1/b for b >= 0 [1]."""
+    """Langevin function L(b) = coth(b) - 1/b (series below 0.5, where the difference cancels).
+
+    Parameters
+    ----------
+    b : float
+        Argument, b >= 0 [1].
+
+    Returns
+    -------
+    float
+        L(b) [1].
+    """
     if b < _SERIES_BELOW:
         return _horner(_C_L, b * b) * b
     return 1.0 / math.tanh(b) - 1.0 / b
@@ -179,7 +234,18 @@ def _langevin_minus_one(b):
 
 @njit(cache=True)
 def langevin_slope(b):
-    """L'(b) = 1/b^2 - 1/sinh(b)^2 for b >= 0 [1] (1/3 at b = 0)."""
+    """Derivative of the Langevin function, L'(b) = 1/b^2 - 1/sinh(b)^2.
+
+    Parameters
+    ----------
+    b : float
+        Argument, b >= 0 [1].
+
+    Returns
+    -------
+    float
+        L'(b) [1] (1/3 at b = 0).
+    """
     if b < _SERIES_BELOW:
         return _horner(_C_SLOPE, b * b)
     sh = math.sinh(b)
@@ -188,7 +254,18 @@ def langevin_slope(b):
 
 @njit(cache=True)
 def log_sinhc(b):
-    """ln(sinh(b) / b) for b >= 0 [1] (its derivative is L(b))."""
+    """ln(sinh(b) / b), whose derivative is L(b) (series, direct, and asymptotic forms).
+
+    Parameters
+    ----------
+    b : float
+        Argument, b >= 0 [1].
+
+    Returns
+    -------
+    float
+        ln(sinh(b) / b) [1].
+    """
     if b < _SERIES_BELOW:
         b2 = b * b
         return _horner(_C_LOG, b2) * b2
@@ -199,7 +276,21 @@ def log_sinhc(b):
 
 @njit(cache=True)
 def inverse_langevin(x):
-    """beta = L^-1(x) for 0 <= x < 1 [1], exact to rounding (module docstring)."""
+    """Inverse Langevin function beta = L^-1(x), exact to rounding (module docstring).
+
+    Cohen's Pade approximant as start, then safeguarded Newton steps within the bounds
+    3x <= beta <= 1/(1 - x).
+
+    Parameters
+    ----------
+    x : float
+        Relative extension r / L_c [1], 0 <= x < 1.
+
+    Returns
+    -------
+    float
+        beta [1]: 0 for x <= 0, inf for x >= 1.
+    """
     if x <= 0.0:
         return 0.0
     if x >= 1.0:
@@ -234,8 +325,21 @@ def inverse_langevin(x):
 
 @njit(cache=True)
 def law_constants(code, max_extension):
-    """Constants shared by all bonds of a law (they depend on x0 = 1/max_extension only):
-    fene (x0, (1 - x0^2)/(1 + x0^2)); langevin (beta0 = L^-1(x0), L'(beta0)); hookean (0, 0)."""
+    """Constants shared by all bonds of a law (they depend on x0 = 1/max_extension only).
+
+    Parameters
+    ----------
+    code : int
+        Law code (``law_code``).
+    max_extension : float
+        L_c / r0 [1].
+
+    Returns
+    -------
+    (float, float)
+        fene: (x0, (1 - x0^2)/(1 + x0^2)); langevin: (beta0 = L^-1(x0), L'(beta0));
+        hookean: (0, 0).
+    """
     if code == FENE:
         x0 = 1.0 / max_extension
         return x0, (1.0 - x0 * x0) / (1.0 + x0 * x0)
@@ -258,10 +362,30 @@ def _fene_excess(t):
 
 @njit(cache=True)
 def bond_pair(code, r, r0, chi, max_extension, c0, c1):
-    """(energy [J], dU/dr [N]) of one bond of length r [m] and rest length r0 [m].
+    """Energy and tension of one bond (Numba).
 
-    chi [N/m]; max_extension = L_c / r0; (c0, c1) = ``law_constants(code, max_extension)``.
-    fene and langevin need r < L_c (the caller checks: ``x >= 1`` has no energy).
+    Parameters
+    ----------
+    code : int
+        Law code (``law_code``).
+    r : float
+        Bond length [m]; fene and langevin need r < L_c (the caller checks: ``x >= 1`` has no
+        energy).
+    r0 : float
+        Rest length [m].
+    chi : float
+        Spring constant at the rest length [N/m].
+    max_extension : float
+        L_c / r0 [1].
+    c0, c1 : float
+        ``law_constants(code, max_extension)``.
+
+    Returns
+    -------
+    energy : float
+        U [J], zero at the rest length.
+    dudr : float
+        dU/dr [N].
     """
     if code == HOOKEAN:
         stretch = r - r0
@@ -304,7 +428,29 @@ def _langevin_excess(beta, beta0, x):
 
 @njit(cache=True)
 def bond_stiffness(code, r, r0, chi, max_extension, c0, c1):
-    """d2U/dr2 [N/m] of one bond (same arguments as ``bond_pair``); chi at r = r0."""
+    """Stiffness d2U/dr2 of one bond (Numba); chi at r = r0 for every law.
+
+    Parameters
+    ----------
+    code : int
+        Law code (``law_code``).
+    r : float
+        Bond length [m]; fene and langevin need r < L_c (the caller checks: ``x >= 1`` has no
+        energy).
+    r0 : float
+        Rest length [m].
+    chi : float
+        Spring constant at the rest length [N/m].
+    max_extension : float
+        L_c / r0 [1].
+    c0, c1 : float
+        ``law_constants(code, max_extension)``.
+
+    Returns
+    -------
+    float
+        d2U/dr2 [N/m].
+    """
     if code == HOOKEAN:
         return chi
     x = r / (max_extension * r0)
@@ -331,11 +477,37 @@ def _pair_arrays(code, r, r0, chi, max_extension, energy, dudr, stiffness):
 
 
 def pair_energy_force(r, rest, *, chi, law=DEFAULT_SPRING_LAW, max_extension=None):
-    """Energy U [J], tension dU/dr [N] and stiffness d2U/dr2 [N/m] of bonds of length r [m].
+    """Energy, tension and stiffness of bonds of length r.
 
-    r, rest : arrays of one shape [m]; chi [N/m]; law in SPRING_LAWS; max_extension L_c / r0
-    (``resolve_max_extension``). Bonds at or beyond L_c get inf (the system loop
-    ``springs.springs`` raises ``BondOverstretched`` instead).
+    Bonds at or beyond L_c get inf (the system loop ``springs.springs`` raises
+    ``BondOverstretched`` instead).
+
+    Parameters
+    ----------
+    r : array_like
+        Bond lengths [m].
+    rest : array_like
+        Rest lengths [m], broadcast to the shape of r.
+    chi : float
+        Spring constant at the rest length [N/m].
+    law : str, optional
+        One of ``SPRING_LAWS`` (default hookean).
+    max_extension : float or None, optional
+        L_c / r0 [1] (``resolve_max_extension``).
+
+    Returns
+    -------
+    energy : ndarray
+        U [J], shape of r.
+    dudr : ndarray
+        Tension dU/dr [N].
+    stiffness : ndarray
+        d2U/dr2 [N/m].
+
+    Raises
+    ------
+    ValueError
+        For an unknown law or a bad max_extension.
     """
     code = law_code(law)
     lam = resolve_max_extension(law, max_extension)
