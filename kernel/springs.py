@@ -63,16 +63,23 @@ _MAX_COMPONENT_FRACTION = 0.45
 def bond_network(structure):
     """Bonds and rest lengths of the spring network of ``structure``.
 
+    Parameters
+    ----------
+    structure : lattice.Structure
+        The starting structure.
+
     Returns
     -------
-    bonds : (M, 2) int64, i < j, unique rows, sorted.
-    rest : (M,) [m] minimum-image bond lengths in ``structure.positions`` (stress-free start).
+    bonds : ndarray, shape (M, 2), int64
+        i < j, unique rows, sorted.
+    rest : ndarray, shape (M,)
+        Minimum-image bond lengths in ``structure.positions`` [m] (stress-free start).
 
     Raises
     ------
-    ValueError when the box is too small for the bonds to have an unambiguous minimum image
-    (SC and BCC need n_cells >= 3, FCC n_cells >= 2; random needs enough particles), or the kind
-    is unknown.
+    ValueError
+        When the box is too small for the bonds to have an unambiguous minimum image (SC and BCC
+        need n_cells >= 3, FCC n_cells >= 2; random needs enough particles), or the kind is unknown.
     """
     kind = structure.kind
     if kind not in LATTICES:
@@ -146,20 +153,44 @@ def bond_network(structure):
 
 
 def bonds_per_particle(bonds, n):
-    """(n,) number of bonds at each particle."""
+    """Number of bonds at each particle.
+
+    Parameters
+    ----------
+    bonds : array_like, shape (M, 2), int
+        Bonded pairs.
+    n : int
+        Number of particles N.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Bond count per particle.
+    """
     return np.bincount(np.asarray(bonds).reshape(-1), minlength=n)
 
 
 def bond_weights(structure, bonds):
-    """Spring-constant weights (M,) [1] of the bonds (M, 2) of a polydisperse ``structure``:
-    w_b = (R_i^2 + R_j^2) / (2 (sigma/2)^2); None for a monodisperse one (every w_b = 1).
+    """Spring-constant weights of the bonds of a polydisperse structure.
 
-    Why the mean surface: the chains anchored on a particle are proportional to its surface,
-    and the strands of a bond are those of both of its particles acting in parallel, so their
-    stiffnesses add. The product or geometric mean R_i R_j would let a bond vanish with its
-    smaller particle, leaving small inclusions nearly free although they are embedded in the
-    matrix; the mean surface keeps every bond at least half as stiff as its larger particle's
-    surface makes it.
+    w_b = (R_i^2 + R_j^2) / (2 (sigma/2)^2). Why the mean surface: the chains anchored on a
+    particle are proportional to its surface, and the strands of a bond are those of both of its
+    particles acting in parallel, so their stiffnesses add. The product or geometric mean R_i R_j
+    would let a bond vanish with its smaller particle, leaving small inclusions nearly free although
+    they are embedded in the matrix; the mean surface keeps every bond at least half as stiff as its
+    larger particle's surface makes it.
+
+    Parameters
+    ----------
+    structure : lattice.Structure
+        The starting structure.
+    bonds : array_like, shape (M, 2), int
+        Its bonds (``bond_network``).
+
+    Returns
+    -------
+    ndarray, shape (M,), or None
+        w_b [1]; None for a monodisperse structure (every w_b = 1).
     """
     if not structure.polydisperse:
         return None
@@ -259,23 +290,37 @@ def springs(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_LAW, max_ext
 
     Parameters
     ----------
-    positions : (N, 3) [m]. box : (3,) [m]. bonds : (M, 2) int64. rest : (M,) [m].
-    chi : spring constant [N/m] (the stiffness of every law at its rest length).
-    law : one of ``spring_laws.SPRING_LAWS``.
-    max_extension : contour length / rest length [1] for fene and langevin (default
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    bonds : array_like, shape (M, 2), int
+        Bonded pairs.
+    rest : array_like, shape (M,)
+        Rest lengths [m].
+    chi : float
+        Spring constant [N/m] (the stiffness of every law at its rest length).
+    law : str, optional
+        One of ``spring_laws.SPRING_LAWS`` (default hookean).
+    max_extension : float or None, optional
+        Contour length / rest length [1] for fene and langevin (default
         ``spring_laws.DEFAULT_MAX_EXTENSION``); must be None (or inf) for hookean.
-    weights : (M,) [1] bond b has the spring constant chi weights[b] (``bond_weights``); None:
-        every bond chi.
+    weights : array_like, shape (M,), optional
+        Bond b has the spring constant chi weights[b] [1] (``bond_weights``); None: every bond chi.
 
     Returns
     -------
-    EFV(energy [J], forces (N, 3) [N], virial (3, 3) [J]) with
-    ``virial[a, b] = sum_bonds r_ij[a] F_ij[b]`` (``kernel.efv`` convention).
+    EFV
+        Energy [J], forces (N, 3) [N], virial (3, 3) [J] with
+        ``virial[a, b] = sum_bonds r_ij[a] F_ij[b]`` (``kernel.efv`` convention).
 
     Raises
     ------
-    BondOverstretched (a ValueError) when a fene or langevin bond is at or beyond its contour
-    length; it names the bond, its particles, its length and its maximum.
+    BondOverstretched
+        (a ValueError) when a fene or langevin bond is at or beyond its contour length; it names
+        the bond, its particles, its length and its maximum.
+    ValueError
+        For an unknown law, a bad max_extension, arrays of the wrong shape or bad weights.
     """
     code = law_code(law)
     lam = resolve_max_extension(law, max_extension)
@@ -314,11 +359,36 @@ def _max_stiffness_kernel(positions, box, bonds, rest, weights, code, chi, max_e
 
 def max_bond_stiffness(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_LAW,
                        max_extension=None, weights=None):
-    """Largest stiffness of any bond at this configuration [N/m]: max over bonds of
-    max(|U''(r)|, |U'(r)| / r), the along-bond and transverse eigenvalues of the bond's 3x3
-    Hessian block (the spring part of an MD time-step bound). chi (chi max(weights)) for an
-    unstressed network; inf when a fene/langevin bond is at or beyond its contour length.
-    Arguments as ``springs``.
+    """Largest stiffness of any bond at this configuration (the spring part of an MD time-step bound).
+
+    max over bonds of max(|U''(r)|, |U'(r)| / r), the along-bond and transverse eigenvalues of the
+    bond's 3x3 Hessian block.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    bonds : array_like, shape (M, 2), int
+        Bonded pairs.
+    rest : array_like, shape (M,)
+        Rest lengths [m].
+    chi : float
+        Spring constant [N/m] (the stiffness of every law at its rest length).
+    law : str, optional
+        One of ``spring_laws.SPRING_LAWS`` (default hookean).
+    max_extension : float or None, optional
+        Contour length / rest length [1] for fene and langevin (default
+        ``spring_laws.DEFAULT_MAX_EXTENSION``); must be None (or inf) for hookean.
+    weights : array_like, shape (M,), optional
+        Bond b has the spring constant chi weights[b] [1] (``bond_weights``); None: every bond chi.
+
+    Returns
+    -------
+    float
+        Stiffness [N/m]: chi (chi max(weights)) for an unstressed network; inf when a
+        fene/langevin bond is at or beyond its contour length.
     """
     code = law_code(law)
     lam = resolve_max_extension(law, max_extension)
@@ -331,10 +401,26 @@ def max_bond_stiffness(positions, box, bonds, rest, *, chi, law=DEFAULT_SPRING_L
 # Spring constant and modulus
 
 def chi_guess(*, Y, r0):
-    """Eqn 42 first guess of the spring constant: chi = Y / (rho_p r0^2) = (4 pi / 3) Y r0 [N/m].
+    """Eqn 42 first guess of the spring constant: chi = Y / (rho_p r0^2) = (4 pi / 3) Y r0.
 
-    Y : Young's modulus [Pa]; r0 : nearest-neighbour distance r_ij^0 (or r_p for lattices) [m].
-    (The second form uses rho_p = 3 / (4 pi r0^3), the paper's r_ij^0 = (3 / (4 pi rho_p))^(1/3).)
+    The second form uses rho_p = 3 / (4 pi r0^3), the paper's r_ij^0 = (3 / (4 pi rho_p))^(1/3).
+
+    Parameters
+    ----------
+    Y : float
+        Young's modulus [Pa].
+    r0 : float
+        Nearest-neighbour distance r_ij^0 (or r_p for lattices) [m].
+
+    Returns
+    -------
+    float
+        chi [N/m].
+
+    Raises
+    ------
+    ValueError
+        Unless Y > 0 and r0 > 0.
     """
     if not (Y > 0 and r0 > 0):
         raise ValueError(f"Y and r0 must be > 0, got Y = {Y!r}, r0 = {r0!r}")
@@ -342,14 +428,26 @@ def chi_guess(*, Y, r0):
 
 
 def uniaxial_box(box, strain):
-    """Box after the constant-volume uniaxial strain L_z -> (1+eps) L_z, L_x,y -> L / sqrt(1+eps)."""
+    """Box after the constant-volume uniaxial strain L_z -> (1+eps) L_z, L_x,y -> L / sqrt(1+eps).
+
+    Parameters
+    ----------
+    box : array_like, shape (3,)
+        Box [m].
+    strain : float
+        eps [1].
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Strained box [m].
+    """
     lam = 1.0 + strain
     return np.asarray(box, dtype=float) * np.array([lam ** -0.5, lam ** -0.5, lam])
 
 
 def affine_modulus(positions, box, bonds, rest, *, chi, weights=None):
-    """Constant-volume uniaxial modulus [Pa] of the network under affine deformation (bond b
-    with the spring constant chi weights[b]; None: chi).
+    """Constant-volume uniaxial modulus of the network under affine deformation.
 
     Second derivative of the spring energy per volume under L_z -> (1+eps) L_z,
     L_x,y -> L / sqrt(1+eps), at eps = 0 (eqns 36-38: energy per volume = Y eps^2 / 2):
@@ -357,6 +455,26 @@ def affine_modulus(positions, box, bonds, rest, *, chi, weights=None):
     ``Y = (chi / V) sum_b [ (r')^2 + (r - r0) r'' ]``, r' = s'/(2r), r'' = s''/(2r) - s'^2/(4 r^3).
     For a stress-free network (r = r0) this is ``(chi / (4 V)) sum_b r_b^2 (3 n_z^2 - 1)^2``.
     Exact for Bravais lattices (affine deformation is then the equilibrium path).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    bonds : array_like, shape (M, 2), int
+        Bonded pairs.
+    rest : array_like, shape (M,)
+        Rest lengths [m].
+    chi : float
+        Spring constant [N/m] (the stiffness of every law at its rest length).
+    weights : array_like, shape (M,), optional
+        Bond b has the spring constant chi weights[b] [1] (``bond_weights``); None: every bond chi.
+
+    Returns
+    -------
+    float
+        Y [Pa].
     """
     positions = np.asarray(positions, dtype=float)
     box = np.asarray(box, dtype=float)
@@ -377,11 +495,49 @@ def affine_modulus(positions, box, bonds, rest, *, chi, weights=None):
 
 def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxiter=20000,
                    law=DEFAULT_SPRING_LAW, max_extension=None, weights=None):
-    """Spring energy [J] minimised over positions at the uniaxially strained box.
+    """Spring energy minimised over positions at the uniaxially strained box.
 
     The start is the affine image of ``positions``; L-BFGS (scipy) with the analytic gradient in
-    scaled units (lengths / median rest length, energy / (chi l0^2)). ``law``, ``max_extension``,
-    ``weights`` as ``springs`` (every law is scale-free in these units). Returns (energy, result).
+    scaled units (lengths / median rest length, energy / (chi l0^2)); every law is scale-free in
+    these units.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    bonds : array_like, shape (M, 2), int
+        Bonded pairs.
+    rest : array_like, shape (M,)
+        Rest lengths [m].
+    chi : float
+        Spring constant [N/m] (the stiffness of every law at its rest length).
+    strain : float
+        Constant-volume uniaxial strain eps [1].
+    gtol : float, optional
+        L-BFGS gradient tolerance in the scaled units.
+    maxiter : int, optional
+        L-BFGS iteration cap.
+    law : str, optional
+        One of ``spring_laws.SPRING_LAWS`` (default hookean).
+    max_extension : float or None, optional
+        Contour length / rest length [1] for fene and langevin (default
+        ``spring_laws.DEFAULT_MAX_EXTENSION``); must be None (or inf) for hookean.
+    weights : array_like, shape (M,), optional
+        Bond b has the spring constant chi weights[b] [1] (``bond_weights``); None: every bond chi.
+
+    Returns
+    -------
+    energy : float
+        Minimised energy [J].
+    result : scipy.optimize.OptimizeResult
+        The L-BFGS result (scaled units).
+
+    Raises
+    ------
+    BondOverstretched
+        When a fene or langevin bond reaches its contour length during the minimisation.
     """
     code = law_code(law)
     lam = resolve_max_extension(law, max_extension)
@@ -412,9 +568,24 @@ def relaxed_energy(positions, box, bonds, rest, *, chi, strain, gtol=1e-13, maxi
 
 
 def pair_stiffness_matrix(pairs, blocks, n):
-    """Sparse (3N, 3N) matrix [N/m] of pair terms: each pair (i, j) of ``pairs`` (M, 2) with its
-    3x3 block B of ``blocks`` (M, 3, 3) adds [[B, -B], [-B, B]] at rows/columns i, j (the
-    Hessian of a pair energy that depends on x_i - x_j)."""
+    """Sparse matrix of pair terms: the Hessian of pair energies that depend on x_i - x_j.
+
+    Each pair (i, j) with its 3x3 block B adds [[B, -B], [-B, B]] at rows/columns i, j.
+
+    Parameters
+    ----------
+    pairs : ndarray, shape (M, 2), int
+        Particle pairs.
+    blocks : ndarray, shape (M, 3, 3)
+        Pair blocks [N/m].
+    n : int
+        Number of particles N.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (3N, 3N)
+        The matrix [N/m].
+    """
     import scipy.sparse as sparse
 
     i3 = 3 * pairs[:, 0][:, None] + np.arange(3)[None, :]
@@ -429,30 +600,89 @@ def pair_stiffness_matrix(pairs, blocks, n):
 
 
 def linear_response_modulus(positions, box, bonds, rest, *, chi, weights=None):
-    """Relaxed constant-volume uniaxial modulus [Pa] in the strict small-strain limit.
+    """Relaxed constant-volume uniaxial modulus in the strict small-strain limit.
 
     Harmonic expansion of the spring energy around ``positions`` in the particle displacements u
     and the strain eps (L_z -> (1+eps) L_z, L_x,y -> L / sqrt(1+eps)):
     ``E = u.K.u / 2 + eps u.f + eps^2 (a + p) / 2`` with the stiffness matrix K (including the
     tension term of pre-stressed bonds), the affine force coupling f and the affine modulus term
     a + p; minimising over u gives ``Y = (a + p - f.K^+.f) / V`` (K^+ on the complement of the
-    translations). Much faster than the L-BFGS relaxation for large N,
-    and the same limit (tested against each other). Valid around a force-free configuration.
-    The solve is ``harmonic.network_response``'s (shared with ``kernel.linear``); ``weights``
-    as ``springs``.
+    translations). Much faster than the L-BFGS relaxation for large N, and the same limit (tested
+    against each other). Valid around a force-free configuration. The solve is
+    ``harmonic.network_response``'s (shared with ``kernel.linear``).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    bonds : array_like, shape (M, 2), int
+        Bonded pairs.
+    rest : array_like, shape (M,)
+        Rest lengths [m].
+    chi : float
+        Spring constant [N/m] (the stiffness of every law at its rest length).
+    weights : array_like, shape (M,), optional
+        Bond b has the spring constant chi weights[b] [1] (``bond_weights``); None: every bond chi.
+
+    Returns
+    -------
+    float
+        Y [Pa].
+
+    Raises
+    ------
+    ValueError
+        For a particle without bonds or bad weights.
+    RuntimeError
+        When the CG solve does not converge.
     """
     return chi * network_response(positions, box, bonds, rest, weights=weights).modulus_per_chi
 
 
 def relaxed_modulus(positions, box, bonds, rest, *, chi, strain=1e-3, law=DEFAULT_SPRING_LAW,
                     max_extension=None, weights=None):
-    """Constant-volume uniaxial modulus [Pa] with internal relaxation (small-strain limit).
+    """Constant-volume uniaxial modulus with internal relaxation by energy minimisation.
 
     Second difference of the relaxed energy: ``Y = (E(+eps) + E(-eps) - 2 E(0)) / (V eps^2)``
-    (energy per volume Y eps^2 / 2, eqns 36-38), each E minimised over positions with L-BFGS,
-    with the bond law ``law`` (the same limit for every law: U''(r0) = chi; tested).
-    The O(eps^2) error of the second difference is checked in the tests by comparing two
-    strain sizes.
+    (energy per volume Y eps^2 / 2, eqns 36-38), each E minimised over positions with L-BFGS, with
+    the bond law ``law`` (the same limit for every law: U''(r0) = chi; tested). The O(eps^2) error
+    of the second difference is checked in the tests by comparing two strain sizes.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    bonds : array_like, shape (M, 2), int
+        Bonded pairs.
+    rest : array_like, shape (M,)
+        Rest lengths [m].
+    chi : float
+        Spring constant [N/m] (the stiffness of every law at its rest length).
+    strain : float, optional
+        eps of the second difference [1], 0 < strain < 0.1 (default 1e-3).
+    law : str, optional
+        One of ``spring_laws.SPRING_LAWS`` (default hookean).
+    max_extension : float or None, optional
+        Contour length / rest length [1] for fene and langevin (default
+        ``spring_laws.DEFAULT_MAX_EXTENSION``); must be None (or inf) for hookean.
+    weights : array_like, shape (M,), optional
+        Bond b has the spring constant chi weights[b] [1] (``bond_weights``); None: every bond chi.
+
+    Returns
+    -------
+    float
+        Y [Pa].
+
+    Raises
+    ------
+    ValueError
+        For a strain outside (0, 0.1).
+    RuntimeError
+        When a relaxation does not converge.
     """
     if not (0 < strain < 0.1):
         raise ValueError(f"strain must be in (0, 0.1), got {strain!r}")
@@ -471,14 +701,42 @@ RELAX_METHODS = ("linear", "lbfgs")
 
 def network_modulus(positions, box, bonds, rest, *, chi, relax, strain=1e-3, method="linear",
                     weights=None):
-    """Constant-volume uniaxial modulus Y_MD [Pa] of the spring network (eqns 37-38, eps -> 0).
+    """Constant-volume uniaxial modulus Y_MD of the spring network (eqns 37-38, eps -> 0).
 
-    ``relax=False``: closed form for affine deformation (exact for SC/BCC/FCC, also distorted).
-    ``relax=True``: with internal relaxation (needed for random, delta-displaced and graded
-    networks, which are not Bravais lattices of equal bonds): ``method="linear"`` (default) the
-    exact small-strain limit by a sparse linear solve (``linear_response_modulus``),
-    ``method="lbfgs"`` positions minimised at +-strain and the second difference of the energy
-    (``relaxed_modulus``). chi [N/m]; weights (M,) [1] as ``springs``.
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    bonds : array_like, shape (M, 2), int
+        Bonded pairs.
+    rest : array_like, shape (M,)
+        Rest lengths [m].
+    chi : float
+        Spring constant [N/m] (the stiffness of every law at its rest length).
+    relax : bool
+        False: closed form for affine deformation (exact for SC/BCC/FCC, also distorted). True:
+        with internal relaxation (needed for random, delta-displaced and graded networks, which are
+        not Bravais lattices of equal bonds).
+    strain : float, optional
+        eps of the ``lbfgs`` second difference [1], 0 < strain < 0.1.
+    method : {"linear", "lbfgs"}, optional
+        With relax: ``"linear"`` (default) the exact small-strain limit by a sparse linear solve
+        (``linear_response_modulus``), ``"lbfgs"`` positions minimised at +-strain and the second
+        difference of the energy (``relaxed_modulus``).
+    weights : array_like, shape (M,), optional
+        Bond b has the spring constant chi weights[b] [1] (``bond_weights``); None: every bond chi.
+
+    Returns
+    -------
+    float
+        Y_MD [Pa].
+
+    Raises
+    ------
+    ValueError
+        For an unknown method or a strain outside (0, 0.1).
     """
     if method not in RELAX_METHODS:
         raise ValueError(f"unknown method {method!r}: allowed are {', '.join(RELAX_METHODS)}")
@@ -493,20 +751,62 @@ def network_modulus(positions, box, bonds, rest, *, chi, relax, strain=1e-3, met
 
 
 def needs_relaxation(structure):
-    """True unless the structure is an undisplaced (possibly distorted) Bravais lattice of equal
-    particles (graded springs make the affine deformation unbalanced)."""
+    """Whether the network's modulus needs internal relaxation.
+
+    Parameters
+    ----------
+    structure : lattice.Structure
+        The starting structure.
+
+    Returns
+    -------
+    bool
+        True unless the structure is an undisplaced (possibly distorted) Bravais lattice of equal
+        particles (graded springs make the affine deformation unbalanced).
+    """
     return structure.kind == "random" or structure.delta > 0.0 or structure.polydisperse
 
 
 def calibrate_chi(structure, bonds, rest, *, Y_target=None, Y=None, method="linear",
                   strain=1e-3, weights=None):
-    """Spring constant chi [N/m] for which the network modulus Y_MD equals ``Y_target`` [Pa].
+    """Spring constant chi for which the network modulus Y_MD equals ``Y_target``.
 
-    Y_MD is linear in chi, so one measurement at chi = 1 N/m suffices. Default target (``Y_target``
-    None): the composite modulus Y~ of eqn 31 for the host modulus ``Y`` [Pa] and structure.eta.
-    Lattices without delta use the closed form, others the relaxed modulus (``method``, see
-    ``network_modulus``). ``weights`` (M,) [1]: the bond grading (``bond_weights``), held fixed:
-    bond b gets chi weights[b]. Returns (chi [N/m], Y_MD [Pa] at that chi).
+    Y_MD is linear in chi, so one measurement at chi = 1 N/m suffices. Lattices without delta use
+    the closed form, others the relaxed modulus (``method``, see ``network_modulus``).
+
+    Parameters
+    ----------
+    structure : lattice.Structure
+        The starting structure.
+    bonds : array_like, shape (M, 2), int
+        Its bonds.
+    rest : array_like, shape (M,)
+        Rest lengths [m].
+    Y_target : float, optional
+        Target modulus [Pa]; default (None): the composite modulus Y~ of eqn 31 for the host
+        modulus ``Y`` and structure.eta.
+    Y : float, optional
+        Host modulus [Pa], used when Y_target is None.
+    method : {"linear", "lbfgs"}, optional
+        As ``network_modulus``.
+    strain : float, optional
+        As ``network_modulus``.
+    weights : array_like, shape (M,), optional
+        The bond grading [1] (``bond_weights``), held fixed: bond b gets chi weights[b].
+
+    Returns
+    -------
+    chi : float
+        Spring constant [N/m].
+    Y_MD : float
+        Network modulus at that chi [Pa].
+
+    Raises
+    ------
+    ValueError
+        When neither Y_target nor Y is given, or Y_target <= 0.
+    RuntimeError
+        When the network has no uniaxial stiffness.
     """
     if Y_target is None:
         if Y is None:
