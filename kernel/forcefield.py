@@ -43,22 +43,62 @@ DEFAULT_ACCURACY = 1e-4
 class Model:
     """Everything that defines the forces of one task (SI).
 
-    positions0 (N,3) [m], box0 (3,) [m]: the starting structure. bonds (M,2), rest (M,) [m].
-    chi [N/m] spring constant; Y_MD [Pa] the network's constant-volume uniaxial modulus at chi;
-    Y_target [Pa] the modulus chi was calibrated to (eqn 31 composite modulus by default).
-    E [V/m] applied field; mu (N,) [C m] bare dipoles (eqn 15); prefactor [m/F] 1/(4 pi eps0 eps_m);
-    boundary: one of ``BOUNDARIES``; accuracy: relative RMS Ewald force error.
-    el_method: "ewald" (plain structure-factor Ewald) or "pme" (smooth PME), ``dipolar.tune``'s
-    method.
-    sigma [m]: the nominal diameter (polydisperse: of the particle of mean volume), the length
-    scale of the core's skin, of step limits, finite-difference steps and messages; mass [kg] per
-    particle (a float, or (N,) when polydisperse); core: ``core.CoreParams``; induction: mutual
-    induction (eqn 14) on/off, with alpha_p [C m^2/V] (a float, or (N,) when polydisperse) and
-    eps_m [1]. kind, eta, ell, delta: structure labels. spring_law: bond law
-    (``spring_laws.SPRING_LAWS``); max_extension: contour length / rest length of fene and
-    langevin bonds [1] (inf for hookean). polydispersity [1]: relative standard deviation of the
-    radius; radii (N,) [m] (None: every particle sigma / 2); bond_weights (M,) [1]: the bonds'
-    spring constants are chi bond_weights (``springs.bond_weights``; None: all chi).
+    Parameters
+    ----------
+    positions0 : ndarray, shape (N, 3)
+        The starting positions [m].
+    box0 : ndarray, shape (3,)
+        The starting box [m].
+    bonds : ndarray, shape (M, 2)
+        Bonded pairs.
+    rest : ndarray, shape (M,)
+        Rest lengths [m].
+    chi : float
+        Spring constant [N/m].
+    Y_MD : float
+        The network's constant-volume uniaxial modulus at chi [Pa].
+    Y_target : float
+        The modulus chi was calibrated to [Pa] (eqn 31 composite modulus by default).
+    E : float
+        Applied field [V/m].
+    mu : ndarray, shape (N,)
+        Bare dipoles (eqn 15) [C m].
+    prefactor : float
+        1/(4 pi eps0 eps_m) [m/F].
+    boundary : str
+        One of ``BOUNDARIES``.
+    accuracy : float
+        Relative RMS Ewald force error [1].
+    sigma : float
+        The nominal diameter [m] (polydisperse: of the particle of mean volume), the length scale
+        of the core's skin, of step limits, finite-difference steps and messages.
+    mass : float or ndarray, shape (N,)
+        Mass per particle [kg] ((N,) when polydisperse).
+    core : core.CoreParams
+        The repulsive core.
+    induction : bool, optional
+        Mutual induction (eqn 14) on/off.
+    alpha_p : float or ndarray, shape (N,), optional
+        Polarisability [C m^2/V] ((N,) when polydisperse).
+    eps_m : float, optional
+        Matrix relative permittivity [1].
+    kind : str, optional
+        Structure label (lattice kind).
+    eta, ell, delta : float, optional
+        Structure labels: volume fraction [1], distortion [1], randomness [sigma].
+    el_method : {"ewald", "pme"}, optional
+        Plain structure-factor Ewald or smooth PME, ``dipolar.tune``'s method.
+    spring_law : str, optional
+        Bond law (``spring_laws.SPRING_LAWS``).
+    max_extension : float, optional
+        Contour length / rest length of fene and langevin bonds [1] (inf for hookean).
+    polydispersity : float, optional
+        Relative standard deviation of the radius [1].
+    radii : ndarray, shape (N,), optional
+        Radii [m] (None: every particle sigma / 2).
+    bond_weights : ndarray, shape (M,), optional
+        The bonds' spring constants are chi bond_weights [1] (``springs.bond_weights``; None: all
+        chi).
     """
 
     positions0: np.ndarray
@@ -113,12 +153,25 @@ class Model:
 
 @dataclass(frozen=True, eq=False)
 class Evaluation:
-    """Energies [J], forces (N,3) [N] and virials (3,3) [J] of one configuration.
+    """Energies, forces and virials of one configuration.
 
-    U_spring, U_el (total dipolar energy, plus the polarisation term with induction), U_core;
-    W_spring, W_el, W_core the virials; core_info (``core.CoreInfo``); mu (N,) [C m] the dipoles
-    used (induced ones with induction); params the dipolar parameters used (None without
-    electrostatics); induction_info (dict or None).
+    Parameters
+    ----------
+    forces : ndarray, shape (N, 3)
+        Total forces [N].
+    U_spring, U_el, U_core : float
+        Spring, dipolar (total dipolar energy, plus the polarisation term with induction) and core
+        energies [J].
+    W_spring, W_el, W_core : ndarray, shape (3, 3)
+        The three virials [J].
+    core_info : core.CoreInfo
+        What the core saw.
+    mu : ndarray, shape (N,)
+        The dipoles used [C m] (induced ones with induction).
+    params : dipolar.EwaldParams or dipolar.PMEParams, optional
+        The dipolar parameters used (None without electrostatics).
+    induction_info : dict, optional
+        ``induction.induce``'s info (None without induction).
     """
 
     forces: np.ndarray
@@ -150,29 +203,6 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
                 max_extension=None) -> Model:
     """Model of one task from a ``lattice.Structure``.
 
-    Parameters
-    ----------
-    structure : lattice.Structure (positions, box, sigma, eta, ...).
-    E : applied field along z [V/m]; E = 0 gives mu = 0 and no electrostatics at all.
-    Y : host modulus [Pa]; chi is calibrated (``springs.calibrate_chi``) so that the network's
-        constant-volume uniaxial modulus equals the composite modulus Y~ of eqn 31.
-    eps_p, eps_m : relative permittivities of particles and matrix [1].
-    boundary : one of ``BOUNDARIES``.
-    accuracy : relative RMS Ewald force error (default 1e-4).
-    induction : mutual induction of eqn 14 (``kernel.induction``), off by default.
-    density : particle mass density [kg/m^3] (default 6020, BaTiO3); mass = density pi sigma^3/6
-        (polydisperse: density (4/3) pi R_i^3 per particle).
-    chi : spring constant [N/m] to use instead of the calibration (Y_MD is then measured).
-    core_skin : range of the repulsive core beyond contact, fraction of sigma (default 0.02).
-    spring_law : "hookean" (default), "fene" or "langevin" (``kernel.spring_laws``); every law
-        has stiffness chi at the rest length, so the calibration is the same for all.
-    max_extension : contour length / rest length of fene and langevin bonds [1] (default
-        ``spring_laws.DEFAULT_MAX_EXTENSION``); None for hookean.
-    host : dipole model of ``dipoles.dipole_moment`` ("slab", eqn 15, default).
-    el_method : "auto" (default), "ewald" or "pme". "auto" takes ``dipolar.choose_method`` (SPME
-        from N = 50 on, measured faster there by the force-field benchmark), with or without
-        mutual induction (both methods give the field, ``dipolar.field_z``).
-
     The core's force scale F_c is twice the head-to-tail contact force 6 prefactor mu^2/sigma^4
     (an infinite chain pulls with about 1.2 times the pair force) or the spring force chi sigma,
     whichever is larger, so a pair pressed by up to 10 F_c keeps a gap above 0.83 of the skin
@@ -185,6 +215,54 @@ def build_model(structure, *, E, Y, eps_p, eps_m, boundary, accuracy=DEFAULT_ACC
     Y~). F_c then takes the largest head-to-tail contact force of any pair,
     6 prefactor mu_a mu_b / (R_a + R_b)^4 of the two largest particles (it grows with both
     radii), and the spring force chi max(w_b) sigma.
+
+    Parameters
+    ----------
+    structure : lattice.Structure
+        Positions, box, sigma, eta, ...
+    E : float
+        Applied field along z [V/m]; E = 0 gives mu = 0 and no electrostatics at all.
+    Y : float
+        Host modulus [Pa]; chi is calibrated (``springs.calibrate_chi``) so that the network's
+        constant-volume uniaxial modulus equals the composite modulus Y~ of eqn 31.
+    eps_p, eps_m : float
+        Relative permittivities of particles and matrix [1].
+    boundary : str
+        One of ``BOUNDARIES``.
+    accuracy : float, optional
+        Relative RMS Ewald force error (default 1e-4).
+    induction : bool, optional
+        Mutual induction of eqn 14 (``kernel.induction``), off by default.
+    density : float, optional
+        Particle mass density [kg/m^3] (default 6020, BaTiO3); mass = density pi sigma^3/6
+        (polydisperse: density (4/3) pi R_i^3 per particle).
+    chi : float, optional
+        Spring constant [N/m] to use instead of the calibration (Y_MD is then measured).
+    core_skin : float, optional
+        Range of the repulsive core beyond contact, fraction of sigma [1] (default 0.02).
+    host : {"slab", "sphere"}, optional
+        Dipole model of ``dipoles.dipole_moment`` ("slab", eqn 15, default).
+    el_method : {"auto", "ewald", "pme"}, optional
+        "auto" (default) takes ``dipolar.choose_method`` (SPME from N = 50 on, measured faster
+        there by the force-field benchmark), with or without mutual induction (both methods give
+        the field, ``dipolar.field_z``).
+    spring_law : {"hookean", "fene", "langevin"}, optional
+        Bond law (``kernel.spring_laws``); every law has stiffness chi at the rest length, so the
+        calibration is the same for all.
+    max_extension : float, optional
+        Contour length / rest length of fene and langevin bonds [1] (default
+        ``spring_laws.DEFAULT_MAX_EXTENSION``); None for hookean.
+
+    Returns
+    -------
+    Model
+
+    Raises
+    ------
+    ValueError
+        For an unknown boundary, el_method or spring law, a negative or non-finite E, Y or
+        density, Y or density not > 0, an accuracy outside (0, 1), a bad max_extension, or a box
+        too small for the bond network.
     """
     _check_model_args(E=E, Y=Y, boundary=boundary, accuracy=accuracy, density=density,
                       el_method=el_method)
@@ -275,7 +353,13 @@ class EwaldTuner:
     """Ewald parameters for a model, retuned when the box has moved (see module docstring).
 
     ``params(box)`` returns parameters valid for ``box``; ``n_tunes`` counts retunes.
-    retune_rtol : relative change of any side that triggers a retune (default 0.01).
+
+    Parameters
+    ----------
+    model : Model
+        The model (its N, dipoles, accuracy, prefactor and el_method set the tuning).
+    retune_rtol : float, optional
+        Relative change of any box side that triggers a retune (default 0.01).
     """
 
     model: Model
@@ -285,6 +369,20 @@ class EwaldTuner:
     n_tunes: int = 0
 
     def params(self, box):
+        """Dipolar parameters valid for ``box``, retuned when it moved by more than retune_rtol.
+
+        Also retuned when r_cut no longer fits below half the shortest side.
+
+        Parameters
+        ----------
+        box : array_like, shape (3,)
+            Periodic box [m].
+
+        Returns
+        -------
+        dipolar.EwaldParams or dipolar.PMEParams or None
+            None when the model has no electrostatics.
+        """
         if not self.model.electrostatics:
             return None
         box = np.asarray(box, float)
@@ -302,10 +400,22 @@ class EwaldTuner:
 
 @dataclass(frozen=True, eq=False)
 class SlowTerms:
-    """The springs and the dipoles of one configuration, the slow forces of multiple time
-    stepping (``kernel.respa``): spring and el (``EFV``: energy [J], forces (N,3) [N], virial
-    [J]; el includes the polarisation term with induction), mu (N,) [C m] the dipoles used,
-    params the dipolar parameters (None without electrostatics), induction_info (dict or None).
+    """The springs and the dipoles of one configuration, the slow forces of multiple time stepping.
+
+    (``kernel.respa``.)
+
+    Parameters
+    ----------
+    spring : EFV
+        Spring energy [J], forces (N, 3) [N], virial [J].
+    el : EFV
+        Dipolar energy (including the polarisation term with induction), forces, virial.
+    mu : ndarray, shape (N,)
+        The dipoles used [C m].
+    params : dipolar.EwaldParams or dipolar.PMEParams, optional
+        The dipolar parameters (None without electrostatics).
+    induction_info : dict, optional
+        ``induction.induce``'s info (None without induction).
     """
 
     spring: EFV
@@ -326,8 +436,31 @@ class SlowTerms:
 
 
 def slow_terms(model: Model, positions, box, ewald_params=None) -> SlowTerms:
-    """Springs + dipolar Ewald (no core) at ``positions`` (N,3) [m] in ``box`` (3,) [m];
-    ewald_params as ``evaluate``."""
+    """Springs + dipolar Ewald (no core) at one configuration.
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    ewald_params : dipolar.EwaldParams or dipolar.PMEParams, optional
+        Dipolar parameters for this box (``EwaldTuner``); ignored (and may be None) when the model
+        has no electrostatics (E = 0): then no dipolar function is called.
+
+    Returns
+    -------
+    SlowTerms
+
+    Raises
+    ------
+    ValueError
+        When the model has electrostatics and ewald_params is None.
+    BondOverstretched
+        When a fene or langevin bond is at or beyond its contour length.
+    """
     positions = np.asarray(positions, float)
     box = np.asarray(box, float)
     sp = springs.springs(positions, box, model.bonds, model.rest, chi=model.chi,
@@ -361,7 +494,21 @@ def slow_terms(model: Model, positions, box, ewald_params=None) -> SlowTerms:
 
 
 def combine(slow: SlowTerms, co: EFV, info: core.CoreInfo) -> Evaluation:
-    """The ``Evaluation`` of slow terms and the core's energy, forces, virial and info."""
+    """The ``Evaluation`` of slow terms and the core's energy, forces, virial and info.
+
+    Parameters
+    ----------
+    slow : SlowTerms
+        Springs and dipoles.
+    co : EFV
+        The core's energy [J], forces [N] and virial [J].
+    info : core.CoreInfo
+        What the core saw.
+
+    Returns
+    -------
+    Evaluation
+    """
     sp, el = slow.spring, slow.el
     return Evaluation(forces=sp.forces + el.forces + co.forces, U_spring=float(sp.energy),
                       U_el=float(el.energy), U_core=float(co.energy), W_spring=sp.virial,
@@ -370,11 +517,29 @@ def combine(slow: SlowTerms, co: EFV, info: core.CoreInfo) -> Evaluation:
 
 
 def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
-    """Springs + dipolar Ewald + core at ``positions`` (N,3) [m] in ``box`` (3,) [m].
+    """Springs + dipolar Ewald + core at one configuration.
 
-    ewald_params : ``dipolar.EwaldParams`` or ``dipolar.PMEParams`` for this box (``EwaldTuner``);
-    ignored (and may be None) when the model has no electrostatics (E = 0): then no dipolar
-    function is called.
+    Parameters
+    ----------
+    model : Model
+        The model.
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    ewald_params : dipolar.EwaldParams or dipolar.PMEParams, optional
+        Dipolar parameters for this box (``EwaldTuner``); ignored (and may be None) when the model
+        has no electrostatics (E = 0): then no dipolar function is called.
+
+    Returns
+    -------
+    Evaluation
+
+    Raises
+    ------
+    ValueError
+        When the model has electrostatics and ewald_params is None, or the core's range does not
+        fit the box.
     """
     slow = slow_terms(model, positions, box, ewald_params)
     co, info = core.repulsion_with_info(np.asarray(positions, float), np.asarray(box, float),
@@ -383,8 +548,24 @@ def evaluate(model: Model, positions, box, ewald_params=None) -> Evaluation:
 
 
 def force_function(model: Model, box, ewald_params=None, counter=None):
-    """``force_fn(positions) -> (energy [J], forces [N], Evaluation)`` at a fixed box, for the
-    integrators. ``counter`` (a one-element list) is incremented at every call if given."""
+    """The force function of the integrators at a fixed box.
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    box : array_like, shape (3,)
+        The fixed periodic box [m].
+    ewald_params : dipolar.EwaldParams or dipolar.PMEParams, optional
+        As ``evaluate``.
+    counter : list of one int, optional
+        Incremented at every call if given.
+
+    Returns
+    -------
+    callable
+        ``force_fn(positions) -> (energy [J], forces (N, 3) [N], Evaluation)``.
+    """
     box = np.asarray(box, float)
 
     def force_fn(x):
@@ -397,9 +578,25 @@ def force_function(model: Model, box, ewald_params=None, counter=None):
 
 
 def slow_force_function(model: Model, box, ewald_params=None, counter=None):
-    """``slow_fn(positions) -> (U_spring + U_el [J], spring + dipolar forces [N], SlowTerms)``
-    at a fixed box: the slow part of ``kernel.respa`` (the core is the fast part). ``counter``
-    as ``force_function``."""
+    """The slow force function of ``kernel.respa`` at a fixed box (the core is the fast part).
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    box : array_like, shape (3,)
+        The fixed periodic box [m].
+    ewald_params : dipolar.EwaldParams or dipolar.PMEParams, optional
+        As ``evaluate``.
+    counter : list of one int, optional
+        Incremented at every call if given.
+
+    Returns
+    -------
+    callable
+        ``slow_fn(positions) -> (U_spring + U_el [J], spring + dipolar forces (N, 3) [N],
+        SlowTerms)``.
+    """
     box = np.asarray(box, float)
 
     def slow_fn(x):
@@ -412,10 +609,23 @@ def slow_force_function(model: Model, box, ewald_params=None, counter=None):
 
 
 def pressure_tensor(evaluation: Evaluation, box, kinetic=None) -> np.ndarray:
-    """Pressure tensor [Pa] = (virial of springs + dipoles + core [+ kinetic tensor]) / V (eqn 43).
+    """Pressure tensor = (virial of springs + dipoles + core [+ kinetic tensor]) / V (eqn 43).
 
-    kinetic : sum_i m v_a v_b [J] (``integrators.kinetic_virial``) or None (temperature zero).
     P_z = P[2, 2], P_xy = (P[0, 0] + P[1, 1]) / 2 (eqn 46).
+
+    Parameters
+    ----------
+    evaluation : Evaluation
+        The configuration's virials.
+    box : array_like, shape (3,)
+        Periodic box [m].
+    kinetic : ndarray, shape (3, 3), optional
+        sum_i m v_a v_b [J] (``integrators.kinetic_virial``) or None (temperature zero).
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Pressure tensor [Pa].
     """
     w = evaluation.virial if kinetic is None else evaluation.virial + kinetic
     return w / float(np.prod(box))
