@@ -78,19 +78,49 @@ start with a pair at 1.013 sigma carried a 4.9 kPa core stress at E = 0.)"""
 
 
 def particle_volume(sigma):
-    """Volume V_p = pi sigma^3 / 6 [m^3] of one sphere of diameter ``sigma`` [m]."""
+    """Volume V_p = pi sigma^3 / 6 of one sphere.
+
+    Parameters
+    ----------
+    sigma : float
+        Diameter [m], finite and > 0.
+
+    Returns
+    -------
+    float
+        V_p [m^3].
+
+    Raises
+    ------
+    ValueError
+        For a sigma that is not a finite positive number.
+    """
     _check_positive("sigma", sigma)
     return math.pi * sigma ** 3 / 6.0
 
 
 def lattice_constant(kind, *, eta, sigma=_DEFAULT_SIGMA):
-    """Cubic lattice constant r_p = (gamma V_p / eta)^(1/3) [m] (paper Section 4).
+    """Cubic lattice constant r_p = (gamma V_p / eta)^(1/3) (paper Section 4).
 
     Parameters
     ----------
-    kind : one of ``LATTICES``; for ``"random"`` gamma = 1: the cube root of the volume per particle.
-    eta : volume fraction of the spheres [1], 0 < eta < 1.
-    sigma : sphere diameter [m].
+    kind : str
+        One of ``LATTICES``; for ``"random"`` gamma = 1: the cube root of the volume per
+        particle.
+    eta : float
+        Volume fraction of the spheres [1], 0 < eta < 1.
+    sigma : float, optional
+        Sphere diameter [m] (default 200 nm).
+
+    Returns
+    -------
+    float
+        r_p [m].
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind, a non-positive sigma or an eta outside (0, 1).
     """
     _check_kind(kind)
     _check_positive("eta", eta)
@@ -101,10 +131,29 @@ def lattice_constant(kind, *, eta, sigma=_DEFAULT_SIGMA):
 
 
 def nearest_neighbour_distance(kind, *, eta, sigma=_DEFAULT_SIGMA):
-    """Nearest-neighbour distance [m] of the undistorted structure.
+    """Nearest-neighbour distance of the undistorted structure.
 
-    SC: r_p; BCC: (sqrt 3 / 2) r_p; FCC: r_p / sqrt 2; random: the paper's
-    0.554 (V_p / eta)^(1/3) (mean nearest-neighbour distance of a Poisson distribution, ref. 81).
+    SC: r_p; BCC: (sqrt 3 / 2) r_p; FCC: r_p / sqrt 2; random: the paper's 0.554 (V_p / eta)^(1/3)
+    (mean nearest-neighbour distance of a Poisson distribution, ref. 81).
+
+    Parameters
+    ----------
+    kind : str
+        One of ``LATTICES``.
+    eta : float
+        Volume fraction [1], 0 < eta < 1.
+    sigma : float, optional
+        Sphere diameter [m] (default 200 nm).
+
+    Returns
+    -------
+    float
+        Distance [m].
+
+    Raises
+    ------
+    ValueError
+        As ``lattice_constant``.
     """
     r_p = lattice_constant(kind, eta=eta, sigma=sigma)
     factor = {"sc": 1.0, "bcc": math.sqrt(3.0) / 2.0, "fcc": 1.0 / math.sqrt(2.0),
@@ -114,22 +163,39 @@ def nearest_neighbour_distance(kind, *, eta, sigma=_DEFAULT_SIGMA):
 
 @dataclass(frozen=True, eq=False)
 class Structure:
-    """A starting structure (SI units).
+    """A starting structure (SI units); ``make_structure`` builds it with read-only arrays.
 
-    Attributes
+    Parameters
     ----------
-    kind : "sc", "bcc", "fcc" or "random".
-    positions : (N, 3) [m] actual starting positions (displaced by delta), wrapped into [0, L).
-    box : (3,) [m] orthorhombic periodic box (Lx, Ly, Lz).
-    sites : (N, 3) [m] undisplaced positions in the *distorted* box (lattice sites scaled by
-        (ell^(-1/3), ell^(-1/3), ell^(2/3)); for random: the inserted positions, scaled the same way).
-    bonds : (M, 2) int64 or None. ``make_structure`` leaves it None; ``springs.bond_network``
-        builds the network (store it with ``dataclasses.replace`` if wanted).
-    sigma : nominal sphere diameter [m] (polydisperse: of the particle of mean volume).
-    eta : volume fraction [1]. ell : c/a distortion [1].
-    delta : randomness of eqn 54 [sigma]. seed : int. n_cells : cells per side (None for random).
-    polydispersity : relative standard deviation of the radius [1] (0: monodisperse).
-    radii : (N,) [m] particle radii (sigma / 2 for every particle when not given).
+    kind : str
+        "sc", "bcc", "fcc" or "random".
+    positions : ndarray, shape (N, 3)
+        Actual starting positions [m] (displaced by delta), wrapped into [0, L).
+    box : ndarray, shape (3,)
+        Orthorhombic periodic box (Lx, Ly, Lz) [m].
+    sites : ndarray, shape (N, 3)
+        Undisplaced positions in the *distorted* box [m] (lattice sites scaled by
+        (ell^(-1/3), ell^(-1/3), ell^(2/3)); for random: the inserted positions, scaled the same
+        way).
+    bonds : ndarray, shape (M, 2), int64, or None
+        ``make_structure`` leaves it None; ``springs.bond_network`` builds the network (store it
+        with ``dataclasses.replace`` if wanted).
+    sigma : float
+        Nominal sphere diameter [m] (polydisperse: of the particle of mean volume).
+    eta : float
+        Volume fraction [1].
+    ell : float
+        c/a distortion [1].
+    delta : float
+        Randomness of eqn 54 [sigma].
+    seed : int
+        Seed of the random draws.
+    n_cells : int or None
+        Cells per side (None for random).
+    polydispersity : float, optional
+        Relative standard deviation of the radius [1] (0: monodisperse).
+    radii : ndarray, shape (N,), optional
+        Particle radii [m] (sigma / 2 for every particle when not given).
     """
 
     kind: str
@@ -301,7 +367,25 @@ def _place(sites, directions, step, placed, scale, n_placed, fails, box, s2, max
 # Public API
 
 def min_distance(positions, box):
-    """Minimum-image closest-pair distance [m] of ``positions`` (N, 3) [m] in ``box`` (3,) [m]."""
+    """Minimum-image closest-pair distance.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m], N >= 2.
+    box : array_like, shape (3,)
+        Periodic box [m], every side > 0.
+
+    Returns
+    -------
+    float
+        Closest pair distance [m].
+
+    Raises
+    ------
+    ValueError
+        For positions not of shape (N, 3) with N >= 2, or a box that is not three positive lengths.
+    """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     box = np.ascontiguousarray(box, dtype=np.float64)
     if positions.ndim != 2 or positions.shape[1] != 3 or positions.shape[0] < 2:
@@ -314,7 +398,24 @@ def min_distance(positions, box):
 
 
 def close_pairs(positions, box, r):
-    """Pairs (M, 2) closer than r [m] (minimum image) and their vectors d = x_i - x_j (M, 3) [m]."""
+    """Pairs closer than r (minimum image) and their vectors (k-d tree on the wrapped positions).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m] (any real values; wrapped here).
+    box : array_like, shape (3,)
+        Periodic box [m].
+    r : float
+        Distance [m].
+
+    Returns
+    -------
+    pairs : ndarray, shape (M, 2), int64
+        Pairs i < j.
+    d : ndarray, shape (M, 3)
+        d = x_i - x_j, minimum image [m].
+    """
     x = wrap(positions, box)
     pairs = cKDTree(x, boxsize=box).query_pairs(r, output_type="ndarray")
     if len(pairs) == 0:
@@ -324,9 +425,26 @@ def close_pairs(positions, box, r):
 
 
 def closest_contact(positions, box, radii):
-    """(r_ij / (R_i + R_j), i, j) of the pair closest to contact relative to its contact
-    distance (minimum image), among pairs closer than CONTACT_GAP times theirs; (inf, -1, -1) if
-    there is none. positions (N, 3) [m], box (3,) [m], radii (N,) [m]."""
+    """The pair closest to contact relative to its contact distance (minimum image).
+
+    Among pairs closer than CONTACT_GAP times their contact distance R_i + R_j.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    radii : array_like, shape (N,)
+        Radii [m].
+
+    Returns
+    -------
+    ratio : float
+        r_ij / (R_i + R_j) [1] (inf if no pair is that close).
+    i, j : int
+        The pair (-1, -1 if there is none).
+    """
     radii = np.asarray(radii, dtype=float)
     top = np.sort(radii)[-2:].sum()
     pairs, d = close_pairs(np.asarray(positions, float), np.asarray(box, float),
@@ -339,13 +457,29 @@ def closest_contact(positions, box, radii):
 
 
 def lognormal_radii(n, *, sigma, polydispersity, rng):
-    """(n,) log-normal radii [m] with relative standard deviation ``polydispersity`` [1].
+    """Log-normal radii with relative standard deviation ``polydispersity``.
 
     ln R ~ Normal(m, s^2) with s^2 = ln(1 + polydispersity^2) (then std(R) / mean(R) =
-    polydispersity), drawn from ``rng`` and scaled so that the sample's mean(R^3) is
-    (sigma/2)^3 exactly: n spheres then fill the volume of n spheres of diameter sigma [m], so the
-    box of the monodisperse structure holds them at the same eta. For the population this is
+    polydispersity), drawn from ``rng`` and scaled so that the sample's mean(R^3) is (sigma/2)^3
+    exactly: n spheres then fill the volume of n spheres of diameter sigma, so the box of the
+    monodisperse structure holds them at the same eta. For the population this is
     m = ln(sigma/2) - 3 s^2 / 2 (E[R^3] = exp(3 m + 9 s^2 / 2)).
+
+    Parameters
+    ----------
+    n : int
+        Number of radii.
+    sigma : float
+        Nominal diameter [m].
+    polydispersity : float
+        Relative standard deviation of the radius [1].
+    rng : numpy.random.Generator
+        Source of the draws.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Radii [m].
     """
     s = math.sqrt(math.log1p(polydispersity * polydispersity))
     raw = np.exp(s * rng.standard_normal(int(n)))
@@ -353,10 +487,24 @@ def lognormal_radii(n, *, sigma, polydispersity, rng):
 
 
 def lattice_min_distance(kind, *, r_p, ell=1.0):
-    """Closest pair distance [m] of the infinite (distorted) lattice with constant ``r_p`` [m].
+    """Closest pair distance of the infinite (distorted) lattice.
 
     Computed from the basis and the 27 neighbouring conventional cells, so it is exact for any
     number of cells (the box's images are lattice vectors).
+
+    Parameters
+    ----------
+    kind : {"sc", "bcc", "fcc"}
+        Lattice.
+    r_p : float
+        Cubic lattice constant [m].
+    ell : float, optional
+        c/a distortion at constant volume [1].
+
+    Returns
+    -------
+    float
+        Distance [m].
     """
     basis = BASIS[kind]
     scale = distortion_scale(ell) * r_p
@@ -369,9 +517,27 @@ def lattice_min_distance(kind, *, r_p, ell=1.0):
 
 
 def lattice_sites(kind, *, n_cells, r_p, ell=1.0):
-    """(sites (N, 3) [m], box (3,) [m]) of ``n_cells``^3 conventional cells, distorted by ``ell``.
+    """Sites and box of ``n_cells``^3 conventional cells, distorted by ``ell``.
 
     Site order: cell index (ix, iy, iz) with iz fastest, then the basis atom.
+
+    Parameters
+    ----------
+    kind : {"sc", "bcc", "fcc"}
+        Lattice.
+    n_cells : int
+        Cells per side.
+    r_p : float
+        Cubic lattice constant [m].
+    ell : float, optional
+        c/a distortion at constant volume [1].
+
+    Returns
+    -------
+    sites : ndarray, shape (gamma n_cells^3, 3)
+        Sites [m].
+    box : ndarray, shape (3,)
+        Box [m].
     """
     basis = BASIS[kind]
     idx = np.arange(n_cells, dtype=float)
