@@ -78,19 +78,49 @@ start with a pair at 1.013 sigma carried a 4.9 kPa core stress at E = 0.)"""
 
 
 def particle_volume(sigma):
-    """Volume V_p = pi sigma^3 / 6 [m^3] of one sphere of diameter ``sigma`` [m]."""
+    """Volume V_p = pi sigma^3 / 6 of one sphere.
+
+    Parameters
+    ----------
+    sigma : float
+        Diameter [m], finite and > 0.
+
+    Returns
+    -------
+    float
+        V_p [m^3].
+
+    Raises
+    ------
+    ValueError
+        For a sigma that is not a finite positive number.
+    """
     _check_positive("sigma", sigma)
     return math.pi * sigma ** 3 / 6.0
 
 
 def lattice_constant(kind, *, eta, sigma=_DEFAULT_SIGMA):
-    """Cubic lattice constant r_p = (gamma V_p / eta)^(1/3) [m] (paper Section 4).
+    """Cubic lattice constant r_p = (gamma V_p / eta)^(1/3) (paper Section 4).
 
     Parameters
     ----------
-    kind : one of ``LATTICES``; for ``"random"`` gamma = 1: the cube root of the volume per particle.
-    eta : volume fraction of the spheres [1], 0 < eta < 1.
-    sigma : sphere diameter [m].
+    kind : str
+        One of ``LATTICES``; for ``"random"`` gamma = 1: the cube root of the volume per
+        particle.
+    eta : float
+        Volume fraction of the spheres [1], 0 < eta < 1.
+    sigma : float, optional
+        Sphere diameter [m] (default 200 nm).
+
+    Returns
+    -------
+    float
+        r_p [m].
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind, a non-positive sigma or an eta outside (0, 1).
     """
     _check_kind(kind)
     _check_positive("eta", eta)
@@ -101,10 +131,29 @@ def lattice_constant(kind, *, eta, sigma=_DEFAULT_SIGMA):
 
 
 def nearest_neighbour_distance(kind, *, eta, sigma=_DEFAULT_SIGMA):
-    """Nearest-neighbour distance [m] of the undistorted structure.
+    """Nearest-neighbour distance of the undistorted structure.
 
-    SC: r_p; BCC: (sqrt 3 / 2) r_p; FCC: r_p / sqrt 2; random: the paper's
-    0.554 (V_p / eta)^(1/3) (mean nearest-neighbour distance of a Poisson distribution, ref. 81).
+    SC: r_p; BCC: (sqrt 3 / 2) r_p; FCC: r_p / sqrt 2; random: the paper's 0.554 (V_p / eta)^(1/3)
+    (mean nearest-neighbour distance of a Poisson distribution, ref. 81).
+
+    Parameters
+    ----------
+    kind : str
+        One of ``LATTICES``.
+    eta : float
+        Volume fraction [1], 0 < eta < 1.
+    sigma : float, optional
+        Sphere diameter [m] (default 200 nm).
+
+    Returns
+    -------
+    float
+        Distance [m].
+
+    Raises
+    ------
+    ValueError
+        As ``lattice_constant``.
     """
     r_p = lattice_constant(kind, eta=eta, sigma=sigma)
     factor = {"sc": 1.0, "bcc": math.sqrt(3.0) / 2.0, "fcc": 1.0 / math.sqrt(2.0),
@@ -114,22 +163,39 @@ def nearest_neighbour_distance(kind, *, eta, sigma=_DEFAULT_SIGMA):
 
 @dataclass(frozen=True, eq=False)
 class Structure:
-    """A starting structure (SI units).
+    """A starting structure (SI units); ``make_structure`` builds it with read-only arrays.
 
-    Attributes
+    Parameters
     ----------
-    kind : "sc", "bcc", "fcc" or "random".
-    positions : (N, 3) [m] actual starting positions (displaced by delta), wrapped into [0, L).
-    box : (3,) [m] orthorhombic periodic box (Lx, Ly, Lz).
-    sites : (N, 3) [m] undisplaced positions in the *distorted* box (lattice sites scaled by
-        (ell^(-1/3), ell^(-1/3), ell^(2/3)); for random: the inserted positions, scaled the same way).
-    bonds : (M, 2) int64 or None. ``make_structure`` leaves it None; ``springs.bond_network``
-        builds the network (store it with ``dataclasses.replace`` if wanted).
-    sigma : nominal sphere diameter [m] (polydisperse: of the particle of mean volume).
-    eta : volume fraction [1]. ell : c/a distortion [1].
-    delta : randomness of eqn 54 [sigma]. seed : int. n_cells : cells per side (None for random).
-    polydispersity : relative standard deviation of the radius [1] (0: monodisperse).
-    radii : (N,) [m] particle radii (sigma / 2 for every particle when not given).
+    kind : str
+        "sc", "bcc", "fcc" or "random".
+    positions : ndarray, shape (N, 3)
+        Actual starting positions [m] (displaced by delta), wrapped into [0, L).
+    box : ndarray, shape (3,)
+        Orthorhombic periodic box (Lx, Ly, Lz) [m].
+    sites : ndarray, shape (N, 3)
+        Undisplaced positions in the *distorted* box [m] (lattice sites scaled by
+        (ell^(-1/3), ell^(-1/3), ell^(2/3)); for random: the inserted positions, scaled the same
+        way).
+    bonds : ndarray, shape (M, 2), int64, or None
+        ``make_structure`` leaves it None; ``springs.bond_network`` builds the network (store it
+        with ``dataclasses.replace`` if wanted).
+    sigma : float
+        Nominal sphere diameter [m] (polydisperse: of the particle of mean volume).
+    eta : float
+        Volume fraction [1].
+    ell : float
+        c/a distortion [1].
+    delta : float
+        Randomness of eqn 54 [sigma].
+    seed : int
+        Seed of the random draws.
+    n_cells : int or None
+        Cells per side (None for random).
+    polydispersity : float, optional
+        Relative standard deviation of the radius [1] (0: monodisperse).
+    radii : ndarray, shape (N,), optional
+        Particle radii [m] (sigma / 2 for every particle when not given).
     """
 
     kind: str
@@ -223,15 +289,15 @@ def _overlaps(p, scale_p, placed, scale, head, nxt, nc, box, s2):
     particle that can overlap it (with fewer than 3 cells along an axis some are visited twice:
     the answer is the same). The answer is that of checking every particle, so structures do
     not depend on it."""
-    c0 = np.empty(3, np.int64)
+    home_cell = np.empty(3, np.int64)
     for a in range(3):
-        c0[a] = int(math.floor(p[a] / box[a] * nc[a])) % nc[a]
+        home_cell[a] = int(math.floor(p[a] / box[a] * nc[a])) % nc[a]
     for dx in range(-1, 2):
-        cx = (c0[0] + dx) % nc[0]
+        cx = (home_cell[0] + dx) % nc[0]
         for dy in range(-1, 2):
-            cy = (c0[1] + dy) % nc[1]
+            cy = (home_cell[1] + dy) % nc[1]
             for dz in range(-1, 2):
-                cz = (c0[2] + dz) % nc[2]
+                cz = (home_cell[2] + dz) % nc[2]
                 j = head[(cx * nc[1] + cy) * nc[2] + cz]
                 while j >= 0:
                     r2 = 0.0
@@ -301,7 +367,25 @@ def _place(sites, directions, step, placed, scale, n_placed, fails, box, s2, max
 # Public API
 
 def min_distance(positions, box):
-    """Minimum-image closest-pair distance [m] of ``positions`` (N, 3) [m] in ``box`` (3,) [m]."""
+    """Minimum-image closest-pair distance.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m], N >= 2.
+    box : array_like, shape (3,)
+        Periodic box [m], every side > 0.
+
+    Returns
+    -------
+    float
+        Closest pair distance [m].
+
+    Raises
+    ------
+    ValueError
+        For positions not of shape (N, 3) with N >= 2, or a box that is not three positive lengths.
+    """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     box = np.ascontiguousarray(box, dtype=np.float64)
     if positions.ndim != 2 or positions.shape[1] != 3 or positions.shape[0] < 2:
@@ -314,7 +398,24 @@ def min_distance(positions, box):
 
 
 def close_pairs(positions, box, r):
-    """Pairs (M, 2) closer than r [m] (minimum image) and their vectors d = x_i - x_j (M, 3) [m]."""
+    """Pairs closer than r (minimum image) and their vectors (k-d tree on the wrapped positions).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m] (any real values; wrapped here).
+    box : array_like, shape (3,)
+        Periodic box [m].
+    r : float
+        Distance [m].
+
+    Returns
+    -------
+    pairs : ndarray, shape (M, 2), int64
+        Pairs i < j.
+    d : ndarray, shape (M, 3)
+        d = x_i - x_j, minimum image [m].
+    """
     x = wrap(positions, box)
     pairs = cKDTree(x, boxsize=box).query_pairs(r, output_type="ndarray")
     if len(pairs) == 0:
@@ -324,9 +425,26 @@ def close_pairs(positions, box, r):
 
 
 def closest_contact(positions, box, radii):
-    """(r_ij / (R_i + R_j), i, j) of the pair closest to contact relative to its contact
-    distance (minimum image), among pairs closer than CONTACT_GAP times theirs; (inf, -1, -1) if
-    there is none. positions (N, 3) [m], box (3,) [m], radii (N,) [m]."""
+    """The pair closest to contact relative to its contact distance (minimum image).
+
+    Among pairs closer than CONTACT_GAP times their contact distance R_i + R_j.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Positions [m].
+    box : array_like, shape (3,)
+        Periodic box [m].
+    radii : array_like, shape (N,)
+        Radii [m].
+
+    Returns
+    -------
+    ratio : float
+        r_ij / (R_i + R_j) [1] (inf if no pair is that close).
+    i, j : int
+        The pair (-1, -1 if there is none).
+    """
     radii = np.asarray(radii, dtype=float)
     top = np.sort(radii)[-2:].sum()
     pairs, d = close_pairs(np.asarray(positions, float), np.asarray(box, float),
@@ -339,13 +457,29 @@ def closest_contact(positions, box, radii):
 
 
 def lognormal_radii(n, *, sigma, polydispersity, rng):
-    """(n,) log-normal radii [m] with relative standard deviation ``polydispersity`` [1].
+    """Log-normal radii with relative standard deviation ``polydispersity``.
 
     ln R ~ Normal(m, s^2) with s^2 = ln(1 + polydispersity^2) (then std(R) / mean(R) =
-    polydispersity), drawn from ``rng`` and scaled so that the sample's mean(R^3) is
-    (sigma/2)^3 exactly: n spheres then fill the volume of n spheres of diameter sigma [m], so the
-    box of the monodisperse structure holds them at the same eta. For the population this is
+    polydispersity), drawn from ``rng`` and scaled so that the sample's mean(R^3) is (sigma/2)^3
+    exactly: n spheres then fill the volume of n spheres of diameter sigma, so the box of the
+    monodisperse structure holds them at the same eta. For the population this is
     m = ln(sigma/2) - 3 s^2 / 2 (E[R^3] = exp(3 m + 9 s^2 / 2)).
+
+    Parameters
+    ----------
+    n : int
+        Number of radii.
+    sigma : float
+        Nominal diameter [m].
+    polydispersity : float
+        Relative standard deviation of the radius [1].
+    rng : numpy.random.Generator
+        Source of the draws.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Radii [m].
     """
     s = math.sqrt(math.log1p(polydispersity * polydispersity))
     raw = np.exp(s * rng.standard_normal(int(n)))
@@ -353,10 +487,24 @@ def lognormal_radii(n, *, sigma, polydispersity, rng):
 
 
 def lattice_min_distance(kind, *, r_p, ell=1.0):
-    """Closest pair distance [m] of the infinite (distorted) lattice with constant ``r_p`` [m].
+    """Closest pair distance of the infinite (distorted) lattice.
 
     Computed from the basis and the 27 neighbouring conventional cells, so it is exact for any
     number of cells (the box's images are lattice vectors).
+
+    Parameters
+    ----------
+    kind : {"sc", "bcc", "fcc"}
+        Lattice.
+    r_p : float
+        Cubic lattice constant [m].
+    ell : float, optional
+        c/a distortion at constant volume [1].
+
+    Returns
+    -------
+    float
+        Distance [m].
     """
     basis = BASIS[kind]
     scale = distortion_scale(ell) * r_p
@@ -369,9 +517,27 @@ def lattice_min_distance(kind, *, r_p, ell=1.0):
 
 
 def lattice_sites(kind, *, n_cells, r_p, ell=1.0):
-    """(sites (N, 3) [m], box (3,) [m]) of ``n_cells``^3 conventional cells, distorted by ``ell``.
+    """Sites and box of ``n_cells``^3 conventional cells, distorted by ``ell``.
 
     Site order: cell index (ix, iy, iz) with iz fastest, then the basis atom.
+
+    Parameters
+    ----------
+    kind : {"sc", "bcc", "fcc"}
+        Lattice.
+    n_cells : int
+        Cells per side.
+    r_p : float
+        Cubic lattice constant [m].
+    ell : float, optional
+        c/a distortion at constant volume [1].
+
+    Returns
+    -------
+    sites : ndarray, shape (gamma n_cells^3, 3)
+        Sites [m].
+    box : ndarray, shape (3,)
+        Box [m].
     """
     basis = BASIS[kind]
     idx = np.arange(n_cells, dtype=float)
@@ -383,30 +549,81 @@ def lattice_sites(kind, *, n_cells, r_p, ell=1.0):
 
 def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles=None, ell=1.0,
                    delta=0.0, seed=0, polydispersity=0.0):
-    """Build a starting structure.
+    """Build a starting structure: lattice or random insertion, distortion, displacements, radii.
 
     Parameters
     ----------
-    kind : "sc", "bcc", "fcc" or "random".
-    eta : volume fraction of the spheres [1].
-    sigma : sphere diameter [m] (default 200 nm, the paper's).
-    n_cells : lattices: conventional cells per side, N = gamma n_cells^3 (n_particles may be given
+    kind : str
+        ``"sc"``, ``"bcc"``, ``"fcc"`` or ``"random"`` (one of ``LATTICES``).
+    eta : float
+        Volume fraction of the spheres [1].
+    sigma : float, optional
+        Sphere diameter [m] (default 200 nm, the paper's).
+    n_cells : int, optional
+        Lattices: conventional cells per side, N = gamma n_cells^3 (``n_particles`` may be given
         too if it agrees). Not used for random.
-    n_particles : random: the number of spheres N. Lattices: alternative to n_cells if gamma n^3.
-    ell : c/a distortion at constant volume [1] (Section 5.3); for random the inserted cubic
+    n_particles : int, optional
+        Random: the number of spheres N. Lattices: alternative to ``n_cells`` if gamma n^3.
+    ell : float, optional
+        c/a distortion at constant volume [1] (Section 5.3); for random the inserted cubic
         configuration is distorted affinely the same way.
-    delta : randomness (eqn 54) [sigma]: every particle ends exactly delta*sigma from its site.
-    seed : int seed of ``numpy.random.default_rng``.
-    polydispersity : relative standard deviation of the radius [1], 0 <= p <= MAX_POLYDISPERSITY
+    delta : float, optional
+        Randomness (eqn 54) [sigma]: every particle ends exactly delta*sigma from its site.
+    seed : int, optional
+        Seed of ``numpy.random.default_rng``.
+    polydispersity : float, optional
+        Relative standard deviation of the radius [1], 0 <= p <= MAX_POLYDISPERSITY
         (log-normal, ``lognormal_radii``; module docstring). 0 (default): every diameter sigma.
+
+    Returns
+    -------
+    Structure
+        Read-only arrays; ``bonds`` is None (``springs.bond_network`` builds them).
 
     Raises
     ------
-    ValueError for unknown kinds, non-positive sizes, eta beyond close packing (lattices) or beyond
-    what random insertion reaches (random), overlapping distorted lattices, a delta whose
-    displacements cannot avoid overlaps, a polydispersity out of range, or polydisperse lattice
-    radii that put a pair closer than CONTACT_GAP (R_i + R_j).
+    ValueError
+        For unknown kinds, non-positive sizes, eta beyond close packing (lattices) or beyond
+        what random insertion reaches (random), overlapping distorted lattices, a delta whose
+        displacements cannot avoid overlaps, a polydispersity out of range, or polydisperse
+        lattice radii that put a pair closer than CONTACT_GAP (R_i + R_j).
     """
+    _check_structure_args(kind, eta=eta, sigma=sigma, ell=ell, delta=delta, seed=seed,
+                          polydispersity=polydispersity)
+    rng = np.random.default_rng(int(seed))
+    eta, sigma, ell, delta = float(eta), float(sigma), float(ell), float(delta)
+    polydispersity = float(polydispersity)
+    radii = None
+    if polydispersity > 0.0:
+        radii = _draw_radii(_particle_count(kind, n_cells, n_particles), sigma=sigma,
+                            polydispersity=polydispersity, seed=seed)
+    sizes = np.ones(1) if radii is None else radii / (0.5 * sigma)   # diameters / sigma
+
+    if kind == "random":
+        sites, box = _random_sites(n_cells, n_particles, eta=eta, sigma=sigma, ell=ell, rng=rng,
+                                   sizes=sizes)
+        n_cells_out = None
+    else:
+        sites, box, n_cells_out = _checked_lattice_sites(kind, n_cells, n_particles, eta=eta,
+                                                         sigma=sigma, ell=ell)
+        if radii is not None and delta == 0.0:
+            _check_lattice_radii(kind, sites, box, radii, eta, polydispersity, seed)
+
+    if delta > 0.0:
+        positions = _displace_sites(sites, box, sigma, delta, rng,
+                                    np.broadcast_to(sizes, (sites.shape[0],)))
+    else:
+        positions = sites.copy()
+    positions = wrap(positions, box)
+    for arr in (positions, sites, box) + (() if radii is None else (radii,)):
+        arr.flags.writeable = False
+    return Structure(kind=kind, positions=positions, box=box, sites=sites, bonds=None,
+                     sigma=sigma, eta=eta, ell=ell, delta=delta, seed=int(seed),
+                     n_cells=n_cells_out, polydispersity=polydispersity, radii=radii)
+
+
+def _check_structure_args(kind, *, eta, sigma, ell, delta, seed, polydispersity):
+    """Refuse bad scalar arguments of ``make_structure`` (the sizes N are checked later)."""
     _check_kind(kind)
     _check_positive("eta", eta)
     _check_positive("sigma", sigma)
@@ -420,80 +637,69 @@ def make_structure(kind, *, eta, sigma=_DEFAULT_SIGMA, n_cells=None, n_particles
             and 0.0 <= polydispersity <= MAX_POLYDISPERSITY):
         raise ValueError(f"polydispersity (relative standard deviation of the radius) must be a "
                          f"number in [0, {MAX_POLYDISPERSITY}], got {polydispersity!r}")
-    rng = np.random.default_rng(int(seed))
-    eta = float(eta)
-    sigma = float(sigma)
-    ell = float(ell)
-    delta = float(delta)
-    polydispersity = float(polydispersity)
-    # the radii have their own stream of the seed: the positions' draws start as without them
-    radii = None
-    if polydispersity > 0.0:
-        n_total = _particle_count(kind, n_cells, n_particles)
-        radii = lognormal_radii(n_total, sigma=sigma, polydispersity=polydispersity,
-                                rng=np.random.default_rng(
-                                    np.random.SeedSequence(int(seed), spawn_key=(_RADII_STREAM,))))
-    sizes = np.ones(1) if radii is None else radii / (0.5 * sigma)   # diameters / sigma
 
-    if kind == "random":
-        if n_cells is not None:
-            raise ValueError("random structures take n_particles, not n_cells")
-        if n_particles is None or not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
-            raise ValueError(f"random structures need an integer n_particles >= 2, got {n_particles!r}")
-        if eta > RANDOM_ETA_MAX:
-            raise ValueError(
-                f"eta = {eta} is too high for random insertion: random sequential addition of hard "
-                f"spheres jams near 0.38 and becomes impractically slow before; allowed is "
-                f"eta <= {RANDOM_ETA_MAX}")
-        n = int(n_particles)
-        side = (n * particle_volume(sigma) / eta) ** (1.0 / 3.0)
-        cube = np.full(3, side)
-        sites0 = _random_insertion(n, cube, sigma, rng, np.broadcast_to(sizes, (n,)))
-        scale = distortion_scale(ell)
-        sites = sites0 * scale
-        box = cube * scale
-        n_cells_out = None
-    else:
-        if eta >= CLOSE_PACKING[kind] * (1.0 + 1e-12):
-            raise ValueError(
-                f"eta = {eta} exceeds the close packing of {kind} ({CLOSE_PACKING[kind]:.6f}); "
-                f"allowed is 0 < eta <= {CLOSE_PACKING[kind]:.6f}")
-        gamma = GAMMA[kind]
-        if n_cells is None:
-            if n_particles is None:
-                raise ValueError(f"{kind} needs n_cells (N = {gamma} n_cells^3) or n_particles")
-            n_cells = round((n_particles / gamma) ** (1.0 / 3.0))
-            if gamma * n_cells ** 3 != n_particles:
-                raise ValueError(f"n_particles = {n_particles} is not {gamma} n^3 for {kind}; "
-                                 f"nearest allowed: {gamma * n_cells ** 3}")
-        if not isinstance(n_cells, (int, np.integer)) or isinstance(n_cells, bool) or n_cells < 1:
-            raise ValueError(f"n_cells must be an integer >= 1, got {n_cells!r}")
-        if n_particles is not None and n_particles != gamma * n_cells ** 3:
-            raise ValueError(f"n_particles = {n_particles} disagrees with n_cells = {n_cells} "
-                             f"({kind}: N = {gamma} n_cells^3 = {gamma * n_cells ** 3})")
-        r_p = lattice_constant(kind, eta=eta, sigma=sigma)
-        d_min = lattice_min_distance(kind, r_p=r_p, ell=ell)
-        if d_min < sigma * (1.0 - 1e-12):
-            raise ValueError(
-                f"{kind} at eta = {eta} with ell = {ell} puts spheres closer than sigma "
-                f"(closest pair {d_min / sigma:.4f} sigma); lower eta or bring ell closer to 1")
-        sites, box = lattice_sites(kind, n_cells=int(n_cells), r_p=r_p, ell=ell)
-        n_cells_out = int(n_cells)
-        if radii is not None and delta == 0.0:
-            _check_lattice_radii(kind, sites, box, radii, eta, polydispersity, seed)
 
-    if delta > 0.0:
-        positions = _displace_sites(sites, box, sigma, delta, rng,
-                                    np.broadcast_to(sizes, (sites.shape[0],)))
-    else:
-        positions = sites.copy()
-    positions = wrap(positions, box)
-    for arr in (positions, sites) + (() if radii is None else (radii,)):
-        arr.flags.writeable = False
-    box.flags.writeable = False
-    return Structure(kind=kind, positions=positions, box=box, sites=sites, bonds=None,
-                     sigma=sigma, eta=eta, ell=ell, delta=delta, seed=int(seed),
-                     n_cells=n_cells_out, polydispersity=polydispersity, radii=radii)
+def _draw_radii(n, *, sigma, polydispersity, seed):
+    """Log-normal radii from their own stream of the seed, so the positions' draws start as
+    without them."""
+    stream = np.random.SeedSequence(int(seed), spawn_key=(_RADII_STREAM,))
+    return lognormal_radii(n, sigma=sigma, polydispersity=polydispersity,
+                           rng=np.random.default_rng(stream))
+
+
+def _random_sites(n_cells, n_particles, *, eta, sigma, ell, rng, sizes):
+    """(sites, box) of random insertion into the cube of N spheres at eta, then distorted."""
+    if n_cells is not None:
+        raise ValueError("random structures take n_particles, not n_cells")
+    if n_particles is None or not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
+        raise ValueError(f"random structures need an integer n_particles >= 2, got {n_particles!r}")
+    if eta > RANDOM_ETA_MAX:
+        raise ValueError(
+            f"eta = {eta} is too high for random insertion: random sequential addition of hard "
+            f"spheres jams near 0.38 and becomes impractically slow before; allowed is "
+            f"eta <= {RANDOM_ETA_MAX}")
+    n = int(n_particles)
+    side = (n * particle_volume(sigma) / eta) ** (1.0 / 3.0)
+    cube = np.full(3, side)
+    inserted = _random_insertion(n, cube, sigma, rng, np.broadcast_to(sizes, (n,)))
+    scale = distortion_scale(ell)
+    return inserted * scale, cube * scale
+
+
+def _checked_cell_count(kind, n_cells, n_particles):
+    """Cells per side of a lattice from n_cells or n_particles = gamma n_cells^3, checked."""
+    gamma = GAMMA[kind]
+    if n_cells is None:
+        if n_particles is None:
+            raise ValueError(f"{kind} needs n_cells (N = {gamma} n_cells^3) or n_particles")
+        n_cells = round((n_particles / gamma) ** (1.0 / 3.0))
+        if gamma * n_cells ** 3 != n_particles:
+            raise ValueError(f"n_particles = {n_particles} is not {gamma} n^3 for {kind}; "
+                             f"nearest allowed: {gamma * n_cells ** 3}")
+    if not isinstance(n_cells, (int, np.integer)) or isinstance(n_cells, bool) or n_cells < 1:
+        raise ValueError(f"n_cells must be an integer >= 1, got {n_cells!r}")
+    if n_particles is not None and n_particles != gamma * n_cells ** 3:
+        raise ValueError(f"n_particles = {n_particles} disagrees with n_cells = {n_cells} "
+                         f"({kind}: N = {gamma} n_cells^3 = {gamma * n_cells ** 3})")
+    return int(n_cells)
+
+
+def _checked_lattice_sites(kind, n_cells, n_particles, *, eta, sigma, ell):
+    """(sites, box, n_cells) of a distorted lattice, refused beyond close packing, for a bad
+    size, or when the distortion brings two sites closer than sigma."""
+    if eta >= CLOSE_PACKING[kind] * (1.0 + 1e-12):
+        raise ValueError(
+            f"eta = {eta} exceeds the close packing of {kind} ({CLOSE_PACKING[kind]:.6f}); "
+            f"allowed is 0 < eta <= {CLOSE_PACKING[kind]:.6f}")
+    n_cells = _checked_cell_count(kind, n_cells, n_particles)
+    r_p = lattice_constant(kind, eta=eta, sigma=sigma)
+    d_min = lattice_min_distance(kind, r_p=r_p, ell=ell)
+    if d_min < sigma * (1.0 - 1e-12):
+        raise ValueError(
+            f"{kind} at eta = {eta} with ell = {ell} puts spheres closer than sigma "
+            f"(closest pair {d_min / sigma:.4f} sigma); lower eta or bring ell closer to 1")
+    sites, box = lattice_sites(kind, n_cells=n_cells, r_p=r_p, ell=ell)
+    return sites, box, n_cells
 
 
 def _particle_count(kind, n_cells, n_particles):
