@@ -143,8 +143,10 @@ def test_design_refuses_what_it_cannot_compute(write_campaign, old, new, key, re
 
 
 # keys of the default task of every scene that existed before the design scene, recorded with
-# the code before it (commit a9ff739) and on main: the design scene's additions to the specs of
-# boundary, springs and max_extension leave every existing record where it is
+# the code before it (commit a9ff739) and on main under PHYSICS_VERSION physics-1: the design
+# scene's additions to the specs of boundary, springs and max_extension (and every parameter
+# added since, keyed_at_default=False) leave the parameter set of each default task as it was,
+# so under the version tag of then its key is the same; the tag itself re-keys on purpose
 GOLDEN_DEFAULT_KEYS = {
     "energy": "c006a9e2152d92015ba4c44321adf40935dc924a48e6bbaf0052c5f0d9010d5e",
     "strain": "d4d189e278116ac66be40d6815ed4a7c0e52de8e48c59e44a8f29a7524c6bbea",
@@ -156,9 +158,10 @@ GOLDEN_DEFAULT_KEYS = {
 
 
 @pytest.mark.parametrize("scene", sorted(GOLDEN_DEFAULT_KEYS))
-def test_existing_scenes_keep_their_default_keys(scene):
-    from pipeline.campaign import parse_campaign
+def test_existing_scenes_keep_their_default_keys(scene, monkeypatch):
+    from pipeline.campaign import keys, parse_campaign
     from pipeline.campaign.expand import expand
+    monkeypatch.setattr(keys, "PHYSICS_VERSION", "physics-1")
     (task,) = expand(parse_campaign(f"scene: {scene}\nname: g\n"))
     assert task.key == GOLDEN_DEFAULT_KEYS[scene]
 
