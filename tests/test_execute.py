@@ -117,7 +117,8 @@ def test_failed_task_is_recorded_and_the_rest_go_on(write_campaign, results):
     assert np.isnan(cube["force_rms_error"].values[0, 0])
     assert cube["force_rms_error"].values[1, 0] > 0
     assert api.status(path) == {"done": 1, "failed": 1, "missing": 0, "corrupt": 0,
-                                 "unverified": 0, "total": 2, "stale": 0}
+                                 "unverified": 0, "total": 2, "stale": 0,
+                                 "running": 0}
     log = Store().runs()
     assert log[-1]["n_failed"] == 1 and log[-1]["event"] == "end"
 
