@@ -30,8 +30,6 @@ from .errors import (CampaignError, CampaignInterrupted, CubeUnreadable, Executi
 
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
-COMPARE_READS = ("fig6", "fig8", "fig9", "fig10", "fig11", "paper-scale")
-"""The cubes ``compare`` reads (verified first)."""
 LOG = logging.getLogger("pipeline")
 
 
@@ -164,8 +162,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("compare", help="the comparison with the paper, from stored cubes",
                    parents=common,
                    description="Derive the paper's quoted numbers from the stored fig6, "
-                               "fig8, fig9, fig10, fig11 and paper-scale cubes; print the "
-                               "table and write results/comparison.md and .json.")
+                               "fig8, fig9, fig10, fig11, paper-scale, fig6-strong and "
+                               "fig6-strong-md cubes; print the table and write "
+                               "results/comparison.md and .json.")
 
     p = sub.add_parser("bench", help="force-field speed and accuracy benchmark",
                        description="The force-field benchmark (pipeline.bench); options are "
@@ -335,10 +334,10 @@ def _dispatch(args, results) -> int:
         from . import api
         from pipeline.store import Store
         store = Store(results)
-        # compare reads these cubes itself (pipeline.analysis.compare.build)
-        api.verify_cubes([n for n in COMPARE_READS if os.path.lexists(store.cube_path(n))],
-                         results=results)
         from pipeline.analysis import compare
+        # compare reads these cubes itself (pipeline.analysis.compare.build)
+        api.verify_cubes([n for n in compare.READS if os.path.lexists(store.cube_path(n))],
+                         results=results)
         return compare.main([] if results is None else ["--results", str(results)])
     if args.command == "status":
         from pipeline.campaign import load_campaign

@@ -76,3 +76,31 @@ def test_a_task_stored_once_per_seed_counts_once():
     # replicas along the seed axis of a 2-D grid (seed last), one row seed-free
     k2 = np.array([["x"] * 4, ["p", "q", "r", "s"]])
     assert replicas(k2, axis=1).tolist() == [[False, True, True, True], [False] * 4]
+
+
+def test_strong_regime_rows_keep_each_modulus_and_status_apart(tmp_path):
+    # fig6-strong: a Y axis (soft matrix and printed modulus), random seeds with one contact and
+    # one clamped task at 250 MV/m: the soft-matrix row averages only the equilibria, each
+    # status apart, and counts the clamped one
+    E = np.array([0.0, 250e6])
+    coords = {"lattice": ["sc", "random"], "Y": [300.0, 1e5], "E": E, "seed": [0, 1, 2]}
+    strain = np.zeros((2, 2, 2, 3))
+    strain[1, 0, 1] = [-0.02, -0.04, np.nan]             # random, 300 Pa, 250 MV/m
+    strain[0, :, 1] = [[-0.3] * 3, [-1e-4] * 3]            # sc, both moduli
+    cube = _cube(("lattice", "Y", "E", "seed"), coords, strain=strain,
+                 strain_err=np.full(strain.shape, 1e-6))
+    cube["status"][1, 0, 1] = ["contact", "contact", "clamped"]
+    cube["task_key"] = (("lattice", "Y", "E", "seed"),
+                        np.array([f"k{i}" for i in range(strain.size)]).reshape(strain.shape))
+    cube.attrs["boundary"] = "vacuum-box-center"
+    cube.to_netcdf(tmp_path / "fig6-strong.nc")
+    compare.main(["--results", str(tmp_path)])
+    table = (tmp_path / "comparison.md").read_text()
+    row = next(r for r in table.splitlines()
+               if r.startswith("| Fig. 6 RANDOM strain at 250 MV/m, soft matrix, quasistatic"))
+    # mean of -2 % and -4 %: -3 %, standard error 1 %; the clamped task is counted, not averaged
+    assert "pairs in contact -3.00e+00 +- 1.0e+00 % (2 tasks)" in row, row
+    assert "1 without equilibrium" in row and "Y = 300 Pa" in row, row
+    assert "1/3 clamped" in row, row
+    assert any(r.startswith("| Fig. 6 SC strain at 250 MV/m, quasistatic") and "Y = 100000 Pa"
+               in r for r in table.splitlines()), table

@@ -1,7 +1,7 @@
 """The comparison with the paper, regenerated from stored cubes only.
 
-``python -m pipeline compare`` reads the fig6, fig8, fig9, fig10, fig11 and paper-scale cubes,
-derives the numbers the paper quotes (strain signs, Fig. 9 extrema, Fig. 10 elongation windows,
+``python -m pipeline compare`` reads the cubes of READS (fig6, fig8, fig9, fig10, fig11,
+paper-scale, and the strong regime's fig6-strong and its md cross-check fig6-strong-md), derives the numbers the paper quotes (strain signs, Fig. 9 extrema, Fig. 10 elongation windows,
 the delta where Fig. 8 turns to contraction, magnitudes, eqn 47, E_c), prints one markdown table
 row per claim (paper value, ours, convention) and stores every derived number in
 ``results/comparison.json`` next to ``results/comparison.md``. Cubes that are missing are named
@@ -27,6 +27,12 @@ LATTICE_ORDER = LATTICES
 PAPER_SIGN = {"sc": "-", "bcc": "+", "fcc": "+", "random": "-"}
 PAPER_EXTREMA = {"bcc": (0.7664, 1.6565), "fcc": (0.5637, 1.241)}
 PAPER_U1 = {"fcc": -3.16e-3, "bcc": -1.52e-2, "sc": -3.05e-2}
+READS = ("fig6", "fig8", "fig9", "fig10", "fig11", "paper-scale", "fig6-strong",
+         "fig6-strong-md")
+"""The cubes the comparison reads (``python -m pipeline compare`` verifies them first)."""
+STRONG = (("fig6-strong", "quasistatic"), ("fig6-strong-md", "md"))
+"""The strong regime's cubes (a grid axis Y: the soft matrix and the printed modulus) and the
+method each computed."""
 
 
 def _open(results: Path, name: str, missing: list):
@@ -254,6 +260,12 @@ def build(results: Path) -> tuple[dict, list]:
     ps = _open(results, "paper-scale", missing)
     if ps is not None:
         data["paper_scale"] = {"Y": float(param(ps, "Y", np.nan)), **magnitudes(ps)}
+    for name, method in STRONG:
+        cube = _open(results, name, missing)
+        if cube is not None:
+            data[name] = {"method": method, "boundary": str(param(cube, "boundary", "?")),
+                          "by_Y": {f"{y:g}": magnitudes(cube.sel(Y=y))
+                                   for y in np.atleast_1d(cube["Y"].values)}}
     fig11 = _open(results, "fig11", missing)
     if fig11 is not None:
         data["E_c"] = {str(l): float(fig11["E_c"].sel(lattice=l)) for l in fig11["lattice"].values}
@@ -295,6 +307,17 @@ def _magnitude_rows(mag, claims, what, where) -> list:
             note = f", {m['n_clamped']}/{m['n_tasks']} clamped" if m["n_clamped"] else ""
             rows.append(f"| Fig. 6 {lat.upper()} strain at {e} MV/m{what} | {paper} | "
                         f"{_by_status_text(m['by_status'])} | {where}{note} |")
+    return rows
+
+
+def _strong_rows(name, strong) -> list:
+    """Rows of a strong-regime cube: Fig. 6's claims (and SC's contraction) at each modulus."""
+    rows = []
+    for y, mag in strong["by_Y"].items():
+        what = ", soft matrix" if float(y) < 1e4 else ""
+        rows += _magnitude_rows(mag, FIG6_CLAIMS + (("sc", "250", "contraction"),),
+                                f"{what}, {strong['method']}",
+                                f"{name}, {strong['boundary']}, Y = {float(y):g} Pa")
     return rows
 
 
@@ -348,6 +371,9 @@ def table(data: dict) -> str:
         ps = data["paper_scale"]
         rows += _magnitude_rows(ps, FIG6_CLAIMS + (("sc", "250", "contraction"),),
                                 ", soft matrix", f"paper-scale, Y = {ps['Y']:g} Pa")
+    for name, _ in STRONG:
+        if name in data:
+            rows += _strong_rows(name, data[name])
     rows.append(f"| eqn 47 Maxwell coefficient [m^2/V^2] | 4.42e-17 | {data['eqn47']:.4g} | "
                 "eta = 0.0083 (the 0.083 printed in section 5 is a typo) |")
     if "E_c" in data:
