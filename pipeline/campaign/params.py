@@ -123,6 +123,30 @@ PARAMS: dict[str, ParamSpec] = _specs(
               "kernel.solvers.solve_md default", common=False),
     ParamSpec("refine_s", False, _boolean, "1", "md: halve s at each sign change",
               "kernel.solvers.solve_md default (faithful protocol)", common=False),
+    # md limits that can stop a run (kernel.solvers.solve_md): each message names its parameter
+    ParamSpec("s_min", 1e-6, _number(ge=1e-14, lt=1, why_low="the box parameter resolves "
+                                                         "about 1e-14 in double precision"),
+              "1", "md: refine_s stops when s falls below this",
+              "kernel.solvers.solve_md default", common=False, keyed_at_default=False),
+    ParamSpec("n_window", 8, _integer(ge=2, le=1000, why="1000 cycles are 418 us at the paper's "
+                                                         "cycle"),
+              "1", "md: cycles of the convergence test and of the final average",
+              "kernel.solvers.solve_md default", common=False, keyed_at_default=False),
+    ParamSpec("strain_limit", 0.9, _number(gt=0, lt=1, why="a strain of -1 collapses the box"),
+              "1", "md: |strain| at which a run still pulling the same way is a runaway "
+              "(status clamped)", "kernel.solvers.solve_md default", common=False,
+              keyed_at_default=False),
+    ParamSpec("max_inner_steps", 4096, _integer(ge=1, le=2**20, why="a million core sub-steps "
+                                                                  "per step: lower dt instead"),
+              "1", "md: most core sub-steps per time step (status unstable beyond)",
+              "kernel.fast_pairs.DEFAULT_MAX_INNER_STEPS", common=False,
+              keyed_at_default=False),
+    ParamSpec("energy_tol", 0.05, _number(gt=0, le=1, why="a drift as large as the energy "
+                                                        "in motion checks nothing"),
+              "1", "md: largest drift of the extended energy per cycle, in units of 3/2 N kT "
+              "+ max |U - U_0| (status unstable beyond)",
+              "kernel.solvers.md_cycle.DEFAULT_ENERGY_TOL (velocity Verlet at the safe step "
+              "keeps about 3 %)", common=False, keyed_at_default=False),
     ParamSpec("strain_tol", 1e-6, _number(ge=_PRECISION_FLOOR, lt=1,
                                           why_low="the relaxation's force tolerance is strain_tol "
                                               "x chi x bond length: below about 1e-12 it is "

@@ -14,8 +14,10 @@ from kernel.constants import DEFAULT_RELAXATION
 from pipeline.scenes.common import coupling, maxwell_strain, model, structure, tiny_size
 from pipeline.scenes.registry import register
 
-MD_PARAMS = ("s", "t_equil", "t_gather", "max_cycles", "refine_s")
-"""Settings of the md protocol (kernel.solvers.solve_md)."""
+MD_PARAMS = ("s", "t_equil", "t_gather", "max_cycles", "refine_s", "s_min", "n_window",
+             "strain_limit", "max_inner_steps", "energy_tol")
+"""Settings of the md protocol (kernel.solvers.solve_md), every limit that can stop a run
+among them (its message names the parameter)."""
 
 SOLVER_PARAMS = ("boundary", "method", *MD_PARAMS, "strain_tol", "springs", "max_extension",
                  "polydispersity")
@@ -52,6 +54,10 @@ def _solver_options(params: dict, *, record: bool) -> dict:
         return {"dt": params["dt"], "temperature": params["temperature"],
                 "t_equil": params["t_equil"], "t_gather": params["t_gather"], "s": params["s"],
                 "max_cycles": int(params["max_cycles"]), "refine_s": bool(params["refine_s"]),
+                "s_min": float(params["s_min"]), "n_window": int(params["n_window"]),
+                "strain_limit": float(params["strain_limit"]),
+                "max_inner_steps": int(params["max_inner_steps"]),
+                "energy_tol": float(params["energy_tol"]),
                 "seed": int(params["seed"]), "record": record, **budget}
     return {"strain_tol": params["strain_tol"], "record": False, **budget}
 
@@ -105,6 +111,8 @@ def solve(params: dict, s, *, record: bool):
         res = solvers.solve_strain(m, method=params["method"], relax=relax, **options)
         outputs = _strain_outputs(res)
         outputs.update(structure_outputs(m, res))
+        if params["method"] == "md":   # when the run went through its first contact
+            outputs["t_first_contact"] = float(res.details.get("t_first_contact", np.nan))
         if relax == "orthorhombic":   # only then: cubes of the tetragonal default stay as they were
             outputs.update(lateral_ratio=float(res.lateral_ratio),
                            lateral_ratio_err=float(res.lateral_ratio_err),

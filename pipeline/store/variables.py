@@ -73,6 +73,11 @@ VARIABLES = {
     "P_z_t": ("Pa", "pressure tensor zz vs time (block averages)"),
     "P_xy_t": ("Pa", "lateral pressure vs time (block averages)"),
     "strain_t": ("1", "strain vs time"),
+    "dP_t": ("Pa", "P_z - P_xy vs time (block averages)"),
+    "n_contacts_t": ("1", "pairs held by the repulsive core vs time (block averages)"),
+    "cycle_n_contacts": ("1", "mean pairs held by the repulsive core over each cycle's gather"),
+    "t_first_contact": ("s", "md: simulated time at which a pair first reached the core (NaN "
+                             "without contact)"),
     "cycle_time": ("s", "simulation time at the end of each protocol cycle"),
     "cycle_strain": ("1", "strain during each protocol cycle"),
     "cycle_dP": ("Pa", "mean P_z - P_xy gathered in each protocol cycle"),

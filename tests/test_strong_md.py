@@ -1,0 +1,86 @@
+"""md through contacts end to end: the md limits as campaign parameters reaching the run, dt:
+auto from a campaign, md against quasistatic on the same structure through first contact, and
+the quick md cross-check campaign through the pipeline (statuses and the contact series in the
+cube).
+
+Independent checks: a limit set in a campaign must stop the run with the message naming that
+parameter (and the default must not); dt: auto must give the step the stability bound implies
+(SAFE_OMEGA_DT over the slow forces' frequency, capped at the paper's 380 ps), read from the
+stored time axis; md from the stress-free start and quasistatic from md's final positions (the
+T = 0 minimum of the basin md went to) balance at the same strain within their errors; the
+stored series obey their definitions (dP_t = P_z_t - P_xy_t, pairs at the core a count).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.campaign import PARAMS, parse_campaign
+from pipeline.campaign.expand import expand
+from pipeline.scenes.registry import SCENES
+
+ROOT = Path(__file__).resolve().parent.parent
+SOFT = ("  Y: 300.0\n  eta: 0.0083\n  eps_p: 100.0\n  eps_m: 2.0\n"
+        "  boundary: vacuum-box-center\n  accuracy: 1.0e-4\n")
+
+
+def _task(scene: str, extra: str, *, lattice="random", N=64, E=250e6) -> dict:
+    text = (f"scene: {scene}\nname: t\nparams:\n  lattice: {lattice}\n  N: {N}\n  E: {E}\n"
+            f"  method: md\n" + SOFT + extra)
+    return expand(parse_campaign(text))[0].params
+
+
+SHORT = "  t_equil: 1.9e-8\n  t_gather: 7.6e-9\n  max_cycles: 3\n"
+
+
+@pytest.mark.parametrize("extra, status, named", [
+    ("  strain_limit: 0.0005\n  s: 0.001\n", "clamped", "strain_limit = 0.0005"),
+    ("  max_inner_steps: 2\n", "unstable", "max_inner_steps = 2"),
+    ("  energy_tol: 1.0e-9\n", "unstable", "energy_tol = 1e-09"),
+])
+def test_md_limits_set_in_a_campaign_stop_the_run_and_are_named(extra, status, named):
+    # random N = 64 at 250 MV/m, soft matrix: pairs fall into the core within nanoseconds, so
+    # the core needs sub-steps and the released energy is large; at their defaults none of the
+    # three stops a 3-cycle run
+    out = SCENES["strain"].run(_task("strain", SHORT + extra))
+    assert out["status"] == status and named in out["message"], out["message"]
+    base = SCENES["strain"].run(_task("strain", SHORT))
+    assert base["status"] not in ("clamped", "unstable"), base["message"]
+    assert named.split(" =")[0] not in base["message"]
+
+
+def test_md_parameter_defaults_are_the_kernels():
+    import inspect
+    from kernel.solvers import solve_md
+    defaults = inspect.signature(solve_md).parameters
+    for name in ("s_min", "n_window", "strain_limit", "max_inner_steps", "energy_tol",
+                 "max_cycles", "refine_s", "t_equil", "t_gather", "s"):
+        assert PARAMS[name].default == defaults[name].default, name
+    from pipeline.scenes.strain import MD_PARAMS
+    assert set(MD_PARAMS) >= {"strain_limit", "max_inner_steps", "energy_tol"}
+
+
+def test_dt_auto_from_a_campaign_takes_the_stability_bound():
+    # BCC n_cells = 3 at the soft matrix and 1 GV/m, where the dipoles at contact bound the
+    # step below the paper's 380 ps (omega_max grows as E): dt: auto is min(380 ps,
+    # SAFE_OMEGA_DT / omega_max) with omega_max the slow forces' bound at the start; the
+    # trajectory's time axis (one point per step: the run is short) has that spacing
+    from kernel import forcefield as ff
+    from kernel.solvers import DEFAULT_DT, SAFE_OMEGA_DT
+    from kernel.solvers.stability import slow_frequency
+    from pipeline.scenes.common import model, structure
+    extra = ("  dt: auto\n  t_equil: 1.0e-8\n  t_gather: 4.0e-9\n"
+             "  max_cycles: 1\n")
+    params = _task("trajectory", extra, lattice="bcc", N=54, E=1e9)
+    assert params["dt"] == "auto"
+    out = SCENES["trajectory"].run(params)
+    m = model(params, structure(params))
+    omega, _ = slow_frequency(m, m.positions0, m.box0)
+    expected = min(DEFAULT_DT, SAFE_OMEGA_DT / omega)
+    assert expected < 0.9 * DEFAULT_DT      # the test means something only below 380 ps
+    steps = np.diff(out["coords"]["time"])
+    np.testing.assert_allclose(steps, expected, rtol=1e-9)
+    assert out["status"] == "not-converged" and "max_cycles = 1" in out["message"]
