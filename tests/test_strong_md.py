@@ -84,3 +84,42 @@ def test_dt_auto_from_a_campaign_takes_the_stability_bound():
     steps = np.diff(out["coords"]["time"])
     np.testing.assert_allclose(steps, expected, rtol=1e-9)
     assert out["status"] == "not-converged" and "max_cycles = 1" in out["message"]
+
+
+MD_STATUSES = {"converged", "contact", "not-converged", "unstable", "clamped"}
+NAMED = {"not-converged": ("max_cycles", "max_force_evals", "max_task_seconds"),
+         "unstable": ("energy_tol", "max_inner_steps", "lower s", "lower dt"),
+         "clamped": ("strain_limit",)}
+
+
+def test_quick_md_cross_check_through_the_pipeline(results):
+    from pipeline import api
+    cube = api.run_campaign(ROOT / "campaigns" / "fig6-strong-md-quick.yaml", workers=1,
+                            progress=False)
+    status = cube["status"].values.ravel().tolist()
+    assert set(status) <= MD_STATUSES, status
+    assert "contact" in status           # random N = 64 at 150 MV/m: pairs fall in within ns
+    for i, st in enumerate(status):
+        msg = cube["message"].values.ravel()[i]
+        strain = cube["strain"].values.ravel()[i]
+        if st in ("converged", "contact"):
+            assert math.isfinite(strain), msg
+        else:                             # no equilibrium: NaN and the criterion named
+            assert math.isnan(strain) and any(n in msg for n in NAMED[st]), msg
+    contact = cube.where(cube["status"] == "contact")
+    # a contact balance holds pairs, reached from a contact-free start during this run
+    assert (contact["n_contacts"] > 0).sum() >= 1
+    e_first = contact["E_first_contact"].values
+    np.testing.assert_array_equal(e_first[np.isfinite(e_first)],
+                                  np.broadcast_to(cube["E"].values[None, :, None],
+                                                  e_first.shape)[np.isfinite(e_first)])
+    assert np.nanmin(contact["t_first_contact"].values) > 0
+    assert np.nanmax(contact["cycle_n_contacts"].isel(cycle=0).values) < \
+        np.nanmax(contact["n_contacts"].values)
+    # the new series: units from the one table, dP_t its definition, counts never negative
+    for name, units in (("dP_t", "Pa"), ("n_contacts_t", "1"), ("cycle_n_contacts", "1")):
+        assert cube[name].attrs["units"] == units and cube[name].dims[-1] in ("time", "cycle")
+    dP = cube["P_z_t"] - cube["P_xy_t"]
+    np.testing.assert_allclose(cube["dP_t"].values, dP.values, rtol=1e-9,
+                               atol=1e-12 * float(np.nanmax(np.abs(dP.values))))
+    assert float(cube["n_contacts_t"].min()) >= 0
