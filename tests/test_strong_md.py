@@ -123,3 +123,30 @@ def test_quick_md_cross_check_through_the_pipeline(results):
     np.testing.assert_allclose(cube["dP_t"].values, dP.values, rtol=1e-9,
                                atol=1e-12 * float(np.nanmax(np.abs(dP.values))))
     assert float(cube["n_contacts_t"].min()) >= 0
+
+
+@pytest.mark.xfail(strict=True, reason="md heads to the quasistatic balance with the same 12 "
+                   "pairs held (strain 1.15 % at cycle 13 against 1.18 %) but stops unstable: "
+                   "the extended energy drifts by 0.30 x (3/2 N kT + max |U - U_0|) within a "
+                   "cycle once no pair joins (the scale is then the 30 K thermal energy "
+                   "alone), above energy_tol = 0.05")
+def test_md_from_the_start_through_first_contact_balances_at_the_quasistatic_strain():
+    # random N = 64, Y = 0.1 MPa, 1 GV/m: the network's slowest period (2 pi sqrt(m/chi),
+    # 0.14 us) is shorter than a cycle (0.3 us), so each cycle equilibrates (at Y = 300 Pa it
+    # is 2.5 us and a 57 ns-cycle run stops on a passing state: 3 pairs held where FIRE and
+    # Newton from its end both find 12); dt auto (221 ps: the dipoles at contact), 30 K.
+    # Quasistatic from the same stress-free start holds 12 pairs at +1.18 %.
+    from kernel import forcefield as ff
+    from kernel import lattice, linear
+    from kernel.solvers import solve_md, solve_quasistatic
+    s = lattice.make_structure("random", eta=0.0083, sigma=200e-9, n_particles=64, seed=0)
+    m = ff.build_model(s, E=1e9, Y=1e5, eps_p=100.0, eps_m=2.0,
+                       boundary="vacuum-box-center", accuracy=1e-4)
+    qs = solve_quasistatic(m, initial_displacement=linear.warm_start(m), max_force_evals=20000)
+    assert qs.status == "contact", qs.message
+    r = solve_md(m, dt="auto", temperature=30.0, t_equil=3e-7, t_gather=7.5e-8, s=1e-3,
+                 refine_s=True, s_min=2e-5, max_cycles=200, seed=1)
+    assert r.details["cycle_n_contacts"][0] < r.n_contacts        # through first contact
+    assert r.status == "contact", r.message
+    assert r.n_contacts == qs.n_contacts
+    assert abs(r.strain - qs.strain) <= 2 * (r.strain_err + qs.strain_err)
