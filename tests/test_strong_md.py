@@ -125,11 +125,12 @@ def test_quick_md_cross_check_through_the_pipeline(results):
     assert float(cube["n_contacts_t"].min()) >= 0
 
 
-@pytest.mark.xfail(strict=True, reason="md heads to the quasistatic balance with the same 12 "
-                   "pairs held (strain 1.15 % at cycle 13 against 1.18 %) but stops unstable: "
-                   "the extended energy drifts by 0.30 x (3/2 N kT + max |U - U_0|) within a "
-                   "cycle once no pair joins (the scale is then the 30 K thermal energy "
-                   "alone), above energy_tol = 0.05")
+@pytest.mark.xfail(strict=True, reason="md holds the quasistatic state's 12 pairs and moves to "
+                   "its strain (+1.15 % at cycle 13 against +1.18 %) but stops unstable: the "
+                   "extended energy drifts by 0.30 x (3/2 N kT + max |U - U_0|) within cycle "
+                   "13, above energy_tol = 0.05 (dt 221 ps; 0.065 at dt 110 ps, at cycle 14 "
+                   "and +1.175 %: an integration error of order dt^2 at an event of the held "
+                   "chain; a near field of 2 sigma instead of 1 does not remove it)")
 def test_md_from_the_start_through_first_contact_balances_at_the_quasistatic_strain():
     # random N = 64, Y = 0.1 MPa, 1 GV/m: the network's slowest period (2 pi sqrt(m/chi),
     # 0.14 us) is shorter than a cycle (0.3 us), so each cycle equilibrates (at Y = 300 Pa it
