@@ -12,9 +12,9 @@ scene: trajectory
 description: CI cut of the md cross-check of fig6-strong (Y = 300 Pa, N = 64)
 grid:
   lattice: [bcc, random]
+  Y: [300.0]        # Pa (a grid axis, as in the full file)
   E: [150.0e6]      # V/m
 params:
-  Y: 300.0          # Pa
   eta: 0.0083
   eps_p: 100.0
   eps_m: 2.0

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import xarray as xr
 
 from pipeline.campaign import PARAMS, parse_campaign
 from pipeline.campaign.expand import expand
@@ -109,10 +110,10 @@ def test_quick_md_cross_check_through_the_pipeline(results):
     contact = cube.where(cube["status"] == "contact")
     # a contact balance holds pairs, reached from a contact-free start during this run
     assert (contact["n_contacts"] > 0).sum() >= 1
-    e_first = contact["E_first_contact"].values
-    np.testing.assert_array_equal(e_first[np.isfinite(e_first)],
-                                  np.broadcast_to(cube["E"].values[None, :, None],
-                                                  e_first.shape)[np.isfinite(e_first)])
+    e_first, field = xr.broadcast(contact["E_first_contact"], cube["E"])
+    held = np.isfinite(e_first.values)
+    assert held.any()
+    np.testing.assert_array_equal(e_first.values[held], field.values[held])
     assert np.nanmin(contact["t_first_contact"].values) > 0
     assert np.nanmax(contact["cycle_n_contacts"].isel(cycle=0).values) < \
         np.nanmax(contact["n_contacts"].values)
@@ -126,11 +127,11 @@ def test_quick_md_cross_check_through_the_pipeline(results):
 
 
 @pytest.mark.xfail(strict=True, reason="md holds the quasistatic state's 12 pairs and moves to "
-                   "its strain (+1.15 % at cycle 13 against +1.18 %) but stops unstable: the "
-                   "extended energy drifts by 0.30 x (3/2 N kT + max |U - U_0|) within cycle "
-                   "13, above energy_tol = 0.05 (dt 221 ps; 0.065 at dt 110 ps, at cycle 14 "
-                   "and +1.175 %: an integration error of order dt^2 at an event of the held "
-                   "chain; a near field of 2 sigma instead of 1 does not remove it)")
+                   "its strain (+1.15 % at cycle 13 against +1.18 %) but stops unstable on "
+                   "energy_tol = 0.05: from the cycle's second step the extended energy swings "
+                   "by ~7e-18 J step to step (a bounded Verlet oscillation of the held chain "
+                   "rung by the box step, 0.065 instead of 0.30 at half the step), against a "
+                   "scale 3/2 N kT + max |U - U_0| that at 30 K leaves it out")
 def test_md_from_the_start_through_first_contact_balances_at_the_quasistatic_strain():
     # random N = 64, Y = 0.1 MPa, 1 GV/m: the network's slowest period (2 pi sqrt(m/chi),
     # 0.14 us) is shorter than a cycle (0.3 us), so each cycle equilibrates (at Y = 300 Pa it
