@@ -266,3 +266,127 @@ ALL_CUBES = {**CUBES, "design-map": cube_design_map, "orthorhombic": cube_orthor
              "my-campaign": cube_user_strain}
 """Every registered figure but the random-composite ones (tests/test_finite_size.py and
 tests/test_figures_poly.py draw those from their own cubes), and a user's campaign."""
+
+
+# ------------------------------------------------------------------ the strong regime (issue 17)
+STRONG_E = np.array([0.0, 50e6, 100e6, 150e6, 200e6, 250e6])
+STRONG_Y = np.array([300.0, 1e5])
+
+
+def _g_independent(E, Y, eta=0.0083, eps_p=100.0, eps_m=2.0, sigma=200e-9):
+    """rho^2 mu^2 / (4 pi eps0 eps_m Y), written out here from its definition (not the kernel's)."""
+    eps0 = 8.8541878128e-12
+    R = sigma / 2
+    rho = eta / (4 / 3 * np.pi * R ** 3)
+    mu = 4 * np.pi * eps0 * R ** 3 * (eps_p - eps_m) / (eps_p + 2 * eps_m) * np.asarray(E)
+    return rho ** 2 * mu ** 2 / (4 * np.pi * eps0 * eps_m * np.asarray(Y))
+
+
+def cube_fig6_strong(name="fig6-strong", with_coupling=True):
+    """lattice (sc, bcc, fcc, random) x Y (300 Pa, 0.1 MPa) x E (0-250 MV/m) x seed (4).
+
+    Known values: at Y = 300 Pa, 250 MV/m the random seeds are contact (-10 %, -20 %),
+    converged (+5 %) and not-converged (a poison +90 % that no mean may hold); the lattices are
+    seed-free (one task key for all seeds); strain_err 1e-3 everywhere; the structure of the
+    random seeds there: cluster_fraction 0.6, 0.4, 0 (and 0.99 poison), n_contacts 64, 32, 0.
+    A random first contact at 150 MV/m (E_first_contact 140 MV/m in seed 0)."""
+    lat = ["sc", "bcc", "fcc", "random"]
+    seeds = np.arange(4)
+    shape = (4, 2, 6, 4)
+    dims = ("lattice", "Y", "E", "seed")
+    x = (STRONG_E / 250e6) ** 2
+    base = np.array([-0.5, 0.2, 0.1, -0.3])[:, None, None, None]
+    soft = (1e5 / STRONG_Y)[None, :, None, None] * 3e-4
+    strain = np.broadcast_to(base * soft * x[None, None, :, None], shape).copy()
+    strain[3] *= (1 + 0.1 * seeds)[None, None, :]
+    status = np.full(shape, "converged", dtype=object)
+    nc = np.zeros(shape)
+    frac = np.zeros(shape)
+    cos2 = np.full(shape, np.nan)
+    extent = np.full(shape, np.nan)
+    spans = np.zeros(shape)
+    efc = np.full(shape, np.nan)
+    status[3, 0, 3:, :3] = "contact"                   # random, soft matrix, 150-250 MV/m
+    nc[3, 0, 3:, :3] = [20.0, 10.0, 5.0]
+    frac[3, 0, 3:, :3] = [0.3, 0.2, 0.1]
+    cos2[3, 0, 3:, :3] = 0.9
+    extent[3, 0, 3:, :3] = 3.0
+    efc[3, 0, 3:, 0] = 140e6
+    efc[3, 0, 3:, 1:3] = 150e6
+    i = (3, 0, 5)
+    strain[i] = [-0.10, -0.20, 0.05, 0.90]
+    status[i] = ["contact", "contact", "converged", "not-converged"]
+    nc[i] = [64.0, 32.0, 0.0, 99.0]
+    frac[i] = [0.6, 0.4, 0.0, 0.99]
+    cos2[i] = [0.95, 0.85, np.nan, 0.1]
+    extent[i] = [5.0, 4.0, np.nan, 50.0]
+    spans[i] = [1.0, 0.0, 0.0, 1.0]
+    efc[i] = [140e6, 150e6, np.nan, 100e6]
+    keys = np.array([[[[f"{l}-{y}-{e}" + (f"-{s}" if l == "random" else "") for s in seeds]
+                       for e in range(6)] for y in range(2)] for l in lat], dtype=object)
+    dv = {"strain": (dims, strain, "1"), "strain_err": (dims, 1e-3 + 0 * strain, "1"),
+          "status": (dims, status, ""), "task_key": (dims, keys, ""),
+          "n_contacts": (dims, nc, "1"), "cluster_fraction": (dims, frac, "1"),
+          "contact_cos2": (dims, cos2, "1"), "mean_extent_z": (dims, extent, "1"),
+          "spans_z": (dims, spans, "1"), "E_first_contact": (dims, efc, "V/m")}
+    if with_coupling:
+        g = _g_independent(STRONG_E[None, :], STRONG_Y[:, None])
+        dv["coupling"] = (dims, np.broadcast_to(g[None, :, :, None], shape).copy(), "1")
+    return _ds({"lattice": (lat, "", "lattice"), "Y": (STRONG_Y, "Pa", "modulus"),
+                "E": (STRONG_E, "V/m", "field"), "seed": (seeds, "", "seed")}, dv,
+               name=name, N=128, boundary="tinfoil", method="quasistatic")
+
+
+def cube_fig6_strong_md():
+    """The md cross-check of cube_fig6_strong: random and BCC at the soft matrix, 2 seeds, 3
+    fields; random at 250 MV/m contact -12 % and -18 %."""
+    E = np.array([50e6, 150e6, 250e6])
+    seeds = np.arange(2)
+    dims = ("lattice", "Y", "E", "seed")
+    shape = (2, 1, 3, 2)
+    strain = np.zeros(shape)
+    strain[0, 0] = 0.2 * 0.09 * (E / 250e6)[:, None] ** 2
+    strain[1, 0, 2] = [-0.12, -0.18]
+    status = np.full(shape, "converged", dtype=object)
+    status[1, 0, 2] = "contact"
+    keys = np.array([[[[f"md-{l}-{e}" + (f"-{s}" if l else "") for s in seeds] for e in range(3)]]
+                     for l in range(2)], dtype=object)
+    return _ds({"lattice": (["bcc", "random"], "", "lattice"), "Y": (np.array([300.0]), "Pa", "Y"),
+                "E": (E, "V/m", "field"), "seed": (seeds, "", "seed")},
+               {"strain": (dims, strain, "1"), "strain_err": (dims, 2e-3 + 0 * strain, "1"),
+                "status": (dims, status, ""), "task_key": (dims, keys, ""),
+                "n_contacts": (dims, np.where(status == "contact", 40.0, 0.0), "1"),
+                "cluster_fraction": (dims, np.where(status == "contact", 0.5, 0.0), "1")},
+               name="fig6-strong-md", N=128, method="md", boundary="tinfoil")
+
+
+def cube_coupling():
+    """The coupling campaign's cube: BCC and random x both moduli x 13 fields (the second half
+    the first times sqrt(300 Pa / 0.1 MPa), so every stiff point has a soft twin at equal g) x
+    2 seeds; strain = 0.5 g below g = 1e-3 (contact-free), -2 g (contact) above, at both
+    moduli."""
+    E1 = np.array([25e6, 50e6, 100e6, 150e6, 200e6, 250e6])
+    E = np.concatenate([[0.0], E1, E1 * np.sqrt(300 / 1e5)])
+    Y = STRONG_Y
+    g = _g_independent(E[None, :], Y[:, None])                       # (Y, E)
+    seeds = np.arange(2)
+    dims = ("lattice", "Y", "E", "seed")
+    shape = (2, 2, len(E), 2)
+    contact = np.broadcast_to((g > 1e-3)[None, :, :, None], shape)
+    gg = np.broadcast_to(g[None, :, :, None], shape)
+    strain = np.where(contact, -2.0 * gg, 0.5 * gg) * np.array([1.0, 1.5])[:, None, None, None]
+    status = np.where(contact, "contact", "converged").astype(object)
+    keys = np.array([[[[f"{l}-{y}-{e}" + (f"-{s}" if l else "") for s in seeds]
+                       for e in range(len(E))] for y in range(2)] for l in range(2)],
+                    dtype=object)
+    return _ds({"lattice": (["bcc", "random"], "", "lattice"), "Y": (Y, "Pa", "modulus"),
+                "E": (E, "V/m", "field"), "seed": (seeds, "", "seed")},
+               {"strain": (dims, strain, "1"), "strain_err": (dims, 1e-9 + 0 * strain, "1"),
+                "status": (dims, status, ""), "task_key": (dims, keys, ""),
+                "n_contacts": (dims, np.where(contact, 10.0, 0.0), "1"),
+                "coupling": (dims, gg.copy(), "1")},
+               name="coupling", N=128, boundary="tinfoil", method="quasistatic")
+
+
+ALL_CUBES.update({"fig6-strong": cube_fig6_strong, "coupling": cube_coupling,
+                  "fig6-strong-md": cube_fig6_strong_md})

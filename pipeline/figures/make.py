@@ -36,6 +36,8 @@ from pipeline.figures.paper_disorder import fig8
 from pipeline.figures.paper_distortion import fig9, fig10, fig11
 from pipeline.figures.paper_field import fig6, fig7, fig_paper_scale
 from pipeline.figures.polydispersity import fig_polydispersity
+from pipeline.figures.coupling import fig_coupling
+from pipeline.figures.strong import MD_COMPANION, fig_strong
 from pipeline.figures.random_composites import fig_finite_size, fig_finite_size_disorder
 from pipeline.store.safe_io import atomic_path, atomic_write_text
 
@@ -63,6 +65,8 @@ FIGURES = {
     "orthorhombic": fig_orthorhombic,
     "spring-laws": fig_spring_laws,
     "polydispersity": fig_polydispersity,
+    "fig6-strong": fig_strong,
+    "coupling": fig_coupling,
 }
 """Figure name -> function; the name is also the campaign (and cube) name."""
 
@@ -146,7 +150,7 @@ def make_figure(name, results_dir="results", *, formats=("png", "pdf"), dpi=300)
         raise CubeUnreadable(path, f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"
                              ) from exc
     with style():
-        fig = figure_function(name)(ds)
+        fig = figure_function(name)(ds, **_companions(name, results_dir))
         out_dir = _figures_dir(results_dir)
         written = []
         for fmt in formats:
@@ -156,6 +160,21 @@ def make_figure(name, results_dir="results", *, formats=("png", "pdf"), dpi=300)
             written.append(out)
     written.append(atomic_write_text(out_dir / f"{name}.caption.md", caption_markdown(name, fig)))
     return written
+
+
+def _companions(name, results_dir: Path) -> dict:
+    """The extra cubes a figure draws beside its own, where stored (fig6-strong: its md
+    cross-check fig6-strong-md as ``md``); {} otherwise."""
+    other = MD_COMPANION.get(name)
+    path = results_dir / f"{other}.nc" if other else None
+    if path is None or not path.exists():
+        return {}
+    try:
+        with xr.open_dataset(path) as md:
+            return {"md": md.load()}
+    except Exception as exc:  # noqa: BLE001 - netCDF/HDF5/xarray raise many types for a bad file
+        raise CubeUnreadable(path, f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"
+                             ) from exc
 
 
 def _metadata(name, fig, fmt) -> dict:
