@@ -25,6 +25,7 @@ import xarray as xr
 from matplotlib.figure import Figure
 from matplotlib.transforms import blended_transform_factory
 
+from kernel.constants import EQUILIBRIUM_STATUSES
 from pipeline.analysis.cubes import param, param_or_default
 from pipeline.figures.strong import equilibrium_mean, status_counts
 from pipeline.figures.style import DOUBLE, caption, figure_legend, panel_title, sci_text, styled
@@ -56,22 +57,24 @@ def coupling_axis(ds) -> xr.DataArray:
 
 
 def first_contact_coupling(ds, sel, g) -> tuple[float, str]:
-    """(g of the first contact, how it was found) of the series ``sel``: from the smallest
-    stored E_first_contact, g(E) (E_fc / E)^2 (g is proportional to E^2), else the smallest g
-    at which an equilibrium holds pairs at the core; (nan, "") with no contact."""
-    if "E_first_contact" in ds:
-        efc = ds["E_first_contact"].sel(sel).astype(float)
-        gg = g.sel({k: v for k, v in sel.items() if k in g.dims}).broadcast_like(efc)
-        val = gg * (efc / efc["E"]) ** 2
-        val = val.where(np.isfinite(efc) & (efc["E"] > 0))
+    """(g of the first contact, how it was found) of the series ``sel``, over its equilibrium
+    tasks: from the smallest stored E_first_contact, g(E) (E_fc / E)^2 (g is proportional to
+    E^2), else the smallest g at which an equilibrium holds pairs at the core; (nan, "") with no
+    contact."""
+    ok = True
+    if "status" in ds:
+        ok = ds["status"].sel(sel).astype(str).isin(list(EQUILIBRIUM_STATUSES))
+    for var, how in (("E_first_contact", "E_first_contact"), ("n_contacts", "n_contacts")):
+        if var not in ds:
+            continue
+        v = ds[var].sel(sel).astype(float).where(ok)
+        gg = g.sel({k: x for k, x in sel.items() if k in g.dims}).broadcast_like(v)
+        if var == "E_first_contact":
+            val = (gg * (v / v["E"]) ** 2).where(v["E"] > 0)
+        else:
+            val = gg.where(v > 0)
         if np.isfinite(val.values).any():
-            return float(val.min(skipna=True)), "E_first_contact"
-    if "n_contacts" in ds:
-        n = ds["n_contacts"].sel(sel).astype(float)
-        gg = g.sel({k: v for k, v in sel.items() if k in g.dims}).broadcast_like(n)
-        held = gg.where(n > 0)
-        if np.isfinite(held.values).any():
-            return float(held.min(skipna=True)), "n_contacts"
+            return float(val.min(skipna=True)), how
     return float("nan"), ""
 
 

@@ -180,7 +180,8 @@ def _draw_strain(ax, x, ds, sel, st, notes, *, md=False):
             continue
         y, e, _ = ser
         kw = dict(mfc="white", mew=1.0) if open_ else {}
-        tag = "md" if md else ("pairs in contact" if open_ else "")
+        tag = ", ".join(t for t in ("md" if md else "", "pairs in contact" if open_ else "")
+                        if t)
         ax.errorbar(x, y, yerr=e, ls="none" if md else ls, ms=ms + open_, lw=1.0 - 0.2 * open_,
                     label=", ".join(t for t in (label, tag) if t), zorder=4 + md, **kw,
                     **style)
