@@ -28,7 +28,9 @@ from matplotlib.transforms import blended_transform_factory
 from kernel.constants import EQUILIBRIUM_STATUSES
 from pipeline.analysis.cubes import param, param_or_default
 from pipeline.figures.strong import equilibrium_mean, status_counts
-from pipeline.figures.style import DOUBLE, caption, figure_legend, panel_title, sci_text, styled
+from pipeline.figures.paper_common import boundaries
+from pipeline.figures.style import (DOUBLE, boundary_notes, caption, figure_legend, panel_title,
+                                    sci_text, styled)
 from pipeline.figures.symbols import value_text
 from pipeline.figures.tools import MARKERSIZE, lattice_style, param_note, reduce_extra
 
@@ -178,6 +180,7 @@ def fig_coupling(ds):
             "(same structures)", param_note(ds, ("eta", "eps_p", "eps_m", "N", "boundary",
                                                  "method")),
             _printed_note(ds, g), _onset_note(onsets), _status_note(ds, moduli),
+            boundary_notes(boundaries(ds)),
             "filled symbols: mean over contact-free (converged) equilibria; open: mean over "
             "contact equilibria (never one mean); error bars: standard error over seeds "
             "combined with the per-task strain error; E = 0 (g = 0) is off the log axis",

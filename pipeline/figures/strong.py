@@ -22,7 +22,9 @@ from matplotlib.figure import Figure
 
 from kernel.constants import EQUILIBRIUM_STATUSES
 from pipeline.analysis.cubes import param, replicas
-from pipeline.figures.style import DOUBLE, caption, figure_legend, panel_title, styled
+from pipeline.figures.paper_common import boundaries
+from pipeline.figures.style import (DOUBLE, boundary_notes, caption, figure_legend, panel_title,
+                                    styled)
 from pipeline.figures.symbols import value_text
 from pipeline.figures.tools import (BAD_STATUS, MARKERSIZE, lattice_style, param_note,
                                     reduce_extra)
@@ -302,5 +304,6 @@ def fig_strong(ds, md=None):
             "the clusters that do not span the box; spanning: fraction of structures with a "
             "cluster spanning the periodic box along $z$",
             _count_note(ds, str(param(ds, "method", "quasistatic"))), md_note,
+            boundary_notes(boundaries(ds)),
             ("shown at the first value of: " + ", ".join(notes)) if notes else "")
     return fig
