@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+import xarray as xr
 
 from pipeline import figures
 from pipeline.figures.make import make_figure
@@ -199,3 +200,22 @@ def test_equal_coupling_gives_equal_strain_with_pairs_held():
     assert m2.chi / m1.chi == pytest.approx(lam, rel=1e-9)
     assert m2.core.force_scale / m1.core.force_scale == pytest.approx(lam, rel=1e-9)
     assert abs(r1.strain) > 10 * r1.strain_err             # a strain, not noise
+
+
+def test_sizes_cube_draws_one_random_series_per_size():
+    """A cube of random composites with an N axis (fig6-strong-sizes: lattice fixed): one
+    strain series per N, each with its own mean; pairs per particle divide by that N."""
+    cube = cube_fig6_strong().sel(lattice="random", drop=True)
+    cube = xr.concat([cube, cube.assign(strain=2 * cube["strain"])], dim="N")
+    cube = cube.assign_coords(N=("N", [128, 512]))
+    cube.attrs["lattice"] = "random"
+    del cube.attrs["N"]
+    fig = _draw("fig6-strong-sizes", cube)
+    ax = _strain_panel(fig)
+    small = _point(_container(ax, "random, $N$ = 128, pairs in contact"), 250)[0]
+    large = _point(_container(ax, "random, $N$ = 512, pairs in contact"), 250)[0]
+    assert (small, large) == (pytest.approx(-15.0, rel=1e-12), pytest.approx(-30.0, rel=1e-12))
+    pairs = [a for a in fig.axes if a.get_title(loc="left").startswith("(c) contacts")][0]
+    ys = sorted(_point(c, 250)[0] for c in pairs.containers if np.isfinite(_point(c, 250)[0]))
+    assert ys == pytest.approx([96 / 3 / 512, 96 / 3 / 128], rel=1e-12)
+    assert problems(fig) == []
