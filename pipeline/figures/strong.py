@@ -69,8 +69,9 @@ def _particles(ds, sel) -> float:
     from kernel.sizes import particles
     lat = sel.get("lattice", param(ds, "lattice", "random"))
     n = sel.get("N", param(ds, "N", 1024))
-    nc = param(ds, "n_cells")
-    return float(particles(str(lat), int(n), None if nc is None else int(nc)))
+    nc = param(ds, "n_cells")                  # a fixed n_cells; NaN or absent: from N
+    nc = int(nc) if nc is not None and np.isfinite(float(nc)) else None
+    return float(particles(str(lat), int(n), nc))
 
 
 def equilibrium_mean(values: xr.DataArray, status, statuses, *, keys=None, err=None):
