@@ -108,8 +108,8 @@ def _keys(ds, sel, keep, like):
 
 
 def status_counts(ds, sel, keep=("E",)) -> dict:
-    """{status: number of tasks} at ``sel`` for the statuses without an equilibrium (each
-    perfect-lattice task once)."""
+    """{status: number of tasks} at ``sel`` for the statuses without an equilibrium, a missing
+    record included (each perfect-lattice task once)."""
     text = _text_status(ds, sel, set(keep))
     if text is None:
         return {}
@@ -117,7 +117,11 @@ def status_counts(ds, sel, keep=("E",)) -> dict:
     keys = _keys(ds, sel, set(keep), s)
     if keys is not None:
         text = np.where(replicas(keys, s.dims.index("seed")), "replica", text)
-    return {st: int(np.sum(text == st)) for st in BAD_STATUS if np.sum(text == st)}
+    # every status but the equilibria: the solver's (BAD_STATUS) first, then the store's
+    # (missing: no record yet, skipped, ...), so a partial cube says what it lacks
+    other = sorted(set(np.unique(text)) - set(EQUILIBRIUM_STATUSES) - set(BAD_STATUS)
+                   - {"replica"})
+    return {st: int(np.sum(text == st)) for st in (*BAD_STATUS, *other) if np.sum(text == st)}
 
 
 def series_of(ds, name, sel, notes, statuses):
