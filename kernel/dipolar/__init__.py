@@ -63,32 +63,50 @@ def _check_params(params, box):
         check_mesh_order(params.mesh, params.order)
 
 
+class _Whole:
+    """A reciprocal part computed in one piece (plain Ewald: the k-sum kernels hold the GIL), in
+    the two-phase form ``schedule.run_terms`` takes."""
+
+    n_tasks = 0
+
+    def __init__(self, fn):
+        self.fn, self.out = fn, None
+
+    def prepare(self):
+        self.out = self.fn()
+
+    def finish(self, prefactor):
+        return self.out
+
+
 def _terms(positions, mu, box, params, prefactor, field):
     """(real EFV, real field, reciprocal EFV, reciprocal field) of checked input; fields None
     unless ``field``. On >= 2 threads SPME uses them the way ``params.concurrent`` says or, when
     None, the way measured fastest for this size and parameters (``schedule``).
-    SPME works on the real-space engine's cell-sorted particles (local mesh access)."""
+    SPME works on the real-space engine's cell-sorted particles (local mesh access) and writes
+    its forces straight into the input order."""
     plan = RowsPlan(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
                     exact=params.exact, field=field)
-    kw = dict(alpha=params.alpha, prefactor=prefactor, field=field)
     if isinstance(params, PMEParams):
-        def reciprocal():
-            t, g = spme.reciprocal_sorted(plan.xs, plan.ys, plan.zs, plan.ms, box,
-                                          mesh=tuple(params.mesh), order=int(params.order), **kw)
-            return EFV(t.energy, plan.unsort(t.forces), t.virial), (None if g is None else plan.unsort(g))
+        rec = spme.Reciprocal(plan.xs, plan.ys, plan.zs, plan.ms, box, alpha=params.alpha,
+                              mesh=params.mesh, order=params.order, field=field, out=plan.order)
         threads = numba.get_num_threads()
         if threads < 2 or params.concurrent is not None:
             mode = "concurrent" if threads >= 2 and params.concurrent else "stagewise"
-            t_rec, g_rec = run_terms(plan, reciprocal, mode=mode)
+            run_terms(plan, rec, mode=mode)
         else:  # measured choice (schedule.Chooser): same bits every way
             key = (positions.shape[0], tuple(params.mesh), int(params.order), params.r_cut,
                    params.alpha, threads, field)
-            t_rec, g_rec = timed(CHOOSER, key, plan, reciprocal)
+            timed(CHOOSER, key, plan, rec)
+        t_rec, g_rec = rec.finish(prefactor)
     else:
-        def reciprocal():
-            return kspace.reciprocal_terms(positions, mu, box, k_max=check_k_max(params.k_max), **kw)
+        rec = _Whole(lambda: kspace.reciprocal_terms(positions, mu, box,
+                                                     k_max=check_k_max(params.k_max),
+                                                     alpha=params.alpha, prefactor=prefactor,
+                                                     field=field))
         # the k-sum kernels hold the GIL: stage-wise on every thread count
-        t_rec, g_rec = run_terms(plan, reciprocal, mode="stagewise")
+        run_terms(plan, rec, mode="stagewise")
+        t_rec, g_rec = rec.finish(prefactor)
     t_real, g_real = plan.finish(prefactor)
     return t_real, g_real, t_rec, g_rec
 

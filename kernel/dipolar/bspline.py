@@ -8,7 +8,8 @@ M_p, ``bspline_coeffs``), once per particle in each kernel: no (3, N, p) weight 
   buckets are cut into a fixed even number of chunks at least p - 1 planes wide, and even
   chunks then odd chunks are spread in parallel (chunks of one parity never write the same
   plane), so every mesh point gets its contributions in a fixed order whatever the thread count.
-- ``gather``: F_i = -mu_i grad_i sum_m W(u_i - m) phi(m) and the field, parallel over particles.
+- ``gather``: F_i = -mu_i grad_i sum_m W(u_i - m) phi(m) and the field, parallel over blocks of
+  particles (any range of blocks: two threads may share them), written in the caller's order.
 
 Both read the mesh as a real array (K1, K2, Kp) of which the first K3 entries of each row are
 used (Kp >= K3: the real view of the complex array that the FFTs work on in place, ``spme``).
@@ -22,7 +23,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["bspline_row", "bspline_coeffs", "bspline_moduli", "x_buckets", "spread", "gather"]
+__all__ = ["bspline_row", "bspline_coeffs", "bspline_moduli", "x_buckets", "spread", "gather",
+           "n_blocks"]
 
 
 @njit(cache=True, nogil=True)
@@ -258,16 +260,24 @@ def _spread_one(m, bx, by, bz, th, b, Q, K1, K2, K3, p):
                     Q[ix, iy, iz] += axy * thz[tz]
 
 
+def n_blocks(n):
+    """Blocks of particles (``_BLOCK`` each) that ``gather`` takes: the unit of work a thread
+    takes in the concurrent 2-thread schedule."""
+    return (int(n) + _BLOCK - 1) // _BLOCK
+
+
 @njit(cache=True, nogil=True, parallel=True, fastmath=True)
-def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G):
-    """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m) [phi's unit / m], parallel over blocks of
-    particles (own rows); with G (None compiles it away) also G_i = -sum_m W(u_i - m) phi(m).
+def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G, out, b0, b1):
+    """F_i = -mu_i grad_i sum_m W(u_i - m) phi(m) [phi's unit / m] for the particles of blocks
+    b0 .. b1 - 1 (``n_blocks``), parallel over blocks (own rows); with G (None compiles it away)
+    also G_i = -sum_m W(u_i - m) phi(m). Row out[i] of F and G gets particle i (out None: row i),
+    so results land in the caller's order without a permutation pass.
     phi (K1, K2, Kp): the first K3 entries of each row are the mesh."""
     n = xs.shape[0]
     p = C.shape[1]
     K1, K2 = phi.shape[0], phi.shape[1]
     sx, sy, sz = K1 / box[0], K2 / box[1], K3 / box[2]
-    for blk in prange((n + _BLOCK - 1) // _BLOCK):
+    for blk in prange(b0, b1):
         i0 = blk * _BLOCK
         nb = min(_BLOCK, n - i0)
         base = np.empty((3, _BLOCK), dtype=np.int64)
@@ -318,8 +328,9 @@ def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G):
                     fz += wx * wy * az
                     if G is not None:
                         pot += wx * wy * a0
-            F[i, 0] = -ms[i] * sx * fx
-            F[i, 1] = -ms[i] * sy * fy
-            F[i, 2] = -ms[i] * sz * fz
+            o = i if out is None else out[i]
+            F[o, 0] = -ms[i] * sx * fx
+            F[o, 1] = -ms[i] * sy * fy
+            F[o, 2] = -ms[i] * sz * fz
             if G is not None:
-                G[i] = -pot
+                G[o] = -pot

@@ -116,11 +116,12 @@ def _wrap_cell(positions, i, box, nc, c3, w3):
 
 
 
-_ROWS_CACHE: dict = {}
+_LAYOUT_CACHE: dict = {}
 
 
 def layout(n, box, r_cut):
-    """(cells per axis nc, cell size [m], z-row stencil) of the engine; stencils are cached.
+    """(cells per axis nc, cell size [m], z-row stencil) of the engine; cached per (n, box,
+    r_cut) (a solver calls it with the same box many times; 17 us of NumPy on 3-vectors).
 
     Cells >= r_cut/2 across and >= r_cut/4 along z (the z-rows are then pruned closer to the cut
     sphere) when that gives not many more cells than particles, else r_cut/2 along z; a sparse
@@ -129,6 +130,16 @@ def layout(n, box, r_cut):
     each with its own periodic shift, and r_cut <= L/2 leaves one image per pair inside r_cut, so
     offsets reaching the same cell twice are fine; >= 2 cells keep every offset within one wrap.
     """
+    key = (int(n), float(box[0]), float(box[1]), float(box[2]), float(r_cut))
+    out = _LAYOUT_CACHE.get(key)
+    if out is None:
+        if len(_LAYOUT_CACHE) > 64:
+            _LAYOUT_CACHE.clear()
+        out = _LAYOUT_CACHE[key] = _layout(n, box, r_cut)
+    return out
+
+
+def _layout(n, box, r_cut):
     q = Q
     for qz in (_ROW_ZCELLS, 2):
         nc = np.floor(np.array([q, q, qz]) * box / r_cut).astype(np.int64)
@@ -140,15 +151,11 @@ def layout(n, box, r_cut):
         while nc.prod() > max(125, 2 * n) and nc.max() > q:
             nc = np.where(nc == nc.max(), np.maximum(q, nc // 2), nc)
     csize = box / nc
-    key = (q, qz, tuple(nc), tuple(np.round(csize, 12)), float(r_cut))
-    rows = _ROWS_CACHE.get(key)
-    if rows is None:
-        if len(_ROWS_CACHE) > 32:
-            _ROWS_CACHE.clear()
-        rows = _ROWS_CACHE[key] = row_stencil(nc, csize, float(r_cut), q, qz)
+    rows = row_stencil(nc, csize, float(r_cut), q, qz)
     return nc, csize, rows
 
 
+@njit(cache=True, nogil=True)
 def reaction_windows(cs, cstart, nc, nchunks, q):
     """(nchunks, 3) int64: for each fixed row range of the half list (chunk c holds the sorted
     rows c N / nchunks .. (c + 1) N / nchunks - 1) the first particle lo of its window, the
@@ -156,31 +163,38 @@ def reaction_windows(cs, cstart, nc, nchunks, q):
     the x columns of the chunk's rows up to +q, every particle its pairs can reach. The
     reactions of a chunk need W rows instead of N (at N = 2^20: 1.3 N in all instead of 8 N)."""
     n = cs.shape[0]
-    n0 = int(nc[0])
-    col = int(nc[1] * nc[2])
+    n0 = nc[0]
+    col = nc[1] * nc[2]
     out = np.zeros((nchunks, 3), dtype=np.int64)
     off = 0
     for c in range(nchunks):
         i0, i1 = c * n // nchunks, (c + 1) * n // nchunks
         if i1 > i0:
-            x0, x1 = int(cs[i0, 0]), int(cs[i1 - 1, 0]) + q + 1  # columns x0 .. x1 - 1
-            lo = int(cstart[x0 * col])
+            x0, x1 = cs[i0, 0], cs[i1 - 1, 0] + q + 1  # columns x0 .. x1 - 1
+            lo = cstart[x0 * col]
             if x1 - x0 >= n0:
                 w = n
             elif x1 <= n0:
-                w = int(cstart[x1 * col]) - lo
+                w = cstart[x1 * col] - lo
             else:  # wraps past the last column
-                w = n + int(cstart[(x1 - n0) * col]) - lo
-            out[c] = (lo, off, w)
+                w = n + cstart[(x1 - n0) * col] - lo
+            out[c, 0] = lo
+            out[c, 1] = off
+            out[c, 2] = w
             off += w
         else:
-            out[c] = (0, off, 0)
+            out[c, 1] = off
     return out
 
 
+@njit(cache=True, nogil=True)
 def candidate_bound(cstart, rows, n):
     """Most candidates one row of the half list can test: the fullest cell times the cells of
     the stencil, at most N (the size of the per-chunk pair buffers)."""
-    occ = int(np.max(np.diff(cstart))) if cstart.shape[0] > 1 else 0
-    cells = int(np.sum(rows[:, 3] - rows[:, 2] + 1))
+    occ = 0
+    for c in range(cstart.shape[0] - 1):
+        occ = max(occ, cstart[c + 1] - cstart[c])
+    cells = 0
+    for r in range(rows.shape[0]):
+        cells += rows[r, 3] - rows[r, 2] + 1
     return min(n, occ * cells) + 1

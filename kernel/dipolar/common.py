@@ -2,6 +2,7 @@
 kind of bad input, naming the argument, the unit and what was found) and per-thread work arrays."""
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -31,7 +32,9 @@ def as_system(positions, mu, box):
     if mu.shape != (positions.shape[0],):
         raise ValueError(f"mu must have shape (N,) = ({positions.shape[0]},), got {mu.shape}")
     for name, a in (("positions", positions), ("mu", mu)):
-        if not np.all(np.isfinite(a)):
+        # a sum is finite iff every entry is (or the sum overflowed: then look entry by entry);
+        # np.isfinite(a).all() took 35 us of a 4 ms evaluation at N = 1024
+        if not math.isfinite(float(np.sum(a))) and not np.all(np.isfinite(a)):
             raise ValueError(f"{name} must be finite: particle {_first_bad(a)} has NaN or inf")
     return positions, mu, box
 

@@ -5,8 +5,10 @@ chunks are summed in a fixed order whoever computed them):
 
 - ``"stagewise"``: real space, then the reciprocal part, each data-parallel over all threads;
 - ``"concurrent"``: a helper thread takes real-space chunks while the calling thread computes the
-  reciprocal part, then takes the chunks left; one Numba thread each (the kernels release the
-  GIL). Per-stage data parallelism scales poorly for small systems (short parallel regions,
+  reciprocal mesh phase (spreading, FFTs); then both take the pieces of the gathering and the
+  chunks left; one Numba thread each (the kernels release the GIL). Sharing the gathering keeps
+  the helper busy when real space is the shorter part (BCC N = 8192: real 16 ms against 21 ms of
+  reciprocal on one thread, of which 5 ms gathering). Per-stage data parallelism scales poorly for small systems (short parallel regions,
   thread wake-ups, FFTs of a few 10^4 points), so this wins there;
 - ``"serial"``: everything on one thread (so 2 threads are never slower than 1, e.g. when the
   other core is busy).
@@ -102,8 +104,14 @@ def _pool():
     return _POOL[1]
 
 
-def _concurrent(plan, reciprocal):
-    chunks = itertools.count()  # next() is atomic under the GIL: each chunk is taken once
+def _concurrent(plan, rec):
+    """Helper thread: real-space chunks, then (once the mesh is ready) gathering pieces; calling
+    thread: the mesh phase, then gathering pieces, then the real-space chunks left. Each chunk and
+    piece is taken once (next() on a shared counter is atomic under the GIL)."""
+    chunks = itertools.count()
+    pieces = itertools.count()
+    ready = threading.Event()
+    prepared = []
 
     def take_chunks():
         for c in chunks:
@@ -111,28 +119,42 @@ def _concurrent(plan, reciprocal):
                 return
             plan.run(c, c + 1)
 
+    def take_pieces():
+        for k in pieces:
+            if k >= rec.n_tasks:
+                return
+            rec.task(k)
+
     def helper():
         numba.set_num_threads(1)  # thread-local setting of the helper thread
         take_chunks()
+        ready.wait()
+        if prepared:  # the mesh phase did not raise
+            take_pieces()
 
     fut = _pool().submit(helper)
     old = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
-        rec = reciprocal()
+        try:
+            rec.prepare()
+            prepared.append(True)
+        finally:
+            ready.set()
+        take_pieces()
         take_chunks()
     finally:
         numba.set_num_threads(old)
         fut.result()  # waits; re-raises the helper's exception
-    return rec
 
 
-def run_terms(plan, reciprocal, *, mode):
-    """Run every chunk of the real-space ``plan`` (``real.RowsPlan``) and ``reciprocal()`` the way
-    ``mode`` (one of MODES) says; return what ``reciprocal`` returns (the caller then calls
-    ``plan.finish``). The thread count is restored afterwards."""
+def run_terms(plan, rec, *, mode):
+    """Run every chunk of the real-space ``plan`` (``real.RowsPlan``) and the reciprocal
+    evaluation ``rec`` (``rec.prepare()``, then ``rec.task(k)`` for k < ``rec.n_tasks``, as
+    ``spme.Reciprocal``) the way ``mode`` (one of MODES) says; the caller then calls
+    ``plan.finish`` and ``rec.finish``. The thread count is restored afterwards."""
     if mode == "concurrent":
-        return _concurrent(plan, reciprocal)
+        return _concurrent(plan, rec)
     if mode not in MODES:
         raise ValueError(f"unknown schedule mode {mode!r}; allowed: {', '.join(MODES)}")
     old = numba.get_num_threads()
@@ -140,15 +162,16 @@ def run_terms(plan, reciprocal, *, mode):
         numba.set_num_threads(1)
     try:
         plan.run(0, CHUNKS)
-        return reciprocal()
+        rec.prepare()
+        for k in range(rec.n_tasks):
+            rec.task(k)
     finally:
         numba.set_num_threads(old)
 
 
-def timed(chooser, key, plan, reciprocal):
+def timed(chooser, key, plan, rec):
     """run_terms in the way ``chooser`` gives for ``key``, its wall time recorded."""
     mode = chooser.mode(key)
     t0 = time.perf_counter()
-    out = run_terms(plan, reciprocal, mode=mode)
+    run_terms(plan, rec, mode=mode)
     chooser.record(key, mode, time.perf_counter() - t0)
-    return out

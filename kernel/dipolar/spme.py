@@ -46,7 +46,8 @@ from . import bspline
 from .bspline import bspline_moduli, bspline_row as _bspline_row  # noqa: F401 (tests use it)
 from .common import as_system, check_alpha, check_mesh_order, work_array
 
-__all__ = ["reciprocal", "reciprocal_field", "reciprocal_sorted", "bspline_moduli", "SLAB_BYTES"]
+__all__ = ["reciprocal", "reciprocal_field", "reciprocal_sorted", "Reciprocal", "bspline_moduli",
+           "SLAB_BYTES", "GATHER_TASKS"]
 
 SLAB_BYTES = 32 << 20
 """Largest transient buffer [bytes] of the plane-by-plane 2-D FFTs (``_fft_forward``): the mesh
@@ -249,33 +250,76 @@ def reciprocal_sorted(xs, ys, zs, ms, box, *, alpha, mesh, order, prefactor, fie
     """``reciprocal_terms`` of particles given as coordinate arrays xs, ys, zs (N,) [m] and
     moments ms (N,) [C m], forces and field in that order. Any order is right; particles sorted
     by cell (``real.RowsPlan``) make the mesh kernels local and fast."""
-    n = xs.shape[0]
-    if n == 0:
-        return EFV(0.0, np.zeros((0, 3)), np.zeros((3, 3))), np.zeros(0) if field else None
-    K1, K2, K3 = mesh
-    p = order
-    C, D = bspline.bspline_coeffs(p)
-    border, bstart = bspline.x_buckets(xs, box[0], K1)
-    # one complex mesh, reused between calls (common.work_array); spread into its real view
-    A = work_array("mesh", (K1, K2, K3 // 2 + 1), np.complex128)
-    Q = A.view(np.float64)
-    _zero(Q)
-    bspline.spread(xs, ys, zs, ms, box, K1, K2, K3, C, border, bstart,
-                   bspline.spread_chunks(K1, p), Q)
-    workers = numba.get_num_threads()  # scipy.fft threads follow the Numba thread count
-    _fft_forward(A, K3, workers)
-    kx, ky, kz, gx, gy, gz = _influence_axes(mesh, box, float(alpha), p)
-    V = float(np.prod(box))
-    acc = np.empty((K1, 9))
-    _kspace(A, gx, gy, gz, kx, ky, kz, float(alpha), 2.0 * np.pi / V, 2.0 * K1 * K2 * K3, K3, acc)
-    phi = _fft_inverse(A, K3, workers)
-    F = np.empty((n, 3))
-    G = np.empty(n) if field else None
-    bspline.gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G)
-    tot = _sum_planes(acc)  # serial, fixed-order reduction over planes
-    W = np.array([[tot[1], tot[4], tot[5]],
-                  [tot[4], tot[2], tot[6]],
-                  [tot[7], tot[8], tot[3]]])
-    if prefactor != 1.0:
-        F *= prefactor
-    return EFV(float(prefactor * tot[0]), F, prefactor * W), G
+    ev = Reciprocal(xs, ys, zs, ms, box, alpha=alpha, mesh=mesh, order=order, field=field)
+    ev.prepare()
+    for k in range(ev.n_tasks):
+        ev.task(k)
+    return ev.finish(prefactor)
+
+
+GATHER_TASKS = 4
+"""Pieces of the gathering that threads may take in turn (``schedule``'s concurrent way): few,
+since each costs a Python call (about 10 us)."""
+
+
+class Reciprocal:
+    """One SPME reciprocal evaluation in two phases, so that two threads can share the second:
+    ``prepare()`` (spread, FFTs, influence function: the potential on the mesh, energy and
+    virial), then ``task(k)`` for k < ``n_tasks`` (the gathering of a range of particle blocks,
+    from any thread, each once), then ``finish(prefactor)`` -> (EFV, Gaussian field or None).
+
+    xs, ys, zs [m], ms [C m] (N,) in any order; out: row of the results for each particle (None:
+    the same order), e.g. the real-space engine's ``order`` to return to the input order. The
+    mesh is the preparing thread's work array (``common.work_array``)."""
+
+    def __init__(self, xs, ys, zs, ms, box, *, alpha, mesh, order, field=False, out=None):
+        self.xs, self.ys, self.zs, self.ms, self.box = xs, ys, zs, ms, box
+        self.alpha, self.mesh, self.p = float(alpha), tuple(mesh), int(order)
+        n = xs.shape[0]
+        self.out = out
+        self.F = np.empty((n, 3))  # every row written by the tasks
+        self.G = np.empty(n) if field else None
+        nb = bspline.n_blocks(n)
+        tasks = min(GATHER_TASKS, nb)
+        self.bounds = [k * nb // tasks for k in range(tasks + 1)] if tasks else [0]
+        self.n_tasks = tasks if n else 0
+        self.tot = np.zeros(9)
+        self.phi = None
+        self.C, self.D = bspline.bspline_coeffs(self.p)
+
+    def prepare(self):
+        if self.xs.shape[0] == 0:
+            return
+        xs, ys, zs, ms, box = self.xs, self.ys, self.zs, self.ms, self.box
+        K1, K2, K3 = self.mesh
+        border, bstart = bspline.x_buckets(xs, box[0], K1)
+        # one complex mesh, reused between calls (common.work_array); spread into its real view
+        A = work_array("mesh", (K1, K2, K3 // 2 + 1), np.complex128)
+        Q = A.view(np.float64)
+        _zero(Q)
+        bspline.spread(xs, ys, zs, ms, box, K1, K2, K3, self.C, border, bstart,
+                       bspline.spread_chunks(K1, self.p), Q)
+        workers = numba.get_num_threads()  # scipy.fft threads follow the Numba thread count
+        _fft_forward(A, K3, workers)
+        kx, ky, kz, gx, gy, gz = _influence_axes(self.mesh, box, self.alpha, self.p)
+        V = float(np.prod(box))
+        acc = np.empty((K1, 9))
+        _kspace(A, gx, gy, gz, kx, ky, kz, self.alpha, 2.0 * np.pi / V, 2.0 * K1 * K2 * K3, K3, acc)
+        self.phi = _fft_inverse(A, K3, workers)
+        self.tot = _sum_planes(acc)  # serial, fixed-order reduction over planes
+
+    def task(self, k):
+        """Gather forces (and field) of the particle blocks of piece k (< n_tasks)."""
+        bspline.gather(self.xs, self.ys, self.zs, self.ms, self.box, self.mesh[2], self.C,
+                       self.D, self.phi, self.F, self.G, self.out, self.bounds[k],
+                       self.bounds[k + 1])
+
+    def finish(self, prefactor):
+        t = self.tot
+        W = np.array([[t[1], t[4], t[5]],
+                      [t[4], t[2], t[6]],
+                      [t[7], t[8], t[3]]])
+        F = self.F
+        if prefactor != 1.0:
+            F *= prefactor
+        return EFV(float(prefactor * t[0]), F, prefactor * W), self.G

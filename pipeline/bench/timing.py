@@ -169,7 +169,8 @@ def stage_ms(pos, mu, box, p, *, repeats=7):
     fns = {"cell sort": lambda: real.RowsPlan(pos, mu, box, alpha=p.alpha, r_cut=p.r_cut),
            "real-space pairs": lambda: plan.run(0, real.CHUNKS),
            "spreading": spread, "FFTs": ffts, "influence": influence,
-           "gathering": lambda: bspline.gather(xs, ys, zs, ms, box, K3, C, D, Q, F, None),
+           "gathering": lambda: bspline.gather(xs, ys, zs, ms, box, K3, C, D, Q, F, None, None, 0,
+                                                 bspline.n_blocks(len(mu))),
            "total": lambda: dipolar_sum(pos, mu, box, p)}
     out = {k: _least_ms(f, repeats) for k, f in fns.items()}
     out["other"] = out["total"] - sum(out[k] for k in STAGES)
