@@ -96,7 +96,9 @@ def _run_json():
            "lammps": {"median_ms": 18.0, "error": 8.4e-5},
            "stages_ms": {"total": 2.5, "real-space pairs": 1.2, "spreading": 0.3, "FFTs": 0.5,
                          "influence": 0.1, "gathering": 0.3, "cell sort": 0.05, "other": 0.05}}
-    two = {**rec, "threads": 2, "median_ms": 1.5, "ratio": 6.5, "stages_ms": None, "cpu_ratio": None}
+    rec["settings"] = {"cpu_ms": 2.6}
+    two = {**rec, "threads": 2, "median_ms": 1.5, "ratio": 6.5, "stages_ms": None, "cpu_ratio": None,
+           "thread_cpu": {"cpu_ms": [1.3, 1.2], "runqueue_wait_ms": 0.4, "way": "concurrent"}}
     meta = {"date": "2026-12-30T10:00:00+00:00", "machine": {"node": "vm", "processor": "x86_64",
             "cpus": 2}, "revision": {"revision": "abc1234"}, "lammps": "20250722",
             "load_end": [1.0, 1.1, 1.2], "seconds": 300}
@@ -110,6 +112,8 @@ def test_readme_table_is_the_json_of_one_run():
     assert rows == ["| bcc1024 (N = 1024) | 1e-04 | 1 | 2.50 | 6.10e-05 | 18.00 | 8.40e-05 | 7.25 | 7.50 |",
                     "| bcc1024 (N = 1024) | 1e-04 | 2 | 1.50 | 6.10e-05 | 18.00 | 8.40e-05 | 6.50 | n/a |"]
     assert "| bcc1024 | 1e-04 | 2.50 | 1.20 | 0.30 | 0.50 | 0.10 | 0.30 | 0.05 | 0.05 |" in text
+    # per-thread CPU of the 2-thread row; 2.6 ms on 1 thread over the busiest thread's 1.3 ms
+    assert "| bcc1024 | 1e-04 | 2 | concurrent | 1.30, 1.20 | 0.40 | 2.00 |" in text
     with pytest.raises(ValueError, match="no main-table records"):
         readme.table({"meta": {}, "records": []})
 
@@ -120,3 +124,35 @@ def test_run_meta_names_date_machine_revision_and_versions():
     assert meta["date"].endswith("+00:00") and meta["machine"]["cpus"] >= 1
     assert {"revision", "commit"} <= set(meta["revision"]) and "numpy" in meta["versions"]
     assert meta["lammps"] == "20250722" and meta["threads"] == [1]
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="per-thread CPU needs Linux /proc")
+def test_thread_cpu_sees_each_thread_and_agrees_with_the_thread_clock():
+    """timing.thread_cpu (the kernel's schedstat) against time.thread_time read inside each of two
+    threads doing the same busy loop: two entries of about the same CPU, the calling thread's
+    within 20 % (+ 2 ms) of its own clock."""
+    import time as _time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pipeline.bench import timing
+    own = []
+
+    def busy():
+        t0 = _time.thread_time()
+        x = 0.0
+        for i in range(300_000):
+            x += i * 0.5
+        own.append(_time.thread_time() - t0)
+
+    with ThreadPoolExecutor(max_workers=1) as pool:  # a thread that lives across the snapshots
+        pool.submit(lambda: None).result()
+
+        def two_threads():
+            fut = pool.submit(busy)
+            busy()
+            fut.result()
+        cpu, wait = timing.thread_cpu(two_threads, repeats=3)
+    assert len(cpu) >= 2 and wait >= 0.0
+    mean_own_ms = 1e3 * sum(own) / len(own)
+    assert abs(cpu[1] - mean_own_ms) < 0.2 * mean_own_ms + 2.0
+    assert abs(cpu[0] - mean_own_ms) < 0.2 * mean_own_ms + 2.0

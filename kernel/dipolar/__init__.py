@@ -112,12 +112,29 @@ def _terms(positions, mu, box, params, prefactor, field):
 
 
 def dipolar(positions, mu, box, *, params, boundary, prefactor) -> EFV:
-    """Total dipolar energy [J], forces (N, 3) [N] and virial (3, 3) [J]: real + reciprocal +
-    self + surface.
+    """Total dipolar energy, forces and virial: real + reciprocal + self + surface terms.
 
-    positions (N, 3) [m] (any real values); mu (N,) z-moments [C m]; box (3,) [m]; params:
-    ``EwaldParams`` or ``PMEParams`` (``tune``); boundary: one of ``kernel.constants.BOUNDARIES``;
-    prefactor [m/F].
+    Parameters
+    ----------
+    positions : (N, 3) array [m]
+        Dipole positions; any real values (wrapped into the box internally).
+    mu : (N,) array [C m]
+        z-moments.
+    box : (3,) array [m]
+        Orthorhombic periodic box.
+    params : EwaldParams or PMEParams
+        Splitting and cutoffs (``tune`` makes them from an accuracy); the type selects plain
+        Ewald or smooth PME for the reciprocal term.
+    boundary : str
+        One of ``kernel.constants.BOUNDARIES`` (``"tinfoil"``: no surface term).
+    prefactor : float [m/F]
+        1/(4 pi EPS0 eps_m) in SI (1 in reduced units).
+
+    Returns
+    -------
+    EFV
+        energy [J], forces (N, 3) [N] and virial (3, 3) [J] (``kernel.efv`` convention). The
+        same bits on any number of Numba threads and with either 2-thread schedule.
     """
     positions, mu, box = as_system(positions, mu, box)
     check_boundary(boundary)
@@ -136,12 +153,21 @@ def dipolar(positions, mu, box, *, params, boundary, prefactor) -> EFV:
 
 
 def field_z(positions, mu, box, *, params, boundary) -> np.ndarray:
-    """Gaussian-form z-field at each dipole from all the others and all periodic images [C/m^2].
+    """Gaussian-form z-field at each dipole from all the others and all periodic images.
 
     E_i = -dU/dmu_i / prefactor (U the total energy with the given boundary); the SI field in a
     matrix of permittivity eps_m is prefactor * E_i = E_i / (4 pi EPS0 eps_m) [V/m]. The self
-    term removes the dipole's own field; the images of i itself are included. Arguments as
-    ``dipolar``.
+    term removes the dipole's own field; the images of i itself are included.
+
+    Parameters
+    ----------
+    positions, mu, box, params, boundary
+        As ``dipolar`` (no prefactor: the field is returned in Gaussian form).
+
+    Returns
+    -------
+    (N,) array [C/m^2]
+        The z-field at each dipole, in the input order.
     """
     positions, mu, box = as_system(positions, mu, box)
     check_boundary(boundary)

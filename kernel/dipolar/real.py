@@ -353,15 +353,44 @@ def _plan(positions, mu, box, alpha, r_cut, exact, field):
 
 
 def real_space(positions, mu, box, *, alpha, r_cut, prefactor, exact=False) -> EFV:
-    """Real-space Ewald term of z-dipoles: EFV (energy [J], forces (N, 3) [N], virial [J]).
+    """Real-space Ewald term of z-dipoles.
 
-    positions (N, 3) [m] (any real values: wrapped here); mu (N,) z-moments [C m]; box (3,) [m];
-    alpha [1/m]; r_cut [m] (at most half the shortest side); prefactor [m/F] (1/(4 pi EPS0
-    eps_m)); exact: erfc and exp per pair instead of the table."""
+    Parameters
+    ----------
+    positions : (N, 3) array [m]
+        Any real values (wrapped here).
+    mu : (N,) array [C m]
+        z-moments.
+    box : (3,) array [m]
+        Orthorhombic periodic box.
+    alpha : float [1/m]
+        Ewald splitting parameter.
+    r_cut : float [m]
+        Real-space cutoff, at most half the shortest side.
+    prefactor : float [m/F]
+        1/(4 pi EPS0 eps_m).
+    exact : bool
+        erfc and exp per pair instead of the B, C, D table (tight references).
+
+    Returns
+    -------
+    EFV
+        energy [J], forces (N, 3) [N], virial (3, 3) [J] of the pairs within r_cut.
+    """
     return _plan(positions, mu, box, alpha, r_cut, exact, False).finish(prefactor)[0]
 
 
 def real_space_field(positions, mu, box, *, alpha, r_cut, exact=False) -> np.ndarray:
-    """Gaussian z-field (N,) [C/m^2] of the real-space term at each dipole, -dU_real/dmu_i / prefactor.
-    Arguments as ``real_space``."""
+    """Gaussian z-field of the real-space term at each dipole, -dU_real/dmu_i / prefactor.
+
+    Parameters
+    ----------
+    positions, mu, box, alpha, r_cut, exact
+        As ``real_space``.
+
+    Returns
+    -------
+    (N,) array [C/m^2]
+        The field in the input order.
+    """
     return _plan(positions, mu, box, alpha, r_cut, exact, True).finish(1.0)[1]

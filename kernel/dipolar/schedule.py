@@ -5,8 +5,8 @@ chunks are summed in a fixed order whoever computed them):
 
 - ``"stagewise"``: real space, then the reciprocal part, each data-parallel over all threads;
 - ``"concurrent"``: a helper thread takes real-space chunks while the calling thread computes the
-  reciprocal mesh phase (spreading, FFTs); then both take the pieces of the gathering and the
-  chunks left; one Numba thread each (the kernels release the GIL). Sharing the gathering keeps
+  reciprocal mesh phase (spreading, FFTs); then both take the chunks left and the pieces of the
+  gathering; one Numba thread each (the kernels release the GIL). Sharing the gathering keeps
   the helper busy when real space is the shorter part (BCC N = 8192: real 16 ms against 21 ms of
   reciprocal on one thread, of which 5 ms gathering). Per-stage data parallelism scales poorly for small systems (short parallel regions,
   thread wake-ups, FFTs of a few 10^4 points), so this wins there;
@@ -106,7 +106,7 @@ def _pool():
 
 def _concurrent(plan, rec):
     """Helper thread: real-space chunks, then (once the mesh is ready) gathering pieces; calling
-    thread: the mesh phase, then gathering pieces, then the real-space chunks left. Each chunk and
+    thread: the mesh phase, then the real-space chunks left, then gathering pieces. Each chunk and
     piece is taken once (next() on a shared counter is atomic under the GIL)."""
     chunks = itertools.count()
     pieces = itertools.count()
@@ -141,8 +141,8 @@ def _concurrent(plan, rec):
             prepared.append(True)
         finally:
             ready.set()
+        take_chunks()  # first: the helper then joins the gathering sooner (balance at N = 1024)
         take_pieces()
-        take_chunks()
     finally:
         numba.set_num_threads(old)
         fut.result()  # waits; re-raises the helper's exception

@@ -58,8 +58,20 @@ _COST = {"pair": 2.5e-5, "spline": 2.2e-6, "mesh": 2.25e-5, "kvec": 5.6e-6, "fix
 
 
 def choose_method(n) -> str:
-    """'pme' (smooth PME) or 'ewald' (plain structure-factor Ewald) for n particles.
+    """The faster reciprocal method for n particles.
 
+    Parameters
+    ----------
+    n : int
+        Number of dipoles (>= 1).
+
+    Returns
+    -------
+    str
+        'pme' (smooth PME) or 'ewald' (plain structure-factor Ewald).
+
+    Notes
+    -----
     Measured (force-field benchmark, BCC N = 16 .. 2662, accuracy 1e-5, 1 thread, each method
     tuned by its own tuner): plain Ewald 1.4 ms vs SPME 1.6 ms at N = 16, SPME faster from N = 54
     (2.0 vs 1.6 ms) and 2x, 4.5x, 3x faster at N = 128, 432, 1024 (5-9x at N = 1024 for 1e-4 ..
@@ -72,10 +84,33 @@ def choose_method(n) -> str:
 
 
 def tune(box, n, mu_rms, *, accuracy, prefactor, method="auto", spread=1.0, **options):
-    """Cheapest parameters for a relative RMS force ``accuracy`` with ``method`` "ewald", "pme"
-    or "auto" (``choose_method``); options go to ``tune_ewald`` or ``tune_spme``. spread: the
-    moments' ``estimates.moment_spread`` [1] (1: equal moments); SPME's reciprocal estimate is
-    scaled by it, plain Ewald's error does not depend on it."""
+    """Parameters of least estimated cost at a relative RMS force accuracy.
+
+    Parameters
+    ----------
+    box : (3,) array [m]
+        Orthorhombic periodic box.
+    n : int
+        Number of dipoles.
+    mu_rms : float [C m]
+        RMS moment.
+    accuracy : float
+        Target RMS force error relative to ``estimates.force_scale`` (3 prefactor mu_rms^2/d^4).
+    prefactor : float [m/F]
+        1/(4 pi EPS0 eps_m).
+    method : {"auto", "pme", "ewald"}
+        "auto": ``choose_method(n)``.
+    spread : float
+        The moments' ``estimates.moment_spread`` (1: equal moments); SPME's reciprocal estimate
+        is scaled by it, plain Ewald's error does not depend on it.
+    **options
+        Passed to ``tune_spme`` or ``tune_ewald`` (e.g. ``threads``, ``energy_accuracy``).
+
+    Returns
+    -------
+    PMEParams or EwaldParams
+        With the estimated force error [N] and the cost-model time [ms] filled in.
+    """
     if method == "auto":
         method = choose_method(n)
     if method == "pme":
@@ -122,18 +157,22 @@ def _pairs(box, n, r_cut):
 
 def cost_ms(box, n, r_cut, *, mesh=None, order=None, k_max=None, threads=1, concurrent=None):
     """Estimated ms of one evaluation: SPME (mesh, order) or plain Ewald (k_max). SPME on >= 2
-    threads: concurrent real and reciprocal parts cost the reciprocal part or half the sum,
-    whichever is larger (the real-space chunks are shared between the threads), the stage-wise
+    threads: concurrent real and reciprocal parts cost the reciprocal mesh phase (all but the
+    gathering) or half the sum, whichever is larger (the gathering and the real-space chunks are
+    shared between the threads), the stage-wise
     path PARALLEL_2_FRACTION of the 1-thread sum; ``concurrent=None`` follows the rule by n of
     ``schedule.runs_concurrently``. Plain Ewald is costed on one thread."""
     t_real = _COST["pair"] * _pairs(box, n, r_cut)
     if k_max is not None:
         return t_real + _COST["kvec"] * n * n_kvectors(k_max) + _COST["fixed"]
-    t_rec = _COST["spline"] * n * order**3 + _COST["mesh"] * float(np.prod(mesh))
+    t_spline = _COST["spline"] * n * order**3
+    t_rec = t_spline + _COST["mesh"] * float(np.prod(mesh))
     if threads >= 2:
-        # concurrent: the real-space chunks fill the reciprocal thread once its part is done
+        # concurrent: the caller's mesh phase (spreading, about half the spline points' cost,
+        # and the FFTs) against the helper's real space; the gathering and the chunks left are
+        # shared (``schedule``)
         if runs_concurrently(concurrent, n):
-            return max(t_rec, 0.5 * (t_real + t_rec)) + _COST["fixed"]
+            return max(t_rec - 0.5 * t_spline, 0.5 * (t_real + t_rec)) + _COST["fixed"]
         return PARALLEL_2_FRACTION * (t_real + t_rec) + _COST["fixed"]
     return t_real + t_rec + _COST["fixed"]
 

@@ -35,7 +35,7 @@ from kernel.dipolar import tuning
 from . import calibration, lammps
 from .systems import MAIN_SYSTEMS, SYSTEMS, TARGETS, bcc_system, reference, rms
 from .timing import (STAGES, dipolar_sum, passive_threads, pme_settings, retain_heap, stage_ms,
-                     timeit, tune_for_target)
+                     thread_cpu, timeit, tune_for_target)
 
 ROUNDS = 3  # interleaved rounds of ours and LAMMPS per row and thread count
 SCALING_CELLS = (2, 3, 4, 6, 8, 11, 16, 22, 26, 32, 40, 50, 64, 81)
@@ -69,13 +69,7 @@ def _row(args, side, name, pos, mu, box, ref, ref_set, target, threads, picks, r
     _print(f"  target {target:g}, {threads} thr: tune_spme pick {pme_settings(first)} -> error "
            f"{e_first:.2e}; chosen (tune accuracy x{f[0]:g}, rec_scale {f[1]:g}) "
            f"{pme_settings(prm)} -> error {err:.2e}")
-    if threads == args.threads[0]:
-        st = stage_ms(pos, mu, box, prm)
-        tot = st["total"]
-        _print(f"    where the time goes ({threads} thr, stage by stage, total {tot:.2f} ms): "
-               + ", ".join(f"{k} {st[k]:.2f} ({100 * st[k] / tot:.0f} %)" for k in (*STAGES, "other")))
-    else:
-        st = None
+    st, tc = _where_the_time_goes(pos, mu, box, prm, threads)
     reps = args.repeats if len(mu) < 4000 else max(3, args.repeats // 2)
     ours, theirs, ratios, cpu, theirs_cpu = [], [], [], [], []
     lm = None
@@ -101,7 +95,7 @@ def _row(args, side, name, pos, mu, box, ref, ref_set, target, threads, picks, r
     rec = dict(system=name, n=len(mu), engine="pme", target=target, threads=threads, median_ms=med,
                min_ms=float(np.min(ours)), max_ms=float(np.max(ours)), error=err,
                settings={**pme_settings(prm), "tune_factor": f, "cpu_ms": float(np.median(cpu)),
-                         "reference": ref_set}, stages_ms=st, load=_load())
+                         "reference": ref_set}, stages_ms=st, thread_cpu=tc, load=_load())
     line = f"    pme  {threads} thr: median {med:8.2f} ms [{rec['min_ms']:.2f}-{rec['max_ms']:.2f}] error {err:.2e}"
     if side is not None:
         lmed = float(np.median(theirs))
@@ -123,6 +117,29 @@ def _row(args, side, name, pos, mu, box, ref, ref_set, target, threads, picks, r
     _print(line + f"  load {rec['load']}")
     records.append(rec)
     return rec
+
+
+def _where_the_time_goes(pos, mu, box, prm, threads):
+    """Print and return (stage ms on 1 thread or None, per-thread CPU dict or None): on 1 thread
+    the stage-by-stage CPU breakdown (``timing.stage_ms``); on more, the CPU each thread spent
+    per evaluation in the chosen way and the run-queue wait (``timing.thread_cpu``)."""
+    if threads == 1:
+        st = stage_ms(pos, mu, box, prm)
+        tot = st["total"]
+        _print(f"    where the time goes (1 thr, CPU stage by stage, total {tot:.2f} ms): "
+               + ", ".join(f"{k} {st[k]:.2f} ({100 * st[k] / tot:.0f} %)" for k in (*STAGES, "other")))
+        return st, None
+    fn = lambda: dipolar_sum(pos, mu, box, prm)  # noqa: E731
+    fn()
+    cpu, wait = thread_cpu(fn, repeats=20 if len(mu) < 4000 else 5)
+    if cpu is None:
+        return None, None
+    way = {True: "concurrent", False: "stage-wise", None: "measured choice"}[prm.concurrent]
+    _print(f"    where the time goes ({threads} thr, {way}): CPU per thread per evaluation "
+           + ", ".join(f"{c:.2f}" for c in cpu) + f" ms (busiest {cpu[0]:.2f} ms: the wall time of "
+           f"a quiet machine is at least that); run-queue wait {wait:.2f} ms (other load: wall "
+           "times on this machine are not thread scaling)")
+    return None, {"cpu_ms": cpu, "runqueue_wait_ms": wait, "way": way}
 
 
 def run_main(args, records):

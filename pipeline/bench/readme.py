@@ -7,7 +7,8 @@ averages at its end, then one row per (system, target, threads) of the main tabl
 ms, our measured error, LAMMPS's median ms and error on as many MPI ranks, and LAMMPS / ours
 (median of the interleaved rounds' ratios) and, on 1 thread / 1 rank, the ratio of CPU times
 (robust to other load on a shared machine); then where our time goes per row on the first
-thread count. Nothing is typed by hand: every number is read from the JSON.
+thread count, and the CPU each thread spent per evaluation on more threads. Nothing is typed by
+hand: every number is read from the JSON.
 """
 from __future__ import annotations
 
@@ -54,7 +55,29 @@ def table(run: dict) -> str:
             s = r["stages_ms"]
             out.append(f"| {r['system']} | {r['target']:.0e} | {s['total']:.2f} | "
                        + " | ".join(_fmt(s.get(k), '.2f') for k in STAGE_ORDER) + " |")
+    out += _thread_table(rows)
     return "\n".join(out) + "\n"
+
+
+def _thread_table(rows):
+    """Lines of the per-thread CPU table of the rows on >= 2 threads (``thread_cpu``), with the
+    1-thread row's CPU over the busiest thread's: the thread scaling a quiet machine can reach."""
+    multi = [r for r in rows if r.get("thread_cpu")]
+    if not multi:
+        return []
+    one = {(r["system"], r["target"]): r for r in rows if r["threads"] == 1}
+    out = ["", "CPU per thread on more threads (ms per evaluation; on a shared machine the wall "
+           "times above include waits for a core, the busiest thread's CPU does not):", "",
+           "| system | target | threads | way | CPU per thread | run-queue wait | "
+           "1-thread CPU / busiest thread |", "|---|---|---|---|---|---|---|"]
+    for r in multi:
+        tc = r["thread_cpu"]
+        base = (one.get((r["system"], r["target"])) or {}).get("settings", {}).get("cpu_ms")
+        bound = base / tc["cpu_ms"][0] if base and tc["cpu_ms"] else None
+        out.append(f"| {r['system']} | {r['target']:.0e} | {r['threads']} | {tc['way']} | "
+                   + ", ".join(f"{c:.2f}" for c in tc["cpu_ms"])
+                   + f" | {_fmt(tc.get('runqueue_wait_ms'), '.2f')} | {_fmt(bound, '.2f')} |")
+    return out
 
 
 def main(argv=None) -> int:

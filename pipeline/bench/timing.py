@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import glob
 import math
 import os
 import time
@@ -52,6 +53,39 @@ def timeit(fn, *, repeats, warmup=2):
     return wall, float(np.median(cpu))
 
 
+def _schedstat():
+    """{thread id: (ns on a CPU, ns waiting in the run queue)} of this process's threads (Linux
+    /proc/self/task/*/schedstat; empty elsewhere). Covers threads Python does not know: Numba's
+    OpenMP workers and pocketfft's pool; a thread that ends between two snapshots is not seen
+    (the kernel's threads are pools that live on)."""
+    out = {}
+    for f in glob.glob("/proc/self/task/*/schedstat"):
+        try:
+            with open(f) as fh:
+                a = fh.read().split()
+            out[f.split("/")[-2]] = (int(a[0]), int(a[1]))
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def thread_cpu(fn, *, repeats):
+    """CPU per thread of fn() [ms per call, busiest first; threads below 2 % of the busiest left
+    out] and the run-queue wait summed over threads [ms per call] (time a runnable thread waited
+    for a core: the load of other processes), or (None, None) without /proc. On a shared machine
+    the busiest thread's CPU is the robust figure for 2 threads: the wall time includes waits for
+    a core that a quiet machine does not have."""
+    s0 = _schedstat()
+    if not s0:
+        return None, None
+    for _ in range(repeats):
+        fn()
+    s1 = _schedstat()
+    cpu = sorted(((v[0] - s0.get(k, (0, 0))[0]) / repeats / 1e6 for k, v in s1.items()), reverse=True)
+    wait = sum((v[1] - s0.get(k, (0, 0))[1]) / repeats / 1e6 for k, v in s1.items())
+    return [c for c in cpu if c > 0.02 * cpu[0]], wait
+
+
 def dipolar_sum(pos, mu, box, params):
     """Energy, forces and virial with the method of ``params`` (tin-foil, prefactor 1)."""
     return dipolar.dipolar(pos, mu, box, params=params, boundary="tinfoil", prefactor=1.0)
@@ -66,8 +100,10 @@ def pme_settings(p):
 # refinement grid of tune_for_target: tune accuracy factors, reciprocal-estimate scales, and how
 # many of the candidates (cheapest by the cost model first) are timed
 REFINE_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
-REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2)
-REFINE_TIMED = 6
+REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2, 0.14)
+# cost-model order is only a rough guide (measured BCC 1024 at 1e-4: the fastest passing setting
+# 4.13 ms was not among the 6 cheapest by the model, the pick of those 4.3-4.9 ms)
+REFINE_TIMED = 10
 PASS_FRACTION = 0.9  # a candidate passes at a measured error <= this x target
 
 
