@@ -25,8 +25,21 @@ __all__ = ["force_scale", "REAL_SAFETY", "real_force_error", "kspace_force_error
 
 
 def force_scale(box, n, mu_rms, *, prefactor) -> float:
-    """Reference force 3 prefactor mu_rms^2 / d^4 [N], d = (V/n)^(1/3): accuracies are RMS force
-    errors relative to it."""
+    """Reference force of the accuracies: RMS force errors are relative to it.
+
+    Parameters
+    ----------
+    box : (3,) array [m]
+    n : int
+        Number of dipoles.
+    mu_rms : float [C m]
+    prefactor : float [m/F]
+
+    Returns
+    -------
+    float [N]
+        3 prefactor mu_rms^2 / d^4 with d = (V/n)^(1/3) the mean spacing.
+    """
     d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
     return 3.0 * prefactor * mu_rms**2 / d**4
 
@@ -165,9 +178,20 @@ _REC_FIT = {
 
 
 def moment_spread(mu) -> float:
-    """sqrt(mean mu^4) / mean mu^2 [1] of the moments mu (N,): 1 exactly when all |mu_i| are
-    equal, larger for unequal (polydisperse) ones.
+    """Spread of the moments: how much larger SPME's reciprocal error is than for equal moments.
 
+    Parameters
+    ----------
+    mu : (N,) array [C m]
+
+    Returns
+    -------
+    float
+        sqrt(mean mu^4) / mean mu^2 [1]: 1 exactly when all |mu_i| are equal, larger for
+        unequal (polydisperse) ones.
+
+    Notes
+    -----
     Why SPME needs it: its reciprocal error is dominated by each dipole's own aliasing force,
     proportional to mu_i^2, whose RMS over the particles is sqrt(mean mu^4), not the
     mean mu^2 = mu_rms^2 of ``spme_force_error`` (measured: the self part 92-97 % of the

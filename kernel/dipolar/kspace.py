@@ -187,8 +187,25 @@ def reciprocal_terms(positions, mu, box, *, alpha, k_max, prefactor, field=False
 def reciprocal(positions, mu, box, *, alpha, k_max, prefactor) -> EFV:
     """Reciprocal-space Ewald term for z-dipoles (structure-factor sum, k_z > 0 half space).
 
-    positions (N, 3) [m]; mu (N,) [C m]; box (3,) [m]; alpha [1/m]; k_max (n_x, n_y, n_z) integer
-    cutoffs of the ellipsoid sum_a (n_a/k_max_a)^2 <= 1; prefactor [m/F].  Returns EFV (J, N, J).
+    Parameters
+    ----------
+    positions : (N, 3) array [m]
+        Any real values.
+    mu : (N,) array [C m]
+        z-moments.
+    box : (3,) array [m]
+        Orthorhombic periodic box.
+    alpha : float [1/m]
+        Ewald splitting parameter.
+    k_max : three ints
+        (n_x, n_y, n_z) cutoffs of the ellipsoid sum_a (n_a / k_max_a)^2 <= 1.
+    prefactor : float [m/F]
+        1/(4 pi EPS0 eps_m).
+
+    Returns
+    -------
+    EFV
+        energy [J], forces (N, 3) [N], virial (3, 3) [J].
     """
     positions, mu, box = as_system(positions, mu, box)
     check_alpha(alpha)
@@ -197,8 +214,17 @@ def reciprocal(positions, mu, box, *, alpha, k_max, prefactor) -> EFV:
 
 
 def reciprocal_field(positions, mu, box, *, alpha, k_max) -> np.ndarray:
-    """Gaussian z-field (N,) [C/m^2] of the reciprocal term, -dU_recip/dmu_i / prefactor.
-    Arguments as ``reciprocal``."""
+    """Gaussian z-field of the reciprocal term, -dU_recip/dmu_i / prefactor.
+
+    Parameters
+    ----------
+    positions, mu, box, alpha, k_max
+        As ``reciprocal``.
+
+    Returns
+    -------
+    (N,) array [C/m^2]
+    """
     positions, mu, box = as_system(positions, mu, box)
     check_alpha(alpha)
     return reciprocal_terms(positions, mu, box, alpha=alpha, k_max=check_k_max(k_max),

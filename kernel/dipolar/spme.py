@@ -229,8 +229,17 @@ def reciprocal(positions, mu, box, *, alpha, mesh, order, prefactor) -> EFV:
 
 
 def reciprocal_field(positions, mu, box, *, alpha, mesh, order) -> np.ndarray:
-    """Gaussian z-field (N,) [C/m^2] of the SPME reciprocal term, -dE/dmu_i / prefactor.
-    Arguments as ``reciprocal``."""
+    """Gaussian z-field of the SPME reciprocal term, -dE/dmu_i / prefactor.
+
+    Parameters
+    ----------
+    positions, mu, box, alpha, mesh, order
+        As ``reciprocal``.
+
+    Returns
+    -------
+    (N,) array [C/m^2]
+    """
     positions, mu, box = as_system(positions, mu, box)
     check_alpha(alpha)
     mesh, order = check_mesh_order(mesh, order)

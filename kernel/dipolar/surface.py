@@ -46,7 +46,19 @@ def self_field(mu, *, alpha) -> np.ndarray:
 
 
 def depolarisation_factor(box, boundary) -> tuple[float, np.ndarray]:
-    """D_z [1] of a boundary convention and its gradient dD_z/dL_a [1/m] (zero for fixed shapes)."""
+    """Depolarisation factor of a boundary convention.
+
+    Parameters
+    ----------
+    box : (3,) array [m]
+    boundary : str
+        One of ``kernel.constants.BOUNDARIES``.
+
+    Returns
+    -------
+    (float, (3,) array)
+        D_z [1] and its gradient dD_z/dL_a [1/m] (zero for the fixed shapes).
+    """
     box = as_box(box)
     check_boundary(boundary)
     if boundary == "tinfoil":

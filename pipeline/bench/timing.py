@@ -155,26 +155,30 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
     return best[0], best[1], best[2], first, e_first
 
 
-def _least_ms(fn, repeats):
-    """Least ms of ``repeats`` calls: CPU time on one thread (a loaded machine preempts long
-    calls more often than short ones, so least wall times of the stages would not add up to the
-    least wall time of a whole call), wall time on more."""
-    clock = time.process_time if numba.get_num_threads() == 1 else time.perf_counter
-    fn()
-    best = math.inf
-    for _ in range(repeats):
-        t0 = clock()
-        fn()
-        best = min(best, 1e3 * (clock() - t0))
-    return best
+def _interleaved_ms(fns, rounds):
+    """{name: median ms} of the functions ``fns`` called in turn, one call each per round (after
+    one warm-up round): CPU time of the calling thread on one thread, wall time on more.
+    Interleaving exposes every stage and the whole call to the same load, so the medians add up
+    (least-of-7 per stage, the earlier way, put 0.5-1.1 ms of a 4.5 ms call at BCC N = 1024 into
+    'other' on the loaded machine, where the calls outside the stages measure 0.09 ms)."""
+    clock = time.thread_time if numba.get_num_threads() == 1 else time.perf_counter
+    times = {k: [] for k in fns}
+    for r in range(rounds + 1):
+        for k, fn in fns.items():
+            t0 = clock()
+            fn()
+            if r:
+                times[k].append(1e3 * (clock() - t0))
+    return {k: float(np.median(v)) for k, v in times.items()}
 
 
 STAGES = ("cell sort", "real-space pairs", "spreading", "FFTs", "influence", "gathering")
 
 
-def stage_ms(pos, mu, box, p, *, repeats=7):
-    """Least ms (``_least_ms``: CPU on one thread) of each stage of one SPME evaluation with params ``p`` on the current
-    thread count, stage by stage (the stages as ``dipolar.dipolar`` runs them stage-wise):
+def stage_ms(pos, mu, box, p, *, repeats=15):
+    """Median ms (``_interleaved_ms``: CPU on one thread) of each stage of one SPME evaluation
+    with params ``p`` on the current thread count, stage by stage (the stages as
+    ``dipolar.dipolar`` runs them stage-wise), ``repeats`` rounds:
     {stage: ms} for STAGES plus 'total' (one whole evaluation) and 'other' (total minus the
     stages: checks, reductions, permutations, Python)."""
     K1, K2, K3 = p.mesh
@@ -208,6 +212,6 @@ def stage_ms(pos, mu, box, p, *, repeats=7):
            "gathering": lambda: bspline.gather(xs, ys, zs, ms, box, K3, C, D, Q, F, None, None, 0,
                                                  bspline.n_blocks(len(mu))),
            "total": lambda: dipolar_sum(pos, mu, box, p)}
-    out = {k: _least_ms(f, repeats) for k, f in fns.items()}
+    out = _interleaved_ms(fns, repeats)
     out["other"] = out["total"] - sum(out[k] for k in STAGES)
     return out
