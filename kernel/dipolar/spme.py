@@ -47,7 +47,7 @@ from .bspline import bspline_moduli, bspline_row as _bspline_row  # noqa: F401 (
 from .common import as_system, check_alpha, check_mesh_order, work_array
 
 __all__ = ["reciprocal", "reciprocal_field", "reciprocal_sorted", "Reciprocal", "bspline_moduli",
-           "SLAB_BYTES", "GATHER_TASKS"]
+           "SLAB_BYTES", "GATHER_PIECE", "GATHER_TASKS"]
 
 SLAB_BYTES = 32 << 20
 """Largest transient buffer [bytes] of the plane-by-plane 2-D FFTs (``_fft_forward``): the mesh
@@ -266,9 +266,11 @@ def reciprocal_sorted(xs, ys, zs, ms, box, *, alpha, mesh, order, prefactor, fie
     return ev.finish(prefactor)
 
 
-GATHER_TASKS = 4
-"""Pieces of the gathering that threads may take in turn (``schedule``'s concurrent way): few,
-since each costs a Python call (about 10 us)."""
+GATHER_PIECE = 1024
+"""Particles per piece of the gathering that threads take in turn (``schedule``'s concurrent
+way), 2 to GATHER_TASKS pieces: each costs a Python call (about 10 us), and pieces of about
+0.6 ms (BCC N = 8192, order 7) let the thread that finished first take one more."""
+GATHER_TASKS = 16
 
 
 class Reciprocal:
@@ -289,7 +291,7 @@ class Reciprocal:
         self.F = np.empty((n, 3))  # every row written by the tasks
         self.G = np.empty(n) if field else None
         nb = bspline.n_blocks(n)
-        tasks = min(GATHER_TASKS, nb)
+        tasks = min(nb, GATHER_TASKS, max(2, n // GATHER_PIECE))
         self.bounds = [k * nb // tasks for k in range(tasks + 1)] if tasks else [0]
         self.n_tasks = tasks if n else 0
         self.tot = np.zeros(9)
