@@ -63,43 +63,78 @@ def _check_params(params, box):
         check_mesh_order(params.mesh, params.order)
 
 
+class _Whole:
+    """A reciprocal part computed in one piece (plain Ewald: the k-sum kernels hold the GIL), in
+    the two-phase form ``schedule.run_terms`` takes."""
+
+    n_tasks = 0
+
+    def __init__(self, fn):
+        self.fn, self.out = fn, None
+
+    def prepare(self):
+        self.out = self.fn()
+
+    def finish(self, prefactor):
+        return self.out
+
+
 def _terms(positions, mu, box, params, prefactor, field):
     """(real EFV, real field, reciprocal EFV, reciprocal field) of checked input; fields None
     unless ``field``. On >= 2 threads SPME uses them the way ``params.concurrent`` says or, when
     None, the way measured fastest for this size and parameters (``schedule``).
-    SPME works on the real-space engine's cell-sorted particles (local mesh access)."""
+    SPME works on the real-space engine's cell-sorted particles (local mesh access) and writes
+    its forces straight into the input order."""
     plan = RowsPlan(positions, mu, box, alpha=params.alpha, r_cut=params.r_cut,
                     exact=params.exact, field=field)
-    kw = dict(alpha=params.alpha, prefactor=prefactor, field=field)
     if isinstance(params, PMEParams):
-        def reciprocal():
-            t, g = spme.reciprocal_sorted(plan.xs, plan.ys, plan.zs, plan.ms, box,
-                                          mesh=tuple(params.mesh), order=int(params.order), **kw)
-            return EFV(t.energy, plan.unsort(t.forces), t.virial), (None if g is None else plan.unsort(g))
+        rec = spme.Reciprocal(plan.xs, plan.ys, plan.zs, plan.ms, box, alpha=params.alpha,
+                              mesh=params.mesh, order=params.order, field=field, out=plan.order)
         threads = numba.get_num_threads()
         if threads < 2 or params.concurrent is not None:
             mode = "concurrent" if threads >= 2 and params.concurrent else "stagewise"
-            t_rec, g_rec = run_terms(plan, reciprocal, mode=mode)
+            run_terms(plan, rec, mode=mode)
         else:  # measured choice (schedule.Chooser): same bits every way
             key = (positions.shape[0], tuple(params.mesh), int(params.order), params.r_cut,
                    params.alpha, threads, field)
-            t_rec, g_rec = timed(CHOOSER, key, plan, reciprocal)
+            timed(CHOOSER, key, plan, rec)
+        t_rec, g_rec = rec.finish(prefactor)
     else:
-        def reciprocal():
-            return kspace.reciprocal_terms(positions, mu, box, k_max=check_k_max(params.k_max), **kw)
+        rec = _Whole(lambda: kspace.reciprocal_terms(positions, mu, box,
+                                                     k_max=check_k_max(params.k_max),
+                                                     alpha=params.alpha, prefactor=prefactor,
+                                                     field=field))
         # the k-sum kernels hold the GIL: stage-wise on every thread count
-        t_rec, g_rec = run_terms(plan, reciprocal, mode="stagewise")
+        run_terms(plan, rec, mode="stagewise")
+        t_rec, g_rec = rec.finish(prefactor)
     t_real, g_real = plan.finish(prefactor)
     return t_real, g_real, t_rec, g_rec
 
 
 def dipolar(positions, mu, box, *, params, boundary, prefactor) -> EFV:
-    """Total dipolar energy [J], forces (N, 3) [N] and virial (3, 3) [J]: real + reciprocal +
-    self + surface.
+    """Total dipolar energy, forces and virial: real + reciprocal + self + surface terms.
 
-    positions (N, 3) [m] (any real values); mu (N,) z-moments [C m]; box (3,) [m]; params:
-    ``EwaldParams`` or ``PMEParams`` (``tune``); boundary: one of ``kernel.constants.BOUNDARIES``;
-    prefactor [m/F].
+    Parameters
+    ----------
+    positions : (N, 3) array [m]
+        Dipole positions; any real values (wrapped into the box internally).
+    mu : (N,) array [C m]
+        z-moments.
+    box : (3,) array [m]
+        Orthorhombic periodic box.
+    params : EwaldParams or PMEParams
+        Splitting and cutoffs (``tune`` makes them from an accuracy); the type selects plain
+        Ewald or smooth PME for the reciprocal term.
+    boundary : str
+        One of ``kernel.constants.BOUNDARIES`` (``"tinfoil"``: no surface term).
+    prefactor : float [m/F]
+        1/(4 pi EPS0 eps_m) in SI (1 in reduced units).
+
+    Returns
+    -------
+    EFV
+        energy [J], forces (N, 3) [N] and virial (3, 3) [J] (``kernel.efv`` convention). The
+        same bits on any number of Numba threads and with either 2-thread schedule.
     """
     positions, mu, box = as_system(positions, mu, box)
     check_boundary(boundary)
@@ -118,12 +153,21 @@ def dipolar(positions, mu, box, *, params, boundary, prefactor) -> EFV:
 
 
 def field_z(positions, mu, box, *, params, boundary) -> np.ndarray:
-    """Gaussian-form z-field at each dipole from all the others and all periodic images [C/m^2].
+    """Gaussian-form z-field at each dipole from all the others and all periodic images.
 
     E_i = -dU/dmu_i / prefactor (U the total energy with the given boundary); the SI field in a
     matrix of permittivity eps_m is prefactor * E_i = E_i / (4 pi EPS0 eps_m) [V/m]. The self
-    term removes the dipole's own field; the images of i itself are included. Arguments as
-    ``dipolar``.
+    term removes the dipole's own field; the images of i itself are included.
+
+    Parameters
+    ----------
+    positions, mu, box, params, boundary
+        As ``dipolar`` (no prefactor: the field is returned in Gaussian form).
+
+    Returns
+    -------
+    (N,) array [C/m^2]
+        The z-field at each dipole, in the input order.
     """
     positions, mu, box = as_system(positions, mu, box)
     check_boundary(boundary)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import glob
 import math
 import os
 import time
@@ -52,6 +53,39 @@ def timeit(fn, *, repeats, warmup=2):
     return wall, float(np.median(cpu))
 
 
+def _schedstat():
+    """{thread id: (ns on a CPU, ns waiting in the run queue)} of this process's threads (Linux
+    /proc/self/task/*/schedstat; empty elsewhere). Covers threads Python does not know: Numba's
+    OpenMP workers and pocketfft's pool; a thread that ends between two snapshots is not seen
+    (the kernel's threads are pools that live on)."""
+    out = {}
+    for f in glob.glob("/proc/self/task/*/schedstat"):
+        try:
+            with open(f) as fh:
+                a = fh.read().split()
+            out[f.split("/")[-2]] = (int(a[0]), int(a[1]))
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def thread_cpu(fn, *, repeats):
+    """CPU per thread of fn() [ms per call, busiest first; threads below 2 % of the busiest left
+    out] and the run-queue wait summed over threads [ms per call] (time a runnable thread waited
+    for a core: the load of other processes), or (None, None) without /proc. On a shared machine
+    the busiest thread's CPU is the robust figure for 2 threads: the wall time includes waits for
+    a core that a quiet machine does not have."""
+    s0 = _schedstat()
+    if not s0:
+        return None, None
+    for _ in range(repeats):
+        fn()
+    s1 = _schedstat()
+    cpu = sorted(((v[0] - s0.get(k, (0, 0))[0]) / repeats / 1e6 for k, v in s1.items()), reverse=True)
+    wait = sum((v[1] - s0.get(k, (0, 0))[1]) / repeats / 1e6 for k, v in s1.items())
+    return [c for c in cpu if c > 0.02 * cpu[0]], wait
+
+
 def dipolar_sum(pos, mu, box, params):
     """Energy, forces and virial with the method of ``params`` (tin-foil, prefactor 1)."""
     return dipolar.dipolar(pos, mu, box, params=params, boundary="tinfoil", prefactor=1.0)
@@ -66,8 +100,10 @@ def pme_settings(p):
 # refinement grid of tune_for_target: tune accuracy factors, reciprocal-estimate scales, and how
 # many of the candidates (cheapest by the cost model first) are timed
 REFINE_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
-REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2)
-REFINE_TIMED = 6
+REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2, 0.14)
+# cost-model order is only a rough guide (measured BCC 1024 at 1e-4: the fastest passing setting
+# 4.13 ms was not among the 6 cheapest by the model, the pick of those 4.3-4.9 ms)
+REFINE_TIMED = 10
 PASS_FRACTION = 0.9  # a candidate passes at a measured error <= this x target
 
 
@@ -119,26 +155,30 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
     return best[0], best[1], best[2], first, e_first
 
 
-def _least_ms(fn, repeats):
-    """Least ms of ``repeats`` calls: CPU time on one thread (a loaded machine preempts long
-    calls more often than short ones, so least wall times of the stages would not add up to the
-    least wall time of a whole call), wall time on more."""
-    clock = time.process_time if numba.get_num_threads() == 1 else time.perf_counter
-    fn()
-    best = math.inf
-    for _ in range(repeats):
-        t0 = clock()
-        fn()
-        best = min(best, 1e3 * (clock() - t0))
-    return best
+def _interleaved_ms(fns, rounds):
+    """{name: median ms} of the functions ``fns`` called in turn, one call each per round (after
+    one warm-up round): CPU time of the calling thread on one thread, wall time on more.
+    Interleaving exposes every stage and the whole call to the same load, so the medians add up
+    (least-of-7 per stage, the earlier way, put 0.5-1.1 ms of a 4.5 ms call at BCC N = 1024 into
+    'other' on the loaded machine, where the calls outside the stages measure 0.09 ms)."""
+    clock = time.thread_time if numba.get_num_threads() == 1 else time.perf_counter
+    times = {k: [] for k in fns}
+    for r in range(rounds + 1):
+        for k, fn in fns.items():
+            t0 = clock()
+            fn()
+            if r:
+                times[k].append(1e3 * (clock() - t0))
+    return {k: float(np.median(v)) for k, v in times.items()}
 
 
 STAGES = ("cell sort", "real-space pairs", "spreading", "FFTs", "influence", "gathering")
 
 
-def stage_ms(pos, mu, box, p, *, repeats=7):
-    """Least ms (``_least_ms``: CPU on one thread) of each stage of one SPME evaluation with params ``p`` on the current
-    thread count, stage by stage (the stages as ``dipolar.dipolar`` runs them stage-wise):
+def stage_ms(pos, mu, box, p, *, repeats=15):
+    """Median ms (``_interleaved_ms``: CPU on one thread) of each stage of one SPME evaluation
+    with params ``p`` on the current thread count, stage by stage (the stages as
+    ``dipolar.dipolar`` runs them stage-wise), ``repeats`` rounds:
     {stage: ms} for STAGES plus 'total' (one whole evaluation) and 'other' (total minus the
     stages: checks, reductions, permutations, Python)."""
     K1, K2, K3 = p.mesh
@@ -169,8 +209,9 @@ def stage_ms(pos, mu, box, p, *, repeats=7):
     fns = {"cell sort": lambda: real.RowsPlan(pos, mu, box, alpha=p.alpha, r_cut=p.r_cut),
            "real-space pairs": lambda: plan.run(0, real.CHUNKS),
            "spreading": spread, "FFTs": ffts, "influence": influence,
-           "gathering": lambda: bspline.gather(xs, ys, zs, ms, box, K3, C, D, Q, F, None),
+           "gathering": lambda: bspline.gather(xs, ys, zs, ms, box, K3, C, D, Q, F, None, None, 0,
+                                                 bspline.n_blocks(len(mu))),
            "total": lambda: dipolar_sum(pos, mu, box, p)}
-    out = {k: _least_ms(f, repeats) for k, f in fns.items()}
+    out = _interleaved_ms(fns, repeats)
     out["other"] = out["total"] - sum(out[k] for k in STAGES)
     return out
