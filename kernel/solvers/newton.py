@@ -199,7 +199,7 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=None, shift_fn=
             return result(False, why)
         if max_iter is not None and it >= max_iter:
             return result(False, f"max force {fmax:.3e} N still above {f_tol:.3e} N after "
-                                 f"{max_iter} Newton steps (max_relax_steps)")
+                                 f"{max_iter} Newton steps (raise max_relax_steps)")
         near = near_pairs(wrap(x, box), box, r_near)
         step = model_step(model, wrap(x, box), box, f, near, lam, cg_rtol)
         stats["n_cg"] += step.n_cg

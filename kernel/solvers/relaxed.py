@@ -16,6 +16,10 @@ relaxation starts from a cached state mapped affinely to the new box: the neares
 its contacts differ from those of the nearest state on the start side (between lam_start and
 lam), which is then taken: the box reaches lam from the start, so the state there is the one
 continued from that side (``_source``). Without contacts every source is the nearest state.
+A state with pairs held at the core is mapped with its contacts kept (``contact_stretch``): the
+affine map would press the z-aligned pairs of a collapsed structure into the core at the first
+shorter box (the BCC saddle at 8 E_c, collapsed into 46 pairs at lam = 1.157, overlapped at every
+lam below 1.127, which the bracket read as "the structure touches").
 
 Warm start: ``initial_displacement`` (N,3) [m] is added to the first relaxation's start; a
 callable ``initial_displacement(box) -> (N,3)`` is added to the first start and its change
@@ -28,9 +32,11 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+import scipy.sparse as sparse
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from kernel.forcefield import pressure_tensor
-from kernel.space import stretched_box, wrap
+from kernel.space import minimum_image, stretched_box, wrap
 from kernel.spring_laws import BondOverstretched
 
 from .active import CORE_FORCE_LIMIT
@@ -40,7 +46,8 @@ from .path import stretch
 from .result import pressure_difference
 
 __all__ = ["RelaxedState", "RelaxedPath", "AffineOverlap", "RelaxedIntoContact",
-           "RelaxationFailed", "contact_stop", "contact_pairs", "CORE_FORCE_LIMIT"]
+           "RelaxationFailed", "contact_stop", "contact_pairs", "contact_stretch",
+           "CORE_FORCE_LIMIT"]
 
 UNRELAXED_LIMIT = 10.0
 """A relaxation that stops above f_tol (at the force field's precision floor, say) still gives
@@ -84,6 +91,39 @@ def contact_pairs(model, positions, box, ev) -> frozenset:
         return frozenset()
     pairs, _ = close_pairs(positions, box, model.core.r_cut)
     return frozenset(map(tuple, pairs.tolist()))
+
+
+def contact_stretch(x, box, new_box, contacts):
+    """Positions (N,3) [m] at ``new_box`` from x at ``box`` (same volume or not): free particles
+    map affinely; in each cluster of ``contacts`` (pairs (i, j) held at the core) every contact
+    bond of a breadth-first tree keeps its length and turns with the stretch (direction of the
+    affinely mapped bond), and the cluster's centre maps affinely. A loop of contacts (or a
+    cluster closed through the periodic box) keeps its tree bonds only: the relaxation that
+    follows restores the rest."""
+    factors = np.asarray(new_box, float) / np.asarray(box, float)
+    y = x * factors
+    if not contacts:
+        return y
+    n = x.shape[0]
+    pairs = np.array(sorted(contacts), dtype=np.int64)
+    g = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
+    n_comp, labels = connected_components(g, directed=False)
+    sizes = np.bincount(labels, minlength=n_comp)
+    for c in np.flatnonzero(sizes > 1):
+        root = int(np.flatnonzero(labels == c)[0])
+        order, pred = breadth_first_order(g, root, directed=False)
+        old = np.zeros((len(order), 3))
+        new = np.zeros((len(order), 3))
+        where = {int(k): t for t, k in enumerate(order)}
+        for t, k in enumerate(order[1:], start=1):
+            p = where[int(pred[k])]
+            d = minimum_image(x[k] - x[order[p]], box)
+            e = d * factors
+            old[t] = old[p] + d
+            new[t] = new[p] + e * (np.linalg.norm(d) / np.linalg.norm(e))
+        centre = (x[root] + old.mean(axis=0)) * factors
+        y[order] = centre + new - new.mean(axis=0)
+    return y
 
 
 def contact_stop(x, aux):
@@ -165,7 +205,8 @@ class RelaxedPath:
     def _affine_start(self, lam, box):
         if self.states:
             near = self._source(lam)
-            x0 = self.states[near].positions * stretch(lam / near)
+            src = self.states[near]
+            x0 = contact_stretch(src.positions, self.box(near), box, src.contacts)
             if callable(self.initial_displacement):
                 x0 = self._capped(x0, self._warm(box) - self._warm(self.box(near)), box)
         else:

@@ -168,6 +168,25 @@ PARAMS: dict[str, ParamSpec] = _specs(
               "and the box, springs graded by the mean surface (its Section 7)",
               common=False,
               keyed_at_default=False),
+    # the quasi-static solver's limits (kernel.solvers.solve_quasistatic): each is the user's
+    # to raise, and a task stopped by one says so by this name
+    ParamSpec("max_relax_steps", None, _integer(ge=1, le=10_000_000, allow_none=True,
+                                                why="the budget max_force_evals bounds it "
+                                                    "anyway: leave it null"), "1",
+              "quasistatic: Newton steps per relaxation",
+              "kernel.solvers.solve_quasistatic default: null, bounded by the task's budget "
+              "(max_force_evals, max_task_seconds) alone",
+              common=False, keyed_at_default=False),
+    ParamSpec("max_expansions", 40, _integer(ge=1, le=10_000, why="each expansion at least "
+                                                               "doubles the step: 40 span 2^40"),
+              "1", "quasistatic: bracket expansions of the balance search",
+              "kernel.solvers.solve_quasistatic default", common=False, keyed_at_default=False),
+    ParamSpec("max_saddle_restarts", 2, _integer(ge=0, le=1000), "1",
+              "quasistatic: restarts of the balance search from a saddle",
+              "kernel.solvers.solve_quasistatic default", common=False, keyed_at_default=False),
+    ParamSpec("max_branch_restarts", 4, _integer(ge=0, le=1000), "1",
+              "quasistatic: restarts of the balance search past a jump of P_z - P_xy",
+              "kernel.solvers.solve_quasistatic default", common=False, keyed_at_default=False),
     # per-task budget: a task that reaches it ends not-converged/failed with the reason
     ParamSpec("max_force_evals", 1_000_000, _integer(ge=1), "1",
               "largest number of force evaluations of one task",

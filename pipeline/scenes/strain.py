@@ -21,7 +21,11 @@ SOLVER_PARAMS = ("boundary", "method", *MD_PARAMS, "strain_tol", "springs", "max
                  "polydispersity")
 """What every strain solve reads (strain and trajectory scenes)."""
 
-STRAIN_PARAMS = SOLVER_PARAMS + ("keep_positions", "relax")
+QUASISTATIC_PARAMS = ("max_relax_steps", "max_expansions", "max_saddle_restarts",
+                      "max_branch_restarts")
+"""The quasi-static solver's limits (kernel.solvers.solve_quasistatic), campaign parameters."""
+
+STRAIN_PARAMS = SOLVER_PARAMS + ("keep_positions", "relax") + QUASISTATIC_PARAMS
 
 STRAIN_OUTPUTS = ("strain", "strain_err", "P_z", "P_xy", "U_el", "chi", "Y_MD", "mu",
                   "force_rms_error", "n_force_evals", "n_contacts", "E_first_contact",
@@ -31,29 +35,23 @@ STRUCTURE_OUTPUTS = ("n_clusters", "largest_cluster", "cluster_fraction", "mean_
                      "mean_extent_z", "spans_z", "n_spanning_z", "contact_cos2")
 """What the structure did (kernel.structure), at the task's end (n_contacts is the solver's)."""
 
-QUASISTATIC_MAX_FORCE_EVALS = 2000
-"""The quasi-static solver's own limit (``solve_quasistatic``): a task budget above it does not
-let a stuck root search run on."""
-
-
-def _budget(params: dict, method: str) -> dict:
-    """The task budget (campaign parameters max_force_evals, max_task_seconds)."""
+def _budget(params: dict) -> dict:
+    """The task budget (campaign parameters max_force_evals, max_task_seconds), passed whole."""
     evals = params.get("max_force_evals")
-    if method == "quasistatic":
-        evals = min(evals, QUASISTATIC_MAX_FORCE_EVALS) if evals else QUASISTATIC_MAX_FORCE_EVALS
     return {"max_force_evals": None if evals is None else int(evals),
             "max_seconds": params.get("max_task_seconds")}
 
 
 def _solver_options(params: dict, *, record: bool) -> dict:
     """The kernel.solvers options of a task (only those of its method)."""
-    budget = _budget(params, params["method"])
+    budget = _budget(params)
     if params["method"] == "md":
         return {"dt": params["dt"], "temperature": params["temperature"],
                 "t_equil": params["t_equil"], "t_gather": params["t_gather"], "s": params["s"],
                 "max_cycles": int(params["max_cycles"]), "refine_s": bool(params["refine_s"]),
                 "seed": int(params["seed"]), "record": record, **budget}
-    return {"strain_tol": params["strain_tol"], "record": False, **budget}
+    limits = {name: params[name] for name in QUASISTATIC_PARAMS if name in params}
+    return {"strain_tol": params["strain_tol"], "record": False, **limits, **budget}
 
 
 def _strain_outputs(res) -> dict:
