@@ -1,10 +1,16 @@
 """The balance search along the tetragonal path: the bracket of the sign change of g.
 
 From lam_start + step, secant steps (at least doubling) never past the box where the affinely
-stretched start touches (``path.contact_limits``, moved where a probe overlaps), until
-g = P_z - P_xy changes sign; at most ``max_expansions`` steps (a ``solve_quasistatic`` option;
-the message names it). ``Stop`` is how a solve ends (status, message, the box reported, the
-strain error).
+stretched start presses a pair beyond the load the core holds (``hold_limits``; moved where a
+probe overlaps), until g = P_z - P_xy changes sign; at most ``max_expansions`` steps (a
+``solve_quasistatic`` option; the message names it). ``Stop`` is how a solve ends (status,
+message, the box reported, the strain error).
+
+Why the core's hold and not its skin: a lattice that collapses uniformly (SC at Y = 300 Pa from
+~175 MV/m, vacuum-box-center) brings every column into the skin at one box; its balance is
+inside the skin, where the cores carry the dipolar load of the chains (about f_dip per pair,
+within the 10 F_c the core holds). Stopping where the start enters the skin called that
+contact equilibrium "clamped" (SC N = 1000 at 200 and 250 MV/m: "touches (lam -> 0.2562)").
 """
 from __future__ import annotations
 
@@ -13,9 +19,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import dataclasses
+
+from kernel import core
+from kernel.space import stretched_box, wrap
+
+from .active import CORE_FORCE_LIMIT, hold_gap
+from .path import factor_limits, stretch
 from .relaxed import AffineOverlap, RelaxationFailed
 
-__all__ = ["Stop", "Bracket", "bracket", "touching"]
+__all__ = ["Stop", "Bracket", "bracket", "touching", "hold_limits", "LIMIT_RESOLUTION"]
+
+LIMIT_RESOLUTION = 1e-5
+"""The bracket gives up on a balance this close to the hold limit, relative to the path from the
+start: the skin band in which the cores carry the load is narrow (SC at Y = 10-300 Pa,
+250 MV/m: lam 0.2554-0.2562 on a path of 0.74 from lam = 1, the balance at 0.2561); at 1e-3
+the bracket stopped at 0.2561 with g still negative and called the collapse "clamped"."""
 
 
 @dataclass
@@ -53,9 +72,22 @@ def _probe(path, frm, cand, limits, strain_tol, lam_start):
                 raise
 
 
+def hold_limits(model):
+    """lam range in which the affinely stretched start presses no pair closer than the gap at
+    which the core carries CORE_FORCE_LIMIT F_c (``active.hold_gap``): beyond it no balance
+    with the cores can exist (module docstring)."""
+    held = dataclasses.replace(model.core, skin=hold_gap(model) / model.core.sigma)
+
+    def ok(lam):
+        b = stretched_box(model.box0, lam)
+        return core.outside_range(wrap(model.positions0 * stretch(lam), b), b, params=held)
+    return factor_limits(ok)
+
+
 def touching(b, lim) -> Stop:
-    return Stop("clamped", f"no balance of P_z and P_xy before the structure touches (lam -> "
-                 f"{lim:.4f}): the dipolar attraction wins over the springs (E beyond the "
+    return Stop("clamped", f"no balance of P_z and P_xy before the structure touches and is "
+                 f"pressed into its cores beyond the {CORE_FORCE_LIMIT:g} F_c they hold (lam -> {lim:.4f}): "
+                 f"the dipolar attraction wins over the springs and the cores (E beyond the "
                  f"clamping field)", b, np.nan)
 
 
@@ -87,8 +119,8 @@ def bracket(path, lam_start, g0, step, limits, strain_tol, max_expansions):
         lim = limits["hi"] if d > 0 else limits["lo"]
         if (nxt - lim) * np.sign(d) >= 0:
             nxt = 0.5 * (b + lim)
-            # within 0.1 % of the touching box (or the tolerance): no balance before contact
-            if abs(lim - b) < max(strain_tol, 1e-3 * abs(lim - lam_start)):
+            # within LIMIT_RESOLUTION of the path to the limit (or the tolerance): no balance
+            if abs(lim - b) < max(strain_tol, LIMIT_RESOLUTION * abs(lim - lam_start)):
                 return touching(b, lim)
         pr = _probe(path, b, nxt, limits, strain_tol, lam_start)
         if pr is None:

@@ -5,7 +5,7 @@ lam is found by Brent's method on g(lam) = P_zz - P_xy of the relaxed state (``r
 
 1. ``bracket``: from lam_1 = 1 + g(1)/Y_MD (the elastic part of g has slope -Y_MD at lam = 1)
    secant steps, at least doubling, never past the box where the affinely stretched start
-   touches (``path.contact_limits``), until g changes sign (g > 0 below the root and < 0 above
+   presses a pair beyond what the core holds (``bracket.hold_limits``), until g changes sign (g > 0 below the root and < 0 above
    by construction: the root is a minimum of the relaxed energy along lam);
 2. Brent's root in the bracket, then ``balance.equilibrium_check``: forces below f_tol and the
    residual P_z - P_xy within 10 strain_tol Y_MD (a jump of g across the root, e.g. a contact
@@ -42,10 +42,10 @@ from scipy.optimize import brentq
 from kernel.forcefield import EwaldTuner, Model, pressure_tensor
 
 from .balance import branch_jump, equilibrium_check, forces_ok, straddle
-from .bracket import Stop, bracket
+from .bracket import Stop, bracket, hold_limits
 from .budget import Budget, BudgetExceeded, check_count, check_strain_step
 from .contact import first_contact_field
-from .path import contact_limits, start_point
+from .path import start_point
 from .relaxed import (CORE_FORCE_LIMIT, AffineOverlap, RelaxationFailed, RelaxedIntoContact,
                       RelaxedPath, core_overloaded)
 from .result import Recorder, StrainResult, zero_field_result
@@ -133,7 +133,7 @@ def _solve(path, model, lam_start, strain_tol, limits, stability_check, fixed_to
         return Stop("converged", "P_z = P_xy at the start", lam_start, 0.0), None
     # first guess from the elastic slope -Y_MD (exact in the linear regime)
     step = g0 / model.Y_MD
-    lo_lam, hi_lam = contact_limits(model)
+    lo_lam, hi_lam = hold_limits(model)
     step = float(np.clip(step, 0.5 * (lo_lam - lam_start), 0.5 * (hi_lam - lam_start)))
     # strains below the absolute tolerance are still resolved to 0.1 % of themselves
     # (Y = 3 GPa gives strains of 1e-9): the working tolerance is relative there

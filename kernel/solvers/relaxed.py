@@ -97,9 +97,11 @@ def contact_stretch(x, box, new_box, contacts):
     """Positions (N,3) [m] at ``new_box`` from x at ``box`` (same volume or not): free particles
     map affinely; in each cluster of ``contacts`` (pairs (i, j) held at the core) every contact
     bond of a breadth-first tree keeps its length and turns with the stretch (direction of the
-    affinely mapped bond), and the cluster's centre maps affinely. A loop of contacts (or a
-    cluster closed through the periodic box) keeps its tree bonds only: the relaxation that
-    follows restores the rest."""
+    affinely mapped bond), and the cluster's centre maps affinely. A loop of contacts keeps its
+    tree bonds only (the relaxation that follows restores the rest); a cluster that closes on
+    itself through the periodic box (a chain spanning it) maps affinely: its length is the
+    box's (keeping its bonds would press the bond that closes it: on a collapsed SC lattice,
+    whose columns span the box, that broke the symmetry that balances it)."""
     factors = np.asarray(new_box, float) / np.asarray(box, float)
     y = x * factors
     if not contacts:
@@ -121,6 +123,12 @@ def contact_stretch(x, box, new_box, contacts):
             e = d * factors
             old[t] = old[p] + d
             new[t] = new[p] + e * (np.linalg.norm(d) / np.linalg.norm(e))
+        members = pairs[np.isin(pairs[:, 0], order)]
+        a = np.array([where[int(i)] for i in members[:, 0]])
+        b = np.array([where[int(j)] for j in members[:, 1]])
+        closes = old[a] - old[b] - minimum_image(x[members[:, 0]] - x[members[:, 1]], box)
+        if np.max(np.abs(closes)) > 0.25 * float(np.min(box)):
+            continue    # spans the box: affine (docstring)
         centre = (x[root] + old.mean(axis=0)) * factors
         y[order] = centre + new - new.mean(axis=0)
     return y
