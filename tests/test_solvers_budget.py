@@ -91,8 +91,13 @@ def test_bad_budgets_are_refused(method, kw, match):
 
 
 def test_every_non_equilibrium_status_stores_nan():
-    # runaway: no balance before the structure touches (clamped), and a refused time step
+    # runaway: the SC columns collapse onto cores that hold a tenth of the head-to-tail contact
+    # force (F_c = f_dip / 100): no balance before the structure touches (clamped); and a
+    # refused time step
+    import dataclasses
     m = _model("sc", E=250e6, Y=10.0, delta=0.0, accuracy=1e-3)
+    m = dataclasses.replace(m, core=dataclasses.replace(m.core,
+                                                        force_scale=m.core.force_scale / 200))
     r = solvers.solve_quasistatic(m)
     assert r.status == "clamped" and math.isnan(r.strain) and math.isnan(r.strain_err)
     assert np.isfinite(r.details["lam"])

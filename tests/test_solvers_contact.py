@@ -138,9 +138,24 @@ def test_first_contact_field_separates_converged_from_contact(contact_case):
     assert math.isnan(below.E_first_contact) and math.isnan(above.E_first_contact)
 
 
-def test_runaway_collapse_is_clamped_with_nan():
-    # Y = 10 Pa: no balance before the box collapses
-    r = solvers.solve_quasistatic(_model("sc", E=250e6, Y=10.0, n=3, accuracy=1e-3))
+def test_collapsed_lattice_is_held_by_its_cores_unless_they_give_way():
+    # SC at Y = 10 Pa, 250 MV/m: the columns collapse along z until they touch. Each pair of a
+    # column then carries about the head-to-tail contact force f_dip (its nearest neighbour; the
+    # farther ones add ~20 %), far below the 10 F_c = 20 f_dip the core holds: a contact
+    # equilibrium with every particle touching the next one of its column, at a column spacing
+    # lam a between sigma + (gap at 10 F_c) and sigma + skin (the core's range)
+    import dataclasses
+    from kernel.solvers.active import hold_gap
+    m = _model("sc", E=250e6, Y=10.0, n=3, accuracy=1e-3)
+    r = solvers.solve_quasistatic(m)
+    a = lattice.lattice_constant("sc", eta=ETA, sigma=SIGMA)
+    lo, hi = (SIGMA + hold_gap(m)) / a - 1.0, (SIGMA + m.core.width) / a - 1.0
+    assert r.status == "contact" and r.n_contacts == m.n, r.message
+    assert lo < r.strain < hi
+    # a core that holds a tenth of f_dip (F_c = f_dip / 100) cannot carry a column: runaway
+    weak = dataclasses.replace(m, core=dataclasses.replace(m.core,
+                                                           force_scale=m.core.force_scale / 200))
+    r = solvers.solve_quasistatic(weak)
     assert r.status == "clamped" and math.isnan(r.strain) and "touches" in r.message
 
 

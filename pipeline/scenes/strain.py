@@ -50,7 +50,9 @@ def _solver_options(params: dict, *, record: bool) -> dict:
                 "t_equil": params["t_equil"], "t_gather": params["t_gather"], "s": params["s"],
                 "max_cycles": int(params["max_cycles"]), "refine_s": bool(params["refine_s"]),
                 "seed": int(params["seed"]), "record": record, **budget}
-    limits = {name: params[name] for name in QUASISTATIC_PARAMS if name in params}
+    # counts may arrive as floats (task JSON); None (max_relax_steps) means the budget bounds it
+    limits = {name: None if params[name] is None else int(params[name])
+              for name in QUASISTATIC_PARAMS if name in params}
     return {"strain_tol": params["strain_tol"], "record": False, **limits, **budget}
 
 
