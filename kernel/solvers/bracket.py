@@ -86,9 +86,9 @@ def hold_limits(model):
 
 def touching(b, lim) -> Stop:
     return Stop("clamped", f"no balance of P_z and P_xy before the structure touches and is "
-                 f"pressed into its cores beyond the {CORE_FORCE_LIMIT:g} F_c they hold (lam -> "
-                 f"{lim:.4f}): the dipolar attraction wins over the springs and the cores (E "
-                 f"beyond the clamping field)", b, np.nan)
+                 f"pressed into its cores beyond the {CORE_FORCE_LIMIT:g} F_c they hold (lam -> {lim:.4f}): "
+                 f"the dipolar attraction wins over the springs and the cores (E beyond the "
+                 f"clamping field)", b, np.nan)
 
 
 def bracket(path, lam_start, g0, step, limits, strain_tol, max_expansions):

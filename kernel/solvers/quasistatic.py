@@ -5,10 +5,8 @@ lam is found by Brent's method on g(lam) = P_zz - P_xy of the relaxed state (``r
 
 1. ``bracket``: from lam_1 = 1 + g(1)/Y_MD (the elastic part of g has slope -Y_MD at lam = 1)
    secant steps, at least doubling, never past the box where the affinely stretched start
-   presses a pair beyond what the core holds (``bracket.hold_limits``), until g changes sign
-   (g > 0 below the root and < 0 above by construction: the root is a minimum of the relaxed
-   energy along lam); a state with pairs held keeps them when its box changes
-   (``relaxed.contact_stretch``);
+   presses a pair beyond what the core holds (``bracket.hold_limits``), until g changes sign (g > 0 below the root and < 0 above
+   by construction: the root is a minimum of the relaxed energy along lam);
 2. Brent's root in the bracket, then ``balance.equilibrium_check``: forces below f_tol and the
    residual P_z - P_xy within 10 strain_tol Y_MD (a jump of g across the root, e.g. a contact
    that snaps at that box, is no balance: the search restarts past it);
