@@ -233,9 +233,14 @@ def test_too_large_step_is_refused_and_auto_reduces_it():
 
 def test_field_far_beyond_clamping_is_reported():
     # Y = 10 Pa at 250 MV/m: the linear strain estimate is about -10 (impossible): the dipolar
-    # attraction wins; the quasistatic solver must say so instead of returning a number
-    r = solvers.solve_quasistatic(_model("sc", E=250e6, Y=10.0, accuracy=1e-3))
-    assert r.status == "clamped" and math.isnan(r.strain), r.message
+    # attraction wins over the springs and the z-columns collapse until they touch; there the
+    # cores carry them (about f_dip per pair, below the 10 F_c = 20 f_dip they hold): the
+    # quasistatic solver reports that contact equilibrium, every particle touching the next of
+    # its column, just inside the core's skin (sigma / r_p - 1 = -0.749 at contact)
+    m = _model("sc", E=250e6, Y=10.0, accuracy=1e-3)
+    r = solvers.solve_quasistatic(m)
+    assert r.status == "contact" and r.n_contacts == m.n, r.message
+    assert -0.749 < r.strain < -0.74
     # md goes on through contacts instead of stopping at the first one: the box contracts
     # until the z-columns nearly touch (sigma / r_p - 1 = -0.749 for SC at eta 0.0083); the
     # next box step of s = 0.1 would push their pairs through the core, which the protocol
