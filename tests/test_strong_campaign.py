@@ -147,3 +147,31 @@ def test_quick_strong_campaign_ends_every_task_in_an_equilibrium_or_a_named_stat
     # the soft matrix at 250 MV/m: the random composites hold pairs at their equilibria
     soft = cube.sel(Y=300.0, E=250e6, lattice="random")
     assert np.all(soft["n_contacts"].values > 0)
+
+
+def test_a_start_that_stalls_from_the_warm_start_is_relaxed_cold():
+    # random N = 1024, seed 1, Y = 300 Pa, 75 MV/m: the relaxation of the start box from the
+    # linear-response warm start stalled ("line search failed after 154 Newton steps, max force
+    # 2.6e-12 N"); from the affine start it reaches a contact equilibrium. Checked outside the
+    # solver: the forces of a fresh evaluation (freshly tuned Ewald parameters) at the stored
+    # positions are below f_tol plus twice the force field's error, and the pairs it reports
+    # held are the pairs inside the core's range there
+    from kernel import forcefield as ff
+    from kernel.solvers.hessian import close_pairs
+    p = _params(lattice="random", N=1024, E=75e6, Y=300.0, boundary="vacuum-box-center",
+                seed=1, keep_positions=True)
+    out = scenes.SCENES["strain"].run(p)
+    assert out["status"] == "contact", out["message"]
+    assert "restarted from the affine start" in out["message"]
+    o = out["outputs"]
+    assert 0.0 < o["strain"] < 0.05 and o["n_contacts"] > 100
+    from pipeline.scenes.common import model, structure
+    m = model(p, structure(p))
+    x, box = o["positions_final"], o["box_final"]
+    prm = ff.EwaldTuner(m).params(box)
+    f = ff.evaluate(m, x, box, prm).forces
+    from kernel.solvers.tolerances import default_f_tol
+    f_tol = default_f_tol(m, p["strain_tol"], ff.EwaldTuner(m).params(m.box0))
+    assert np.sqrt(np.max(np.sum(f * f, axis=1))) < f_tol + 2 * prm.est_force_error
+    pairs, _ = close_pairs(x, box, m.core.r_cut)
+    assert len(pairs) == o["n_contacts"]

@@ -232,6 +232,23 @@ def _search(path, model, lam_start, strain_tol, limits, stability_check):
             strain_tol, fixed_tol = tol, True
 
 
+def _cold_search(warm, notes, lam_start, x_start, strain_tol, limits, stability_check):
+    """_search again from the affine start when the start box's relaxation from the warm start
+    failed: measured on random N = 1024, Y = 300 Pa, 75 MV/m, vacuum-box-center (seeds 1-3:
+    "line search failed after 138-278 Newton steps (max force 6e-13 - 3e-12 N)" from the
+    linear-response start, whose displacements beyond the first-contact field put pairs where
+    the relaxation stalls), the affine start relaxed to contact equilibria (+1.20 %, +1.40 %;
+    ~300 Newton steps). The message keeps both."""
+    path = RelaxedPath(warm.model, lam_start=lam_start, x_start=x_start, tuner=warm.tuner,
+                       rec=warm.rec, f_tol=warm.f_tol, max_steps=warm.max_steps)
+    head = f"from the linear warm start: {notes}; restarted from the affine start: "
+    stop, path, notes = _search(path, warm.model, lam_start, strain_tol, limits,
+                                stability_check)
+    if stop is not None:
+        stop.message = head + stop.message
+    return stop, path, head + notes
+
+
 def check_options(*, strain_tol, f_tol, max_relax_steps, max_expansions, stability_check,
                   max_saddle_restarts=2, max_branch_restarts=4):
     """The quasistatic options checked (``solve_quasistatic``): (strain_tol, max_relax_steps,
@@ -328,6 +345,9 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_st
                        initial_displacement=initial_displacement)
     try:
         stop, path, notes = _search(path, model, lam_start, strain_tol, limits, stability_check)
+        if stop is None and initial_displacement is not None and path.unrelaxed:
+            stop, path, notes = _cold_search(path, notes, lam_start, x_start, strain_tol, limits,
+                                             stability_check)
         if stop is None:
             e_fc = np.nan
             if first_contact:   # the start box failed: its first contact is still defined
