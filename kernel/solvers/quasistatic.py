@@ -5,7 +5,7 @@ lam is found by Brent's method on g(lam) = P_zz - P_xy of the relaxed state (``r
 
 1. ``bracket``: from lam_1 = 1 + g(1)/Y_MD (the elastic part of g has slope -Y_MD at lam = 1)
    secant steps, at least doubling, never past the box where the affinely stretched start
-   touches (``path.contact_limits``), until g changes sign (g > 0 below the root and < 0 above
+   presses a pair beyond what the core holds (``bracket.hold_limits``), until g changes sign (g > 0 below the root and < 0 above
    by construction: the root is a minimum of the relaxed energy along lam);
 2. Brent's root in the bracket, then ``balance.equilibrium_check``: forces below f_tol and the
    residual P_z - P_xy within 10 strain_tol Y_MD (a jump of g across the root, e.g. a contact
@@ -42,10 +42,10 @@ from scipy.optimize import brentq
 from kernel.forcefield import EwaldTuner, Model, pressure_tensor
 
 from .balance import branch_jump, equilibrium_check, forces_ok, straddle
-from .bracket import Stop, bracket
+from .bracket import Stop, bracket, hold_limits
 from .budget import Budget, BudgetExceeded, check_count, check_strain_step
 from .contact import first_contact_field
-from .path import contact_limits, start_point
+from .path import start_point
 from .relaxed import (CORE_FORCE_LIMIT, AffineOverlap, RelaxationFailed, RelaxedIntoContact,
                       RelaxedPath, core_overloaded)
 from .result import Recorder, StrainResult, zero_field_result
@@ -133,7 +133,7 @@ def _solve(path, model, lam_start, strain_tol, limits, stability_check, fixed_to
         return Stop("converged", "P_z = P_xy at the start", lam_start, 0.0), None
     # first guess from the elastic slope -Y_MD (exact in the linear regime)
     step = g0 / model.Y_MD
-    lo_lam, hi_lam = contact_limits(model)
+    lo_lam, hi_lam = hold_limits(model)
     step = float(np.clip(step, 0.5 * (lo_lam - lam_start), 0.5 * (hi_lam - lam_start)))
     # strains below the absolute tolerance are still resolved to 0.1 % of themselves
     # (Y = 3 GPa gives strains of 1e-9): the working tolerance is relative there
@@ -232,6 +232,23 @@ def _search(path, model, lam_start, strain_tol, limits, stability_check):
             strain_tol, fixed_tol = tol, True
 
 
+def _cold_search(warm, notes, lam_start, x_start, strain_tol, limits, stability_check):
+    """_search again from the affine start when the start box's relaxation from the warm start
+    failed: measured on random N = 1024, Y = 300 Pa, 75 MV/m, vacuum-box-center (seeds 1-3:
+    "line search failed after 138-278 Newton steps (max force 6e-13 - 3e-12 N)" from the
+    linear-response start, whose displacements beyond the first-contact field put pairs where
+    the relaxation stalls), the affine start relaxed to contact equilibria (+1.20 %, +1.40 %;
+    ~300 Newton steps). The message keeps both."""
+    path = RelaxedPath(warm.model, lam_start=lam_start, x_start=x_start, tuner=warm.tuner,
+                       rec=warm.rec, f_tol=warm.f_tol, max_steps=warm.max_steps)
+    head = f"from the linear warm start: {notes}; restarted from the affine start: "
+    stop, path, notes = _search(path, warm.model, lam_start, strain_tol, limits,
+                                stability_check)
+    if stop is not None:
+        stop.message = head + stop.message
+    return stop, path, head + notes
+
+
 def check_options(*, strain_tol, f_tol, max_relax_steps, max_expansions, stability_check,
                   max_saddle_restarts=2, max_branch_restarts=4):
     """The quasistatic options checked (``solve_quasistatic``): (strain_tol, max_relax_steps,
@@ -328,6 +345,9 @@ def solve_quasistatic(model: Model, *, strain_tol=1e-6, f_tol=None, max_relax_st
                        initial_displacement=initial_displacement)
     try:
         stop, path, notes = _search(path, model, lam_start, strain_tol, limits, stability_check)
+        if stop is None and initial_displacement is not None and path.unrelaxed:
+            stop, path, notes = _cold_search(path, notes, lam_start, x_start, strain_tol, limits,
+                                             stability_check)
         if stop is None:
             e_fc = np.nan
             if first_contact:   # the start box failed: its first contact is still defined
