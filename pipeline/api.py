@@ -80,11 +80,32 @@ def as_campaign(campaign) -> Campaign:
 
 
 def plan(campaign: Campaign, store: Store, *, force: bool = False, verify: bool = False):
-    """(all tasks, unique tasks to compute, states by key, records by key) of a campaign.
+    """The tasks of a campaign and which of them a run computes.
 
-    ``verify``: open and verify every record (its checksum) and return what was read
-    (key -> (state, dataset, reason)) for the cube; otherwise states come from the record
-    index (one stat per task) and no record is returned."""
+    Parameters
+    ----------
+    campaign : Campaign
+        A validated campaign (:func:`as_campaign`).
+    store : Store
+        The results store the run reads and writes.
+    force : bool
+        Compute every task again, stored or not.
+    verify : bool
+        Open and verify every record (its checksum) and return what was read, for the cube;
+        otherwise states come from the record index (one stat per task) and no record is
+        returned.
+
+    Returns
+    -------
+    tasks : list of Task
+        Every grid point, in grid order (replicas of one task included).
+    todo : list of Task
+        The unique tasks to compute.
+    states : dict
+        Task key -> record state (``pipeline.store.RECORD_STATES``).
+    records : dict
+        Task key -> (state, dataset, reason) when ``verify``; empty otherwise.
+    """
     tasks = expand(campaign)
     unique: dict[str, Task] = {}
     for t in tasks:
@@ -290,8 +311,21 @@ def status(campaign, *, results: str | os.PathLike | None = None) -> dict:
 
 
 def in_progress(campaign, *, results: str | os.PathLike | None = None) -> dict:
-    """{run id: {"host", "pid", "n_tasks"}} of the live runs computing tasks of ``campaign``
-    (their claims, pipeline.store.claims)."""
+    """The live runs computing tasks of a campaign now (from their claims).
+
+    Parameters
+    ----------
+    campaign : Campaign, dict, str or path
+        As in :func:`run_campaign`.
+    results : path, optional
+        Results directory.
+
+    Returns
+    -------
+    dict
+        Run id -> {"host", "pid", "n_tasks"} of every live run holding claims on the
+        campaign's tasks (``pipeline.store.claims``); empty when none does.
+    """
     campaign = as_campaign(campaign)
     store = Store(results)
     out: dict = {}
