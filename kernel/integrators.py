@@ -254,6 +254,24 @@ def _chain_half_step(v, chain, masses, dt, n_chain_steps, weights):
     return v * scale, dataclasses.replace(chain, xi=xi, v_xi=vx)
 
 
+def _nvt_start(positions, velocities, seed, chain, *, masses, kT, tau, chain_length,
+               remove_com):
+    """(x, v, m, chain) of an NVT start: positions copied, velocities given or drawn from
+    Maxwell-Boltzmann, and the chain given or at rest with masses Q_0 = nf kT tau^2,
+    Q_k = kT tau^2 (shared by nvt_nose_hoover and kernel.respa.nvt_respa)."""
+    x = np.array(positions, dtype=float)
+    n = len(x)
+    m = _masses(masses, n)
+    v = (_maxwell_boltzmann(n, m, kT, seed, remove_com) if velocities is None
+         else np.array(velocities, dtype=float))
+    nf = 3 * n - 3 if (remove_com and n > 1) else 3 * n
+    if chain is None:
+        Q = np.full(chain_length, kT * tau ** 2)
+        Q[0] *= nf
+        chain = ChainState(np.zeros(chain_length), np.zeros(chain_length), Q, nf, kT)
+    return x, v, m, chain
+
+
 def nvt_nose_hoover(force_fn: Callable, *, dt: float, kT: float, masses, tau: float,
                     chain_length: int = 3, chain_steps: int = 2, sy_order: int = 3,
                     shift_fn: Callable = _identity, remove_com: bool = True):
@@ -290,16 +308,8 @@ def nvt_nose_hoover(force_fn: Callable, *, dt: float, kT: float, masses, tau: fl
     weights = np.array(SUZUKI_YOSHIDA[sy_order])
 
     def init(positions, *, velocities=None, seed=0, chain=None):
-        x = np.array(positions, dtype=float)
-        n = len(x)
-        m = _masses(masses, n)
-        v = (_maxwell_boltzmann(n, m, kT, seed, remove_com) if velocities is None
-             else np.array(velocities, dtype=float))
-        nf = 3 * n - 3 if (remove_com and n > 1) else 3 * n
-        if chain is None:
-            Q = np.full(chain_length, kT * tau ** 2)
-            Q[0] *= nf
-            chain = ChainState(np.zeros(chain_length), np.zeros(chain_length), Q, nf, kT)
+        x, v, m, chain = _nvt_start(positions, velocities, seed, chain, masses=masses, kT=kT,
+                                    tau=tau, chain_length=chain_length, remove_com=remove_com)
         energy, forces, aux = force_fn(x)
         return NVTState(x, v, forces, float(energy), aux, m, chain=chain)
 

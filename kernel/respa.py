@@ -32,7 +32,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .integrators import (SUZUKI_YOSHIDA, ChainState, NVEState, _chain_half_step, _identity,
-                          _masses, _maxwell_boltzmann)
+                          _masses, _maxwell_boltzmann, _nvt_start)
 
 __all__ = ["RespaState", "nve_respa", "nvt_respa", "verlet_substeps"]
 
@@ -158,16 +158,8 @@ def nvt_respa(slow_fn: Callable, fast, *, dt: float, kT: float, masses, tau: flo
     fast_init, propagate = fast
 
     def init(positions, *, velocities=None, seed=0, chain=None):
-        x = np.array(positions, dtype=float)
-        n = len(x)
-        m = _masses(masses, n)
-        v = (_maxwell_boltzmann(n, m, kT, seed, remove_com) if velocities is None
-             else np.array(velocities, dtype=float))
-        nf = 3 * n - 3 if (remove_com and n > 1) else 3 * n
-        if chain is None:
-            Q = np.full(chain_length, kT * tau ** 2)
-            Q[0] *= nf
-            chain = ChainState(np.zeros(chain_length), np.zeros(chain_length), Q, nf, kT)
+        x, v, m, chain = _nvt_start(positions, velocities, seed, chain, masses=masses, kT=kT,
+                                    tau=tau, chain_length=chain_length, remove_com=remove_com)
         return _start(slow_fn, fast_init, x, v, m, chain)
 
     def step(state):

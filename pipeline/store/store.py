@@ -57,6 +57,15 @@ def results_dir(path: str | os.PathLike | None = None) -> Path:
     return Path.cwd() / "results"
 
 
+
+def _make_dir(d: Path) -> None:
+    """Create directory ``d`` (and its parents); StoreError naming it and what to do if not."""
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StoreError(d, f"cannot create: {exc.strerror or exc}",
+                         write_advice(d / "x")) from None
+
 class Store:
     """The results directory: task records, their index, cubes and the run log."""
 
@@ -110,11 +119,7 @@ class Store:
         if problems:
             raise problems[0]
         for d in (self.root, self.tasks_dir):
-            try:
-                d.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise StoreError(d, f"cannot create: {exc.strerror or exc}",
-                                 write_advice(d / "x")) from None
+            _make_dir(d)
         try:  # a name of its own: concurrent campaigns probe the same directory
             fd, probe = tempfile.mkstemp(dir=self.tasks_dir, prefix=".write-probe.")
             os.close(fd)
@@ -146,11 +151,7 @@ class Store:
         problems = self.layout_problems()
         if problems:
             raise problems[0]
-        try:
-            self.tasks_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise StoreError(self.tasks_dir, f"cannot create: {exc.strerror or exc}",
-                             write_advice(self.tasks_dir / "x")) from None
+        _make_dir(self.tasks_dir)
         path = self.record_path(key)
         # no fill value: NaN is stored as itself and read back bit for bit (the checksum)
         write_netcdf(ds, path, {v: {"_FillValue": None} for v in ds.variables
@@ -247,11 +248,7 @@ class Store:
         """Write the cube atomically to ``<root>/<name>.nc`` with its checksum (set in
         ``cube.attrs`` too); StoreError when it cannot. Callers that assemble from records hold
         :meth:`cube_lock` around assembling and writing."""
-        try:
-            self.root.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise StoreError(self.root, f"cannot create: {exc.strerror or exc}",
-                             write_advice(self.root / "x")) from None
+        _make_dir(self.root)
         path = self.cube_path(name)
         cube.attrs["checksum"] = write_cube_file(cube, path)
         st, data = safe_io.read_file(path)
