@@ -1,10 +1,11 @@
-# The md cross-check of fig6-strong.yaml (issue 17 item 4): the paper's own Appendix B protocol
-# (NVT Nose-Hoover, h = 380 ps, 380 ns equilibration + 38 ns statistics per cycle, box step
-# s = 1e-3 of L_z0, 300 K) through contacts, on the same structures as the quasi-static
-# campaign at its soft matrix: the same boundary (vacuum-box-center), eta, eps_p, eps_m, sigma
-# (200 nm, the default), N = 1024 (SC 1000, BCC 1024, FCC 864), random seeds 0-3 of its 16,
-# three of its fields (50, 150, 250 MV/m). md at T > 0 depends on the seed (the velocities), so
-# the lattices run 4 seeds too: thermal replicas, whose spread is md's statistical error.
+# The md cross-check of fig6-strong.yaml for the random composite (issue 17 item 4): the
+# paper's own Appendix B protocol (NVT Nose-Hoover, h = 380 ps, 380 ns equilibration + 38 ns
+# statistics per cycle, box step s = 1e-3 of L_z0, 300 K) through contacts, on the same
+# structures as the quasi-static campaign at its soft matrix: the same boundary
+# (vacuum-box-center), eta, eps_p, eps_m, sigma (200 nm, the default), N = 1024, random seeds
+# 0-3 of its 16 (the structure's seed is also md's velocity seed), three of its fields (50, 150,
+# 250 MV/m). The lattices' cross-check is fig6-strong-md-lattices.yaml (one thermal replica
+# each: a seed axis here would run every lattice 4 times).
 # Y is a one-value grid axis, as in fig6-strong (pipeline.analysis.compare reads both by Y).
 # Compare with fig6-strong at Y = 300 Pa point by point (lattice, E, seed: the task keys
 # differ, other scene and method).
@@ -14,22 +15,17 @@
 # Statuses: contact (a balance with pairs held at the core), converged (none held), clamped only
 # for a runaway past strain_limit (0.9), not-converged when max_cycles (400) or the budget ends
 # the run (message names which).
-# Cost (measured, random N = 1024 seed 0 at 250 MV/m, bench_md.py --section task, machine
-# loaded ~5x): contact, +2.55 % +- 0.13 %, 612 pairs held, 33 cycles, 36,333 force calls,
-# 2074 s wall, about 7 min CPU (estimated from the run's CPU share, ps at cycle 22); an md
-# step costs 0.99 force evaluations (CPU 8.48 against 8.11 ms, bench_md.py --section
-# contacts). The box moves by s per cycle, so a task takes |strain| / s + n_window cycles at
-# least (~13 s CPU per cycle at N = 1024). Tasks: 12 random + 36 lattice = 48, about 5.6 h CPU
-# if every task is like the one measured -> ~2.8 h on 2 free cores, above the 2 h target; a
-# lattice beyond its clamping field collapses into chains and can run longer (paper-scale.yaml's
-# quasi-static SC N = 125 ran to -74 % at 250 MV/m: 740 cycles at s = 1e-3, more than
-# max_cycles: not-converged). Not run yet. max_task_seconds (1 h) stops a task that would run on.
-#   python -m pipeline campaign fig6-strong-md.yaml --results /work/strong-md-results
+# Cost (measured, seed 0 at 250 MV/m, bench_md.py --section task, machine loaded ~5x):
+# contact, +2.55 % +- 0.13 %, 612 pairs held, 33 cycles, 36,333 force calls, about 7 min CPU;
+# an md step costs 0.99 force evaluations (bench_md.py --section contacts). The box moves by s
+# per cycle, so a task takes |strain| / s + n_window cycles at least (~13 s CPU per cycle).
+# 12 tasks.
+#   python -m pipeline campaign fig6-strong-md.yaml
 name: fig6-strong-md
 scene: trajectory
 description: md (Appendix B) cross-check of fig6-strong at Y = 300 Pa through contacts
 grid:
-  lattice: [sc, bcc, fcc, random]
+  lattice: [random]              # the lattices: fig6-strong-md-lattices.yaml (1 replica)
   Y: [300.0]                      # Pa, the soft matrix
   E: [50.0e6, 150.0e6, 250.0e6]   # V/m, three of fig6-strong's fields
 params:

@@ -72,48 +72,8 @@ def open_cubes(cubes, *, results: str | os.PathLike | None = None,
     ValueError
         The cubes are of different scenes, or they overlap with different values.
     """
-    from pipeline.store.combine import combine_provenance, expand_fixed, fixed_parameters
-    datasets = [_open_one(c, results, rebuild) for c in cubes]
-    scenes = sorted({str(ds.attrs.get("scene")) for ds in datasets})
-    if len(scenes) > 1:
-        raise ValueError(f"cubes of one scene combine; these are of {', '.join(scenes)}")
-    dims = {d for ds in datasets for d in ds.dims}
-    fixed = [dict((n, ds[n].values.item()) for n in fixed_parameters(ds)) for ds in datasets]
-    names = set().union(*fixed)
-    on_grid = {n for ds in datasets for n in ds.coords if ds[n].ndim and n not in ds.dims}
-    vary = {n for n in names - on_grid if n in dims or len({repr(f.get(n)) for f in fixed}) > 1}
-    prepared = []
-    for ds in datasets:
-        ds = ds.copy()
-        ds["source_cube"] = xr.full_like(ds["status"], str(ds.attrs.get("campaign", "")),
-                                         dtype=object)
-        ds["source_cube"].attrs = {"long_name": "campaign cube the task comes from"}
-        prepared.append(expand_fixed(ds, sorted(vary & set(ds.coords))))
-    try:
-        out = xr.combine_by_coords(prepared, combine_attrs=combine_provenance,
-                                   data_vars="all", coords="different", compat="no_conflicts",
-                                   join="outer")
-    except ValueError:  # grids that do not tile a hypercube: an outer merge
-        out = xr.merge(prepared, compat="no_conflicts", join="outer",
-                       combine_attrs=combine_provenance)
-    return _fill_holes(out)
-
-
-def _fill_holes(ds: xr.Dataset) -> xr.Dataset:
-    """Grid points no cube has: status ``missing`` (and its flag), empty texts."""
-    hole = ds["status"].isnull()
-    if not bool(hole.any()):
-        return ds
-    ds["status"] = ds["status"].where(~hole, "missing")
-    for v in ("message", "task_key", "kernel_hash", "source_cube", "worker"):
-        if v in ds:
-            ds[v] = ds[v].where(~ds[v].isnull(), "")
-    meanings = str(ds["status_flag"].attrs.get("flag_meanings", "")).split()
-    if "missing" in meanings:
-        attrs = ds["status_flag"].attrs
-        ds["status_flag"] = ds["status_flag"].fillna(meanings.index("missing")).astype("int8")
-        ds["status_flag"].attrs = attrs
-    return ds
+    from pipeline.store.combine import combine_cubes
+    return combine_cubes([_open_one(c, results, rebuild) for c in cubes])
 
 
 def _open_one(cube, results, rebuild) -> xr.Dataset:

@@ -18,7 +18,7 @@ import pytest
 import xarray as xr
 
 from pipeline import figures
-from pipeline.figures.make import make_figure
+from pipeline.figures.make import _companions, make_figure
 from pipeline.figures.style import caption_lines, style
 from matplotlib.container import ErrorbarContainer
 
@@ -121,7 +121,26 @@ def test_md_cube_is_drawn_as_a_second_mark(tmp_path):
     cube_fig6_strong_md().to_netcdf(tmp_path / "fig6-strong-md.nc")
     make_figure("fig6-strong", tmp_path, formats=("png",), dpi=40)
     text = (tmp_path / "figures" / "fig6-strong.caption.md").read_text(encoding="utf-8")
-    assert "md (Appendix B protocol, cube fig6-strong-md): diamonds" in text
+    assert "md (Appendix B protocol, cubes fig6-strong-md*): diamonds" in text
+
+
+def test_the_lattices_md_cube_is_combined_with_the_random_one(tmp_path):
+    # fig6-strong-md holds the random composite's seeds, fig6-strong-md-lattices one thermal
+    # replica per lattice (no seed axis): both are drawn, each point where its cube has it.
+    md = cube_fig6_strong_md()
+    md.sel(lattice=["random"]).to_netcdf(tmp_path / "fig6-strong-md.nc")
+    md.sel(lattice=["bcc"]).isel(seed=0).to_netcdf(tmp_path / "fig6-strong-md-lattices.nc")
+    both = _companions("fig6-strong", tmp_path)["md"]
+    assert sorted(both["lattice"].values) == ["bcc", "random"]
+    order = md["strain"].sel(lattice="random").dims
+    np.testing.assert_array_equal(both["strain"].sel(lattice="random").transpose(*order).values,
+                                  md["strain"].sel(lattice="random").values)
+    np.testing.assert_array_equal(both["strain"].sel(lattice="bcc", seed=0).values,
+                                  md["strain"].sel(lattice="bcc", seed=0).values)
+    assert (both["status"].sel(lattice="bcc", seed=1) == "missing").all()
+    cube_fig6_strong().to_netcdf(tmp_path / "fig6-strong.nc")
+    make_figure("fig6-strong", tmp_path, formats=("png",), dpi=40)
+    assert (tmp_path / "figures" / "fig6-strong.png").exists()
 
 
 # ------------------------------------------------------------------------------ coupling

@@ -28,9 +28,10 @@ PAPER_SIGN = {"sc": "-", "bcc": "+", "fcc": "+", "random": "-"}
 PAPER_EXTREMA = {"bcc": (0.7664, 1.6565), "fcc": (0.5637, 1.241)}
 PAPER_U1 = {"fcc": -3.16e-3, "bcc": -1.52e-2, "sc": -3.05e-2}
 READS = ("fig6", "fig8", "fig9", "fig10", "fig11", "paper-scale", "fig6-strong",
-         "fig6-strong-md")
+         "fig6-strong-md", "fig6-strong-md-lattices")
 """The cubes the comparison reads (``python -m pipeline compare`` verifies them first)."""
-STRONG = (("fig6-strong", "quasistatic"), ("fig6-strong-md", "md"))
+STRONG = (("fig6-strong", "quasistatic"), ("fig6-strong-md", "md"),
+          ("fig6-strong-md-lattices", "md"))
 """The strong regime's cubes (a grid axis Y: the soft matrix and the printed modulus) and the
 method each computed."""
 

@@ -38,6 +38,7 @@ from pipeline.figures.paper_field import fig6, fig7, fig_paper_scale
 from pipeline.figures.polydispersity import fig_polydispersity
 from pipeline.figures.coupling import fig_coupling
 from pipeline.figures.strong import MD_COMPANION, fig_strong
+from pipeline.store.combine import combine_cubes
 from pipeline.figures.random_composites import fig_finite_size, fig_finite_size_disorder
 from pipeline.store.safe_io import atomic_path, atomic_write_text
 
@@ -164,17 +165,20 @@ def make_figure(name, results_dir="results", *, formats=("png", "pdf"), dpi=300)
 
 def _companions(name, results_dir: Path) -> dict:
     """The extra cubes a figure draws beside its own, where stored (fig6-strong: its md
-    cross-check fig6-strong-md as ``md``); {} otherwise."""
-    other = MD_COMPANION.get(name)
-    path = results_dir / f"{other}.nc" if other else None
-    if path is None or not path.exists():
+    cross-checks fig6-strong-md and fig6-strong-md-lattices, combined, as ``md``); {}
+    otherwise."""
+    paths = [results_dir / f"{other}.nc" for other in MD_COMPANION.get(name, ())]
+    cubes = []
+    for path in (p for p in paths if p.exists()):
+        try:
+            with xr.open_dataset(path) as md:
+                cubes.append(md.load())
+        except Exception as exc:  # noqa: BLE001 - netCDF/HDF5/xarray raise many types
+            raise CubeUnreadable(path, f"{type(exc).__name__}: "
+                                 f"{' '.join(str(exc).split())[:120]}") from exc
+    if not cubes:
         return {}
-    try:
-        with xr.open_dataset(path) as md:
-            return {"md": md.load()}
-    except Exception as exc:  # noqa: BLE001 - netCDF/HDF5/xarray raise many types for a bad file
-        raise CubeUnreadable(path, f"{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"
-                             ) from exc
+    return {"md": cubes[0] if len(cubes) == 1 else combine_cubes(cubes)}
 
 
 def _metadata(name, fig, fmt) -> dict:

@@ -31,8 +31,9 @@ from pipeline.figures.tools import (BAD_STATUS, MARKERSIZE, lattice_style, param
 
 __all__ = ["fig_strong", "equilibrium_mean", "status_counts", "series_of", "MD_COMPANION"]
 
-MD_COMPANION = {"fig6-strong": "fig6-strong-md"}
-"""Cube name -> the md cube drawn on the same panels when it is stored beside it."""
+MD_COMPANION = {"fig6-strong": ("fig6-strong-md", "fig6-strong-md-lattices")}
+"""Cube name -> the md cubes (random composite; lattices) drawn on the same panels, combined,
+where they are stored beside it."""
 
 STRUCTURE = (
     ("cluster_fraction", "particles in clusters [fraction]", "clusters"),
@@ -296,7 +297,7 @@ def fig_strong(ds, md=None):
         _block(block, 6 * r, ds, md, y_mod, notes)
     first = [st["label"] for _, st in _groups(ds)]
     figure_legend(fig, [a for row in axes for a in row], first=first, ncols=4)
-    md_note = ("md (Appendix B protocol, cube fig6-strong-md): diamonds; "
+    md_note = ("md (Appendix B protocol, cubes fig6-strong-md*): diamonds; "
                + _count_note(md, "md")) if md is not None else ""
     caption(fig, "Strong regime: strain and structure vs field (fig6-strong)",
             param_note(ds, ("Y", "eta", "eps_p", "eps_m", "boundary", "method")),

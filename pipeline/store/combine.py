@@ -17,7 +17,7 @@ import json
 import numpy as np
 import xarray as xr
 
-__all__ = ["expand_fixed", "combine_provenance", "fixed_parameters", "RESOLVED"]
+__all__ = ["expand_fixed", "combine_provenance", "combine_cubes", "fixed_parameters", "RESOLVED"]
 
 RESOLVED = ("N", "n_cells")
 """Parameters the expansion resolves per lattice (pipeline.campaign.expand): a coordinate on
@@ -77,3 +77,53 @@ def combine_provenance(attrs_list, context=None) -> dict:
     out["n_cubes"] = len(sources)
     out.pop("checksum", None)
     return out
+
+
+def combine_cubes(datasets) -> xr.Dataset:
+    """Cubes of one scene (loaded Datasets) combined into one, as :func:`pipeline.api.open_cubes`
+    describes: the fixed parameters that vary among them, or are a dimension of another, made
+    length-1 dimensions; ``source_cube`` naming each task's cube; ``xarray.combine_by_coords``
+    (an outer merge where the grids do not tile a hypercube); grid points no cube has get status
+    ``missing``. Raises ValueError for cubes of different scenes or overlapping with different
+    values."""
+    scenes = sorted({str(ds.attrs.get("scene")) for ds in datasets})
+    if len(scenes) > 1:
+        raise ValueError(f"cubes of one scene combine; these are of {', '.join(scenes)}")
+    dims = {d for ds in datasets for d in ds.dims}
+    fixed = [dict((n, ds[n].values.item()) for n in fixed_parameters(ds)) for ds in datasets]
+    names = set().union(*fixed)
+    on_grid = {n for ds in datasets for n in ds.coords if ds[n].ndim and n not in ds.dims}
+    vary = {n for n in names - on_grid if n in dims or len({repr(f.get(n)) for f in fixed}) > 1}
+    prepared = []
+    for ds in datasets:
+        ds = ds.copy()
+        ds["source_cube"] = xr.full_like(ds["status"], str(ds.attrs.get("campaign", "")),
+                                         dtype=object)
+        ds["source_cube"].attrs = {"long_name": "campaign cube the task comes from"}
+        prepared.append(expand_fixed(ds, sorted(vary & set(ds.coords))))
+    try:
+        out = xr.combine_by_coords(prepared, combine_attrs=combine_provenance,
+                                   data_vars="all", coords="different", compat="no_conflicts",
+                                   join="outer")
+    except ValueError:  # grids that do not tile a hypercube: an outer merge
+        out = xr.merge(prepared, compat="no_conflicts", join="outer",
+                       combine_attrs=combine_provenance)
+    return _fill_holes(out)
+
+
+def _fill_holes(ds: xr.Dataset) -> xr.Dataset:
+    """Grid points no cube has: status ``missing`` (and its flag), empty texts."""
+    hole = ds["status"].isnull()
+    if not bool(hole.any()):
+        return ds
+    ds["status"] = ds["status"].where(~hole, "missing")
+    for v in ("message", "task_key", "kernel_hash", "source_cube", "worker"):
+        if v in ds:
+            ds[v] = ds[v].where(~ds[v].isnull(), "")
+    meanings = (str(ds["status_flag"].attrs.get("flag_meanings", "")).split()
+                if "status_flag" in ds else [])
+    if "missing" in meanings:
+        attrs = ds["status_flag"].attrs
+        ds["status_flag"] = ds["status_flag"].fillna(meanings.index("missing")).astype("int8")
+        ds["status_flag"].attrs = attrs
+    return ds
