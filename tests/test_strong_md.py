@@ -128,10 +128,16 @@ def test_quick_md_cross_check_through_the_pipeline(results):
 
 @pytest.mark.xfail(strict=True, reason="md holds the quasistatic state's 12 pairs and moves to "
                    "its strain (+1.15 % at cycle 13 against +1.18 %) but stops unstable on "
-                   "energy_tol = 0.05: from the cycle's second step the extended energy swings "
-                   "by ~7e-18 J step to step (a bounded Verlet oscillation of the held chain "
-                   "rung by the box step, 0.065 instead of 0.30 at half the step), against a "
-                   "scale 3/2 N kT + max |U - U_0| that at 30 K leaves it out")
+                   "energy_tol = 0.05. Measured cause (thermostat off, from the contact state): "
+                   "impulse r-RESPA kicks the held pairs with the slow forces, mostly the "
+                   "springs (1-3e-8 N a pair), at omega_core dt = 3.7 rad, which holds them "
+                   "off balance by ((w dt/2) cot(w dt/2) - 1) F_slow / k: a swing of 34 x "
+                   "3/2 N kT without box steps (1.7 x at dt/2, as the formula says); the "
+                   "affine box step moves each gap by 0.2 nm against the core's 1.7e3 N/m and "
+                   "rings the pairs (386 x). Springs as fast forces and a rigid-cluster box "
+                   "step bring both to 0.65 x and pass this test, but the rigid step biases "
+                   "the soft-matrix protocol test below (0.00307 against 0.00386): not merged "
+                   "(issue 17, open)")
 def test_md_from_the_start_through_first_contact_balances_at_the_quasistatic_strain():
     # random N = 64, Y = 0.1 MPa, 1 GV/m: the network's slowest period (2 pi sqrt(m/chi),
     # 0.14 us) is shorter than a cycle (0.3 us), so each cycle equilibrates (at Y = 300 Pa it
