@@ -32,7 +32,7 @@ import numpy as np
 
 from kernel.dipolar import tuning
 
-from . import calibration, lammps
+from . import calibration, child, lammps
 from .systems import MAIN_SYSTEMS, SYSTEMS, TARGETS, bcc_system, reference, rms
 from .timing import (STAGES, dipolar_sum, passive_threads, pme_settings, retain_heap, stage_ms,
                      thread_cpu, timeit, tune_for_target)
@@ -258,6 +258,24 @@ def _meta(args, lammps_version, t0):
             "argv": sys.argv[1:]}
 
 
+def _run_parts(args, parts, records):
+    """The parts in order; the LAMMPS version (None if not timed)."""
+    version = None
+    numba.set_num_threads(args.threads[0])
+    cost = tuning.calibrate_cost()
+    _print(f"cost model measured on this machine ({args.threads[0]} thread, CPU ms): "
+           + ", ".join(f"{k}={v:.3g}" for k, v in cost.items()))
+    if "calibrate" in parts:
+        calibration.run_calibrate(args, records)
+    if "safety" in parts:
+        calibration.run_safety(args, records)
+    if "main" in parts:
+        version = run_main(args, records)
+    if "scaling" in parts:
+        run_scaling(args, records)
+    return version
+
+
 def main(args) -> int:
     """Run the benchmark with parsed ``args`` (``add_arguments``); 0 on success."""
     if args.repeats is None:
@@ -277,18 +295,8 @@ def main(args) -> int:
     t0 = time.perf_counter()
     old = numba.get_num_threads()
     try:
-        numba.set_num_threads(args.threads[0])
-        cost = tuning.calibrate_cost()
-        _print(f"cost model measured on this machine ({args.threads[0]} thread, CPU ms): "
-               + ", ".join(f"{k}={v:.3g}" for k, v in cost.items()))
-        if "calibrate" in parts:
-            calibration.run_calibrate(args, records)
-        if "safety" in parts:
-            calibration.run_safety(args, records)
-        if "main" in parts:
-            version = run_main(args, records)
-        if "scaling" in parts:
-            run_scaling(args, records)
+        with child.sigterm_raises():  # `kill PID` unwinds like Ctrl-C: the LAMMPS child is ended
+            version = _run_parts(args, parts, records)
     finally:
         numba.set_num_threads(old)
     _print(f"\nbench done in {time.perf_counter() - t0:.0f} s, load {_load()}")

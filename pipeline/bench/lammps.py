@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import child
+
 ORDER = 7
 # scanned settings: real-space cut-off [lattice constants, a = 1] x LAMMPS accuracy = target x
 # factor. First scans (BCC/BCT N = 1024): measured errors 0.2-0.7 x the requested accuracy and
@@ -166,8 +168,7 @@ def probe() -> str | None:
     code = ("from lammps import lammps; l = lammps(cmdargs=['-log', 'none', '-screen', 'none']); "
             "print(l.version(), l.has_style('kspace', 'pppm/dipole')); l.close()")
     try:
-        r = subprocess.run([sys.executable, "-c", code], env=_env(), capture_output=True, text=True,
-                           timeout=120)
+        r = child.run([sys.executable, "-c", code], env=_env(), timeout=120)
     except (OSError, subprocess.SubprocessError):
         return None
     words = r.stdout.split()
@@ -218,7 +219,7 @@ class LammpsSide:
             np.savez(sysf, positions=pos, box=box, forces=ref)
             cmd = [_mpiexec(), "-n", str(ranks), sys.executable, "-m", "pipeline.bench.lammps",
                    "--system", sysf, "--target", repr(float(target)), "--out", outf, *extra]
-            r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=timeout)
+            r = child.run(cmd, env=_env(), timeout=timeout)  # its MPI ranks end with it
             if r.returncode != 0 or not os.path.exists(outf):
                 raise RuntimeError(f"LAMMPS driver failed (exit {r.returncode}): "
                                    f"{r.stderr.strip()[-400:]}")
