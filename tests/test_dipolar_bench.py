@@ -29,7 +29,9 @@ def test_bench_options_parse_on_a_caller_parser():
     args = forcefield.add_arguments(argparse.ArgumentParser()).parse_args(
         ["--quick", "--threads", "1", "--no-lammps", "--lammps-cache", "/tmp/x.json"])
     assert args.quick and args.threads == [1] and args.no_lammps and args.lammps_cache == "/tmp/x.json"
-    assert args.systems == ["bcc1024", "bcc8192"]
+    assert args.systems == ["bcc1024", "bcc8192"] and args.targets == [1e-4, 1e-6]
+    one = forcefield.add_arguments(argparse.ArgumentParser()).parse_args(["--targets", "1e-4"])
+    assert one.targets == [1e-4]
 
 
 def test_bench_systems_have_the_issue_geometry():

@@ -135,30 +135,36 @@ def _base(x, L, K):
 _BLOCK = 64  # particles whose weights are computed together (SIMD across particles, L1 scratch)
 
 
+def z_width(p):
+    """Width of the stored weight rows: p rounded up to 8 or 12 (the extra weights are 0), so
+    the z loops of spreading and gathering have a fixed trip count the compiler vectorises
+    (order 7: spreading 0.48 -> 0.33 ms at BCC N = 1024 on a 36^3 mesh, same bits)."""
+    return 8 if p <= 8 else 12
+
+
 @njit(cache=True, inline="always")
-def _block_weights(frac, nb, C, out):
+def _block_weights(frac, nb, C, tmp, out):
     """out[a, b, t] = sum_k C[k, t] frac[a, b]^k (Horner), axes a = 0..2, t = 0..p-1, particles
-    b = 0..nb-1; the three axes advance together (3p independent chains per step)."""
+    b = 0..nb-1; entries t >= p of out are left alone (zero). Computed across particles in
+    tmp[a, t, b] (SIMD over b) and then transposed: Horner along t for one particle at a time
+    cost a third of the gathering."""
     p = C.shape[1]
     top = C.shape[0] - 1
-    for b in range(nb):
-        w0 = frac[0, b]
-        w1 = frac[1, b]
-        w2 = frac[2, b]
-        o0 = out[0, b]
-        o1 = out[1, b]
-        o2 = out[2, b]
+    for a in range(3):
+        w = frac[a]
         for t in range(p):
+            row = tmp[a, t]
             c = C[top, t]
-            o0[t] = c
-            o1[t] = c
-            o2[t] = c
-        for k in range(top - 1, -1, -1):
-            for t in range(p):
+            for b in range(nb):
+                row[b] = c
+            for k in range(top - 1, -1, -1):
                 c = C[k, t]
-                o0[t] = o0[t] * w0 + c
-                o1[t] = o1[t] * w1 + c
-                o2[t] = o2[t] * w2 + c
+                for b in range(nb):
+                    row[b] = row[b] * w[b] + c
+    for a in range(3):
+        for b in range(nb):
+            for t in range(p):
+                out[a, b, t] = tmp[a, t, b]
 
 
 @njit(cache=True, inline="always")
@@ -215,6 +221,7 @@ def spread(xs, ys, zs, ms, box, K1, K2, K3, C, order, start, bounds, Q):
     """Q[:, :, :K3] += sum_j mu_j W(u_j - m) (Q zeroed by the caller); particles in ``order``
     (``x_buckets``), chunks ``bounds`` (``spread_chunks``): even chunks, then odd ones."""
     p = C.shape[1]
+    pw = 8 if p <= 8 else 12  # z_width(p)
     nch = bounds.shape[0] - 1
     for parity in range(2):
         for c in prange((nch + 1 - parity) // 2):
@@ -223,41 +230,50 @@ def spread(xs, ys, zs, ms, box, K1, K2, K3, C, order, start, bounds, Q):
                 continue
             base = np.empty((3, _BLOCK), dtype=np.int64)
             frac = np.empty((3, _BLOCK))
-            th = np.empty((3, _BLOCK, p))
+            th = np.zeros((3, _BLOCK, pw))
+            tmp = np.empty((3, p, _BLOCK))
             s1 = start[bounds[k + 1]]
             for s0 in range(start[bounds[k]], s1, _BLOCK):
                 nb = min(_BLOCK, s1 - s0)
                 _block_bases(xs, ys, zs, order, s0, nb, box, K1, K2, K3, base, frac)
-                _block_weights(frac, nb, C, th)
+                _block_weights(frac, nb, C, tmp, th)
                 for b in range(nb):
                     _spread_one(ms[order[s0 + b]], base[0, b], base[1, b], base[2, b], th, b,
-                                Q, K1, K2, K3, p)
+                                Q, K1, K2, K3, p, pw)
 
 
 @njit(cache=True, inline="always")
-def _spread_one(m, bx, by, bz, th, b, Q, K1, K2, K3, p):
+def _spread_one(m, bx, by, bz, th, b, Q, K1, K2, K3, p, pw):
+    """Q[m] += mu W(u - m) of one particle (weights th[:, b], rows of width pw = z_width(p)).
+    Indices unsigned: Numba emits no negative-index wrap for them."""
     z0 = bz - (p - 1)
-    thx, thy, thz = th[0, b], th[1, b], th[2, b]
+    ub = np.uint64(b)
+    fast = z0 >= 0 and z0 + pw <= Q.shape[2]  # the row's pw points inside the padded row
+    uz = np.uint64(max(z0, 0))
     for tx in range(p):
         ix = bx - (p - 1) + tx
         if ix < 0:
             ix += K1
-        ax = m * thx[tx]
+        uix = np.uint64(ix)
+        ax = m * th[0, ub, tx]
         for ty in range(p):
             iy = by - (p - 1) + ty
             if iy < 0:
                 iy += K2
-            axy = ax * thy[ty]
-            if z0 >= 0:
-                row = Q[ix, iy, z0:z0 + p]
-                for tz in range(p):
-                    row[tz] += axy * thz[tz]
+            uiy = np.uint64(iy)
+            axy = ax * th[1, ub, ty]
+            if fast and pw == 8:
+                for tz in range(8):
+                    Q[uix, uiy, uz + np.uint64(tz)] += axy * th[2, ub, tz]
+            elif fast:
+                for tz in range(12):
+                    Q[uix, uiy, uz + np.uint64(tz)] += axy * th[2, ub, tz]
             else:
                 for tz in range(p):
                     iz = z0 + tz
                     if iz < 0:
                         iz += K3
-                    Q[ix, iy, iz] += axy * thz[tz]
+                    Q[uix, uiy, np.uint64(iz)] += axy * th[2, ub, tz]
 
 
 def n_blocks(n):
@@ -275,6 +291,7 @@ def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G, out, b0, b1):
     phi (K1, K2, Kp): the first K3 entries of each row are the mesh."""
     n = xs.shape[0]
     p = C.shape[1]
+    pw = 8 if p <= 8 else 12  # z_width(p)
     K1, K2 = phi.shape[0], phi.shape[1]
     sx, sy, sz = K1 / box[0], K2 / box[1], K3 / box[2]
     for blk in prange(b0, b1):
@@ -282,16 +299,18 @@ def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G, out, b0, b1):
         nb = min(_BLOCK, n - i0)
         base = np.empty((3, _BLOCK), dtype=np.int64)
         frac = np.empty((3, _BLOCK))
-        th = np.empty((3, _BLOCK, p))
-        dth = np.empty((3, _BLOCK, p))
+        th = np.zeros((3, _BLOCK, pw))
+        dth = np.zeros((3, _BLOCK, pw))
+        tmp = np.empty((3, p, _BLOCK))
         _block_bases(xs, ys, zs, None, i0, nb, box, K1, K2, K3, base, frac)
-        _block_weights(frac, nb, C, th)
-        _block_weights(frac, nb, D, dth)
+        _block_weights(frac, nb, C, tmp, th)
+        _block_weights(frac, nb, D, tmp, dth)
         for b in range(nb):
             i = i0 + b
+            ub = np.uint64(b)
             z0 = base[2, b] - (p - 1)
-            thx, thy, thz = th[0, b], th[1, b], th[2, b]
-            dthx, dthy, dthz = dth[0, b], dth[1, b], dth[2, b]
+            fast = z0 >= 0 and z0 + pw <= phi.shape[2]  # as in _spread_one
+            uz = np.uint64(max(z0, 0))
             fx = 0.0
             fy = 0.0
             fz = 0.0
@@ -300,31 +319,37 @@ def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G, out, b0, b1):
                 ix = base[0, b] - (p - 1) + tx
                 if ix < 0:
                     ix += K1
-                wx = thx[tx]
-                dwx = dthx[tx]
+                uix = np.uint64(ix)
+                wx = th[0, ub, tx]
+                dwx = dth[0, ub, tx]
                 for ty in range(p):
                     iy = base[1, b] - (p - 1) + ty
                     if iy < 0:
                         iy += K2
+                    uiy = np.uint64(iy)
                     a0 = 0.0
                     az = 0.0
-                    if z0 >= 0:
-                        row = phi[ix, iy, z0:z0 + p]
-                        for tz in range(p):
-                            v = row[tz]
-                            a0 += thz[tz] * v
-                            az += dthz[tz] * v
+                    if fast and pw == 8:
+                        for tz in range(8):
+                            v = phi[uix, uiy, uz + np.uint64(tz)]
+                            a0 += th[2, ub, tz] * v
+                            az += dth[2, ub, tz] * v
+                    elif fast:
+                        for tz in range(12):
+                            v = phi[uix, uiy, uz + np.uint64(tz)]
+                            a0 += th[2, ub, tz] * v
+                            az += dth[2, ub, tz] * v
                     else:
                         for tz in range(p):
                             iz = z0 + tz
                             if iz < 0:
                                 iz += K3
-                            v = phi[ix, iy, iz]
-                            a0 += thz[tz] * v
-                            az += dthz[tz] * v
-                    wy = thy[ty]
+                            v = phi[uix, uiy, np.uint64(iz)]
+                            a0 += th[2, ub, tz] * v
+                            az += dth[2, ub, tz] * v
+                    wy = th[1, ub, ty]
                     fx += dwx * wy * a0
-                    fy += wx * dthy[ty] * a0
+                    fy += wx * dth[1, ub, ty] * a0
                     fz += wx * wy * az
                     if G is not None:
                         pot += wx * wy * a0

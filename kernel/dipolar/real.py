@@ -165,18 +165,25 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab,
                     xo = xi - sx
                     yo = yi - sy
                     zo = zi - sz
-                    for j in range(j0, j1):
-                        dx = xo - xs[j]
-                        dy = yo - ys[j]
-                        dz = zo - zs[j]
+                    # unsigned indices: Numba emits no negative-index wrap for them (the
+                    # candidate loop took 0.8 of 1.6 ms at BCC N = 1024, 1e-4; 15 % less)
+                    mu_ = np.uint64(m)
+                    ju = np.uint64(j0)
+                    ju1 = np.uint64(j1)
+                    while ju < ju1:
+                        dx = xo - xs[ju]
+                        dy = yo - ys[ju]
+                        dz = zo - zs[ju]
                         r2 = dx * dx + dy * dy + dz * dz
-                        bj[m] = j
-                        bx[m] = dx
-                        by[m] = dy
-                        bz[m] = dz
-                        br[m] = r2
+                        bj[mu_] = ju
+                        bx[mu_] = dx
+                        by[mu_] = dy
+                        bz[mu_] = dz
+                        br[mu_] = r2
                         if r2 < rc2:
-                            m += 1
+                            mu_ += np.uint64(1)
+                        ju += np.uint64(1)
+                    m = np.int64(mu_)
             # stage A (no gathers, vectorisable): 1/r; short dependency chains in stage B
             nb = 0
             for q in range(m):
@@ -199,11 +206,12 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab,
             phi = 0.0
             for q in range(m):
                 j = bj[q]
+                ju = np.uint64(j)
                 dx = bx[q]
                 dy = by[q]
                 dz = bz[q]
                 C = bC[q]
-                mm = mi * ms[j]
+                mm = mi * ms[ju]
                 z2 = dz * dz
                 pot = bB[q] - z2 * C
                 e += mm * pot
@@ -225,12 +233,13 @@ def _real_rows(xs, ys, zs, ms, cxyz, cstart, nc, csize, rows, L, alpha, rc, tab,
                 k = j - lo
                 if k < 0:
                     k += n
-                R[off + k, 0] -= gx_
-                R[off + k, 1] -= gy_
-                R[off + k, 2] -= gz_
+                ku = np.uint64(off + k)
+                R[ku, 0] -= gx_
+                R[ku, 1] -= gy_
+                R[ku, 2] -= gz_
                 if P is not None:
-                    phi += ms[j] * pot
-                    P[off + k] += mi * pot
+                    phi += ms[ju] * pot
+                    P[ku] += mi * pot
             k = i - lo
             if k < 0:
                 k += n

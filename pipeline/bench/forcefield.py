@@ -156,7 +156,7 @@ def run_main(args, records):
         ref, ref_set = reference(pos, mu, box)
         _print(f"\n{name}: N={len(mu)} box={np.round(box, 4).tolist()} RMS|F|={rms(ref.forces):.4g} "
                f"reference plain Ewald {ref_set} ({time.perf_counter() - t0:.1f} s)")
-        for target in TARGETS:
+        for target in args.targets:
             picks = []
             for threads in args.threads:
                 rows.append(_row(args, side, name, pos, mu, box, ref, ref_set, target, threads,
@@ -228,6 +228,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     ap.add_argument("--quick", action="store_true", help="bcc1024 only, fewer repeats")
     ap.add_argument("--systems", nargs="+", default=list(MAIN_SYSTEMS), choices=sorted(SYSTEMS),
                     help="systems of the main table (default: %(default)s)")
+    ap.add_argument("--targets", nargs="+", type=float, default=list(TARGETS),
+                    help="RMS relative force errors of the main table (default: %(default)s)")
     ap.add_argument("--parts", nargs="+", default=None,
                     choices=["main", "scaling", "calibrate", "safety"],
                     help="parts to run (default: main, and scaling with --scaling)")
