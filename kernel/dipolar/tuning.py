@@ -30,8 +30,8 @@ from .pair import SQRT_PI
 from .params import EwaldParams, PMEParams
 from .schedule import PARALLEL_2_FRACTION, runs_concurrently
 
-__all__ = ["choose_method", "tune", "tune_ewald", "tune_spme", "calibrate_cost", "cost_ms",
-           "R_CUT_MARGIN", "EXACT_BELOW"]
+__all__ = ["choose_method", "tune", "tune_ewald", "tune_spme", "tune_spme_orders", "calibrate_cost",
+           "cost_ms", "R_CUT_MARGIN", "EXACT_BELOW"]
 
 R_CUT_MARGIN = 0.97
 """Largest r_cut as a fraction of half the shortest side: the solvers keep parameters until a side
@@ -246,6 +246,16 @@ def tune_spme(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 
     ``cost_ms`` for ``threads`` Numba threads (on >= 2 threads both ways of using them are costed
     and the cheaper is stored in ``concurrent``). r_cuts [m]: the grid (default multiples of d).
     """
+    best = tune_spme_orders(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor, orders=orders,
+                            r_cuts=r_cuts, rec_scale=rec_scale, threads=threads, spread=spread)
+    return min(best.values(), key=lambda p: p.est_time_ms)
+
+
+def tune_spme_orders(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10),
+                     r_cuts=None, rec_scale=1.0, threads=1, spread=1.0) -> dict:
+    """{order: the cheapest SPME parameters of that B-spline order}, arguments as ``tune_spme``
+    (which takes the cheapest of them): the force-field benchmark times the best of each order,
+    since the cost model's ranking between orders is only a rough guide."""
     box = _check_request(box, n, mu_rms, accuracy)
     if not rec_scale > 0:
         raise ValueError(f"rec_scale must be > 0, got {rec_scale}")
@@ -255,7 +265,7 @@ def tune_spme(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 
     rec_scale = rec_scale * spread
     target = accuracy * force_scale(box, n, mu_rms, prefactor=prefactor)
     d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
-    best = None
+    best = {}
     for rc in (_r_cut_grid(box, n) if r_cuts is None else r_cuts):
         if rc > 0.5 * box.min():
             continue
@@ -276,13 +286,13 @@ def tune_spme(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 
                                                  prefactor=prefactor))
                 for conc in ((True, False) if threads >= 2 else (None,)):
                     cost = cost_ms(box, n, rc, mesh=mesh, order=p, threads=threads, concurrent=conc)
-                    if best is None or cost < best[0]:
-                        best = (cost, PMEParams(float(alpha), float(rc), mesh, int(p),
-                                                est_force_error=float(est), est_time_ms=float(cost),
-                                                accuracy=float(accuracy), concurrent=conc))
-    if best is None:
+                    if p not in best or cost < best[p].est_time_ms:
+                        best[p] = PMEParams(float(alpha), float(rc), mesh, int(p),
+                                            est_force_error=float(est), est_time_ms=float(cost),
+                                            accuracy=float(accuracy), concurrent=conc)
+    if not best:
         raise ValueError(f"no r_cut fits the box {box}: need r_cut <= min(box)/2")
-    return _with_exact(best[1])
+    return {p: _with_exact(v) for p, v in best.items()}
 
 
 def _with_exact(params):

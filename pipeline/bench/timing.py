@@ -98,55 +98,71 @@ def pme_settings(p):
 
 
 # refinement grid of tune_for_target: tune accuracy factors, reciprocal-estimate scales, and how
-# many of the candidates (cheapest by the cost model first) are timed
+# many of the candidates (cheapest by the cost model first, overall and per B-spline order) are
+# timed
 REFINE_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
 REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2, 0.14)
+REFINE_ORDERS = (5, 6, 7, 8, 9, 10)
 # cost-model order is only a rough guide (measured BCC 1024 at 1e-4: the fastest passing setting
-# 4.13 ms was not among the 6 cheapest by the model, the pick of those 4.3-4.9 ms)
+# 4.13 ms was not among the 6 cheapest by the model, the pick of those 4.3-4.9 ms; after the
+# kernels' speed-ups the fastest, order 8 on 36^3 at 3.07 ms, was no cost-model pick of any
+# factor: the model's best of every order is a candidate now)
 REFINE_TIMED = 10
-PASS_FRACTION = 0.9  # a candidate passes at a measured error <= this x target
+REFINE_PER_ORDER = 2
+PASS_FRACTION = 1.0  # a candidate passes at a measured error <= this x target: LAMMPS's criterion
 
 
 def tune_for_target(pos, mu, box, target, ref, *, extra=()):
     """tuning.tune_spme at the target converted to the force_scale unit; then the fastest by
-    measured time (min of 5, current thread count) of the REFINE_TIMED candidates cheapest by the
-    cost model among accuracy x f (f in REFINE_FACTORS) and rec_scale (REFINE_REC_SCALES) whose
-    measured error is <= PASS_FRACTION x target (tune's reciprocal estimate is calibrated on
-    random positions and 2-5x pessimistic for perturbed lattices), plus ``extra`` candidates
-    (params, error, factors); on >= 2 threads each is timed concurrent and stage-wise.
+    measured time (min of 5, current thread count) of the candidates whose measured error is
+    <= PASS_FRACTION x target among the cost model's best of each order in REFINE_ORDERS
+    (``tuning.tune_spme_orders``) at accuracy x f (f in REFINE_FACTORS) and rec_scale
+    (REFINE_REC_SCALES) (tune's reciprocal estimate is calibrated on random positions and 2-5x
+    pessimistic for perturbed lattices): the REFINE_TIMED cheapest by the cost model and the
+    REFINE_PER_ORDER cheapest of each order, plus ``extra`` candidates (params, error, factors);
+    on >= 2 threads each is timed concurrent and stage-wise.
     Returns (params, error, (f, rec_scale), first pick, its error)."""
     n = len(mu)
     mu_rms = float(np.sqrt(np.mean(mu**2)))
     acc0 = target * rms(ref.forces) / estimates.force_scale(box, n, mu_rms, prefactor=1.0)
+    threads = numba.get_num_threads()
+    errors = {}
 
-    def trial(f, rs):
-        p = tuning.tune_spme(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0, rec_scale=rs,
-                             threads=numba.get_num_threads())
-        return p, rel_error(dipolar_sum(pos, mu, box, p), ref)
+    def error(p):
+        key = (p.alpha, p.r_cut, p.mesh, p.order)
+        if key not in errors:
+            errors[key] = rel_error(dipolar_sum(pos, mu, box, p), ref)
+        return errors[key]
 
     def speed(p):  # warm-up call: first use of a mesh/order fills caches (moduli, k-space factors)
         return min(timeit(lambda: dipolar_sum(pos, mu, box, p), repeats=5, warmup=1)[0])
 
-    first, e_first = trial(1.0, 1.0)
-    cands = [(first, e_first, (1.0, 1.0))] if e_first <= PASS_FRACTION * target else []
-    seen = {(first.alpha, first.r_cut, first.mesh, first.order)}
+    first = tuning.tune_spme(box, n, mu_rms, accuracy=acc0, prefactor=1.0, threads=threads)
+    e_first = error(first)
+    cands, seen = [], set()
     for rs in REFINE_REC_SCALES:
         for f in REFINE_FACTORS:
-            p, e = trial(f, rs)
-            key = (p.alpha, p.r_cut, p.mesh, p.order)
-            if e <= PASS_FRACTION * target and key not in seen:
-                cands.append((p, e, (f, rs)))
-            seen.add(key)
+            for p in tuning.tune_spme_orders(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0,
+                                             rec_scale=rs, threads=threads,
+                                             orders=REFINE_ORDERS).values():
+                key = (p.alpha, p.r_cut, p.mesh, p.order)
+                if key not in seen and error(p) <= PASS_FRACTION * target:
+                    cands.append((p, error(p), (f, rs)))
+                seen.add(key)
     if not cands:  # nothing met the target: tighten until it does
         f = 0.5
         while True:
             f /= 2
-            p, e = trial(f, 1.0)
-            if e <= PASS_FRACTION * target or f < 1e-3:
-                return p, e, (f, 1.0), first, e_first
+            p = tuning.tune_spme(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0, threads=threads)
+            if error(p) <= PASS_FRACTION * target or f < 1e-3:
+                return p, error(p), (f, 1.0), first, e_first
     cands.sort(key=lambda c: c[0].est_time_ms)
-    chosen = cands[:REFINE_TIMED] + [e for e in extra if e[1] <= PASS_FRACTION * target]
-    if numba.get_num_threads() >= 2:  # both ways of using the threads (same bits, so same error)
+    chosen = cands[:REFINE_TIMED]
+    for order in REFINE_ORDERS:
+        chosen += [c for c in cands if c[0].order == order][:REFINE_PER_ORDER]
+    chosen = list({id(c): c for c in chosen}.values())
+    chosen += [e for e in extra if e[1] <= PASS_FRACTION * target]
+    if threads >= 2:  # both ways of using the threads (same bits, so same error)
         chosen = [(dataclasses.replace(c[0], concurrent=m), c[1], c[2]) for c in chosen
                   for m in (True, False)]
         chosen.append((dataclasses.replace(chosen[0][0], concurrent=None), *chosen[0][1:]))
