@@ -185,3 +185,65 @@ def test_plane_groups_and_particle_order_do_not_change_the_result(monkeypatch):
         assert_allclose(r.virial, one.virial, atol=1e-12 * np.abs(one.virial).max())
     assert_allclose(many.forces, one.forces, atol=1e-12 * np.abs(one.forces).max())
     assert_allclose(shuffled.forces, one.forces[perm], atol=1e-12 * np.abs(one.forces).max())
+
+
+def _spread_gather_by_hand(pos, mu, box, mesh, p, phi):
+    """Q = sum_j mu_j W(u_j - m), F_i = -mu_i grad_i sum_m W phi, G_i = -sum_m W phi, particle by
+    particle with the Essmann recursion (bspline.bspline_row) and explicit periodic indices."""
+    from kernel.dipolar import bspline
+    K = np.array(mesh)
+    Q = np.zeros(mesh)
+    F = np.zeros((len(mu), 3))
+    G = np.zeros(len(mu))
+    th = np.zeros((3, p))
+    dth = np.zeros((3, p))
+    for i, (r, m) in enumerate(zip(pos, mu)):
+        u = (r / box % 1.0) * K
+        b = np.floor(u).astype(int)
+        for a in range(3):
+            bspline.bspline_row(u[a] - b[a], p, th[a], dth[a])  # th[j] multiplies point b - j
+        idx = [(b[a] - np.arange(p)) % K[a] for a in range(3)]
+        W = np.einsum("i,j,k->ijk", th[0], th[1], th[2])
+        block = np.ix_(*idx)
+        Q[block] += m * W
+        ph = phi[block]
+        G[i] = -np.sum(W * ph)
+        for a in range(3):
+            ws = [dth[c] if c == a else th[c] for c in range(3)]
+            F[i, a] = -m * K[a] / box[a] * np.sum(np.einsum("i,j,k->ijk", *ws) * ph)
+    return Q, F, G
+
+
+@pytest.mark.parametrize("p", [4, 7, 8, 9, 12])
+@pytest.mark.parametrize("mesh", [(12, 13, 16), (14, 12, 15)])
+def test_spread_and_gather_with_padded_rows_match_the_recursion(p, mesh):
+    """The kernels store the z weights in rows padded to 8 or 12 with zeros (bspline.z_width) and
+    read and write rows of that width where they fit in the padded mesh row (even and odd K3:
+    1 or 2 padding entries), the wrap-around rows point by point: against the B-spline
+    recursion particle by particle, with the padding of the potential filled with large values
+    that a non-zero padded weight would pick up. 80 particles, some at the z wrap."""
+    from kernel.dipolar import bspline
+    rng = np.random.default_rng(p)
+    box = np.array([3.1, 2.9, 3.7])
+    pos = rng.random((80, 3)) * box
+    pos[:10, 2] = box[2] * (1 - rng.random(10) * 0.05)  # near the top of z: rows that wrap
+    mu = rng.normal(1.0, 0.3, 80)
+    K1, K2, K3 = mesh
+    Kp = 2 * (K3 // 2 + 1)
+    phi_mesh = rng.normal(size=mesh)
+    phi = np.full((K1, K2, Kp), 1e6)
+    phi[:, :, :K3] = phi_mesh
+    Q_ref, F_ref, G_ref = _spread_gather_by_hand(pos, mu, box, mesh, p, phi_mesh)
+    C, D = bspline.bspline_coeffs(p)
+    xs, ys, zs = (np.ascontiguousarray(pos[:, a]) for a in range(3))
+    Q = np.zeros((K1, K2, Kp))
+    order, start = bspline.x_buckets(xs, box[0], K1)
+    bspline.spread(xs, ys, zs, mu, box, K1, K2, K3, C, order, start,
+                   bspline.spread_chunks(K1, p), Q)
+    assert_allclose(Q[:, :, :K3], Q_ref, rtol=0, atol=1e-14 * np.abs(Q_ref).max())
+    assert np.all(Q[:, :, K3:] == 0.0)  # the padding stays empty
+    F = np.empty((80, 3))
+    G = np.empty(80)
+    bspline.gather(xs, ys, zs, mu, box, K3, C, D, phi, F, G, None, 0, bspline.n_blocks(80))
+    assert_allclose(F, F_ref, rtol=0, atol=1e-12 * np.abs(F_ref).max())
+    assert_allclose(G, G_ref, rtol=0, atol=1e-12 * np.abs(G_ref).max())

@@ -135,6 +135,7 @@ def _base(x, L, K):
 _BLOCK = 64  # particles whose weights are computed together (SIMD across particles, L1 scratch)
 
 
+@njit(cache=True, inline="always")
 def z_width(p):
     """Width of the stored weight rows: p rounded up to 8 or 12 (the extra weights are 0), so
     the z loops of spreading and gathering have a fixed trip count the compiler vectorises
@@ -221,7 +222,7 @@ def spread(xs, ys, zs, ms, box, K1, K2, K3, C, order, start, bounds, Q):
     """Q[:, :, :K3] += sum_j mu_j W(u_j - m) (Q zeroed by the caller); particles in ``order``
     (``x_buckets``), chunks ``bounds`` (``spread_chunks``): even chunks, then odd ones."""
     p = C.shape[1]
-    pw = 8 if p <= 8 else 12  # z_width(p)
+    pw = z_width(p)
     nch = bounds.shape[0] - 1
     for parity in range(2):
         for c in prange((nch + 1 - parity) // 2):
@@ -291,7 +292,7 @@ def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G, out, b0, b1):
     phi (K1, K2, Kp): the first K3 entries of each row are the mesh."""
     n = xs.shape[0]
     p = C.shape[1]
-    pw = 8 if p <= 8 else 12  # z_width(p)
+    pw = z_width(p)
     K1, K2 = phi.shape[0], phi.shape[1]
     sx, sy, sz = K1 / box[0], K2 / box[1], K3 / box[2]
     for blk in prange(b0, b1):
