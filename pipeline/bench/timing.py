@@ -103,6 +103,7 @@ def pme_settings(p):
 REFINE_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
 REFINE_REC_SCALES = (1.0, 0.5, 0.3, 0.2, 0.14)
 REFINE_ORDERS = (5, 6, 7, 8, 9, 10)
+REFINE_R_CUT_STEP = 1 / 16  # r_cut grid of the refinement [d]: half the tuners' step
 # cost-model order is only a rough guide (measured BCC 1024 at 1e-4: the fastest passing setting
 # 4.13 ms was not among the 6 cheapest by the model, the pick of those 4.3-4.9 ms; after the
 # kernels' speed-ups the fastest, order 8 on 36^3 at 3.07 ms, was no cost-model pick of any
@@ -114,9 +115,10 @@ PASS_FRACTION = 1.0  # a candidate passes at a measured error <= this x target: 
 
 def tune_for_target(pos, mu, box, target, ref, *, extra=()):
     """tuning.tune_spme at the target converted to the force_scale unit; then the fastest by
-    measured time (min of 5, current thread count) of the candidates whose measured error is
-    <= PASS_FRACTION x target among the cost model's best of each order in REFINE_ORDERS
-    (``tuning.tune_spme_orders``) at accuracy x f (f in REFINE_FACTORS) and rec_scale
+    measured time (min of 5, current thread count; the thread's CPU time on one thread) of the
+    candidates whose measured error is <= PASS_FRACTION x target, among the cost model's best
+    of each order in REFINE_ORDERS (``tuning.tune_spme_orders`` on r_cuts of step
+    REFINE_R_CUT_STEP x the mean spacing d) at accuracy x f (f in REFINE_FACTORS) and rec_scale
     (REFINE_REC_SCALES) (tune's reciprocal estimate is calibrated on random positions and 2-5x
     pessimistic for perturbed lattices): the REFINE_TIMED cheapest by the cost model and the
     REFINE_PER_ORDER cheapest of each order, plus ``extra`` candidates (params, error, factors);
@@ -126,6 +128,9 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
     mu_rms = float(np.sqrt(np.mean(mu**2)))
     acc0 = target * rms(ref.forces) / estimates.force_scale(box, n, mu_rms, prefactor=1.0)
     threads = numba.get_num_threads()
+    d = (float(np.prod(box)) / n) ** (1.0 / 3.0)
+    r_cuts = np.append(d * np.arange(1.0, 6.0 + 1e-9, REFINE_R_CUT_STEP),
+                       0.5 * box.min() * tuning.R_CUT_MARGIN)
     errors = {}
 
     def error(p):
@@ -134,8 +139,18 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
             errors[key] = rel_error(dipolar_sum(pos, mu, box, p), ref)
         return errors[key]
 
+    # on one thread the thread's CPU time, as _interleaved_ms: on the shared machine (load 6-8
+    # on 2 cores) the least wall time of 5 still carried waits for a core
+    clock = time.thread_time if threads == 1 else time.perf_counter
+
     def speed(p):  # warm-up call: first use of a mesh/order fills caches (moduli, k-space factors)
-        return min(timeit(lambda: dipolar_sum(pos, mu, box, p), repeats=5, warmup=1)[0])
+        dipolar_sum(pos, mu, box, p)
+        ts = []
+        for _ in range(5):
+            t0 = clock()
+            dipolar_sum(pos, mu, box, p)
+            ts.append(clock() - t0)
+        return min(ts)
 
     first = tuning.tune_spme(box, n, mu_rms, accuracy=acc0, prefactor=1.0, threads=threads)
     e_first = error(first)
@@ -144,7 +159,7 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
         for f in REFINE_FACTORS:
             for p in tuning.tune_spme_orders(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0,
                                              rec_scale=rs, threads=threads,
-                                             orders=REFINE_ORDERS).values():
+                                             orders=REFINE_ORDERS, r_cuts=r_cuts).values():
                 key = (p.alpha, p.r_cut, p.mesh, p.order)
                 if key not in seen and error(p) <= PASS_FRACTION * target:
                     cands.append((p, error(p), (f, rs)))
