@@ -408,6 +408,23 @@ def test_local_cluster_refuses_clients_without_its_credentials():
         cluster.close()
 
 
+def _worker_settings():
+    import dask
+    import os
+    return dask.config.get("distributed.worker.profile.enabled"), os.environ["NUMBA_NUM_THREADS"]
+
+
+def test_local_workers_get_their_settings():
+    # one Numba thread each, and no sampling profiler taking CPU from the tasks
+    from pipeline.execute import start_local_cluster
+    cluster, client = start_local_cluster(2)
+    try:
+        assert set(client.run(_worker_settings).values()) == {(False, "1")}
+    finally:
+        client.close()
+        cluster.close()
+
+
 def test_workers_with_other_kernel_code_are_refused(write_campaign, results, monkeypatch):
     from pipeline.errors import ExecutionError
     # this process now "runs" other kernel code than the workers it spawns

@@ -24,6 +24,11 @@ log = logging.getLogger("pipeline.execute")
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "OPENBLAS_NUM_THREADS": "1"}
 
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+"""Dask settings of local workers (the nanny hands the parent's config to them): dask's sampling
+profiler (every 10 ms) took 3.0 s of a 40 s md task's CPU (fig5, 1-worker cluster), and nobody
+reads its profiles here."""
+
 CONNECT_TIMEOUT = 10.0
 """Seconds to wait for an external scheduler (a refused connection fails at once)."""
 
@@ -50,10 +55,11 @@ def start_local_cluster(workers: int):
     """(cluster, client): ``workers`` single-threaded worker processes on loopback behind
     temporary TLS credentials (a client without them cannot connect), the dashboard on a free
     loopback port (None still binds :8787 and collides with other clusters)."""
+    import dask
     from distributed import Client, LocalCluster
     from distributed.security import Security
     try:
-        with _sigint_ignored():
+        with _sigint_ignored(), dask.config.set(WORKER_CONFIG):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                    security=Security.temporary(), env=dict(WORKER_ENV),
