@@ -38,6 +38,7 @@ from kernel.space import wrap
 from kernel.spring_laws import BondOverstretched
 
 from .active import hold_gap, project
+from .escape import extrapolate
 from .hessian import dipole_range, near_pairs
 from .newton_step import model_step, saddle_free_correction
 from .steps import gap_scale, resolution, step_factors
@@ -100,7 +101,29 @@ def _energy_noise(aux, e) -> float:
     return max(ENERGY_ROUNDING * float(np.finfo(float).eps) * scale, cut)
 
 
-def _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax, s, noise):
+def _decreases(e, en, f, fn, moved, fmax, fmn, slope, s, noise, smooth):
+    """Whether a trial point is accepted: Armijo on the energy, or the largest force lower with
+    the energy within its noise; with ``smooth`` (the second pass, ``_line_search``) also the
+    energy change integrated from the forces (trapezoid, -(F + F_n).moved / 2) decreasing by
+    Armijo's amount with the energy within its noise."""
+    if not (math.isfinite(en) and math.isfinite(fmn)):
+        return False
+    if en <= e - ARMIJO * s * slope or (fmn < fmax and en <= e + noise):
+        return True
+    return smooth and en <= e + noise and (
+        -0.5 * float(np.sum((f + fn) * moved)) <= -ARMIJO * s * slope)
+
+
+def _acceptance(noise):
+    """The second pass's test of ``_decreases`` as accept(e, e_n, F, F_n, moved, s) for a step
+    taken whole (``escape.extrapolate``)."""
+    def accept(e, en, f, fn, moved, s):
+        return _decreases(e, en, f, fn, moved, _fmax(f), _fmax(fn), float(np.sum(f * moved)),
+                          s, noise, True)
+    return accept
+
+
+def _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax, s, noise, smooth=False):
     """Halve s from the given start along cand: ((positions, energy, forces, aux, s) or None,
     force calls)."""
     slope = float(np.sum(f * cand))
@@ -111,6 +134,7 @@ def _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax, s, noise):
         xn = x + s * cand
         if step.act.m:
             xn = project(xn, box, step.act, _targets(model, step, cand, s), tiny)
+        moved = xn - x
         xn = shift_fn(xn)
         try:
             en, fn, auxn = force_fn(xn)
@@ -118,9 +142,7 @@ def _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax, s, noise):
             s *= 0.5
             continue
         calls += 1
-        fmn = _fmax(fn)
-        if math.isfinite(en) and math.isfinite(fmn) and (
-                en <= e - ARMIJO * s * slope or (fmn < fmax and en <= e + noise)):
+        if _decreases(e, en, f, fn, moved, fmax, _fmax(fn), slope, s, noise, smooth):
             return (xn, en, fn, auxn, s), calls
         s *= 0.5
     return None, calls
@@ -145,13 +167,16 @@ def _line_search(force_fn, shift_fn, x, box, model, step, max_step, near, e, f, 
         cands.append(step.dx * float(np.min(fac)))
     cands.append(None)               # the steepest-descent fallback, built if needed
     calls = 0
-    for cand in cands:
-        if cand is None:
-            cand, s0 = _descent(model, x, box, step, f, near, max_step), 1.0
-        found, n = _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax, s0, noise)
-        calls += n
-        if found is not None:
-            return found, calls
+    for smooth in (False, True):
+        for cand in cands:
+            start = s0
+            if cand is None:
+                cand, start = _descent(model, x, box, step, f, near, max_step), 1.0
+            found, n = _try(force_fn, shift_fn, x, box, model, step, cand, e, f, fmax, start,
+                            noise, smooth)
+            calls += n
+            if found is not None:
+                return found, calls
     return None, calls
 
 
@@ -182,7 +207,7 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=None, shift_fn=
     evals, lam, it, s = 1, 0.0, 0, 1.0
     r_near = dipole_range(model, box)
     stats = {"n_cg": 0, "n_corrected": 0, "n_shifted": 0, "n_core_radial": 0,
-             "dipole_range": r_near}
+             "n_escape": 0, "dipole_range": r_near}
 
     def result(ok, msg):
         return NewtonResult(x, float(e), f, aux, _fmax(f), it, evals, ok, msg, stats)
@@ -214,6 +239,10 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=None, shift_fn=
             return result(False, f"line search failed after {it} Newton steps (max force "
                                  f"{fmax:.3e} N): no decrease down to steps at the rounding "
                                  f"of the positions")
-        x, e, f, aux, s = found
+        moved_on, n_ev = extrapolate(force_fn, shift_fn, model, box, step.act, wrap(x, box),
+                                     found, f, max_step, r_near, _acceptance(_energy_noise(aux, e)))
+        evals += n_ev
+        stats["n_escape"] += moved_on is not found
+        x, e, f, aux, s = moved_on
         lam = _next_shift(step.lam, s, model.chi)
         it += 1
