@@ -72,6 +72,26 @@ def _probe(path, frm, cand, limits, strain_tol, lam_start):
                 raise
 
 
+def _recheck(path, lim, limits, hold, side):
+    """(lim, g) when the contact limit ``lim`` was set by the overlap of a farther state's affine
+    image and the state now reached (within the limit's resolution) maps to ``lim`` without
+    one: the limit goes back to the hold limit ``hold[side]``. None when ``lim`` is the hold
+    limit or the image of the nearest state overlaps too (the structure touches there).
+
+    Measured on fig6-strong random N = 1024, 150 MV/m, seeds 6 and 12: the image of the state at
+    lam = 1 overlapped at lam = 1.0201 (1.0252), lateral neighbours pressed together by the
+    1 % lateral contraction; every state relaxed on the way there kept P_z - P_xy > 0 (0.69 Pa
+    at 1.02011) and the bracket stopped "clamped" at that limit."""
+    if lim == hold[side]:
+        return None
+    try:
+        g = path.g(lim)
+    except AffineOverlap:
+        return None
+    limits[side] = hold[side]
+    return lim, g
+
+
 def hold_limits(model):
     """lam range in which the affinely stretched start presses no pair closer than the gap at
     which the core carries CORE_FORCE_LIMIT F_c (``active.hold_gap``): beyond it no balance
@@ -97,6 +117,7 @@ def bracket(path, lam_start, g0, step, limits, strain_tol, max_expansions):
     contact limits {"lo", "hi"} of lam (moved when a probe overlaps)."""
     if abs(step) < strain_tol:
         step = math.copysign(strain_tol, step)
+    hold = dict(limits)
     a, ga = lam_start, g0
     pr = _probe(path, a, lam_start + step, limits, strain_tol, lam_start)
     if pr is None:
@@ -116,13 +137,19 @@ def bracket(path, lam_start, g0, step, limits, strain_tol, max_expansions):
             nxt = b + math.copysign(max(2.0 * abs(est - b), strain_tol), d)
         else:            # secant points back (non-linear, or softening): double the step
             nxt = b + 2.0 * d
-        lim = limits["hi"] if d > 0 else limits["lo"]
+        side = "hi" if d > 0 else "lo"
+        lim = limits[side]
+        pr = None
         if (nxt - lim) * np.sign(d) >= 0:
             nxt = 0.5 * (b + lim)
-            # within LIMIT_RESOLUTION of the path to the limit (or the tolerance): no balance
+            # within LIMIT_RESOLUTION of the path to the limit (or the tolerance): no balance,
+            # unless the limit was an overlap of a farther state's image (``_recheck``)
             if abs(lim - b) < max(strain_tol, LIMIT_RESOLUTION * abs(lim - lam_start)):
-                return touching(b, lim)
-        pr = _probe(path, b, nxt, limits, strain_tol, lam_start)
+                pr = _recheck(path, lim, limits, hold, side)
+                if pr is None:
+                    return touching(b, lim)
+        if pr is None:
+            pr = _probe(path, b, nxt, limits, strain_tol, lam_start)
         if pr is None:
             return touching(b, limits["hi"] if d > 0 else limits["lo"])
         a, ga = b, gb
