@@ -74,9 +74,11 @@ def _probe(path, frm, cand, limits, strain_tol, lam_start):
 
 def _recheck(path, lim, limits, hold, side):
     """(lim, g) when the contact limit ``lim`` was set by the overlap of a farther state's affine
-    image and the state now reached (within the limit's resolution) maps to ``lim`` without
-    one: the limit goes back to the hold limit ``hold[side]``. None when ``lim`` is the hold
-    limit or the image of the nearest state overlaps too (the structure touches there).
+    image and the nearest relaxed state now maps to ``lim`` without one: the limit goes back to
+    the hold limit ``hold[side]``. None when ``lim`` is the hold limit or the image of the
+    nearest state overlaps too (the step then halves towards the limit as before, and the
+    structure touches there once the step is below the limit's resolution). An overlapping
+    image costs one force call (no relaxation).
 
     Measured on fig6-strong random N = 1024, 150 MV/m, seeds 6 and 12: the image of the state at
     lam = 1 overlapped at lam = 1.0201 (1.0252), lateral neighbours pressed together by the
@@ -141,13 +143,13 @@ def bracket(path, lam_start, g0, step, limits, strain_tol, max_expansions):
         lim = limits[side]
         pr = None
         if (nxt - lim) * np.sign(d) >= 0:
+            # a limit set by the overlap of a farther state's image: probed from here first
+            pr = _recheck(path, lim, limits, hold, side)
             nxt = 0.5 * (b + lim)
-            # within LIMIT_RESOLUTION of the path to the limit (or the tolerance): no balance,
-            # unless the limit was an overlap of a farther state's image (``_recheck``)
-            if abs(lim - b) < max(strain_tol, LIMIT_RESOLUTION * abs(lim - lam_start)):
-                pr = _recheck(path, lim, limits, hold, side)
-                if pr is None:
-                    return touching(b, lim)
+            # within LIMIT_RESOLUTION of the path to the limit (or the tolerance): no balance
+            if pr is None and abs(lim - b) < max(strain_tol,
+                                                 LIMIT_RESOLUTION * abs(lim - lam_start)):
+                return touching(b, lim)
         if pr is None:
             pr = _probe(path, b, nxt, limits, strain_tol, lam_start)
         if pr is None:
