@@ -149,20 +149,24 @@ def test_quick_strong_campaign_ends_every_task_in_an_equilibrium_or_a_named_stat
     assert np.all(soft["n_contacts"].values > 0)
 
 
-def test_a_start_that_stalls_from_the_warm_start_is_relaxed_cold():
+def test_the_start_that_stalled_from_the_warm_start_relaxes_from_it():
     # random N = 1024, seed 1, Y = 300 Pa, 75 MV/m: the relaxation of the start box from the
     # linear-response warm start stalled ("line search failed after 154 Newton steps, max force
-    # 2.6e-12 N"); from the affine start it reaches a contact equilibrium. Checked outside the
-    # solver: the forces of a fresh evaluation (freshly tuned Ewald parameters) at the stored
-    # positions are below f_tol plus twice the force field's error, and the pairs it reports
-    # held are the pairs inside the core's range there
+    # 2.6e-12 N") and the solve was restarted from the affine start (+1.199 %, 269 pairs). The
+    # stall was the Newton relaxation's slow escape from a weak saddle with the line search lost
+    # in the real-space cut-off's energy jumps (kernel/solvers/escape.py, newton.py, issue 17):
+    # the warm start now reaches a contact equilibrium itself (+1.235 %, 269 pairs: another
+    # contact minimum, the one the designed path leads to). Checked outside the solver: the
+    # forces of a fresh evaluation (freshly tuned Ewald parameters) at the stored positions are
+    # below f_tol plus twice the force field's error, and the pairs it reports held are the
+    # pairs inside the core's range there
     from kernel import forcefield as ff
     from kernel.solvers.hessian import close_pairs
     p = _params(lattice="random", N=1024, E=75e6, Y=300.0, boundary="vacuum-box-center",
                 seed=1, keep_positions=True)
     out = scenes.SCENES["strain"].run(p)
     assert out["status"] == "contact", out["message"]
-    assert "restarted from the affine start" in out["message"]
+    assert "restarted from the affine start" not in out["message"], out["message"]
     o = out["outputs"]
     assert 0.0 < o["strain"] < 0.05 and o["n_contacts"] > 100
     from pipeline.scenes.common import model, structure

@@ -21,6 +21,17 @@ a model that keeps overestimating the step saves its halvings) and ends when the
 particle by more than the rounding of its coordinates. Levenberg-Marquardt shift: from the
 last iteration's (``_next_shift``): a quarter after every full step, larger after a cut one.
 
+When every candidate fails, a second pass accepts a step whose energy change integrated from the
+forces (trapezoid) decreases by Armijo's amount while the energy itself stays within its noise:
+the truncated real-space sum jumps where a pair crosses r_cut (measured: +7.1e-25 J for a move of
+1e-15 m of a pair parked 1.2e-16 m inside r_cut, against a decrease of 2.3e-25 J along the step),
+which the forces do not see. An accepted step that leaves a saddle slowly (the force along it
+grows by less than ``escape.ESCAPE_RATE`` per step) is moved on along itself to the one-
+dimensional saddle-free Newton point (``escape``). Both only act where the first pass failed or
+the relaxation climbs out of a saddle: random N = 1024, Y = 300 Pa, 100 MV/m, seed 4 (fig6-strong)
+stalled at 1.72e-14 N (its largest force error 5.1e-17 N against accuracy 1e-9) after 556 steps;
+now 63 steps from the same start.
+
 Measured on random N = 128, Y = 300 Pa, 250 MV/m, vacuum-box-center at accuracy 1e-5 (the
 case that ended "max force 7e-9 N still above 1.6e-16 N after 200 Newton steps" with the
 previous Newton, block-Jacobi CG and a shift of the diagonal): 113 iterations (141 force calls)

@@ -238,7 +238,10 @@ def _cold_search(warm, notes, lam_start, x_start, strain_tol, limits, stability_
     "line search failed after 138-278 Newton steps (max force 6e-13 - 3e-12 N)" from the
     linear-response start, whose displacements beyond the first-contact field put pairs where
     the relaxation stalls), the affine start relaxed to contact equilibria (+1.20 %, +1.40 %;
-    ~300 Newton steps). The message keeps both."""
+    ~300 Newton steps). The message keeps both. Those stalls were the Newton relaxation's slow
+    escape from a weak saddle (``escape``): since then the three relax from the warm start
+    (+1.235 %, +1.371 %, +1.288 %, 269-277 pairs); the restart stays for a warm start that
+    fails otherwise."""
     path = RelaxedPath(warm.model, lam_start=lam_start, x_start=x_start, tuner=warm.tuner,
                        rec=warm.rec, f_tol=warm.f_tol, max_steps=warm.max_steps)
     head = f"from the linear warm start: {notes}; restarted from the affine start: "
