@@ -31,12 +31,28 @@ from .active import project
 from .hessian import near_pairs
 from .steps import resolution, step_factors
 
-__all__ = ["ESCAPE_RATE", "escape_rate", "extrapolate"]
+__all__ = ["ESCAPE_RATE", "ESCAPE_STEPS", "escape_rate", "slow_escape", "extrapolate"]
 
 ESCAPE_RATE = 0.25
 """Largest growth per step of the force along the step that counts as a slow escape: a saddle-
 free Newton step along an exact model doubles the distance from the saddle (rate 1); below a
 quarter of that the model overestimates the curvature at least fourfold."""
+
+
+ESCAPE_STEPS = 20
+"""Consecutive slow-escape steps after which the steps are extrapolated: an escape that the
+Newton model finishes within this many steps runs as it did without ``extrapolate`` (which
+contact minimum a collapse reaches depends on its path; measured on fig6-strong BCC 250 MV/m,
+Y = 300 Pa: extrapolating every slow step from the first ended at -10.76 % with 714 pairs
+instead of -9.81 % with 743, random seed 3 at +0.14 % instead of -0.06 %); the stall of seed
+4 at 100 MV/m was a slow escape of about 700 steps."""
+
+
+def slow_escape(x, box, f, found) -> bool:
+    """Whether the accepted step ``found`` (x_n, e_n, F_n, aux, s) from x (wrapped) [m] with
+    forces f [N] left a saddle slowly: 0 < escape_rate < ESCAPE_RATE."""
+    rate = escape_rate(f, found[2], minimum_image(found[0] - x, box))
+    return 0.0 < rate < ESCAPE_RATE
 
 
 def escape_rate(f, fn, moved) -> float:

@@ -49,7 +49,7 @@ from kernel.space import wrap
 from kernel.spring_laws import BondOverstretched
 
 from .active import hold_gap, project
-from .escape import extrapolate
+from .escape import ESCAPE_STEPS, extrapolate, slow_escape
 from .hessian import dipole_range, near_pairs
 from .newton_step import model_step, saddle_free_correction
 from .steps import gap_scale, resolution, step_factors
@@ -215,7 +215,7 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=None, shift_fn=
     shift_fn = (lambda p: p) if shift_fn is None else shift_fn
     x = np.array(x0, float)
     e, f, aux = force_fn(x)
-    evals, lam, it, s = 1, 0.0, 0, 1.0
+    evals, lam, it, s, slow = 1, 0.0, 0, 1.0, 0
     r_near = dipole_range(model, box)
     stats = {"n_cg": 0, "n_corrected": 0, "n_shifted": 0, "n_core_radial": 0,
              "n_escape": 0, "dipole_range": r_near}
@@ -250,10 +250,14 @@ def newton_minimize(force_fn, x0, *, model, box, f_tol, max_iter=None, shift_fn=
             return result(False, f"line search failed after {it} Newton steps (max force "
                                  f"{fmax:.3e} N): no decrease down to steps at the rounding "
                                  f"of the positions")
-        moved_on, n_ev = extrapolate(force_fn, shift_fn, model, box, step.act, wrap(x, box),
-                                     found, f, max_step, r_near, _acceptance(_energy_noise(aux, e)))
-        evals += n_ev
-        stats["n_escape"] += moved_on is not found
-        x, e, f, aux, s = moved_on
+        slow = slow + 1 if slow_escape(wrap(x, box), box, f, found) else 0
+        if slow > ESCAPE_STEPS:
+            moved_on, n_ev = extrapolate(force_fn, shift_fn, model, box, step.act,
+                                         wrap(x, box), found, f, max_step, r_near,
+                                         _acceptance(_energy_noise(aux, e)))
+            evals += n_ev
+            stats["n_escape"] += moved_on is not found
+            found = moved_on
+        x, e, f, aux, s = found
         lam = _next_shift(step.lam, s, model.chi)
         it += 1
