@@ -181,11 +181,14 @@ def test_sc_bloch_onset_brackets_the_solvers_first_saddle():
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="since the bracket's hard limit moved from where a pair "
                    "enters the core's skin to where the core cannot hold it (issue 17), the "
-                   "search at 1.005 E_onset goes on into the core's range and a Newton "
-                   "relaxation there stalls at 9.4e-15 N (line search down to the rounding of "
-                   "the positions): status not-converged, a solver failure, where a physical "
-                   "status (clamped, or contact after the collapse) is due; the same stall as "
-                   "fig6-strong's random seed 4 at 100 MV/m (open)")
+                   "search at 1.005 E_onset goes on into the core's range. The line-search stall "
+                   "there (9.4e-15 N) is gone (kernel/solvers/escape.py, newton's second pass), "
+                   "but the collapse reaches lam ~ 0.225 (z-neighbours at 1.13 sigma), where "
+                   "the flattened box's force call costs ~0.4 s CPU (SPME mesh 576x576x60) and "
+                   "the relaxation creeps at max force ~3e-16 N (f_tol 8.9e-17 N, est 2.6e-17 N) "
+                   "with 20-30 force calls per Newton step: bounded here by max_force_evals, "
+                   "status not-converged (budget) where a physical status (clamped, or contact "
+                   "after the collapse) is due (open)")
 def test_bcc_fold_brackets_the_solvers_clamping_field():
     m = _model("bcc", E=2.5e8)
     res = onset.onset_field(onset.lattice_network(m))
@@ -193,8 +196,9 @@ def test_bcc_fold_brackets_the_solvers_clamping_field():
     assert_allclose(res.E_fold, res.E_onset)
     for factor, status in ((0.995, "converged"), (1.005, "clamped")):
         e = factor * res.E_onset
+        # the budget bounds the run (see the xfail), not the answer
         qs = solve_quasistatic(dataclasses.replace(m, E=e, mu=m.mu * (e / m.E)),
-                               stability_check=False)
+                               stability_check=False, max_force_evals=600)
         assert qs.status == status, (factor, qs.message[-200:])
 
 
