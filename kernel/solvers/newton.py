@@ -30,7 +30,7 @@ grows by less than ``escape.ESCAPE_RATE`` per step) is moved on along itself to 
 dimensional saddle-free Newton point (``escape``). Both only act where the first pass failed or
 the relaxation climbs out of a saddle: random N = 1024, Y = 300 Pa, 100 MV/m, seed 4 (fig6-strong)
 stalled at 1.72e-14 N (its largest force error 5.1e-17 N against accuracy 1e-9) after 556 steps;
-now 63 steps from the same start.
+now 153 steps from the same start (3.1 s CPU; ~2200 with the second pass alone).
 
 Measured on random N = 128, Y = 300 Pa, 250 MV/m, vacuum-box-center at accuracy 1e-5 (the
 case that ended "max force 7e-9 N still above 1.6e-16 N after 200 Newton steps" with the
