@@ -10,7 +10,7 @@ that failed before kernel/solvers/escape.py and bracket._recheck). Measured on t
 2-core machine (loaded: wall 3-6 times CPU), NUMBA_NUM_THREADS=1:
 
     random, Y = 300 Pa    before                            after
-    100 MV/m, seed 4      not-converged (line search, 1.7e-14 N) contact +1.7355 %, 363 pairs, 10.3 s
+    100 MV/m, seed 4      not-converged (stall, 1.7e-14 N)       contact +1.7355 %, 363 pairs, 10.3 s
     150 MV/m, seed 6      clamped (lam -> 1.0201)            contact +2.1277 %, 503 pairs, 11.1 s
     150 MV/m, seed 12     clamped (lam -> 1.0252)            contact +2.6475 %, 534 pairs, 16.1 s
     (CPU seconds per task: model build, linear warm start and solve)
