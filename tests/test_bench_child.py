@@ -32,7 +32,10 @@ time.sleep(600)
 # the bench's side of it: LammpsSide.scan (child.run under the hood) inside sigterm_raises, as
 # forcefield.main runs it
 BENCH = """
-import sys
+import signal, sys
+# a shell starts background jobs with SIGINT ignored, and children inherit that: give the bench
+# the handler an interactive start has (Python installs it only where SIGINT was not ignored)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import numpy as np
 from pipeline.bench import child, lammps
 lammps._mpiexec = lambda: sys.argv[1]
