@@ -12,7 +12,12 @@
 # |strain| / 1e-2 + ~2 log2(1e-2 / 1e-4) cycles. The end point is still a balance the bounce
 # test accepts; the path differs (a cycle of 380 ns is shorter than the soft network's slowest
 # period, 2.5 us, so md is not at rest at each step: docs/strong-regime.md).
-# 9 tasks.
+# Measured (2026-12-22, 1 worker, machine loaded at 2-8): 9 tasks, 1081 s CPU (39-269 s each).
+# FCC at all three fields and BCC at 50 and 150 MV/m `converged` within 0.008 % of the
+# quasi-static strain; SC at 50 and 150 MV/m -0.570 % and -6.867 % against -0.109 % and
+# -6.648 % (SC is a saddle there: docs/strong-regime.md); SC and BCC at 250 MV/m, where the
+# quasi-static lattice collapses into contact, `unstable` on the energy check (SC at cycle 6:
+# a 1 % box step drives the columns into their cores; BCC at cycle 22).
 #   python -m pipeline campaign fig6-strong-md-lattices.yaml
 name: fig6-strong-md-lattices
 scene: trajectory

@@ -15,11 +15,10 @@
 # Statuses: contact (a balance with pairs held at the core), converged (none held), clamped only
 # for a runaway past strain_limit (0.9), not-converged when max_cycles (400) or the budget ends
 # the run (message names which).
-# Cost (measured, seed 0 at 250 MV/m, bench_md.py --section task, machine loaded ~5x):
-# contact, +2.55 % +- 0.13 %, 612 pairs held, 33 cycles, 36,333 force calls, about 7 min CPU;
-# an md step costs 0.99 force evaluations (bench_md.py --section contacts). The box moves by s
-# per cycle, so a task takes |strain| / s + n_window cycles at least (~13 s CPU per cycle).
-# 12 tasks.
+# Measured (2026-12-22, 1 worker on a machine loaded at 3-8): all 12 tasks `contact`; CPU per
+# task 107-137 s at 50 MV/m, 223-316 s at 150, 219-376 s at 250; 2841 s in all (24 min over 2
+# free cores; the issue's aim 2 h). md against fig6-strong's quasi-static strains: README,
+# "md through contacts". An md step costs 0.99 force evaluations (bench_md.py --section contacts).
 #   python -m pipeline campaign fig6-strong-md.yaml
 name: fig6-strong-md
 scene: trajectory
