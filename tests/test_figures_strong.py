@@ -124,20 +124,25 @@ def test_md_cube_is_drawn_as_a_second_mark(tmp_path):
     assert "md (Appendix B protocol, cubes fig6-strong-md*): diamonds" in text
 
 
-def test_the_lattices_md_cube_is_combined_with_the_random_one(tmp_path):
+def test_the_lattices_md_cube_is_drawn_beside_the_random_one(tmp_path):
     # fig6-strong-md holds the random composite's seeds, fig6-strong-md-lattices one thermal
-    # replica per lattice (no seed axis): both are drawn, each point where its cube has it.
+    # replica per lattice (no seed axis, other box steps): each series comes from its cube
     md = cube_fig6_strong_md()
-    md.sel(lattice=["random"]).to_netcdf(tmp_path / "fig6-strong-md.nc")
-    md.sel(lattice=["bcc"]).isel(seed=0).to_netcdf(tmp_path / "fig6-strong-md-lattices.nc")
+    rnd, lat = md.sel(lattice=["random"]), md.sel(lattice=["bcc"]).isel(seed=0)
+    rnd.to_netcdf(tmp_path / "fig6-strong-md.nc")
+    lat.to_netcdf(tmp_path / "fig6-strong-md-lattices.nc")
     both = _companions("fig6-strong", tmp_path)["md"]
-    assert sorted(both["lattice"].values) == ["bcc", "random"]
-    order = md["strain"].sel(lattice="random").dims
-    np.testing.assert_array_equal(both["strain"].sel(lattice="random").transpose(*order).values,
-                                  md["strain"].sel(lattice="random").values)
-    np.testing.assert_array_equal(both["strain"].sel(lattice="bcc", seed=0).values,
-                                  md["strain"].sel(lattice="bcc", seed=0).values)
-    assert (both["status"].sel(lattice="bcc", seed=1) == "missing").all()
+    assert [list(m["lattice"].values) for m in both] == [["random"], ["bcc"]]
+    fig = _draw("fig6-strong", cube_fig6_strong(), md=both)
+    ax = _strain_panel(fig)
+    bcc = _container(ax, "BCC, md")
+    assert bcc.lines[0].get_marker() == "D"
+    e0 = float(lat["E"].values[0])
+    assert _point(bcc, e0 / 1e6)[0] == pytest.approx(100 * float(lat["strain"].sel(E=e0, lattice="bcc").squeeze()),
+                                                     rel=1e-12)
+    assert _point(_container(ax, "random, md, pairs in contact"), 250)[0] == \
+        pytest.approx(-15.0, rel=1e-12)
+    assert problems(fig) == []
     cube_fig6_strong().to_netcdf(tmp_path / "fig6-strong.nc")
     make_figure("fig6-strong", tmp_path, formats=("png",), dpi=40)
     assert (tmp_path / "figures" / "fig6-strong.png").exists()

@@ -38,7 +38,6 @@ from pipeline.figures.paper_field import fig6, fig7, fig_paper_scale
 from pipeline.figures.polydispersity import fig_polydispersity
 from pipeline.figures.coupling import fig_coupling
 from pipeline.figures.strong import MD_COMPANION, fig_strong
-from pipeline.store.combine import combine_cubes
 from pipeline.figures.random_composites import fig_finite_size, fig_finite_size_disorder
 from pipeline.store.safe_io import atomic_path, atomic_write_text
 
@@ -165,8 +164,8 @@ def make_figure(name, results_dir="results", *, formats=("png", "pdf"), dpi=300)
 
 def _companions(name, results_dir: Path) -> dict:
     """The extra cubes a figure draws beside its own, where stored (fig6-strong: its md
-    cross-checks fig6-strong-md and fig6-strong-md-lattices, combined, as ``md``); {}
-    otherwise."""
+    cross-checks fig6-strong-md and fig6-strong-md-lattices, as ``md``, a list when both are
+    there); {} otherwise."""
     paths = [results_dir / f"{other}.nc" for other in MD_COMPANION.get(name, ())]
     cubes = []
     for path in (p for p in paths if p.exists()):
@@ -178,7 +177,9 @@ def _companions(name, results_dir: Path) -> dict:
                                  f"{' '.join(str(exc).split())[:120]}") from exc
     if not cubes:
         return {}
-    return {"md": cubes[0] if len(cubes) == 1 else combine_cubes(cubes)}
+    # each drawn apart: combined, their different protocol settings (s, refine_s) would
+    # become dimensions of one cube
+    return {"md": cubes[0] if len(cubes) == 1 else cubes}
 
 
 def _metadata(name, fig, fmt) -> dict:

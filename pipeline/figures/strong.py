@@ -11,7 +11,7 @@ average every equilibrium (a contact-free task is a structure without clusters, 
 same ensemble), never a task without one. Errors are standard errors over seeds (combined with
 ``strain_err`` on the strain panel); a perfect lattice is one task, counted once.
 
-The md cross-check (cube fig6-strong-md) is drawn, where ``make_figure`` finds it, as diamonds
+The md cross-check (cubes fig6-strong-md and fig6-strong-md-lattices) is drawn, where ``make_figure`` finds it, as diamonds
 of the lattice's colour on the same panels.
 """
 from __future__ import annotations
@@ -32,8 +32,8 @@ from pipeline.figures.tools import (BAD_STATUS, MARKERSIZE, lattice_style, param
 __all__ = ["fig_strong", "equilibrium_mean", "status_counts", "series_of", "MD_COMPANION"]
 
 MD_COMPANION = {"fig6-strong": ("fig6-strong-md", "fig6-strong-md-lattices")}
-"""Cube name -> the md cubes (random composite; lattices) drawn on the same panels, combined,
-where they are stored beside it."""
+"""Cube name -> the md cubes (random composite; lattices) drawn on the same panels, each series
+from the cube that holds it, where they are stored beside it."""
 
 STRUCTURE = (
     ("cluster_fraction", "particles in clusters [fraction]", "clusters"),
@@ -217,15 +217,22 @@ def _moduli(ds):
     return [None]
 
 
-def _block(fig_axes, k0, ds, md, y_mod, notes):
-    """One modulus' six panels (strain and the structure), letters from ``k0``."""
+def _md_of(mds, sel):
+    """The first md cube of ``mds`` that holds the series ``sel``, or None."""
+    return next((m for m in mds if _has(m, sel)), None)
+
+
+def _block(fig_axes, k0, ds, mds, y_mod, notes):
+    """One modulus' six panels (strain and the structure), letters from ``k0``; ``mds``: the
+    md cubes, each series drawn from the first that holds it."""
     ysel = {"Y": y_mod} if y_mod is not None else {}
     ytext = value_text("Y", y_mod if y_mod is not None else param(ds, "Y", 1e5))
     x = np.asarray(ds["E"].values, float) / 1e6
     ax = fig_axes[0]
     for sel, st in _groups(ds):
         _draw_strain(ax, x, ds, {**ysel, **sel}, st, notes)
-        if md is not None and _has(md, {**ysel, **sel}):
+        md = _md_of(mds, {**ysel, **sel})
+        if md is not None:
             _draw_strain(ax, np.asarray(md["E"].values, float) / 1e6, md, {**ysel, **sel},
                          st, notes, md=True)
     ax.axhline(0, color="0.6", lw=0.5)
@@ -236,7 +243,8 @@ def _block(fig_axes, k0, ds, md, y_mod, notes):
         drawn = False
         for sel, st in _groups(ds):
             drawn |= _draw_structure(ax, x, ds, name, {**ysel, **sel}, st, notes)
-            if md is not None and _has(md, {**ysel, **sel}):
+            md = _md_of(mds, {**ysel, **sel})
+            if md is not None:
                 _draw_structure(ax, np.asarray(md["E"].values, float) / 1e6, md, name,
                                 {**ysel, **sel}, st, notes, md=True)
         if not drawn:
@@ -284,21 +292,25 @@ def _prepare(ds):
 def fig_strong(ds, md=None):
     """Strain and structure against E, one row pair per modulus (module docstring). Needs
     ``strain`` with dims ([lattice], [Y], [N], E, [seed]); uses ``strain_err``, ``status``,
-    ``task_key`` and the structure variables. ``md``: the md cube of the same campaign."""
+    ``task_key`` and the structure variables. ``md``: the md cube (or a list of md cubes, e.g.
+    the random composite's and the lattices') of the same structures."""
     if "strain" not in ds or "E" not in ds.dims:
         raise ValueError("cube has no `strain` along a grid axis `E`")
-    ds, md = _prepare(ds), None if md is None else _prepare(md)
+    mds = [] if md is None else [_prepare(m) for m in (md if isinstance(md, (list, tuple))
+                                                       else [md])]
+    ds = _prepare(ds)
     moduli = _moduli(ds)
     fig = Figure(figsize=(DOUBLE, 4.3 * len(moduli) + 0.6), layout="constrained")
     axes = fig.subplots(2 * len(moduli), 3, sharex=True)
     notes = []
     for r, y_mod in enumerate(moduli):
         block = list(axes[2 * r]) + list(axes[2 * r + 1])
-        _block(block, 6 * r, ds, md, y_mod, notes)
+        _block(block, 6 * r, ds, mds, y_mod, notes)
     first = [st["label"] for _, st in _groups(ds)]
     figure_legend(fig, [a for row in axes for a in row], first=first, ncols=4)
     md_note = ("md (Appendix B protocol, cubes fig6-strong-md*): diamonds; "
-               + _count_note(md, "md")) if md is not None else ""
+               + "; ".join(_count_note(m, f"md ({m.attrs['campaign']})" if "campaign" in
+                                       m.attrs else "md") for m in mds)) if mds else ""
     caption(fig, "Strong regime: strain and structure vs field (fig6-strong)",
             param_note(ds, ("Y", "eta", "eps_p", "eps_m", "boundary", "method")),
             "strain: filled symbols, solid line = mean over contact-free (converged) "

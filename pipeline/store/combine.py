@@ -96,7 +96,7 @@ def combine_cubes(datasets) -> xr.Dataset:
     vary = {n for n in names - on_grid if n in dims or len({repr(f.get(n)) for f in fixed}) > 1}
     prepared = []
     for ds in datasets:
-        ds = ds.copy()
+        ds = _broadcast_resolved(ds.copy(), datasets)
         ds["source_cube"] = xr.full_like(ds["status"], str(ds.attrs.get("campaign", "")),
                                          dtype=object)
         ds["source_cube"].attrs = {"long_name": "campaign cube the task comes from"}
@@ -109,6 +109,20 @@ def combine_cubes(datasets) -> xr.Dataset:
         out = xr.merge(prepared, compat="no_conflicts", join="outer",
                        combine_attrs=combine_provenance)
     return _fill_holes(out)
+
+
+def _broadcast_resolved(ds: xr.Dataset, datasets) -> xr.Dataset:
+    """``ds`` with each scalar :data:`RESOLVED` parameter spread along the dimensions another
+    cube stores it on (N of a random-only cube along its one-value lattice axis, beside a cube
+    whose N is resolved per lattice), so the combination sees no conflict."""
+    for n in RESOLVED:
+        if n not in ds.coords or ds[n].ndim:
+            continue
+        dims = next((o[n].dims for o in datasets if n in o.coords and o[n].ndim), None)
+        if dims and all(d in ds.dims for d in dims):
+            value = xr.DataArray(ds[n].values.item(), attrs=ds[n].attrs)
+            ds = ds.assign_coords({n: value.expand_dims({d: ds[d].values for d in dims})})
+    return ds
 
 
 def _fill_holes(ds: xr.Dataset) -> xr.Dataset:
