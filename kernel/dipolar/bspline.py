@@ -330,14 +330,13 @@ def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G, out, b0, b1):
                     uiy = np.uint64(iy)
                     a0 = 0.0
                     az = 0.0
-                    if fast and pw == 8:
-                        for tz in range(8):
-                            v = phi[uix, uiy, uz + np.uint64(tz)]
-                            a0 += th[2, ub, tz] * v
-                            az += dth[2, ub, tz] * v
-                    elif fast:
-                        for tz in range(12):
-                            v = phi[uix, uiy, uz + np.uint64(tz)]
+                    if fast:
+                        # the order's own p terms (not the padded width): a wider loop lets
+                        # fastmath reassociate the sum differently, and a collapse from a
+                        # saddle is sensitive to those last bits (tests/test_solvers.py)
+                        row = phi[uix, uiy, uz:uz + np.uint64(p)]
+                        for tz in range(p):
+                            v = row[tz]
                             a0 += th[2, ub, tz] * v
                             az += dth[2, ub, tz] * v
                     else:
