@@ -130,21 +130,24 @@ def test_run_meta_names_date_machine_revision_and_versions():
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="per-thread CPU needs Linux /proc")
 def test_thread_cpu_sees_each_thread_and_agrees_with_the_thread_clock():
-    """timing.thread_cpu (the kernel's schedstat) against time.thread_time read inside each of two
-    threads doing the same busy loop: two entries of about the same CPU, the calling thread's
-    within 20 % (+ 2 ms) of its own clock."""
+    """timing's schedstat snapshots against time.thread_time read inside each of two threads
+    doing the same busy loop: each thread's CPU within 20 % (+ 2 ms) of its own clock, and
+    thread_cpu lists at least the two. The threads are found by their ids: other threads of the
+    process (a pool an earlier test left, OpenMP workers still spinning) may be busier."""
+    import threading
     import time as _time
     from concurrent.futures import ThreadPoolExecutor
 
     from pipeline.bench import timing
-    own = []
+    own = {}
 
     def busy():
         t0 = _time.thread_time()
         x = 0.0
         for i in range(300_000):
             x += i * 0.5
-        own.append(_time.thread_time() - t0)
+        tid = str(threading.get_native_id())
+        own[tid] = own.get(tid, 0.0) + _time.thread_time() - t0
 
     with ThreadPoolExecutor(max_workers=1) as pool:  # a thread that lives across the snapshots
         pool.submit(lambda: None).result()
@@ -153,8 +156,14 @@ def test_thread_cpu_sees_each_thread_and_agrees_with_the_thread_clock():
             fut = pool.submit(busy)
             busy()
             fut.result()
-        cpu, wait = timing.thread_cpu(two_threads, repeats=3)
-    assert len(cpu) >= 2 and wait >= 0.0
-    mean_own_ms = 1e3 * sum(own) / len(own)
-    assert abs(cpu[1] - mean_own_ms) < 0.2 * mean_own_ms + 2.0
-    assert abs(cpu[0] - mean_own_ms) < 0.2 * mean_own_ms + 2.0
+        s0 = timing._schedstat()
+        for _ in range(3):
+            two_threads()
+        s1 = timing._schedstat()
+        before = dict(own)
+        cpu, wait = timing.thread_cpu(two_threads, repeats=1)
+    assert len(before) == 2 and len(cpu) >= 2 and wait >= 0.0
+    for tid, seconds in before.items():
+        sched_ms = (s1[tid][0] - s0[tid][0]) / 3 / 1e6
+        mine_ms = 1e3 * seconds / 3
+        assert abs(sched_ms - mine_ms) < 0.2 * mine_ms + 2.0, (tid, sched_ms, mine_ms)
