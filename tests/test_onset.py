@@ -189,7 +189,7 @@ def test_sc_bloch_onset_brackets_the_solvers_first_saddle():
                    "with 20-30 force calls per Newton step: bounded here by max_force_evals = "
                    "300 (measured: not-converged, budget exhausted, 36 pairs in contact, 151 s "
                    "CPU) where a physical status (clamped, or contact after the collapse) is "
-                   "due (open)")
+                   "due (open: docs/strong-regime.md, section 3)")
 def test_bcc_fold_brackets_the_solvers_clamping_field():
     m = _model("bcc", E=2.5e8)
     res = onset.onset_field(onset.lattice_network(m))

@@ -137,7 +137,7 @@ def test_quick_md_cross_check_through_the_pipeline(results):
                    "rings the pairs (386 x). Springs as fast forces and a rigid-cluster box "
                    "step bring both to 0.65 x and pass this test, but the rigid step biases "
                    "the soft-matrix protocol test below (0.00307 against 0.00386): not merged "
-                   "(issue 17, open)")
+                   "(open: README, md through contacts)")
 def test_md_from_the_start_through_first_contact_balances_at_the_quasistatic_strain():
     # random N = 64, Y = 0.1 MPa, 1 GV/m: the network's slowest period (2 pi sqrt(m/chi),
     # 0.14 us) is shorter than a cycle (0.3 us), so each cycle equilibrates (at Y = 300 Pa it
