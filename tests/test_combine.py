@@ -118,3 +118,22 @@ def test_open_cubes_verifies_expands_what_varies_and_keeps_every_provenance(cube
         cube.attrs["scene"] = "energy"
         other.write_cube("other-scene", cube)
         api.open_cubes(["sc-only", "other-scene"], results=results)
+
+
+SC_AXIS = "scene: theory\nname: sc-axis\ngrid:\n  lattice: [sc]\n  E: [1.5e8]\nparams:\n" \
+          "  n_cells: 3\n"   # a one-value lattice axis: N stays a scalar coordinate (27)
+
+
+def test_open_cubes_spreads_a_scalar_N_along_the_lattice_axis_of_the_other(cubes, tmp_path):
+    # fig6-strong-md (lattice: [random], N scalar) beside fig6-strong-md-lattices (N per
+    # lattice), on grids that do not tile (the outer merge): the scalar N is that lattice's
+    # value in the combination, not a conflict
+    results, _ = cubes
+    path = _real_cube(results, SC_AXIS)
+    with xr.open_dataset(path) as one:
+        assert one["N"].ndim == 0 and int(one["N"]) == 27
+    ds = api.open_cubes(["by-lattice", "sc-axis"], results=results)
+    assert "lattice" in ds["N"].dims
+    for lat, n in {"bcc": 54, "fcc": 108, "sc": 27}.items():
+        v = ds["N"].sel(lattice=lat).values.astype(float)     # NaN where no cube has a task
+        assert set(np.unique(v[np.isfinite(v)]).tolist()) == {n}

@@ -310,7 +310,7 @@ def gather(xs, ys, zs, ms, box, K3, C, D, phi, F, G, out, b0, b1):
             i = i0 + b
             ub = np.uint64(b)
             z0 = base[2, b] - (p - 1)
-            fast = z0 >= 0 and z0 + pw <= phi.shape[2]  # as in _spread_one
+            fast = z0 >= 0  # the row's p points lie in the padded row (as before the padding)
             uz = np.uint64(max(z0, 0))
             fx = 0.0
             fy = 0.0
