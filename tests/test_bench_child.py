@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pipeline.bench import child
@@ -108,3 +109,58 @@ def test_run_ends_the_tree_on_a_timeout_and_returns_output_otherwise(tmp_path):
     finally:
         if not _gone(g):
             os.kill(g, signal.SIGKILL)
+
+
+# a bench killed by SIGKILL runs no handler: the rank (in a session of its own, deaf to SIGTERM,
+# as under Hydra) must notice by itself, through child.exit_with(bench pid)
+KILLED_BENCH = """
+import os, subprocess, sys, time
+rank = subprocess.Popen([sys.executable, "-c",
+    "import signal, sys, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+    "from pipeline.bench import child; child.exit_with(int(sys.argv[1]), interval=0.1); "
+    "open(sys.argv[2], 'w').write('ready'); time.sleep(600)", str(os.getpid()), sys.argv[1]],
+    start_new_session=True)
+open(sys.argv[2], "w").write(str(rank.pid))
+time.sleep(600)
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="process states from Linux /proc")
+def test_a_rank_watching_the_bench_ends_when_the_bench_is_killed(tmp_path):
+    ready, pid_file = tmp_path / "ready", tmp_path / "rank"
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    bench = subprocess.Popen([sys.executable, "-c", KILLED_BENCH, str(ready), str(pid_file)], env=env)
+    rank = None
+    try:
+        assert _wait_for(lambda: ready.exists() and pid_file.exists(), 60)
+        rank = int(pid_file.read_text())
+        time.sleep(0.3)
+        assert not _gone(rank)  # the watch does not end a rank whose bench runs
+        bench.kill()
+        bench.wait()
+        assert _wait_for(lambda: _gone(rank), 10), "the rank outlived the SIGKILLed bench"
+    finally:
+        if rank is not None and not _gone(rank):
+            os.kill(rank, signal.SIGKILL)
+        if bench.poll() is None:
+            bench.kill()
+        bench.wait()
+
+
+def test_the_lammps_side_tells_its_ranks_to_watch_the_bench(monkeypatch, tmp_path):
+    from pipeline.bench import lammps
+    seen = []
+
+    def fake_run(cmd, env=None, timeout=None):
+        seen.append(cmd)
+        out = cmd[cmd.index("--out") + 1]
+        with open(out, "w") as fh:
+            fh.write('{"tried": [], "passing": []}')
+        return subprocess.CompletedProcess(cmd, 0, "", "")
+
+    monkeypatch.setattr(child, "run", fake_run)
+    monkeypatch.setattr(lammps, "_mpiexec", lambda: "mpiexec")
+    pos = np.zeros((2, 3))
+    lammps.LammpsSide("fake", cache=tmp_path / "c.json").scan("two", pos, np.ones(3), pos, 1e-4)
+    (cmd,) = seen
+    assert cmd[cmd.index("--watch") + 1] == str(os.getpid())

@@ -167,3 +167,19 @@ def test_thread_cpu_sees_each_thread_and_agrees_with_the_thread_clock():
         sched_ms = (s1[tid][0] - s0[tid][0]) / 3 / 1e6
         mine_ms = 1e3 * seconds / 3
         assert abs(sched_ms - mine_ms) < 0.2 * mine_ms + 2.0, (tid, sched_ms, mine_ms)
+
+
+def test_timeit_settles_for_its_seconds_before_timing():
+    import time
+    from pipeline.bench.timing import timeit
+
+    calls = []
+    t0 = time.perf_counter()
+    wall, _ = timeit(lambda: calls.append(time.perf_counter()), repeats=3, warmup=2, settle=0.2)
+    assert len(wall) == 3
+    # the untimed calls go on until settle seconds from the start; the timed ones come after
+    assert calls[-3] - t0 >= 0.2
+    assert len(calls) > 5
+    calls.clear()
+    timeit(lambda: calls.append(1), repeats=3, warmup=2)
+    assert len(calls) == 5  # no settle: the warm-up calls only

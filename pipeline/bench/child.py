@@ -7,7 +7,9 @@ group reaches the ranks: they ran on at full CPU after the bench was interrupted
 snapshot of the child's whole process tree (by parent pid, from /proc) when it stops waiting for
 any reason and ends every process of it: SIGTERM first (Hydra forwards it to its ranks), SIGKILL
 to what is left after ``GRACE_SECONDS``. ``sigterm_raises`` turns SIGTERM into an exception in the
-main thread so that a ``kill PID`` of the bench unwinds through ``run`` like Ctrl-C does.
+main thread so that a ``kill PID`` of the bench unwinds through ``run`` like Ctrl-C does. A
+SIGKILL of the bench runs no code of it, so the ranks watch it themselves: ``exit_with``
+(the LAMMPS driver's ``--watch PID``) ends a rank once the bench is gone.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ import threading
 import time
 
 GRACE_SECONDS = 3.0  # after SIGTERM, before SIGKILL
+WATCH_SECONDS = 0.5  # how often ``exit_with`` looks for the watched process
 
 
 class Terminated(SystemExit):
@@ -99,6 +102,28 @@ def run(cmd, *, env=None, timeout=None):
             pipe.close()
         raise
     return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
+def exit_with(pid, *, interval=None, status=1):
+    """End this process (``os._exit(status)``, no clean-up: the parent that would read its output
+    is gone) once process ``pid`` has ended, checked every ``interval`` seconds (default
+    WATCH_SECONDS) by a daemon thread, which is returned; at once if ``pid`` is gone already.
+    Start time and state come from /proc, so a later process given the same pid does not count
+    as the watched one. Runs while the main thread is in LAMMPS: its Python module calls the
+    library through ctypes, which releases the GIL."""
+    interval = WATCH_SECONDS if interval is None else interval
+    st = _stat(pid)
+    if st is None or st[2] == "Z":
+        os._exit(status)
+
+    def watch():
+        while _alive(pid, st[1]):
+            time.sleep(interval)
+        os._exit(status)
+
+    t = threading.Thread(target=watch, name=f"exit-with-{pid}", daemon=True)
+    t.start()
+    return t
 
 
 def _raise(signum, frame):

@@ -34,8 +34,8 @@ from kernel.dipolar import tuning
 
 from . import calibration, child, lammps
 from .systems import MAIN_SYSTEMS, SYSTEMS, TARGETS, bcc_system, reference, rms
-from .timing import (STAGES, dipolar_sum, passive_threads, pme_settings, retain_heap, stage_ms,
-                     thread_cpu, timeit, tune_for_target)
+from .timing import (SETTLE_SECONDS, STAGES, dipolar_sum, passive_threads, pme_settings,
+                     retain_heap, stage_ms, thread_cpu, timeit, tune_for_target)
 
 ROUNDS = 3  # interleaved rounds of ours and LAMMPS per row and thread count
 SCALING_CELLS = (2, 3, 4, 6, 8, 11, 16, 22, 26, 32, 40, 50, 64, 81)
@@ -83,7 +83,7 @@ def _row(args, side, name, pos, mu, box, ref, ref_set, target, threads, picks, r
         lm = {"setting": setting, "cached": cached, "scanned": len(scan["tried"]),
               "passing": len(scan["passing"]), "error": first_run["error"]}
     for _ in range(ROUNDS if side is not None else 1):
-        wall, c = timeit(lambda: dipolar_sum(pos, mu, box, prm), repeats=reps)
+        wall, c = timeit(lambda: dipolar_sum(pos, mu, box, prm), repeats=reps, settle=SETTLE_SECONDS)
         ours += wall
         cpu.append(c)
         if side is not None:

@@ -3,7 +3,7 @@
 Driver (run under MPI by ``LammpsSide``; a module of the installed package, no clone needed):
 
     mpiexec -n RANKS python -m pipeline.bench.lammps --system SYS.npz --target 1e-4 --out OUT.json
-        [--scan | --settings SETTINGS.json] [--repeats R]
+        [--scan | --settings SETTINGS.json] [--repeats R] [--watch PID]
 
 SYS.npz holds ``positions`` (N, 3), ``box`` (3,) and the converged reference ``forces`` (N, 3) of
 unit z-dipoles in reduced units (prefactor 1, LAMMPS ``units lj``, where the dipole-dipole energy
@@ -112,7 +112,11 @@ def driver_main(argv=None) -> int:
     ap.add_argument("--scan", action="store_true", help="scan the settings grid (one rank)")
     ap.add_argument("--settings", help="JSON list of {cutoff, accuracy, steps} to time")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--watch", type=int, metavar="PID",
+                    help="end this rank once process PID (the bench) has ended")
     a = ap.parse_args(argv)
+    if a.watch is not None:
+        child.exit_with(a.watch)
     from lammps import lammps
 
     d = np.load(a.system)
@@ -218,7 +222,8 @@ class LammpsSide:
             sysf, outf = os.path.join(tmp, "sys.npz"), os.path.join(tmp, "out.json")
             np.savez(sysf, positions=pos, box=box, forces=ref)
             cmd = [_mpiexec(), "-n", str(ranks), sys.executable, "-m", "pipeline.bench.lammps",
-                   "--system", sysf, "--target", repr(float(target)), "--out", outf, *extra]
+                   "--system", sysf, "--target", repr(float(target)), "--out", outf,
+                   "--watch", str(os.getpid()), *extra]
             r = child.run(cmd, env=_env(), timeout=timeout)  # its MPI ranks end with it
             if r.returncode != 0 or not os.path.exists(outf):
                 raise RuntimeError(f"LAMMPS driver failed (exit {r.returncode}): "

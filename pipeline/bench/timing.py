@@ -39,9 +39,21 @@ def retain_heap() -> bool:
     return bool(libc.mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1 and libc.mallopt(M_MMAP_THRESHOLD, 32 << 20) == 1)
 
 
-def timeit(fn, *, repeats, warmup=2):
-    """Wall-clock ms of fn(): (list of ``repeats`` times, median CPU ms of the process)."""
+SETTLE_SECONDS = 0.3
+"""Warm-up time of a timing after other work (the LAMMPS job of the round before): for 40-60 ms
+after other processes end, the scheduler keeps both of our threads on one core (measured on the
+2-core VM after two 1-5 s busy loops: 2-thread evaluations at BCC N = 1024 took 3.4 ms with 1.9 ms
+of run-queue wait per evaluation for about 13 evaluations, then 1.85 ms and no wait; with 2
+warm-up calls the bench's 2-thread rows timed that transient: 3.1-3.5 ms against 1.7-1.8 ms)."""
+
+
+def timeit(fn, *, repeats, warmup=2, settle=0.0):
+    """Wall-clock ms of fn(): (list of ``repeats`` times, median CPU ms of the process), after
+    ``warmup`` calls and as many more as take ``settle`` seconds."""
+    t_end = time.perf_counter() + settle
     for _ in range(warmup):
+        fn()
+    while time.perf_counter() < t_end:
         fn()
     wall, cpu = [], []
     for _ in range(repeats):
@@ -181,6 +193,7 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
         chosen = [(dataclasses.replace(c[0], concurrent=m), c[1], c[2]) for c in chosen
                   for m in (True, False)]
         chosen.append((dataclasses.replace(chosen[0][0], concurrent=None), *chosen[0][1:]))
+    timeit(lambda: dipolar_sum(pos, mu, box, chosen[0][0]), repeats=0, settle=SETTLE_SECONDS)
     timed = [(speed(c[0]), c) for c in chosen]
     best = min(timed, key=lambda t: t[0])[1]
     return best[0], best[1], best[2], first, e_first
