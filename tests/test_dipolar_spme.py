@@ -247,3 +247,58 @@ def test_spread_and_gather_with_padded_rows_match_the_recursion(p, mesh):
     bspline.gather(xs, ys, zs, mu, box, K3, C, D, phi, F, G, None, 0, bspline.n_blocks(80))
     assert_allclose(F, F_ref, rtol=0, atol=1e-12 * np.abs(F_ref).max())
     assert_allclose(G, G_ref, rtol=0, atol=1e-12 * np.abs(G_ref).max())
+
+
+def test_z_spacing_dominates_the_reciprocal_error_of_z_dipoles():
+    """The SPME error model's axis split (estimates.XY_SHARE): with x and y coarse and z fine the
+    reciprocal force error is at most XY_SHARE of the error with z coarse and x, y fine, at the
+    same spacing; the estimate of the coarse-x-and-y mesh, relative to the isotropic mesh of that
+    spacing, is at least the measured ratio, and every estimate covers the measured error
+    (reference: the exact k-sum; alpha h = 0.26 and 0.35, where the isotropic fit is
+    conservative)."""
+    from kernel.dipolar import estimates
+
+    rng = np.random.default_rng(5)
+    box = np.full(3, 7.0)
+    n = 400
+    pos, mu = rng.random((n, 3)) * box, np.ones(n)
+    alpha, fine = 1.2, 72
+    ref = kspace.reciprocal(pos, mu, box, alpha=alpha, k_max=_kmax(box, alpha), prefactor=1.0)
+    for order in (5, 7):
+        for K in (24, 32):
+            err, est = {}, {}
+            for name, mesh in (("iso", (K, K, K)), ("xy", (K, K, fine)), ("z", (fine, fine, K))):
+                got = spme.reciprocal(pos, mu, box, alpha=alpha, mesh=mesh, order=order, prefactor=1.0)
+                err[name] = _rms(got.forces - ref.forces)
+                est[name] = estimates.spme_force_error(box, n, 1.0, alpha=alpha, mesh=mesh,
+                                                       order=order, prefactor=1.0)
+            assert err["xy"] <= estimates.XY_SHARE * err["z"], (order, K, err)
+            # coarse x, y: the model's share of the isotropic error is at least the measured one
+            assert est["xy"] / est["iso"] >= err["xy"] / err["iso"], (order, K, err, est)
+            for name in err:
+                assert err[name] <= est[name], (order, K, name, err, est)
+
+
+def test_mesh_spacings_meet_the_allowed_error_with_the_fewest_points():
+    """mesh_spacings: its spacings give exactly the allowed error in spme_force_error's form, and
+    moving error between the axes at the same total costs more mesh points (1 / h_x h_y h_z)."""
+    from kernel.dipolar import estimates
+
+    s = estimates.XY_SHARE
+    for order in (5, 8):
+        la, e = estimates._REC_FIT[order]
+        allowed = 10.0**la * 0.3**e
+
+        def err2(ahz, ahx, ahy):
+            t = [(10.0**la * a**e) ** 2 for a in (ahx, ahy, ahz)]
+            return t[2] + s * s * (t[0] + t[1]) / 2
+
+        hz, hxy = estimates.mesh_spacings(allowed, order)
+        assert err2(hz, hxy, hxy) == pytest.approx(allowed**2, rel=1e-12)
+        assert hxy > hz
+        for f in (0.9, 1.03):  # z spacing changed by f, x and y re-solved for the same error
+            z2 = (10.0**la * (f * hz) ** e) ** 2
+            rest = allowed**2 - z2
+            hx = (rest / (s * s) / 10.0 ** (2 * la)) ** (0.5 / e)
+            assert err2(f * hz, hx, hx) == pytest.approx(allowed**2, rel=1e-9)
+            assert 1 / (f * hz * hx * hx) > 1 / (hz * hxy * hxy)

@@ -159,7 +159,15 @@ def real_space_tail(mu, box, *, alpha, r_cut, prefactor) -> EFV:
 # bench_forcefield.py --parts calibrate repeats the measurement): orders 3..8, alpha L = 8, 12.8,
 # 19.2, alpha h <= 0.55, least-squares fit of
 #   dF_rms = prefactor mu_rms^2 sqrt(n/V) alpha^(5/2) (alpha d)^(1/2) A_p (alpha h)^(e_p),
-# d = (V/n)^(1/3), h = L/K; anisotropic meshes combine the axes as sqrt(mean_a(term_a^2)).
+# d = (V/n)^(1/3), h = L/K, on isotropic meshes (h the same on every axis). On anisotropic
+# meshes the axes are not alike for z-dipoles: the z spacing dominates (the z-force and the
+# moment density both take z-derivatives of the B-splines). Measured (N = 1024 random, alpha L
+# = 8 and 12.8, orders 5, 7, 9, alpha h 0.17-0.8) with one spacing and the other axes at K = 96:
+# the error with coarse x and y (z fine) is 0.08-0.22 of the error with coarse z (x, y fine;
+# two random systems; `python -m pipeline bench --parts calibrate` prints it).
+# So the error is A_p sqrt(t_z^2 + XY_SHARE^2 (t_x^2 + t_y^2) / 2), t_a = (alpha h_a)^e_p: the z
+# term alone is the fit below (isotropic meshes, whose error the z spacing sets), the x and y
+# terms add at most XY_SHARE^2 = 6 % to it (conservative on both sides).
 # The alpha^(5/2) sqrt(n/V) form is Wang-Holm's reciprocal scaling; the extra (alpha d)^(1/2)
 # collapses the three alpha values to within a factor 1.8. Random positions are the worst case:
 # for perturbed BCC lattices (delta = 0.05 d) the measured error is 2-5x lower, so the
@@ -175,6 +183,21 @@ _REC_FIT = {
     9: (0.88, 11.55),
     10: (0.89, 12.55),
 }
+
+
+XY_SHARE = 0.25
+"""Bound on the SPME reciprocal force error with only x and y coarse, as a fraction of the error
+with only z coarse at the same spacing (measured 0.08-0.22, above _REC_FIT)."""
+
+
+def mesh_spacings(allowed, order, xy_share=XY_SHARE):
+    """(alpha h_z, alpha h_xy) of the cheapest mesh whose reciprocal term A_p sqrt(t_z^2 + s^2
+    (t_x^2 + t_y^2) / 2), t_a = (alpha h_a)^e_p, s = xy_share, equals ``allowed`` (the error in
+    units of the prefactor of ``spme_force_error``): the fewest mesh points (1 / h_x h_y h_z)
+    put equal shares t_z^2 = s^2 t_xy^2 / 2 = (allowed / A_p)^2 / 3 on the three axes."""
+    la, e = _REC_FIT[int(order)]
+    share = (allowed / 10.0**la) ** 2 / 3.0
+    return share ** (0.5 / e), (2.0 * share / xy_share**2) ** (0.5 / e)
 
 
 def moment_spread(mu) -> float:
@@ -206,7 +229,8 @@ def moment_spread(mu) -> float:
 
 
 def spme_force_error(box, n, mu_rms, *, alpha, mesh, order, prefactor) -> float:
-    """Empirical SPME reciprocal RMS force error [N] (calibration described at _REC_FIT).
+    """Empirical SPME reciprocal RMS force error [N] of z-dipoles (calibration described at
+    _REC_FIT; the z spacing weighs most, the x and y spacings with XY_SHARE).
 
     box [m], mu_rms [C m], alpha [1/m], mesh (3 ints), order in 3..10, prefactor [m/F].
     """
@@ -217,6 +241,7 @@ def spme_force_error(box, n, mu_rms, *, alpha, mesh, order, prefactor) -> float:
     h = box / np.asarray(mesh, dtype=float)
     V = float(np.prod(box))
     d = (V / n) ** (1.0 / 3.0)
-    terms = (10.0**la * np.minimum(alpha * h, 1.0) ** e) ** 2
+    t = (10.0**la * np.minimum(alpha * h, 1.0) ** e) ** 2
+    terms = t[2] + XY_SHARE**2 * (t[0] + t[1]) / 2.0
     return float(prefactor * mu_rms**2 * math.sqrt(n / V) * alpha**2.5 * math.sqrt(alpha * d)
-                 * math.sqrt(terms.mean()))
+                 * math.sqrt(terms))

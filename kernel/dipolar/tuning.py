@@ -24,7 +24,7 @@ from scipy import special
 
 from .common import as_box
 from .estimates import (cutoff_bias, force_scale, kspace_force_error, kspace_force_error_axis,
-                        real_force_error, spme_force_error, _REC_FIT)
+                        mesh_spacings, real_force_error, spme_force_error)
 from .kspace import n_kvectors
 from .pair import SQRT_PI
 from .params import EwaldParams, PMEParams
@@ -274,12 +274,12 @@ def tune_spme_orders(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7,
             t_rec = target * math.sqrt(1.0 - split)
             alpha = _alpha_for(box, n, mu_rms, rc, t_real, prefactor)
             for p in orders:
-                # per-axis mesh from the reciprocal estimate: (alpha h)^e A <= allowed
-                la, e = _REC_FIT[p]
+                # per-axis mesh from the reciprocal estimate: z finer than x and y
                 allowed = t_rec / (rec_scale * prefactor * mu_rms**2 * math.sqrt(n / float(np.prod(box)))
                                    * alpha**2.5 * math.sqrt(alpha * d))
-                ah = (allowed / 10.0**la) ** (1.0 / e)
-                mesh = tuple(_fft_friendly(max(p, math.ceil(alpha * L / ah))) for L in box)
+                ah_z, ah_xy = mesh_spacings(allowed, p)
+                mesh = tuple(_fft_friendly(max(p, math.ceil(alpha * L / ah)))
+                             for L, ah in zip(box, (ah_xy, ah_xy, ah_z)))
                 est = math.hypot(
                     real_force_error(box, n, mu_rms, alpha=alpha, r_cut=rc, prefactor=prefactor),
                     rec_scale * spme_force_error(box, n, mu_rms, alpha=alpha, mesh=mesh, order=p,

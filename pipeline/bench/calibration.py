@@ -18,7 +18,8 @@ def _print(*a):
 
 
 def run_calibrate(args, records):
-    """Measured SPME reciprocal error vs (order, alpha h): the data behind estimates._REC_FIT."""
+    """Measured SPME reciprocal error vs (order, alpha h), and with only x and y or only z coarse:
+    the data behind estimates._REC_FIT and estimates.XY_SHARE."""
     _print("\n== calibration: SPME reciprocal RMS force error vs exact Ewald k-sum (N=1024 random) ==")
     rng = np.random.default_rng(args.seed)
     box = np.array([8.0, 8.0, 8.0])
@@ -35,6 +36,14 @@ def run_calibrate(args, records):
                                                  prefactor=1.0)
                 _print(f"  alpha {alpha} order {p} K {K:3d} alpha h {alpha * 8 / K:.3f}: "
                        f"measured {err:.3e} estimate {est:.3e} ratio {est / err:.2f}")
+        # the axis split (estimates.XY_SHARE): one spacing coarse, the other axes at K = 96
+        for p in (5, 7, 9):
+            for K in (16, 24, 32, 48):
+                e_xy, e_z = (rms(spme.reciprocal(pos, mu, box, alpha=alpha, mesh=m, order=p,
+                                                 prefactor=1.0).forces - ref.forces)
+                             for m in ((K, K, 96), (96, 96, K)))
+                _print(f"  alpha {alpha} order {p} K {K:3d}: coarse x, y {e_xy:.3e}, coarse z "
+                       f"{e_z:.3e}: share {e_xy / e_z:.3f} (XY_SHARE {estimates.XY_SHARE})")
 
 
 # systems of the safety part: (name, lattice or "random", cells per axis, displacement / d)
