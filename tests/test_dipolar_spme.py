@@ -291,14 +291,14 @@ def test_mesh_spacings_meet_the_allowed_error_with_the_fewest_points():
 
         def err2(ahz, ahx, ahy):
             t = [(10.0**la * a**e) ** 2 for a in (ahx, ahy, ahz)]
-            return t[2] + s * s * (t[0] + t[1]) / 2
+            return (t[2] + s * s * (t[0] + t[1]) / 2) / (1 + s * s)
 
         hz, hxy = estimates.mesh_spacings(allowed, order)
         assert err2(hz, hxy, hxy) == pytest.approx(allowed**2, rel=1e-12)
         assert hxy > hz
         for f in (0.9, 1.03):  # z spacing changed by f, x and y re-solved for the same error
             z2 = (10.0**la * (f * hz) ** e) ** 2
-            rest = allowed**2 - z2
+            rest = allowed**2 * (1 + s * s) - z2
             hx = (rest / (s * s) / 10.0 ** (2 * la)) ** (0.5 / e)
             assert err2(f * hz, hx, hx) == pytest.approx(allowed**2, rel=1e-9)
             assert 1 / (f * hz * hx * hx) > 1 / (hz * hxy * hxy)

@@ -165,9 +165,10 @@ def real_space_tail(mu, box, *, alpha, r_cut, prefactor) -> EFV:
 # = 8 and 12.8, orders 5, 7, 9, alpha h 0.17-0.8) with one spacing and the other axes at K = 96:
 # the error with coarse x and y (z fine) is 0.08-0.22 of the error with coarse z (x, y fine;
 # two random systems; `python -m pipeline bench --parts calibrate` prints it).
-# So the error is A_p sqrt(t_z^2 + XY_SHARE^2 (t_x^2 + t_y^2) / 2), t_a = (alpha h_a)^e_p: the z
-# term alone is the fit below (isotropic meshes, whose error the z spacing sets), the x and y
-# terms add at most XY_SHARE^2 = 6 % to it (conservative on both sides).
+# So the error is A_p sqrt((t_z^2 + XY_SHARE^2 (t_x^2 + t_y^2) / 2) / (1 + XY_SHARE^2)), t_a =
+# (alpha h_a)^e_p: the fit below on isotropic meshes (exactly), and on anisotropic ones the
+# axes weighted as measured. The tuner keeps isotropic meshes unless asked (``z_fine``: forces
+# alone; the virial's x and y components need the x and y spacing, see ``tuning.tune_spme``).
 # The alpha^(5/2) sqrt(n/V) form is Wang-Holm's reciprocal scaling; the extra (alpha d)^(1/2)
 # collapses the three alpha values to within a factor 1.8. Random positions are the worst case:
 # for perturbed BCC lattices (delta = 0.05 d) the measured error is 2-5x lower, so the
@@ -191,12 +192,13 @@ with only z coarse at the same spacing (measured 0.08-0.22, above _REC_FIT)."""
 
 
 def mesh_spacings(allowed, order, xy_share=XY_SHARE):
-    """(alpha h_z, alpha h_xy) of the cheapest mesh whose reciprocal term A_p sqrt(t_z^2 + s^2
-    (t_x^2 + t_y^2) / 2), t_a = (alpha h_a)^e_p, s = xy_share, equals ``allowed`` (the error in
-    units of the prefactor of ``spme_force_error``): the fewest mesh points (1 / h_x h_y h_z)
-    put equal shares t_z^2 = s^2 t_xy^2 / 2 = (allowed / A_p)^2 / 3 on the three axes."""
+    """(alpha h_z, alpha h_xy) of the cheapest mesh whose reciprocal term A_p sqrt((t_z^2 + s^2
+    (t_x^2 + t_y^2) / 2) / (1 + s^2)), t_a = (alpha h_a)^e_p, s = xy_share, equals ``allowed``
+    (the error in units of the prefactor of ``spme_force_error``): the fewest mesh points
+    (1 / h_x h_y h_z) put equal shares t_z^2 = s^2 t_xy^2 / 2 = (1 + s^2) (allowed / A_p)^2 / 3
+    on the three axes."""
     la, e = _REC_FIT[int(order)]
-    share = (allowed / 10.0**la) ** 2 / 3.0
+    share = (1.0 + xy_share**2) * (allowed / 10.0**la) ** 2 / 3.0
     return share ** (0.5 / e), (2.0 * share / xy_share**2) ** (0.5 / e)
 
 
@@ -242,6 +244,6 @@ def spme_force_error(box, n, mu_rms, *, alpha, mesh, order, prefactor) -> float:
     V = float(np.prod(box))
     d = (V / n) ** (1.0 / 3.0)
     t = (10.0**la * np.minimum(alpha * h, 1.0) ** e) ** 2
-    terms = t[2] + XY_SHARE**2 * (t[0] + t[1]) / 2.0
+    terms = (t[2] + XY_SHARE**2 * (t[0] + t[1]) / 2.0) / (1.0 + XY_SHARE**2)
     return float(prefactor * mu_rms**2 * math.sqrt(n / V) * alpha**2.5 * math.sqrt(alpha * d)
                  * math.sqrt(terms))

@@ -24,7 +24,7 @@ from scipy import special
 
 from .common import as_box
 from .estimates import (cutoff_bias, force_scale, kspace_force_error, kspace_force_error_axis,
-                        mesh_spacings, real_force_error, spme_force_error)
+                        mesh_spacings, real_force_error, spme_force_error, _REC_FIT)
 from .kspace import n_kvectors
 from .pair import SQRT_PI
 from .params import EwaldParams, PMEParams
@@ -236,7 +236,7 @@ def _fft_friendly(kmin: int) -> int:
 
 
 def tune_spme(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10), r_cuts=None,
-              rec_scale=1.0, threads=1, spread=1.0) -> PMEParams:
+              rec_scale=1.0, threads=1, spread=1.0, z_fine=False) -> PMEParams:
     """Cheapest SPME (alpha, r_cut, mesh, order) for a relative RMS force accuracy.
 
     Error model: the real-space estimate plus the empirical SPME reciprocal estimate (random
@@ -245,14 +245,20 @@ def tune_spme(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 
     ``estimates.moment_spread``, 1 for equal moments), combined in quadrature; cost model
     ``cost_ms`` for ``threads`` Numba threads (on >= 2 threads both ways of using them are costed
     and the cheaper is stored in ``concurrent``). r_cuts [m]: the grid (default multiples of d).
+    z_fine: a mesh finer along z than across, as the force error of z-dipoles allows
+    (``estimates.mesh_spacings``; BCC N = 1024: 5-15 % faster at equal measured force error);
+    off by default because the virial's x and y components need the x and y spacing (the
+    linear method's virial error on stretched perfect lattices grew 1.75x with it,
+    benchmarks/bench_linear_error.py), and the strains come from the virial.
     """
     best = tune_spme_orders(box, n, mu_rms, accuracy=accuracy, prefactor=prefactor, orders=orders,
-                            r_cuts=r_cuts, rec_scale=rec_scale, threads=threads, spread=spread)
+                            r_cuts=r_cuts, rec_scale=rec_scale, threads=threads, spread=spread,
+                            z_fine=z_fine)
     return min(best.values(), key=lambda p: p.est_time_ms)
 
 
 def tune_spme_orders(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7, 8, 9, 10),
-                     r_cuts=None, rec_scale=1.0, threads=1, spread=1.0) -> dict:
+                     r_cuts=None, rec_scale=1.0, threads=1, spread=1.0, z_fine=False) -> dict:
     """{order: the cheapest SPME parameters of that B-spline order}, arguments as ``tune_spme``
     (which takes the cheapest of them): the force-field benchmark times the best of each order,
     since the cost model's ranking between orders is only a rough guide."""
@@ -274,10 +280,15 @@ def tune_spme_orders(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7,
             t_rec = target * math.sqrt(1.0 - split)
             alpha = _alpha_for(box, n, mu_rms, rc, t_real, prefactor)
             for p in orders:
-                # per-axis mesh from the reciprocal estimate: z finer than x and y
+                # per-axis mesh from the reciprocal estimate: (alpha h)^e A <= allowed, the same
+                # spacing on every axis or (z_fine) the equal-share split
                 allowed = t_rec / (rec_scale * prefactor * mu_rms**2 * math.sqrt(n / float(np.prod(box)))
                                    * alpha**2.5 * math.sqrt(alpha * d))
-                ah_z, ah_xy = mesh_spacings(allowed, p)
+                if z_fine:
+                    ah_z, ah_xy = mesh_spacings(allowed, p)
+                else:
+                    la, e = _REC_FIT[p]
+                    ah_z = ah_xy = (allowed / 10.0**la) ** (1.0 / e)
                 mesh = tuple(_fft_friendly(max(p, math.ceil(alpha * L / ah)))
                              for L, ah in zip(box, (ah_xy, ah_xy, ah_z)))
                 est = math.hypot(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import glob
+import itertools
 import math
 import os
 import time
@@ -132,7 +133,8 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
     of each order in REFINE_ORDERS (``tuning.tune_spme_orders`` on r_cuts of step
     REFINE_R_CUT_STEP x the mean spacing d) at accuracy x f (f in REFINE_FACTORS) and rec_scale
     (REFINE_REC_SCALES) (tune's reciprocal estimate is calibrated on random positions and 2-5x
-    pessimistic for perturbed lattices): the REFINE_TIMED cheapest by the cost model and the
+    pessimistic for perturbed lattices), with isotropic and z-fine meshes (``z_fine``: the
+    bench measures forces, whose error the z spacing sets): the REFINE_TIMED cheapest by the cost model and the
     REFINE_PER_ORDER cheapest of each order, plus ``extra`` candidates (params, error, factors);
     on >= 2 threads each is timed concurrent and stage-wise.
     Returns (params, error, (f, rec_scale), first pick, its error)."""
@@ -167,15 +169,14 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
     first = tuning.tune_spme(box, n, mu_rms, accuracy=acc0, prefactor=1.0, threads=threads)
     e_first = error(first)
     cands, seen = [], set()
-    for rs in REFINE_REC_SCALES:
-        for f in REFINE_FACTORS:
-            for p in tuning.tune_spme_orders(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0,
-                                             rec_scale=rs, threads=threads,
-                                             orders=REFINE_ORDERS, r_cuts=r_cuts).values():
-                key = (p.alpha, p.r_cut, p.mesh, p.order)
-                if key not in seen and error(p) <= PASS_FRACTION * target:
-                    cands.append((p, error(p), (f, rs)))
-                seen.add(key)
+    for rs, f, z_fine in itertools.product(REFINE_REC_SCALES, REFINE_FACTORS, (False, True)):
+        for p in tuning.tune_spme_orders(box, n, mu_rms, accuracy=acc0 * f, prefactor=1.0,
+                                         rec_scale=rs, threads=threads, orders=REFINE_ORDERS,
+                                         r_cuts=r_cuts, z_fine=z_fine).values():
+            key = (p.alpha, p.r_cut, p.mesh, p.order)
+            if key not in seen and error(p) <= PASS_FRACTION * target:
+                cands.append((p, error(p), (f, rs)))
+            seen.add(key)
     if not cands:  # nothing met the target: tighten until it does
         f = 0.5
         while True:
