@@ -37,7 +37,7 @@ from .systems import MAIN_SYSTEMS, SYSTEMS, TARGETS, bcc_system, reference, rms
 from .timing import (SETTLE_SECONDS, STAGES, dipolar_sum, passive_threads, pme_settings,
                      retain_heap, stage_ms, thread_cpu, timeit, tune_for_target)
 
-ROUNDS = 3  # interleaved rounds of ours and LAMMPS per row and thread count
+ROUNDS = 5  # interleaved rounds of ours and LAMMPS per row and thread count (median of their ratios)
 SCALING_CELLS = (2, 3, 4, 6, 8, 11, 16, 22, 26, 32, 40, 50, 64, 81)
 
 
