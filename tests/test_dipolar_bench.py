@@ -77,19 +77,50 @@ def test_lammps_scan_is_cached_per_version_system_and_target(tmp_path, monkeypat
                            "ms_short": 1.0}], "passing": [{"cutoff": 3.0, "accuracy": 5 * target,
                                                            "error": target / 2, "ms_short": 1.0}]}
     monkeypatch.setattr(lammps.LammpsSide, "_run", fake_run)
+    monkeypatch.setattr(lammps, "SHIPPED", tmp_path / "none.json")
     pos, mu, box = systems.bcc_system(2)
     cache = tmp_path / "scans.json"
     a = lammps.LammpsSide("20250722", cache=cache)
-    assert a.scan("bcc16", pos, box, pos, 1e-4)[1] is False
-    assert a.scan("bcc16", pos, box, pos, 1e-4)[1] is True
-    assert lammps.LammpsSide("20250722", cache=cache).scan("bcc16", pos, box, pos, 1e-4)[1] is True
-    assert lammps.LammpsSide("20240207", cache=cache).scan("bcc16", pos, box, pos, 1e-4)[1] is False
-    assert a.scan("bcc16", pos, box, pos, 1e-6)[1] is False
-    assert a.scan("bcc16", pos + 0.01, box, pos, 1e-4)[1] is False         # another system
+    assert a.scan("bcc16", pos, box, pos, 1e-4)[1] == "run now"
+    assert a.scan("bcc16", pos, box, pos, 1e-4)[1] == "cache"
+    assert lammps.LammpsSide("20250722", cache=cache).scan("bcc16", pos, box, pos, 1e-4)[1] == "cache"
+    assert lammps.LammpsSide("20240207", cache=cache).scan("bcc16", pos, box, pos, 1e-4)[1] == "run now"
+    assert a.scan("bcc16", pos, box, pos, 1e-6)[1] == "run now"
+    assert a.scan("bcc16", pos + 0.01, box, pos, 1e-4)[1] == "run now"       # another system
     assert lammps.LammpsSide("20250722", cache=cache, rescan=True).scan(
-        "bcc16", pos, box, pos, 1e-4)[1] is False
+        "bcc16", pos, box, pos, 1e-4)[1] == "run now"
     assert len(runs) == 5 and all(r[2] == "--scan" for r in runs)
     assert len(json.loads(cache.read_text())) == 4
+
+
+def test_shipped_scans_serve_a_fresh_machine_and_are_checked_when_timed(tmp_path, monkeypatch):
+    """A fresh cache falls back on the shipped scans; when none of the shipped candidates meets
+    the target in the timing run (another LAMMPS build), the scan is run here after all and the
+    pick is a setting whose error measured here meets the target."""
+    pos, mu, box = systems.bcc_system(2)
+    side = lammps.LammpsSide("20250722", cache=tmp_path / "user.json")
+    key = side.key("bcc16", pos, box, 1e-4)
+    shipped_bad = {"cutoff": 3.0, "accuracy": 5e-4, "error": 5e-5, "ms_short": 1.0}
+    (tmp_path / "shipped.json").write_text(json.dumps(
+        {key: {"tried": [shipped_bad], "passing": [shipped_bad]}}))
+    monkeypatch.setattr(lammps, "SHIPPED", tmp_path / "shipped.json")
+    good = {"cutoff": 3.5, "accuracy": 3e-4, "error": 6e-5, "ms_short": 2.0}
+    scans = []
+
+    def fake_run(self, pos, box, ref, target, ranks, extra, timeout=3600):
+        if extra[0] == "--scan":
+            scans.append(target)
+            return {"tried": [shipped_bad, good], "passing": [good]}
+        todo = json.loads(Path(extra[1]).read_text())
+        # here the shipped setting misses the target: error 2e-4 > 1e-4
+        return [{**t, "error": 2e-4 if t["cutoff"] == 3.0 else 6e-5, "ms": [1.0, 1.0, 1.0],
+                 "ranks": ranks} for t in todo]
+    monkeypatch.setattr(lammps.LammpsSide, "_run", fake_run)
+    assert side.scan("bcc16", pos, box, pos, 1e-4)[1] == "shipped"
+    ref = argparse.Namespace(forces=pos)
+    scan, source, setting, run = forcefield._lammps_pick(side, "bcc16", pos, box, ref, 1e-4, 1)
+    assert (source, setting["cutoff"], run["error"], scans) == ("run now", 3.5, 6e-5, [1e-4])
+    assert side.scan("bcc16", pos, box, pos, 1e-4)[1] == "cache"  # the scan run here is kept
 
 
 def _run_json():

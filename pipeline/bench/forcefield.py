@@ -50,16 +50,25 @@ def _load():
 
 
 def _lammps_pick(side, name, pos, box, ref, target, ranks):
-    """(scan, cached, best setting, its timing) on ``ranks`` ranks: the PICK_CANDIDATES fastest
-    passing settings of the 1-rank scan timed in one MPI job, the fastest kept."""
-    scan, cached = side.scan(name, pos, box, ref.forces, target)
-    if not scan["passing"]:
-        raise RuntimeError(f"no scanned LAMMPS setting met the target {target:g} "
-                           f"({len(scan['tried'])} tried)")
-    cands = scan["passing"][:lammps.PICK_CANDIDATES]
-    runs = side.time(pos, box, ref.forces, target, cands, ranks, 3)
-    best = min(range(len(runs)), key=lambda k: np.median(runs[k]["ms"]))
-    return scan, cached, cands[best], runs[best]
+    """(scan, its source, best setting, its timing) on ``ranks`` ranks: the PICK_CANDIDATES
+    fastest passing settings of the 1-rank scan timed in one MPI job, the fastest whose error
+    measured in that job meets the target kept; a stored scan none of whose candidates meets it
+    here is run again."""
+    scan, source = side.scan(name, pos, box, ref.forces, target)
+    while True:
+        if not scan["passing"]:
+            raise RuntimeError(f"no scanned LAMMPS setting met the target {target:g} "
+                               f"({len(scan['tried'])} tried)")
+        cands = scan["passing"][:lammps.PICK_CANDIDATES]
+        runs = side.time(pos, box, ref.forces, target, cands, ranks, 3)
+        ok = [k for k in range(len(runs)) if runs[k]["error"] <= target]
+        if ok:
+            best = min(ok, key=lambda k: np.median(runs[k]["ms"]))
+            return scan, source, cands[best], runs[best]
+        if source == "run now":
+            raise RuntimeError(f"the scan's passing LAMMPS settings missed the target {target:g} "
+                               "when timed")
+        scan, source = side.scan(name, pos, box, ref.forces, target, rescan=True)
 
 
 def _row(args, side, name, pos, mu, box, ref, ref_set, target, threads, picks, records):
@@ -75,12 +84,12 @@ def _row(args, side, name, pos, mu, box, ref, ref_set, target, threads, picks, r
     lm = None
     if side is not None:
         try:
-            scan, cached, setting, first_run = _lammps_pick(side, name, pos, box, ref, target, threads)
+            scan, source, setting, first_run = _lammps_pick(side, name, pos, box, ref, target, threads)
         except (RuntimeError, OSError, ValueError) as exc:
             _print(f"    lammps: not timed for this row: {exc}")
             side = None
     if side is not None:
-        lm = {"setting": setting, "cached": cached, "scanned": len(scan["tried"]),
+        lm = {"setting": setting, "source": source, "scanned": len(scan["tried"]),
               "passing": len(scan["passing"]), "error": first_run["error"]}
     for _ in range(ROUNDS if side is not None else 1):
         wall, c = timeit(lambda: dipolar_sum(pos, mu, box, prm), repeats=reps, settle=SETTLE_SECONDS)
@@ -102,7 +111,7 @@ def _row(args, side, name, pos, mu, box, ref, ref_set, target, threads, picks, r
         rec["lammps"] = dict(median_ms=lmed, min_ms=float(np.min(theirs)), max_ms=float(np.max(theirs)),
                              error=lm["error"], ranks=threads, cutoff=lm["setting"]["cutoff"],
                              lammps_accuracy=lm["setting"]["accuracy"], order=lammps.ORDER,
-                             scan_cached=lm["cached"], scanned=lm["scanned"], passing=lm["passing"],
+                             scan_source=lm["source"], scanned=lm["scanned"], passing=lm["passing"],
                              round_ratios=ratios,
                              cpu_ms=float(np.median(theirs_cpu)) if theirs_cpu else None)
         rec["ratio"] = float(np.median(ratios))
@@ -110,7 +119,7 @@ def _row(args, side, name, pos, mu, box, ref, ref_set, target, threads, picks, r
             rec["cpu_ratio"] = float(np.median(theirs_cpu) / np.median(cpu))
         line += (f"\n    lammps {threads} rank(s): median {lmed:8.2f} ms  error {lm['error']:.2e}  "
                  f"cutoff {lm['setting']['cutoff']} accuracy {lm['setting']['accuracy']:.3g} "
-                 f"(scan {'cached' if lm['cached'] else 'run now'}) -> LAMMPS / ours x{rec['ratio']:.2f} "
+                 f"(scan: {lm['source']}) -> LAMMPS / ours x{rec['ratio']:.2f} "
                  f"(rounds {', '.join(f'{r:.2f}' for r in ratios)})"
                  + (f"; CPU ms {rec['lammps']['cpu_ms']:.2f} vs ours {np.median(cpu):.2f}: x{rec['cpu_ratio']:.2f}"
                     if "cpu_ratio" in rec else ""))

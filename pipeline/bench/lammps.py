@@ -15,10 +15,14 @@ and gives the passing ones a short timing; a timing run (``--settings``: a JSON 
 on pe and press: energy + forces + virial every step, as ours. "MPI ranks" are LAMMPS's threads
 here: the dipole styles have no OpenMP variant.
 
-The scan is the expensive part (minutes for N = 8192 at 1e-6), so ``LammpsSide`` caches it per
-system, target and LAMMPS version in a JSON file (default ``~/.cache/electrostriction/
-lammps-scans.json``, ``$XDG_CACHE_HOME`` honoured; ``--lammps-cache`` sets it): a later bench run
-only re-times the cached fastest settings, interleaved with ours.
+The scan is the expensive part (13 min for BCC N = 1024 at 1e-6, longer for N = 8192), so
+``LammpsSide`` caches it per system, target and LAMMPS version in a JSON file (default
+``~/.cache/electrostriction/lammps-scans.json``, ``$XDG_CACHE_HOME`` honoured; ``--lammps-cache``
+sets it): a later bench run only re-times the cached fastest settings, interleaved with ours. The
+package ships the scans of this project's machine (``SHIPPED``, same keys): which settings meet
+the target is a property of the LAMMPS version and the system, so a fresh machine with that
+version starts from them; the timing run measures each setting's error again, and if none of the
+shipped candidates meets the target here the scan is run after all.
 """
 from __future__ import annotations
 
@@ -44,6 +48,7 @@ ORDER = 7
 CUTOFFS = (2.5, 3.0, 3.25, 3.5, 3.75, 4.0, 4.5)
 ACCURACY_FACTORS = (2.0, 3.0, 5.0, 8.0, 12.0)
 PICK_CANDIDATES = 3   # fastest passing settings of the 1-rank scan timed on each rank count
+SHIPPED = Path(__file__).with_name("lammps_scans.json")  # scans shipped with the package
 REPEAT_SECONDS = 0.3  # steps per timed repeat: about this long
 
 
@@ -184,6 +189,16 @@ def default_cache() -> Path:
     return Path(root) / "electrostriction" / "lammps-scans.json"
 
 
+def _read(path):
+    """The JSON object in ``path``, or {} if it is missing or unreadable."""
+    try:
+        with open(path) as fh:
+            data = json.load(fh)
+        return data if isinstance(data, dict) else {}
+    except (OSError, ValueError):
+        return {}
+
+
 class LammpsSide:
     """LAMMPS on the benchmark's systems: scans cached in ``cache`` (JSON) per system, target and
     LAMMPS ``version``; ``rescan`` ignores cached entries (and replaces them)."""
@@ -201,12 +216,7 @@ class LammpsSide:
                 f"positions {h.hexdigest()[:16]} | grid {hashlib.sha256(grid.encode()).hexdigest()[:8]}")
 
     def _load(self):
-        try:
-            with open(self.cache) as fh:
-                data = json.load(fh)
-            return data if isinstance(data, dict) else {}
-        except (OSError, ValueError):
-            return {}
+        return _read(self.cache)
 
     def _store(self, key, value):
         data = self._load()
@@ -231,18 +241,20 @@ class LammpsSide:
             with open(outf) as fh:
                 return json.load(fh)
 
-    def scan(self, name, pos, box, ref, target):
-        """(scan dict {'tried', 'passing'}, cached: bool)."""
+    def scan(self, name, pos, box, ref, target, *, rescan=False):
+        """(scan dict {'tried', 'passing'}, source): 'cache' (this machine's), 'shipped'
+        (``SHIPPED``) or 'run now'; ``rescan`` (or the side's) runs it whatever is stored."""
         key = self.key(name, pos, box, target)
-        entry = None if self.rescan else self._load().get(key)
-        if entry is not None:
-            return entry, True
+        if not (rescan or self.rescan):
+            for source, data in (("cache", self._load()), ("shipped", _read(SHIPPED))):
+                if key in data:
+                    return data[key], source
         t0 = time.perf_counter()
         entry = self._run(pos, box, ref, target, 1, ["--scan"])
         entry["scan_seconds"] = time.perf_counter() - t0
         self.scans_run += 1
         self._store(key, entry)
-        return entry, False
+        return entry, "run now"
 
     def time(self, pos, box, ref, target, settings, ranks, repeats):
         """[{cutoff, accuracy, steps, error, ms (list of ``repeats`` ms per step), ranks}] of the
