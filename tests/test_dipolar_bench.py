@@ -118,7 +118,7 @@ def test_shipped_scans_serve_a_fresh_machine_and_are_checked_when_timed(tmp_path
     monkeypatch.setattr(lammps.LammpsSide, "_run", fake_run)
     assert side.scan("bcc16", pos, box, pos, 1e-4)[1] == "shipped"
     ref = argparse.Namespace(forces=pos)
-    scan, source, setting, run = forcefield._lammps_pick(side, "bcc16", pos, box, ref, 1e-4, 1)
+    scan, source, setting, run, _ = forcefield._lammps_pick(side, "bcc16", pos, box, ref, 1e-4, 1)
     assert (source, setting["cutoff"], run["error"], scans) == ("run now", 3.5, 6e-5, [1e-4])
     assert side.scan("bcc16", pos, box, pos, 1e-4)[1] == "cache"  # the scan run here is kept
 

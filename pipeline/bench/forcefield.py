@@ -11,7 +11,8 @@
    (``timing.stage_ms``). When LAMMPS can be started (``pip install "electrostriction[bench]"``)
    pppm/dipole is timed on the same systems with 1 and 2 MPI ranks, its settings scanned for the
    fastest at a measured error within the target (scan cached, ``lammps``), interleaved with
-   ours in ROUNDS rounds: medians and the median of the per-round ratios.
+   ours in ROUNDS_MIN-ROUNDS rounds (as many as LAMMPS_ROW_SECONDS allows): medians and the
+   median of the per-round ratios.
 2. scaling: time per evaluation and memory vs N (BCC) on the first thread count.
 3. calibrate, safety (``calibration``): the data behind the error estimates.
 
@@ -38,6 +39,10 @@ from .timing import (SETTLE_SECONDS, STAGES, dipolar_sum, passive_threads, pme_s
                      retain_heap, stage_ms, thread_cpu, timeit, tune_for_target)
 
 ROUNDS = 5  # interleaved rounds of ours and LAMMPS per row and thread count (median of their ratios)
+LAMMPS_REPEATS = 5  # timed repeats of a setting in one LAMMPS job
+ROUNDS_MIN = 3  # ... fewer where a LAMMPS job is slow, down to this:
+LAMMPS_ROW_SECONDS = 40.0  # the LAMMPS jobs of a row's rounds after the pick take about this long
+# (each job sets pppm/dipole up again: 22 s of a 26 s job at BCC N = 8192, 1e-6, 1 rank)
 SCALING_CELLS = (2, 3, 4, 6, 8, 11, 16, 22, 26, 32, 40, 50, 64, 81)
 
 
@@ -50,21 +55,23 @@ def _load():
 
 
 def _lammps_pick(side, name, pos, box, ref, target, ranks):
-    """(scan, its source, best setting, its timing) on ``ranks`` ranks: the PICK_CANDIDATES
-    fastest passing settings of the 1-rank scan timed in one MPI job, the fastest whose error
-    measured in that job meets the target kept; a stored scan none of whose candidates meets it
-    here is run again."""
+    """(scan, its source, best setting, its timing, seconds of one job per setting) on ``ranks``
+    ranks: the PICK_CANDIDATES fastest passing settings of the 1-rank scan timed in one MPI job,
+    the fastest whose error measured in that job meets the target kept; a stored scan none of
+    whose candidates meets it here is run again."""
     scan, source = side.scan(name, pos, box, ref.forces, target)
     while True:
         if not scan["passing"]:
             raise RuntimeError(f"no scanned LAMMPS setting met the target {target:g} "
                                f"({len(scan['tried'])} tried)")
         cands = scan["passing"][:lammps.PICK_CANDIDATES]
-        runs = side.time(pos, box, ref.forces, target, cands, ranks, 3)
+        t0 = time.perf_counter()
+        runs = side.time(pos, box, ref.forces, target, cands, ranks, LAMMPS_REPEATS)
+        job_s = (time.perf_counter() - t0) / len(cands)
         ok = [k for k in range(len(runs)) if runs[k]["error"] <= target]
         if ok:
             best = min(ok, key=lambda k: np.median(runs[k]["ms"]))
-            return scan, source, cands[best], runs[best]
+            return scan, source, cands[best], runs[best], job_s
         if source == "run now":
             raise RuntimeError(f"the scan's passing LAMMPS settings missed the target {target:g} "
                                "when timed")
@@ -84,19 +91,23 @@ def _row(args, side, name, pos, mu, box, ref, ref_set, target, threads, picks, r
     lm = None
     if side is not None:
         try:
-            scan, source, setting, first_run = _lammps_pick(side, name, pos, box, ref, target, threads)
+            scan, source, setting, first_run, job_s = _lammps_pick(side, name, pos, box, ref,
+                                                                   target, threads)
         except (RuntimeError, OSError, ValueError) as exc:
             _print(f"    lammps: not timed for this row: {exc}")
             side = None
     if side is not None:
         lm = {"setting": setting, "source": source, "scanned": len(scan["tried"]),
               "passing": len(scan["passing"]), "error": first_run["error"]}
-    for _ in range(ROUNDS if side is not None else 1):
+    # the pick's job is the first round's LAMMPS timing; the later rounds' jobs fit the budget
+    rounds = 1 if side is None else int(np.clip(LAMMPS_ROW_SECONDS // job_s + 1, ROUNDS_MIN, ROUNDS))
+    for k in range(rounds):
         wall, c = timeit(lambda: dipolar_sum(pos, mu, box, prm), repeats=reps, settle=SETTLE_SECONDS)
         ours += wall
         cpu.append(c)
         if side is not None:
-            r = side.time(pos, box, ref.forces, target, [lm["setting"]], threads, 5)[0]
+            r = first_run if k == 0 else side.time(pos, box, ref.forces, target, [lm["setting"]],
+                                                   threads, LAMMPS_REPEATS)[0]
             theirs += r["ms"]
             theirs_cpu += r.get("cpu_ms", [])
             ratios.append(float(np.median(r["ms"]) / np.median(wall)))

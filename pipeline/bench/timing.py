@@ -123,12 +123,15 @@ REFINE_R_CUT_STEP = 1 / 16  # r_cut grid of the refinement [d]: half the tuners'
 # factor: the model's best of every order is a candidate now)
 REFINE_TIMED = 10
 REFINE_PER_ORDER = 2
+REFINE_FINALISTS = 4  # the fastest of the first pass, timed again in REFINE_ROUNDS rounds
+REFINE_ROUNDS = 5
 PASS_FRACTION = 1.0  # a candidate passes at a measured error <= this x target: LAMMPS's criterion
 
 
 def tune_for_target(pos, mu, box, target, ref, *, extra=()):
     """tuning.tune_spme at the target converted to the force_scale unit; then the fastest by
-    measured time (min of 5, current thread count; the thread's CPU time on one thread) of the
+    measured time (min of 5, current thread count; the thread's CPU time on one thread; the
+    REFINE_FINALISTS fastest by the median of REFINE_ROUNDS more rounds) of the
     candidates whose measured error is <= PASS_FRACTION x target, among the cost model's best
     of each order in REFINE_ORDERS (``tuning.tune_spme_orders`` on r_cuts of step
     REFINE_R_CUT_STEP x the mean spacing d) at accuracy x f (f in REFINE_FACTORS) and rec_scale
@@ -195,8 +198,12 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
                   for m in (True, False)]
         chosen.append((dataclasses.replace(chosen[0][0], concurrent=None), *chosen[0][1:]))
     timeit(lambda: dipolar_sum(pos, mu, box, chosen[0][0]), repeats=0, settle=SETTLE_SECONDS)
-    timed = [(speed(c[0]), c) for c in chosen]
-    best = min(timed, key=lambda t: t[0])[1]
+    timed = sorted(((speed(c[0]), k) for k, c in enumerate(chosen)), key=lambda t: t[0])
+    # the first pass's best few again, in interleaved rounds: with one pass's minimum, two runs of
+    # the same code on the VM picked settings that then timed 2.89 and 3.41 ms CPU (bcc1024, 1e-4)
+    finalists = [chosen[k] for _, k in timed[:REFINE_FINALISTS]]
+    rounds = [[speed(c[0]) for c in finalists] for _ in range(REFINE_ROUNDS)]
+    best = finalists[int(np.argmin(np.median(rounds, axis=0)))]
     return best[0], best[1], best[2], first, e_first
 
 
