@@ -214,3 +214,21 @@ def test_timeit_settles_for_its_seconds_before_timing():
     calls.clear()
     timeit(lambda: calls.append(1), repeats=3, warmup=2)
     assert len(calls) == 5  # no settle: the warm-up calls only
+
+
+def test_shipped_scans_are_the_bench_systems_at_the_bench_targets():
+    """Each shipped scan is keyed by a main-table system's name and size and a target of the
+    table, and every setting it lists as passing had a measured error within that target. (The
+    key's positions hash is not compared: positions made on another machine may differ in the
+    last bits, and a bench there then scans instead.)"""
+    shipped = json.loads(lammps.SHIPPED.read_text())
+    want = {(name, 2 * systems.SYSTEMS[name][0] ** 3, t)
+            for name in systems.MAIN_SYSTEMS for t in systems.TARGETS}
+    got = set()
+    for key, scan in shipped.items():
+        parts = key.split(" | ")
+        target = float(parts[3].split("=")[1])
+        got.add((parts[1], int(parts[2].split("=")[1]), target))
+        assert scan["passing"] and all(s["error"] <= target for s in scan["passing"]), key
+        assert len(scan["tried"]) == len(lammps.CUTOFFS) * len(lammps.ACCURACY_FACTORS)
+    assert got == want
