@@ -583,3 +583,22 @@ def test_no_write_follows_a_planted_link(results, tmp_path):
     assert not store.cube_path("cube").is_symlink()
     assert store.state(tasks[0].key) == "done"
     assert not (results / "index.jsonl").is_symlink()
+
+
+def test_code_revision_names_the_commit_of_the_checkout():
+    """In a git checkout the provenance carries its commit (the module moved to pipeline/store/
+    once and then looked for .git in pipeline/: every record said commit 'unknown')."""
+    import subprocess
+    from pathlib import Path
+
+    from pipeline.store import provenance
+    root = Path(provenance.__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pytest.skip("git not usable here")
+    rev = provenance.code_revision()
+    assert rev["commit"] == head and rev["revision"] != f"electrostriction {rev['version']}"

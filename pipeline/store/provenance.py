@@ -37,7 +37,7 @@ def code_revision() -> dict:
     is ``git describe`` when the package is imported from a git checkout, else
     ``electrostriction <version>``; ``commit`` the full hash or ``"unknown"``.
     """
-    here = Path(__file__).resolve().parent.parent
+    here = Path(__file__).resolve().parents[2]  # the checkout: pipeline/store/provenance.py
     out = {"revision": f"electrostriction {__version__}", "commit": "unknown", "dirty": False,
            "version": __version__}
     if not (here / ".git").exists():
