@@ -187,9 +187,9 @@ def test_sc_bloch_onset_brackets_the_solvers_first_saddle():
                    "the flattened box's force call costs ~0.4 s CPU (SPME mesh 576x576x60) and "
                    "the relaxation creeps at max force ~3e-16 N (f_tol 8.9e-17 N, est 2.6e-17 N) "
                    "with 20-30 force calls per Newton step: bounded here by max_force_evals = "
-                   "300 (measured: not-converged, budget exhausted, 36 pairs in contact, 151 s "
-                   "CPU) where a physical status (clamped, or contact after the collapse) is "
-                   "due (open: docs/strong-regime.md, section 3)")
+                   "150 (measured: not-converged, budget exhausted, 68 s CPU; with 300: the "
+                   "same, 36 pairs in contact, 151 s CPU) where a physical status (clamped, or "
+                   "contact after the collapse) is due (open: docs/strong-regime.md, section 3)")
 def test_bcc_fold_brackets_the_solvers_clamping_field():
     m = _model("bcc", E=2.5e8)
     res = onset.onset_field(onset.lattice_network(m))
@@ -199,7 +199,7 @@ def test_bcc_fold_brackets_the_solvers_clamping_field():
         e = factor * res.E_onset
         # the budget bounds the run (see the xfail), not the answer
         qs = solve_quasistatic(dataclasses.replace(m, E=e, mu=m.mu * (e / m.E)),
-                               stability_check=False, max_force_evals=300)
+                               stability_check=False, max_force_evals=150)
         assert qs.status == status, (factor, qs.message[-200:])
 
 
