@@ -293,7 +293,7 @@ def test_mesh_spacings_meet_the_allowed_error_with_the_fewest_points():
             t = [(10.0**la * a**e) ** 2 for a in (ahx, ahy, ahz)]
             return (t[2] + s * s * (t[0] + t[1]) / 2) / (1 + s * s)
 
-        hz, hxy = estimates.mesh_spacings(allowed, order)
+        hz, hxy = estimates.mesh_spacings(allowed, order, z_fine=True)
         assert err2(hz, hxy, hxy) == pytest.approx(allowed**2, rel=1e-12)
         assert hxy > hz
         for f in (0.9, 1.03):  # z spacing changed by f, x and y re-solved for the same error

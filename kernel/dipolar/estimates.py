@@ -191,13 +191,17 @@ XY_SHARE = 0.25
 with only z coarse at the same spacing (measured 0.08-0.22, above _REC_FIT)."""
 
 
-def mesh_spacings(allowed, order, xy_share=XY_SHARE):
-    """(alpha h_z, alpha h_xy) of the cheapest mesh whose reciprocal term A_p sqrt((t_z^2 + s^2
-    (t_x^2 + t_y^2) / 2) / (1 + s^2)), t_a = (alpha h_a)^e_p, s = xy_share, equals ``allowed``
-    (the error in units of the prefactor of ``spme_force_error``): the fewest mesh points
-    (1 / h_x h_y h_z) put equal shares t_z^2 = s^2 t_xy^2 / 2 = (1 + s^2) (allowed / A_p)^2 / 3
-    on the three axes."""
+def mesh_spacings(allowed, order, *, z_fine, xy_share=XY_SHARE):
+    """(alpha h_z, alpha h_xy) of a mesh whose reciprocal term in ``spme_force_error``'s form
+    equals ``allowed`` (the error in units of that function's prefactor). Without ``z_fine``
+    the same spacing on every axis, A_p (alpha h)^e_p = allowed; with it the cheapest mesh for
+    A_p sqrt((t_z^2 + s^2 (t_x^2 + t_y^2) / 2) / (1 + s^2)), t_a = (alpha h_a)^e_p, s = xy_share:
+    the fewest mesh points (1 / h_x h_y h_z) put equal shares t_z^2 = s^2 t_xy^2 / 2 =
+    (1 + s^2) (allowed / A_p)^2 / 3 on the three axes."""
     la, e = _REC_FIT[int(order)]
+    if not z_fine:
+        ah = (allowed / 10.0**la) ** (1.0 / e)
+        return ah, ah
     share = (1.0 + xy_share**2) * (allowed / 10.0**la) ** 2 / 3.0
     return share ** (0.5 / e), (2.0 * share / xy_share**2) ** (0.5 / e)
 

@@ -24,7 +24,7 @@ from scipy import special
 
 from .common import as_box
 from .estimates import (cutoff_bias, force_scale, kspace_force_error, kspace_force_error_axis,
-                        mesh_spacings, real_force_error, spme_force_error, _REC_FIT)
+                        mesh_spacings, real_force_error, spme_force_error)
 from .kspace import n_kvectors
 from .pair import SQRT_PI
 from .params import EwaldParams, PMEParams
@@ -284,11 +284,7 @@ def tune_spme_orders(box, n, mu_rms, *, accuracy, prefactor, orders=(4, 5, 6, 7,
                 # spacing on every axis or (z_fine) the equal-share split
                 allowed = t_rec / (rec_scale * prefactor * mu_rms**2 * math.sqrt(n / float(np.prod(box)))
                                    * alpha**2.5 * math.sqrt(alpha * d))
-                if z_fine:
-                    ah_z, ah_xy = mesh_spacings(allowed, p)
-                else:
-                    la, e = _REC_FIT[p]
-                    ah_z = ah_xy = (allowed / 10.0**la) ** (1.0 / e)
+                ah_z, ah_xy = mesh_spacings(allowed, p, z_fine=z_fine)
                 mesh = tuple(_fft_friendly(max(p, math.ceil(alpha * L / ah)))
                              for L, ah in zip(box, (ah_xy, ah_xy, ah_z)))
                 est = math.hypot(

@@ -48,14 +48,19 @@ of run-queue wait per evaluation for about 13 evaluations, then 1.85 ms and no w
 warm-up calls the bench's 2-thread rows timed that transient: 3.1-3.5 ms against 1.7-1.8 ms)."""
 
 
-def timeit(fn, *, repeats, warmup=2, settle=0.0):
-    """Wall-clock ms of fn(): (list of ``repeats`` times, median CPU ms of the process), after
-    ``warmup`` calls and as many more as take ``settle`` seconds."""
-    t_end = time.perf_counter() + settle
-    for _ in range(warmup):
+def run_for(fn, seconds, *, calls=0):
+    """Call fn() ``calls`` times and then until ``seconds`` have passed since the start."""
+    t_end = time.perf_counter() + seconds
+    for _ in range(calls):
         fn()
     while time.perf_counter() < t_end:
         fn()
+
+
+def timeit(fn, *, repeats, warmup=2, settle=0.0):
+    """Wall-clock ms of fn(): (list of ``repeats`` times, median CPU ms of the process), after
+    ``warmup`` calls and as many more as take ``settle`` seconds."""
+    run_for(fn, settle, calls=warmup)
     wall, cpu = [], []
     for _ in range(repeats):
         c0 = time.process_time()
@@ -137,8 +142,8 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
     REFINE_R_CUT_STEP x the mean spacing d) at accuracy x f (f in REFINE_FACTORS) and rec_scale
     (REFINE_REC_SCALES) (tune's reciprocal estimate is calibrated on random positions and 2-5x
     pessimistic for perturbed lattices), with isotropic and z-fine meshes (``z_fine``: the
-    bench measures forces, whose error the z spacing sets): the REFINE_TIMED cheapest by the cost model and the
-    REFINE_PER_ORDER cheapest of each order, plus ``extra`` candidates (params, error, factors);
+    bench measures forces, whose error the z spacing sets): the REFINE_TIMED cheapest by the
+    cost model and the REFINE_PER_ORDER cheapest of each order, plus ``extra`` candidates (params, error, factors);
     on >= 2 threads each is timed concurrent and stage-wise.
     Returns (params, error, (f, rec_scale), first pick, its error)."""
     n = len(mu)
@@ -197,7 +202,7 @@ def tune_for_target(pos, mu, box, target, ref, *, extra=()):
         chosen = [(dataclasses.replace(c[0], concurrent=m), c[1], c[2]) for c in chosen
                   for m in (True, False)]
         chosen.append((dataclasses.replace(chosen[0][0], concurrent=None), *chosen[0][1:]))
-    timeit(lambda: dipolar_sum(pos, mu, box, chosen[0][0]), repeats=0, settle=SETTLE_SECONDS)
+    run_for(lambda: dipolar_sum(pos, mu, box, chosen[0][0]), SETTLE_SECONDS)
     timed = sorted(((speed(c[0]), k) for k, c in enumerate(chosen)), key=lambda t: t[0])
     # the first pass's best few again, in interleaved rounds: with one pass's minimum, two runs of
     # the same code on the VM picked settings that then timed 2.89 and 3.41 ms CPU (bcc1024, 1e-4)

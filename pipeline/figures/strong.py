@@ -11,8 +11,8 @@ average every equilibrium (a contact-free task is a structure without clusters, 
 same ensemble), never a task without one. Errors are standard errors over seeds (combined with
 ``strain_err`` on the strain panel); a perfect lattice is one task, counted once.
 
-The md cross-check (cubes fig6-strong-md and fig6-strong-md-lattices) is drawn, where ``make_figure`` finds it, as diamonds
-of the lattice's colour on the same panels.
+The md cross-checks (cubes fig6-strong-md and fig6-strong-md-lattices) are drawn, where
+``make_figure`` finds them, as diamonds of the lattice's colour on the same panels.
 """
 from __future__ import annotations
 
